@@ -1,0 +1,34 @@
+"""POV-ADRC: one first-order ADRC per surge/sway/heave axis (eq. 25-28)."""
+
+from __future__ import annotations
+
+from busr.numeric import Backend, Value
+
+
+def leso(
+    b: Backend, h: Value, l1: Value, l2: Value, b0: Value, z1: Value, z2: Value, y: Value, tau: Value
+) -> tuple[Value, Value]:
+    """Eq. 26, second-order LESO, one forward-Euler step from t_k to t_k+1, fed the velocity y
+    measured at t_k and the force tau applied over [t_k, t_k+1].  l1 = 2 omega, l2 = omega^2.
+    Returns the estimates (z1, z2) for t_k+1."""
+    e = b.sub(y, z1)
+    z1_next = b.add(z1, b.mul(h, b.add(b.add(z2, b.mul(l1, e)), b.mul(b0, tau))))
+    z2_next = b.add(z2, b.mul(h, b.mul(l2, e)))
+    return z1_next, z2_next
+
+
+def tracking_differentiator(
+    b: Backend, h: Value, speed: Value, x1: Value, target: Value
+) -> tuple[Value, Value]:
+    """Eq. 25, linear first-order TD: f = -(x1 - target) * speed; x1 += h f.
+    Returns (x1, f); f is the feed-forward f_utrans of eq. 27."""
+    f = b.neg(b.mul(b.sub(x1, target), speed))
+    return b.add(x1, b.mul(h, f)), f
+
+
+def state_error_feedback(
+    b: Backend, beta: Value, b0: Value, x1: Value, f: Value, z1: Value, z2: Value
+) -> Value:
+    """Eq. 27-28: tau0 = f + beta (x1 - z1); tau = (tau0 - z2) / b0."""
+    tau0 = b.add(f, b.mul(beta, b.sub(x1, z1)))
+    return b.div(b.sub(tau0, z2), b0)

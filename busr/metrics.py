@@ -1,0 +1,62 @@
+"""Tracking and formation metrics like the paper's Tables 3-5."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from itertools import combinations
+
+import numpy as np
+
+from busr.simulate import SimResult
+
+
+@dataclass
+class Metrics:
+    mse: list[list[float]]  # per robot, per inertial axis x, y, z, over t >= metrics_start (m^2)
+    formation_error_rms: float  # pairwise | |p_i - p_j| - |r_i - r_j| |, over t >= metrics_start (m)
+    formation_error_max: float
+    saturated_fraction: float  # robot-steps with a clipped thruster, whole run
+    unallocated_peak: float  # max |tau - B_X F| over the run (N)
+    fault_steps: int  # robot-steps that gave the safe output
+    tracking_error_stats: list[dict[str, float]]  # per robot: Euclidean error min/max/median
+    formation_error_stats: dict[str, float]  # min/max/median of the pairwise error
+    metrics_start: float
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _stats(x: np.ndarray) -> dict[str, float]:
+    return {"min": float(np.min(x)), "max": float(np.max(x)), "median": float(np.median(x))}
+
+
+def formation_errors(pos: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """(N, pairs) distance errors between every two robots."""
+    n = pos.shape[1]
+    cols = []
+    for i, j in combinations(range(n), 2):
+        d = np.linalg.norm(pos[:, i] - pos[:, j], axis=1)
+        d_ref = np.linalg.norm(ref[:, i] - ref[:, j], axis=1)
+        cols.append(np.abs(d - d_ref))
+    return np.stack(cols, axis=1)
+
+
+def compute_metrics(r: SimResult) -> Metrics:
+    t0 = r.config.metrics_start
+    sel = r.t >= t0 - 1e-9
+    err = r.pos[sel] - r.ref[sel]
+    mse = np.mean(err**2, axis=0)  # (n, 3)
+    fe = formation_errors(r.pos[sel], r.ref[sel])
+    euclid = np.linalg.norm(err, axis=2)  # (N, n)
+    unalloc = np.linalg.norm(r.tau - r.achieved, axis=2) if r.actuators == "limited" else np.zeros(1)
+    return Metrics(
+        mse=mse.tolist(),
+        formation_error_rms=float(np.sqrt(np.mean(fe**2))),
+        formation_error_max=float(np.max(fe)),
+        saturated_fraction=float(np.mean((r.saturation & 0xF) != 0)),
+        unallocated_peak=float(np.max(unalloc)),
+        fault_steps=int(np.count_nonzero(r.fault)),
+        tracking_error_stats=[_stats(euclid[:, i]) for i in range(euclid.shape[1])],
+        formation_error_stats=_stats(fe),
+        metrics_start=t0,
+    )

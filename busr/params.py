@@ -1,0 +1,423 @@
+"""Scenario configuration: the TOML schema, its validation, and typed per-robot parameters.
+
+Every config error is a ``ConfigError`` whose message starts with the dotted name of the field
+at fault; the CLI prints it on one line and exits with code 2.  The schema is documented in
+docs/config.md.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from busr import consensus, frames
+from busr.allocation import AllocationParams
+from busr.controller import CONTROLLERS, RobotParams
+from busr.numeric import Backend
+
+# Table 2, per axis surge, sway, heave, yaw: du/dt = a1 u + a2 u^2 + b (tau + Omega)  (eq. 9/19)
+TABLE2_A1 = (-11.4387, -11.4506, -11.5714, -0.583)
+TABLE2_A2 = (0.0196, 0.0199, 0.0204, 0.001557)
+TABLE2_B = (2.3742, 2.3742, 2.4272, 4.7619)
+
+ACTUATOR_MODES = ("ideal", "limited")
+AXES = ("u", "v", "w")
+
+
+class ConfigError(ValueError):
+    """A configuration that cannot work; the message names the field."""
+
+
+@dataclass(frozen=True)
+class Sinusoid:
+    """amplitude * sin(2 pi t / period + phase) + offset (N)."""
+
+    amplitude: float
+    period: float
+    phase: float = 0.0
+    offset: float = 0.0
+
+    def at(self, t: float | np.ndarray) -> float | np.ndarray:
+        return self.amplitude * np.sin(2.0 * math.pi * t / self.period + self.phase) + self.offset
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    position: tuple[float, float, float]
+    yaw: float = 0.0
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    disturbance: dict[str, tuple[Sinusoid, ...]] = field(default_factory=dict)  # axis -> terms
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    type: str  # "line", "helix" or "rectangle"
+    values: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class Config:
+    name: str
+    description: str
+    duration: float
+    step: float
+    metrics_start: float
+    controller: str
+    actuators: str
+    radius: float
+    formation_yaw: float
+    adjacency: np.ndarray
+    leader: tuple[float, ...]
+    trajectory: Trajectory
+    adrc: dict[str, tuple[float, float, float]]
+    pid: dict[str, tuple[float, float, float]]
+    f_max: float
+    chi_max: float
+    f_x_base: float | None  # None: auto
+    v_max: float
+    pos_limit: float
+    vel_limit: float
+    yaw_limit: float
+    plant_a1: tuple[float, ...]
+    plant_a2: tuple[float, ...]
+    plant_b: tuple[float, ...]
+    robots: tuple[RobotConfig, ...]
+    source: str = ""
+
+    @property
+    def n(self) -> int:
+        return len(self.robots)
+
+    @property
+    def steps(self) -> int:
+        return int(round(self.duration / self.step))
+
+    def neighbours(self, i: int) -> list[int]:
+        """Robots j that robot i hears (a_ij > 0), ascending."""
+        return [j for j in range(self.n) if self.adjacency[i][j] > 0]
+
+    @property
+    def max_neighbours(self) -> int:
+        return max(1, max(len(self.neighbours(i)) for i in range(self.n)))
+
+
+# ----------------------------------------------------------------------------------------
+# reading and validation
+
+
+class _Section:
+    """Reads one TOML table, tracking which keys were used so unknown keys are errors."""
+
+    def __init__(self, data: Any, path: str) -> None:
+        if not isinstance(data, dict):
+            raise ConfigError(f"{path}: expected a table")
+        self.data = data
+        self.path = path
+        self.used: set[str] = set()
+
+    def _name(self, key: str) -> str:
+        return f"{self.path}.{key}" if self.path else key
+
+    def has(self, key: str) -> bool:
+        return key in self.data
+
+    def raw(self, key: str, default: Any = ...) -> Any:
+        self.used.add(key)
+        if key not in self.data:
+            if default is ...:
+                raise ConfigError(f"{self._name(key)}: missing")
+            return default
+        return self.data[key]
+
+    def number(self, key: str, default: Any = ..., positive: bool = False, nonneg: bool = False) -> float:
+        v = self.raw(key, default)
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise ConfigError(f"{self._name(key)}: expected a finite number, got {v!r}")
+        if positive and v <= 0:
+            raise ConfigError(f"{self._name(key)}: must be > 0, got {v!r}")
+        if nonneg and v < 0:
+            raise ConfigError(f"{self._name(key)}: must be >= 0, got {v!r}")
+        return float(v)
+
+    def string(self, key: str, choices: tuple[str, ...], default: Any = ...) -> str:
+        v = self.raw(key, default)
+        if v not in choices:
+            raise ConfigError(f"{self._name(key)}: expected one of {', '.join(choices)}, got {v!r}")
+        return str(v)
+
+    def vector(
+        self, key: str, length: int, default: Any = ..., positive: bool = False, nonneg: bool = False
+    ) -> tuple[float, ...]:
+        v = self.raw(key, default)
+        if isinstance(v, int | float) and not isinstance(v, bool):
+            v = [v] * length
+        if not isinstance(v, list | tuple) or len(v) != length:
+            raise ConfigError(f"{self._name(key)}: expected a number or a list of {length} numbers")
+        out = []
+        for x in v:
+            if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
+                raise ConfigError(f"{self._name(key)}: expected finite numbers, got {x!r}")
+            if positive and x <= 0:
+                raise ConfigError(f"{self._name(key)}: must be > 0, got {x!r}")
+            if nonneg and x < 0:
+                raise ConfigError(f"{self._name(key)}: must be >= 0, got {x!r}")
+            out.append(float(x))
+        return tuple(out)
+
+    def section(self, key: str, required: bool = True) -> _Section:
+        return _Section(self.raw(key, ... if required else {}), self._name(key))
+
+    def done(self) -> None:
+        unknown = sorted(set(self.data) - self.used)
+        if unknown:
+            raise ConfigError(f"{self._name(unknown[0])}: unknown key")
+
+
+def _sinusoids(value: Any, path: str) -> tuple[Sinusoid, ...]:
+    terms = value if isinstance(value, list) else [value]
+    out = []
+    for k, term in enumerate(terms):
+        s = _Section(term, f"{path}[{k}]")
+        out.append(
+            Sinusoid(
+                s.number("amplitude"),
+                s.number("period", positive=True),
+                s.number("phase", 0.0),
+                s.number("offset", 0.0),
+            )
+        )
+        s.done()
+    return tuple(out)
+
+
+def _trajectory(sec: _Section) -> Trajectory:
+    kind = sec.string("type", ("line", "helix", "rectangle"))
+    if kind == "line":
+        values = {"start": sec.vector("start", 3), "velocity": sec.vector("velocity", 3)}
+    elif kind == "helix":
+        values = {
+            "center": sec.vector("center", 2, (0.0, 0.0)),
+            "radius": sec.number("radius", positive=True),
+            "period": sec.number("period", positive=True),
+            "z0": sec.number("z0", 0.0),
+            "climb_rate": sec.number("climb_rate", 0.0),
+        }
+    else:
+        values = {
+            "center": sec.vector("center", 2, (0.0, 0.0)),
+            "side": sec.number("side", positive=True),
+            "period": sec.number("period", positive=True),
+            "z": sec.number("z", 0.0),
+        }
+    sec.done()
+    return Trajectory(kind, values)
+
+
+def parse_config(data: dict[str, Any], source: str = "") -> Config:
+    """Validate a parsed TOML document and return the Config it describes."""
+    top = _Section(data, "")
+    name = top.raw("name", Path(source).stem if source else "custom")
+    description = top.raw("description", "")
+
+    sim = top.section("simulation")
+    step = sim.number("step", positive=True)
+    duration = sim.number("duration", positive=True)
+    metrics_start = sim.number("metrics_start", 5.0, nonneg=True)
+    controller = sim.string("controller", tuple(CONTROLLERS), "adrc")
+    actuators = sim.string("actuators", ACTUATOR_MODES, "ideal")
+    sim.done()
+    if duration < step:
+        raise ConfigError("simulation.duration: shorter than one step")
+    if metrics_start >= duration:
+        raise ConfigError("simulation.metrics_start: must be before the end of the run")
+
+    robots_raw = top.raw("robots")
+    if not isinstance(robots_raw, list):
+        raise ConfigError("robots: expected an array of tables ([[robots]])")
+    if len(robots_raw) < 2:
+        raise ConfigError(f"robots: a formation needs n >= 2 robots, got {len(robots_raw)}")
+    robots = []
+    for i, r in enumerate(robots_raw):
+        rs = _Section(r, f"robots[{i}]")
+        dist: dict[str, tuple[Sinusoid, ...]] = {}
+        if rs.has("disturbance"):
+            ds = rs.section("disturbance")
+            for axis in AXES:
+                if ds.has(axis):
+                    dist[axis] = _sinusoids(ds.raw(axis), f"{ds.path}.{axis}")
+            ds.done()
+        robots.append(
+            RobotConfig(
+                rs.vector("position", 3),
+                rs.number("yaw", 0.0),
+                rs.vector("velocity", 3, (0.0, 0.0, 0.0)),
+                dist,
+            )
+        )
+        rs.done()
+    n = len(robots)
+
+    form = top.section("formation")
+    radius = form.number("radius", positive=True)
+    formation_yaw = form.number("yaw", 0.0)
+    form.done()
+
+    graph = top.section("graph")
+    adj_raw = graph.raw("adjacency")
+    if (
+        not isinstance(adj_raw, list)
+        or len(adj_raw) != n
+        or any(not isinstance(row, list) or len(row) != n for row in adj_raw)
+    ):
+        raise ConfigError(f"graph.adjacency: expected {n} rows of {n} weights (one per robot)")
+    try:
+        adjacency = np.array(adj_raw, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError("graph.adjacency: weights must be numbers") from None
+    if not np.all(np.isfinite(adjacency)) or np.any(adjacency < 0):
+        raise ConfigError("graph.adjacency: weights must be finite and >= 0")
+    if np.any(np.diag(adjacency) != 0):
+        raise ConfigError("graph.adjacency: a robot cannot hear itself (diagonal must be 0)")
+    leader = graph.vector("leader", n, nonneg=True)
+    graph.done()
+    lost = consensus.unreachable_from_leader(adjacency, leader)
+    if lost:
+        raise ConfigError(f"graph: robot {lost[0] + 1} has no path to the leader (-(L + Q) is not Hurwitz)")
+    if consensus.hurwitz_margin(adjacency, leader) <= 0:
+        raise ConfigError("graph: -(L + Q) is not Hurwitz")
+
+    trajectory = _trajectory(top.section("trajectory"))
+
+    ad = top.section("adrc")
+    adrc_gains = {k: ad.vector(k, 3, positive=True) for k in ("k1", "td_speed", "bandwidth", "b0", "beta")}
+    ad.done()
+    ps = top.section("pid", required=False)
+    pid_gains = {
+        "kp": ps.vector("kp", 3, 10.0, positive=True),
+        "ki": ps.vector("ki", 3, 4.0, nonneg=True),
+        "kd": ps.vector("kd", 3, 1.0, nonneg=True),
+    }
+    ps.done()
+
+    al = top.section("allocation", required=False)
+    f_max = al.number("f_max", 3.8, positive=True)
+    chi_max_deg = al.number("chi_max_deg", 30.0, positive=True)
+    if chi_max_deg >= 90.0:
+        raise ConfigError(f"allocation.chi_max_deg: must be < 90, got {chi_max_deg!r}")
+    base_raw = al.raw("f_x_base", "auto")
+    f_x_base = None if base_raw == "auto" else al.number("f_x_base", nonneg=True)
+    al.done()
+
+    lim = top.section("limits", required=False)
+    v_max = lim.number("v_max", 0.5, positive=True)
+    pos_limit = lim.number("position", 1000.0, positive=True)
+    vel_limit = lim.number("velocity", 50.0, positive=True)
+    yaw_limit = lim.number("yaw", 4.0, positive=True)
+    lim.done()
+    if yaw_limit < math.pi:
+        raise ConfigError("limits.yaw: must be >= pi (yaw arrives wrapped to [-pi, pi])")
+
+    pl = top.section("plant", required=False)
+    a1 = pl.vector("a1", 4, TABLE2_A1)
+    a2 = pl.vector("a2", 4, TABLE2_A2)
+    bb = pl.vector("b", 4, TABLE2_B, positive=True)
+    pl.done()
+    top.done()
+
+    for i, r in enumerate(robots):
+        if max(abs(x) for x in r.position) > pos_limit:
+            raise ConfigError(f"robots[{i}].position: outside limits.position = {pos_limit}")
+
+    return Config(
+        name,
+        description,
+        duration,
+        step,
+        metrics_start,
+        controller,
+        actuators,
+        radius,
+        formation_yaw,
+        adjacency,
+        leader,
+        trajectory,
+        adrc_gains,
+        pid_gains,
+        f_max,
+        math.radians(chi_max_deg),
+        f_x_base,
+        v_max,
+        pos_limit,
+        vel_limit,
+        yaw_limit,
+        a1,
+        a2,
+        bb,
+        tuple(robots),
+        source,
+    )
+
+
+def load_config(path: str | Path) -> Config:
+    """Read and validate a scenario TOML file."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as e:
+        raise ConfigError(f"config: cannot read {p}: {e.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"config: {p.name} is not valid TOML: {e}") from None
+    return parse_config(data, str(p))
+
+
+# ----------------------------------------------------------------------------------------
+# typed parameters
+
+
+def robot_params(cfg: Config, b: Backend, i: int, controller: str, actuators: str) -> RobotParams:
+    """The typed parameters of robot i: every constant rounded once to the backend type."""
+    c = b.const
+    vec = lambda xs: tuple(c(x) for x in xs)  # noqa: E731
+    vertex = lambda j: vec(frames.vertex_offset(cfg.radius, j, cfg.n))  # noqa: E731
+    nb = cfg.neighbours(i)
+    ad = cfg.adrc
+    limited = actuators == "limited"
+    alloc = AllocationParams(
+        limited=limited,
+        auto_base=cfg.f_x_base is None,
+        f_x_base=c(cfg.f_x_base or 0.0),
+        f_max=c(cfg.f_max),
+        chi_max=c(cfg.chi_max),
+        cot_chi_max=c(1.0 / math.tan(cfg.chi_max)),
+    )
+    return RobotParams(
+        controller=CONTROLLERS[controller],
+        h=c(cfg.step),
+        vertex=vertex(i),
+        cos_g0=c(math.cos(cfg.formation_yaw)),
+        sin_g0=c(math.sin(cfg.formation_yaw)),
+        alpha=c(cfg.leader[i]),
+        neighbour_weight=tuple(c(cfg.adjacency[i][j]) for j in nb),
+        neighbour_vertex=tuple(vertex(j) for j in nb),
+        k1=vec(ad["k1"]),
+        td_speed=vec(ad["td_speed"]),
+        l1=vec(2.0 * w for w in ad["bandwidth"]),
+        l2=vec(w * w for w in ad["bandwidth"]),
+        b0=vec(ad["b0"]),
+        beta=vec(ad["beta"]),
+        kp=vec(cfg.pid["kp"]),
+        ki=vec(cfg.pid["ki"]),
+        kd=vec(cfg.pid["kd"]),
+        v_max=c(cfg.v_max),
+        pos_limit=c(cfg.pos_limit),
+        vel_limit=c(cfg.vel_limit),
+        yaw_limit=c(cfg.yaw_limit),
+        alloc=alloc,
+    )

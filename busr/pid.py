@@ -1,0 +1,26 @@
+"""The VS-POP-PID baseline of section 4: a parallel PID on each RG position axis."""
+
+from __future__ import annotations
+
+from busr.numeric import Backend, Value
+
+
+def pid_axis(
+    b: Backend,
+    h: Value,
+    kp: Value,
+    ki: Value,
+    kd: Value,
+    integral: Value,
+    error: Value,
+    error_rate: Value,
+    integrate: bool,
+) -> tuple[Value, Value]:
+    """tau = kp e + ki I + kd de/dt, I += h e (frozen while the actuators saturate).
+
+    ``error`` is x_ref - x, ``error_rate`` is the reference velocity minus the measured one.
+    Returns (tau, integral)."""
+    if integrate:
+        integral = b.add(integral, b.mul(h, error))
+    tau = b.add(b.add(b.mul(kp, error), b.mul(ki, integral)), b.mul(kd, error_rate))
+    return tau, integral

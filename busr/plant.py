@@ -1,0 +1,63 @@
+"""The BUSR plant (eq. 8/9 with the current disturbance forces of eq. 19), float64, RK4.
+
+State per robot: x, y, z, theta (inertial), u, v, w, r (body).  The actuator force is held
+over each step (zero-order hold); disturbances are evaluated at the RK4 stage times.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from busr.allocation import SURGE_SIGN, SWAY_SIGN
+
+
+class Plant:
+    """n robots, vectorised over robots."""
+
+    def __init__(
+        self,
+        a1: Sequence[float],
+        a2: Sequence[float],
+        b: Sequence[float],
+        disturbance: Callable[[float], np.ndarray],
+    ) -> None:
+        self.a1 = np.asarray(a1, dtype=float)  # (4,) per axis u, v, w, r
+        self.a2 = np.asarray(a2, dtype=float)
+        self.b = np.asarray(b, dtype=float)
+        self.disturbance = disturbance  # t -> (n, 4) forces Omega_f (N, N m)
+
+    def derivative(self, x: np.ndarray, tau: np.ndarray, t: float) -> np.ndarray:
+        """d/dt of the (n, 8) state under body forces tau (n, 4) at time t."""
+        th = x[:, 3]
+        vel = x[:, 4:8]
+        c, s = np.cos(th), np.sin(th)
+        dx = np.empty_like(x)
+        dx[:, 0] = c * vel[:, 0] - s * vel[:, 1]  # eq. 3-4, eta' = J(theta) v
+        dx[:, 1] = s * vel[:, 0] + c * vel[:, 1]
+        dx[:, 2] = vel[:, 2]
+        dx[:, 3] = vel[:, 3]
+        dx[:, 4:8] = self.a1 * vel + self.a2 * vel * vel + self.b * (tau + self.disturbance(t))  # eq. 19
+        return dx
+
+    def step(self, x: np.ndarray, tau: np.ndarray, t: float, h: float) -> np.ndarray:
+        """One classical RK4 step of length h with tau held."""
+        k1 = self.derivative(x, tau, t)
+        k2 = self.derivative(x + 0.5 * h * k1, tau, t + 0.5 * h)
+        k3 = self.derivative(x + 0.5 * h * k2, tau, t + 0.5 * h)
+        k4 = self.derivative(x + h * k3, tau, t + h)
+        return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def thruster_force(thrust: Sequence[float], servo: Sequence[float]) -> tuple[float, float, float]:
+    """The body force (tau_u, tau_v, tau_w) four thrusters produce (eq. 10-11, float64 libm):
+    the plant's side of the actuators, with the allocation's sign convention."""
+    fu = fv = fw = 0.0
+    for i in range(4):
+        fx = thrust[i] * math.cos(servo[i])
+        fu += SURGE_SIGN[i] * fx
+        fv += SWAY_SIGN[i] * fx
+        fw += thrust[i] * math.sin(servo[i])
+    return fu / math.sqrt(2.0), fv / math.sqrt(2.0), fw

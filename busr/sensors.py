@@ -1,0 +1,38 @@
+"""The one shared conversion of float64 plant values into a backend's typed controller inputs.
+
+Both the Python reference and the generated C receive exactly these values (SIL and PIL hand
+the C the raw bits produced here)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+from busr.controller import RobotInputs
+from busr.numeric import Backend
+
+
+def wrap_angle(a: float) -> float:
+    """Yaw as an IMU reports it: in [-pi, pi)."""
+    return math.fmod(math.fmod(a + math.pi, 2.0 * math.pi) + 2.0 * math.pi, 2.0 * math.pi) - math.pi
+
+
+def make_inputs(
+    b: Backend,
+    pos: Sequence[float],
+    yaw: float,
+    vel: Sequence[float],
+    leader_pos: Sequence[float],
+    leader_vel: Sequence[float],
+    neighbour_pos: Sequence[Sequence[float]],
+) -> RobotInputs:
+    """Typed inputs of one robot from float64 measurements and messages."""
+    f = b.from_input
+    return RobotInputs(
+        pos=[f(x) for x in pos],
+        yaw=f(wrap_angle(yaw)),
+        vel=[f(x) for x in vel],
+        leader_pos=[f(x) for x in leader_pos],
+        leader_vel=[f(x) for x in leader_vel],
+        neighbour_pos=[[f(x) for x in q] for q in neighbour_pos],
+    )
