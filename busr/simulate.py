@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -74,14 +75,39 @@ def initial_plant_state(cfg: Config) -> np.ndarray:
     return x
 
 
+class Actuators(Protocol):
+    """What turns the controllers' outputs into the thrust and servo angles the plant gets."""
+
+    def apply(self, k: int, t: float, outputs: list[RobotOutputs]) -> tuple[np.ndarray, np.ndarray]:
+        """(n, 4) thrusts (N) and (n, 4) servo angles (rad) acting over [t_k, t_k+1]."""
+        ...
+
+
+class DirectActuators:
+    """The allocated commands reach the thrusters unchanged."""
+
+    def __init__(self, b: Backend) -> None:
+        self.b = b
+
+    def apply(self, k: int, t: float, outputs: list[RobotOutputs]) -> tuple[np.ndarray, np.ndarray]:
+        tf = self.b.to_float
+        thrust = np.array([[tf(v) for v in o.thrust] for o in outputs])
+        servo = np.array([[tf(v) for v in o.servo] for o in outputs])
+        return thrust, servo
+
+
 def simulate(
     cfg: Config,
     b: Backend,
     controller: str | None = None,
     actuators: str | None = None,
     progress: Callable[[int, int], None] | None = None,
+    actuator_path: Actuators | None = None,
 ) -> SimResult:
-    """Run the scenario closed loop with backend ``b``."""
+    """Run the scenario closed loop with backend ``b``.
+
+    ``actuator_path`` carries the commands to the plant (default: unchanged; the CAN bus
+    stream puts the protocol's encode, bus and receiver in between)."""
     controller = controller or cfg.controller
     actuators = actuators or cfg.actuators
     params = [robot_params(cfg, b, i, controller, actuators) for i in range(cfg.n)]
@@ -107,20 +133,25 @@ def simulate(
     sat = np.zeros((n_steps, n), dtype=np.int64)
     fault = np.zeros((n_steps, n), dtype=np.int64)
     tf = b.to_float
+    path = actuator_path or DirectActuators(b)
     for k in range(n_steps):
         t = k * h
         lp, lv = leader_state(cfg.trajectory, t)
         rec["pos"][k] = x[:, 0:3]
         rec["ref"][k] = reference_positions(cfg, lp)
         yaw[k] = x[:, 3]
-        tau_plant = np.zeros((n, 4))
+        outputs = []
         for i in range(n):
             inp = make_inputs(b, x[i, 0:3], x[i, 3], x[i, 4:7], lp, lv, [x[j, 0:3] for j in neighbours[i]])
             out, states[i] = step(b, params[i], states[i], inp)
+            outputs.append(out)
             _record(rec, k, i, out, tf)
             sat[k, i] = out.saturation
             fault[k, i] = out.fault
-            tau_plant[i, 0:3] = thruster_force(rec["thrust"][k, i], rec["servo"][k, i])
+        thrust, servo = path.apply(k, t, outputs)
+        tau_plant = np.zeros((n, 4))
+        for i in range(n):
+            tau_plant[i, 0:3] = thruster_force(thrust[i], servo[i])
         rec["force"][k] = tau_plant[:, 0:3]
         x = plant.step(x, tau_plant, t, h)
         if progress is not None:
@@ -147,5 +178,5 @@ def simulate(
 
 
 def _record(rec: dict[str, np.ndarray], k: int, i: int, out: RobotOutputs, tf: Callable) -> None:
-    for name in ("vel_desired", "tau", "achieved", "thrust", "servo"):
+    for name in ("vel_desired", "tau", "achieved", "thrust", "servo"):  # as the controller output them
         rec[name][k, i] = [tf(v) for v in getattr(out, name)]

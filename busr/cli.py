@@ -1,0 +1,49 @@
+"""The ``busr`` command line: ``busr sim | codegen | sil | bus | protocol ...``.
+
+Each command group lives in its own module with ``register(subparsers)``; this module only
+dispatches.  Config errors print one line naming the field and exit with code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from busr.params import ConfigError
+
+# modules that add subcommands: each defines register(subparsers) -> None
+COMMAND_MODULES = ("busr.sim_cli", "codegen.cli", "sil.cli", "busr.protocol.cli")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="busr", description="VS-C-POV-ADRC formation control: simulate, generate C, prove equivalence."
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as e:
+            if e.name != name:
+                raise
+            continue
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.handler(args) or 0)
+    except ConfigError as e:
+        print(f"busr: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("busr: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
