@@ -4,8 +4,10 @@ Sign convention: heave force tau_w = sum_i F_i sin(chi_i) (the sign of eq. 12/14
 heave row has the opposite sign, see docs/equations.md), f_z_base = 0 (no net heave).
 
 Horizontal base: ``auto`` takes the smallest common base f_x_base for which every thruster has
-f_xi >= cot(chi_max) |f_zi| (so |chi_i| <= chi_max and F_i >= 0); at that base the largest
-thrust is minimal.  If it still exceeds F_max (``limited`` only), every F_i is scaled by the
+f_xi >= max(cot(chi_max) |f_zi|, f_x_min) (so |chi_i| <= chi_max and F_i > 0); at that base the
+largest thrust is minimal.  The floor f_x_min keeps every servo angle continuous through
+f_z = 0 (without it the thruster at the floor would flip between +chi_max and -chi_max).
+If the largest thrust still exceeds F_max (``limited`` only), every F_i is scaled by the
 same factor: chi_i is unchanged and the achieved force is the demand shrunk along its own
 direction (desaturation).  A number fixes the base as in the paper.
 """
@@ -34,6 +36,7 @@ class AllocationParams:
     f_max: Value
     chi_max: Value
     cot_chi_max: Value
+    f_x_min: Value  # floor of every thruster's horizontal component (auto base)
 
 
 @dataclass
@@ -57,9 +60,11 @@ def thruster_offsets(b: Backend, tau_u: Value, tau_v: Value) -> list[Value]:
     ]
 
 
-def minimal_base(b: Backend, cot_chi_max: Value, offsets: Sequence[Value], fz: Value) -> Value:
-    """The smallest f_x_base with base + d_i >= cot(chi_max) |f_z| for all four thrusters."""
-    need = b.mul(cot_chi_max, b.abs(fz))
+def minimal_base(
+    b: Backend, cot_chi_max: Value, f_x_min: Value, offsets: Sequence[Value], fz: Value
+) -> Value:
+    """The smallest f_x_base with base + d_i >= max(cot(chi_max) |f_z|, f_x_min) for all i."""
+    need = b.max(b.mul(cot_chi_max, b.abs(fz)), f_x_min)
     base = b.sub(need, offsets[0])
     for d in offsets[1:]:
         base = b.max(base, b.sub(need, d))
@@ -86,7 +91,7 @@ def allocate(b: Backend, p: AllocationParams, tau: Sequence[Value]) -> Allocatio
     k = constants(b)
     offsets = thruster_offsets(b, tau[0], tau[1])
     fz = b.mul(k.quarter, tau[2])  # eq. 14 with f_z_base = 0
-    base = minimal_base(b, p.cot_chi_max, offsets, fz) if p.auto_base else p.f_x_base
+    base = minimal_base(b, p.cot_chi_max, p.f_x_min, offsets, fz) if p.auto_base else p.f_x_base
     thrust = []
     servo = []
     for d in offsets:

@@ -79,6 +79,7 @@ class Config:
     f_max: float
     chi_max: float
     f_x_base: float | None  # None: auto
+    f_x_min: float  # auto base: floor of each thruster's horizontal force
     v_max: float
     pos_limit: float
     vel_limit: float
@@ -311,6 +312,7 @@ def parse_config(data: dict[str, Any], source: str = "") -> Config:
         raise ConfigError(f"allocation.chi_max_deg: must be < 90, got {chi_max_deg!r}")
     base_raw = al.raw("f_x_base", "auto")
     f_x_base = None if base_raw == "auto" else al.number("f_x_base", nonneg=True)
+    f_x_min = al.number("f_x_min", 0.1, nonneg=True)
     al.done()
 
     lim = top.section("limits", required=False)
@@ -334,32 +336,33 @@ def parse_config(data: dict[str, Any], source: str = "") -> Config:
             raise ConfigError(f"robots[{i}].position: outside limits.position = {pos_limit}")
 
     return Config(
-        name,
-        description,
-        duration,
-        step,
-        metrics_start,
-        controller,
-        actuators,
-        radius,
-        formation_yaw,
-        adjacency,
-        leader,
-        trajectory,
-        adrc_gains,
-        pid_gains,
-        f_max,
-        math.radians(chi_max_deg),
-        f_x_base,
-        v_max,
-        pos_limit,
-        vel_limit,
-        yaw_limit,
-        a1,
-        a2,
-        bb,
-        tuple(robots),
-        source,
+        name=name,
+        description=description,
+        duration=duration,
+        step=step,
+        metrics_start=metrics_start,
+        controller=controller,
+        actuators=actuators,
+        radius=radius,
+        formation_yaw=formation_yaw,
+        adjacency=adjacency,
+        leader=leader,
+        trajectory=trajectory,
+        adrc=adrc_gains,
+        pid=pid_gains,
+        f_max=f_max,
+        chi_max=math.radians(chi_max_deg),
+        f_x_base=f_x_base,
+        f_x_min=f_x_min,
+        v_max=v_max,
+        pos_limit=pos_limit,
+        vel_limit=vel_limit,
+        yaw_limit=yaw_limit,
+        plant_a1=a1,
+        plant_a2=a2,
+        plant_b=bb,
+        robots=tuple(robots),
+        source=source,
     )
 
 
@@ -396,6 +399,7 @@ def robot_params(cfg: Config, b: Backend, i: int, controller: str, actuators: st
         f_max=c(cfg.f_max),
         chi_max=c(cfg.chi_max),
         cot_chi_max=c(1.0 / math.tan(cfg.chi_max)),
+        f_x_min=c(cfg.f_x_min),
     )
     return RobotParams(
         controller=CONTROLLERS[controller],

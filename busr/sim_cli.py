@@ -1,0 +1,141 @@
+"""``busr sim``: run a scenario closed loop and report the paper's metrics (Tables 3-5)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from busr.metrics import Metrics, compute_metrics
+from busr.numeric import Backend, Fixed, make_backend
+from busr.params import ACTUATOR_MODES, Config, ConfigError, load_config
+from busr.ranges import check_fixed_limits, fixed_overflow_error
+from busr.scenario_files import load_scenario, shipped_scenarios
+from busr.simulate import SimResult, simulate
+
+AXIS_NAMES = ("X_I", "Y_I", "Z_I")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "sim",
+        help="simulate a scenario and print tracking/formation errors",
+        description="Simulate a formation scenario closed loop (float64 plant, RK4) and print the "
+        "paper's metrics: mean square tracking error per robot and axis over t >= metrics_start "
+        "(Tables 3/4), pairwise formation distance error, Euclidean error stats (Table 5).",
+    )
+    add_scenario_arguments(p)
+    p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
+    p.add_argument("--plot", metavar="FILE.png", help="write a figure like the paper's Figures 10-19")
+    p.set_defaults(handler=run)
+
+
+def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
+    """SCENARIO | --config FILE, --controller, --numeric, --actuators (shared with other commands)."""
+    p.add_argument("scenario", nargs="?", help=f"shipped scenario: {', '.join(shipped_scenarios())}")
+    p.add_argument("--config", metavar="FILE", help="a scenario TOML file of your own (docs/config.md)")
+    p.add_argument("--controller", choices=("adrc", "pid"), help="default: the scenario's (adrc)")
+    p.add_argument("--numeric", default="f64", help="f64 | f32 | fixed | qF (F fractional bits), default f64")
+    p.add_argument("--actuators", choices=ACTUATOR_MODES, help="default: the scenario's (ideal)")
+
+
+def resolve_scenario(args: argparse.Namespace) -> Config:
+    """The Config named by SCENARIO or --config."""
+    if args.scenario and args.config:
+        raise ConfigError("scenario: give either SCENARIO or --config FILE, not both")
+    if args.config:
+        return load_config(args.config)
+    if not args.scenario:
+        raise ConfigError(f"scenario: missing (one of {', '.join(shipped_scenarios())}, or --config FILE)")
+    if args.scenario.endswith(".toml"):
+        return load_config(args.scenario)
+    return load_scenario(args.scenario)
+
+
+def resolve_backend(name: str) -> Backend:
+    try:
+        return make_backend(name)
+    except ValueError as e:
+        raise ConfigError(f"numeric: {e}") from None
+
+
+def run_scenario(cfg: Config, b: Backend, controller: str, actuators: str) -> SimResult:
+    """Simulate with a progress bar (shown when the run takes over a second)."""
+    from tqdm import tqdm
+
+    check_fixed_limits(cfg, b)
+    with tqdm(total=cfg.steps, delay=1.0, unit="step", desc=cfg.name, leave=False) as bar:
+        result = simulate(cfg, b, controller, actuators, progress=lambda k, n: bar.update(1))
+    if isinstance(b, Fixed) and b.saturations:
+        raise fixed_overflow_error(cfg, b, controller, actuators)
+    return result
+
+
+def run(args: argparse.Namespace) -> int:
+    cfg = resolve_scenario(args)
+    b = resolve_backend(args.numeric)
+    controller = args.controller or cfg.controller
+    actuators = args.actuators or cfg.actuators
+    result = run_scenario(cfg, b, controller, actuators)
+    m = compute_metrics(result)
+    print(format_report(result, m, args.numeric))
+    if args.json:
+        Path(args.json).write_text(json.dumps(report_dict(result, m, args.numeric), indent=2) + "\n")
+    if args.plot:
+        from busr.plot import plot_result
+
+        plot_result(result, args.plot)
+        print(f"figure written to {args.plot}")
+    return 0
+
+
+def report_dict(r: SimResult, m: Metrics, numeric: str) -> dict:
+    """The JSON report (SI units)."""
+    d = {
+        "scenario": r.config.name,
+        "controller": r.controller,
+        "numeric": numeric,
+        "numeric_format": r.numeric,
+        "actuators": r.actuators,
+        "duration": r.config.duration,
+        "step": r.config.step,
+        "steps": int(len(r.t)),
+    }
+    d.update(m.to_dict())
+    return d
+
+
+def format_report(r: SimResult, m: Metrics, numeric: str) -> str:
+    cfg = r.config
+    lines = [
+        f"{cfg.name}: {cfg.n} robots, {cfg.duration:g} s at h = {cfg.step:g} s, controller {r.controller}, "
+        f"numeric {numeric}"
+        + (f" ({r.numeric})" if r.numeric != numeric else "")
+        + f", actuators {r.actuators}",
+        "",
+        f"Mean square tracking error over t >= {m.metrics_start:g} s (m^2)",
+        "  along" + "".join(f"{'robot ' + str(i + 1):>12}" for i in range(cfg.n)),
+    ]
+    for a, name in enumerate(AXIS_NAMES):
+        lines.append(f"  {name:<5}" + "".join(f"{m.mse[i][a]:12.3e}" for i in range(cfg.n)))
+    lines += [
+        "",
+        f"Formation distance error over t >= {m.metrics_start:g} s: "
+        f"RMS {m.formation_error_rms:.4f} m, max {m.formation_error_max:.4f} m",
+        "",
+        f"{'Errors over t >= ' + format(m.metrics_start, 'g') + ' s (m)':<34}"
+        + "      min       max    median",
+    ]
+    rows = [(f"robot {i + 1} Euclidean trajectory", s) for i, s in enumerate(m.tracking_error_stats)]
+    rows.append(("formation distance error", m.formation_error_stats))
+    for label, s in rows:
+        lines.append(f"  {label:<32}{s['min']:9.4f} {s['max']:9.4f} {s['median']:9.4f}")
+    if r.actuators == "limited":
+        lines += [
+            "",
+            f"Actuator limits: a thruster saturated in {100 * m.saturated_fraction:.2f} % of robot-steps, "
+            f"peak unallocated force {m.unallocated_peak:.3f} N",
+        ]
+    if m.fault_steps:
+        lines.append(f"Faults: {m.fault_steps} robot-steps gave the safe output (zero thrust)")
+    return "\n".join(lines)
