@@ -90,3 +90,28 @@ def fixed_overflow_error(cfg: Config, b: Fixed, controller: str, actuators: str)
         f"saturated, first in {b.first_saturation}; the range analysis finds {peak:.4g} in {block}, "
         f"so use q{bits} or fewer fractional bits"
     )
+
+
+def range_table() -> str:
+    """Markdown table of the range analysis over the shipped scenarios (for docs/numerics.md)."""
+    from busr.scenario_files import load_scenario, shipped_scenarios
+
+    rows = [
+        "| scenario | controller | actuators | peak abs value | in | integer bits (2x margin) | widest format |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name in shipped_scenarios():
+        cfg = load_scenario(name)
+        for controller in ("adrc", "pid"):
+            for actuators in ("ideal", "limited"):
+                peaks = scenario_ranges(cfg, controller, actuators)
+                block, peak = next(iter(peaks.items()))
+                bits = integer_bits_needed(peak)
+                rows.append(
+                    f"| {name} | {controller} | {actuators} | {peak:.1f} | {block} | {bits} | q{31 - bits} |"
+                )
+    return "\n".join(rows)
+
+
+if __name__ == "__main__":
+    print(range_table())

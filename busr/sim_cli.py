@@ -64,7 +64,7 @@ def run_scenario(cfg: Config, b: Backend, controller: str, actuators: str) -> Si
     from tqdm import tqdm
 
     check_fixed_limits(cfg, b)
-    with tqdm(total=cfg.steps, delay=1.0, unit="step", desc=cfg.name, leave=False) as bar:
+    with tqdm(total=cfg.steps, delay=1.0, unit="step", desc=cfg.name, leave=False, disable=None) as bar:
         result = simulate(cfg, b, controller, actuators, progress=lambda k, n: bar.update(1))
     if isinstance(b, Fixed) and b.saturations:
         raise fixed_overflow_error(cfg, b, controller, actuators)
