@@ -7,6 +7,7 @@ docs/config.md.
 
 from __future__ import annotations
 
+import difflib
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -131,7 +132,9 @@ class _Section:
         self.used.add(key)
         if key not in self.data:
             if default is ...:
-                raise ConfigError(f"{self._name(key)}: missing")
+                near = difflib.get_close_matches(key, [str(k) for k in self.data], n=1)
+                hint = f" (found unknown key {near[0]!r})" if near else ""
+                raise ConfigError(f"{self._name(key)}: missing{hint}")
             return default
         return self.data[key]
 

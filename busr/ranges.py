@@ -97,7 +97,7 @@ def range_table() -> str:
     from busr.scenario_files import load_scenario, shipped_scenarios
 
     rows = [
-        "| scenario | controller | actuators | peak abs value | in | integer bits (2x margin) | widest format |",
+        "| scenario | controller | actuators | peak abs value | in | integer bits (2x margin) | widest Q |",
         "|---|---|---|---|---|---|---|",
     ]
     for name in shipped_scenarios():
