@@ -44,7 +44,7 @@ class Allocation:
     thrust: list[Value]  # F_1..F_4 (N)
     servo: list[Value]  # chi_1..chi_4 (rad)
     achieved: list[Value]  # B_X F: the force the thrusters produce (tau_u, tau_v, tau_w)
-    saturation: int  # bit i: F_i clipped; bit 4+i: chi_i clipped
+    saturation: int  # bit i: F_i clipped; bit 4+i: chi_i clipped (fixed base only)
 
 
 def thruster_offsets(b: Backend, tau_u: Value, tau_v: Value) -> list[Value]:
@@ -114,7 +114,8 @@ def allocate(b: Backend, p: AllocationParams, tau: Sequence[Value]) -> Allocatio
     neg_chi_max = b.neg(p.chi_max)
     for i in range(4):
         thrust[i] = b.clamp(thrust[i], k.zero, p.f_max)
-        if b.gt(servo[i], p.chi_max) or b.lt(servo[i], neg_chi_max):
+        # with the auto base |chi_i| <= chi_max holds by construction: the clamp trims rounding
+        if not p.auto_base and (b.gt(servo[i], p.chi_max) or b.lt(servo[i], neg_chi_max)):
             saturation |= 1 << (4 + i)
         servo[i] = b.clamp(servo[i], neg_chi_max, p.chi_max)
     return Allocation(thrust, servo, force_of(b, thrust, servo), saturation)

@@ -8,9 +8,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, fields
+from fractions import Fraction
 from functools import cache
 
 from busr.numeric import Backend, Value, make_backend
+
+
+# pi/2 to 50 digits: the Cody-Waite low part must not inherit float64's error in pi
+HALF_PI_50 = Fraction("1.5707963267948966192313216916397514420985846996876")
 
 
 def _terms_needed(bound: float, first_power: int, step: int, coeff, precision_bits: int) -> int:
@@ -74,7 +79,7 @@ def _build(b: Backend) -> Constants:
     n_atan = _terms_needed(tan_pi_8 * (1 + 2.0**-10), 3, 2, lambda n: 1 / (3 + 2 * n), p)
     hi = math.pi / 2 if b.kind == "fixed" else _cody_waite_hi(math.pi / 2, p)
     hi_c = b.const(hi)
-    lo = math.pi / 2 - b.to_float(hi_c)
+    lo = float(HALF_PI_50 - Fraction(b.to_float(hi_c)))  # exact pi/2 - hi, rounded once
     c = b.const
     return Constants(
         zero=c(0.0),

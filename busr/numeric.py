@@ -274,9 +274,10 @@ class Fixed(Backend):
     def const(self, x: float) -> int:
         if x != x:
             raise ValueError("NaN constant in fixed point")
-        if math.isinf(x):
+        scaled = x * self.one
+        if not -2.0**31 <= scaled < 2.0**31:  # also catches inf, before floor() would overflow
             return INT32_MAX if x > 0 else INT32_MIN
-        return _sat32(math.floor(x * self.one + 0.5))
+        return _sat32(math.floor(scaled + 0.5))
 
     def from_input(self, x: float) -> int:
         """Round to nearest and saturate; NaN maps to INT32_MAX so range checks flag it."""

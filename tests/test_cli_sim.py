@@ -82,7 +82,7 @@ def _config_with(tmp_path: Path, old: str, new: str) -> str:
         ("bandwidth = 30.0", "bandwidth = -30.0", "adrc.bandwidth: must be > 0"),
         ("step = 0.02", "step = 0", "simulation.step: must be > 0"),
         ("leader = [1.0, 1.0, 1.0]", "leader = [1.0, 0.0, 0.0]\n[graph.x]", "graph.x: unknown key"),
-        ("adjacency = [[0, 0, 1],", "adjacency = [[0, 0, 0],", None),
+        ("adjacency = [[0, 0, 1],", "adjacency = [[0, 0, 1, 0],", "graph.adjacency: expected 3 rows of 3"),
     ],
 )
 def test_config_errors_are_one_line_exit_2(tmp_path: Path, capsys, old: str, new: str, field) -> None:

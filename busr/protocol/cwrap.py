@@ -1,0 +1,136 @@
+"""Python objects around the generated C (through cffi), with the interfaces of the Python reference:
+``c_encode`` like ``codec.encode``, ``CReceiver`` like ``receiver.Receiver``, ``CDeframer`` like
+``serial.Deframer``.  The firmware-side nodes of ``busr bus stream`` are ``CReceiver``s."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+from busr.protocol import cbuild
+from busr.protocol.codec import Encoded
+from busr.protocol.receiver import RxConfig, RxState
+from busr.protocol.spec import DLC, SERVO, THRUST, VALUE, Message
+
+
+def _lib():
+    m = cbuild.load()
+    return m.ffi, m.lib
+
+
+def c_encode(msg: Message, values: Mapping[str, float | int], robot: int, counter: int = 0) -> Encoded:
+    """Encode with the generated C encoder."""
+    ffi, lib = _lib()
+    phys = ffi.new(f"busr_{msg.c_name}_t *")
+    for s in msg.values:
+        setattr(phys, s.name, float(values[s.name]) if s.role == VALUE else int(values[s.name]))
+    out = ffi.new("uint8_t[8]")
+    clipped = getattr(lib, f"busr_{msg.c_name}_encode")(phys, robot, counter & 0xFF, out)
+    return Encoded(bytes(out), int(clipped))
+
+
+def c_decode(msg: Message, data: bytes) -> dict[str, float | int]:
+    """Decode the user values with the generated C decoder."""
+    ffi, lib = _lib()
+    phys = ffi.new(f"busr_{msg.c_name}_t *")
+    getattr(lib, f"busr_{msg.c_name}_decode")(ffi.from_buffer(bytes(data[:DLC]).ljust(DLC, b"\0")), phys)
+    return {s.name: getattr(phys, s.name) for s in msg.values}
+
+
+class CReceiver:
+    """A firmware-side receiver node running the generated C."""
+
+    def __init__(self, cfg: RxConfig) -> None:
+        self.ffi, self.lib = _lib()
+        self.cfg = cfg
+        self._cfg = self.ffi.new("busr_rx_config_t *", (cfg.robot, cfg.timeout_us, cfg.max_delta))
+        self._st = self.ffi.new("busr_rx_state_t *")
+        self.lib.busr_rx_init(self._st)
+        self._thrust = self.ffi.new("int32_t[4]")
+        self._servo = self.ffi.new("int32_t[4]")
+
+    def frame(self, now_us: int, can_id: int, data: bytes) -> int:
+        buf = self.ffi.from_buffer(bytes(data) or b"\0")
+        return int(self.lib.busr_rx_frame(self._st, self._cfg, now_us & 0xFFFFFFFF, can_id, buf, len(data)))
+
+    def poll(self, now_us: int) -> int:
+        return int(self.lib.busr_rx_poll(self._st, self._cfg, now_us & 0xFFFFFFFF))
+
+    def output_raw(self) -> tuple[list[int], list[int]]:
+        self.lib.busr_rx_output(self._st, self._thrust, self._servo)
+        return list(self._thrust), list(self._servo)
+
+    def output(self) -> tuple[list[float], list[float]]:
+        t, s = self.output_raw()
+        return (
+            [sig.physical(r) for sig, r in zip(THRUST.values, t, strict=True)],
+            [sig.physical(r) for sig, r in zip(SERVO.values, s, strict=True)],
+        )
+
+    def status(self) -> bytes:
+        out = self.ffi.new("uint8_t[8]")
+        self.lib.busr_rx_status(self._st, self._cfg, out)
+        return bytes(out)
+
+    @property
+    def state(self) -> RxState:
+        """A snapshot of the C state as an ``RxState`` (for field-by-field comparison)."""
+        st = self._st
+        return RxState(
+            wd_state=st.wd_state,
+            estop=st.estop,
+            synced=st.synced,
+            last_counter=st.last_counter,
+            pend_valid=st.pend_valid,
+            pend_counter=st.pend_counter,
+            pend_us=st.pend_us,
+            pend_thrust=list(st.pend_thrust),
+            thrust=list(st.thrust),
+            servo=list(st.servo),
+            last_valid_us=st.last_valid_us,
+            fault=st.fault,
+            status_counter=st.status_counter,
+            count=list(st.count),
+            applied=st.applied,
+            dropped=st.dropped,
+            timeouts=st.timeouts,
+        )
+
+
+class CDeframer:
+    """The generated C serial deframer."""
+
+    def __init__(self) -> None:
+        self.ffi, self.lib = _lib()
+        self._d = self.ffi.new("busr_serial_deframer_t *")
+        self.lib.busr_serial_init(self._d)
+
+    def feed(self, byte: int) -> int:
+        return int(self.lib.busr_serial_feed(self._d, byte))
+
+    @property
+    def can_id(self) -> int:
+        return int(self._d.can_id)
+
+    @property
+    def data(self) -> bytes:
+        return bytes(self._d.data)[: self._d.len]
+
+    @property
+    def count(self) -> list[int]:
+        return list(self._d.count)
+
+    def feed_all(self, stream: bytes) -> list[tuple[int, int, bytes]]:
+        out = []
+        for b in stream:
+            r = self.feed(b)
+            if r != 0:
+                out.append((r, self.can_id, self.data) if r == 1 else (r, 0, b""))
+        return out
+
+
+def c_frame_packet(can_id: int, data: bytes) -> bytes:
+    """Serial framing with the generated C."""
+    ffi, lib = _lib()
+    out = ffi.new("uint8_t[]", 32)
+    n = lib.busr_serial_frame(can_id, ffi.from_buffer(bytes(data) or b"\0"), len(data), out)
+    return bytes(out)[:n]

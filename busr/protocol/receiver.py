@@ -1,0 +1,262 @@
+"""The firmware-side receiver: validation state machine, command watchdog, e-stop latch, counters.
+
+This is the reference of the generated C receiver (``busr_rx_*`` in ``busr_rx.c``); both take the
+same decision for every frame and hold the same state (``tests/test_protocol_receiver.py``).
+
+Rules, checked in this order for a frame addressed to this robot (anything else is IGNORED):
+1. length must be 8 (LENGTH); 2. the E2E CRC must match (CRC); 3. every value must be in its range
+and reserved bits zero (RANGE); 4. sequence:
+- a THRUST frame opens step c (its counter): with d = (c - last) mod 16, d = 0 is REPEATED and
+  d > max_delta is STALE; otherwise it waits for its servo frame (a thrust still waiting is dropped);
+- a SERVO frame closes the step: its counter must equal that of the waiting thrust frame, which
+  must be younger than the timeout (else PAIR; a repeat of the last applied servo is REPEATED).
+  Then both halves are applied together: a receiver never mixes two steps.
+- ESTOP: STOP latches zero thrust, RESET releases the latch (the next pair re-arms the output);
+  e-stop frames are not refused for their counter: a repeated STOP must still stop.
+The watchdog: ACTIVE while pairs arrive; no pair for ``timeout_us`` -> EXPIRED, output zero and the
+sequence is re-synchronised (the next thrust frame is accepted with any counter).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from busr.protocol.codec import pack, raw_field
+from busr.protocol.e2e import counter_delta, frame_crc
+from busr.protocol.spec import (
+    BROADCAST,
+    CONTROL_PERIOD_US,
+    DEFAULT_MAX_DELTA,
+    DEFAULT_TIMEOUT_PERIODS,
+    DLC,
+    ESTOP,
+    ESTOP_RESET,
+    ESTOP_STOP,
+    FAULT_DROPPED,
+    FAULT_ESTOP,
+    FAULT_REJECTED,
+    FAULT_TIMEOUT,
+    MAX_ROBOT,
+    SERVO,
+    STATUS,
+    THRUST,
+    WD_ACTIVE,
+    WD_EXPIRED,
+    WD_WAITING,
+    Message,
+)
+
+ACCEPTED = 0
+IGNORED = 1
+REJ_LENGTH = 2
+REJ_CRC = 3
+REJ_REPEATED = 4
+REJ_STALE = 5
+REJ_RANGE = 6
+REJ_PAIR = 7
+RESULT_NAMES = ("ACCEPTED", "IGNORED", "LENGTH", "CRC", "REPEATED", "STALE", "RANGE", "PAIR")
+N_RESULTS = len(RESULT_NAMES)
+
+U32 = 0xFFFFFFFF
+
+
+@dataclass(frozen=True)
+class RxConfig:
+    """Receiver parameters (constants of a firmware build)."""
+
+    robot: int
+    timeout_us: int = DEFAULT_TIMEOUT_PERIODS * CONTROL_PERIOD_US
+    max_delta: int = DEFAULT_MAX_DELTA
+
+    def __post_init__(self) -> None:
+        if not 1 <= self.robot <= MAX_ROBOT:
+            raise ValueError(f"robot: id {self.robot} outside 1..{MAX_ROBOT}")
+        if not 1 <= self.timeout_us <= U32:
+            raise ValueError(f"timeout: {self.timeout_us} us outside 1..{U32}")
+        if not 1 <= self.max_delta <= 15:
+            raise ValueError(f"max_delta: {self.max_delta} outside 1..15")
+
+
+@dataclass
+class RxState:
+    """Mirror of ``busr_rx_state_t`` field for field."""
+
+    wd_state: int = WD_WAITING
+    estop: int = 0
+    synced: int = 0
+    last_counter: int = 0
+    pend_valid: int = 0
+    pend_counter: int = 0
+    pend_us: int = 0
+    pend_thrust: list[int] = field(default_factory=lambda: [0] * 4)
+    thrust: list[int] = field(default_factory=lambda: [0] * 4)  # applied raw codes
+    servo: list[int] = field(default_factory=lambda: [0] * 4)
+    last_valid_us: int = 0
+    fault: int = 0
+    status_counter: int = 0
+    count: list[int] = field(default_factory=lambda: [0] * N_RESULTS)  # frames per result code
+    applied: int = 0  # command pairs applied
+    dropped: int = 0  # thrust frames dropped unpaired
+    timeouts: int = 0  # watchdog expiries
+
+
+def _inc(x: int) -> int:
+    return x + 1 if x < U32 else x
+
+
+def _values(msg: Message, u: int) -> list[int]:
+    return [raw_field(s, u) for s in msg.values]
+
+
+def _in_range(msg: Message, u: int) -> bool:
+    if u & ~msg.used_mask & ((1 << 64) - 1):
+        return False
+    return all(s.raw_min <= raw_field(s, u) <= s.raw_max for s in msg.values if s.checked)
+
+
+def check_timeout(st: RxState, cfg: RxConfig, now_us: int) -> None:
+    if st.wd_state == WD_ACTIVE and ((now_us - st.last_valid_us) & U32) >= cfg.timeout_us:
+        st.wd_state = WD_EXPIRED
+        st.synced = 0
+        st.pend_valid = 0
+        st.fault |= FAULT_TIMEOUT
+        st.timeouts = _inc(st.timeouts)
+
+
+def _result(st: RxState, r: int) -> int:
+    st.count[r] = _inc(st.count[r])
+    if r >= REJ_LENGTH:
+        st.fault |= FAULT_REJECTED
+    return r
+
+
+def rx_frame(st: RxState, cfg: RxConfig, now_us: int, can_id: int, data: bytes) -> int:
+    """Process one received frame; returns the result code (ACCEPTED, IGNORED or REJ_*)."""
+    now_us &= U32
+    check_timeout(st, cfg, now_us)
+    if can_id == THRUST.can_id(cfg.robot):
+        msg = THRUST
+    elif can_id == SERVO.can_id(cfg.robot):
+        msg = SERVO
+    elif can_id in (ESTOP.can_id(cfg.robot), ESTOP.can_id(BROADCAST)):
+        msg = ESTOP
+    else:
+        return _result(st, IGNORED)
+    if len(data) != DLC:
+        return _result(st, REJ_LENGTH)
+    if data[0] != frame_crc(can_id, data):
+        return _result(st, REJ_CRC)
+    u = int.from_bytes(bytes(data), "little")
+    if not _in_range(msg, u):
+        return _result(st, REJ_RANGE)
+    counter = (u >> 8) & 0xF
+    if msg is ESTOP:
+        action = raw_field(ESTOP.signal("action"), u)
+        if action == ESTOP_STOP:
+            st.estop = 1
+            st.fault |= FAULT_ESTOP
+        elif action == ESTOP_RESET and st.estop:
+            st.estop = 0
+            st.fault &= ~(FAULT_ESTOP | FAULT_TIMEOUT)
+            st.wd_state = WD_WAITING
+            st.synced = 0
+            st.pend_valid = 0
+        return _result(st, ACCEPTED)
+    if msg is THRUST:
+        if st.synced:
+            d = counter_delta(counter, st.last_counter)
+            if d == 0:
+                return _result(st, REJ_REPEATED)
+            if d > cfg.max_delta:
+                return _result(st, REJ_STALE)
+        if st.pend_valid:
+            st.dropped = _inc(st.dropped)
+            st.fault |= FAULT_DROPPED
+        st.pend_valid = 1
+        st.pend_counter = counter
+        st.pend_us = now_us
+        st.pend_thrust = _values(THRUST, u)
+        st.last_counter = counter
+        st.synced = 1
+        return _result(st, ACCEPTED)
+    # SERVO
+    if st.pend_valid and counter == st.pend_counter and ((now_us - st.pend_us) & U32) < cfg.timeout_us:
+        st.thrust = list(st.pend_thrust)
+        st.servo = _values(SERVO, u)
+        st.pend_valid = 0
+        st.wd_state = WD_ACTIVE
+        st.last_valid_us = now_us
+        st.applied = _inc(st.applied)
+        return _result(st, ACCEPTED)
+    if not st.pend_valid and st.synced and counter == st.last_counter:
+        return _result(st, REJ_REPEATED)
+    return _result(st, REJ_PAIR)
+
+
+def rx_poll(st: RxState, cfg: RxConfig, now_us: int) -> int:
+    """Run the watchdog at time ``now_us``; returns 1 if the output is live (thrust may be nonzero)."""
+    check_timeout(st, cfg, now_us & U32)
+    return output_live(st)
+
+
+def output_live(st: RxState) -> int:
+    return int(st.wd_state == WD_ACTIVE and not st.estop)
+
+
+def rx_output(st: RxState) -> tuple[list[int], list[int]]:
+    """The raw thrust and servo codes to drive the actuators with (zero unless live)."""
+    if output_live(st):
+        return list(st.thrust), list(st.servo)
+    return [0] * 4, [0] * 4
+
+
+def rx_output_physical(st: RxState) -> tuple[list[float], list[float]]:
+    """rx_output in N and rad."""
+    t, s = rx_output(st)
+    return (
+        [sig.physical(r) for sig, r in zip(THRUST.values, t, strict=True)],
+        [sig.physical(r) for sig, r in zip(SERVO.values, s, strict=True)],
+    )
+
+
+def _sat8(x: int) -> int:
+    return min(x, 255)
+
+
+def rx_status(st: RxState, cfg: RxConfig) -> bytes:
+    """The MCU's status frame (CAN id STATUS.can_id(robot)); clears the since-last-status flags."""
+    raw = {
+        "counter": st.status_counter,
+        "wd_state": st.wd_state,
+        "fault": st.fault,
+        "rej_length": _sat8(st.count[REJ_LENGTH]),
+        "rej_crc": _sat8(st.count[REJ_CRC]),
+        "rej_counter": _sat8(st.count[REJ_REPEATED] + st.count[REJ_STALE]),
+        "rej_range": _sat8(st.count[REJ_RANGE]),
+        "rej_pair": _sat8(st.count[REJ_PAIR]),
+    }
+    data = bytearray(pack(STATUS, raw))
+    data[0] = frame_crc(STATUS.can_id(cfg.robot), data)
+    st.status_counter = (st.status_counter + 1) & 0xF
+    st.fault &= ~(FAULT_REJECTED | FAULT_DROPPED)
+    return bytes(data)
+
+
+class Receiver:
+    """A receiver node: state + config, with the functions above as methods."""
+
+    def __init__(self, cfg: RxConfig) -> None:
+        self.cfg = cfg
+        self.state = RxState()
+
+    def frame(self, now_us: int, can_id: int, data: bytes) -> int:
+        return rx_frame(self.state, self.cfg, now_us, can_id, data)
+
+    def poll(self, now_us: int) -> int:
+        return rx_poll(self.state, self.cfg, now_us)
+
+    def output(self) -> tuple[list[float], list[float]]:
+        return rx_output_physical(self.state)
+
+    def status(self) -> bytes:
+        return rx_status(self.state, self.cfg)

@@ -1,0 +1,303 @@
+"""The thruster/servo command protocol as data: the one source of the Python codec, the generated C
+codec and receiver, the DBC file and docs/protocol.md.
+
+Classic CAN 2.0A (11-bit ids), 8-byte frames, Intel (little-endian) bit numbering as in a DBC file:
+a signal of ``length`` bits starting at bit ``start`` is ``(u64 >> start) & mask`` where ``u64`` is
+the frame read as a little-endian 64-bit integer.  The CAN id is ``base_id + robot`` with robot ids
+1..MAX_ROBOT; robot 0 addresses every robot (used by the broadcast emergency stop only).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+from fractions import Fraction
+
+DLC = 8  # every frame carries 8 data bytes (classic CAN, no CAN FD on the STM32F407's bxCAN)
+MAX_ROBOT = 15  # robot ids 1..15 on one bus; 0 = broadcast
+BROADCAST = 0
+COUNTER_BITS = 4  # alive counter / step sequence (E2E profile 1 style)
+COUNTER_MODULO = 1 << COUNTER_BITS
+CONTROL_PERIOD_US = 20_000  # h = 0.02 s (50 Hz)
+DEFAULT_TIMEOUT_PERIODS = 5  # watchdog: control periods without a valid command pair
+DEFAULT_MAX_DELTA = 3  # a new step may skip up to MAX_DELTA - 1 lost steps
+STATUS_PERIOD_US = 100_000  # the MCU's heartbeat/status cycle
+
+# roles of signals
+VALUE = "value"  # a physical quantity: quantised by scale/offset, range-checked by the receiver
+ENUM = "enum"  # an integer with named values (choices); values outside the choices are out of range
+COUNT = "count"  # an unsigned integer (flags, saturating counters)
+COUNTER = "counter"  # the alive counter / step sequence
+CRC = "crc"  # the E2E CRC-8
+
+
+@dataclass(frozen=True)
+class Signal:
+    """One field of a frame.  ``minimum``/``maximum`` are the physical range a receiver accepts."""
+
+    name: str
+    start: int  # bit position of the LSB (Intel byte order)
+    length: int
+    role: str = VALUE
+    signed: bool = False
+    scale: float = 1.0
+    offset: float = 0.0
+    minimum: float | None = None
+    maximum: float | None = None
+    unit: str = ""
+    choices: dict[int, str] = field(default_factory=dict)
+    comment: str = ""
+
+    @cached_property
+    def mask(self) -> int:
+        return (1 << self.length) - 1
+
+    @cached_property
+    def field_min(self) -> int:
+        """Smallest raw value the field can hold."""
+        return -(1 << (self.length - 1)) if self.signed else 0
+
+    @cached_property
+    def field_max(self) -> int:
+        return (1 << (self.length - 1)) - 1 if self.signed else self.mask
+
+    @cached_property
+    def raw_min(self) -> int:
+        """Smallest raw value in range (the receiver rejects anything below)."""
+        if self.role == ENUM:
+            return min(self.choices)
+        if self.minimum is None:
+            return self.field_min
+        return _exact_raw(self, self.minimum)
+
+    @cached_property
+    def raw_max(self) -> int:
+        if self.role == ENUM:
+            return max(self.choices)
+        if self.maximum is None:
+            return self.field_max
+        return _exact_raw(self, self.maximum)
+
+    @cached_property
+    def safe_raw(self) -> int:
+        """The raw value an encoder sends for NaN: the in-range code nearest to physical 0."""
+        r = round(-self.offset / self.scale)
+        return min(max(r, self.raw_min), self.raw_max)
+
+    @cached_property
+    def range_bits(self) -> float:
+        """Resolution over the range: log2 of the number of codes from minimum to maximum."""
+        return math.log2(self.raw_max - self.raw_min + 1)
+
+    def physical(self, raw: int) -> float:
+        """raw * scale + offset in float64 (the C decoder computes the same expression)."""
+        return raw * self.scale + self.offset
+
+    @cached_property
+    def checked(self) -> bool:
+        """Whether the receiver range-checks this signal."""
+        return self.role in (VALUE, ENUM) and (self.raw_min > self.field_min or self.raw_max < self.field_max)
+
+
+def _exact_raw(s: Signal, phys: float) -> int:
+    """The raw code of a range limit, which must be an exact multiple of the scale."""
+    q = (Fraction(phys) - Fraction(s.offset)) / Fraction(s.scale)
+    r = round(q)
+    if abs(q - r) > Fraction(1, 10**6):
+        raise ValueError(f"{s.name}: range limit {phys} is not a multiple of the scale {s.scale}")
+    return int(r)
+
+
+@dataclass(frozen=True)
+class Message:
+    """One frame type.  ``e2e``: byte 0 is the CRC-8 and bits 8..11 the alive counter."""
+
+    name: str  # DBC message name stem (the robot id is appended)
+    c_name: str  # C identifier stem
+    base_id: int
+    role: str  # "estop", "thrust", "servo" or "status"
+    sender: str  # "HOST" (controller side) or "MCU" (firmware side)
+    signals: tuple[Signal, ...]
+    cycle_us: int | None = None
+    comment: str = ""
+
+    def can_id(self, robot: int) -> int:
+        if not 0 <= robot <= MAX_ROBOT:
+            raise ValueError(f"robot: id {robot} outside 0..{MAX_ROBOT}")
+        return self.base_id + robot
+
+    def signal(self, name: str) -> Signal:
+        for s in self.signals:
+            if s.name == name:
+                return s
+        raise KeyError(name)
+
+    @cached_property
+    def values(self) -> tuple[Signal, ...]:
+        """The signals a user sets (not the CRC or counter)."""
+        return tuple(s for s in self.signals if s.role not in (COUNTER, CRC))
+
+    @cached_property
+    def used_mask(self) -> int:
+        """Bits covered by a signal; the rest are reserved and must be zero."""
+        m = 0
+        for s in self.signals:
+            m |= s.mask << s.start
+        return m
+
+
+def _e2e(counter: str = "alive counter") -> tuple[Signal, Signal]:
+    return (
+        Signal(
+            "crc", 0, 8, CRC, comment="CRC-8 SAE J1850 over the data id (the CAN id, 2 bytes LE), bytes 1..7"
+        ),
+        Signal("counter", 8, COUNTER_BITS, COUNTER, comment=counter),
+    )
+
+
+STEP_COUNTER = "alive counter = step sequence: the thrust and servo frames of one step carry the same value"
+
+
+THRUST_SCALE = 0.0005  # N per LSB: 7600 codes over 0..3.8 N (12.9 bits)
+THRUST_MAX = 3.8
+SERVO_SCALE = 0.0002  # rad per LSB: 5237 codes over +-0.5236 rad (12.4 bits)
+SERVO_MAX = 0.5236  # pi/6 = 0.52359878 rounded up to the LSB
+
+ESTOP_STOP = 1
+ESTOP_RESET = 2
+WD_WAITING = 0
+WD_ACTIVE = 1
+WD_EXPIRED = 2
+
+# status fault flags
+FAULT_ESTOP = 1  # the e-stop latch is set: thrust zero until a RESET
+FAULT_TIMEOUT = 2  # the watchdog expired at least once since power-up or the last RESET
+FAULT_REJECTED = 4  # a frame was rejected since the previous status frame
+FAULT_DROPPED = 8  # a thrust frame was dropped unpaired since the previous status frame
+FAULT_NAMES = {
+    FAULT_ESTOP: "ESTOP",
+    FAULT_TIMEOUT: "TIMEOUT",
+    FAULT_REJECTED: "REJECTED",
+    FAULT_DROPPED: "DROPPED",
+}
+
+ESTOP = Message(
+    "ESTOP",
+    "estop",
+    0x010,
+    "estop",
+    "HOST",
+    (
+        *_e2e(),
+        Signal(
+            "action",
+            12,
+            4,
+            ENUM,
+            choices={ESTOP_STOP: "STOP", ESTOP_RESET: "RESET"},
+            comment="STOP latches zero thrust; RESET releases the latch",
+        ),
+    ),
+    comment="Emergency stop (highest priority). Robot 0 = every robot.",
+)
+THRUST = Message(
+    "THRUST_CMD",
+    "thrust_cmd",
+    0x100,
+    "thrust",
+    "HOST",
+    (
+        *_e2e(STEP_COUNTER),
+        *(
+            Signal(
+                f"thrust_{i + 1}",
+                12 + 13 * i,
+                13,
+                VALUE,
+                False,
+                THRUST_SCALE,
+                0.0,
+                0.0,
+                THRUST_MAX,
+                "N",
+                comment=f"thruster {i + 1} force F_{i + 1}",
+            )
+            for i in range(4)
+        ),
+    ),
+    cycle_us=CONTROL_PERIOD_US,
+    comment="Thrust command F_1..F_4; opens a control step (sent before the servo frame of the step).",
+)
+SERVO = Message(
+    "SERVO_CMD",
+    "servo_cmd",
+    0x110,
+    "servo",
+    "HOST",
+    (
+        *_e2e(STEP_COUNTER),
+        *(
+            Signal(
+                f"servo_{i + 1}",
+                12 + 13 * i,
+                13,
+                VALUE,
+                True,
+                SERVO_SCALE,
+                0.0,
+                -SERVO_MAX,
+                SERVO_MAX,
+                "rad",
+                comment=f"servo {i + 1} angle chi_{i + 1}",
+            )
+            for i in range(4)
+        ),
+    ),
+    cycle_us=CONTROL_PERIOD_US,
+    comment="Servo command chi_1..chi_4; closes the step whose thrust frame has the same counter.",
+)
+STATUS = Message(
+    "STATUS",
+    "status",
+    0x700,
+    "status",
+    "MCU",
+    (
+        *_e2e(),
+        Signal(
+            "wd_state",
+            12,
+            2,
+            ENUM,
+            choices={WD_WAITING: "WAITING", WD_ACTIVE: "ACTIVE", WD_EXPIRED: "EXPIRED"},
+            comment="command watchdog: waiting for a first pair, active, or expired (thrust zero)",
+        ),
+        Signal("fault", 16, 8, COUNT, comment="bit 0 ESTOP latched, 1 TIMEOUT seen, 2 REJECTED, 3 DROPPED"),
+        Signal(
+            "rej_length", 24, 8, COUNT, unit="frames", comment="frames rejected: wrong length (saturates)"
+        ),
+        Signal("rej_crc", 32, 8, COUNT, unit="frames", comment="frames rejected: bad CRC"),
+        Signal(
+            "rej_counter", 40, 8, COUNT, unit="frames", comment="frames rejected: repeated or stale counter"
+        ),
+        Signal("rej_range", 48, 8, COUNT, unit="frames", comment="frames rejected: value out of range"),
+        Signal(
+            "rej_pair", 56, 8, COUNT, unit="frames", comment="frames rejected: servo without matching thrust"
+        ),
+    ),
+    cycle_us=STATUS_PERIOD_US,
+    comment="MCU heartbeat/status: watchdog state, fault flags, saturating reject counters.",
+)
+
+MESSAGES: tuple[Message, ...] = (ESTOP, THRUST, SERVO, STATUS)
+BY_ROLE = {m.role: m for m in MESSAGES}
+
+
+def message_for_id(can_id: int) -> tuple[Message, int] | None:
+    """(message, robot) for a CAN id of this protocol, else None."""
+    for m in MESSAGES:
+        robot = can_id - m.base_id
+        if 0 <= robot <= MAX_ROBOT:
+            return m, robot
+    return None

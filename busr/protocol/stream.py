@@ -1,0 +1,262 @@
+"""The bus in the loop: every control step, each robot's allocated thrust and servo commands go out
+on a python-can bus; one firmware-side receiver node per robot (the generated C, or the Python
+reference) listens on the same bus, validates, and what it accepts and decodes drives the plant.
+
+The host side encodes with the Python codec (bit-identical to the C encoder), so the protocol's
+quantisation, the receivers' checks and the watchdog are all inside the closed loop.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import can
+import numpy as np
+
+from busr.controller import RobotOutputs
+from busr.metrics import Metrics, compute_metrics
+from busr.numeric import Backend
+from busr.params import Config, ConfigError
+from busr.protocol import codec
+from busr.protocol.can_bus import BusOptions, command_frames, open_bus
+from busr.protocol.receiver import ACCEPTED, IGNORED, RESULT_NAMES, Receiver, RxConfig
+from busr.protocol.spec import (
+    DEFAULT_MAX_DELTA,
+    DEFAULT_TIMEOUT_PERIODS,
+    MAX_ROBOT,
+    SERVO,
+    STATUS,
+    STATUS_PERIOD_US,
+    THRUST,
+)
+from busr.simulate import SimResult, simulate
+
+Tamper = Callable[[int, list[can.Message]], list[can.Message]]
+"""(step, the step's command frames) -> the frames actually sent (tests inject faults with it)."""
+
+RECEIVERS = ("c", "python")
+
+
+@dataclass
+class Node:
+    """One robot's firmware-side receiver on its own bus handle."""
+
+    robot: int
+    bus: can.BusABC
+    rx: Receiver  # or CReceiver: same interface
+    own_ids: frozenset[int]
+
+
+@dataclass
+class StreamCounts:
+    commands_sent: int = 0  # command frames the host put on the bus
+    status_received: int = 0  # status frames the host received from the nodes
+    status_crc_errors: int = 0
+    clipped: int = 0  # commands saturated to the signal range by the host encoder
+    results: list[int] = field(default_factory=lambda: [0] * len(RESULT_NAMES))  # summed over nodes
+    status: dict[int, dict] = field(default_factory=dict)  # robot -> last decoded status
+
+    @property
+    def accepted(self) -> int:
+        return self.results[ACCEPTED]
+
+    @property
+    def ignored(self) -> int:
+        return self.results[IGNORED]
+
+    @property
+    def rejected(self) -> int:
+        return sum(self.results[IGNORED + 1 :])
+
+    def rejected_by_reason(self) -> dict[str, int]:
+        return {RESULT_NAMES[i]: n for i, n in enumerate(self.results) if i > IGNORED and n}
+
+
+class BusActuators:
+    """``simulate``'s actuator path through the bus (see busr.simulate.Actuators)."""
+
+    def __init__(
+        self,
+        cfg: Config,
+        opts: BusOptions,
+        receiver: str = "c",
+        timeout_periods: int = DEFAULT_TIMEOUT_PERIODS,
+        max_delta: int = DEFAULT_MAX_DELTA,
+        log: can.io.generic.MessageWriter | None = None,
+        tamper: Tamper | None = None,
+        wait_s: float = 0.2,
+        to_float: Callable[[object], float] = float,
+    ) -> None:
+        if cfg.n > MAX_ROBOT:
+            raise ConfigError(f"robots: {cfg.n} robots, one bus carries at most {MAX_ROBOT}")
+        if receiver not in RECEIVERS:
+            raise ConfigError(f"receiver: expected one of {', '.join(RECEIVERS)}, got {receiver!r}")
+        self.period_us = int(round(cfg.step * 1e6))
+        if timeout_periods < 1:
+            raise ConfigError(f"timeout: must be >= 1 control period, got {timeout_periods}")
+        try:
+            rx_cfgs = [RxConfig(r, timeout_periods * self.period_us, max_delta) for r in range(1, cfg.n + 1)]
+        except ValueError as e:
+            raise ConfigError(str(e)) from None
+        self.opts = opts
+        self.to_float = to_float  # the backend's exact conversion of controller values
+        self.log = log
+        self.tamper = tamper
+        self.wait_s = 0.0 if opts.virtual else wait_s
+        self.status_every = max(1, STATUS_PERIOD_US // self.period_us)
+        extra = {"preserve_timestamps": True} if opts.virtual else {}
+        self.counts = StreamCounts()
+        self.host = open_bus(opts, **extra)
+        self.nodes: list[Node] = []
+        try:
+            for rc in rx_cfgs:
+                rx = _make_receiver(receiver, rc)
+                ids = frozenset((THRUST.can_id(rc.robot), SERVO.can_id(rc.robot)))
+                self.nodes.append(Node(rc.robot, open_bus(opts, **extra), rx, ids))
+        except BaseException:
+            self.close()
+            raise
+
+    def apply(self, k: int, t: float, outputs: list[RobotOutputs]) -> tuple[np.ndarray, np.ndarray]:
+        now_us = k * self.period_us
+        tf = self.to_float
+        frames: list[can.Message] = []
+        for node, out in zip(self.nodes, outputs, strict=True):
+            thrust = [tf(v) for v in out.thrust]
+            servo = [tf(v) for v in out.servo]
+            msgs, clipped = command_frames(node.robot, thrust, servo, k, timestamp=t)
+            self.counts.clipped += bin(clipped).count("1")
+            frames += msgs
+        if self.tamper is not None:
+            frames = self.tamper(k, frames)
+        for m in frames:
+            self._send(self.host, m)
+        self.counts.commands_sent += len(frames)
+        thrust = np.zeros((len(self.nodes), 4))
+        servo = np.zeros((len(self.nodes), 4))
+        for i, node in enumerate(self.nodes):
+            expect = sum(1 for m in frames if m.arbitration_id in node.own_ids)
+            self._drain(node, now_us, expect)
+            node.rx.poll(now_us)
+            thrust[i], servo[i] = node.rx.output()
+            if k % self.status_every == 0:
+                self._send(node.bus, _status_frame(node, t))
+        self._drain_host()
+        return thrust, servo
+
+    def _send(self, bus: can.BusABC, m: can.Message) -> None:
+        """Send and log (every sender of the loop is in this process, so this logs all traffic)."""
+        bus.send(m)
+        if self.log is not None:
+            self.log.on_message_received(m)
+
+    def _drain(self, node: Node, now_us: int, expect: int) -> None:
+        deadline = time.monotonic() + self.wait_s
+        got = 0
+        while True:
+            waiting = got < expect and time.monotonic() < deadline
+            msg = node.bus.recv(timeout=max(0.0, deadline - time.monotonic()) if waiting else 0.0)
+            if msg is None:
+                if waiting:
+                    continue
+                return
+            if msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame:
+                continue
+            node.rx.frame(now_us, msg.arbitration_id, bytes(msg.data))
+            if msg.arbitration_id in node.own_ids:
+                got += 1
+
+    def _drain_host(self) -> None:
+        while (msg := self.host.recv(timeout=0.0)) is not None:
+            rid = msg.arbitration_id - STATUS.base_id
+            if msg.is_extended_id or not 1 <= rid <= MAX_ROBOT:
+                continue
+            data = bytes(msg.data)
+            self.counts.status_received += 1
+            if codec.crc_ok(STATUS, rid, data):
+                self.counts.status[rid] = codec.decode(STATUS, data)
+            else:
+                self.counts.status_crc_errors += 1
+
+    def finish(self, t: float) -> StreamCounts:
+        """A last status frame from every node, then the totals."""
+        for node in self.nodes:
+            self._send(node.bus, _status_frame(node, t))
+        for _ in range(10):  # real buses: give the status frames a moment to arrive
+            self._drain_host()
+            if len(self.counts.status) == len(self.nodes) or self.opts.virtual:
+                break
+            time.sleep(0.01)
+        results = [0] * len(RESULT_NAMES)
+        for node in self.nodes:
+            for i, n in enumerate(node.rx.state.count):
+                results[i] += n
+        self.counts.results = results
+        return self.counts
+
+    def close(self) -> None:
+        for node in self.nodes:
+            node.bus.shutdown()
+        self.host.shutdown()
+
+
+def _status_frame(node: Node, t: float) -> can.Message:
+    m = can.Message(arbitration_id=STATUS.can_id(node.robot), data=node.rx.status(), is_extended_id=False)
+    m.timestamp = t
+    return m
+
+
+def _make_receiver(kind: str, cfg: RxConfig):
+    if kind == "python":
+        return Receiver(cfg)
+    from busr.protocol.cwrap import CReceiver
+
+    return CReceiver(cfg)
+
+
+@dataclass
+class StreamReport:
+    result: SimResult
+    metrics: Metrics
+    counts: StreamCounts
+    reference: Metrics | None = None  # the same run without the bus (busr sim)
+    elapsed_s: float = 0.0
+
+
+def run_stream(
+    cfg: Config,
+    backend: Callable[[], Backend],
+    controller: str,
+    actuators: str,
+    opts: BusOptions,
+    receiver: str = "c",
+    timeout_periods: int = DEFAULT_TIMEOUT_PERIODS,
+    max_delta: int = DEFAULT_MAX_DELTA,
+    log: can.io.generic.MessageWriter | None = None,
+    compare: bool = True,
+    tamper: Tamper | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> StreamReport:
+    """Run the scenario closed loop through the bus (and, with ``compare``, once without it)."""
+    t0 = time.perf_counter()
+    b = backend()
+    path = BusActuators(cfg, opts, receiver, timeout_periods, max_delta, log, tamper, to_float=b.to_float)
+    try:
+        result = simulate(cfg, b, controller, actuators, progress=progress, actuator_path=path)
+        counts = path.finish(cfg.steps * cfg.step)
+    finally:
+        path.close()
+    elapsed = time.perf_counter() - t0
+    reference = compute_metrics(simulate(cfg, backend(), controller, actuators)) if compare else None
+    return StreamReport(result, compute_metrics(result), counts, reference, elapsed)
+
+
+def max_mse_deviation(m: Metrics, ref: Metrics) -> float:
+    """Largest relative difference of any per-robot, per-axis MSE from the reference."""
+    worst = 0.0
+    for row, ref_row in zip(m.mse, ref.mse, strict=True):
+        for x, r in zip(row, ref_row, strict=True):
+            worst = max(worst, abs(x - r) / r if r > 0 else (0.0 if x == 0 else float("inf")))
+    return worst

@@ -1,0 +1,253 @@
+"""The generator: reference blocks -> C99 sources for one (target, numeric) pair.
+
+``generate`` renders the Jinja2 templates of ``codegen/templates`` (one per reference block,
+plus the numeric ops, the constants and the cffi declarations) with the backend's constants
+as exact literals.  The output depends only on its inputs (target, numeric, config file,
+templates, maximum neighbour count), so the same inputs give byte-identical files; the
+manifest records those inputs and a hash of every file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import jinja2
+
+import busr
+from busr import controller as ctl
+from busr.allocation import SURGE_SIGN, SWAY_SIGN
+from busr.constants import constants
+from busr.numeric import Backend, Fixed, Value
+from busr.params import ConfigError, load_config
+from codegen import structs
+from codegen.literals import c_literal, real_literal
+from codegen.targets import Target, resolve
+
+TEMPLATE_DIR = Path(__file__).parent / "templates"
+DEFAULT_MAX_NEIGHBOURS = 8
+"""Neighbour slots of a build without a config: enough for rings, grids and small meshes."""
+
+# (template, output file, host only): one template per reference block, in dependency order
+FILES: tuple[tuple[str, str, bool], ...] = (
+    ("busr_numeric.h.j2", "busr_numeric.h", False),
+    ("busr_constants.h.j2", "busr_constants.h", False),
+    ("busr_trig.h.j2", "busr_trig.h", False),
+    ("busr_trig.c.j2", "busr_trig.c", False),
+    ("busr_frames.h.j2", "busr_frames.h", False),
+    ("busr_frames.c.j2", "busr_frames.c", False),
+    ("busr_consensus.h.j2", "busr_consensus.h", False),
+    ("busr_consensus.c.j2", "busr_consensus.c", False),
+    ("busr_adrc.h.j2", "busr_adrc.h", False),
+    ("busr_adrc.c.j2", "busr_adrc.c", False),
+    ("busr_pid.h.j2", "busr_pid.h", False),
+    ("busr_pid.c.j2", "busr_pid.c", False),
+    ("busr_allocation.h.j2", "busr_allocation.h", False),
+    ("busr_allocation.c.j2", "busr_allocation.c", False),
+    ("busr_controller.h.j2", "busr_controller.h", False),
+    ("busr_controller.c.j2", "busr_controller.c", False),
+    ("busr.cdef.j2", "busr.cdef", True),
+)
+MANIFEST = "manifest.json"
+
+
+@dataclass
+class GeneratedCode:
+    """Generated sources (name -> text) and the manifest that describes them."""
+
+    target: str
+    numeric: str
+    files: dict[str, str]
+    manifest: dict[str, Any]
+    overridden_templates: list[str] = field(default_factory=list)
+
+    @property
+    def sources(self) -> list[str]:
+        """The C translation units."""
+        return [n for n in self.files if n.endswith(".c")]
+
+    def all_files(self) -> dict[str, str]:
+        """Every output file, manifest included."""
+        return {**self.files, MANIFEST: json.dumps(self.manifest, indent=2, sort_keys=True) + "\n"}
+
+    def write(self, out: Path) -> list[Path]:
+        """Write every file to ``out`` (created if needed); returns the paths written."""
+        out.mkdir(parents=True, exist_ok=True)
+        paths = []
+        for name, text in self.all_files().items():
+            p = out / name
+            p.write_bytes(text.encode("utf-8"))
+            paths.append(p)
+        return paths
+
+
+def _sha256(data: bytes | str) -> str:
+    return hashlib.sha256(data.encode("utf-8") if isinstance(data, str) else data).hexdigest()
+
+
+def _environment(template_dir: Path | None) -> jinja2.Environment:
+    loaders: list[jinja2.BaseLoader] = [jinja2.FileSystemLoader(str(TEMPLATE_DIR))]
+    if template_dir is not None:
+        loaders.insert(0, jinja2.FileSystemLoader(str(template_dir)))
+    env = jinja2.Environment(
+        loader=jinja2.ChoiceLoader(loaders),
+        undefined=jinja2.StrictUndefined,
+        keep_trailing_newline=True,
+        trim_blocks=True,
+        lstrip_blocks=True,
+        autoescape=False,
+    )
+    env.filters["dims"] = _dims
+    return env
+
+
+def _dims(dims: tuple[int | str, ...], max_neighbours: int | None = None) -> str:
+    """C array suffix: ``[3]``, ``[BUSR_MAX_NEIGHBOURS][2]`` (or the number, for cffi)."""
+    out = ""
+    for d in dims:
+        if d == structs.MAXN and max_neighbours is not None:
+            d = max_neighbours
+        out += f"[{d}]"
+    return out
+
+
+def _perturbed(b: Backend, v: Value, delta: int) -> Value:
+    """``v`` with ``delta`` added to its raw bit pattern (one ulp / one LSB per unit)."""
+    return b.from_bits(b.bits(v) + delta)
+
+
+def _constant_table(b: Backend, perturb: Mapping[str, int]) -> tuple[list[dict], dict[str, int]]:
+    """Rows {macro, literal, value, name} for busr_constants.h, and the polynomial lengths."""
+    rows: list[dict] = []
+    lengths: dict[str, int] = {}
+    unused = set(perturb)
+
+    def row(name: str, macro: str, v: Value) -> None:
+        if name in perturb:
+            v = _perturbed(b, v, perturb[name])
+            unused.discard(name)
+        rows.append({"name": name, "macro": macro, "literal": c_literal(b, v), "value": repr(b.to_float(v))})
+
+    for name, v in constants(b).items():
+        macro = f"BUSR_K_{name.upper()}"
+        if isinstance(v, tuple):
+            lengths[name] = len(v)
+            for i, c in enumerate(v):
+                row(f"{name}[{i}]", f"{macro}_{i}", c)
+        else:
+            row(name, macro, v)
+    if unused:
+        raise ValueError(f"perturb: no constant named {sorted(unused)[0]!r}")
+    return rows, lengths
+
+
+def _numeric_context(b: Backend) -> dict[str, Any]:
+    ctx: dict[str, Any] = {"name": b.name, "kind": b.kind, "c_type": b.c_type, "bits": b.bits_width}
+    if isinstance(b, Fixed):
+        ctx.update(frac_bits=b.frac_bits, one=b.one, half=b.half, lsb=repr(b.lsb), max_real=repr(b.max_real))
+    else:
+        ctx.update(
+            suffix="f" if b.bits_width == 32 else "",
+            fabs="fabsf" if b.bits_width == 32 else "fabs",
+            sqrt="sqrtf" if b.bits_width == 32 else "sqrt",
+        )
+    return ctx
+
+
+def generate(
+    target: str,
+    numeric: str,
+    config: str | Path | None = None,
+    *,
+    max_neighbours: int | None = None,
+    template_dir: str | Path | None = None,
+    perturb: Mapping[str, int] | None = None,
+) -> GeneratedCode:
+    """Generate the C sources of ``target`` with backend ``numeric``.
+
+    ``config`` (a scenario TOML file) sets BUSR_MAX_NEIGHBOURS to its largest in-degree
+    unless ``max_neighbours`` is given; without either it is DEFAULT_MAX_NEIGHBOURS.
+    Templates found in ``template_dir`` replace the built-in ones of the same name.
+    ``perturb`` (constant name -> raw-bit delta, e.g. {"inv_sqrt2": 1}) is a test hook that
+    shifts constants by ulps/LSBs; it is recorded in the manifest and in the constants header.
+    """
+    tgt, b = resolve(target, numeric)
+    config_info = None
+    needed = 1
+    if config is not None:
+        path = Path(config)
+        cfg = load_config(path)
+        needed = cfg.max_neighbours
+        config_info = {"name": cfg.name, "file": path.name, "sha256": _sha256(path.read_bytes())}
+    if max_neighbours is None:
+        max_neighbours = needed if config is not None else DEFAULT_MAX_NEIGHBOURS
+    if not needed <= max_neighbours <= 1024:
+        raise ConfigError(
+            f"max_neighbours: must be {needed}..1024 (the config's largest in-degree is {needed})"
+        )
+
+    tdir = Path(template_dir) if template_dir is not None else None
+    if tdir is not None and not tdir.is_dir():
+        raise ConfigError(f"templates: {tdir} is not a directory")
+    env = _environment(tdir)
+    perturb = dict(perturb or {})
+    ctx = _context(tgt, b, max_neighbours, perturb)
+
+    files: dict[str, str] = {}
+    template_hashes: dict[str, dict[str, str]] = {}
+    overridden: list[str] = []
+    names = sorted({t for t, _, _ in FILES} | {"_macros.j2"})
+    for name in names:
+        source, origin = _template_source(env, name, tdir)
+        template_hashes[name] = {"sha256": _sha256(source), "origin": origin}
+        if origin == "override":
+            overridden.append(name)
+    for tname, out, host_only in FILES:
+        if host_only and tgt.name != "host":
+            continue
+        files[out] = env.get_template(tname).render(ctx, filename=out)
+
+    manifest = {
+        "generator": "busr codegen",
+        "version": busr.__version__,
+        "inputs": {
+            "target": tgt.name,
+            "numeric": b.name,
+            "config": config_info,
+            "max_neighbours": max_neighbours,
+            "templates": template_hashes,
+            "perturbed": perturb or None,
+        },
+        "compiler": {"command": tgt.compiler, "flags": list(tgt.flags)},
+        "files": {n: {"sha256": _sha256(t), "bytes": len(t.encode("utf-8"))} for n, t in files.items()},
+    }
+    return GeneratedCode(tgt.name, b.name, files, manifest, overridden)
+
+
+def _template_source(env: jinja2.Environment, name: str, tdir: Path | None) -> tuple[str, str]:
+    source, _, _ = env.loader.get_source(env, name)  # type: ignore[union-attr]
+    origin = "override" if tdir is not None and (tdir / name).is_file() else "builtin"
+    return source, origin
+
+
+def _context(tgt: Target, b: Backend, max_neighbours: int, perturb: Mapping[str, int]) -> dict[str, Any]:
+    rows, lengths = _constant_table(b, perturb)
+    return {
+        "version": busr.__version__,
+        "target": tgt,
+        "num": _numeric_context(b),
+        "lit": lambda x: real_literal(b, x),
+        "constants": rows,
+        "poly": lengths,
+        "perturbed": dict(perturb),
+        "max_neighbours": max_neighbours,
+        "structs": structs,
+        "surge_sign": SURGE_SIGN,
+        "sway_sign": SWAY_SIGN,
+        "controllers": {"ADRC": ctl.ADRC, "PID": ctl.PID},
+        "faults": {"INPUT": ctl.FAULT_INPUT, "NUMERIC": ctl.FAULT_NUMERIC},
+    }

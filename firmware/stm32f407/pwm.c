@@ -1,0 +1,53 @@
+/* Actuator PWM (RM0090 18.3.9, PWM mode 1 with preload): 1 us counter tick, 20 ms period.
+ * TIM3 CH1..CH4 on PC6..PC9 drive the four thruster ESCs, TIM4 CH1..CH4 on PD12..PD15 the
+ * four servos.  Pulse widths are clamped to the ESC / servo range here, whatever the caller. */
+#include "board.h"
+
+#define SERVO_US_MIN 1000u
+#define SERVO_US_MAX 2000u
+
+static void timer_init(uint32_t base, uint32_t tim_clk_hz, uint32_t idle_us)
+{
+    TIM_CR1(base) = 0;
+    TIM_PSC(base) = tim_clk_hz / 1000000u - 1u;
+    TIM_ARR(base) = PWM_PERIOD_US - 1u;
+    TIM_CCMR1(base) = TIM_CCMR_PWM1_PRELOAD | (TIM_CCMR_PWM1_PRELOAD << 8);
+    TIM_CCMR2(base) = TIM_CCMR_PWM1_PRELOAD | (TIM_CCMR_PWM1_PRELOAD << 8);
+    for (unsigned ch = 0; ch < 4u; ch++) {
+        TIM_CCR(base, ch) = idle_us;
+    }
+    TIM_CCER(base) = TIM_CCER_CCE(0) | TIM_CCER_CCE(1) | TIM_CCER_CCE(2) | TIM_CCER_CCE(3);
+    TIM_EGR(base) = TIM_EGR_UG; /* load PSC, ARR and the CCR preloads */
+    TIM_CR1(base) = TIM_CR1_ARPE | TIM_CR1_CEN;
+}
+
+void pwm_init(uint32_t tim_clk_hz)
+{
+    RCC_AHB1ENR |= RCC_AHB1ENR_GPIOCEN | RCC_AHB1ENR_GPIODEN;
+    RCC_APB1ENR |= RCC_APB1ENR_TIM3EN | RCC_APB1ENR_TIM4EN;
+    timer_init(TIM3_BASE, tim_clk_hz, THRUST_US_MIN);
+    timer_init(TIM4_BASE, tim_clk_hz, SERVO_US_NEUTRAL);
+    for (unsigned i = 0; i < 4u; i++) {
+        gpio_set_af(GPIOC_BASE, 6u + i, TIM_AF, 0);
+        gpio_set_af(GPIOD_BASE, 12u + i, TIM_AF, 0);
+    }
+}
+
+static uint32_t clamp_us(uint32_t us, uint32_t lo, uint32_t hi)
+{
+    return us < lo ? lo : (us > hi ? hi : us);
+}
+
+void pwm_thrust_us(unsigned i, uint32_t us)
+{
+    if (i < 4u) {
+        TIM_CCR(TIM3_BASE, i) = clamp_us(us, THRUST_US_MIN, THRUST_US_MAX);
+    }
+}
+
+void pwm_servo_us(unsigned i, uint32_t us)
+{
+    if (i < 4u) {
+        TIM_CCR(TIM4_BASE, i) = clamp_us(us, SERVO_US_MIN, SERVO_US_MAX);
+    }
+}

@@ -1,0 +1,53 @@
+/* STM32F407VG: 1 MiB flash, 128 KiB SRAM (SRAM1 112 KiB + SRAM2 16 KiB, contiguous) and
+ * 64 KiB core-coupled memory (RM0090 2.3).  The stack sits at the top of SRAM (QEMU's
+ * netduinoplus2 maps no CCM); .ccmram is available for data the DMA never touches. */
+ENTRY(Reset_Handler)
+
+MEMORY
+{
+  FLASH (rx)  : ORIGIN = 0x08000000, LENGTH = 1024K
+  SRAM  (rwx) : ORIGIN = 0x20000000, LENGTH = 128K
+  CCM   (rw)  : ORIGIN = 0x10000000, LENGTH = 64K
+}
+
+_estack = ORIGIN(SRAM) + LENGTH(SRAM);
+_min_stack = 8K;                 /* reserved for the stack: the link fails if it cannot fit */
+
+SECTIONS
+{
+  .isr_vector : { KEEP(*(.isr_vector)) } > FLASH
+
+  .text : {
+    *(.text .text.*)
+    *(.rodata .rodata.*)
+    . = ALIGN(4);
+  } > FLASH
+
+  .ARM.exidx : { *(.ARM.exidx .ARM.exidx.* .gnu.linkonce.armexidx.*) } > FLASH
+
+  _sidata = LOADADDR(.data);
+  .data : {
+    . = ALIGN(4);
+    _sdata = .;
+    *(.data .data.*)
+    . = ALIGN(4);
+    _edata = .;
+  } > SRAM AT > FLASH
+
+  .bss (NOLOAD) : {
+    . = ALIGN(4);
+    _sbss = .;
+    *(.bss .bss.* COMMON)
+    . = ALIGN(4);
+    _ebss = .;
+  } > SRAM
+
+  .stack_reserve (NOLOAD) : {
+    . = ALIGN(8);
+    . = . + _min_stack;
+  } > SRAM
+
+  .ccmram (NOLOAD) : { *(.ccmram .ccmram.*) } > CCM
+
+  /DISCARD/ : { *(.ARM.attributes.discard) }
+}

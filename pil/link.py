@@ -1,0 +1,168 @@
+"""The host side of the PIL link: COBS frames with a CRC-16 over a byte stream.
+
+Frame = COBS(payload + CRC-16/CCITT-FALSE little endian) + 0x00, as in firmware/common/frame.c.
+"""
+
+from __future__ import annotations
+
+import socket
+import struct
+import subprocess
+import time
+from typing import Protocol
+
+
+class LinkError(RuntimeError):
+    """The target did not answer, answered garbage, or reported an error."""
+
+
+def crc16_ccitt(data: bytes) -> int:
+    """CRC-16/CCITT-FALSE: poly 0x1021, init 0xFFFF, no reflection, no final xor."""
+    crc = 0xFFFF
+    for byte in data:
+        crc = _TABLE[((crc >> 8) ^ byte) & 0xFF] ^ ((crc << 8) & 0xFFFF)
+    return crc
+
+
+def _table() -> list[int]:
+    out = []
+    for i in range(256):
+        c = i << 8
+        for _ in range(8):
+            c = ((c << 1) ^ 0x1021) if c & 0x8000 else (c << 1)
+        out.append(c & 0xFFFF)
+    return out
+
+
+_TABLE = _table()
+
+
+def cobs_encode(data: bytes) -> bytes:
+    out = bytearray()
+    block = bytearray()
+    for byte in data:
+        if byte == 0:
+            out += bytes([len(block) + 1]) + block
+            block.clear()
+        else:
+            block.append(byte)
+            if len(block) == 254:
+                out += b"\xff" + block
+                block.clear()
+    out += bytes([len(block) + 1]) + block
+    return bytes(out)
+
+
+def cobs_decode(data: bytes) -> bytes:
+    out = bytearray()
+    i = 0
+    while i < len(data):
+        code = data[i]
+        if code == 0 or i + code > len(data):
+            raise LinkError("bad COBS block")
+        out += data[i + 1 : i + code]
+        i += code
+        if code != 0xFF and i < len(data):
+            out.append(0)
+    return bytes(out)
+
+
+def encode_frame(payload: bytes) -> bytes:
+    return cobs_encode(payload + struct.pack("<H", crc16_ccitt(payload))) + b"\x00"
+
+
+def decode_frame(raw: bytes) -> bytes:
+    """Payload of one frame's COBS bytes (without the 0x00), CRC checked."""
+    body = cobs_decode(raw)
+    if len(body) < 3 or struct.unpack("<H", body[-2:])[0] != crc16_ccitt(body[:-2]):
+        raise LinkError("bad frame CRC")
+    return body[:-2]
+
+
+class Stream(Protocol):
+    def send(self, data: bytes) -> None: ...
+    def recv(self) -> bytes: ...
+    def close(self) -> None: ...
+
+
+class SocketStream:
+    """A TCP client to QEMU's UART chardev, connected with retries while QEMU starts."""
+
+    def __init__(self, port: int, timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                self.sock = socket.create_connection(("127.0.0.1", port), timeout=timeout)
+                break
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise LinkError(f"could not connect to the emulated UART on port {port}") from None
+                time.sleep(0.05)
+        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+
+    def send(self, data: bytes) -> None:
+        self.sock.sendall(data)
+
+    def recv(self) -> bytes:
+        try:
+            return self.sock.recv(65536)
+        except TimeoutError:
+            raise LinkError("the target did not answer in time") from None
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class PipeStream:
+    """stdin/stdout of a child process (the Jetson build under qemu-arm)."""
+
+    def __init__(self, proc: subprocess.Popen) -> None:
+        self.proc = proc
+
+    def send(self, data: bytes) -> None:
+        assert self.proc.stdin is not None
+        self.proc.stdin.write(data)
+        self.proc.stdin.flush()
+
+    def recv(self) -> bytes:
+        assert self.proc.stdout is not None
+        return self.proc.stdout.read1(65536)
+
+    def close(self) -> None:
+        if self.proc.stdin is not None:
+            self.proc.stdin.close()
+
+
+class Link:
+    """Request/response over framed payloads."""
+
+    def __init__(self, stream: Stream) -> None:
+        self.stream = stream
+        self.buf = bytearray()
+
+    def request(self, payload: bytes) -> bytes:
+        self.stream.send(encode_frame(payload))
+        reply = self._read_frame()
+        if reply[:1] == b"x":
+            code = reply[1] if len(reply) > 1 else 0
+            raise LinkError(f"the target rejected request {payload[:1]!r}: {ERRORS.get(code, code)}")
+        if reply[:1] != payload[:1].lower():
+            raise LinkError(f"unexpected reply {reply[:1]!r} to {payload[:1]!r}")
+        return reply
+
+    def _read_frame(self) -> bytes:
+        while True:
+            end = self.buf.find(0)
+            if end >= 0:
+                raw = bytes(self.buf[:end])
+                del self.buf[: end + 1]
+                if raw:
+                    return decode_frame(raw)
+                continue
+            chunk = self.stream.recv()
+            if not chunk:
+                raise LinkError("the target closed the link")
+            self.buf += chunk
+
+
+ERRORS = {1: "bad frame", 2: "unknown request", 3: "length mismatch", 4: "bad robot", 5: "no controller"}

@@ -1,0 +1,95 @@
+"""``busr sil``: closed-loop software-in-the-loop runs of the generated C against the reference."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from busr.params import ConfigError
+from busr.scenario_files import shipped_scenarios
+from sil.matrix import ALL_ACTUATORS, ALL_CONTROLLERS, ALL_NUMERICS, expand, make_jobs, run_jobs
+from sil.runner import CALL_MODES, RunResult
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "sil",
+        help="prove the generated C bit-exact against the Python reference, closed loop",
+        description=(
+            "Build the generated C (host, cffi), drive the float64 plant with it and step the Python "
+            "reference in lockstep on the same typed inputs; every output and state field of every "
+            "robot and step is compared as raw bits.  Exits 1 on the first difference."
+        ),
+    )
+    p.add_argument(
+        "--scenario", default="all", help=f"shipped scenario ({', '.join(shipped_scenarios())}) or all"
+    )
+    p.add_argument("--config", metavar="FILE", help="a scenario TOML file instead of --scenario")
+    p.add_argument("--numeric", default="all", help="f64, f32, fixed, qF or all (= f64, f32, fixed)")
+    p.add_argument("--controller", default="all", help="adrc, pid or all")
+    p.add_argument("--actuators", default="all", help="ideal, limited or all")
+    p.add_argument(
+        "--call",
+        choices=CALL_MODES,
+        default="batch",
+        help="C entry point: batch (all robots in one call, default) or single (one call per robot)",
+    )
+    p.add_argument("--steps", type=int, metavar="N", help="stop each run after N steps")
+    p.add_argument("--keep-going", action="store_true", help="finish a run after a mismatch (count them all)")
+    p.add_argument("--jobs", type=int, default=None, metavar="N", help="worker processes (default 2)")
+    p.add_argument("--json", metavar="FILE", help="write the counts and every run as JSON")
+    p.set_defaults(handler=main)
+
+
+def _row(r: RunResult) -> str:
+    return (
+        f"  {r.scenario:<10} {r.numeric:<5} {r.controller:<4} {r.actuators:<8} {r.robots:>2} robots "
+        f"{r.steps:>6} steps {r.values_compared:>9} values {r.mismatches:>4} mismatches "
+        f"{r.fault_steps:>4} faults {r.seconds:6.1f} s"
+    )
+
+
+def main(args: argparse.Namespace) -> int:
+    if args.steps is not None and args.steps < 1:
+        raise ConfigError("steps: must be >= 1")
+    if args.jobs is not None and args.jobs < 1:
+        raise ConfigError("jobs: must be >= 1")
+    jobs = make_jobs(
+        expand(args.scenario, shipped_scenarios()),
+        expand(args.numeric, ALL_NUMERICS),
+        expand(args.controller, ALL_CONTROLLERS),
+        expand(args.actuators, ALL_ACTUATORS),
+        config_file=args.config,
+        call=args.call,
+        max_steps=args.steps,
+        keep_going=args.keep_going,
+    )
+    print(f"busr sil: {len(jobs)} runs, host build, {args.call} calls")
+    results, wall = run_jobs(jobs, args.jobs, on_result=lambda r: print(_row(r), flush=True))
+    summary = summarise(results, wall)
+    print(
+        f"compared {summary['steps']} steps ({summary['robot_steps']} robot-steps), "
+        f"{summary['values_compared']} values: {summary['mismatches']} differed ({wall:.1f} s)"
+    )
+    first = next((r.first_mismatch for r in results if r.first_mismatch), None)
+    if first is not None:
+        print(f"first mismatch: {first.describe()}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    return 1 if summary["mismatches"] else 0
+
+
+def summarise(results: list[RunResult], wall: float) -> dict[str, Any]:
+    """Totals over the runs, plus every run and the first mismatch."""
+    first = next((r.first_mismatch for r in results if r.first_mismatch), None)
+    return {
+        "steps": sum(r.steps for r in results),
+        "robot_steps": sum(r.steps * r.robots for r in results),
+        "values_compared": sum(r.values_compared for r in results),
+        "mismatches": sum(r.mismatches for r in results),
+        "first_mismatch": first.to_dict() if first else None,
+        "wall_seconds": round(wall, 3),
+        "runs": [r.to_dict() for r in results],
+    }
