@@ -5,6 +5,8 @@ Frame = COBS(payload + CRC-16/CCITT-FALSE little endian) + 0x00, as in firmware/
 
 from __future__ import annotations
 
+import os
+import select
 import socket
 import struct
 import subprocess
@@ -81,8 +83,18 @@ def decode_frame(raw: bytes) -> bytes:
 
 class Stream(Protocol):
     def send(self, data: bytes) -> None: ...
-    def recv(self) -> bytes: ...
+    def recv(self, timeout: float) -> bytes:
+        """Some bytes; b"" at end of stream; raises TimeoutError after ``timeout`` seconds."""
+        ...
+
     def close(self) -> None: ...
+
+
+def _read_fd(fd: int, timeout: float) -> bytes:
+    ready, _, _ = select.select([fd], [], [], timeout)
+    if not ready:
+        raise TimeoutError
+    return os.read(fd, 65536)
 
 
 class SocketStream:
@@ -103,11 +115,8 @@ class SocketStream:
     def send(self, data: bytes) -> None:
         self.sock.sendall(data)
 
-    def recv(self) -> bytes:
-        try:
-            return self.sock.recv(65536)
-        except TimeoutError:
-            raise LinkError("the target did not answer in time") from None
+    def recv(self, timeout: float) -> bytes:
+        return _read_fd(self.sock.fileno(), timeout)
 
     def close(self) -> None:
         self.sock.close()
@@ -117,16 +126,18 @@ class PipeStream:
     """stdin/stdout of a child process (the Jetson build under qemu-arm)."""
 
     def __init__(self, proc: subprocess.Popen) -> None:
+        assert proc.stdin is not None and proc.stdout is not None
         self.proc = proc
+        self.fd_in = proc.stdin.fileno()
+        self.fd_out = proc.stdout.fileno()
 
     def send(self, data: bytes) -> None:
-        assert self.proc.stdin is not None
-        self.proc.stdin.write(data)
-        self.proc.stdin.flush()
+        view = memoryview(data)
+        while view:
+            view = view[os.write(self.fd_in, view) :]
 
-    def recv(self) -> bytes:
-        assert self.proc.stdout is not None
-        return self.proc.stdout.read1(65536)
+    def recv(self, timeout: float) -> bytes:
+        return _read_fd(self.fd_out, timeout)
 
     def close(self) -> None:
         if self.proc.stdin is not None:
@@ -136,13 +147,43 @@ class PipeStream:
 class Link:
     """Request/response over framed payloads."""
 
-    def __init__(self, stream: Stream) -> None:
+    def __init__(self, stream: Stream, timeout: float = 30.0) -> None:
         self.stream = stream
+        self.timeout = timeout
         self.buf = bytearray()
+
+    def handshake(self, within: float) -> bytes:
+        """Hello until the target answers (bytes sent before its UART is up are lost), then
+        an echo with a fresh nonce so that no stale reply is left in the stream.  Returns the
+        hello reply."""
+        deadline = time.monotonic() + within
+        hello = None
+        while hello is None:
+            self.stream.send(b"\x00" + encode_frame(b"H"))
+            try:
+                frame = self._read_frame(0.25)
+            except TimeoutError:
+                if time.monotonic() > deadline:
+                    raise LinkError("the target never answered hello") from None
+                continue
+            if frame[:1] == b"h":
+                hello = frame
+        nonce = os.urandom(8).replace(b"\x00", b"\x01")
+        self.stream.send(encode_frame(b"E" + nonce))
+        while True:
+            try:
+                frame = self._read_frame(self.timeout)
+            except TimeoutError:
+                raise LinkError("the target did not answer the echo") from None
+            if frame == b"e" + nonce:
+                return hello
 
     def request(self, payload: bytes) -> bytes:
         self.stream.send(encode_frame(payload))
-        reply = self._read_frame()
+        try:
+            reply = self._read_frame(self.timeout)
+        except TimeoutError:
+            raise LinkError(f"no reply to request {payload[:1]!r} within {self.timeout} s") from None
         if reply[:1] == b"x":
             code = reply[1] if len(reply) > 1 else 0
             raise LinkError(f"the target rejected request {payload[:1]!r}: {ERRORS.get(code, code)}")
@@ -150,16 +191,19 @@ class Link:
             raise LinkError(f"unexpected reply {reply[:1]!r} to {payload[:1]!r}")
         return reply
 
-    def _read_frame(self) -> bytes:
+    def _read_frame(self, timeout: float) -> bytes:
         while True:
             end = self.buf.find(0)
             if end >= 0:
                 raw = bytes(self.buf[:end])
                 del self.buf[: end + 1]
-                if raw:
+                if not raw:
+                    continue
+                try:
                     return decode_frame(raw)
-                continue
-            chunk = self.stream.recv()
+                except LinkError:
+                    continue  # garbage before the target's UART was up
+            chunk = self.stream.recv(timeout)
             if not chunk:
                 raise LinkError("the target closed the link")
             self.buf += chunk
