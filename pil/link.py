@@ -1,6 +1,7 @@
 """The host side of the PIL link: COBS frames with a CRC-16 over a byte stream.
 
-Frame = COBS(payload + CRC-16/CCITT-FALSE little endian) + 0x00, as in firmware/common/frame.c.
+Frame = COBS(payload + CRC-16/CCITT-FALSE little endian) + 0x00, as in firmware/common/frame.c;
+COBS and the CRC are the serial protocol's (``busr.protocol.serial``), only the frames are longer.
 """
 
 from __future__ import annotations
@@ -13,60 +14,11 @@ import subprocess
 import time
 from typing import Protocol
 
+from busr.protocol.serial import cobs_decode, cobs_encode, crc16_ccitt
+
 
 class LinkError(RuntimeError):
     """The target did not answer, answered garbage, or reported an error."""
-
-
-def crc16_ccitt(data: bytes) -> int:
-    """CRC-16/CCITT-FALSE: poly 0x1021, init 0xFFFF, no reflection, no final xor."""
-    crc = 0xFFFF
-    for byte in data:
-        crc = _TABLE[((crc >> 8) ^ byte) & 0xFF] ^ ((crc << 8) & 0xFFFF)
-    return crc
-
-
-def _table() -> list[int]:
-    out = []
-    for i in range(256):
-        c = i << 8
-        for _ in range(8):
-            c = ((c << 1) ^ 0x1021) if c & 0x8000 else (c << 1)
-        out.append(c & 0xFFFF)
-    return out
-
-
-_TABLE = _table()
-
-
-def cobs_encode(data: bytes) -> bytes:
-    out = bytearray()
-    block = bytearray()
-    for byte in data:
-        if byte == 0:
-            out += bytes([len(block) + 1]) + block
-            block.clear()
-        else:
-            block.append(byte)
-            if len(block) == 254:
-                out += b"\xff" + block
-                block.clear()
-    out += bytes([len(block) + 1]) + block
-    return bytes(out)
-
-
-def cobs_decode(data: bytes) -> bytes:
-    out = bytearray()
-    i = 0
-    while i < len(data):
-        code = data[i]
-        if code == 0 or i + code > len(data):
-            raise LinkError("bad COBS block")
-        out += data[i + 1 : i + code]
-        i += code
-        if code != 0xFF and i < len(data):
-            out.append(0)
-    return bytes(out)
 
 
 def encode_frame(payload: bytes) -> bytes:
@@ -76,6 +28,8 @@ def encode_frame(payload: bytes) -> bytes:
 def decode_frame(raw: bytes) -> bytes:
     """Payload of one frame's COBS bytes (without the 0x00), CRC checked."""
     body = cobs_decode(raw)
+    if body is None:
+        raise LinkError("bad COBS frame")
     if len(body) < 3 or struct.unpack("<H", body[-2:])[0] != crc16_ccitt(body[:-2]):
         raise LinkError("bad frame CRC")
     return body[:-2]

@@ -21,7 +21,7 @@ from busr.protocol.serial import frame_packet
 from codegen.protocol_gen import write
 
 FUZZ_DIR = Path(__file__).parent / "fuzz"
-TARGETS = ("fuzz_can_rx", "fuzz_serial")
+TARGETS = {"fuzz_can_rx": 1024, "fuzz_serial": 256}  # target: -max_len (bytes)
 SECONDS = int(os.environ.get("BUSR_FUZZ_SECONDS", "20"))
 APT = "clang libclang-rt-14-dev"
 
@@ -94,7 +94,7 @@ def _seeds(t: str, corpus: Path) -> None:
 
 def test_fuzz_the_c_decoders_under_asan_and_ubsan(tmp_path, capsys):
     exes = _build(tmp_path)
-    procs = {}
+    procs, logs = {}, {}
     for t, exe in exes.items():
         corpus = tmp_path / f"corpus_{t}"
         _seeds(t, corpus)
@@ -102,20 +102,23 @@ def test_fuzz_the_c_decoders_under_asan_and_ubsan(tmp_path, capsys):
             [
                 str(exe),
                 f"-max_total_time={SECONDS}",
-                "-max_len=1024",
+                f"-max_len={TARGETS[t]}",
                 "-timeout=10",
                 "-rss_limit_mb=2048",
                 f"-artifact_prefix={tmp_path}/{t}-",
                 str(corpus),
             ],
-            stdout=subprocess.PIPE,
+            stdout=logs.setdefault(
+                t, (tmp_path / f"{t}.log").open("w")
+            ),  # a file: a full pipe would stall it
             stderr=subprocess.STDOUT,
-            text=True,
             cwd=tmp_path,
         )
     report = []
     for t, p in procs.items():
-        log, _ = p.communicate(timeout=SECONDS + 120)
+        p.wait(timeout=SECONDS + 120)
+        logs[t].close()
+        log = (tmp_path / f"{t}.log").read_text(errors="replace")
         done = re.search(r"Done (\d+) runs in (\d+) second", log)
         findings = [f.name for f in tmp_path.glob(f"{t}-*")]
         assert p.returncode == 0 and not findings and done, (

@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from functools import cached_property
 from fractions import Fraction
+from functools import cached_property
 
 DLC = 8  # every frame carries 8 data bytes (classic CAN, no CAN FD on the STM32F407's bxCAN)
 MAX_ROBOT = 15  # robot ids 1..15 on one bus; 0 = broadcast

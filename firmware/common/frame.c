@@ -1,17 +1,7 @@
-/* COBS framing and CRC-16 (see frame.h). */
+/* COBS framing with the CRC-16 of the serial protocol (see frame.h). */
 #include "frame.h"
 
-uint16_t crc16_ccitt(const uint8_t *data, size_t n)
-{
-    uint16_t crc = 0xFFFFu;
-    for (size_t i = 0; i < n; i++) {
-        crc ^= (uint16_t)((uint16_t)data[i] << 8);
-        for (int b = 0; b < 8; b++) {
-            crc = (crc & 0x8000u) ? (uint16_t)((crc << 1) ^ 0x1021u) : (uint16_t)(crc << 1);
-        }
-    }
-    return crc;
-}
+#include "busr_protocol.h" /* busr_crc16_ccitt: the protocol's CRC-16, generated */
 
 size_t cobs_encode(const uint8_t *in, size_t n, uint8_t *out)
 {
@@ -87,7 +77,7 @@ long frame_rx_push(frame_rx_t *rx, uint8_t byte, uint8_t *payload, size_t payloa
     }
     size_t body = (size_t)n - 2u;
     uint16_t crc = (uint16_t)(payload[body] | ((uint16_t)payload[body + 1u] << 8));
-    if (crc != crc16_ccitt(payload, body)) {
+    if (crc != busr_crc16_ccitt(payload, body)) {
         return -1;
     }
     return (long)body;
@@ -95,7 +85,7 @@ long frame_rx_push(frame_rx_t *rx, uint8_t byte, uint8_t *payload, size_t payloa
 
 size_t frame_encode(uint8_t *payload, size_t n, uint8_t *out)
 {
-    uint16_t crc = crc16_ccitt(payload, n);
+    uint16_t crc = busr_crc16_ccitt(payload, n);
     payload[n] = (uint8_t)crc;
     payload[n + 1u] = (uint8_t)(crc >> 8);
     size_t len = cobs_encode(payload, n + 2u, out);

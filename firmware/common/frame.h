@@ -1,12 +1,12 @@
 /* Serial framing shared by the firmware images: payload + CRC-16 (little endian), COBS encoded,
- * terminated by a 0x00 byte.  CRC-16/CCITT-FALSE: poly 0x1021, init 0xFFFF, no reflection. */
+ * terminated by a 0x00 byte.  The CRC is the serial protocol's CRC-16/CCITT-FALSE (poly 0x1021,
+ * init 0xFFFF, no reflection: busr_crc16_ccitt of the generated busr_protocol.c); frames here
+ * are longer than the protocol's 12-byte packets, so the framing itself is separate. */
 #ifndef BUSR_FRAME_H
 #define BUSR_FRAME_H
 
 #include <stddef.h>
 #include <stdint.h>
-
-uint16_t crc16_ccitt(const uint8_t *data, size_t n);
 
 /* COBS-encodes n bytes into out (room for n + n / 254 + 1 bytes); returns the encoded length
  * (no terminating 0x00). */

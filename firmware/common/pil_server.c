@@ -116,8 +116,9 @@ static size_t params(size_t n)
     return error(PIL_ERR_NO_CONTROLLER);
 }
 
-static size_t step(size_t n)
+static size_t step(const pil_transport_t *t, size_t n)
 {
+    (void)t;
     (void)n;
     return error(PIL_ERR_NO_CONTROLLER);
 }
@@ -141,7 +142,7 @@ static size_t params(size_t n)
     return 3;
 }
 
-static size_t step(size_t n)
+static size_t step(const pil_transport_t *t, size_t n)
 {
     if (n < 6u) {
         return error(PIL_ERR_LENGTH);
@@ -167,6 +168,9 @@ static size_t step(size_t n)
         long out = pil_glue_step(robot, &req[i], len, &resp[o + 3u]);
         if (out < 0) {
             return error(out == -2 ? PIL_ERR_ROBOT : PIL_ERR_LENGTH);
+        }
+        if (t->after_step != 0) {
+            t->after_step(t->ctx, robot);
         }
         resp[o] = (uint8_t)robot;
         wr16(&resp[o + 1u], (uint32_t)out);
@@ -209,7 +213,7 @@ int pil_serve(const pil_transport_t *t)
                 out = params((size_t)n);
                 break;
             case 'S':
-                out = step((size_t)n);
+                out = step(t, (size_t)n);
                 break;
             case 'Q':
                 resp[0] = 'q';

@@ -32,6 +32,7 @@ typedef struct {
     void (*write)(void *ctx, const uint8_t *data, size_t n);
     void *ctx;
     const char *target;
+    void (*after_step)(void *ctx, unsigned robot); /* optional: deployment acts on the outputs */
 } pil_transport_t;
 
 /* Serves requests until 'Q' (returns its code) or the end of input (returns -1). */

@@ -43,7 +43,7 @@ uint32_t bxcan_dropped(void);
 #define THRUST_US_MIN 1000u   /* ESC: zero thrust */
 #define THRUST_US_MAX 2000u   /* ESC: F_max */
 #define SERVO_US_NEUTRAL 1500u
-#define SERVO_US_PER_RAD 636u /* 1000 us over pi/2 rad per side, rounded */
+#define SERVO_US_PER_RAD 636u /* +-500 us over +-pi/4 rad (1000/(pi/2) = 636.6), rounded */
 void pwm_init(uint32_t tim_clk_hz);
 void pwm_thrust_us(unsigned i, uint32_t us);
 void pwm_servo_us(unsigned i, uint32_t us);

@@ -24,7 +24,7 @@ int main(void)
     usart1_init(clk.pclk2_hz, 921600u);
     (void)bxcan_init(clk.pclk1_hz, 500000u);
     irq_enable();
-    const pil_transport_t t = {uart_read, uart_write, 0, "stm32f407"};
+    const pil_transport_t t = {uart_read, uart_write, 0, "stm32f407", 0};
     int code = pil_serve(&t);
     safe_state_enter(SAFE_NONE);
     semihost_exit(code);

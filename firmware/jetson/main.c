@@ -1,0 +1,142 @@
+/* busr-jetson: the formation controller on the Jetson (32-bit ARMv7 Cortex-A15, Linux).
+ *
+ *   busr-jetson --pil
+ *       PIL server on stdin/stdout (firmware/common/pil_server.h): the host sends parameters
+ *       and per-step typed inputs, gets every output and state field back as raw bits.
+ *   busr-jetson --robot N (--can IFACE | --serial DEV [--baud B])
+ *       Deployment: the navigation stack writes the same framed step requests (this robot's
+ *       typed inputs) to stdin and reads the replies on stdout; after every step the thrust
+ *       and servo commands go to the robot's STM32F407 as one THRUST_CMD + SERVO_CMD pair over
+ *       SocketCAN or a serial port (COBS + CRC-16), and the MCU's status frames are reported on
+ *       stderr.
+ */
+#define _DEFAULT_SOURCE
+#include <errno.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <unistd.h>
+
+#include "busr_protocol.h"
+#include "link.h"
+#include "pil_glue.h"
+#include "pil_server.h"
+
+typedef struct {
+    int in_fd;
+    int out_fd;
+    uint8_t buf[4096];
+    size_t len;
+    size_t pos;
+    bus_t bus;
+    uint8_t robot;
+    uint8_t counter;
+} io_t;
+
+static int read_byte(void *ctx)
+{
+    io_t *io = ctx;
+    if (io->pos == io->len) {
+        ssize_t n;
+        do {
+            n = read(io->in_fd, io->buf, sizeof io->buf);
+        } while (n < 0 && errno == EINTR);
+        if (n <= 0) {
+            return -1;
+        }
+        io->len = (size_t)n;
+        io->pos = 0;
+    }
+    return io->buf[io->pos++];
+}
+
+static void write_all(void *ctx, const uint8_t *data, size_t n)
+{
+    io_t *io = ctx;
+    while (n > 0) {
+        ssize_t w = write(io->out_fd, data, n);
+        if (w < 0 && errno == EINTR) {
+            continue;
+        }
+        if (w <= 0) {
+            exit(3);
+        }
+        data += w;
+        n -= (size_t)w;
+    }
+}
+
+/* After each deployment step: the command pair for the MCU, then its status frames. */
+static void send_commands(void *ctx, unsigned robot)
+{
+    io_t *io = ctx;
+    (void)robot;
+    const busr_outputs *o = pil_glue_outputs();
+    busr_thrust_cmd_t t = {(double)o->thrust[0], (double)o->thrust[1], (double)o->thrust[2], (double)o->thrust[3]};
+    busr_servo_cmd_t s = {(double)o->servo[0], (double)o->servo[1], (double)o->servo[2], (double)o->servo[3]};
+    uint8_t data[BUSR_DLC];
+    uint32_t id = busr_thrust_cmd_encode(&t, io->robot, io->counter, data);
+    bus_send(&io->bus, id, data);
+    id = busr_servo_cmd_encode(&s, io->robot, io->counter, data);
+    bus_send(&io->bus, id, data);
+    io->counter = (uint8_t)((io->counter + 1u) % 16u);
+    uint32_t rid;
+    while (bus_poll(&io->bus, &rid, data)) {
+        if (rid == busr_status_can_id(io->robot)) {
+            busr_status_t st;
+            busr_status_decode(data, &st);
+            fprintf(stderr, "mcu %u: watchdog %u fault 0x%02x rejected crc %u counter %u range %u\n", io->robot,
+                    (unsigned)st.wd_state, (unsigned)st.fault, (unsigned)st.rej_crc, (unsigned)st.rej_counter,
+                    (unsigned)st.rej_range);
+        }
+    }
+}
+
+static int usage(void)
+{
+    fprintf(stderr, "usage: busr-jetson --pil\n"
+                    "       busr-jetson --robot N (--can IFACE | --serial DEV [--baud B])\n");
+    return 2;
+}
+
+int main(int argc, char **argv)
+{
+    static io_t io;
+    io.in_fd = 0;
+    io.out_fd = 1;
+    const char *can = 0;
+    const char *serial = 0;
+    long baud = 921600;
+    int pil = 0;
+    long robot = 0;
+    for (int i = 1; i < argc; i++) {
+        if (strcmp(argv[i], "--pil") == 0) {
+            pil = 1;
+        } else if (i + 1 < argc && strcmp(argv[i], "--can") == 0) {
+            can = argv[++i];
+        } else if (i + 1 < argc && strcmp(argv[i], "--serial") == 0) {
+            serial = argv[++i];
+        } else if (i + 1 < argc && strcmp(argv[i], "--baud") == 0) {
+            baud = strtol(argv[++i], 0, 10);
+        } else if (i + 1 < argc && strcmp(argv[i], "--robot") == 0) {
+            robot = strtol(argv[++i], 0, 10);
+        } else {
+            return usage();
+        }
+    }
+    pil_transport_t t = {read_byte, write_all, &io, "jetson", 0};
+    if (!pil) {
+        if ((can == 0) == (serial == 0) || robot < 1 || robot > (long)BUSR_MAX_ROBOT) {
+            return usage();
+        }
+        io.robot = (uint8_t)robot;
+        int ok = can ? bus_open_can(&io.bus, can) : bus_open_serial(&io.bus, serial, baud);
+        if (!ok) {
+            fprintf(stderr, "busr-jetson: cannot open %s: %s\n", can ? can : serial, strerror(errno));
+            return 1;
+        }
+        t.after_step = send_commands;
+    }
+    int code = pil_serve(&t);
+    return code < 0 ? 0 : code;
+}
