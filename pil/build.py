@@ -86,7 +86,9 @@ class FirmwareBuild:
                 )
             lines.append(f"         deepest path: {' > '.join(im.stack_path)}")
             if im.stack_unknown:
-                lines.append(f"         not counted (no frame size): {', '.join(im.stack_unknown)}")
+                shown = ", ".join(im.stack_unknown[:6])
+                more = f" and {len(im.stack_unknown) - 6} more" if len(im.stack_unknown) > 6 else ""
+                lines.append(f"         not counted (library code, indirect calls): {shown}{more}")
         return "\n".join(lines)
 
 

@@ -95,8 +95,8 @@ class WireLayout:
         return self.outputs.size + self.state.size
 
     def digest(self) -> int:
-        """32-bit hash of the layout, checked against the firmware's hello."""
-        text = "|".join(
+        """32-bit hash of the backend and the layout, checked against the firmware's hello."""
+        text = f"{self.params.b.name}|" + "|".join(
             f"{c.struct.name}:{c.real_bytes}:"
             + ",".join(x.path + ("r" if x.real else "i") for x in c.scalars)
             for c in (self.params, self.inputs, self.outputs, self.state)

@@ -105,6 +105,7 @@ class Link:
         self.stream = stream
         self.timeout = timeout
         self.buf = bytearray()
+        self.hello = b""  # the target's hello reply, after handshake()
 
     def handshake(self, within: float) -> bytes:
         """Hello until the target answers (bytes sent before its UART is up are lost), then
@@ -130,20 +131,26 @@ class Link:
             except TimeoutError:
                 raise LinkError("the target did not answer the echo") from None
             if frame == b"e" + nonce:
+                self.hello = hello
                 return hello
 
     def request(self, payload: bytes) -> bytes:
+        """Send one request and return the target's reply to it."""
         self.stream.send(encode_frame(payload))
+        return self.reply(payload[:1])
+
+    def reply(self, kind: bytes) -> bytes:
+        """The next frame, which must answer a request of type ``kind``."""
         try:
-            reply = self._read_frame(self.timeout)
+            frame = self._read_frame(self.timeout)
         except TimeoutError:
-            raise LinkError(f"no reply to request {payload[:1]!r} within {self.timeout} s") from None
-        if reply[:1] == b"x":
-            code = reply[1] if len(reply) > 1 else 0
-            raise LinkError(f"the target rejected request {payload[:1]!r}: {ERRORS.get(code, code)}")
-        if reply[:1] != payload[:1].lower():
-            raise LinkError(f"unexpected reply {reply[:1]!r} to {payload[:1]!r}")
-        return reply
+            raise LinkError(f"no reply to request {kind!r} within {self.timeout} s") from None
+        if frame[:1] == b"x":
+            code = frame[1] if len(frame) > 1 else 0
+            raise LinkError(f"the target rejected request {kind!r}: {ERRORS.get(code, code)}")
+        if frame[:1] != kind.lower():
+            raise LinkError(f"unexpected reply {frame[:1]!r} to {kind!r}")
+        return frame
 
     def _read_frame(self, timeout: float) -> bytes:
         while True:

@@ -16,7 +16,7 @@ import subprocess
 import tempfile
 import time
 from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, ExitStack, contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -42,14 +42,16 @@ BOOT_TIMEOUT = 60.0  # s until the target answers hello (QEMU start-up on a load
 _HELLO = struct.Struct("<BBBBHHI")
 
 
-def _free_port() -> int:
+def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
 
 
-def qemu_command(build: FirmwareBuild, port: int, extra: tuple[str, ...] = ()) -> list[str]:
-    """The emulator command line of a build (``port``: the STM32's USART1 socket)."""
+def qemu_command(
+    build: FirmwareBuild, port: int, extra: tuple[str, ...] = (), image: str = "pil"
+) -> list[str]:
+    """The emulator command line of a build's image (``port``: the STM32's USART1 socket)."""
     if build.target == "stm32f407":
         chardev = f"socket,id=u1,host=127.0.0.1,port={port},server=on,wait=on,nodelay=on"
         return [
@@ -61,7 +63,7 @@ def qemu_command(build: FirmwareBuild, port: int, extra: tuple[str, ...] = ()) -
             "-chardev", chardev,
             "-semihosting-config", "enable=on,target=native",
             *extra,
-            "-kernel", str(build.image("pil")),
+            "-kernel", str(build.image(image)),
         ]  # fmt: skip
     return [require("jetson").emulator, *extra, str(build.image("jetson")), "--pil"]
 
@@ -69,7 +71,7 @@ def qemu_command(build: FirmwareBuild, port: int, extra: tuple[str, ...] = ()) -
 @contextmanager
 def target_link(build: FirmwareBuild, log: Path, extra: tuple[str, ...] = ()) -> Iterator[Link]:
     """Start the emulated target and yield a handshaken link; stops the target on exit."""
-    port = _free_port()
+    port = free_port()
     with log.open("wb") as err:
         if build.target == "stm32f407":
             proc = subprocess.Popen(
@@ -88,7 +90,7 @@ def target_link(build: FirmwareBuild, log: Path, extra: tuple[str, ...] = ()) ->
             stream = PipeStream(proc)
         try:
             link = Link(stream)
-            link.hello = link.handshake(BOOT_TIMEOUT)
+            link.handshake(BOOT_TIMEOUT)
             yield link
             link.request(b"Q\x00")
             stream.close()
@@ -127,11 +129,13 @@ def run_pil(
     keep_going: bool = False,
     emulator_args: tuple[str, ...] = (),
     progress: Callable[[int, int], None] | None = None,
+    around_steps: Callable[[], AbstractContextManager[None]] | None = None,
 ) -> RunResult:
     """Run scenario ``cfg`` closed loop with the firmware of (target, numeric) on its emulator.
 
     Builds the firmware into a temporary folder unless ``build`` is given.  Stops after the first
-    step with a mismatch unless ``keep_going``."""
+    step with a mismatch unless ``keep_going``.  ``around_steps`` is entered once the target has
+    booted and holds its parameters, and left after the last step (e.g. to log its execution)."""
     controller = controller or cfg.controller
     actuators = actuators or cfg.actuators
     b = make_backend(numeric)
@@ -143,6 +147,7 @@ def run_pil(
             return run_pil(
                 cfg, target, numeric, controller, actuators, build=fw, max_steps=max_steps,
                 keep_going=keep_going, emulator_args=emulator_args, progress=progress,
+                around_steps=around_steps,
             )  # fmt: skip
     if build.numeric != b.name or build.target != target:
         raise ValueError(f"build is {build.target} {build.numeric}, run is {target} {b.name}")
@@ -171,10 +176,12 @@ def run_pil(
     first: Mismatch | None = None
     log = Path(build.out) / "emulator.log"
     t0 = time.perf_counter()
-    with target_link(build, log, emulator_args) as link:
+    with target_link(build, log, emulator_args) as link, ExitStack() as stack:
         check_hello(link.hello, b, lay, n)
         for i in range(n):
             link.request(b"P" + bytes([i]) + lay.params.pack(params[i]))
+        if around_steps is not None:
+            stack.enter_context(around_steps())
         for k in range(n_steps):
             t = k * h
             lp, lv = leader_state(cfg.trajectory, t)

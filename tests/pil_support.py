@@ -1,0 +1,33 @@
+"""Shared helpers of the firmware and PIL tests: toolchain gating and cached builds."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from busr.scenario_files import scenario_path
+from pil.build import FirmwareBuild, build_firmware
+from pil.toolchain import ToolchainMissingError, in_ci, missing_tools
+
+_builds: dict[tuple[str, str, tuple[str, ...]], FirmwareBuild] = {}
+
+
+def need_toolchain(target: str) -> None:
+    """Skip (naming the apt packages) when the target's tools are missing; fail under CI=true."""
+    missing = missing_tools(target)
+    if missing:
+        msg = str(ToolchainMissingError(missing))
+        if in_ci():
+            pytest.fail(msg)
+        pytest.skip(msg)
+
+
+def firmware(target: str, numeric: str, root: Path, extra: tuple[str, ...] = ()) -> FirmwareBuild:
+    """The firmware of (target, numeric) for the straight scenario, built once per session."""
+    need_toolchain(target)
+    key = (target, numeric, extra)
+    if key not in _builds:
+        out = root / "-".join((target, numeric, *(e.strip("-") for e in extra)))
+        _builds[key] = build_firmware(target, numeric, out, scenario_path("straight"), extra_cflags=extra)
+    return _builds[key]

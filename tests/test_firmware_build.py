@@ -1,0 +1,91 @@
+"""Cross-compiled firmware: warning-free builds, sizes well inside the STM32F407, toolchain messages."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import pytest
+from pil_support import firmware, need_toolchain
+
+from busr.params import ConfigError
+from pil import cli, toolchain
+from pil.build import FLASH_BYTES, SRAM_BYTES, build_firmware
+
+BUILDS = [("stm32f407", "f32"), ("stm32f407", "fixed"), ("jetson", "f64"), ("jetson", "f32")]
+
+
+@pytest.fixture(scope="module")
+def root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("firmware")
+
+
+@pytest.mark.parametrize("target, numeric", BUILDS)
+def test_builds_warning_free_with_the_numeric_contract(root: Path, target: str, numeric: str) -> None:
+    fw = firmware(target, numeric, root)  # build_firmware fails on any compiler diagnostic
+    for flag in ("-Wall", "-Wextra", "-Werror", "-Wdouble-promotion", "-ffp-contract=off", "-std=c99"):
+        assert flag in fw.flags
+    for im in fw.images.values():
+        assert Path(im.path).is_file()
+        assert im.stack > 0 and im.stack_path[0] == "main"
+    report = json.loads((Path(fw.out) / "build.json").read_text())
+    assert report["target"] == target and report["layout_hash"] == fw.layout_hash
+
+
+@pytest.mark.parametrize("numeric", ["f32", "fixed"])
+def test_stm32_images_fit_well_inside_the_mcu(root: Path, numeric: str) -> None:
+    fw = firmware("stm32f407", numeric, root)
+    for name, im in fw.images.items():
+        assert im.flash < FLASH_BYTES // 16, name  # under 64 KiB of 1 MiB
+        assert im.ram + im.stack_reserved < SRAM_BYTES // 4, name  # under 32 KiB of 128 KiB
+        assert im.stack_with_irqs < im.stack_reserved, name  # the reserved stack holds the worst case
+    pil = fw.images["pil"]
+    assert "busr_step" in pil.stack_path  # the controller is on the deepest path of the PIL image
+    assert "fw" in fw.images and "busr_rx_frame" in " ".join(fw.images["fw"].stack_path)
+
+
+def test_the_report_prints_flash_ram_and_stack(root: Path) -> None:
+    text = firmware("stm32f407", "f32", root).report()
+    assert "flash" in text and "RAM" in text and "deepest stack" in text and "% of 1 MiB" in text
+
+
+def test_jetson_has_no_fixed_point(root: Path) -> None:
+    with pytest.raises(ConfigError, match="^numeric: "):
+        build_firmware("jetson", "fixed", root / "bad")
+
+
+def test_a_missing_toolchain_names_the_packages(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.setattr(toolchain.shutil, "which", lambda cmd: None)
+    with pytest.raises(toolchain.ToolchainMissingError) as e:
+        build_firmware("stm32f407", "f32", tmp_path)
+    assert "apt-get install" in str(e.value)
+    assert {"gcc-arm-none-eabi", "binutils-arm-none-eabi"} <= set(e.value.packages)
+    with pytest.raises(toolchain.ToolchainMissingError, match="qemu-user"):
+        toolchain.require("jetson")
+
+
+def _parse(argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="busr")
+    cli.register(parser.add_subparsers(dest="command", required=True))
+    return parser.parse_args(argv)
+
+
+def test_cli_build_prints_the_report_and_writes_json(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    need_toolchain("stm32f407")
+    out, js = tmp_path / "fw", tmp_path / "fw.json"
+    args = _parse(["firmware", "build", "--target", "stm32f407", "--numeric", "f32", "--out", str(out)])
+    args.json = str(js)
+    assert args.handler(args) == 0
+    text = capsys.readouterr().out
+    assert "flash" in text and "deepest stack" in text
+    assert json.loads(js.read_text())["images"]["pil"]["flash"] > 0
+
+
+def test_cli_without_toolchain_exits_3_naming_packages(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    monkeypatch.setattr(toolchain.shutil, "which", lambda cmd: None)
+    args = _parse(["firmware", "build", "--target", "jetson", "--numeric", "f64", "--out", str(tmp_path)])
+    assert args.handler(args) == cli.EXIT_ENVIRONMENT
+    assert "gcc-arm-linux-gnueabihf" in capsys.readouterr().err
