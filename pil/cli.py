@@ -15,7 +15,7 @@ from pil.build import BuildError, build_firmware
 from pil.link import LinkError
 from pil.runner import run_pil
 from pil.toolchain import ToolchainMissingError
-from sil.cli import summarise
+from sil.cli import report
 
 TARGETS = ("stm32f407", "jetson")
 EXIT_ENVIRONMENT = 3  # toolchain or emulator missing, build or link failure
@@ -117,14 +117,8 @@ def pil_main(args: argparse.Namespace) -> int:
         f"{r.robots} robots {r.steps} steps {r.values_compared} values {r.mismatches} mismatches "
         f"{r.fault_steps} faults {r.seconds:.1f} s"
     )
-    summary = summarise([r], r.seconds)
+    summary = report([r], r.seconds)
     summary["target"] = args.target
-    print(
-        f"compared {summary['steps']} steps ({summary['robot_steps']} robot-steps), "
-        f"{summary['values_compared']} values: {summary['mismatches']} differed ({r.seconds:.1f} s)"
-    )
-    if r.first_mismatch is not None:
-        print(f"first mismatch: {r.first_mismatch.describe()}")
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     return 1 if r.mismatches else 0

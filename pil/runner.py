@@ -1,42 +1,36 @@
 """The PIL run: the firmware on an emulated target, the float64 plant and the Python reference on
 the host, every output and state field compared as raw bits each step.
 
-Per step k: the plant state becomes every robot's typed inputs through the one shared
-conversion (``busr.sensors.make_inputs``); the reference steps each robot; the same raw bits go
-to the target in one request; the target steps its own controller state and answers with every
-output and state field; both are compared bit for bit and the target's thrusts and servo angles
-drive ``busr.plant``.  Counts and the first mismatch are reported as by ``busr sil``.
+The closed loop is SIL's (``sil.runner.closed_loop``); the device is the target behind its link
+(``LinkDevice``): per step the typed inputs of every robot go to the target as raw bits in one
+request, the target steps its own controller state and answers with every output and state
+field.  Counts and the first mismatch are reported as by ``busr sil``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import socket
 import struct
 import subprocess
 import tempfile
 import time
-from collections.abc import Callable, Iterator
-from contextlib import AbstractContextManager, ExitStack, contextmanager
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import AbstractContextManager, contextmanager
 from pathlib import Path
 
 import numpy as np
 
-from busr.controller import initial_state, step
+from busr.controller import RobotInputs, RobotParams
 from busr.numeric import Backend, make_backend
-from busr.params import Config, ConfigError, robot_params
-from busr.plant import Plant, thruster_force
+from busr.params import Config, ConfigError
 from busr.ranges import check_fixed_limits
-from busr.sensors import make_inputs
-from busr.simulate import disturbance_function, initial_plant_state
-from busr.trajectory import leader_state
-from codegen import structs
 from pil import glue
 from pil.build import FirmwareBuild, build_firmware
 from pil.layout import WireLayout, check_matches_reference, wire_layout
 from pil.link import Link, LinkError, PipeStream, SocketStream
 from pil.toolchain import require
-from sil.compare import Mismatch, StructComparator
-from sil.runner import RunResult
+from sil.runner import RunResult, closed_loop
 
 BOOT_TIMEOUT = 60.0  # s until the target answers hello (QEMU start-up on a loaded machine)
 _HELLO = struct.Struct("<BBBBHHI")
@@ -156,79 +150,49 @@ def run_pil(
             f"graph.adjacency: a robot hears {cfg.max_neighbours} neighbours, the firmware has "
             f"{build.max_neighbours} slots (build it with --config)"
         )
-    n, h = cfg.n, cfg.step
-    n_steps = cfg.steps if max_steps is None else min(cfg.steps, max_steps)
-    lay = wire_layout(b, build.max_neighbours)
-    params = [robot_params(cfg, b, i, controller, actuators) for i in range(n)]
-    neighbours = [cfg.neighbours(i) for i in range(n)]
-    states = [initial_state(b) for _ in range(n)]
-    cmp_out = StructComparator(b, structs.OUTPUTS, "outputs", build.max_neighbours)
-    cmp_state = StructComparator(b, structs.STATE, "state", build.max_neighbours)
-    cmp_state.check_names(states[0])
-    thrust_at = [cmp_out.names.index(f"thrust[{j}]") for j in range(4)]
-    servo_at = [cmp_out.names.index(f"servo[{j}]") for j in range(4)]
-    fault_at, sat_at = cmp_out.names.index("fault"), cmp_out.names.index("saturation")
-    osize = lay.outputs.size
-
-    plant = Plant(cfg.plant_a1, cfg.plant_a2, cfg.plant_b, disturbance_function(cfg))
-    x = initial_plant_state(cfg)
-    values = mismatches = faults = saturated = steps_done = 0
-    first: Mismatch | None = None
-    log = Path(build.out) / "emulator.log"
     t0 = time.perf_counter()
-    with target_link(build, log, emulator_args) as link, ExitStack() as stack:
-        check_hello(link.hello, b, lay, n)
-        for i in range(n):
-            link.request(b"P" + bytes([i]) + lay.params.pack(params[i]))
-        if around_steps is not None:
-            stack.enter_context(around_steps())
-        for k in range(n_steps):
-            t = k * h
-            lp, lv = leader_state(cfg.trajectory, t)
-            req = bytearray(b"S" + struct.pack("<IB", k, n))
-            py_rows = []
-            for i in range(n):
-                inp = make_inputs(
-                    b, x[i, 0:3], x[i, 3], x[i, 4:7], lp, lv, [x[j, 0:3] for j in neighbours[i]]
-                )
-                if k == 0 and i == 0:
-                    check_matches_reference(params[0], inp)
-                out, states[i] = step(b, params[i], states[i], inp)
-                if k == 0 and i == 0:
-                    cmp_out.check_names(out)
-                py_rows.append((cmp_out.python_row(out), cmp_state.python_row(states[i])))
-                req += struct.pack("<BH", i, lay.inputs.size) + lay.inputs.pack(inp)
-            reply = link.request(bytes(req))
-            records = _records(reply, k, n, lay.result_size)
-            thrust = np.zeros((n, 4))
-            servo = np.zeros((n, 4))
-            for i, rec in enumerate(records):
-                c_out = np.array(lay.outputs.unpack_bits(rec[:osize]), dtype=np.uint64)
-                c_state = np.array(lay.state.unpack_bits(rec[osize:]), dtype=np.uint64)
-                for cmp, cm, pm in ((cmp_out, c_out, py_rows[i][0]), (cmp_state, c_state, py_rows[i][1])):
-                    values += cm.size
-                    diff = cm != pm
-                    if diff.any():
-                        mismatches += int(diff.sum())
-                        if first is None:
-                            first = _mismatch(cfg, b, controller, actuators, k, i, cmp, cm, pm, diff)
-                faults += int(c_out[fault_at] != 0)
-                saturated += int(c_out[sat_at] != 0)
-                thrust[i] = [b.to_float(b.from_bits(int(c_out[j]))) for j in thrust_at]
-                servo[i] = [b.to_float(b.from_bits(int(c_out[j]))) for j in servo_at]
-            steps_done += 1
-            if mismatches and not keep_going:
-                break
-            tau_plant = np.zeros((n, 4))
-            for i in range(n):
-                tau_plant[i, 0:3] = thruster_force(thrust[i], servo[i])
-            x = plant.step(x, tau_plant, t, h)
-            if progress is not None:
-                progress(k + 1, n_steps)
-    return RunResult(
-        cfg.name, b.name, controller, actuators, f"pil-{target}", n, steps_done, values, mismatches,
-        faults, saturated, time.perf_counter() - t0, first,
-    )  # fmt: skip
+    with target_link(build, Path(build.out) / "emulator.log", emulator_args) as link:
+        device = LinkDevice(link, b, build, target)
+        r = closed_loop(
+            cfg, b, controller, actuators, device,
+            max_steps=max_steps, keep_going=keep_going, progress=progress, around_steps=around_steps,
+        )  # fmt: skip
+    return dataclasses.replace(r, seconds=time.perf_counter() - t0)  # boot and shutdown included
+
+
+class LinkDevice:
+    """The firmware on the emulated target behind a handshaken link; it keeps every robot's
+    controller state.  A step is one request with every robot's inputs, one reply with every
+    robot's outputs and next state (records in robot order)."""
+
+    robot_major = True  # the first mismatch in reply order: robot by robot, outputs then state
+
+    def __init__(self, link: Link, b: Backend, build: FirmwareBuild, target: str) -> None:
+        self.link = link
+        self.b = b
+        self.call = f"pil-{target}"
+        self.max_neighbours = build.max_neighbours
+        self.lay = wire_layout(b, build.max_neighbours)
+        self.params: Sequence[RobotParams] = ()
+
+    def prepare(self, params: Sequence[RobotParams]) -> None:
+        check_hello(self.link.hello, self.b, self.lay, len(params))
+        for i, p in enumerate(params):
+            self.link.request(b"P" + bytes([i]) + self.lay.params.pack(p))
+        self.params = params
+
+    def step(self, k: int, inputs: Sequence[RobotInputs]) -> tuple[np.ndarray, np.ndarray]:
+        lay, n = self.lay, len(inputs)
+        if k == 0:
+            check_matches_reference(self.params[0], inputs[0])
+        req = bytearray(b"S" + struct.pack("<IB", k, n))
+        for i, inp in enumerate(inputs):
+            req += struct.pack("<BH", i, lay.inputs.size) + lay.inputs.pack(inp)
+        records = _records(self.link.request(bytes(req)), k, n, lay.result_size)
+        osize = lay.outputs.size
+        out = np.array([lay.outputs.unpack_bits(rec[:osize]) for rec in records], dtype=np.uint64)
+        state = np.array([lay.state.unpack_bits(rec[osize:]) for rec in records], dtype=np.uint64)
+        return out, state
 
 
 def _records(reply: bytes, k: int, n: int, size: int) -> list[bytes]:
@@ -245,23 +209,3 @@ def _records(reply: bytes, k: int, n: int, size: int) -> list[bytes]:
         out.append(reply[pos : pos + length])
         pos += length
     return out
-
-
-def _mismatch(
-    cfg: Config,
-    b: Backend,
-    controller: str,
-    actuators: str,
-    k: int,
-    robot: int,
-    cmp: StructComparator,
-    cm: np.ndarray,
-    pm: np.ndarray,
-    diff: np.ndarray,
-) -> Mismatch:
-    idx = int(np.argwhere(diff)[0][0])
-    cb, pb = int(cm[idx]), int(pm[idx])
-    return Mismatch(
-        cfg.name, b.name, controller, actuators, robot, k, f"{cmp.label}.{cmp.names[idx]}",
-        cmp.bits_text(idx, cb), cmp.bits_text(idx, pb), cmp.value(idx, cb), cmp.value(idx, pb),
-    )  # fmt: skip

@@ -68,6 +68,14 @@ def main(args: argparse.Namespace) -> int:
     )
     print(f"busr sil: {len(jobs)} runs, host build, {args.call} calls")
     results, wall = run_jobs(jobs, args.jobs, on_result=lambda r: print(_row(r), flush=True))
+    summary = report(results, wall)
+    if args.json:
+        Path(args.json).write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    return 1 if summary["mismatches"] else 0
+
+
+def report(results: list[RunResult], wall: float) -> dict[str, Any]:
+    """Print the totals and the first mismatch of the runs; returns their ``summarise``."""
     summary = summarise(results, wall)
     print(
         f"compared {summary['steps']} steps ({summary['robot_steps']} robot-steps), "
@@ -76,9 +84,7 @@ def main(args: argparse.Namespace) -> int:
     first = next((r.first_mismatch for r in results if r.first_mismatch), None)
     if first is not None:
         print(f"first mismatch: {first.describe()}")
-    if args.json:
-        Path(args.json).write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
-    return 1 if summary["mismatches"] else 0
+    return summary
 
 
 def summarise(results: list[RunResult], wall: float) -> dict[str, Any]:

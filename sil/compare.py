@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -64,9 +65,7 @@ class StructComparator:
 
     def c_rows(self, bits: np.ndarray) -> np.ndarray:
         """(n, values) uint64 raw bits of the C structs (a bits view)."""
-        n = bits.shape[0]
-        cols = [bits[name].reshape(n, -1).astype(np.uint64) for name in self.fields]
-        return np.concatenate(cols, axis=1)
+        return bit_rows(bits, self.fields)
 
     def python_row(self, obj: RobotOutputs | RobotState) -> np.ndarray:
         """uint64 raw bits of one Python struct, in C field order."""
@@ -86,3 +85,44 @@ class StructComparator:
     def bits_text(self, k: int, raw: int) -> str:
         width = self.width if self.flat[k].real else 8
         return f"0x{raw:0{width}x}"
+
+    def reals(self, rows: np.ndarray, cols: Sequence[int]) -> np.ndarray:
+        """(n, len(cols)) float64: the exact values of real scalars ``cols`` of raw-bit rows."""
+        typed = rows[:, cols].astype(self.uint_t).view(self.real_t)
+        tf = self.b.to_float
+        return np.array([[tf(v) for v in row] for row in typed.tolist()], dtype=np.float64)
+
+
+def bit_rows(bits: np.ndarray, fields: Sequence[str]) -> np.ndarray:
+    """(n, values) uint64 raw bits of n structs (a numpy bits view), fields ``fields`` in order."""
+    n = bits.shape[0]
+    cols = [bits[name].reshape(n, -1).astype(np.uint64) for name in fields]
+    return np.concatenate(cols, axis=1)
+
+
+def first_mismatch(
+    scenario: str,
+    controller: str,
+    actuators: str,
+    step: int,
+    compared: Sequence[tuple[StructComparator, np.ndarray, np.ndarray]],
+    robot_major: bool = False,
+) -> Mismatch | None:
+    """The first differing value of one step, or None.
+
+    ``compared``: (comparator, device rows, Python rows) per struct, rows (n, values) of raw
+    bits.  The first is searched struct by struct (every robot's outputs before any state), or
+    with ``robot_major`` robot by robot (its outputs, then its state)."""
+    diffs = [cm != pm for _, cm, pm in compared]
+    hits = [(robot, s) for s, d in enumerate(diffs) for robot in np.flatnonzero(d.any(axis=1))]
+    if not hits:
+        return None
+    robot, s = min(hits) if robot_major else min(hits, key=lambda h: (h[1], h[0]))
+    robot = int(robot)
+    cmp, cm, pm = compared[s]
+    idx = int(np.flatnonzero(diffs[s][robot])[0])
+    cb, pb = int(cm[robot, idx]), int(pm[robot, idx])
+    return Mismatch(
+        scenario, cmp.b.name, controller, actuators, robot, step, f"{cmp.label}.{cmp.names[idx]}",
+        cmp.bits_text(idx, cb), cmp.bits_text(idx, pb), cmp.value(idx, cb), cmp.value(idx, pb),
+    )  # fmt: skip

@@ -1,22 +1,25 @@
-"""The closed-loop SIL run: the float64 plant driven by the C controller, the Python reference
-in lockstep on the same typed inputs, every output and state field compared as raw bits.
+"""The closed loop of SIL and PIL: the float64 plant driven by a controller device, the Python
+reference in lockstep on the same typed inputs, every output and state field compared as raw bits.
 
-Per step k: the leader reference and every robot's measurements are converted once by
-``busr.sensors.make_inputs``; the reference steps each robot; the same typed values go into
-the C input structs; the C steps all robots (one batch call, or one call per robot); outputs
-and next states of both are compared bit for bit; the C thrusts and servo angles drive
-``busr.plant``.  Nothing here computes a controller equation.
+Per step k (``closed_loop``): the leader reference and every robot's measurements are converted
+once by ``busr.sensors.make_inputs``; the reference steps each robot; the device steps all robots
+from the same typed inputs and its own state; outputs and next states of both are compared bit
+for bit; the device's thrusts and servo angles drive ``busr.plant``.  A ``Device`` is the C build
+through cffi (``CDevice``: one batch call, or one call per robot) or the firmware on an emulated
+target (``pil.runner.LinkDevice``).  Nothing here computes a controller equation.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import asdict, dataclass
+from typing import Protocol
 
 import numpy as np
 
-from busr.controller import initial_state, step
+from busr.controller import RobotInputs, RobotParams, initial_state, step
 from busr.numeric import Backend, make_backend
 from busr.params import Config, ConfigError, robot_params
 from busr.plant import Plant, thruster_force
@@ -26,15 +29,18 @@ from busr.simulate import disturbance_function, initial_plant_state
 from busr.trajectory import leader_state
 from codegen import structs
 from sil.build import Build, build_numeric
-from sil.compare import Mismatch, StructComparator
+from sil.compare import Mismatch, StructComparator, bit_rows, first_mismatch
 from sil.layout import Layout, pack_inputs, pack_params
 
 CALL_MODES = ("batch", "single")
+OUTPUT_FIELDS = tuple(f.name for f in structs.OUTPUTS.fields)
+STATE_FIELDS = tuple(f.name for f in structs.STATE.fields)
+COMMANDS = tuple(f"thrust[{j}]" for j in range(4)) + tuple(f"servo[{j}]" for j in range(4))
 
 
 @dataclass
 class RunResult:
-    """Counts of one SIL run (one scenario, numeric, controller, actuator mode)."""
+    """Counts of one SIL or PIL run (one scenario, numeric, controller, actuator mode)."""
 
     scenario: str
     numeric: str
@@ -91,6 +97,131 @@ class CController:
         return self.layout.bits_view("busr_state", self.state)
 
 
+def check_call(call: str) -> None:
+    if call not in CALL_MODES:
+        raise ConfigError(f"call: expected one of {', '.join(CALL_MODES)}, got {call!r}")
+
+
+class Device(Protocol):
+    """A controller implementation the closed loop drives: n robots, each with its own state,
+    kept by the device.  Results come back as raw bits, rows (n, scalars) of uint64 in
+    ``sil.layout.flat_fields`` order (``codegen.structs.OUTPUTS`` and ``STATE``)."""
+
+    call: str  # RunResult.call: "batch", "single", "pil-<target>"
+    max_neighbours: int  # neighbour slots of the build
+    robot_major: bool  # first mismatch robot by robot, not every robot's outputs before states
+
+    def prepare(self, params: Sequence[RobotParams]) -> None:
+        """Take every robot's parameters and reset its state (once, before the first step)."""
+        ...
+
+    def step(self, k: int, inputs: Sequence[RobotInputs]) -> tuple[np.ndarray, np.ndarray]:
+        """Step k of every robot: (outputs, next states) as raw-bit rows."""
+        ...
+
+
+class CDevice:
+    """The host C build through cffi: all robots in one batch call, or one call per robot."""
+
+    robot_major = False
+
+    def __init__(self, build: Build, call: str = "batch") -> None:
+        check_call(call)
+        self.build = build
+        self.call = call
+        self.max_neighbours = build.max_neighbours
+
+    def prepare(self, params: Sequence[RobotParams]) -> None:
+        self.c = c = CController(self.build, len(params))
+        for i, p in enumerate(params):
+            pack_params(c.params, i, p)
+        self._step = c.step_batch if self.call == "batch" else c.step_single
+
+    def step(self, k: int, inputs: Sequence[RobotInputs]) -> tuple[np.ndarray, np.ndarray]:
+        c = self.c
+        for i, inp in enumerate(inputs):
+            pack_inputs(c.inputs, i, inp)
+        self._step()
+        return bit_rows(c.output_bits(), OUTPUT_FIELDS), bit_rows(c.state_bits(), STATE_FIELDS)
+
+
+def closed_loop(
+    cfg: Config,
+    b: Backend,
+    controller: str,
+    actuators: str,
+    device: Device,
+    *,
+    max_steps: int | None = None,
+    keep_going: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+    around_steps: Callable[[], AbstractContextManager[None]] | None = None,
+) -> RunResult:
+    """Run scenario ``cfg`` closed loop with ``device`` against the reference of backend ``b``.
+
+    Stops after the first step with a mismatch unless ``keep_going``.  ``around_steps`` is
+    entered once the device holds its parameters and left after the last step.  ``seconds``
+    counts the steps only."""
+    n, h = cfg.n, cfg.step
+    n_steps = cfg.steps if max_steps is None else min(cfg.steps, max_steps)
+    params = [robot_params(cfg, b, i, controller, actuators) for i in range(n)]
+    neighbours = [cfg.neighbours(i) for i in range(n)]
+    states = [initial_state(b) for _ in range(n)]
+    cmp_out = StructComparator(b, structs.OUTPUTS, "outputs", device.max_neighbours)
+    cmp_state = StructComparator(b, structs.STATE, "state", device.max_neighbours)
+    cmp_state.check_names(states[0])
+    fault_at, sat_at = cmp_out.names.index("fault"), cmp_out.names.index("saturation")
+    commands_at = [cmp_out.names.index(name) for name in COMMANDS]
+
+    plant = Plant(cfg.plant_a1, cfg.plant_a2, cfg.plant_b, disturbance_function(cfg))
+    x = initial_plant_state(cfg)
+    values = mismatches = faults = saturated = steps_done = 0
+    first: Mismatch | None = None
+    py_out = np.empty((n, len(cmp_out.names)), dtype=np.uint64)
+    py_state = np.empty((n, len(cmp_state.names)), dtype=np.uint64)
+    device.prepare(params)
+    with around_steps() if around_steps is not None else nullcontext():
+        t0 = time.perf_counter()
+        for k in range(n_steps):
+            t = k * h
+            lp, lv = leader_state(cfg.trajectory, t)
+            inputs = []
+            for i in range(n):
+                near = [x[j, 0:3] for j in neighbours[i]]
+                inp = make_inputs(b, x[i, 0:3], x[i, 3], x[i, 4:7], lp, lv, near)
+                out, states[i] = step(b, params[i], states[i], inp)
+                if k == 0 and i == 0:
+                    cmp_out.check_names(out)
+                py_out[i] = cmp_out.python_row(out)
+                py_state[i] = cmp_state.python_row(states[i])
+                inputs.append(inp)
+            c_out, c_state = device.step(k, inputs)
+            values += c_out.size + c_state.size
+            steps_done += 1
+            differ = int(np.count_nonzero(c_out != py_out)) + int(np.count_nonzero(c_state != py_state))
+            if differ:
+                mismatches += differ
+                if first is None:
+                    compared = ((cmp_out, c_out, py_out), (cmp_state, c_state, py_state))
+                    first = first_mismatch(cfg.name, controller, actuators, k, compared, device.robot_major)
+            faults += int(np.count_nonzero(c_out[:, fault_at]))
+            saturated += int(np.count_nonzero(c_out[:, sat_at]))
+            if mismatches and not keep_going:
+                break
+            commands = cmp_out.reals(c_out, commands_at)  # thrusts, then servo angles
+            tau_plant = np.zeros((n, 4))
+            for i in range(n):
+                tau_plant[i, 0:3] = thruster_force(commands[i, 0:4], commands[i, 4:8])
+            x = plant.step(x, tau_plant, t, h)
+            if progress is not None:
+                progress(k + 1, n_steps)
+        seconds = time.perf_counter() - t0
+    return RunResult(
+        cfg.name, b.name, controller, actuators, device.call, n, steps_done, values, mismatches,
+        faults, saturated, seconds, first,
+    )  # fmt: skip
+
+
 def run_sil(
     cfg: Config,
     numeric: str,
@@ -106,8 +237,7 @@ def run_sil(
     """Run scenario ``cfg`` closed loop with the C controller of backend ``numeric``.
 
     Stops after the first step with a mismatch unless ``keep_going``."""
-    if call not in CALL_MODES:
-        raise ConfigError(f"call: expected one of {', '.join(CALL_MODES)}, got {call!r}")
+    check_call(call)
     controller = controller or cfg.controller
     actuators = actuators or cfg.actuators
     b = make_backend(numeric)
@@ -120,108 +250,7 @@ def run_sil(
             f"graph.adjacency: a robot hears {cfg.max_neighbours} neighbours, the build has "
             f"{build.max_neighbours} slots"
         )
-    n, h = cfg.n, cfg.step
-    n_steps = cfg.steps if max_steps is None else min(cfg.steps, max_steps)
-    params = [robot_params(cfg, b, i, controller, actuators) for i in range(n)]
-    neighbours = [cfg.neighbours(i) for i in range(n)]
-    states = [initial_state(b) for _ in range(n)]
-    c = CController(build, n)
-    for i in range(n):
-        pack_params(c.params, i, params[i])
-    cmp_out = StructComparator(b, structs.OUTPUTS, "outputs", build.max_neighbours)
-    cmp_state = StructComparator(b, structs.STATE, "state", build.max_neighbours)
-    cmp_state.check_names(states[0])
-    c_step = c.step_batch if call == "batch" else c.step_single
-
-    plant = Plant(cfg.plant_a1, cfg.plant_a2, cfg.plant_b, disturbance_function(cfg))
-    x = initial_plant_state(cfg)
-    values = mismatches = faults = saturated = 0
-    first: Mismatch | None = None
-    py_out = np.empty((n, len(cmp_out.names)), dtype=np.uint64)
-    py_state = np.empty((n, len(cmp_state.names)), dtype=np.uint64)
-    t0 = time.perf_counter()
-    steps_done = 0
-    for k in range(n_steps):
-        t = k * h
-        lp, lv = leader_state(cfg.trajectory, t)
-        for i in range(n):
-            inp = make_inputs(b, x[i, 0:3], x[i, 3], x[i, 4:7], lp, lv, [x[j, 0:3] for j in neighbours[i]])
-            out, states[i] = step(b, params[i], states[i], inp)
-            if k == 0 and i == 0:
-                cmp_out.check_names(out)
-            py_out[i] = cmp_out.python_row(out)
-            py_state[i] = cmp_state.python_row(states[i])
-            pack_inputs(c.inputs, i, inp)
-        c_step()
-        c_out = cmp_out.c_rows(c.output_bits())
-        c_state = cmp_state.c_rows(c.state_bits())
-        values += c_out.size + c_state.size
-        steps_done += 1
-        for cmp, cm, pm in ((cmp_out, c_out, py_out), (cmp_state, c_state, py_state)):
-            diff = cm != pm
-            if diff.any():
-                mismatches += int(diff.sum())
-                if first is None:
-                    first = _first(cfg, b, controller, actuators, k, cmp, cm, pm, diff)
-        faults += int(np.count_nonzero(c.outputs["fault"]))
-        saturated += int(np.count_nonzero(c.outputs["saturation"]))
-        if mismatches and not keep_going:
-            break
-        thrust, servo = _commands(b, c)
-        tau_plant = np.zeros((n, 4))
-        for i in range(n):
-            tau_plant[i, 0:3] = thruster_force(thrust[i], servo[i])
-        x = plant.step(x, tau_plant, t, h)
-        if progress is not None:
-            progress(k + 1, n_steps)
-    return RunResult(
-        cfg.name,
-        b.name,
-        controller,
-        actuators,
-        call,
-        n,
-        steps_done,
-        values,
-        mismatches,
-        faults,
-        saturated,
-        time.perf_counter() - t0,
-        first,
-    )
-
-
-def _commands(b: Backend, c: CController) -> tuple[np.ndarray, np.ndarray]:
-    """The C thrusts and servo angles as float64 (exact values of the backend type)."""
-    tf = b.to_float
-    thrust = np.array([[tf(v) for v in row] for row in c.outputs["thrust"].tolist()])
-    servo = np.array([[tf(v) for v in row] for row in c.outputs["servo"].tolist()])
-    return thrust, servo
-
-
-def _first(
-    cfg: Config,
-    b: Backend,
-    controller: str,
-    actuators: str,
-    k: int,
-    cmp: StructComparator,
-    cm: np.ndarray,
-    pm: np.ndarray,
-    diff: np.ndarray,
-) -> Mismatch:
-    robot, idx = (int(v) for v in np.argwhere(diff)[0])
-    cb, pb = int(cm[robot, idx]), int(pm[robot, idx])
-    return Mismatch(
-        cfg.name,
-        b.name,
-        controller,
-        actuators,
-        robot,
-        k,
-        f"{cmp.label}.{cmp.names[idx]}",
-        cmp.bits_text(idx, cb),
-        cmp.bits_text(idx, pb),
-        cmp.value(idx, cb),
-        cmp.value(idx, pb),
-    )
+    return closed_loop(
+        cfg, b, controller, actuators, CDevice(build, call),
+        max_steps=max_steps, keep_going=keep_going, progress=progress,
+    )  # fmt: skip

@@ -18,7 +18,7 @@ from busr.numeric import make_backend
 from busr.protocol import spec
 from busr.protocol.can_bus import BusOptions
 from busr.protocol.cwrap import CReceiver
-from busr.protocol.receiver import ACCEPTED, RxConfig
+from busr.protocol.receiver import ACCEPTED, REJ_REPEATED, Receiver, RxConfig
 from busr.protocol.stream import run_stream
 from busr.scenario_files import SCENARIO_DIR, load_scenario
 
@@ -245,3 +245,31 @@ def test_without_interface_options_python_cans_own_configuration_is_used(monkeyp
         m = node.recv(1.0)
         assert rx.frame(0, m.arbitration_id, bytes(m.data)) == ACCEPTED and rx.state.estop == 1
     assert "ESTOP robot all" in capsys.readouterr().out
+
+
+def test_estop_reset_defaults_to_the_counter_after_the_default_stop_and_counter_overrides(capsys):
+    """``bus estop`` sends STOP with counter 0 and ``--reset`` RESET with counter 1 by default (a
+    RESET must be 1..max_delta newer than the latching STOP); ``--counter`` overrides both."""
+    args = ["--interface", "virtual", "--channel", "busr-estop-counter"]
+    nodes = (Receiver(RxConfig(4)), CReceiver(RxConfig(4)))
+    with can.Bus(interface="virtual", channel="busr-estop-counter") as node:
+
+        def cli(*extra: str) -> list[int]:
+            assert main(["bus", "estop", "--robot", "4", *extra, *args]) == 0
+            m = node.recv(1.0)
+            assert m is not None
+            results = [rx.frame(0, m.arbitration_id, bytes(m.data)) for rx in nodes]
+            assert nodes[0].state == nodes[1].state
+            return [m.data[1] & 0xF, *results]
+
+        assert cli() == [0, ACCEPTED, ACCEPTED]  # STOP, counter 0
+        assert cli("--reset", "--counter", "0") == [0, REJ_REPEATED, REJ_REPEATED]  # not newer
+        assert nodes[0].state.estop == 1
+        assert cli("--reset") == [1, ACCEPTED, ACCEPTED]  # default RESET: released
+        assert nodes[0].state.estop == 0
+        assert cli("--counter", "9") == [9, ACCEPTED, ACCEPTED]
+        assert cli("--reset", "--counter", "11") == [11, ACCEPTED, ACCEPTED]
+        assert nodes[0].state.estop == 0
+    capsys.readouterr()
+    assert main(["bus", "estop", "--robot", "4", "--reset", "--counter", "16", *args]) == 2
+    assert "counter: 16 outside 0..15" in capsys.readouterr().err

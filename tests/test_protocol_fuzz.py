@@ -81,7 +81,8 @@ def _seeds(t: str, corpus: Path) -> None:
             spec.SERVO, {s.name: 0.1 * (i - 1) for i, s in enumerate(spec.SERVO.values)}, robot, k
         )
         frames += [(0, th.data), (1, sv.data)]
-    frames += [(2, codec.encode(spec.ESTOP, {"action": a}, robot, 0).data) for a in (1, 2)]
+    # STOP with counter 0, then a RESET with counter 1 (the next one: it releases the latch)
+    frames += [(2, codec.encode(spec.ESTOP, {"action": a}, robot, c).data) for a, c in ((1, 0), (2, 1))]
     if t == "fuzz_can_rx":
         body = bytes([0x2D]) + b"".join(bytes([0xE2, 0x04, sel | 0x30, 8]) + d for sel, d in frames)
     else:

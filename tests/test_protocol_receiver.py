@@ -388,3 +388,120 @@ def test_result_names_match_the_c_enum():
     lib = CReceiver(RxConfig(1)).lib
     for i, name in enumerate(RESULT_NAMES):
         assert getattr(lib, f"BUSR_RX_{name}") == i
+
+
+# ------------------------------------------------------------------ e-stop: RESET counter vs the STOP's
+
+
+def test_a_late_duplicate_of_an_earlier_reset_does_not_release_a_newer_stop():
+    rx = Both()
+    send_pair(rx, 0, 0)
+    assert rx.frame(H, *estop(spec.ESTOP_STOP, counter=5)) == ACCEPTED  # latches
+    assert rx.state.estop == 1 and rx.state.stop_counter == 5
+    assert rx.frame(2 * H, *estop(spec.ESTOP_RESET, counter=6)) == ACCEPTED  # releases
+    assert rx.state.estop == 0
+    assert rx.frame(3 * H, *estop(spec.ESTOP_STOP, counter=7)) == ACCEPTED  # a new stop latches
+    assert rx.state.estop == 1 and rx.state.stop_counter == 7
+    before = rx.state.count[REJ_STALE]
+    assert rx.frame(4 * H, *estop(spec.ESTOP_RESET, counter=6)) == REJ_STALE  # the late copy: d = 15
+    assert rx.state.estop == 1 and rx.state.stop_counter == 7  # still latched, record unchanged
+    assert rx.state.count[REJ_STALE] == before + 1
+    send_pair(rx, 5 * H, 1)  # valid commands keep the thrust zero while latched
+    assert rx.poll(5 * H) == 0 and rx.output() == ([0.0] * 4, [0.0] * 4)
+    status = rx.status()
+    assert status["fault"] & spec.FAULT_ESTOP and status["fault"] & spec.FAULT_REJECTED
+    assert status["rej_counter"] == 1
+    assert rx.frame(6 * H, *estop(spec.ESTOP_RESET, counter=8)) == ACCEPTED  # a fresh RESET releases
+    assert rx.state.estop == 0 and rx.state.wd_state == spec.WD_WAITING
+    send_pair(rx, 7 * H, 2)
+    assert rx.poll(7 * H) == 1 and rx.output()[0] == [1.0, 2.0, 0.5, pytest.approx(3.8)]
+
+
+def test_a_reset_when_not_latched_is_refused_and_changes_nothing_else():
+    rx = Both()
+    send_pair(rx, 0, 0)
+    assert rx.frame(H, *estop(spec.ESTOP_RESET, counter=1)) == REJ_REPEATED  # never stopped
+    assert rx.poll(H) == 1 and rx.state.applied == 1  # the output stays live
+    assert rx.frame(2 * H, *estop(spec.ESTOP_STOP, counter=3)) == ACCEPTED
+    assert rx.frame(2 * H, *estop(spec.ESTOP_RESET, counter=4)) == ACCEPTED
+    assert rx.frame(2 * H, *estop(spec.ESTOP_RESET, counter=4)) == REJ_REPEATED  # its duplicate
+    assert rx.state.estop == 0 and rx.state.stop_counter == 3
+    assert rx.state.count[REJ_REPEATED] == 2
+
+
+@pytest.mark.parametrize("max_delta", [1, spec.DEFAULT_MAX_DELTA, 15])
+@pytest.mark.parametrize("stop_counter", [0, 7, 15])
+def test_a_reset_releases_exactly_for_a_counter_1_to_max_delta_after_the_stops(max_delta, stop_counter):
+    for d in range(16):
+        rx = Both(RxConfig(ROBOT, max_delta=max_delta))
+        assert rx.frame(0, *estop(spec.ESTOP_STOP, counter=stop_counter)) == ACCEPTED
+        r = rx.frame(H, *estop(spec.ESTOP_RESET, counter=(stop_counter + d) % 16))
+        if 1 <= d <= max_delta:
+            assert r == ACCEPTED and rx.state.estop == 0, d
+        else:
+            assert r == (REJ_REPEATED if d == 0 else REJ_STALE), d
+            assert rx.state.estop == 1 and rx.state.stop_counter == stop_counter, d
+
+
+@pytest.mark.parametrize("latched_with", [None, 0, 5, 15])
+def test_a_stop_always_stops_whatever_its_counter_and_refreshes_the_record(latched_with):
+    for c in range(16):
+        rx = Both()
+        send_pair(rx, 0, 0)
+        if latched_with is not None:
+            assert rx.frame(0, *estop(spec.ESTOP_STOP, counter=latched_with)) == ACCEPTED
+        assert rx.frame(H, *estop(spec.ESTOP_STOP, counter=c)) == ACCEPTED  # also a repeat (c equal)
+        assert rx.state.estop == 1 and rx.state.stop_counter == c
+        assert rx.frame(H, *estop(spec.ESTOP_STOP, robot=0, counter=c)) == ACCEPTED  # broadcast, same c
+        assert rx.poll(H) == 0 and rx.output() == ([0.0] * 4, [0.0] * 4)
+        if latched_with is not None:  # the refreshed record decides, not the first STOP's counter
+            old_next = (latched_with + 1) % 16
+            if not 1 <= (old_next - c) % 16 <= spec.DEFAULT_MAX_DELTA:
+                assert rx.frame(H, *estop(spec.ESTOP_RESET, counter=old_next)) in (REJ_REPEATED, REJ_STALE)
+                assert rx.state.estop == 1
+        assert rx.frame(H, *estop(spec.ESTOP_RESET, counter=(c + 1) % 16)) == ACCEPTED
+        assert rx.state.estop == 0
+
+
+def test_the_broadcast_and_own_estop_ids_share_the_stop_counter():
+    rx = Both()
+    assert rx.frame(0, *estop(spec.ESTOP_STOP, robot=0, counter=9)) == ACCEPTED  # broadcast STOP
+    assert rx.frame(H, *estop(spec.ESTOP_RESET, counter=9)) == REJ_REPEATED  # own id, same counter
+    assert rx.frame(H, *estop(spec.ESTOP_RESET, robot=0, counter=2)) == REJ_STALE
+    assert rx.frame(H, *estop(spec.ESTOP_RESET, counter=10)) == ACCEPTED
+    assert rx.state.estop == 0
+
+
+ESTOP_OPS = st.lists(
+    st.tuples(
+        st.sampled_from([spec.ESTOP_STOP, spec.ESTOP_RESET]),
+        st.sampled_from([0, ROBOT]),
+        st.integers(0, 15),
+        st.booleans(),  # replay one of the frames sent before instead
+        st.integers(0, 200),
+    ),
+    min_size=1,
+    max_size=40,
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(ops=ESTOP_OPS, max_delta=st.integers(1, 15))
+def test_estop_sequences_with_replays_equal_python_and_c_and_follow_the_counter_rule(ops, max_delta):
+    """Random STOP/RESET traffic with duplicates and replays: C equals Python, and the latch only
+    ever opens on a RESET with a counter 1..max_delta after the recorded STOP counter."""
+    rx = Both(RxConfig(ROBOT, max_delta=max_delta))
+    sent: list[tuple[int, bytes]] = []
+    for k, (action, robot, counter, replay, pick) in enumerate(ops):
+        frame = sent[pick % len(sent)] if replay and sent else estop(action, robot, counter)
+        sent.append(frame)
+        was, recorded = rx.state.estop, rx.state.stop_counter
+        r = rx.frame(k * H, *frame)
+        c, act = frame[1][1] & 0xF, frame[1][1] >> 4
+        if act == spec.ESTOP_STOP:
+            assert r == ACCEPTED and rx.state.estop == 1 and rx.state.stop_counter == c
+        else:
+            d = (c - recorded) % 16
+            opens = bool(was) and 1 <= d <= max_delta
+            assert r == (ACCEPTED if opens else REJ_STALE if was and d > max_delta else REJ_REPEATED)
+            assert rx.state.estop == (0 if opens else was) and rx.state.stop_counter == recorded

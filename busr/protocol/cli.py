@@ -22,6 +22,10 @@ from busr.protocol.spec import (
 )
 
 AXIS_NAMES = ("X_I", "Y_I", "Z_I")
+# ``bus estop`` defaults: a RESET is released only with a counter 1..max_delta after the latching
+# STOP's (mod 16), so the default RESET follows the default STOP.
+STOP_DEFAULT_COUNTER = 0
+RESET_DEFAULT_COUNTER = STOP_DEFAULT_COUNTER + 1
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -89,10 +93,30 @@ def register(sub: argparse._SubParsersAction) -> None:
     _bus_arguments(p)
     p.set_defaults(handler=run_send)
 
-    p = bsub.add_parser("estop", help="emergency stop (latches until --reset)")
+    p = bsub.add_parser(
+        "estop",
+        help="emergency stop (latches until --reset)",
+        description="Send an emergency STOP (latches zero thrust) or, with --reset, a RESET.  A STOP "
+        "is always obeyed, whatever its counter.  A RESET releases the latch only if its counter is "
+        f"1..max_delta (default {DEFAULT_MAX_DELTA}) newer, modulo 16, than that of the STOP that set "
+        "or last refreshed the latch; an equal or older counter is refused (REPEATED / STALE), so a "
+        "late copy of an earlier RESET cannot release a newer stop.  The defaults fit each other: "
+        f"STOP with counter {STOP_DEFAULT_COUNTER}, RESET with counter {RESET_DEFAULT_COUNTER}.",
+    )
     p.add_argument("--robot", type=int, required=True, help=f"robot id 1..{MAX_ROBOT}, 0 = every robot")
-    p.add_argument("--reset", action="store_true", help="release the latch instead")
-    p.add_argument("--counter", type=int, default=0, help="alive counter (0..15)")
+    p.add_argument(
+        "--reset",
+        action="store_true",
+        help="release the latch instead (counter must be 1..max_delta after the latching STOP's)",
+    )
+    p.add_argument(
+        "--counter",
+        type=int,
+        default=None,
+        help=f"alive counter 0..15 (default {STOP_DEFAULT_COUNTER} for a STOP, {RESET_DEFAULT_COUNTER} for "
+        f"a RESET); a RESET needs the latching STOP's counter + 1..max_delta (default "
+        f"{DEFAULT_MAX_DELTA}), mod 16",
+    )
     _bus_arguments(p)
     p.set_defaults(handler=run_estop)
 
@@ -307,7 +331,11 @@ def run_estop(args: argparse.Namespace) -> int:
     from busr.protocol.can_bus import describe, estop_frame, opened
 
     robot = _robot(args.robot, broadcast=True)
-    m = estop_frame(robot, ESTOP_RESET if args.reset else ESTOP_STOP, _counter(args.counter))
+    if args.counter is None:
+        counter = RESET_DEFAULT_COUNTER if args.reset else STOP_DEFAULT_COUNTER
+    else:
+        counter = _counter(args.counter)
+    m = estop_frame(robot, ESTOP_RESET if args.reset else ESTOP_STOP, counter)
     with opened(_bus_options(args)) as bus:
         bus.send(m)
     m.timestamp = time.time()

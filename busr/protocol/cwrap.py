@@ -78,6 +78,7 @@ class CReceiver:
         return RxState(
             wd_state=st.wd_state,
             estop=st.estop,
+            stop_counter=st.stop_counter,
             synced=st.synced,
             last_counter=st.last_counter,
             pend_valid=st.pend_valid,

@@ -11,8 +11,12 @@ and reserved bits zero (RANGE); 4. sequence:
 - a SERVO frame closes the step: its counter must equal that of the waiting thrust frame, which
   must be younger than the timeout (else PAIR; a repeat of the last applied servo is REPEATED).
   Then both halves are applied together: a receiver never mixes two steps.
-- ESTOP: STOP latches zero thrust, RESET releases the latch (the next pair re-arms the output);
-  e-stop frames are not refused for their counter: a repeated STOP must still stop.
+- ESTOP: STOP latches zero thrust and records its counter (``stop_counter``; a STOP while latched
+  refreshes it); a STOP is never refused for its counter: a repeated STOP must still stop.
+  RESET releases the latch (the next pair re-arms the output) only while latched and only if its
+  counter is newer than the recorded STOP's: with d = (c - stop_counter) mod 16, d = 0 is REPEATED
+  and d > max_delta is STALE; a RESET while not latched has nothing to release and is REPEATED.
+  So a late duplicate or replay of an earlier RESET cannot release a newer STOP.
 The watchdog: ACTIVE while pairs arrive; no pair for ``timeout_us`` -> EXPIRED, output zero and the
 sequence is re-synchronised (the next thrust frame is accepted with any counter).
 """
@@ -83,6 +87,7 @@ class RxState:
 
     wd_state: int = WD_WAITING
     estop: int = 0
+    stop_counter: int = 0  # alive counter of the STOP frame that set or last refreshed the latch
     synced: int = 0
     last_counter: int = 0
     pend_valid: int = 0
@@ -152,10 +157,18 @@ def rx_frame(st: RxState, cfg: RxConfig, now_us: int, can_id: int, data: bytes) 
     counter = (u >> 8) & 0xF
     if msg is ESTOP:
         action = raw_field(ESTOP.signal("action"), u)
-        if action == ESTOP_STOP:
+        if action == ESTOP_STOP:  # never refused for its counter
             st.estop = 1
+            st.stop_counter = counter
             st.fault |= FAULT_ESTOP
-        elif action == ESTOP_RESET and st.estop:
+        elif action == ESTOP_RESET:
+            if not st.estop:
+                return _result(st, REJ_REPEATED)  # nothing to release
+            d = counter_delta(counter, st.stop_counter)
+            if d == 0:
+                return _result(st, REJ_REPEATED)
+            if d > cfg.max_delta:
+                return _result(st, REJ_STALE)
             st.estop = 0
             st.fault &= ~(FAULT_ESTOP | FAULT_TIMEOUT)
             st.wd_state = WD_WAITING

@@ -189,14 +189,14 @@ ESTOP = Message(
     "estop",
     "HOST",
     (
-        *_e2e(),
+        *_e2e("alive counter; a RESET must be 1..max_delta (mod 16) past the latching STOP's"),
         Signal(
             "action",
             12,
             4,
             ENUM,
             choices={ESTOP_STOP: "STOP", ESTOP_RESET: "RESET"},
-            comment="STOP latches zero thrust; RESET releases the latch",
+            comment="STOP latches zero thrust (whatever its counter); RESET releases the latch",
         ),
     ),
     comment="Emergency stop (highest priority). Robot 0 = every robot.",

@@ -7,6 +7,8 @@
  * (so the counter, range and pairing logic is reached), bit 4 polls the watchdog, bit 5 makes a
  * status frame.  Each frame is copied into a buffer of exactly len bytes, so any read past the
  * frame is an ASan finding.  Invariants are checked after every call; a violation aborts.
+ * E-stop rule: an accepted STOP always latches and records its counter; the latch is released
+ * only by an accepted RESET whose counter is 1..max_delta after the recorded STOP counter.
  */
 #include <stdint.h>
 #include <stdlib.h>
@@ -43,6 +45,7 @@ static void check_state(const busr_rx_state_t *st)
     unsigned i;
     check(st->wd_state <= BUSR_WD_EXPIRED);
     check(st->last_counter < BUSR_COUNTER_MODULO && st->pend_counter < BUSR_COUNTER_MODULO);
+    check(st->stop_counter < BUSR_COUNTER_MODULO);
     busr_rx_output(st, thrust, servo);
     for (i = 0u; i < 4u; i++) {
         check(thrust[i] >= (int32_t)BUSR_THRUST_CMD_THRUST_1_RAW_MIN
@@ -74,6 +77,11 @@ int LLVMFuzzerTestOneInput(const uint8_t *in, size_t n)
         uint32_t id = pick_id(sel, cfg.robot, rec);
         uint8_t *frame;
         busr_rx_result_t r;
+        uint8_t was_latched = st.estop;
+        uint8_t old_stop_counter = st.stop_counter;
+        int is_estop = id == busr_estop_can_id(cfg.robot) || id == busr_estop_can_id(BUSR_BROADCAST);
+        uint32_t counter = 0u;
+        uint32_t action = 0u;
         i += 4u;
         if (len > n - i) {
             len = n - i;
@@ -87,10 +95,25 @@ int LLVMFuzzerTestOneInput(const uint8_t *in, size_t n)
         if ((sel & 0x08u) && len == BUSR_DLC) {
             frame[0] = busr_e2e_crc(id, frame);
         }
+        if (len == BUSR_DLC) {
+            counter = frame[1] & 0x0Fu;
+            action = (uint32_t)frame[1] >> 4;
+        }
         r = busr_rx_frame(&st, &cfg, now, id, frame, len);
         free(frame);
         check((unsigned)r < BUSR_RX_N_RESULTS);
         check_state(&st);
+        if (is_estop && r == BUSR_RX_ACCEPTED && action == BUSR_ESTOP_STOP) {
+            check(st.estop == 1u && st.stop_counter == counter);
+        }
+        if (was_latched != 0u && st.estop == 0u) {
+            uint32_t d = (counter - old_stop_counter) & (BUSR_COUNTER_MODULO - 1u);
+            check(is_estop && r == BUSR_RX_ACCEPTED && action == BUSR_ESTOP_RESET);
+            check(d >= 1u && d <= cfg.max_delta);
+        }
+        if (!(is_estop && r == BUSR_RX_ACCEPTED && action == BUSR_ESTOP_STOP)) {
+            check(st.stop_counter == old_stop_counter);
+        }
         if (sel & 0x10u) {
             int live = busr_rx_poll(&st, &cfg, now);
             check(live == (st.wd_state == BUSR_WD_ACTIVE && st.estop == 0u));

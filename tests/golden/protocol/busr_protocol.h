@@ -242,6 +242,7 @@ typedef struct {
 typedef struct {
     uint8_t wd_state;        /* BUSR_WD_* */
     uint8_t estop;           /* e-stop latch */
+    uint8_t stop_counter;    /* alive counter of the STOP frame that set or last refreshed the latch */
     uint8_t synced;          /* last_counter is valid */
     uint8_t last_counter;    /* counter of the newest accepted thrust frame */
     uint8_t pend_valid;      /* a thrust frame waits for its servo frame */

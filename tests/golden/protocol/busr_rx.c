@@ -42,6 +42,7 @@ void busr_rx_init(busr_rx_state_t *st)
     unsigned i;
     st->wd_state = BUSR_WD_WAITING;
     st->estop = 0u;
+    st->stop_counter = 0u;
     st->synced = 0u;
     st->last_counter = 0u;
     st->pend_valid = 0u;
@@ -63,14 +64,28 @@ void busr_rx_init(busr_rx_state_t *st)
     st->timeouts = 0u;
 }
 
-static busr_rx_result_t on_estop(busr_rx_state_t *st, const uint8_t data[BUSR_DLC])
+/* STOP is never refused for its counter; RESET only while latched and only with a counter
+ * 1..max_delta after that of the STOP that set or last refreshed the latch. */
+static busr_rx_result_t on_estop(busr_rx_state_t *st, const busr_rx_config_t *cfg,
+                                 const uint8_t data[BUSR_DLC])
 {
     busr_estop_raw_t raw;
     busr_estop_unpack(data, &raw);
     if (raw.action == BUSR_ESTOP_STOP) {
         st->estop = 1u;
+        st->stop_counter = (uint8_t)raw.counter;
         st->fault |= BUSR_FAULT_ESTOP;
-    } else if (raw.action == BUSR_ESTOP_RESET && st->estop != 0u) {
+    } else if (raw.action == BUSR_ESTOP_RESET) {
+        uint32_t delta = (raw.counter - st->stop_counter) & (BUSR_COUNTER_MODULO - 1u);
+        if (st->estop == 0u) {
+            return result(st, BUSR_RX_REPEATED); /* nothing to release */
+        }
+        if (delta == 0u) {
+            return result(st, BUSR_RX_REPEATED);
+        }
+        if (delta > cfg->max_delta) {
+            return result(st, BUSR_RX_STALE);
+        }
         st->estop = 0u;
         st->fault &= (uint8_t)~(BUSR_FAULT_ESTOP | BUSR_FAULT_TIMEOUT);
         st->wd_state = BUSR_WD_WAITING;
@@ -168,7 +183,7 @@ busr_rx_result_t busr_rx_frame(busr_rx_state_t *st, const busr_rx_config_t *cfg,
     }
     if (can_id == busr_estop_can_id(cfg->robot) || can_id == busr_estop_can_id(BUSR_BROADCAST)) {
         r = validate(can_id, data, len, busr_estop_in_range);
-        return r != BUSR_RX_ACCEPTED ? result(st, r) : on_estop(st, data);
+        return r != BUSR_RX_ACCEPTED ? result(st, r) : on_estop(st, cfg, data);
     }
     return result(st, BUSR_RX_IGNORED);
 }
