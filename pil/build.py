@@ -4,8 +4,10 @@ flash, RAM and the deepest stack.
 
 Output folder: ``gen/`` (generated controller + protocol + PIL glue), ``obj/`` (objects, ``.su``
 and ``.ci`` files), the images, and ``build.json`` (the report).
-  stm32f407: ``busr-pil.elf`` (PIL server on USART1, semihosting exit) and ``busr-fw.elf`` (the
-             50 Hz thruster/servo node: protocol receiver, PWM, watchdog, status heartbeat).
+  stm32f407: ``busr-pil.elf`` (PIL server on USART1, semihosting exit), ``busr-fw.elf`` (the
+             50 Hz thruster/servo node: protocol receiver, PWM, watchdog, status heartbeat) and
+             ``busr-onboard.elf`` (the same node with the controller on board: parameters and
+             typed inputs over USART1, busr_step in the 50 Hz loop, telemetry).
   jetson:    ``busr-jetson`` (static ARMv7 Linux program: ``--pil`` or the deployment links).
 """
 
@@ -74,21 +76,21 @@ class FirmwareBuild:
         for name, im in self.images.items():
             if self.target == "stm32f407":
                 lines.append(
-                    f"  {name:<6} flash {im.flash:>7} B ({100 * im.flash / FLASH_BYTES:4.1f} % of 1 MiB)  "
+                    f"  {name:<7} flash {im.flash:>7} B ({100 * im.flash / FLASH_BYTES:4.1f} % of 1 MiB)  "
                     f"RAM {im.ram:>6} B ({100 * im.ram / SRAM_BYTES:4.1f} % of 128 KiB) "
                     f"+ {im.stack_reserved} B stack reserved  "
                     f"deepest stack {im.stack} B (with interrupts {im.stack_with_irqs} B)"
                 )
             else:
                 lines.append(
-                    f"  {name:<6} text+rodata {im.flash:>7} B  data+bss {im.ram:>6} B (static, libc included)"
+                    f"  {name:<7} text+rodata {im.flash:>7} B  data+bss {im.ram:>6} B (static, libc included)"
                     f"  deepest stack {im.stack} B"
                 )
-            lines.append(f"         deepest path: {' > '.join(im.stack_path)}")
+            lines.append(f"          deepest path: {' > '.join(im.stack_path)}")
             if im.stack_unknown:
                 shown = ", ".join(im.stack_unknown[:6])
                 more = f" and {len(im.stack_unknown) - 6} more" if len(im.stack_unknown) > 6 else ""
-                lines.append(f"         not counted (library code, indirect calls): {shown}{more}")
+                lines.append(f"          not counted (library code, indirect calls): {shown}{more}")
         return "\n".join(lines)
 
 
@@ -155,6 +157,11 @@ def build_firmware(
             compile_one(board / "semihost.c", "semihost_pil", ("-DBUSR_SEMIHOSTING",)),
         ]
         fw_objs = [compile_one(board / "main.c"), compile_one(board / "semihost.c")]
+        onboard_objs = [
+            compile_one(board / "main.c", "main_onboard", ("-DBUSR_ONBOARD",)),
+            compile_one(board / "onboard.c"),
+            fw_objs[1],
+        ]
         ld = [
             *tgt.arch_flags,
             "-T",
@@ -164,7 +171,7 @@ def build_firmware(
             "-Wl,--gc-sections",
             "-Wl,--fatal-warnings",
         ]
-        for name, extra in (("pil", pil_objs), ("fw", fw_objs)):
+        for name, extra in (("pil", pil_objs), ("fw", fw_objs), ("onboard", onboard_objs)):
             elf = out / f"busr-{name}.elf"
             _run(
                 [

@@ -46,6 +46,8 @@ int pil_glue_set_params(unsigned robot, const uint8_t *raw, size_t n);
 /* One step of robot from PIL_INPUTS_BYTES raw bytes; writes outputs then state to out and
  * returns PIL_RESULT_BYTES, or -1 (length) / -2 (robot without parameters). */
 long pil_glue_step(unsigned robot, const uint8_t *in, size_t n, uint8_t *out);
+/* Resets robot's state to the initial state (its parameters stay): 0, or -1 without them. */
+int pil_glue_reset(unsigned robot);
 /* The outputs of the last step (for the deployment hooks). */
 const busr_outputs *pil_glue_outputs(void);
 
@@ -172,6 +174,15 @@ const busr_outputs *pil_glue_outputs(void);
         *pack(lay.outputs, "o", "out", 0),
         *pack(lay.state, "s", "out", lay.outputs.size),
         "    return (long)PIL_RESULT_BYTES;",
+        "}",
+        "",
+        "int pil_glue_reset(unsigned robot)",
+        "{",
+        "    if (robot >= PIL_MAX_ROBOTS || !ready[robot]) {",
+        "        return -1;",
+        "    }",
+        "    busr_initial_state(&state[robot]);",
+        "    return 0;",
         "}",
         "",
         "const busr_outputs *pil_glue_outputs(void) { return &outputs; }",

@@ -25,11 +25,23 @@ def straight_json(tmp_path_factory) -> dict:
 
 
 def test_json_has_the_documented_fields(straight_json: dict) -> None:
-    for key in ("scenario", "controller", "numeric", "actuators", "mse", "formation_error_rms",
-                "formation_error_max", "saturated_fraction"):
+    for key in (
+        "scenario",
+        "controller",
+        "numeric",
+        "actuators",
+        "mse",
+        "formation_error_rms",
+        "formation_error_max",
+        "saturated_fraction",
+    ):
         assert key in straight_json
-    assert (straight_json["scenario"], straight_json["controller"], straight_json["numeric"],
-            straight_json["actuators"]) == ("straight", "adrc", "f64", "ideal")
+    assert (
+        straight_json["scenario"],
+        straight_json["controller"],
+        straight_json["numeric"],
+        straight_json["actuators"],
+    ) == ("straight", "adrc", "f64", "ideal")
     assert len(straight_json["mse"]) == 3 and all(len(row) == 3 for row in straight_json["mse"])
     assert straight_json["steps"] == 3000
 

@@ -43,6 +43,7 @@ def test_stm32_images_fit_well_inside_the_mcu(root: Path, numeric: str) -> None:
     pil = fw.images["pil"]
     assert "busr_step" in pil.stack_path  # the controller is on the deepest path of the PIL image
     assert "fw" in fw.images and "busr_rx_frame" in " ".join(fw.images["fw"].stack_path)
+    assert "busr_step" in fw.images["onboard"].stack_path  # the on-board controller image
 
 
 def test_the_report_prints_flash_ram_and_stack(root: Path) -> None:

@@ -59,21 +59,21 @@ static size_t error(pil_error_t e)
     return 2;
 }
 
-static size_t hello(const char *target)
+size_t pil_hello(uint8_t *out, const char *target, unsigned max_robots, unsigned max_payload)
 {
     size_t n = strlen(target);
     if (n > 32u) {
         n = 32u;
     }
-    resp[0] = 'h';
-    resp[1] = PIL_PROTOCOL_VERSION;
-    resp[2] = PIL_NUMERIC_KIND;
-    resp[3] = PIL_VALUE_BYTES;
-    resp[4] = PIL_FRAC_BITS;
-    wr16(&resp[5], PIL_MAX_ROBOTS);
-    wr16(&resp[7], MAX_PAYLOAD);
-    wr32(&resp[9], PIL_LAYOUT_HASH);
-    memcpy(&resp[13], target, n);
+    out[0] = 'h';
+    out[1] = PIL_PROTOCOL_VERSION;
+    out[2] = PIL_NUMERIC_KIND;
+    out[3] = PIL_VALUE_BYTES;
+    out[4] = PIL_FRAC_BITS;
+    wr16(&out[5], max_robots);
+    wr16(&out[7], max_payload);
+    wr32(&out[9], PIL_LAYOUT_HASH);
+    memcpy(&out[13], target, n);
     return 13u + n;
 }
 
@@ -199,7 +199,7 @@ int pil_serve(const pil_transport_t *t)
         } else {
             switch (req[0]) {
             case 'H':
-                out = hello(t->target);
+                out = pil_hello(resp, t->target, PIL_MAX_ROBOTS, MAX_PAYLOAD);
                 break;
             case 'E':
                 resp[0] = 'e';

@@ -35,6 +35,11 @@ typedef struct {
     void (*after_step)(void *ctx, unsigned robot); /* optional: deployment acts on the outputs */
 } pil_transport_t;
 
+/* Writes the 'h' reply (at most PIL_HELLO_MAX bytes) of an image holding max_robots robots and
+ * accepting requests of max_payload bytes; returns its length. */
+#define PIL_HELLO_MAX 45u
+size_t pil_hello(uint8_t *out, const char *target, unsigned max_robots, unsigned max_payload);
+
 /* Serves requests until 'Q' (returns its code) or the end of input (returns -1). */
 int pil_serve(const pil_transport_t *t);
 

@@ -47,6 +47,12 @@ uint32_t bxcan_dropped(void);
 void pwm_init(uint32_t tim_clk_hz);
 void pwm_thrust_us(unsigned i, uint32_t us);
 void pwm_servo_us(unsigned i, uint32_t us);
+/* The command codes of THRUST_CMD (0.0005 N) and SERVO_CMD (0.0002 rad) as pulse widths, and
+ * all eight channels driven from them (the one mapping of both deployment modes). */
+uint32_t pwm_thrust_code_us(int32_t code);
+uint32_t pwm_servo_code_us(int32_t code);
+void pwm_apply_codes(const int32_t thrust[4], const int32_t servo[4]);
+void pwm_read_us(uint16_t out[8]); /* compare registers: thrusters 1..4, then servos 1..4 (us) */
 
 /* ---- time base (systick.c) ---- */
 void systick_init(uint32_t hclk_hz, uint32_t rate_hz);

@@ -1,13 +1,23 @@
-/* Deployment entry point of the STM32F407 firmware: the thruster/servo node.
+/* Deployment entry point of the STM32F407 firmware, in one of two modes chosen at build time.
  *
- * The formation controller runs on the Jetson, which sends one THRUST_CMD + SERVO_CMD pair per
- * 20 ms step over CAN1 or, with the same payloads, over USART1 (COBS + CRC-16).  Every frame
- * goes through the generated protocol receiver (length, E2E CRC, counter, range, pairing); the
- * 50 Hz SysTick loop runs its command watchdog, writes the accepted codes to the PWM outputs
- * (or the safe state when the receiver is not live), sends the status heartbeat every 100 ms
- * on both links, and refreshes the independent watchdog only after a complete loop. */
+ * Command node (busr-fw.elf): the formation controller runs on the Jetson, which sends one
+ * THRUST_CMD + SERVO_CMD pair per 20 ms step over CAN1 or, with the same payloads, over USART1
+ * (COBS + CRC-16).  Every frame goes through the generated protocol receiver (length, E2E CRC,
+ * counter, range, pairing); the 50 Hz SysTick loop runs its command watchdog, writes the
+ * accepted codes to the PWM outputs (or the safe state when the receiver is not live).
+ *
+ * On-board controller (busr-onboard.elf, -DBUSR_ONBOARD, onboard.h): the Jetson uploads the
+ * robot's parameters once and streams its typed inputs over USART1; the loop runs busr_step on
+ * the latest inputs and drives the PWM from its outputs, or the safe state when the inputs are
+ * older than the watchdog timeout, the step reports a fault, or the receiver holds an e-stop.
+ *
+ * Both: the status heartbeat every 100 ms on both links, and the independent watchdog refreshed
+ * only after a complete loop. */
 #include "board.h"
 #include "busr_protocol.h"
+#ifdef BUSR_ONBOARD
+#include "onboard.h"
+#endif
 
 #ifndef BUSR_ROBOT_ID
 #define BUSR_ROBOT_ID 1u
@@ -23,24 +33,6 @@ static const busr_rx_config_t rx_cfg = {BUSR_ROBOT_ID, 5u * US_PER_TICK, 3u};
 static busr_rx_state_t rx;
 static busr_serial_deframer_t ser;
 
-/* thrust code (0.0005 N) -> ESC pulse: 1000 us at 0 N .. 2000 us at the 3.8 N code (7600) */
-static uint32_t thrust_us(int32_t code)
-{
-    if (code <= 0) {
-        return THRUST_US_MIN;
-    }
-    uint32_t span = THRUST_US_MAX - THRUST_US_MIN;
-    return THRUST_US_MIN + ((uint32_t)code * span + BUSR_THRUST_CMD_THRUST_1_RAW_MAX / 2u) /
-                               BUSR_THRUST_CMD_THRUST_1_RAW_MAX;
-}
-
-/* servo code (0.0002 rad) -> pulse: 1500 us neutral, SERVO_US_PER_RAD; 0.0002 * 636 = 0.1272 us */
-static uint32_t servo_us(int32_t code)
-{
-    int32_t delta = (code * (int32_t)SERVO_US_PER_RAD * 2 + (code >= 0 ? 5000 : -5000)) / 10000;
-    return (uint32_t)((int32_t)SERVO_US_NEUTRAL + delta);
-}
-
 static void handle_frame(uint32_t now_us, uint32_t id, const uint8_t *data, size_t len)
 {
     (void)busr_rx_frame(&rx, &rx_cfg, now_us, id, data, len);
@@ -50,12 +42,24 @@ static void send_status(void)
 {
     can_frame_t f = {busr_status_can_id(BUSR_ROBOT_ID), 0u, BUSR_DLC, {0}};
     busr_rx_status(&rx, &rx_cfg, f.data);
+#ifdef BUSR_ONBOARD
+    /* the watchdog is the input watchdog: its state and timeout flag replace the receiver's */
+    busr_status_t st;
+    busr_status_raw_t raw;
+    busr_status_decode(f.data, &st);
+    busr_status_unpack(f.data, &raw);
+    uint8_t wd = onboard_wd_state();
+    st.wd_state = wd;
+    st.fault = (st.fault & ~(uint32_t)BUSR_FAULT_TIMEOUT) | (wd == BUSR_WD_EXPIRED ? BUSR_FAULT_TIMEOUT : 0u);
+    (void)busr_status_encode(&st, BUSR_ROBOT_ID, (uint8_t)raw.counter, f.data);
+#endif
     (void)bxcan_send(&f);
     uint8_t wire[BUSR_SERIAL_MAX_WIRE];
     size_t n = busr_serial_frame(f.id, f.data, f.len, wire);
     usart1_write(wire, n);
 }
 
+#ifndef BUSR_ONBOARD
 static void apply_outputs(int live)
 {
     if (!live) {
@@ -65,12 +69,10 @@ static void apply_outputs(int live)
     int32_t thrust[4];
     int32_t servo[4];
     busr_rx_output(&rx, thrust, servo);
-    for (unsigned i = 0; i < 4u; i++) {
-        pwm_thrust_us(i, thrust_us(thrust[i]));
-        pwm_servo_us(i, servo_us(servo[i]));
-    }
+    pwm_apply_codes(thrust, servo);
     safe_state_clear();
 }
+#endif
 
 int main(void)
 {
@@ -82,6 +84,9 @@ int main(void)
     int can_ok = bxcan_init(clk.pclk1_hz, CAN_BITRATE) == 0;
     busr_rx_init(&rx);
     busr_serial_init(&ser);
+#ifdef BUSR_ONBOARD
+    onboard_init(BUSR_ROBOT_ID);
+#endif
     systick_init(clk.sysclk_hz, LOOP_HZ);
     iwdg_start(IWDG_TIMEOUT_MS);
     irq_enable();
@@ -99,6 +104,9 @@ int main(void)
             if (busr_serial_feed(&ser, (uint8_t)byte) == BUSR_SER_FRAME) {
                 handle_frame(now_us, ser.can_id, ser.data, ser.len);
             }
+#ifdef BUSR_ONBOARD
+            onboard_feed((uint8_t)byte, now);
+#endif
         }
         can_frame_t f;
         while (can_ok && bxcan_receive(&f)) {
@@ -106,7 +114,12 @@ int main(void)
                 handle_frame(now_us, f.id, f.data, f.len);
             }
         }
+#ifdef BUSR_ONBOARD
+        (void)busr_rx_poll(&rx, &rx_cfg, now_us); /* command pairs are counted, not applied */
+        onboard_tick(now, rx.estop);
+#else
         apply_outputs(busr_rx_poll(&rx, &rx_cfg, now_us));
+#endif
         if (now % STATUS_TICKS == 0u) {
             send_status();
         }

@@ -2,6 +2,7 @@
  * TIM3 CH1..CH4 on PC6..PC9 drive the four thruster ESCs, TIM4 CH1..CH4 on PD12..PD15 the
  * four servos.  Pulse widths are clamped to the ESC / servo range here, whatever the caller. */
 #include "board.h"
+#include "busr_protocol.h"
 
 #define SERVO_US_MIN 1000u
 #define SERVO_US_MAX 2000u
@@ -49,5 +50,39 @@ void pwm_servo_us(unsigned i, uint32_t us)
 {
     if (i < 4u) {
         TIM_CCR(TIM4_BASE, i) = clamp_us(us, SERVO_US_MIN, SERVO_US_MAX);
+    }
+}
+
+/* thrust code (0.0005 N) -> ESC pulse: 1000 us at 0 N .. 2000 us at the 3.8 N code (7600) */
+uint32_t pwm_thrust_code_us(int32_t code)
+{
+    if (code <= 0) {
+        return THRUST_US_MIN;
+    }
+    uint32_t span = THRUST_US_MAX - THRUST_US_MIN;
+    return THRUST_US_MIN + ((uint32_t)code * span + BUSR_THRUST_CMD_THRUST_1_RAW_MAX / 2u) /
+                               BUSR_THRUST_CMD_THRUST_1_RAW_MAX;
+}
+
+/* servo code (0.0002 rad) -> pulse: 1500 us neutral, SERVO_US_PER_RAD; 0.0002 * 636 = 0.1272 us */
+uint32_t pwm_servo_code_us(int32_t code)
+{
+    int32_t delta = (code * (int32_t)SERVO_US_PER_RAD * 2 + (code >= 0 ? 5000 : -5000)) / 10000;
+    return (uint32_t)((int32_t)SERVO_US_NEUTRAL + delta);
+}
+
+void pwm_apply_codes(const int32_t thrust[4], const int32_t servo[4])
+{
+    for (unsigned i = 0; i < 4u; i++) {
+        pwm_thrust_us(i, pwm_thrust_code_us(thrust[i]));
+        pwm_servo_us(i, pwm_servo_code_us(servo[i]));
+    }
+}
+
+void pwm_read_us(uint16_t out[8])
+{
+    for (unsigned ch = 0; ch < 4u; ch++) {
+        out[ch] = (uint16_t)TIM_CCR(TIM3_BASE, ch);
+        out[4u + ch] = (uint16_t)TIM_CCR(TIM4_BASE, ch);
     }
 }
