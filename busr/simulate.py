@@ -11,7 +11,7 @@ import numpy as np
 
 from busr import frames
 from busr.controller import RobotOutputs, initial_state, step
-from busr.numeric import Backend
+from busr.numeric import F64, Backend
 from busr.params import AXES, Config, robot_params
 from busr.plant import Plant, thruster_force
 from busr.sensors import make_inputs
@@ -56,14 +56,18 @@ def disturbance_function(cfg: Config) -> Callable[[float], np.ndarray]:
     return omega
 
 
+_F64 = F64()
+
+
 def reference_positions(cfg: Config, leader_pos: list[float]) -> np.ndarray:
     """(n, 3) float64 virtual-structure references (eq. 21-22) for the metrics."""
     c, s = math.cos(cfg.formation_yaw), math.sin(cfg.formation_yaw)
-    out = np.empty((cfg.n, 3))
-    for i in range(cfg.n):
-        vx, vy = frames.vertex_offset(cfg.radius, i, cfg.n)
-        out[i] = (c * vx - s * vy + leader_pos[0], s * vx + c * vy + leader_pos[1], leader_pos[2])
-    return out
+    return np.array(
+        [
+            frames.vs_reference(_F64, c, s, frames.vertex_offset(cfg.radius, i, cfg.n), leader_pos)
+            for i in range(cfg.n)
+        ]
+    )
 
 
 def initial_plant_state(cfg: Config) -> np.ndarray:
