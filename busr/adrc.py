@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 from busr.numeric import Backend, Value
+from busr.record import block
 
 
+@block
 def leso(
     b: Backend, h: Value, l1: Value, l2: Value, b0: Value, z1: Value, z2: Value, y: Value, tau: Value
 ) -> tuple[Value, Value]:
@@ -17,15 +19,18 @@ def leso(
     return z1_next, z2_next
 
 
+@block
 def tracking_differentiator(
     b: Backend, h: Value, speed: Value, x1: Value, target: Value
 ) -> tuple[Value, Value]:
     """Eq. 25, linear first-order TD: f = -(x1 - target) * speed; x1 += h f.
     Returns (x1, f); f is the feed-forward f_utrans of eq. 27."""
     f = b.neg(b.mul(b.sub(x1, target), speed))
-    return b.add(x1, b.mul(h, f)), f
+    x1_next = b.add(x1, b.mul(h, f))
+    return x1_next, f
 
 
+@block
 def state_error_feedback(
     b: Backend, beta: Value, b0: Value, x1: Value, f: Value, z1: Value, z2: Value
 ) -> Value:

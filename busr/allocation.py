@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 from busr.constants import constants
 from busr.numeric import Backend, Value
+from busr.record import block
+from busr.structs import INT, REAL, cfield, cstruct
 from busr.trig import atan2, hypot, sincos
 
 # Sign of each thruster's horizontal offset in eq. 13: (surge, sway).
@@ -26,27 +28,30 @@ SURGE_SIGN = (-1, 1, 1, -1)
 SWAY_SIGN = (-1, -1, 1, 1)
 
 
+@cstruct("busr_alloc_params", "Typed allocation parameters of one robot.")
 @dataclass(frozen=True)
 class AllocationParams:
     """Typed allocation parameters of one robot."""
 
-    limited: bool
-    auto_base: bool
-    f_x_base: Value  # used when not auto_base
-    f_max: Value
-    chi_max: Value
-    cot_chi_max: Value
-    f_x_min: Value  # floor of every thruster's horizontal component (auto base)
+    limited: bool = cfield(INT, (), "1: per-thruster limits, desaturation, servo clamp")
+    auto_base: bool = cfield(INT, (), "1: the smallest feasible common base f_x_base")
+    f_x_base: Value = cfield(REAL, (), "fixed horizontal base (N), used when auto_base == 0")
+    f_max: Value = cfield(REAL, (), "Table 1 thrust limit (N)")
+    chi_max: Value = cfield(REAL, (), "servo limit (rad), eq. 16 constraint")
+    cot_chi_max: Value = cfield(REAL, (), "cot(chi_max)")
+    f_x_min: Value = cfield(REAL, (), "floor of every thruster's horizontal component (auto base)")
 
 
+@cstruct("busr_allocation", "Result of the X-mode allocation.")
 @dataclass
 class Allocation:
-    thrust: list[Value]  # F_1..F_4 (N)
-    servo: list[Value]  # chi_1..chi_4 (rad)
-    achieved: list[Value]  # B_X F: the force the thrusters produce (tau_u, tau_v, tau_w)
-    saturation: int  # bit i: F_i clipped; bit 4+i: chi_i clipped (fixed base only)
+    thrust: list[Value] = cfield(REAL, (4,), "F_1..F_4 (N)")
+    servo: list[Value] = cfield(REAL, (4,), "chi_1..chi_4 (rad)")
+    achieved: list[Value] = cfield(REAL, (3,), "B_X F: the force the thrusters produce (tau_u, tau_v, tau_w)")
+    saturation: int = cfield(INT, (), "bit i: F_i clipped; bit 4+i: chi_i clipped (fixed base only)")
 
 
+@block
 def thruster_offsets(b: Backend, tau_u: Value, tau_v: Value) -> list[Value]:
     """Eq. 13 without the base: +-sqrt(2)/4 tau_u +- sqrt(2)/4 tau_v per thruster."""
     k = constants(b)
@@ -60,6 +65,7 @@ def thruster_offsets(b: Backend, tau_u: Value, tau_v: Value) -> list[Value]:
     ]
 
 
+@block
 def minimal_base(
     b: Backend, cot_chi_max: Value, f_x_min: Value, offsets: Sequence[Value], fz: Value
 ) -> Value:
@@ -71,6 +77,7 @@ def minimal_base(
     return base
 
 
+@block
 def force_of(b: Backend, thrust: Sequence[Value], servo: Sequence[Value]) -> list[Value]:
     """Eq. 10-11: (tau_u, tau_v, tau_w) = B_X F, with the heave sign of eq. 12/14."""
     k = constants(b)
@@ -86,36 +93,53 @@ def force_of(b: Backend, thrust: Sequence[Value], servo: Sequence[Value]) -> lis
     return [b.mul(k.inv_sqrt2, fu), b.mul(k.inv_sqrt2, fv), fw]
 
 
+@block
 def allocate(b: Backend, p: AllocationParams, tau: Sequence[Value]) -> Allocation:
     """Eq. 13-16: thrusts and servo angles for the force demand tau = (tau_u, tau_v, tau_w)."""
     k = constants(b)
     offsets = thruster_offsets(b, tau[0], tau[1])
     fz = b.mul(k.quarter, tau[2])  # eq. 14 with f_z_base = 0
-    base = minimal_base(b, p.cot_chi_max, p.f_x_min, offsets, fz) if p.auto_base else p.f_x_base
-    thrust = []
-    servo = []
-    for d in offsets:
-        fx = b.add(base, d)
-        thrust.append(hypot(b, fx, fz))  # eq. 15
-        servo.append(atan2(b, fz, fx))  # eq. 16, with atan2 semantics
-    if not p.limited:
-        return Allocation(thrust, servo, list(tau), 0)
+    base = b.cond(
+        p.auto_base, lambda: minimal_base(b, p.cot_chi_max, p.f_x_min, offsets, fz), lambda: p.f_x_base
+    )
+    fx = [b.add(base, d) for d in offsets]
+    thrust = [hypot(b, f, fz) for f in fx]  # eq. 15
+    servo = [atan2(b, fz, f) for f in fx]  # eq. 16, with atan2 semantics
+    return b.cond(
+        p.limited, lambda: apply_limits(b, p, thrust, servo), lambda: Allocation(thrust, servo, list(tau), 0)
+    )
 
-    saturation = 0
+
+@block
+def apply_limits(b: Backend, p: AllocationParams, thrust: Sequence[Value], servo: Sequence[Value]) -> Allocation:
+    """Table 1 limits: one common scale when the largest thrust exceeds F_max (desaturation),
+    then every thrust in [0, F_max] and every servo angle in [-chi_max, chi_max]."""
+    k = constants(b)
     peak = thrust[0]
     for f in thrust[1:]:
         peak = b.max(peak, f)
-    if b.gt(peak, p.f_max):
+
+    def desaturate() -> tuple[list[Value], int]:
         scale = b.div(p.f_max, peak)
+        flags = 0
         for i in range(4):
-            if b.gt(thrust[i], p.f_max):
-                saturation |= 1 << i
-            thrust[i] = b.mul(thrust[i], scale)
+            flags = b.ior(flags, b.select(b.gt(thrust[i], p.f_max), 1 << i, 0))
+        return [b.mul(f, scale) for f in thrust], flags
+
+    scaled, saturation = b.cond(b.gt(peak, p.f_max), desaturate, lambda: (list(thrust), 0))
     neg_chi_max = b.neg(p.chi_max)
-    for i in range(4):
-        thrust[i] = b.clamp(thrust[i], k.zero, p.f_max)
-        # with the auto base |chi_i| <= chi_max holds by construction: the clamp trims rounding
-        if not p.auto_base and (b.gt(servo[i], p.chi_max) or b.lt(servo[i], neg_chi_max)):
-            saturation |= 1 << (4 + i)
-        servo[i] = b.clamp(servo[i], neg_chi_max, p.chi_max)
-    return Allocation(thrust, servo, force_of(b, thrust, servo), saturation)
+
+    def servo_flags() -> int:
+        flags = 0
+        for i in range(4):
+            out_of_range = b.lor(b.gt(servo[i], p.chi_max), b.lt(servo[i], neg_chi_max))
+            flags = b.ior(flags, b.select(out_of_range, 1 << (4 + i), 0))
+        return flags
+
+    # with the auto base |chi_i| <= chi_max holds by construction: the clamp trims rounding
+    saturation = b.ior(saturation, b.cond(p.auto_base, lambda: 0, servo_flags))
+    limited_thrust = [b.clamp(f, k.zero, p.f_max) for f in scaled]
+    limited_servo = [b.clamp(c, neg_chi_max, p.chi_max) for c in servo]
+    return Allocation(
+        limited_thrust, limited_servo, force_of(b, limited_thrust, limited_servo), saturation
+    )

@@ -7,12 +7,15 @@ from collections.abc import Sequence
 import numpy as np
 
 from busr.numeric import Backend, Value
+from busr.record import block
 
 
+@block
 def desired_velocity(
     b: Backend,
     k1: Sequence[Value],
     alpha: Value,
+    n: int,
     weights: Sequence[Value],
     pos: Sequence[Value],
     ref: Sequence[Value],
@@ -25,14 +28,17 @@ def desired_velocity(
     v_d[a] = ref_vel[a] + k1[a] * ( -alpha (p[a] - ref[a])
                                     - sum_j a_ij ((p[a] - p_j[a]) - (ref[a] - ref_j[a])) )
 
-    (The third line of eq. 23 prints z_rg-di for z_rg-refi: a typo, read as the reference.)
+    over the n neighbours heard.  (The third line of eq. 23 prints z_rg-di for z_rg-refi: a
+    typo, read as the reference.)
     """
     out = []
     for a in range(3):
-        acc = b.neg(b.mul(alpha, b.sub(pos[a], ref[a])))
-        for j in range(len(weights)):
+
+        def neighbour_term(j: int, acc: Value, a: int = a) -> Value:
             rel = b.sub(b.sub(pos[a], neighbour_pos[j][a]), b.sub(ref[a], neighbour_ref[j][a]))
-            acc = b.sub(acc, b.mul(weights[j], rel))
+            return b.sub(acc, b.mul(weights[j], rel))
+
+        acc = b.fori(n, neighbour_term, b.neg(b.mul(alpha, b.sub(pos[a], ref[a]))))
         out.append(b.add(ref_vel[a], b.mul(k1[a], acc)))
     return out
 

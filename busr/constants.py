@@ -108,5 +108,8 @@ def _constants_by_name(name: str) -> Constants:
 
 
 def constants(b: Backend) -> Constants:
-    """The constants of backend ``b`` (cached per backend name)."""
+    """The constants of backend ``b`` (cached per backend name; a recording backend asks its
+    sink, so the C printer sees them as named literals)."""
+    if b.recording is not None:
+        return b.recording.sink.constants(b.recording)
     return _constants_by_name(b.name)

@@ -2,185 +2,228 @@
 
 Block order: virtual structure, RG rotation, consensus (or PID), TD + LSEF of the three
 ADRCs, allocation, then the LESO update with the force the thrusters will produce.  The
-structs below are mirrored field for field by the generated C (``codegen``); SIL compares
+dataclasses below are the struct model of the C interface (``busr.structs``); SIL compares
 every field as raw bits.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 
 from busr import adrc, consensus, frames, pid
-from busr.allocation import AllocationParams, allocate
+from busr.allocation import Allocation, AllocationParams, allocate
 from busr.constants import constants
 from busr.numeric import Backend, Value
+from busr.record import block
+from busr.structs import INT, MAXN, REAL, CConstant, cfield, cstruct
 from busr.trig import sincos
 
-ADRC = 0
-PID = 1
+ADRC = CConstant(0, "BUSR_CONTROLLER_ADRC", "VS-C-POV-ADRC")
+PID = CConstant(1, "BUSR_CONTROLLER_PID", "VS-POP-PID baseline")
 CONTROLLERS = {"adrc": ADRC, "pid": PID}
 
-FAULT_INPUT = 1  # an input is NaN, infinite or outside its limit
-FAULT_NUMERIC = 2  # an output or state value came out non-finite
+FAULT_INPUT = CConstant(1, "BUSR_FAULT_INPUT", "an input is NaN, infinite or outside its limit")
+FAULT_NUMERIC = CConstant(2, "BUSR_FAULT_NUMERIC", "an output or state value came out non-finite")
+C_CONSTANTS = (ADRC, PID, FAULT_INPUT, FAULT_NUMERIC)
+"""Integer constants the C names (``#define`` in busr_types.h)."""
 
 
+@cstruct("busr_params", "Typed parameters of one robot (constants of its firmware build).")
 @dataclass(frozen=True)
 class RobotParams:
     """Typed parameters of one robot (constants of its firmware build)."""
 
-    controller: int  # ADRC or PID
-    h: Value  # control step (s)
-    vertex: tuple[Value, Value]  # eq. 21, own vertex in the VS frame
-    cos_g0: Value  # eq. 22, cos/sin of the VS yaw gamma0
-    sin_g0: Value
-    alpha: Value  # leader pinning weight alpha_i
-    neighbour_weight: tuple[Value, ...]  # a_ij of each neighbour heard
-    neighbour_vertex: tuple[tuple[Value, Value], ...]  # their vertices (eq. 21)
-    k1: tuple[Value, Value, Value]  # eq. 23 outer-loop gains (surge, sway, heave)
-    td_speed: tuple[Value, Value, Value]  # eq. 25 speed factor
-    l1: tuple[Value, Value, Value]  # eq. 26, 2 omega
-    l2: tuple[Value, Value, Value]  # eq. 26, omega^2
-    b0: tuple[Value, Value, Value]  # eq. 26/28 input gain estimate b_u
-    beta: tuple[Value, Value, Value]  # eq. 27 LSEF gain
-    kp: tuple[Value, Value, Value]  # PID baseline gains
-    ki: tuple[Value, Value, Value]
-    kd: tuple[Value, Value, Value]
-    v_max: Value  # limited mode: |desired velocity| per axis
-    pos_limit: Value  # input validity limits
-    vel_limit: Value
-    yaw_limit: Value
-    alloc: AllocationParams
+    controller: int = cfield(INT, (), "BUSR_CONTROLLER_ADRC or BUSR_CONTROLLER_PID")
+    h: Value = cfield(REAL, (), "control step (s)")
+    vertex: tuple[Value, Value] = cfield(REAL, (2,), "eq. 21, own vertex in the VS frame")
+    cos_g0: Value = cfield(REAL, (), "eq. 22, cos of the VS yaw gamma0")
+    sin_g0: Value = cfield(REAL, (), "eq. 22, sin of the VS yaw gamma0")
+    alpha: Value = cfield(REAL, (), "leader pinning weight alpha_i")
+    n_neighbours: int = cfield(INT, (), "neighbours heard (<= BUSR_MAX_NEIGHBOURS)")
+    neighbour_weight: tuple[Value, ...] = cfield(REAL, (MAXN,), "a_ij of each neighbour heard")
+    neighbour_vertex: tuple[tuple[Value, Value], ...] = cfield(REAL, (MAXN, 2), "their vertices (eq. 21)")
+    k1: tuple[Value, Value, Value] = cfield(REAL, (3,), "eq. 23 outer-loop gains (surge, sway, heave)")
+    td_speed: tuple[Value, Value, Value] = cfield(REAL, (3,), "eq. 25 speed factor")
+    l1: tuple[Value, Value, Value] = cfield(REAL, (3,), "eq. 26, 2 omega")
+    l2: tuple[Value, Value, Value] = cfield(REAL, (3,), "eq. 26, omega^2")
+    b0: tuple[Value, Value, Value] = cfield(REAL, (3,), "eq. 26/28 input gain estimate b_u")
+    beta: tuple[Value, Value, Value] = cfield(REAL, (3,), "eq. 27 LSEF gain")
+    kp: tuple[Value, Value, Value] = cfield(REAL, (3,), "PID baseline gains")
+    ki: tuple[Value, Value, Value] = cfield(REAL, (3,), "")
+    kd: tuple[Value, Value, Value] = cfield(REAL, (3,), "")
+    v_max: Value = cfield(REAL, (), "limited mode: |desired velocity| per axis")
+    pos_limit: Value = cfield(REAL, (), "input validity limits")
+    vel_limit: Value = cfield(REAL, (), "")
+    yaw_limit: Value = cfield(REAL, (), "")
+    alloc: AllocationParams = cfield(AllocationParams, (), "")
 
     @property
     def limited(self) -> bool:
         return self.alloc.limited
 
 
+@cstruct("busr_state", "Controller memory carried from step to step.")
 @dataclass
 class RobotState:
     """Controller memory carried from step to step."""
 
-    td_x1: list[Value]  # eq. 25 tracked desired velocity, per axis
-    leso_z1: list[Value]  # eq. 26 velocity estimate, predicted for the next step
-    leso_z2: list[Value]  # eq. 26 total-disturbance estimate, predicted for the next step
-    pid_integral: list[Value]  # PID baseline integrators
-    saturated: int  # the last allocation saturated (freezes the PID integrators)
+    td_x1: list[Value] = cfield(REAL, (3,), "eq. 25 tracked desired velocity, per axis")
+    leso_z1: list[Value] = cfield(REAL, (3,), "eq. 26 velocity estimate, predicted for the next step")
+    leso_z2: list[Value] = cfield(REAL, (3,), "eq. 26 total-disturbance estimate, predicted for the next step")
+    pid_integral: list[Value] = cfield(REAL, (3,), "PID baseline integrators")
+    saturated: int = cfield(INT, (), "the last allocation saturated (freezes the PID integrators)")
 
 
+@cstruct("busr_inputs", "One step's measurements and messages, already in the backend type.")
 @dataclass
 class RobotInputs:
     """One step's measurements and messages, already in the backend type."""
 
-    pos: list[Value]  # own inertial position x, y, z (m)
-    yaw: Value  # own yaw theta (rad), in [-pi, pi]
-    vel: list[Value]  # own body (= RG) velocity u, v, w (m/s)
-    leader_pos: list[Value]  # virtual leader position at t_k (inertial)
-    leader_vel: list[Value]  # and velocity
-    neighbour_pos: list[list[Value]] = field(default_factory=list)  # as received, inertial
+    pos: list[Value] = cfield(REAL, (3,), "own inertial position x, y, z (m)")
+    yaw: Value = cfield(REAL, (), "own yaw theta (rad), in [-pi, pi]")
+    vel: list[Value] = cfield(REAL, (3,), "own body (= RG) velocity u, v, w (m/s)")
+    leader_pos: list[Value] = cfield(REAL, (3,), "virtual leader position at t_k (inertial)")
+    leader_vel: list[Value] = cfield(REAL, (3,), "and velocity")
+    neighbour_pos: list[list[Value]] = cfield(REAL, (MAXN, 3), "as received, inertial (params.n_neighbours used)")
 
 
+@cstruct("busr_outputs", "Everything one step produces.")
 @dataclass
 class RobotOutputs:
-    vel_desired: list[Value]  # eq. 23 (RG frame)
-    tau: list[Value]  # eq. 28 force demand (RG frame)
-    thrust: list[Value]  # F_1..F_4 (N)
-    servo: list[Value]  # chi_1..chi_4 (rad)
-    achieved: list[Value]  # B_X F (what the LESO is fed in limited mode)
-    saturation: int  # allocation flags (bit i thrust i, bit 4+i servo i)
-    fault: int  # FAULT_* flags; nonzero means the safe output was given
+    vel_desired: list[Value] = cfield(REAL, (3,), "eq. 23 (RG frame)")
+    tau: list[Value] = cfield(REAL, (3,), "eq. 28 force demand (RG frame)")
+    thrust: list[Value] = cfield(REAL, (4,), "F_1..F_4 (N)")
+    servo: list[Value] = cfield(REAL, (4,), "chi_1..chi_4 (rad)")
+    achieved: list[Value] = cfield(REAL, (3,), "B_X F (what the LESO is fed in limited mode)")
+    saturation: int = cfield(INT, (), "allocation flags (bit i thrust i, bit 4+i servo i)")
+    fault: int = cfield(INT, (), "BUSR_FAULT_* flags; nonzero means the safe output was given")
 
 
+STRUCTS = (AllocationParams, Allocation, RobotParams, RobotState, RobotInputs, RobotOutputs)
+"""Every struct of the controller's C interface, in declaration order."""
+
+
+@block
 def initial_state(b: Backend) -> RobotState:
+    """The state before the first step: every field zero."""
     z = constants(b).zero
     return RobotState([z] * 3, [z] * 3, [z] * 3, [z] * 3, 0)
 
 
-def _inputs_valid(b: Backend, p: RobotParams, inp: RobotInputs) -> bool:
+@block
+def inputs_valid(b: Backend, p: RobotParams, inp: RobotInputs) -> bool:
+    """Every input finite and within its limit (all are checked)."""
     ok = b.is_finite_within(inp.yaw, p.yaw_limit)
-    for v in (*inp.pos, *inp.leader_pos, *(x for n in inp.neighbour_pos for x in n)):
-        ok = b.is_finite_within(v, p.pos_limit) and ok
+    for v in (*inp.pos, *inp.leader_pos):
+        ok = b.land(ok, b.is_finite_within(v, p.pos_limit))
+
+    def neighbour_ok(j: int, ok: bool) -> bool:
+        for v in inp.neighbour_pos[j]:
+            ok = b.land(ok, b.is_finite_within(v, p.pos_limit))
+        return ok
+
+    ok = b.fori(p.n_neighbours, neighbour_ok, ok)
     for v in (*inp.vel, *inp.leader_vel):
-        ok = b.is_finite_within(v, p.vel_limit) and ok
+        ok = b.land(ok, b.is_finite_within(v, p.vel_limit))
     return ok
 
 
 def _all_finite(b: Backend, values: list[Value]) -> bool:
     fmax = constants(b).finite_max
-    ok = True
-    for v in values:
-        ok = b.is_finite_within(v, fmax) and ok
+    ok = b.is_finite_within(values[0], fmax)
+    for v in values[1:]:
+        ok = b.land(ok, b.is_finite_within(v, fmax))
     return ok
 
 
+@block
 def safe_outputs(b: Backend, fault: int) -> RobotOutputs:
     """Zero thrust, neutral servos."""
     z = constants(b).zero
     return RobotOutputs([z] * 3, [z] * 3, [z] * 4, [z] * 4, [z] * 3, 0, fault)
 
 
+@block(writes={"s": 1})
 def step(b: Backend, p: RobotParams, s: RobotState, inp: RobotInputs) -> tuple[RobotOutputs, RobotState]:
-    """One control step of one robot.  Does not modify ``s``."""
+    """One control step of one robot: outputs and the next state; on a fault the safe output
+    and the state unchanged.
+
+    Block order: virtual structure, RG rotation, consensus (or PID), TD + LSEF of the three
+    ADRCs, allocation, then the LESO update with the force the thrusters will produce."""
     with b.quiet():
-        return _step(b, p, s, inp)
+        return b.cond(
+            inputs_valid(b, p, inp),
+            lambda: _checked_step(b, p, s, inp),
+            lambda: (safe_outputs(b, FAULT_INPUT), s),
+        )
 
 
-def _step(b: Backend, p: RobotParams, s: RobotState, inp: RobotInputs) -> tuple[RobotOutputs, RobotState]:
-    k = constants(b)
-    if not _inputs_valid(b, p, inp):
-        return safe_outputs(b, FAULT_INPUT), s
-
+def _checked_step(b: Backend, p: RobotParams, s: RobotState, inp: RobotInputs) -> tuple[RobotOutputs, RobotState]:
+    n = p.n_neighbours
     # 1. virtual structure (eq. 22), own and neighbours' references, inertial
     ref = frames.vs_reference(b, p.cos_g0, p.sin_g0, p.vertex, inp.leader_pos)
-    nref = [frames.vs_reference(b, p.cos_g0, p.sin_g0, v, inp.leader_pos) for v in p.neighbour_vertex]
+    nref = b.map_slots(n, lambda j: frames.vs_reference(b, p.cos_g0, p.sin_g0, p.neighbour_vertex[j], inp.leader_pos))
 
     # 2. everything into this robot's RG frame (eq. 17)
     sin_t, cos_t = sincos(b, inp.yaw)
     pos_rg = frames.to_rg(b, cos_t, sin_t, inp.pos)
     ref_rg = frames.to_rg(b, cos_t, sin_t, ref)
     ref_vel_rg = frames.to_rg(b, cos_t, sin_t, inp.leader_vel)
-    npos_rg = [frames.to_rg(b, cos_t, sin_t, q) for q in inp.neighbour_pos]
-    nref_rg = [frames.to_rg(b, cos_t, sin_t, q) for q in nref]
+    npos_rg = b.map_slots(n, lambda j: frames.to_rg(b, cos_t, sin_t, inp.neighbour_pos[j]))
+    nref_rg = b.map_slots(n, lambda j: frames.to_rg(b, cos_t, sin_t, nref[j]))
 
-    td_x1 = list(s.td_x1)
-    z1 = list(s.leso_z1)
-    z2 = list(s.leso_z2)
-    integral = list(s.pid_integral)
-    tau = [k.zero] * 3
-    if p.controller == ADRC:
+    def adrc_demand() -> tuple[list[Value], list[Value], list[Value], list[Value]]:
         # 3. consensus outer loop (eq. 23)
         vd = consensus.desired_velocity(
-            b, p.k1, p.alpha, p.neighbour_weight, pos_rg, ref_rg, ref_vel_rg, npos_rg, nref_rg
+            b, p.k1, p.alpha, n, p.neighbour_weight, pos_rg, ref_rg, ref_vel_rg, npos_rg, nref_rg
         )
-        if p.limited:
-            vd = [b.clamp(v, b.neg(p.v_max), p.v_max) for v in vd]
-        # 4. three parallel first-order ADRCs (eq. 26, 25, 27-28)
+        vd = b.cond(p.limited, lambda: [b.clamp(v, b.neg(p.v_max), p.v_max) for v in vd], lambda: vd)
+        # 4. three parallel first-order ADRCs (eq. 25, 27-28)
+        td_x1, tau = [], []
         for a in range(3):
-            td_x1[a], f = adrc.tracking_differentiator(b, p.h, p.td_speed[a], td_x1[a], vd[a])
-            tau[a] = adrc.state_error_feedback(b, p.beta[a], p.b0[a], td_x1[a], f, z1[a], z2[a])
-    else:
+            x1, f = adrc.tracking_differentiator(b, p.h, p.td_speed[a], s.td_x1[a], vd[a])
+            td_x1.append(x1)
+            tau.append(adrc.state_error_feedback(b, p.beta[a], p.b0[a], x1, f, s.leso_z1[a], s.leso_z2[a]))
+        return vd, tau, td_x1, list(s.pid_integral)
+
+    def pid_demand() -> tuple[list[Value], list[Value], list[Value], list[Value]]:
         # 3'. VS-POP-PID: position PID straight on the VS reference
-        vd = list(ref_vel_rg)
+        integrate = b.ieq(s.saturated, 0)
+        tau, integral = [], []
         for a in range(3):
             err = b.sub(ref_rg[a], pos_rg[a])
             rate = b.sub(ref_vel_rg[a], inp.vel[a])
-            tau[a], integral[a] = pid.pid_axis(
-                b, p.h, p.kp[a], p.ki[a], p.kd[a], integral[a], err, rate, s.saturated == 0
-            )
+            t, i = pid.pid_axis(b, p.h, p.kp[a], p.ki[a], p.kd[a], s.pid_integral[a], err, rate, integrate)
+            tau.append(t)
+            integral.append(i)
+        return list(ref_vel_rg), tau, list(s.td_x1), integral
+
+    is_adrc = b.ieq(p.controller, ADRC)
+    vd, tau, td_x1, integral = b.cond(is_adrc, adrc_demand, pid_demand)
 
     # 5. X-mode allocation (eq. 13-16)
     al = allocate(b, p.alloc, tau)
-    if p.controller == ADRC:
+
+    def leso_update() -> tuple[list[Value], list[Value]]:
         # 6. LESO (eq. 26): integrate over [t_k, t_k+1] with the measured velocity and the force
         # the thrusters produce over that interval; gives the estimates used at t_k+1.
+        z1, z2 = [], []
         for a in range(3):
-            z1[a], z2[a] = adrc.leso(
-                b, p.h, p.l1[a], p.l2[a], p.b0[a], z1[a], z2[a], inp.vel[a], al.achieved[a]
+            z1_next, z2_next = adrc.leso(
+                b, p.h, p.l1[a], p.l2[a], p.b0[a], s.leso_z1[a], s.leso_z2[a], inp.vel[a], al.achieved[a]
             )
+            z1.append(z1_next)
+            z2.append(z2_next)
+        return z1, z2
+
+    z1, z2 = b.cond(is_adrc, leso_update, lambda: (list(s.leso_z1), list(s.leso_z2)))
     out = RobotOutputs(vd, tau, al.thrust, al.servo, al.achieved, al.saturation, 0)
-    nxt = RobotState(td_x1, z1, z2, integral, 1 if al.saturation else 0)
-    if not _all_finite(b, output_values(out) + state_values(nxt)):
-        return safe_outputs(b, FAULT_NUMERIC), s
-    return out, nxt
+    nxt = RobotState(td_x1, z1, z2, integral, b.select(b.ieq(al.saturation, 0), 0, 1))
+    return b.cond(
+        _all_finite(b, output_values(out) + state_values(nxt)),
+        lambda: (out, nxt),
+        lambda: (safe_outputs(b, FAULT_NUMERIC), s),
+    )
 
 
 def output_values(o: RobotOutputs) -> list[Value]:

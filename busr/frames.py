@@ -6,6 +6,7 @@ import math
 from collections.abc import Sequence
 
 from busr.numeric import Backend, Value
+from busr.record import block
 
 
 def vertex_offset(radius: float, index: int, n: int) -> tuple[float, float]:
@@ -18,6 +19,7 @@ def vertex_offset(radius: float, index: int, n: int) -> tuple[float, float]:
     return radius * math.cos(angle), radius * math.sin(angle)
 
 
+@block
 def vs_reference(
     b: Backend,
     cos_g0: Value,
@@ -31,6 +33,7 @@ def vs_reference(
     return [x, y, leader_pos[2]]
 
 
+@block
 def to_rg(b: Backend, cos_t: Value, sin_t: Value, v: Sequence[Value]) -> list[Value]:
     """Eq. 17: an inertial vector expressed in the robot's rotating global (RG) frame."""
     x = b.add(b.mul(cos_t, v[0]), b.mul(sin_t, v[1]))

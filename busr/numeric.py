@@ -113,6 +113,70 @@ class Backend:
         """``|a| <= limit``: False for NaN and infinities, so one check guards both."""
         return self.le(self.abs(a), limit)
 
+    # --- truth values and small integers (C int / int32_t) ---------------------------
+    @staticmethod
+    def land(p: Any, q: Any) -> bool:
+        """``p && q`` on truth values (both are always evaluated: they are pure)."""
+        return bool(p) and bool(q)
+
+    @staticmethod
+    def lor(p: Any, q: Any) -> bool:
+        return bool(p) or bool(q)
+
+    @staticmethod
+    def lnot(p: Any) -> bool:
+        return not p
+
+    @staticmethod
+    def iand(a: int, k: int) -> int:
+        """``a & k`` on C int32 (two's complement, as Python's ``&``)."""
+        return a & k
+
+    @staticmethod
+    def ior(a: int, k: int) -> int:
+        return a | k
+
+    @staticmethod
+    def iadd(a: int, k: int) -> int:
+        """``a + k`` on C int32 (callers keep it far from overflow)."""
+        return a + k
+
+    @staticmethod
+    def ieq(a: int, k: int) -> bool:
+        return a == k
+
+    @staticmethod
+    def itest(a: int, mask: int) -> bool:
+        """``(a & mask) != 0``."""
+        return (a & mask) != 0
+
+    # --- choices and loops: written once, evaluated by every backend -------------------
+    @staticmethod
+    def select(p: Any, a: Any, b: Any) -> Any:
+        """``p ? a : b`` (both sides are computed: keep them cheap and non-saturating)."""
+        return a if p else b
+
+    @staticmethod
+    def cond(p: Any, then: Any, other: Any) -> Any:
+        """Structured conditional ``if (p) {then} else {other}``: ``then`` and ``other`` are
+        functions of no argument returning values of the same shape."""
+        return then() if p else other()
+
+    @staticmethod
+    def fori(n: int, body: Any, init: Any) -> Any:
+        """``for (j = 0; j < n; ++j) carry = body(j, carry)``; returns the carry."""
+        for j in range(n):
+            init = body(j, init)
+        return init
+
+    @staticmethod
+    def map_slots(n: int, fn: Any) -> list[Any]:
+        """``out[j] = fn(j)`` for the n used neighbour slots (a loop over slots in C)."""
+        return [fn(j) for j in range(n)]
+
+    recording: Any = None
+    """The ``busr.record.Recorder`` when this backend records (None on the scalar backends)."""
+
     def quiet(self) -> contextlib.AbstractContextManager[None]:
         """Context in which IEEE exceptional results (inf, nan) are produced silently."""
         return contextlib.nullcontext()

@@ -411,6 +411,7 @@ def robot_params(cfg: Config, b: Backend, i: int, controller: str, actuators: st
         cos_g0=c(math.cos(cfg.formation_yaw)),
         sin_g0=c(math.sin(cfg.formation_yaw)),
         alpha=c(cfg.leader[i]),
+        n_neighbours=len(nb),
         neighbour_weight=tuple(c(cfg.adjacency[i][j]) for j in nb),
         neighbour_vertex=tuple(vertex(j) for j in nb),
         k1=vec(ad["k1"]),

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 from busr.numeric import Backend, Value
+from busr.record import block
 
 
+@block
 def pid_axis(
     b: Backend,
     h: Value,
@@ -14,13 +16,12 @@ def pid_axis(
     integral: Value,
     error: Value,
     error_rate: Value,
-    integrate: bool,
+    integrate: bool | Value,
 ) -> tuple[Value, Value]:
     """tau = kp e + ki I + kd de/dt, I += h e (frozen while the actuators saturate).
 
     ``error`` is x_ref - x, ``error_rate`` is the reference velocity minus the measured one.
     Returns (tau, integral)."""
-    if integrate:
-        integral = b.add(integral, b.mul(h, error))
+    integral = b.cond(integrate, lambda: b.add(integral, b.mul(h, error)), lambda: integral)
     tau = b.add(b.add(b.mul(kp, error), b.mul(ki, integral)), b.mul(kd, error_rate))
     return tau, integral

@@ -4,14 +4,15 @@ sin/cos: Cody-Waite reduction by pi/2, Taylor polynomials on |r| <= pi/4, quadra
 atan2:   octant reduction to t in [0, 1], t -> (t-1)/(t+1) above tan(pi/8), Taylor series.
 hypot:   max * sqrt(1 + (min/max)^2), so no intermediate square can overflow the format.
 
-Polynomial lengths follow the backend's precision (``busr.constants``); the generated C
-mirrors these functions line by line.  Accuracy: docs/numerics.md.
+Polynomial lengths follow the backend's precision (``busr.constants``); the generated C is
+printed from these functions.  Accuracy: docs/numerics.md.
 """
 
 from __future__ import annotations
 
 from busr.constants import constants
 from busr.numeric import Backend, Value
+from busr.record import block
 
 
 def _horner(b: Backend, z: Value, coeffs: tuple[Value, ...]) -> Value:
@@ -22,55 +23,64 @@ def _horner(b: Backend, z: Value, coeffs: tuple[Value, ...]) -> Value:
     return acc
 
 
+@block
 def sincos(b: Backend, x: Value) -> tuple[Value, Value]:
-    """(sin x, cos x).  The caller keeps |x| below 2**9 (inputs are range-checked)."""
+    """sincos: Cody-Waite reduction x = q pi/2 + r, Taylor polynomials in r, quadrant swap.
+
+    The caller keeps |x| below 2**9 (inputs are range-checked)."""
     k = constants(b)
     q = b.round_to_int(b.mul(x, k.two_over_pi))
     r = b.sub(b.sub(x, b.mul_int(k.half_pi_hi, q)), b.mul_int(k.half_pi_lo, q))
     z = b.mul(r, r)
     s = b.add(r, b.mul(b.mul(r, z), _horner(b, z, k.sin_coeffs)))
     c = b.add(k.one, b.mul(z, _horner(b, z, k.cos_coeffs)))
-    quadrant = q & 3
-    if quadrant == 0:
-        return s, c
-    if quadrant == 1:
-        return c, b.neg(s)
-    if quadrant == 2:
-        return b.neg(s), b.neg(c)
-    return b.neg(c), s
+    # quadrant q & 3 = 0: (s, c), 1: (c, -s), 2: (-s, -c), 3: (-c, s)
+    odd = b.itest(q, 1)
+    sin_mag = b.select(odd, c, s)
+    cos_mag = b.select(odd, s, c)
+    sin_x = b.select(b.itest(q, 2), b.neg(sin_mag), sin_mag)
+    cos_x = b.select(b.itest(b.iadd(q, 1), 2), b.neg(cos_mag), cos_mag)
+    return sin_x, cos_x
 
 
+@block
 def atan2(b: Backend, y: Value, x: Value) -> Value:
-    """atan2(y, x) in [-pi, pi]; atan2(0, 0) = 0 (the neutral servo angle)."""
+    """atan2: octant reduction to t in [0, 1], t -> (t - 1)/(t + 1) above tan(pi/8), Taylor series.
+
+    Result in [-pi, pi]; atan2(0, 0) = 0 (the neutral servo angle)."""
     k = constants(b)
     ax = b.abs(x)
     ay = b.abs(y)
-    if b.eq(ax, k.zero) and b.eq(ay, k.zero):
-        return k.zero
+    at_origin = b.land(b.eq(ax, k.zero), b.eq(ay, k.zero))
+    return b.cond(at_origin, lambda: k.zero, lambda: _atan2_off_origin(b, y, x, ax, ay))
+
+
+def _atan2_off_origin(b: Backend, y: Value, x: Value, ax: Value, ay: Value) -> Value:
+    k = constants(b)
     swap = b.gt(ay, ax)
-    t = b.div(ax, ay) if swap else b.div(ay, ax)
-    offset = k.zero
-    if b.gt(t, k.tan_pi_8):
-        t = b.div(b.sub(t, k.one), b.add(t, k.one))
-        offset = k.quarter_pi
+    t = b.div(b.select(swap, ax, ay), b.select(swap, ay, ax))
+    t, offset = b.cond(
+        b.gt(t, k.tan_pi_8),
+        lambda: (b.div(b.sub(t, k.one), b.add(t, k.one)), k.quarter_pi),
+        lambda: (t, k.zero),
+    )
     z = b.mul(t, t)
     a = b.add(offset, b.add(t, b.mul(b.mul(t, z), _horner(b, z, k.atan_coeffs))))
-    if swap:
-        a = b.sub(k.half_pi, a)
-    if b.lt(x, k.zero):
-        a = b.sub(k.pi, a)
-    if b.lt(y, k.zero):
-        a = b.neg(a)
-    return a
+    a = b.select(swap, b.sub(k.half_pi, a), a)
+    a = b.select(b.lt(x, k.zero), b.sub(k.pi, a), a)
+    return b.select(b.lt(y, k.zero), b.neg(a), a)
 
 
+@block
 def hypot(b: Backend, x: Value, y: Value) -> Value:
-    """sqrt(x^2 + y^2) without forming x^2 + y^2 (fixed point would overflow)."""
+    """hypot: max |.| * sqrt(1 + (min/max)^2), so no intermediate square can overflow the format."""
     k = constants(b)
     ax = b.abs(x)
     ay = b.abs(y)
     m = b.max(ax, ay)
-    if b.eq(m, k.zero):
-        return k.zero
-    q = b.div(b.min(ax, ay), m)
-    return b.mul(m, b.sqrt(b.add(k.one, b.mul(q, q))))
+
+    def scaled() -> Value:
+        q = b.div(b.min(ax, ay), m)
+        return b.mul(m, b.sqrt(b.add(k.one, b.mul(q, q))))
+
+    return b.cond(b.eq(m, k.zero), lambda: k.zero, scaled)

@@ -1,8 +1,9 @@
 """The generator: reference blocks -> C99 sources for one (target, numeric) pair.
 
-``generate`` renders the Jinja2 templates of ``codegen/templates`` (one per reference block,
-plus the numeric ops, the constants and the cffi declarations) with the backend's constants
-as exact literals.  The output depends only on its inputs (target, numeric, config file,
+``generate`` traces the reference blocks (``codegen.blocks``: one C function per block, one C
+file per reference module) and renders them into the file skeletons of ``codegen/templates``,
+beside the numeric ops, the constants as exact literals, the structs of the struct model and
+the cffi declarations.  The output depends only on its inputs (target, numeric, config file,
 templates, maximum neighbour count), so the same inputs give byte-identical files; the
 manifest records those inputs and a hash of every file.
 """
@@ -20,11 +21,12 @@ import jinja2
 
 import busr
 from busr import controller as ctl
-from busr.allocation import SURGE_SIGN, SWAY_SIGN
 from busr.constants import constants
 from busr.numeric import Backend, Fixed, Value
 from busr.params import ConfigError, load_config
-from codegen import structs
+from busr import structs
+from codegen.blocks import ModuleCode, controller_modules
+from codegen.cprint import dims_text
 from codegen.literals import c_literal, real_literal
 from codegen.targets import Target, resolve
 
@@ -32,26 +34,31 @@ TEMPLATE_DIR = Path(__file__).parent / "templates"
 DEFAULT_MAX_NEIGHBOURS = 8
 """Neighbour slots of a build without a config: enough for rings, grids and small meshes."""
 
-# (template, output file, host only): one template per reference block, in dependency order
-FILES: tuple[tuple[str, str, bool], ...] = (
-    ("busr_numeric.h.j2", "busr_numeric.h", False),
-    ("busr_constants.h.j2", "busr_constants.h", False),
-    ("busr_trig.h.j2", "busr_trig.h", False),
-    ("busr_trig.c.j2", "busr_trig.c", False),
-    ("busr_frames.h.j2", "busr_frames.h", False),
-    ("busr_frames.c.j2", "busr_frames.c", False),
-    ("busr_consensus.h.j2", "busr_consensus.h", False),
-    ("busr_consensus.c.j2", "busr_consensus.c", False),
-    ("busr_adrc.h.j2", "busr_adrc.h", False),
-    ("busr_adrc.c.j2", "busr_adrc.c", False),
-    ("busr_pid.h.j2", "busr_pid.h", False),
-    ("busr_pid.c.j2", "busr_pid.c", False),
-    ("busr_allocation.h.j2", "busr_allocation.h", False),
-    ("busr_allocation.c.j2", "busr_allocation.c", False),
-    ("busr_controller.h.j2", "busr_controller.h", False),
-    ("busr_controller.c.j2", "busr_controller.c", False),
-    ("busr.cdef.j2", "busr.cdef", True),
+NUMERIC_OPS = (
+    "busr_real busr_add(busr_real a, busr_real b)",
+    "busr_real busr_sub(busr_real a, busr_real b)",
+    "busr_real busr_mul(busr_real a, busr_real b)",
+    "busr_real busr_div(busr_real a, busr_real b)",
+    "busr_real busr_neg(busr_real a)",
+    "busr_real busr_abs(busr_real a)",
+    "busr_real busr_sqrt(busr_real a)",
+    "busr_real busr_mul_int(busr_real a, int32_t k)",
+    "int32_t busr_round_to_int(busr_real a)",
+    "int busr_lt(busr_real a, busr_real b)",
+    "int busr_le(busr_real a, busr_real b)",
+    "int busr_gt(busr_real a, busr_real b)",
+    "int busr_ge(busr_real a, busr_real b)",
+    "int busr_eq(busr_real a, busr_real b)",
+    "busr_real busr_min(busr_real a, busr_real b)",
+    "busr_real busr_max(busr_real a, busr_real b)",
+    "busr_real busr_clamp(busr_real a, busr_real lo, busr_real hi)",
+    "int busr_within(busr_real a, busr_real limit)",
 )
+"""The ops of busr_numeric.h as cffi declares them (they are static inline in the header)."""
+
+SKELETONS = ("busr_numeric.h.j2", "busr_constants.h.j2", "busr_types.h.j2", "busr_block.h.j2",
+             "busr_block.c.j2", "busr_batch.h.j2", "busr_batch.c.j2", "busr.cdef.j2", "_macros.j2")
+"""Every template: file skeletons, struct declarations, the numeric ops and the batch loop."""
 MANIFEST = "manifest.json"
 
 
@@ -64,6 +71,16 @@ class GeneratedCode:
     files: dict[str, str]
     manifest: dict[str, Any]
     overridden_templates: list[str] = field(default_factory=list)
+
+    @property
+    def headers(self) -> list[str]:
+        """The generated headers, in dependency order."""
+        return [n for n in self.files if n.endswith(".h")]
+
+    @property
+    def preamble(self) -> str:
+        """``#include`` of every generated header (for a cffi module or a test harness)."""
+        return "".join(f'#include "{h}"\n' for h in self.headers)
 
     @property
     def sources(self) -> list[str]:
@@ -106,13 +123,7 @@ def _environment(template_dir: Path | None) -> jinja2.Environment:
 
 
 def _dims(dims: tuple[int | str, ...], max_neighbours: int | None = None) -> str:
-    """C array suffix: ``[3]``, ``[BUSR_MAX_NEIGHBOURS][2]`` (or the number, for cffi)."""
-    out = ""
-    for d in dims:
-        if d == structs.MAXN and max_neighbours is not None:
-            d = max_neighbours
-        out += f"[{d}]"
-    return out
+    return dims_text(dims, max_neighbours)
 
 
 def _perturbed(b: Backend, v: Value, delta: int) -> Value:
@@ -197,19 +208,14 @@ def generate(
     perturb = dict(perturb or {})
     ctx = _context(tgt, b, max_neighbours, perturb)
 
-    files: dict[str, str] = {}
     template_hashes: dict[str, dict[str, str]] = {}
     overridden: list[str] = []
-    names = sorted({t for t, _, _ in FILES} | {"_macros.j2"})
-    for name in names:
+    for name in sorted(SKELETONS):
         source, origin = _template_source(env, name, tdir)
         template_hashes[name] = {"sha256": _sha256(source), "origin": origin}
         if origin == "override":
             overridden.append(name)
-    for tname, out, host_only in FILES:
-        if host_only and tgt.name != "host":
-            continue
-        files[out] = env.get_template(tname).render(ctx, filename=out)
+    files = _render_files(env, ctx, tgt, controller_modules(b, max_neighbours), max_neighbours)
 
     manifest = {
         "generator": "busr codegen",
@@ -226,6 +232,35 @@ def generate(
         "files": {n: {"sha256": _sha256(t), "bytes": len(t.encode("utf-8"))} for n, t in files.items()},
     }
     return GeneratedCode(tgt.name, b.name, files, manifest, overridden)
+
+
+def _render_files(
+    env: jinja2.Environment, ctx: dict[str, Any], tgt: Target, modules: list[ModuleCode], max_neighbours: int
+) -> dict[str, str]:
+    """Every output file, in dependency order."""
+
+    def render(template: str, out: str, **extra: Any) -> None:
+        files[out] = env.get_template(template).render(ctx, filename=out, **extra)
+
+    files: dict[str, str] = {}
+    render("busr_numeric.h.j2", "busr_numeric.h")
+    render("busr_constants.h.j2", "busr_constants.h")
+    render("busr_types.h.j2", "busr_types.h")
+    for m in modules:
+        common = {"summary": m.summary, "mirrors": m.mirrors}
+        render("busr_block.h.j2", m.header, prototypes=m.prototypes, **common)
+        includes = sorted(m.includes | {"busr_constants.h"})
+        render("busr_block.c.j2", m.source, header=m.header, includes=includes, functions=m.functions, **common)
+    render("busr_batch.h.j2", "busr_batch.h")
+    render("busr_batch.c.j2", "busr_batch.c")
+    if tgt.name == "host":
+        render(
+            "busr.cdef.j2",
+            "busr.cdef",
+            numeric_ops=NUMERIC_OPS,
+            cdef_prototypes=[(m.header, m.cdef_prototypes) for m in modules],
+        )
+    return files
 
 
 def _template_source(env: jinja2.Environment, name: str, tdir: Path | None) -> tuple[str, str]:
@@ -245,9 +280,6 @@ def _context(tgt: Target, b: Backend, max_neighbours: int, perturb: Mapping[str,
         "poly": lengths,
         "perturbed": dict(perturb),
         "max_neighbours": max_neighbours,
-        "structs": structs,
-        "surge_sign": SURGE_SIGN,
-        "sway_sign": SWAY_SIGN,
-        "controllers": {"ADRC": ctl.ADRC, "PID": ctl.PID},
-        "faults": {"INPUT": ctl.FAULT_INPUT, "NUMERIC": ctl.FAULT_NUMERIC},
+        "structs": [structs.describe(cls) for cls in ctl.STRUCTS],
+        "c_constants": ctl.C_CONSTANTS,
     }

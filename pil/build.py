@@ -24,7 +24,7 @@ from codegen.generator import generate
 from codegen.protocol_gen import render as render_protocol
 from codegen.targets import resolve
 from pil import glue
-from pil.layout import wire_layout
+from sil.layout import wire_layout
 from pil.stack import CallGraph
 from pil.toolchain import require
 

@@ -1,7 +1,7 @@
 """C glue between the PIL server (firmware/common/pil_server.c) and the generated controller.
 
 Emits ``pil_glue.h`` / ``pil_glue.c`` for one build: unpack the parameters and inputs from the
-wire (``pil.layout``), call ``busr_step``, pack the outputs and next state.  Field for field from
+wire (``sil.layout``), call ``busr_step``, pack the outputs and next state.  Field for field from
 ``codegen.structs``, so the C and the host agree by construction (and the hello's layout hash
 checks it at run time).  No arithmetic: values are copied as raw bits.
 """
@@ -9,7 +9,7 @@ checks it at run time).  No arithmetic: values are copied as raw bits.
 from __future__ import annotations
 
 from busr.numeric import Backend
-from pil.layout import INT_BYTES, Codec, WireLayout
+from sil.layout import INT_BYTES, Codec, WireLayout
 
 KIND = {"f64": 0, "f32": 1}
 

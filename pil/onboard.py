@@ -1,7 +1,7 @@
 """Host side of the on-board controller mode of the STM32F407 (``busr-onboard.elf``).
 
 The Jetson (or a test) uploads the robot's typed parameters once and streams its typed inputs,
-both as raw bits in the PIL wire layout (``pil.layout``) and in the PIL frames of
+both as raw bits in the PIL wire layout (``sil.layout``) and in the PIL frames of
 ``pil.link``; the MCU steps the generated controller in its 50 Hz loop on the latest inputs and
 answers every tick with a telemetry frame (firmware/stm32f407/onboard.h).  The serial protocol's
 status heartbeat shares the UART; ``poll`` returns both kinds.
@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 from busr.controller import RobotInputs, RobotParams
 from busr.numeric import Backend
-from pil.layout import WireLayout, wire_layout
+from sil.layout import WireLayout, wire_layout
 from pil.link import ERRORS, Link, LinkError, encode_frame
 from pil.runner import check_hello
 

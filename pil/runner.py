@@ -27,7 +27,7 @@ from busr.params import Config, ConfigError
 from busr.ranges import check_fixed_limits
 from pil import glue
 from pil.build import FirmwareBuild, build_firmware
-from pil.layout import WireLayout, check_matches_reference, wire_layout
+from sil.layout import WireLayout, wire_layout
 from pil.link import Link, LinkError, PipeStream, SocketStream
 from pil.toolchain import require
 from sil.runner import RunResult, closed_loop
@@ -183,8 +183,6 @@ class LinkDevice:
 
     def step(self, k: int, inputs: Sequence[RobotInputs]) -> tuple[np.ndarray, np.ndarray]:
         lay, n = self.lay, len(inputs)
-        if k == 0:
-            check_matches_reference(self.params[0], inputs[0])
         req = bytearray(b"S" + struct.pack("<IB", k, n))
         for i, inp in enumerate(inputs):
             req += struct.pack("<BH", i, lay.inputs.size) + lay.inputs.pack(inp)

@@ -20,21 +20,6 @@ from sil.cmodule import BuildError, cache_dir, cached_module
 
 __all__ = ["Build", "BuildError", "build", "build_numeric", "cache_dir"]
 
-PREAMBLE = "".join(
-    f'#include "{h}"\n'
-    for h in (
-        "busr_numeric.h",
-        "busr_trig.h",
-        "busr_frames.h",
-        "busr_consensus.h",
-        "busr_adrc.h",
-        "busr_pid.h",
-        "busr_allocation.h",
-        "busr_controller.h",
-    )
-)
-
-
 @dataclass(frozen=True)
 class Build:
     """A loaded build: its cffi ``ffi`` and ``lib``, and what it was generated from."""
@@ -67,7 +52,7 @@ def build(code: GeneratedCode) -> Build:
         files,
         code.sources,
         code.files["busr.cdef"],
-        PREAMBLE,
+        code.preamble,
         TARGETS["host"].flags,
         "sil",
     )

@@ -9,7 +9,7 @@ import numpy as np
 
 from busr.controller import RobotOutputs, RobotState, named_fields
 from busr.numeric import Backend
-from codegen import structs
+from sil import layout as structs
 from sil.layout import FlatField, flat_fields, real_dtype, uint_dtype
 
 INT_MASK = 0xFFFFFFFF

@@ -1,47 +1,94 @@
-"""numpy views of the generated C structs, laid out exactly as the compiler laid them out.
+"""Layouts of the generated C structs, all derived from the one struct model (``busr.structs``).
 
-Field offsets and sizes come from cffi (which read them from the compiled module), so a
-numpy structured array of ``Layout.dtype(...)`` is an array of the C structs: the runner
-fills inputs and parameters with the reference's typed values bit for bit, passes the
-array's address to C, and reads results back as raw bit patterns (``bits_view``).
+- numpy views: a structured dtype laid out exactly as the compiler laid out each struct (field
+  offsets and sizes from cffi), so a numpy array *is* an array of C structs: SIL fills inputs
+  and parameters with the reference's typed values bit for bit and reads results back as raw
+  bit patterns (``Layout``, ``pack``);
+- the flat list of scalars of a struct (``flat_fields``, ``scalars``): what the comparator
+  names and what the PIL link carries;
+- the PIL wire layout (``WireLayout``): every scalar in declaration order as raw little-endian
+  bits; ``pil.glue`` emits the C that unpacks and packs the same fields.
 """
 
 from __future__ import annotations
 
+import hashlib
+import struct
 from dataclasses import dataclass, fields, is_dataclass
+from itertools import product
 from typing import Any
 
 import numpy as np
 
-from busr.controller import RobotInputs, RobotParams, RobotState
+from busr.controller import RobotInputs, RobotOutputs, RobotParams, RobotState
 from busr.numeric import Backend
-from codegen import structs
+from busr.structs import MAXN, REAL, Struct, describe, resolved_dims
+
+PARAMS = describe(RobotParams)
+STATE = describe(RobotState)
+INPUTS = describe(RobotInputs)
+OUTPUTS = describe(RobotOutputs)
 
 _NUMPY = {"double": np.float64, "float": np.float32, "int32_t": np.int32, "int": np.int32}
 _BITS = {8: np.uint64, 4: np.uint32}
+INT_BYTES = 4
 
 
 @dataclass(frozen=True)
-class FlatField:
-    """One scalar of a struct in declaration order, e.g. ``thrust[2]``."""
+class Scalar:
+    """One scalar of a struct, nested structs expanded, e.g. ``alloc.f_max``, ``thrust[2]``."""
 
-    name: str
-    field: str
+    path: str  # C access path below the struct
+    attrs: tuple[str, ...]  # attribute chain on the Python object
     index: tuple[int, ...]
     real: bool
 
+    @property
+    def name(self) -> str:
+        return self.path
 
-def flat_fields(s: structs.Struct, max_neighbours: int) -> list[FlatField]:
-    """Every scalar of struct ``s`` (no nested structs), named like busr.controller.named_fields."""
-    out: list[FlatField] = []
+    @property
+    def field(self) -> str:
+        return self.attrs[-1]
+
+
+FlatField = Scalar
+
+
+def scalars(s: Struct, max_neighbours: int, prefix: str = "", attrs: tuple[str, ...] = ()) -> list[Scalar]:
+    """Every scalar of struct ``s`` in declaration order, nested structs expanded."""
+    out: list[Scalar] = []
     for f in s.fields:
-        dims = [max_neighbours if d == structs.MAXN else int(d) for d in f.dims]
-        idx = np.ndindex(*dims) if dims else [()]
-        for ix in idx:
+        if f.nested is not None:
+            out += scalars(describe(f.nested), max_neighbours, f"{prefix}{f.name}.", (*attrs, f.name))
+            continue
+        for ix in product(*(range(d) for d in resolved_dims(f, max_neighbours))):
             suffix = "".join(f"[{i}]" for i in ix)
-            out.append(FlatField(f.name + suffix, f.name, tuple(ix), f.ctype == structs.REAL))
+            out.append(Scalar(f"{prefix}{f.name}{suffix}", (*attrs, f.name), ix, f.ctype == REAL))
     return out
 
+
+def flat_fields(s: Struct, max_neighbours: int) -> list[Scalar]:
+    """Every scalar of a struct without nested structs, named like busr.controller.named_fields."""
+    return scalars(s, max_neighbours)
+
+
+def _value(obj: Any, x: Scalar) -> Any:
+    """The scalar ``x`` of dataclass ``obj`` (None for an unused neighbour slot)."""
+    v: Any = obj
+    for a in x.attrs:
+        v = getattr(v, a)
+    for i in x.index:
+        if i >= len(v):
+            return None
+        v = v[i]
+    return v
+
+
+def check_fields(s: Struct, obj: Any) -> None:
+    """Dataclass ``obj`` is of the struct model's class (so C and Python fields agree)."""
+    if type(obj) is not s.cls:
+        raise TypeError(f"{s.name} holds {s.cls.__name__}, not {type(obj).__name__}")
 
 class Layout:
     """numpy dtypes of the structs of one cffi build."""
@@ -97,56 +144,27 @@ class Layout:
         return arr.view(self.dtype(cname, bits=True))
 
 
-def _set(arr: np.ndarray, i: int, name: str, value: Any) -> None:
-    arr[name][i] = value
-
-
-def check_fields(dtype: np.dtype, obj: Any, extra: tuple[str, ...] = ()) -> None:
-    """The C struct has exactly the fields of dataclass ``obj`` (plus ``extra``), in order."""
-    py = [f.name for f in fields(obj)]
-    c = [name for name in dtype.names if name not in extra]
-    if c != py:
-        raise RuntimeError(
-            f"generated C struct fields {c} differ from {type(obj).__name__} fields {py}: regenerate the C"
-        )
-    for f in fields(obj):
+def pack(arr: np.ndarray, i: int, obj: Any) -> None:
+    """Write dataclass ``obj`` (parameters, state or inputs) into struct ``arr[i]``, bit for bit.
+    Unused neighbour slots keep what they held (zero in a fresh array)."""
+    s = describe(type(obj))
+    for f in s.fields:
         v = getattr(obj, f.name)
-        if is_dataclass(v):
-            check_fields(dtype[f.name], v)
-
-
-def pack_params(arr: np.ndarray, i: int, p: RobotParams) -> None:
-    """Write the typed parameters of one robot into struct ``arr[i]`` (values copied as they are)."""
-    check_fields(arr.dtype, p, extra=("n_neighbours",))
-    for f in fields(p):
-        v = getattr(p, f.name)
-        if f.name == "neighbour_weight":
-            _set(arr, i, "n_neighbours", len(v))
-            if v:
-                arr["neighbour_weight"][i][: len(v)] = list(v)
-        elif f.name == "neighbour_vertex":
-            if v:
-                arr["neighbour_vertex"][i][: len(v)] = [list(x) for x in v]
-        elif is_dataclass(v):
+        if f.nested is not None:
             sub = arr[f.name]
-            for g in fields(v):
+            for g in describe(f.nested).fields:
                 w = getattr(v, g.name)
                 sub[g.name][i] = int(w) if isinstance(w, bool) else w
-        elif isinstance(v, tuple):
+        elif f.dims and f.dims[0] == MAXN:
+            if len(v):
+                arr[f.name][i][: len(v)] = [list(x) if isinstance(x, list | tuple) else x for x in v]
+        elif f.dims:
             arr[f.name][i] = list(v)
         else:
-            _set(arr, i, f.name, v)
+            arr[f.name][i] = int(v) if isinstance(v, bool) else v
 
 
-def pack_inputs(arr: np.ndarray, i: int, inp: RobotInputs) -> None:
-    """Write one robot's typed inputs into struct ``arr[i]``."""
-    arr["pos"][i] = inp.pos
-    arr["yaw"][i] = inp.yaw
-    arr["vel"][i] = inp.vel
-    arr["leader_pos"][i] = inp.leader_pos
-    arr["leader_vel"][i] = inp.leader_vel
-    if inp.neighbour_pos:
-        arr["neighbour_pos"][i][: len(inp.neighbour_pos)] = inp.neighbour_pos
+pack_params = pack_inputs = pack_state = pack
 
 
 def real_dtype(b: Backend) -> type:
@@ -159,8 +177,64 @@ def uint_dtype(b: Backend) -> type:
     return _BITS[np.dtype(real_dtype(b)).itemsize]
 
 
-def pack_state(arr: np.ndarray, i: int, s: RobotState) -> None:
-    """Write one robot's controller state into struct ``arr[i]``."""
-    check_fields(arr.dtype, s)
-    for f in fields(s):
-        arr[f.name][i] = getattr(s, f.name)
+class Codec:
+    """Raw-bit packing of one struct for one backend (the PIL wire format)."""
+
+    def __init__(self, b: Backend, s: Struct, max_neighbours: int) -> None:
+        self.b = b
+        self.struct = s
+        self.scalars = scalars(s, max_neighbours)
+        self.real_bytes = b.bits_width // 8
+        real = "Q" if self.real_bytes == 8 else "I"
+        self.format = struct.Struct("<" + "".join(real if x.real else "I" for x in self.scalars))
+        self.size = self.format.size
+
+    def pack(self, obj: Any) -> bytes:
+        """The raw bits of dataclass ``obj`` in wire order (unused neighbour slots are zero)."""
+        check_fields(self.struct, obj)
+        return self.format.pack(*(self._raw(obj, x) for x in self.scalars))
+
+    def unpack_bits(self, data: bytes | memoryview) -> tuple[int, ...]:
+        """Raw bit patterns (unsigned) of every scalar."""
+        return self.format.unpack(data)
+
+    def _raw(self, obj: Any, x: Scalar) -> int:
+        v = _value(obj, x)
+        if v is None:
+            return 0
+        if x.real:
+            return self.b.bits(v)
+        return int(v) & 0xFFFFFFFF
+
+@dataclass(frozen=True)
+class WireLayout:
+    """The codecs of one build: parameters and inputs go out, outputs then state come back."""
+
+    params: Codec
+    inputs: Codec
+    outputs: Codec
+    state: Codec
+
+    @property
+    def result_size(self) -> int:
+        return self.outputs.size + self.state.size
+
+    def digest(self) -> int:
+        """32-bit hash of the backend and the layout, checked against the firmware's hello."""
+        text = f"{self.params.b.name}|" + "|".join(
+            f"{c.struct.name}:{c.real_bytes}:"
+            + ",".join(x.path + ("r" if x.real else "i") for x in c.scalars)
+            for c in (self.params, self.inputs, self.outputs, self.state)
+        )
+        return int.from_bytes(hashlib.sha256(text.encode()).digest()[:4], "little")
+
+
+def wire_layout(b: Backend, max_neighbours: int) -> WireLayout:
+    return WireLayout(
+        Codec(b, PARAMS, max_neighbours),
+        Codec(b, INPUTS, max_neighbours),
+        Codec(b, OUTPUTS, max_neighbours),
+        Codec(b, STATE, max_neighbours),
+    )
+
+

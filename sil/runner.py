@@ -27,7 +27,7 @@ from busr.ranges import check_fixed_limits
 from busr.sensors import make_inputs
 from busr.simulate import disturbance_function, initial_plant_state
 from busr.trajectory import leader_state
-from codegen import structs
+from sil import layout as structs
 from sil.build import Build, build_numeric
 from sil.compare import Mismatch, StructComparator, bit_rows, first_mismatch
 from sil.layout import Layout, pack_inputs, pack_params

@@ -1,4 +1,4 @@
-"""The PIL wire layout and glue (no toolchain needed): field order from codegen.structs, raw bits,
+"""The PIL wire layout and glue (no toolchain needed): field order from the struct model (busr.structs), raw bits,
 the layout hash, and the stack-depth analysis of GCC call graphs."""
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ from busr.params import robot_params
 from busr.scenario_files import load_scenario
 from busr.sensors import make_inputs
 from pil import glue
-from pil.layout import check_matches_reference, wire_layout
 from pil.stack import CallGraph
+from sil.layout import wire_layout
 
 
 @pytest.mark.parametrize("numeric, width", [("f64", 8), ("f32", 4), ("fixed", 4)])
@@ -25,7 +25,6 @@ def test_parameters_and_inputs_travel_as_raw_bits_in_struct_order(numeric: str, 
     lay = wire_layout(b, max_neighbours=2)
     p = robot_params(cfg, b, 0, "adrc", "limited")
     inp = make_inputs(b, [1.0, 2.0, 3.0], 0.5, [0.1, 0.2, 0.3], [0.0] * 3, [0.1] * 3, [[4.0, 5.0, 6.0]])
-    check_matches_reference(p, inp)
     raw = lay.params.pack(p)
     paths = [x.path for x in lay.params.scalars]
     assert paths[:3] == ["controller", "h", "vertex[0]"] and paths[-1] == "alloc.f_x_min"

@@ -25,7 +25,7 @@ from busr.controller import RobotInputs, RobotState, step
 from busr.numeric import INT32_MAX, INT32_MIN, Backend, make_backend, quiet
 from busr.params import parse_config, robot_params
 from busr.scenario_files import scenario_path
-from codegen import structs
+from sil import layout as structs
 from sil.build import Build, build_numeric
 from sil.compare import StructComparator
 from sil.layout import pack_inputs, pack_params, pack_state
