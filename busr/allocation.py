@@ -40,6 +40,8 @@ class AllocationParams:
     chi_max: Value = cfield(REAL, (), "servo limit (rad), eq. 16 constraint")
     cot_chi_max: Value = cfield(REAL, (), "cot(chi_max)")
     f_x_min: Value = cfield(REAL, (), "floor of every thruster's horizontal component (auto base)")
+    rate_limited: bool = cfield(INT, (), "1: servo angles slew at most servo_step_max per step (limited)")
+    servo_step_max: Value = cfield(REAL, (), "servo slew limit per control step (rad)")
 
 
 @cstruct("busr_allocation", "Result of the X-mode allocation.")
@@ -94,8 +96,11 @@ def force_of(b: Backend, thrust: Sequence[Value], servo: Sequence[Value]) -> lis
 
 
 @block
-def allocate(b: Backend, p: AllocationParams, tau: Sequence[Value]) -> Allocation:
-    """Eq. 13-16: thrusts and servo angles for the force demand tau = (tau_u, tau_v, tau_w)."""
+def allocate(
+    b: Backend, p: AllocationParams, tau: Sequence[Value], servo_prev: Sequence[Value]
+) -> Allocation:
+    """Eq. 13-16: thrusts and servo angles for the force demand tau = (tau_u, tau_v, tau_w);
+    servo_prev are the angles commanded one step earlier (for the servo rate limit)."""
     k = constants(b)
     offsets = thruster_offsets(b, tau[0], tau[1])
     fz = b.mul(k.quarter, tau[2])  # eq. 14 with f_z_base = 0
@@ -106,14 +111,23 @@ def allocate(b: Backend, p: AllocationParams, tau: Sequence[Value]) -> Allocatio
     thrust = [hypot(b, f, fz) for f in fx]  # eq. 15
     servo = [atan2(b, fz, f) for f in fx]  # eq. 16, with atan2 semantics
     return b.cond(
-        p.limited, lambda: apply_limits(b, p, thrust, servo), lambda: Allocation(thrust, servo, list(tau), 0)
+        p.limited,
+        lambda: apply_limits(b, p, thrust, servo, servo_prev),
+        lambda: Allocation(thrust, servo, list(tau), 0),
     )
 
 
 @block
-def apply_limits(b: Backend, p: AllocationParams, thrust: Sequence[Value], servo: Sequence[Value]) -> Allocation:
+def apply_limits(
+    b: Backend,
+    p: AllocationParams,
+    thrust: Sequence[Value],
+    servo: Sequence[Value],
+    servo_prev: Sequence[Value],
+) -> Allocation:
     """Table 1 limits: one common scale when the largest thrust exceeds F_max (desaturation),
-    then every thrust in [0, F_max] and every servo angle in [-chi_max, chi_max]."""
+    then every thrust in [0, F_max] and every servo angle in [-chi_max, chi_max], slewing at
+    most servo_step_max from servo_prev when the rate limit is on."""
     k = constants(b)
     peak = thrust[0]
     for f in thrust[1:]:
@@ -140,6 +154,18 @@ def apply_limits(b: Backend, p: AllocationParams, thrust: Sequence[Value], servo
     saturation = b.ior(saturation, b.cond(p.auto_base, lambda: 0, servo_flags))
     limited_thrust = [b.clamp(f, k.zero, p.f_max) for f in scaled]
     limited_servo = [b.clamp(c, neg_chi_max, p.chi_max) for c in servo]
-    return Allocation(
-        limited_thrust, limited_servo, force_of(b, limited_thrust, limited_servo), saturation
+    limited_servo = b.cond(
+        p.rate_limited,
+        lambda: [
+            rate_limit(b, p.servo_step_max, prev, c)
+            for prev, c in zip(servo_prev, limited_servo, strict=True)
+        ],
+        lambda: limited_servo,
     )
+    return Allocation(limited_thrust, limited_servo, force_of(b, limited_thrust, limited_servo), saturation)
+
+
+@block
+def rate_limit(b: Backend, step_max: Value, previous: Value, target: Value) -> Value:
+    """Servo slew limit: the commanded angle moves towards target by at most step_max per step."""
+    return b.clamp(target, b.sub(previous, step_max), b.add(previous, step_max))

@@ -69,8 +69,11 @@ class RobotState:
 
     td_x1: list[Value] = cfield(REAL, (3,), "eq. 25 tracked desired velocity, per axis")
     leso_z1: list[Value] = cfield(REAL, (3,), "eq. 26 velocity estimate, predicted for the next step")
-    leso_z2: list[Value] = cfield(REAL, (3,), "eq. 26 total-disturbance estimate, predicted for the next step")
+    leso_z2: list[Value] = cfield(
+        REAL, (3,), "eq. 26 total-disturbance estimate, predicted for the next step"
+    )
     pid_integral: list[Value] = cfield(REAL, (3,), "PID baseline integrators")
+    servo: list[Value] = cfield(REAL, (4,), "chi_1..chi_4 commanded last step (servo rate limit)")
     saturated: int = cfield(INT, (), "the last allocation saturated (freezes the PID integrators)")
 
 
@@ -84,7 +87,9 @@ class RobotInputs:
     vel: list[Value] = cfield(REAL, (3,), "own body (= RG) velocity u, v, w (m/s)")
     leader_pos: list[Value] = cfield(REAL, (3,), "virtual leader position at t_k (inertial)")
     leader_vel: list[Value] = cfield(REAL, (3,), "and velocity")
-    neighbour_pos: list[list[Value]] = cfield(REAL, (MAXN, 3), "as received, inertial (params.n_neighbours used)")
+    neighbour_pos: list[list[Value]] = cfield(
+        REAL, (MAXN, 3), "as received, inertial (params.n_neighbours used)"
+    )
 
 
 @cstruct("busr_outputs", "Everything one step produces.")
@@ -107,7 +112,7 @@ STRUCTS = (AllocationParams, Allocation, RobotParams, RobotState, RobotInputs, R
 def initial_state(b: Backend) -> RobotState:
     """The state before the first step: every field zero."""
     z = constants(b).zero
-    return RobotState([z] * 3, [z] * 3, [z] * 3, [z] * 3, 0)
+    return RobotState([z] * 3, [z] * 3, [z] * 3, [z] * 3, [z] * 4, 0)
 
 
 @block
@@ -158,11 +163,15 @@ def step(b: Backend, p: RobotParams, s: RobotState, inp: RobotInputs) -> tuple[R
         )
 
 
-def _checked_step(b: Backend, p: RobotParams, s: RobotState, inp: RobotInputs) -> tuple[RobotOutputs, RobotState]:
+def _checked_step(
+    b: Backend, p: RobotParams, s: RobotState, inp: RobotInputs
+) -> tuple[RobotOutputs, RobotState]:
     n = p.n_neighbours
     # 1. virtual structure (eq. 22), own and neighbours' references, inertial
     ref = frames.vs_reference(b, p.cos_g0, p.sin_g0, p.vertex, inp.leader_pos)
-    nref = b.map_slots(n, lambda j: frames.vs_reference(b, p.cos_g0, p.sin_g0, p.neighbour_vertex[j], inp.leader_pos))
+    nref = b.map_slots(
+        n, lambda j: frames.vs_reference(b, p.cos_g0, p.sin_g0, p.neighbour_vertex[j], inp.leader_pos)
+    )
 
     # 2. everything into this robot's RG frame (eq. 17)
     sin_t, cos_t = sincos(b, inp.yaw)
@@ -202,7 +211,7 @@ def _checked_step(b: Backend, p: RobotParams, s: RobotState, inp: RobotInputs) -
     vd, tau, td_x1, integral = b.cond(is_adrc, adrc_demand, pid_demand)
 
     # 5. X-mode allocation (eq. 13-16)
-    al = allocate(b, p.alloc, tau)
+    al = allocate(b, p.alloc, tau, s.servo)
 
     def leso_update() -> tuple[list[Value], list[Value]]:
         # 6. LESO (eq. 26): integrate over [t_k, t_k+1] with the measured velocity and the force
@@ -218,7 +227,7 @@ def _checked_step(b: Backend, p: RobotParams, s: RobotState, inp: RobotInputs) -
 
     z1, z2 = b.cond(is_adrc, leso_update, lambda: (list(s.leso_z1), list(s.leso_z2)))
     out = RobotOutputs(vd, tau, al.thrust, al.servo, al.achieved, al.saturation, 0)
-    nxt = RobotState(td_x1, z1, z2, integral, b.select(b.ieq(al.saturation, 0), 0, 1))
+    nxt = RobotState(td_x1, z1, z2, integral, al.servo, b.select(b.ieq(al.saturation, 0), 0, 1))
     return b.cond(
         _all_finite(b, output_values(out) + state_values(nxt)),
         lambda: (out, nxt),
@@ -233,7 +242,7 @@ def output_values(o: RobotOutputs) -> list[Value]:
 
 def state_values(s: RobotState) -> list[Value]:
     """The real-valued state fields, in struct order."""
-    return [*s.td_x1, *s.leso_z1, *s.leso_z2, *s.pid_integral]
+    return [*s.td_x1, *s.leso_z1, *s.leso_z2, *s.pid_integral, *s.servo]
 
 
 def named_fields(obj: RobotOutputs | RobotState) -> list[tuple[str, Value | int]]:

@@ -81,6 +81,7 @@ class Config:
     chi_max: float
     f_x_base: float | None  # None: auto
     f_x_min: float  # auto base: floor of each thruster's horizontal force
+    servo_rate: float | None  # limited actuators: servo slew limit (rad/s), None: off
     v_max: float
     pos_limit: float
     vel_limit: float
@@ -316,6 +317,8 @@ def parse_config(data: dict[str, Any], source: str = "") -> Config:
     base_raw = al.raw("f_x_base", "auto")
     f_x_base = None if base_raw == "auto" else al.number("f_x_base", nonneg=True)
     f_x_min = al.number("f_x_min", 0.1, nonneg=True)
+    rate_raw = al.raw("servo_rate_deg_s", "off")
+    servo_rate = None if rate_raw == "off" else math.radians(al.number("servo_rate_deg_s", positive=True))
     al.done()
 
     lim = top.section("limits", required=False)
@@ -357,6 +360,7 @@ def parse_config(data: dict[str, Any], source: str = "") -> Config:
         chi_max=math.radians(chi_max_deg),
         f_x_base=f_x_base,
         f_x_min=f_x_min,
+        servo_rate=servo_rate,
         v_max=v_max,
         pos_limit=pos_limit,
         vel_limit=vel_limit,
@@ -403,6 +407,8 @@ def robot_params(cfg: Config, b: Backend, i: int, controller: str, actuators: st
         chi_max=c(cfg.chi_max),
         cot_chi_max=c(1.0 / math.tan(cfg.chi_max)),
         f_x_min=c(cfg.f_x_min),
+        rate_limited=cfg.servo_rate is not None,
+        servo_step_max=c((cfg.servo_rate or 0.0) * cfg.step),
     )
     return RobotParams(
         controller=CONTROLLERS[controller],

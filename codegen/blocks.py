@@ -21,7 +21,11 @@ ENTRY_POINTS = (
     (controller.initial_state, []),
     (
         controller.step,
-        [("struct", controller.RobotParams), ("struct", controller.RobotState), ("struct", controller.RobotInputs)],
+        [
+            ("struct", controller.RobotParams),
+            ("struct", controller.RobotState),
+            ("struct", controller.RobotInputs),
+        ],
     ),
 )
 """The roots of the trace: the functions firmware and SIL call."""

@@ -35,9 +35,45 @@ from codegen.ir import (
 )
 
 C_KEYWORDS = frozenset(
-    "auto break case char const continue default do double else enum extern float for goto if inline int "
-    "long register restrict return short signed sizeof static struct switch typedef union unsigned void "
-    "volatile while bool true false".split()
+    [
+        "auto",
+        "break",
+        "case",
+        "char",
+        "const",
+        "continue",
+        "default",
+        "do",
+        "double",
+        "else",
+        "enum",
+        "extern",
+        "float",
+        "for",
+        "goto",
+        "if",
+        "inline",
+        "int",
+        "long",
+        "register",
+        "restrict",
+        "return",
+        "short",
+        "signed",
+        "sizeof",
+        "static",
+        "struct",
+        "switch",
+        "typedef",
+        "union",
+        "unsigned",
+        "void",
+        "volatile",
+        "while",
+        "bool",
+        "true",
+        "false",
+    ]
 )
 INDENT = "    "
 _OPERATORS = {"land": "&&", "lor": "||", "iand": "&", "ior": "|", "iadd": "+", "ieq": "=="}
@@ -79,7 +115,9 @@ def signature(fn: Function, max_neighbours: int | None = None) -> str:
         if v.struct is not None:
             parts.append(f"{'const ' if v.const else ''}{v.struct.name} *{v.cname}")
         elif v.dims:
-            parts.append(f"{'const ' if v.const else ''}{C_SCALAR[v.t]} {v.cname}{dims_text(v.dims, max_neighbours)}")
+            parts.append(
+                f"{'const ' if v.const else ''}{C_SCALAR[v.t]} {v.cname}{dims_text(v.dims, max_neighbours)}"
+            )
         else:
             parts.append(f"{C_SCALAR[v.t]} {v.cname}")
     for v in fn.outs:
@@ -404,8 +442,8 @@ class _FunctionPrinter:
                 reads = self._reads_text(s.value)
                 if reads & written:
                     raise CodegenError(
-                        f"{self.fn.py_name}: {target} is assigned from {sorted(reads & written)[0]}, which an "
-                        "earlier assignment of the same result already overwrote"
+                        f"{self.fn.py_name}: {target} is assigned from {sorted(reads & written)[0]}, "
+                        "which an earlier assignment of the same result already overwrote"
                     )
                 written.add(target)
                 out.append(_wrap(f"{pad}{target} = {value};", pad))
@@ -452,8 +490,14 @@ class _FunctionPrinter:
 
     def print(self) -> str:
         self.analyse()
-        kept = {s.node.name for _, _, s in self._walk(self.fn.body) if isinstance(s, Let)
-                and id(s.node) in self.live_nodes and id(s.node) not in self.inline and s.node.name}
+        kept = {
+            s.node.name
+            for _, _, s in self._walk(self.fn.body)
+            if isinstance(s, Let)
+            and id(s.node) in self.live_nodes
+            and id(s.node) not in self.inline
+            and s.node.name
+        }
         for v in self.fn.params:
             v.cname = self._unique(v.name)
         for v in self.fn.outs:  # an output named like a local that stays a local takes a suffix

@@ -21,10 +21,10 @@ import jinja2
 
 import busr
 from busr import controller as ctl
+from busr import structs
 from busr.constants import constants
 from busr.numeric import Backend, Fixed, Value
 from busr.params import ConfigError, load_config
-from busr import structs
 from codegen.blocks import ModuleCode, controller_modules
 from codegen.cprint import dims_text
 from codegen.literals import c_literal, real_literal
@@ -56,8 +56,17 @@ NUMERIC_OPS = (
 )
 """The ops of busr_numeric.h as cffi declares them (they are static inline in the header)."""
 
-SKELETONS = ("busr_numeric.h.j2", "busr_constants.h.j2", "busr_types.h.j2", "busr_block.h.j2",
-             "busr_block.c.j2", "busr_batch.h.j2", "busr_batch.c.j2", "busr.cdef.j2", "_macros.j2")
+SKELETONS = (
+    "busr_numeric.h.j2",
+    "busr_constants.h.j2",
+    "busr_types.h.j2",
+    "busr_block.h.j2",
+    "busr_block.c.j2",
+    "busr_batch.h.j2",
+    "busr_batch.c.j2",
+    "busr.cdef.j2",
+    "_macros.j2",
+)
 """Every template: file skeletons, struct declarations, the numeric ops and the batch loop."""
 MANIFEST = "manifest.json"
 
@@ -250,7 +259,9 @@ def _render_files(
         common = {"summary": m.summary, "mirrors": m.mirrors}
         render("busr_block.h.j2", m.header, prototypes=m.prototypes, **common)
         includes = sorted(m.includes | {"busr_constants.h"})
-        render("busr_block.c.j2", m.source, header=m.header, includes=includes, functions=m.functions, **common)
+        render(
+            "busr_block.c.j2", m.source, header=m.header, includes=includes, functions=m.functions, **common
+        )
     render("busr_batch.h.j2", "busr_batch.h")
     render("busr_batch.c.j2", "busr_batch.c")
     if tgt.name == "host":

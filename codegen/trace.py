@@ -46,7 +46,9 @@ from codegen.ir import (
 )
 
 _BUSR_DIR = os.path.dirname(busr.__file__)
-_NOT_REFERENCE = {os.path.join(_BUSR_DIR, f) for f in ("numeric.py", "record.py", "constants.py", "structs.py")}
+_NOT_REFERENCE = {
+    os.path.join(_BUSR_DIR, f) for f in ("numeric.py", "record.py", "constants.py", "structs.py")
+}
 _CTYPES = {"real": REAL, "int": INT, "bool": BOOL}
 
 
@@ -95,7 +97,11 @@ def _lit(x: Any) -> Expr:
 class Symbolic(Backend):
     """A backend whose values are IR nodes: every op appends a ``Let`` to the current block."""
 
-    kind_map = {**{n: REAL for n in ARITHMETIC}, **{n: INT for n in CONVERSIONS}, **{n: BOOL for n in COMPARISONS}}
+    kind_map = {
+        **{n: REAL for n in ARITHMETIC},
+        **{n: INT for n in CONVERSIONS},
+        **{n: BOOL for n in COMPARISONS},
+    }
 
     def __init__(self, tracer: Tracer, inner: Backend) -> None:
         self.tracer = tracer
@@ -272,7 +278,12 @@ class Tracer(Sink):
         outer.stmts.append(Declare(var))
         whole = self._whole_var(row)
         slot = Ref(index, (), INT)
-        if whole is not None and whole.kind == "local" and whole.alias is None and self._declared_in(whole, blk):
+        if (
+            whole is not None
+            and whole.kind == "local"
+            and whole.alias is None
+            and self._declared_in(whole, blk)
+        ):
             whole.alias, whole.alias_path = var, (slot,)
         else:
             for i, leaf in enumerate(leaves):

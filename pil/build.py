@@ -24,9 +24,9 @@ from codegen.generator import generate
 from codegen.protocol_gen import render as render_protocol
 from codegen.targets import resolve
 from pil import glue
-from sil.layout import wire_layout
 from pil.stack import CallGraph
 from pil.toolchain import require
+from sil.layout import wire_layout
 
 FIRMWARE_DIR = Path(__file__).resolve().parent.parent / "firmware"
 MAX_ROBOTS = 8  # robots one PIL image can hold (the host runs a whole formation on one target)

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 
 from busr.controller import RobotInputs, RobotParams
 from busr.numeric import Backend
-from sil.layout import WireLayout, wire_layout
 from pil.link import ERRORS, Link, LinkError, encode_frame
 from pil.runner import check_hello
+from sil.layout import WireLayout, wire_layout
 
 TELEMETRY = struct.Struct("<cIIBB8H")  # 't', tick, input seq, safe reason, flags, 8 pulses (us)
 STEPPED = 1  # busr_step ran this tick

@@ -27,9 +27,9 @@ from busr.params import Config, ConfigError
 from busr.ranges import check_fixed_limits
 from pil import glue
 from pil.build import FirmwareBuild, build_firmware
-from sil.layout import WireLayout, wire_layout
 from pil.link import Link, LinkError, PipeStream, SocketStream
 from pil.toolchain import require
+from sil.layout import WireLayout, wire_layout
 from sil.runner import RunResult, closed_loop
 
 BOOT_TIMEOUT = 60.0  # s until the target answers hello (QEMU start-up on a loaded machine)

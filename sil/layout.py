@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import struct
-from dataclasses import dataclass, fields, is_dataclass
+from dataclasses import dataclass
 from itertools import product
 from typing import Any
 
@@ -89,6 +89,7 @@ def check_fields(s: Struct, obj: Any) -> None:
     """Dataclass ``obj`` is of the struct model's class (so C and Python fields agree)."""
     if type(obj) is not s.cls:
         raise TypeError(f"{s.name} holds {s.cls.__name__}, not {type(obj).__name__}")
+
 
 class Layout:
     """numpy dtypes of the structs of one cffi build."""
@@ -206,6 +207,7 @@ class Codec:
             return self.b.bits(v)
         return int(v) & 0xFFFFFFFF
 
+
 @dataclass(frozen=True)
 class WireLayout:
     """The codecs of one build: parameters and inputs go out, outputs then state come back."""
@@ -236,5 +238,3 @@ def wire_layout(b: Backend, max_neighbours: int) -> WireLayout:
         Codec(b, OUTPUTS, max_neighbours),
         Codec(b, STATE, max_neighbours),
     )
-
-

@@ -198,7 +198,7 @@ def test_cli_writes_sources_and_a_manifest_of_hashes(tmp_path: Path, capsys) -> 
 @pytest.mark.parametrize("scenario", shipped_scenarios())
 def test_config_sets_the_neighbour_slots(tmp_path: Path, scenario: str) -> None:
     code = generate("host", "f64", scenario_path(scenario))
-    assert "#define BUSR_MAX_NEIGHBOURS 1\n" in code.files["busr_controller.h"]
+    assert "#define BUSR_MAX_NEIGHBOURS 1\n" in code.files["busr_types.h"]
     assert code.manifest["inputs"]["config"]["name"] == scenario
     assert (
         generate("host", "f64", scenario_path(scenario), max_neighbours=4).manifest["inputs"][
@@ -224,7 +224,7 @@ def test_bad_pairs_are_config_errors(tmp_path: Path, capsys, args: list[str], fi
 
 
 def test_templates_can_be_overridden_and_it_is_stated(tmp_path: Path, capsys) -> None:
-    (tmp_path / "busr_pid.c.j2").write_text("/* my own PID: {{ num.name }} */\n")
+    (tmp_path / "busr_batch.c.j2").write_text("/* my own batch loop: {{ num.name }} */\n")
     out = tmp_path / "gen"
     args = [
         "codegen",
@@ -238,8 +238,8 @@ def test_templates_can_be_overridden_and_it_is_stated(tmp_path: Path, capsys) ->
         str(out),
     ]
     assert main(args) == 0
-    assert (out / "busr_pid.c").read_text() == "/* my own PID: f32 */\n"
-    assert "busr_pid.c.j2" in capsys.readouterr().out
+    assert (out / "busr_batch.c").read_text() == "/* my own batch loop: f32 */\n"
+    assert "busr_batch.c.j2" in capsys.readouterr().out
     manifest = json.loads((out / MANIFEST).read_text())
-    assert manifest["inputs"]["templates"]["busr_pid.c.j2"]["origin"] == "override"
-    assert manifest["inputs"]["templates"]["busr_adrc.c.j2"]["origin"] == "builtin"
+    assert manifest["inputs"]["templates"]["busr_batch.c.j2"]["origin"] == "override"
+    assert manifest["inputs"]["templates"]["busr_block.c.j2"]["origin"] == "builtin"

@@ -1,4 +1,4 @@
-"""The PIL wire layout and glue (no toolchain needed): field order from the struct model (busr.structs), raw bits,
+"""The PIL wire layout and glue (no toolchain needed): field order from the struct model, raw bits,
 the layout hash, and the stack-depth analysis of GCC call graphs."""
 
 from __future__ import annotations

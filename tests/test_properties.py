@@ -284,7 +284,7 @@ def test_desired_velocity(numeric: str, data: st.DataObject) -> None:
         m.lib.busr_desired_velocity(
             m.arr(k1), m.arg(alpha), n, m.arr(weights, n), m.arr(pos), m.arr(ref), m.arr(ref_vel), cn, cr, out
         )
-        py = consensus.desired_velocity(b, k1, alpha, weights, pos, ref, ref_vel, npos, nref)
+        py = consensus.desired_velocity(b, k1, alpha, n, weights, pos, ref, ref_vel, npos, nref)
     m.check_all(py, out, "desired_velocity")
 
 
@@ -335,9 +335,21 @@ def test_pid_axis(numeric: str, data: st.DataObject) -> None:
 def alloc_params(b: Backend) -> st.SearchStrategy[AllocationParams]:
     """Limits from tiny to the edges: chi_max up to just below pi/2, f_max from 1e-3 N."""
 
-    def build(limited: bool, auto: bool, base: float, f_max: float, chi: float, f_x_min: float):
+    def build(
+        limited: bool, auto: bool, base: float, f_max: float, chi: float, f_x_min: float, rate: float | None
+    ):
         c = b.const
-        return AllocationParams(limited, auto, c(base), c(f_max), c(chi), c(1.0 / math.tan(chi)), c(f_x_min))
+        return AllocationParams(
+            limited,
+            auto,
+            c(base),
+            c(f_max),
+            c(chi),
+            c(1.0 / math.tan(chi)),
+            c(f_x_min),
+            rate is not None,
+            c(rate or 0.0),
+        )
 
     chi = st.one_of(
         st.sampled_from([math.pi / 6, math.radians(89.9), math.radians(0.1)]), st.floats(0.01, 1.55)
@@ -350,6 +362,7 @@ def alloc_params(b: Backend) -> st.SearchStrategy[AllocationParams]:
         st.one_of(st.just(3.8), st.floats(1e-3, 50.0)),
         chi,
         st.one_of(st.just(0.1), st.just(0.0), st.floats(0.0, 2.0)),
+        st.one_of(st.none(), st.just(0.2094), st.floats(0.0, 1.0)),
     )
 
 
@@ -359,7 +372,11 @@ def _c_alloc_params(m: Impl, p: AllocationParams) -> Any:
         {
             "limited": int(p.limited),
             "auto_base": int(p.auto_base),
-            **{k: m.arg(getattr(p, k)) for k in ("f_x_base", "f_max", "chi_max", "cot_chi_max", "f_x_min")},
+            "rate_limited": int(p.rate_limited),
+            **{
+                k: m.arg(getattr(p, k))
+                for k in ("f_x_base", "f_max", "chi_max", "cot_chi_max", "f_x_min", "servo_step_max")
+            },
         },
     )
 
@@ -396,10 +413,11 @@ def test_allocate(numeric: str, data: st.DataObject) -> None:
     b = m.b
     p = data.draw(alloc_params(b))
     tau = data.draw(st.one_of(vec(b, 3, 20.0), vec(b, 3)))
+    prev = [data.draw(angles(b)) for _ in range(4)]
     out = m.ffi.new("busr_allocation *")
     with quiet(b):
-        m.lib.busr_allocate(_c_alloc_params(m, p), m.arr(tau), out)
-        al = allocate(b, p, tau)
+        m.lib.busr_allocate(_c_alloc_params(m, p), m.arr(tau), m.arr(prev), out)
+        al = allocate(b, p, tau, prev)
     m.check_all(al.thrust, out.thrust, "thrust")
     m.check_all(al.servo, out.servo, "servo")
     m.check_all(al.achieved, out.achieved, "achieved")
@@ -475,7 +493,14 @@ def test_step(numeric: str, data: st.DataObject) -> None:
     def three(x: st.SearchStrategy[Any]) -> list[Any]:
         return data.draw(st.lists(x, min_size=3, max_size=3))
 
-    s = RobotState(three(state), three(state), three(state), three(state), data.draw(st.sampled_from([0, 1])))
+    s = RobotState(
+        three(state),
+        three(state),
+        three(state),
+        three(state),
+        [data.draw(angles(b)) for _ in range(4)],
+        data.draw(st.sampled_from([0, 1])),
+    )
     inp = RobotInputs(
         pos=three(pos),
         yaw=data.draw(yaw),

@@ -80,7 +80,7 @@ def tol(name: str, thrust) -> float:
 
 
 def run(b, p, tau):
-    a = allocate(b, p, [b.from_input(t) for t in tau])
+    a = allocate(b, p, [b.from_input(t) for t in tau], [b.const(0.0)] * 4)
     f = b.to_float
     return a, [f(v) for v in a.thrust], [f(v) for v in a.servo], [f(v) for v in a.achieved]
 

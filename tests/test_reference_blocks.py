@@ -206,6 +206,7 @@ def test_desired_velocity_with_two_neighbours_dyadic_exact(name):
         b,
         [c(k) for k in k1],
         c(1.0),
+        len(weights),
         [c(w) for w in weights],
         [c(x) for x in pos],
         [c(x) for x in ref],
@@ -227,6 +228,7 @@ def test_desired_velocity_no_neighbours_and_no_leader(name):
         b,
         [c(k) for k in k1],
         c(1.0),
+        0,
         [],
         [c(x) for x in pos],
         [c(x) for x in ref],
@@ -240,6 +242,7 @@ def test_desired_velocity_no_neighbours_and_no_leader(name):
         b,
         [c(k) for k in k1],
         c(0.0),
+        len(weights),
         [c(w) for w in weights],
         [c(x) for x in pos],
         [c(x) for x in ref],
@@ -255,7 +258,7 @@ def test_desired_velocity_at_formation_is_reference_velocity():
     b = make_backend("f64")
     ref = [0.3, -1.7, 2.2]
     nref = [[-1.1, 0.4, 2.2]]
-    got = consensus.desired_velocity(b, [2.0] * 3, 1.0, [1.0], ref, ref, [0.1, 0.1, -0.05], nref, nref)
+    got = consensus.desired_velocity(b, [2.0] * 3, 1.0, 1, [1.0], ref, ref, [0.1, 0.1, -0.05], nref, nref)
     assert got == [0.1, 0.1, -0.05]
 
 
@@ -265,7 +268,7 @@ def test_desired_velocity_realistic_f64():
     # section 4.2 at t = 0, robot 1 (hears robot 3), RG = inertial (yaw 0): worked by hand
     pos, ref, ref_vel = [1.0, 0.0, 1.0], [2.0, 0.0, 0.0], [0.1, 0.1, -0.05]
     npos, nref = [[3.5, -3.5, -1.0]], [[-1.0, -r3, 0.0]]
-    got = consensus.desired_velocity(b, [2.0] * 3, 1.0, [1.0], pos, ref, ref_vel, npos, nref)
+    got = consensus.desired_velocity(b, [2.0] * 3, 1.0, 1, [1.0], pos, ref, ref_vel, npos, nref)
     # x: 0.1 + 2 (-(1 - 2) - ((1 - 3.5) - (2 + 1)))            = 13.1
     # y: 0.1 + 2 (-(0 - 0) - ((0 + 3.5) - (0 + sqrt 3)))         = -6.9 + 2 sqrt 3
     # z: -0.05 + 2 (-(1 - 0) - ((1 + 1) - (0 - 0)))             = -6.05
