@@ -13,7 +13,7 @@ import sys
 from busr.params import ConfigError
 
 # modules that add subcommands: each defines register(subparsers) -> None
-COMMAND_MODULES = ("busr.sim_cli", "codegen.cli", "sil.cli", "busr.protocol.cli", "pil.cli")
+COMMAND_MODULES = ("busr.sim_cli", "codegen.cli", "sil.cli", "bus.cli", "pil.cli")
 
 
 def build_parser() -> argparse.ArgumentParser:

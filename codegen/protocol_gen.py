@@ -64,6 +64,7 @@ def _signal_ctx(s: spec.Signal, index: int) -> dict:
         "raw_max": _c_int(s.raw_max),
         "safe_raw": _c_int(s.safe_raw),
         "scale": c_double(s.scale),
+        "codes_per_unit": s.codes_per_unit,
         "offset": c_double(s.offset),
         "scale_text": f"{s.scale:g}",
         "range_text": f"{s.physical(s.raw_min):g}..{s.physical(s.raw_max):g} {s.unit}".strip(),

@@ -12,6 +12,9 @@ COMMON_FLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-fno-math-errno")
 
 WARNING_FLAGS = ("-Wall", "-Wextra", "-Werror", "-Wdouble-promotion")
 
+STRICT_WARNING_FLAGS = ("-Wconversion", "-Wsign-conversion", "-Wshadow", "-Wstrict-prototypes", "-pedantic")
+"""On top of WARNING_FLAGS for the generated protocol C (integer-only code: every conversion explicit)."""
+
 
 @dataclass(frozen=True)
 class Target:
@@ -26,6 +29,11 @@ class Target:
     def flags(self) -> tuple[str, ...]:
         """Compile flags: architecture, numeric contract, warnings."""
         return (*self.arch_flags, *COMMON_FLAGS, *WARNING_FLAGS)
+
+    @property
+    def protocol_flags(self) -> tuple[str, ...]:
+        """Compile flags of the generated protocol C: ``flags`` plus the strict warnings."""
+        return (*self.flags, *STRICT_WARNING_FLAGS)
 
 
 TARGETS: dict[str, Target] = {

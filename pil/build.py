@@ -138,7 +138,7 @@ def build_firmware(
     cflags = [*tgt.flags, *ANALYSIS_FLAGS, *extra_cflags, "-I", str(gen), "-I", str(common), "-I", str(board)]
     sources = [gen / s for s in code.sources]
     sources += [gen / n for n in sorted(render_protocol().files) if n.endswith(".c")]
-    sources += [gen / "pil_glue.c", common / "frame.c", common / "pil_server.c"]
+    sources += [gen / "pil_glue.c", common / "pil_server.c"]
 
     def compile_one(src: Path, name: str | None = None, defines: tuple[str, ...] = ()) -> Path:
         o = obj / f"{name or src.stem}.o"

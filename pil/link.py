@@ -1,7 +1,8 @@
 """The host side of the PIL link: COBS frames with a CRC-16 over a byte stream.
 
-Frame = COBS(payload + CRC-16/CCITT-FALSE little endian) + 0x00, as in firmware/common/frame.c;
-COBS and the CRC are the serial protocol's (``busr.protocol.serial``), only the frames are longer.
+Frame = COBS(payload + CRC-16/CCITT-FALSE little endian) + 0x00: the framing of the serial
+protocol (``busr.protocol.serial``, generated into the firmware as ``busr_frame_*``), with longer
+frames.
 """
 
 from __future__ import annotations
@@ -9,30 +10,17 @@ from __future__ import annotations
 import os
 import select
 import socket
-import struct
 import subprocess
 import time
 from typing import Protocol
 
-from busr.protocol.serial import cobs_decode, cobs_encode, crc16_ccitt
+from busr.protocol.serial import FramingError, decode_frame, encode_frame
+
+__all__ = ["ERRORS", "Link", "LinkError", "PipeStream", "SocketStream", "encode_frame"]
 
 
 class LinkError(RuntimeError):
     """The target did not answer, answered garbage, or reported an error."""
-
-
-def encode_frame(payload: bytes) -> bytes:
-    return cobs_encode(payload + struct.pack("<H", crc16_ccitt(payload))) + b"\x00"
-
-
-def decode_frame(raw: bytes) -> bytes:
-    """Payload of one frame's COBS bytes (without the 0x00), CRC checked."""
-    body = cobs_decode(raw)
-    if body is None:
-        raise LinkError("bad COBS frame")
-    if len(body) < 3 or struct.unpack("<H", body[-2:])[0] != crc16_ccitt(body[:-2]):
-        raise LinkError("bad frame CRC")
-    return body[:-2]
 
 
 class Stream(Protocol):
@@ -114,7 +102,7 @@ class Link:
         deadline = time.monotonic() + within
         hello = None
         while hello is None:
-            self.stream.send(b"\x00" + encode_frame(b"H"))
+            self.stream.send(encode_frame(b"H", lead=True))
             try:
                 frame = self._read_frame(0.25)
             except TimeoutError:
@@ -162,7 +150,7 @@ class Link:
                     continue
                 try:
                     return decode_frame(raw)
-                except LinkError:
+                except FramingError:
                     continue  # garbage before the target's UART was up
             chunk = self.stream.recv(timeout)
             if not chunk:

@@ -1,7 +1,7 @@
 """Compile generated C into a cffi (API mode) module, cached by content hash.
 
 Shared by the controller's SIL builds (``sil.build``) and the protocol codec's
-(``busr.protocol.cbuild``).  The generated translation units are compiled with exactly the
+(``sil.protocol_build``).  The generated translation units are compiled with exactly the
 caller's flags (the numeric contract plus -Werror) and linked into a cffi extension whose own
 wrapper code is compiled with Python's defaults.  Builds live under ``$BUSR_CACHE`` (default
 ``$XDG_CACHE_HOME/busr`` or ``~/.cache/busr``); each is made in a private temporary folder and

@@ -13,14 +13,14 @@ import numpy as np
 import pytest
 from can.interfaces import virtual
 
+from bus.can_bus import BusOptions
+from bus.stream import run_stream
 from busr.cli import main
 from busr.numeric import make_backend
 from busr.protocol import spec
-from busr.protocol.can_bus import BusOptions
-from busr.protocol.cwrap import CReceiver
 from busr.protocol.receiver import ACCEPTED, REJ_REPEATED, Receiver, RxConfig
-from busr.protocol.stream import run_stream
 from busr.scenario_files import SCENARIO_DIR, load_scenario
+from sil.protocol_c import CReceiver
 
 VIRTUAL = BusOptions("virtual", "busr-test")
 

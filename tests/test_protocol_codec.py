@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from busr.protocol import codec, spec
-from busr.protocol.cwrap import c_decode, c_encode
+from sil.protocol_c import c_decode, c_encode
 
 SETTINGS = settings(max_examples=400, deadline=None)
 

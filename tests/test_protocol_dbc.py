@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from busr.cli import main
 from busr.protocol import codec, spec
-from busr.protocol.cwrap import c_encode
+from sil.protocol_c import c_encode
 
 
 @pytest.fixture(scope="module")

@@ -11,8 +11,9 @@ from pathlib import Path
 import pytest
 
 from busr.cli import main
-from busr.protocol.cbuild import CFLAGS, compile_objects
 from codegen.protocol_gen import TEMPLATE_DIR, render
+from codegen.targets import TARGETS
+from sil.protocol_build import CFLAGS, compile_objects
 
 GOLDEN = Path(__file__).parent / "golden" / "protocol"
 REFRESH = (
@@ -41,7 +42,7 @@ def _no_writable_data(objs: list[Path]) -> None:
 
 def test_generated_c_builds_warning_free_and_has_no_mutable_global_state(tmp_path):
     files = render().files
-    objs = compile_objects(files, tmp_path / "host")  # -Wall -Wextra -Werror -Wconversion ... (cbuild.CFLAGS)
+    objs = compile_objects(files, tmp_path / "host")  # the strict protocol flags (CFLAGS)
     _no_writable_data(objs)
     text = "\n".join(files.values())
     assert "malloc" not in text and "free(" not in text
@@ -61,8 +62,7 @@ def test_generated_c_builds_warning_free_and_has_no_mutable_global_state(tmp_pat
 
 def test_generated_c_builds_for_the_stm32f407_warning_free(tmp_path, require_tool):
     cc = require_tool("arm-none-eabi-gcc", "gcc-arm-none-eabi libnewlib-arm-none-eabi")
-    flags = [f for f in CFLAGS if f != "-fPIC"]
-    flags += ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"]
+    flags = list(TARGETS["stm32f407"].protocol_flags)  # the strict flags with the Cortex-M4F's
     files = render().files
     out = tmp_path / "m4"
     out.mkdir()

@@ -9,7 +9,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from busr.protocol import codec, spec
-from busr.protocol.cwrap import CReceiver
 from busr.protocol.e2e import frame_crc
 from busr.protocol.receiver import (
     ACCEPTED,
@@ -24,6 +23,7 @@ from busr.protocol.receiver import (
     Receiver,
     RxConfig,
 )
+from sil.protocol_c import CReceiver
 
 ROBOT = 2
 H = spec.CONTROL_PERIOD_US

@@ -9,9 +9,20 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from busr.protocol import codec, spec
-from busr.protocol.cwrap import CDeframer, CReceiver, c_frame_packet
 from busr.protocol.receiver import ACCEPTED, Receiver, RxConfig
-from busr.protocol.serial import SER_COBS, SER_CRC, SER_FRAME, SER_LENGTH, Deframer, frame_packet
+from busr.protocol.serial import (
+    SER_COBS,
+    SER_CRC,
+    SER_FRAME,
+    SER_LENGTH,
+    Deframer,
+    FrameDeframer,
+    decode_frame,
+    encode_frame,
+    encoded_size,
+    frame_packet,
+)
+from sil.protocol_c import CDeframer, CFrameDeframer, CReceiver, c_encode_frame, c_frame_packet
 
 
 def _thrust_frame(counter: int) -> tuple[int, bytes]:
@@ -95,3 +106,33 @@ def test_serial_and_c_receiver_together():
         rx.frame(0, i, data) for r, i, data in d.feed_all(frame_packet(*_thrust_frame(0))) if r == SER_FRAME
     ]
     assert out == [ACCEPTED]
+
+
+def _no_zero(b: bytes) -> bytes:
+    return b.replace(b"\0", b"\1")  # long runs without 0x00: COBS groups of 254 bytes
+
+
+@settings(max_examples=200, deadline=None)
+@given(payload=st.binary(min_size=1, max_size=700) | st.binary(min_size=250, max_size=520).map(_no_zero))
+def test_long_frames_the_pil_link_uses_encode_alike_in_c_and_python_and_round_trip(payload):
+    wire = encode_frame(payload)
+    assert c_encode_frame(payload) == wire
+    assert len(wire) <= encoded_size(len(payload) + 2) + 1 and wire[-1] == 0 and 0 not in wire[:-1]
+    assert decode_frame(wire[:-1]) == payload
+    cap = encoded_size(len(payload) + 2)
+    py, c = FrameDeframer(cap), CFrameDeframer(cap)
+    for b in wire:
+        assert c.feed(b) == py.feed(b)
+    assert py.payload == c.payload == payload and py.count == c.count
+
+
+@settings(max_examples=200, deadline=None)
+@given(line=st.lists(st.binary(max_size=300).map(encode_frame) | st.binary(max_size=300), max_size=6))
+def test_c_frame_deframer_decisions_equal_python_on_any_byte_stream(line):
+    py, c = FrameDeframer(200), CFrameDeframer(200)
+    for b in b"".join(line):
+        r = py.feed(b)
+        assert c.feed(b) == r
+        if r == SER_FRAME:
+            assert c.payload == py.payload
+    assert c.count == py.count

@@ -23,6 +23,8 @@ CONTROL_PERIOD_US = 20_000  # h = 0.02 s (50 Hz)
 DEFAULT_TIMEOUT_PERIODS = 5  # watchdog: control periods without a valid command pair
 DEFAULT_MAX_DELTA = 3  # a new step may skip up to MAX_DELTA - 1 lost steps
 STATUS_PERIOD_US = 100_000  # the MCU's heartbeat/status cycle
+CAN_BITRATE = 500_000  # bit/s of the robot's CAN bus (bxCAN1 of the STM32F407)
+SERIAL_BAUD = 921_600  # baud of the serial link (USART1 of the STM32F407, the Jetson's UART)
 
 # roles of signals
 VALUE = "value"  # a physical quantity: quantised by scale/offset, range-checked by the receiver
@@ -93,6 +95,12 @@ class Signal:
     def physical(self, raw: int) -> float:
         """raw * scale + offset in float64 (the C decoder computes the same expression)."""
         return raw * self.scale + self.offset
+
+    @cached_property
+    def codes_per_unit(self) -> int | None:
+        """1 / scale when that is a whole number (integer-only firmware maps codes with it)."""
+        f = Fraction(repr(self.scale)).limit_denominator(10**9)
+        return f.denominator if f.numerator == 1 and self.role == VALUE else None
 
     @cached_property
     def checked(self) -> bool:

@@ -4,7 +4,7 @@
 #include <math.h>
 #include <string.h>
 
-#include "frame.h"
+#include "busr_protocol.h" /* busr_frame_*: the generated COBS + CRC-16 framing */
 
 #ifdef BUSR_PIL_NO_CONTROLLER
 #define PIL_NUMERIC_KIND 1u
@@ -19,10 +19,9 @@
 
 #define MAX_PAYLOAD (8u + (PIL_MAX_ROBOTS > 0u ? PIL_MAX_ROBOTS : 1u) * (3u + PIL_MAX_RECORD))
 
-static uint8_t rx_raw[FRAME_MAX_ENCODED(MAX_PAYLOAD)];
-static uint8_t req[MAX_PAYLOAD + 2u];
-static uint8_t resp[MAX_PAYLOAD + 2u];
-static uint8_t tx[FRAME_MAX_ENCODED(MAX_PAYLOAD)];
+static uint8_t req[BUSR_FRAME_RX_CAP(MAX_PAYLOAD)]; /* COBS bytes, decoded in place */
+static uint8_t resp[MAX_PAYLOAD];
+static uint8_t tx[BUSR_FRAME_WIRE_MAX(MAX_PAYLOAD)];
 
 __attribute__((noinline)) void pil_mark_begin(void) { __asm volatile("" ::: "memory"); }
 __attribute__((noinline)) void pil_mark_end(void) { __asm volatile("" ::: "memory"); }
@@ -48,7 +47,7 @@ static void wr16(uint8_t *p, uint32_t v)
 
 static void send(const pil_transport_t *t, size_t n)
 {
-    size_t len = frame_encode(resp, n, tx);
+    size_t len = busr_frame_encode(resp, n, tx);
     t->write(t->ctx, tx, len);
 }
 
@@ -183,18 +182,21 @@ static size_t step(const pil_transport_t *t, size_t n)
 
 int pil_serve(const pil_transport_t *t)
 {
-    frame_rx_t rx = {rx_raw, sizeof rx_raw, 0, 0};
+    busr_frame_rx_t rx;
+    busr_frame_rx_init(&rx, req, sizeof req);
+    rx.max_len = MAX_PAYLOAD + BUSR_FRAME_CRC_BYTES;
     for (;;) {
         int byte = t->read_byte(t->ctx);
         if (byte < 0) {
             return -1;
         }
-        long n = frame_rx_push(&rx, (uint8_t)byte, req, sizeof req);
-        if (n == 0) {
+        size_t n = 0;
+        busr_ser_result_t r = busr_frame_rx_feed(&rx, (uint8_t)byte, &n);
+        if (r == BUSR_SER_NONE) {
             continue;
         }
         size_t out;
-        if (n < 0) {
+        if (r != BUSR_SER_FRAME) {
             out = error(PIL_ERR_FRAME);
         } else {
             switch (req[0]) {
@@ -203,17 +205,17 @@ int pil_serve(const pil_transport_t *t)
                 break;
             case 'E':
                 resp[0] = 'e';
-                memcpy(&resp[1], &req[1], (size_t)n - 1u);
-                out = (size_t)n;
+                memcpy(&resp[1], &req[1], n - 1u);
+                out = n;
                 break;
             case 'F':
-                out = fpu_check((size_t)n);
+                out = fpu_check(n);
                 break;
             case 'P':
-                out = params((size_t)n);
+                out = params(n);
                 break;
             case 'S':
-                out = step(t, (size_t)n);
+                out = step(t, n);
                 break;
             case 'Q':
                 resp[0] = 'q';

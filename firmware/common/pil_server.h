@@ -1,4 +1,4 @@
-/* Processor-in-the-loop server: answers the host's framed requests (frame.h) over any byte
+/* Processor-in-the-loop server: answers the host's framed requests (busr_frame_*: COBS + CRC-16) over any byte
  * transport.  Messages (first payload byte; all integers little endian):
  *   'H'                          -> 'h' u8 version, u8 kind (0 f64, 1 f32, 2 fixed), u8 value
  *                                   bytes, u8 frac bits, u16 max robots, u16 max payload,

@@ -79,7 +79,7 @@ static void send_commands(void *ctx, unsigned robot)
     bus_send(&io->bus, id, data);
     id = busr_servo_cmd_encode(&s, io->robot, io->counter, data);
     bus_send(&io->bus, id, data);
-    io->counter = (uint8_t)((io->counter + 1u) % 16u);
+    io->counter = (uint8_t)((io->counter + 1u) % BUSR_COUNTER_MODULO);
     uint32_t rid;
     while (bus_poll(&io->bus, &rid, data)) {
         if (rid == busr_status_can_id(io->robot)) {
@@ -106,7 +106,7 @@ int main(int argc, char **argv)
     io.out_fd = 1;
     const char *can = 0;
     const char *serial = 0;
-    long baud = 921600;
+    long baud = BUSR_SERIAL_BAUD;
     int pil = 0;
     long robot = 0;
     for (int i = 1; i < argc; i++) {

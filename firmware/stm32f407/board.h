@@ -47,7 +47,7 @@ uint32_t bxcan_dropped(void);
 void pwm_init(uint32_t tim_clk_hz);
 void pwm_thrust_us(unsigned i, uint32_t us);
 void pwm_servo_us(unsigned i, uint32_t us);
-/* The command codes of THRUST_CMD (0.0005 N) and SERVO_CMD (0.0002 rad) as pulse widths, and
+/* The raw command codes of THRUST_CMD and SERVO_CMD (busr_protocol.h) as pulse widths, and
  * all eight channels driven from them (the one mapping of both deployment modes). */
 uint32_t pwm_thrust_code_us(int32_t code);
 uint32_t pwm_servo_code_us(int32_t code);

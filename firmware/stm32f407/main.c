@@ -22,14 +22,13 @@
 #ifndef BUSR_ROBOT_ID
 #define BUSR_ROBOT_ID 1u
 #endif
-#define LOOP_HZ 50u
-#define US_PER_TICK (1000000u / LOOP_HZ)
-#define STATUS_TICKS 5u         /* 100 ms */
-#define IWDG_TIMEOUT_MS 100u    /* five missed loops reset the MCU */
-#define UART_BAUD 921600u
-#define CAN_BITRATE 500000u
+/* timing and links from the generated protocol header (busr/protocol/spec.py) */
+#define US_PER_TICK BUSR_CONTROL_PERIOD_US
+#define LOOP_HZ (1000000u / US_PER_TICK)
+#define STATUS_TICKS (BUSR_STATUS_PERIOD_US / US_PER_TICK)
+#define IWDG_TIMEOUT_MS (BUSR_DEFAULT_TIMEOUT_US / 1000u) /* the missed loops of the command timeout */
 
-static const busr_rx_config_t rx_cfg = {BUSR_ROBOT_ID, 5u * US_PER_TICK, 3u};
+static const busr_rx_config_t rx_cfg = {BUSR_ROBOT_ID, BUSR_DEFAULT_TIMEOUT_US, BUSR_DEFAULT_MAX_DELTA};
 static busr_rx_state_t rx;
 static busr_serial_deframer_t ser;
 
@@ -80,8 +79,8 @@ int main(void)
     clocks_init(&clk);
     pwm_init(clk.tim_apb1_hz);
     safe_state_enter(iwdg_caused_reset() ? SAFE_FAULT : SAFE_BOOT);
-    usart1_init(clk.pclk2_hz, UART_BAUD);
-    int can_ok = bxcan_init(clk.pclk1_hz, CAN_BITRATE) == 0;
+    usart1_init(clk.pclk2_hz, BUSR_SERIAL_BAUD);
+    int can_ok = bxcan_init(clk.pclk1_hz, BUSR_CAN_BITRATE) == 0;
     busr_rx_init(&rx);
     busr_serial_init(&ser);
 #ifdef BUSR_ONBOARD

@@ -1,6 +1,7 @@
 /* PIL entry point of the STM32F407 firmware: the real board bring-up, then the PIL server on
  * USART1 (the host drives the plant and compares every output bit). */
 #include "board.h"
+#include "busr_protocol.h"
 #include "pil_server.h"
 
 static int uart_read(void *ctx)
@@ -21,8 +22,8 @@ int main(void)
     clocks_init(&clk);
     pwm_init(clk.tim_apb1_hz);
     safe_state_enter(SAFE_BOOT);
-    usart1_init(clk.pclk2_hz, 921600u);
-    (void)bxcan_init(clk.pclk1_hz, 500000u);
+    usart1_init(clk.pclk2_hz, BUSR_SERIAL_BAUD);
+    (void)bxcan_init(clk.pclk1_hz, BUSR_CAN_BITRATE);
     irq_enable();
     const pil_transport_t t = {uart_read, uart_write, 0, "stm32f407", 0};
     int code = pil_serve(&t);

@@ -8,7 +8,6 @@
 
 #include "board.h"
 #include "busr_protocol.h"
-#include "frame.h"
 #include "pil_glue.h"
 #include "pil_server.h"
 
@@ -22,12 +21,11 @@
 #define TLM_HEADER 27u                /* 't' u32, u32, u8, u8, 8 x u16 */
 #define RESP_CAP MAX3(TLM_HEADER + PIL_RESULT_BYTES, PIL_HELLO_MAX, ECHO_MAX)
 
-static uint8_t rx_raw[FRAME_MAX_ENCODED(REQ_CAP)];
-static uint8_t req[REQ_CAP + 2u];
-static uint8_t resp[RESP_CAP + 2u];
-static uint8_t tx[FRAME_MAX_ENCODED(RESP_CAP)];
+static uint8_t req[BUSR_FRAME_RX_CAP(REQ_CAP)]; /* COBS bytes, decoded in place */
+static uint8_t resp[RESP_CAP];
+static uint8_t tx[BUSR_FRAME_WIRE_MAX(RESP_CAP)];
 static uint8_t inputs_raw[PIL_INPUTS_BYTES];
-static frame_rx_t frx;
+static busr_frame_rx_t frx;
 
 static struct {
     uint8_t robot;
@@ -54,7 +52,7 @@ static void wr32(uint8_t *p, uint32_t v)
 
 static void send(size_t n)
 {
-    usart1_write(tx, frame_encode(resp, n, tx));
+    usart1_write(tx, busr_frame_encode(resp, n, tx));
 }
 
 static void send_error(pil_error_t e)
@@ -66,10 +64,8 @@ static void send_error(pil_error_t e)
 
 void onboard_init(uint8_t robot)
 {
-    frx.buf = rx_raw;
-    frx.cap = sizeof rx_raw;
-    frx.len = 0;
-    frx.overflow = 0;
+    busr_frame_rx_init(&frx, req, sizeof req);
+    frx.max_len = REQ_CAP + BUSR_FRAME_CRC_BYTES;
     memset(&ob, 0, sizeof ob);
     ob.robot = robot;
     ob.need_reset = 1;
@@ -116,11 +112,12 @@ static void inputs(size_t n, uint32_t now)
 
 void onboard_feed(uint8_t byte, uint32_t now)
 {
-    long n = frame_rx_push(&frx, byte, req, sizeof req);
-    if (n == 0) {
+    size_t n = 0;
+    busr_ser_result_t r = busr_frame_rx_feed(&frx, byte, &n);
+    if (r == BUSR_SER_NONE) {
         return;
     }
-    if (n < 0) {
+    if (r != BUSR_SER_FRAME) {
         send_error(PIL_ERR_FRAME);
         return;
     }
@@ -129,19 +126,19 @@ void onboard_feed(uint8_t byte, uint32_t now)
         send(pil_hello(resp, "stm32f407-onboard", 1u, REQ_CAP));
         break;
     case 'E':
-        if ((size_t)n > ECHO_MAX) {
+        if (n > ECHO_MAX) {
             send_error(PIL_ERR_LENGTH);
             break;
         }
         resp[0] = 'e';
-        memcpy(&resp[1], &req[1], (size_t)n - 1u);
-        send((size_t)n);
+        memcpy(&resp[1], &req[1], n - 1u);
+        send(n);
         break;
     case 'P':
-        params((size_t)n);
+        params(n);
         break;
     case 'S':
-        inputs((size_t)n, now);
+        inputs(n, now);
         break;
     default:
         if (req[0] >= 0x20u) {

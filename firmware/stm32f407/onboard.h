@@ -1,7 +1,7 @@
 /* On-board controller mode of the deployment image (busr-onboard.elf, main.c built with
  * -DBUSR_ONBOARD): the generated controller runs on the MCU in the 50 Hz loop.
  *
- * USART1 carries, next to the serial protocol's packets, frames of firmware/common/frame.h in
+ * USART1 carries, next to the serial protocol's packets, frames (busr_frame_*, the generated COBS + CRC-16 framing) in
  * the PIL wire layout (pil/layout.py; all integers little endian):
  *   'H'                                  -> 'h' hello as in PIL (max robots 1)
  *   'E' bytes                            -> 'e' bytes
@@ -18,9 +18,11 @@
 
 #include <stdint.h>
 
+#include "busr_protocol.h"
+
 #define ONBOARD_STEPPED 1u      /* busr_step ran this tick on the latest inputs */
 #define ONBOARD_RESET 2u        /* the state was reset to the initial state before the step */
-#define ONBOARD_TIMEOUT_TICKS 5u /* inputs older than this many loop periods: safe state */
+#define ONBOARD_TIMEOUT_TICKS BUSR_DEFAULT_TIMEOUT_PERIODS /* inputs older than this many loop periods: safe state */
 
 void onboard_init(uint8_t robot);
 /* One byte from USART1 received in loop tick now. */

@@ -53,7 +53,7 @@ void pwm_servo_us(unsigned i, uint32_t us)
     }
 }
 
-/* thrust code (0.0005 N) -> ESC pulse: 1000 us at 0 N .. 2000 us at the 3.8 N code (7600) */
+/* thrust code -> ESC pulse: 1000 us at 0 N .. 2000 us at the code of the thrust limit (RAW_MAX) */
 uint32_t pwm_thrust_code_us(int32_t code)
 {
     if (code <= 0) {
@@ -64,10 +64,13 @@ uint32_t pwm_thrust_code_us(int32_t code)
                                BUSR_THRUST_CMD_THRUST_1_RAW_MAX;
 }
 
-/* servo code (0.0002 rad) -> pulse: 1500 us neutral, SERVO_US_PER_RAD; 0.0002 * 636 = 0.1272 us */
+/* servo code (1 / CODES_PER_UNIT rad) -> pulse: 1500 us neutral, SERVO_US_PER_RAD, rounded half
+ * away from zero: code * SERVO_US_PER_RAD / CODES_PER_UNIT us */
+#define SERVO_CODES_PER_RAD ((int32_t)BUSR_SERVO_CMD_SERVO_1_CODES_PER_UNIT)
 uint32_t pwm_servo_code_us(int32_t code)
 {
-    int32_t delta = (code * (int32_t)SERVO_US_PER_RAD * 2 + (code >= 0 ? 5000 : -5000)) / 10000;
+    int32_t delta = (code * (int32_t)SERVO_US_PER_RAD * 2 + (code >= 0 ? SERVO_CODES_PER_RAD : -SERVO_CODES_PER_RAD)) /
+                    (2 * SERVO_CODES_PER_RAD);
     return (uint32_t)((int32_t)SERVO_US_NEUTRAL + delta);
 }
 

@@ -29,7 +29,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *in, size_t n)
     for (i = 0u; i < n; i++) {
         busr_ser_result_t r = busr_serial_feed(&d, in[i]);
         check((unsigned)r <= BUSR_SER_CRC);
-        check(d.n <= BUSR_SERIAL_MAX_ENCODED);
+        check(d.rx.n <= BUSR_SERIAL_MAX_ENCODED && d.rx.buf == d.buf);
         if (r == BUSR_SER_FRAME) {
             uint8_t wire[BUSR_SERIAL_MAX_WIRE];
             size_t w;

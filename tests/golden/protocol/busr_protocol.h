@@ -17,8 +17,12 @@
 #define BUSR_BROADCAST 0u
 #define BUSR_COUNTER_MODULO 16u
 #define BUSR_CONTROL_PERIOD_US 20000u
+#define BUSR_DEFAULT_TIMEOUT_PERIODS 5u
 #define BUSR_DEFAULT_TIMEOUT_US 100000u
 #define BUSR_DEFAULT_MAX_DELTA 3u
+#define BUSR_STATUS_PERIOD_US 100000u
+#define BUSR_CAN_BITRATE 500000u
+#define BUSR_SERIAL_BAUD 921600u
 
 /* e-stop actions, watchdog states, status fault flags */
 #define BUSR_ESTOP_STOP 1u
@@ -68,21 +72,25 @@ int busr_estop_in_range(const uint8_t data[BUSR_DLC]);
 #define BUSR_THRUST_CMD_BASE_ID 0x100u
 #define BUSR_THRUST_CMD_N_VALUES 4u
 #define BUSR_THRUST_CMD_THRUST_1_SCALE 0x1.0624dd2f1a9fcp-11 /* 0.0005 */
+#define BUSR_THRUST_CMD_THRUST_1_CODES_PER_UNIT 2000u /* 1 / scale, exact */
 #define BUSR_THRUST_CMD_THRUST_1_OFFSET 0x0.0p+0
 #define BUSR_THRUST_CMD_THRUST_1_SAFE_RAW 0
 #define BUSR_THRUST_CMD_THRUST_1_RAW_MIN 0u
 #define BUSR_THRUST_CMD_THRUST_1_RAW_MAX 7600u /* 0..3.8 N */
 #define BUSR_THRUST_CMD_THRUST_2_SCALE 0x1.0624dd2f1a9fcp-11 /* 0.0005 */
+#define BUSR_THRUST_CMD_THRUST_2_CODES_PER_UNIT 2000u /* 1 / scale, exact */
 #define BUSR_THRUST_CMD_THRUST_2_OFFSET 0x0.0p+0
 #define BUSR_THRUST_CMD_THRUST_2_SAFE_RAW 0
 #define BUSR_THRUST_CMD_THRUST_2_RAW_MIN 0u
 #define BUSR_THRUST_CMD_THRUST_2_RAW_MAX 7600u /* 0..3.8 N */
 #define BUSR_THRUST_CMD_THRUST_3_SCALE 0x1.0624dd2f1a9fcp-11 /* 0.0005 */
+#define BUSR_THRUST_CMD_THRUST_3_CODES_PER_UNIT 2000u /* 1 / scale, exact */
 #define BUSR_THRUST_CMD_THRUST_3_OFFSET 0x0.0p+0
 #define BUSR_THRUST_CMD_THRUST_3_SAFE_RAW 0
 #define BUSR_THRUST_CMD_THRUST_3_RAW_MIN 0u
 #define BUSR_THRUST_CMD_THRUST_3_RAW_MAX 7600u /* 0..3.8 N */
 #define BUSR_THRUST_CMD_THRUST_4_SCALE 0x1.0624dd2f1a9fcp-11 /* 0.0005 */
+#define BUSR_THRUST_CMD_THRUST_4_CODES_PER_UNIT 2000u /* 1 / scale, exact */
 #define BUSR_THRUST_CMD_THRUST_4_OFFSET 0x0.0p+0
 #define BUSR_THRUST_CMD_THRUST_4_SAFE_RAW 0
 #define BUSR_THRUST_CMD_THRUST_4_RAW_MIN 0u
@@ -120,21 +128,25 @@ int busr_thrust_cmd_in_range(const uint8_t data[BUSR_DLC]);
 #define BUSR_SERVO_CMD_BASE_ID 0x110u
 #define BUSR_SERVO_CMD_N_VALUES 4u
 #define BUSR_SERVO_CMD_SERVO_1_SCALE 0x1.a36e2eb1c432dp-13 /* 0.0002 */
+#define BUSR_SERVO_CMD_SERVO_1_CODES_PER_UNIT 5000u /* 1 / scale, exact */
 #define BUSR_SERVO_CMD_SERVO_1_OFFSET 0x0.0p+0
 #define BUSR_SERVO_CMD_SERVO_1_SAFE_RAW 0
 #define BUSR_SERVO_CMD_SERVO_1_RAW_MIN (-2618)
 #define BUSR_SERVO_CMD_SERVO_1_RAW_MAX 2618 /* -0.5236..0.5236 rad */
 #define BUSR_SERVO_CMD_SERVO_2_SCALE 0x1.a36e2eb1c432dp-13 /* 0.0002 */
+#define BUSR_SERVO_CMD_SERVO_2_CODES_PER_UNIT 5000u /* 1 / scale, exact */
 #define BUSR_SERVO_CMD_SERVO_2_OFFSET 0x0.0p+0
 #define BUSR_SERVO_CMD_SERVO_2_SAFE_RAW 0
 #define BUSR_SERVO_CMD_SERVO_2_RAW_MIN (-2618)
 #define BUSR_SERVO_CMD_SERVO_2_RAW_MAX 2618 /* -0.5236..0.5236 rad */
 #define BUSR_SERVO_CMD_SERVO_3_SCALE 0x1.a36e2eb1c432dp-13 /* 0.0002 */
+#define BUSR_SERVO_CMD_SERVO_3_CODES_PER_UNIT 5000u /* 1 / scale, exact */
 #define BUSR_SERVO_CMD_SERVO_3_OFFSET 0x0.0p+0
 #define BUSR_SERVO_CMD_SERVO_3_SAFE_RAW 0
 #define BUSR_SERVO_CMD_SERVO_3_RAW_MIN (-2618)
 #define BUSR_SERVO_CMD_SERVO_3_RAW_MAX 2618 /* -0.5236..0.5236 rad */
 #define BUSR_SERVO_CMD_SERVO_4_SCALE 0x1.a36e2eb1c432dp-13 /* 0.0002 */
+#define BUSR_SERVO_CMD_SERVO_4_CODES_PER_UNIT 5000u /* 1 / scale, exact */
 #define BUSR_SERVO_CMD_SERVO_4_OFFSET 0x0.0p+0
 #define BUSR_SERVO_CMD_SERVO_4_SAFE_RAW 0
 #define BUSR_SERVO_CMD_SERVO_4_RAW_MIN (-2618)
@@ -271,10 +283,13 @@ void busr_rx_output(const busr_rx_state_t *st, int32_t thrust[4], int32_t servo[
 /* The status frame (id busr_status_can_id(cfg->robot)); clears the since-last-status flags. */
 void busr_rx_status(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint8_t data[BUSR_DLC]);
 
-/* ---- serial transport: 0x00, COBS(id LE, data, CRC-16/CCITT-FALSE LE), 0x00 ---- */
-#define BUSR_SERIAL_MAX_PACKET 12u
-#define BUSR_SERIAL_MAX_ENCODED 13u
-#define BUSR_SERIAL_MAX_WIRE 15u
+/* ---- COBS + CRC-16 framing: COBS(payload, CRC-16/CCITT-FALSE LE) + 0x00 ---- */
+#define BUSR_FRAME_CRC_BYTES 2u
+/* longest COBS encoding of n bytes (no delimiter): one code byte per started 254 */
+#define BUSR_FRAME_ENCODED_MAX(n) ((n) + (n) / 254u + 1u)
+/* room a receive buffer needs for payloads of up to n bytes, and the encoder's output for n bytes */
+#define BUSR_FRAME_RX_CAP(n) BUSR_FRAME_ENCODED_MAX((n) + BUSR_FRAME_CRC_BYTES)
+#define BUSR_FRAME_WIRE_MAX(n) (BUSR_FRAME_RX_CAP(n) + 1u)
 typedef enum {
     BUSR_SER_NONE = 0,
     BUSR_SER_FRAME = 1,
@@ -282,18 +297,41 @@ typedef enum {
     BUSR_SER_LENGTH = 3,
     BUSR_SER_CRC = 4
 } busr_ser_result_t;
+#define BUSR_SER_N_RESULTS 5u
+
+/* One frame being received into the caller's buffer; after BUSR_SER_FRAME the payload is
+ * buf[0..len) (decoded in place, CRC checked and removed). */
+typedef struct {
+    uint8_t *buf;
+    size_t cap;       /* COBS bytes buf holds: a longer frame is BUSR_SER_LENGTH */
+    size_t n;
+    size_t min_len;   /* decoded length limits, CRC included (init: 1 + CRC .. cap) */
+    size_t max_len;
+    uint8_t overflow;
+    uint32_t count[BUSR_SER_N_RESULTS]; /* per result (NONE unused), saturating */
+} busr_frame_rx_t;
+
+uint16_t busr_crc16_ccitt(const uint8_t *data, size_t len);
+void busr_frame_rx_init(busr_frame_rx_t *rx, uint8_t *buf, size_t cap);
+/* One byte; on BUSR_SER_FRAME *len is the payload length. */
+busr_ser_result_t busr_frame_rx_feed(busr_frame_rx_t *rx, uint8_t byte, size_t *len);
+/* COBS(payload[0..n), CRC) + 0x00 into out (BUSR_FRAME_WIRE_MAX(n) bytes); returns its length. */
+size_t busr_frame_encode(const uint8_t *payload, size_t n, uint8_t *out);
+
+/* ---- serial transport: 0x00, frame(CAN id LE, data), the protocol's packets ---- */
+#define BUSR_SERIAL_MIN_PACKET 4u
+#define BUSR_SERIAL_MAX_PACKET 12u
+#define BUSR_SERIAL_MAX_ENCODED 13u
+#define BUSR_SERIAL_MAX_WIRE 15u
 
 typedef struct {
     uint8_t buf[BUSR_SERIAL_MAX_ENCODED];
-    uint8_t n;
-    uint8_t overflow;
-    uint32_t count[5]; /* per result (NONE unused), saturating */
+    busr_frame_rx_t rx;             /* over buf (set by busr_serial_init: do not copy a deframer) */
     uint32_t can_id;                /* the last packet (valid after BUSR_SER_FRAME) */
     uint8_t data[BUSR_DLC];
     uint8_t len;
 } busr_serial_deframer_t;
 
-uint16_t busr_crc16_ccitt(const uint8_t *data, size_t len);
 void busr_serial_init(busr_serial_deframer_t *d);
 busr_ser_result_t busr_serial_feed(busr_serial_deframer_t *d, uint8_t byte);
 /* Frame one packet into out; returns the bytes written (0 if len > BUSR_DLC). */

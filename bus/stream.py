@@ -15,12 +15,12 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
+from bus.can_bus import BusOptions, command_frames, open_bus
 from busr.controller import RobotOutputs
 from busr.metrics import Metrics, compute_metrics
 from busr.numeric import Backend
 from busr.params import Config, ConfigError
 from busr.protocol import codec
-from busr.protocol.can_bus import BusOptions, command_frames, open_bus
 from busr.protocol.receiver import ACCEPTED, IGNORED, RESULT_NAMES, Receiver, RxConfig
 from busr.protocol.spec import (
     DEFAULT_MAX_DELTA,
@@ -211,7 +211,7 @@ def _status_frame(node: Node, t: float) -> can.Message:
 def _make_receiver(kind: str, cfg: RxConfig):
     if kind == "python":
         return Receiver(cfg)
-    from busr.protocol.cwrap import CReceiver
+    from sil.protocol_c import CReceiver
 
     return CReceiver(cfg)
 

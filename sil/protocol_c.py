@@ -1,19 +1,20 @@
 """Python objects around the generated C (through cffi), with the interfaces of the Python reference:
 ``c_encode`` like ``codec.encode``, ``CReceiver`` like ``receiver.Receiver``, ``CDeframer`` like
-``serial.Deframer``.  The firmware-side nodes of ``busr bus stream`` are ``CReceiver``s."""
+``serial.Deframer``.  The firmware-side nodes of ``busr bus stream`` are ``CReceiver``s; the
+build is ``sil.protocol_build``."""
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 
-from busr.protocol import cbuild
 from busr.protocol.codec import Encoded
 from busr.protocol.receiver import RxConfig, RxState
 from busr.protocol.spec import DLC, SERVO, THRUST, VALUE, Message
+from sil import protocol_build
 
 
 def _lib():
-    m = cbuild.load()
+    m = protocol_build.load()
     return m.ffi, m.lib
 
 
@@ -118,7 +119,7 @@ class CDeframer:
 
     @property
     def count(self) -> list[int]:
-        return list(self._d.count)
+        return list(self._d.rx.count)
 
     def feed_all(self, stream: bytes) -> list[tuple[int, int, bytes]]:
         out = []
@@ -135,3 +136,33 @@ def c_frame_packet(can_id: int, data: bytes) -> bytes:
     out = ffi.new("uint8_t[]", 32)
     n = lib.busr_serial_frame(can_id, ffi.from_buffer(bytes(data) or b"\0"), len(data), out)
     return bytes(out)[:n]
+
+
+class CFrameDeframer:
+    """The generated C frame deframer (``busr_frame_rx_*``) over a buffer of ``cap`` COBS bytes."""
+
+    def __init__(self, cap: int) -> None:
+        self.ffi, self.lib = _lib()
+        self._buf = self.ffi.new("uint8_t[]", cap)
+        self._rx = self.ffi.new("busr_frame_rx_t *")
+        self.lib.busr_frame_rx_init(self._rx, self._buf, cap)
+        self._len = self.ffi.new("size_t *")
+        self.payload = b""
+
+    def feed(self, byte: int) -> int:
+        r = int(self.lib.busr_frame_rx_feed(self._rx, byte, self._len))
+        if r == 1:
+            self.payload = bytes(self.ffi.buffer(self._buf, self._len[0]))
+        return r
+
+    @property
+    def count(self) -> list[int]:
+        return list(self._rx.count)
+
+
+def c_encode_frame(payload: bytes) -> bytes:
+    """COBS + CRC-16 framing of any payload with the generated C."""
+    ffi, lib = _lib()
+    out = ffi.new("uint8_t[]", len(payload) + len(payload) // 254 + 8)
+    n = lib.busr_frame_encode(ffi.from_buffer(bytes(payload) or b"\0"), len(payload), out)
+    return bytes(ffi.buffer(out, n))

@@ -147,7 +147,7 @@ def _bus_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _bus_options(args: argparse.Namespace):
-    from busr.protocol.can_bus import BusOptions
+    from bus.can_bus import BusOptions
 
     if args.bitrate is not None and args.bitrate <= 0:
         raise ConfigError(f"bitrate: must be > 0, got {args.bitrate}")
@@ -173,9 +173,9 @@ def _counter(c: int) -> int:
 def run_stream_cmd(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
+    from bus.can_bus import open_logger
+    from bus.stream import run_stream
     from busr.numeric import Fixed
-    from busr.protocol.can_bus import open_logger
-    from busr.protocol.stream import run_stream
     from busr.ranges import check_fixed_limits
     from busr.sim_cli import resolve_backend, resolve_scenario
 
@@ -240,7 +240,7 @@ def stream_report_dict(report, args: argparse.Namespace) -> dict:
 
 
 def format_stream_report(report, args: argparse.Namespace, opts) -> str:
-    from busr.protocol.stream import max_mse_deviation
+    from bus.stream import max_mse_deviation
 
     r, m, c, ref = report.result, report.metrics, report.counts, report.reference
     cfg = r.config
@@ -305,7 +305,7 @@ def _check_range(kind: str, values: list[float], sig) -> None:
 
 
 def run_send(args: argparse.Namespace) -> int:
-    from busr.protocol.can_bus import command_frames, describe, opened
+    from bus.can_bus import command_frames, describe, opened
     from busr.protocol.spec import CONTROL_PERIOD_US
 
     robot = _robot(args.robot)
@@ -328,7 +328,7 @@ def run_send(args: argparse.Namespace) -> int:
 
 
 def run_estop(args: argparse.Namespace) -> int:
-    from busr.protocol.can_bus import describe, estop_frame, opened
+    from bus.can_bus import describe, estop_frame, opened
 
     robot = _robot(args.robot, broadcast=True)
     if args.counter is None:
@@ -347,7 +347,7 @@ def run_estop(args: argparse.Namespace) -> int:
 
 
 def run_monitor(args: argparse.Namespace) -> int:
-    from busr.protocol.can_bus import describe, interpret, opened, read_log
+    from bus.can_bus import describe, interpret, opened, read_log
 
     if args.count is not None and args.count < 1:
         raise ConfigError(f"count: must be >= 1, got {args.count}")
