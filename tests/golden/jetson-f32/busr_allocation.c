@@ -34,6 +34,12 @@ busr_real busr_minimal_base(busr_real cot_chi_max, busr_real f_x_min, const busr
     return base;
 }
 
+/* Servo slew limit: the commanded angle moves towards target by at most step_max per step. */
+busr_real busr_rate_limit(busr_real step_max, busr_real previous, busr_real target)
+{
+    return busr_clamp(target, busr_sub(previous, step_max), busr_add(previous, step_max));
+}
+
 /* Eq. 10-11: (tau_u, tau_v, tau_w) = B_X F, with the heave sign of eq. 12/14. */
 void busr_force_of(const busr_real thrust[4], const busr_real servo[4], busr_real out[3])
 {
@@ -64,10 +70,11 @@ void busr_force_of(const busr_real thrust[4], const busr_real servo[4], busr_rea
 
 /*
  * Table 1 limits: one common scale when the largest thrust exceeds F_max (desaturation), then every
- * thrust in [0, F_max] and every servo angle in [-chi_max, chi_max].
+ * thrust in [0, F_max] and every servo angle in [-chi_max, chi_max], slewing at most servo_step_max
+ * from servo_prev when the rate limit is on.
  */
 void busr_apply_limits(const busr_alloc_params *p, const busr_real thrust[4], const busr_real servo[4],
-        busr_allocation *out)
+        const busr_real servo_prev[4], busr_allocation *out)
 {
     const busr_real peak = busr_max(busr_max(busr_max(thrust[0], thrust[1]), thrust[2]), thrust[3]);
     busr_real scaled[4];
@@ -108,34 +115,45 @@ void busr_apply_limits(const busr_alloc_params *p, const busr_real thrust[4], co
     const busr_real limited_servo_1 = busr_clamp(servo[1], neg_chi_max, p->chi_max);
     const busr_real limited_servo_2 = busr_clamp(servo[2], neg_chi_max, p->chi_max);
     const busr_real limited_servo_3 = busr_clamp(servo[3], neg_chi_max, p->chi_max);
+    busr_real limited_servo[4];
+    if (p->rate_limited) {
+        limited_servo[0] = busr_rate_limit(p->servo_step_max, servo_prev[0], limited_servo_0);
+        limited_servo[1] = busr_rate_limit(p->servo_step_max, servo_prev[1], limited_servo_1);
+        limited_servo[2] = busr_rate_limit(p->servo_step_max, servo_prev[2], limited_servo_2);
+        limited_servo[3] = busr_rate_limit(p->servo_step_max, servo_prev[3], limited_servo_3);
+    } else {
+        limited_servo[0] = limited_servo_0;
+        limited_servo[1] = limited_servo_1;
+        limited_servo[2] = limited_servo_2;
+        limited_servo[3] = limited_servo_3;
+    }
     busr_real thrust_2[4];
     thrust_2[0] = limited_thrust_0;
     thrust_2[1] = limited_thrust_1;
     thrust_2[2] = limited_thrust_2;
     thrust_2[3] = limited_thrust_3;
-    busr_real servo_2[4];
-    servo_2[0] = limited_servo_0;
-    servo_2[1] = limited_servo_1;
-    servo_2[2] = limited_servo_2;
-    servo_2[3] = limited_servo_3;
     busr_real out_2[3];
-    busr_force_of(thrust_2, servo_2, out_2);
+    busr_force_of(thrust_2, limited_servo, out_2);
     out->thrust[0] = limited_thrust_0;
     out->thrust[1] = limited_thrust_1;
     out->thrust[2] = limited_thrust_2;
     out->thrust[3] = limited_thrust_3;
-    out->servo[0] = limited_servo_0;
-    out->servo[1] = limited_servo_1;
-    out->servo[2] = limited_servo_2;
-    out->servo[3] = limited_servo_3;
+    out->servo[0] = limited_servo[0];
+    out->servo[1] = limited_servo[1];
+    out->servo[2] = limited_servo[2];
+    out->servo[3] = limited_servo[3];
     out->achieved[0] = out_2[0];
     out->achieved[1] = out_2[1];
     out->achieved[2] = out_2[2];
     out->saturation = saturation_2;
 }
 
-/* Eq. 13-16: thrusts and servo angles for the force demand tau = (tau_u, tau_v, tau_w). */
-void busr_allocate(const busr_alloc_params *p, const busr_real tau[3], busr_allocation *out)
+/*
+ * Eq. 13-16: thrusts and servo angles for the force demand tau = (tau_u, tau_v, tau_w); servo_prev are
+ * the angles commanded one step earlier (for the servo rate limit).
+ */
+void busr_allocate(const busr_alloc_params *p, const busr_real tau[3], const busr_real servo_prev[4],
+        busr_allocation *out)
 {
     busr_real offsets[4];
     busr_thruster_offsets(tau[0], tau[1], offsets);
@@ -169,7 +187,7 @@ void busr_allocate(const busr_alloc_params *p, const busr_real tau[3], busr_allo
         servo[1] = servo_1;
         servo[2] = servo_2;
         servo[3] = servo_3;
-        busr_apply_limits(p, thrust, servo, out);
+        busr_apply_limits(p, thrust, servo, servo_prev, out);
     } else {
         out->thrust[0] = thrust_0;
         out->thrust[1] = thrust_1;

@@ -19,17 +19,25 @@ void busr_thruster_offsets(busr_real tau_u, busr_real tau_v, busr_real out[4]);
 busr_real busr_minimal_base(busr_real cot_chi_max, busr_real f_x_min, const busr_real offsets[4],
         busr_real fz);
 
+/* Servo slew limit: the commanded angle moves towards target by at most step_max per step. */
+busr_real busr_rate_limit(busr_real step_max, busr_real previous, busr_real target);
+
 /* Eq. 10-11: (tau_u, tau_v, tau_w) = B_X F, with the heave sign of eq. 12/14. */
 void busr_force_of(const busr_real thrust[4], const busr_real servo[4], busr_real out[3]);
 
 /*
  * Table 1 limits: one common scale when the largest thrust exceeds F_max (desaturation), then every
- * thrust in [0, F_max] and every servo angle in [-chi_max, chi_max].
+ * thrust in [0, F_max] and every servo angle in [-chi_max, chi_max], slewing at most servo_step_max
+ * from servo_prev when the rate limit is on.
  */
 void busr_apply_limits(const busr_alloc_params *p, const busr_real thrust[4], const busr_real servo[4],
-        busr_allocation *out);
+        const busr_real servo_prev[4], busr_allocation *out);
 
-/* Eq. 13-16: thrusts and servo angles for the force demand tau = (tau_u, tau_v, tau_w). */
-void busr_allocate(const busr_alloc_params *p, const busr_real tau[3], busr_allocation *out);
+/*
+ * Eq. 13-16: thrusts and servo angles for the force demand tau = (tau_u, tau_v, tau_w); servo_prev are
+ * the angles commanded one step earlier (for the servo rate limit).
+ */
+void busr_allocate(const busr_alloc_params *p, const busr_real tau[3], const busr_real servo_prev[4],
+        busr_allocation *out);
 
 #endif /* BUSR_ALLOCATION_H */

@@ -29,6 +29,8 @@ typedef struct {
     busr_real chi_max;  /* servo limit (rad), eq. 16 constraint */
     busr_real cot_chi_max;  /* cot(chi_max) */
     busr_real f_x_min;  /* floor of every thruster's horizontal component (auto base) */
+    int32_t rate_limited;  /* 1: servo angles slew at most servo_step_max per step (limited) */
+    busr_real servo_step_max;  /* servo slew limit per control step (rad) */
 } busr_alloc_params;
 
 /* Result of the X-mode allocation. */
@@ -72,6 +74,7 @@ typedef struct {
     busr_real leso_z1[3];  /* eq. 26 velocity estimate, predicted for the next step */
     busr_real leso_z2[3];  /* eq. 26 total-disturbance estimate, predicted for the next step */
     busr_real pid_integral[3];  /* PID baseline integrators */
+    busr_real servo[4];  /* chi_1..chi_4 commanded last step (servo rate limit) */
     int32_t saturated;  /* the last allocation saturated (freezes the PID integrators) */
 } busr_state;
 

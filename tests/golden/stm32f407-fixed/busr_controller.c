@@ -33,6 +33,10 @@ void busr_initial_state(busr_state *out)
     out->pid_integral[0] = BUSR_K_ZERO;
     out->pid_integral[1] = BUSR_K_ZERO;
     out->pid_integral[2] = BUSR_K_ZERO;
+    out->servo[0] = BUSR_K_ZERO;
+    out->servo[1] = BUSR_K_ZERO;
+    out->servo[2] = BUSR_K_ZERO;
+    out->servo[3] = BUSR_K_ZERO;
     out->saturated = 0;
 }
 
@@ -183,7 +187,7 @@ void busr_step(const busr_params *p, busr_state *s, const busr_inputs *inp, busr
             integral[2] = i_3;
         }
         busr_allocation al;
-        busr_allocate(&p->alloc, tau, &al);
+        busr_allocate(&p->alloc, tau, s->servo, &al);
         busr_real z1[3];
         busr_real z2[3];
         if (is_adrc) {
@@ -229,6 +233,8 @@ void busr_step(const busr_params *p, busr_state *s, const busr_inputs *inp, busr
                 BUSR_K_FINITE_MAX) && busr_within(z2[0], BUSR_K_FINITE_MAX) && busr_within(z2[1],
                 BUSR_K_FINITE_MAX) && busr_within(z2[2], BUSR_K_FINITE_MAX) && busr_within(integral[0],
                 BUSR_K_FINITE_MAX) && busr_within(integral[1], BUSR_K_FINITE_MAX) && busr_within(integral[2],
+                BUSR_K_FINITE_MAX) && busr_within(al.servo[0], BUSR_K_FINITE_MAX) && busr_within(al.servo[1],
+                BUSR_K_FINITE_MAX) && busr_within(al.servo[2], BUSR_K_FINITE_MAX) && busr_within(al.servo[3],
                 BUSR_K_FINITE_MAX);
         if (ok) {
             out->vel_desired[0] = vd[0];
@@ -262,6 +268,10 @@ void busr_step(const busr_params *p, busr_state *s, const busr_inputs *inp, busr
             s->pid_integral[0] = integral[0];
             s->pid_integral[1] = integral[1];
             s->pid_integral[2] = integral[2];
+            s->servo[0] = al.servo[0];
+            s->servo[1] = al.servo[1];
+            s->servo[2] = al.servo[2];
+            s->servo[3] = al.servo[3];
             s->saturated = t1;
         } else {
             busr_safe_outputs(BUSR_FAULT_NUMERIC, out);
