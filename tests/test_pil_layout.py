@@ -27,7 +27,7 @@ def test_parameters_and_inputs_travel_as_raw_bits_in_struct_order(numeric: str, 
     inp = make_inputs(b, [1.0, 2.0, 3.0], 0.5, [0.1, 0.2, 0.3], [0.0] * 3, [0.1] * 3, [[4.0, 5.0, 6.0]])
     raw = lay.params.pack(p)
     paths = [x.path for x in lay.params.scalars]
-    assert paths[:3] == ["controller", "h", "vertex[0]"] and paths[-1] == "alloc.f_x_min"
+    assert paths[:3] == ["controller", "h", "vertex[0]"] and paths[-1] == "alloc.servo_step_max"
     assert "neighbour_vertex[1][1]" in paths and "n_neighbours" in paths
     fmt = {8: "<Q", 4: "<I"}[width]
     offset = 4  # after the int32 controller field
