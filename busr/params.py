@@ -7,6 +7,7 @@ docs/config.md.
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import math
 import tomllib
@@ -16,10 +17,11 @@ from typing import Any
 
 import numpy as np
 
-from busr import consensus, frames
+from busr import config_checks, consensus, frames
 from busr.allocation import AllocationParams
 from busr.controller import CONTROLLERS, RobotParams
-from busr.numeric import Backend
+from busr.errors import ConfigError
+from busr.numeric import Backend, Value
 
 # Table 2, per axis surge, sway, heave, yaw: du/dt = a1 u + a2 u^2 + b (tau + Omega)  (eq. 9/19)
 TABLE2_A1 = (-11.4387, -11.4506, -11.5714, -0.583)
@@ -28,10 +30,6 @@ TABLE2_B = (2.3742, 2.3742, 2.4272, 4.7619)
 
 ACTUATOR_MODES = ("ideal", "limited")
 AXES = ("u", "v", "w")
-
-
-class ConfigError(ValueError):
-    """A configuration that cannot work; the message names the field."""
 
 
 @dataclass(frozen=True)
@@ -112,6 +110,24 @@ class Config:
 # reading and validation
 
 
+def _show(v: Any) -> str:
+    """A TOML value as the user wrote it (``true``, ``"text"``, a table, an array)."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, dict):
+        return "a table"
+    if isinstance(v, list):
+        return "an array"
+    if isinstance(v, str):
+        return f'"{v}"'
+    return repr(v)
+
+
+def _is_number(v: Any) -> bool:
+    """A finite TOML integer or float (booleans are not numbers)."""
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+
 class _Section:
     """Reads one TOML table, tracking which keys were used so unknown keys are errors."""
 
@@ -140,8 +156,8 @@ class _Section:
 
     def number(self, key: str, default: Any = ..., positive: bool = False, nonneg: bool = False) -> float:
         v = self.raw(key, default)
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-            raise ConfigError(f"{self._name(key)}: expected a finite number, got {v!r}")
+        if not _is_number(v):
+            raise ConfigError(f"{self._name(key)}: expected a finite number, got {_show(v)}")
         if positive and v <= 0:
             raise ConfigError(f"{self._name(key)}: must be > 0, got {v!r}")
         if nonneg and v < 0:
@@ -151,7 +167,7 @@ class _Section:
     def string(self, key: str, choices: tuple[str, ...], default: Any = ...) -> str:
         v = self.raw(key, default)
         if v not in choices:
-            raise ConfigError(f"{self._name(key)}: expected one of {', '.join(choices)}, got {v!r}")
+            raise ConfigError(f"{self._name(key)}: expected one of {', '.join(choices)}, got {_show(v)}")
         return str(v)
 
     def vector(
@@ -164,14 +180,20 @@ class _Section:
             raise ConfigError(f"{self._name(key)}: expected a number or a list of {length} numbers")
         out = []
         for x in v:
-            if isinstance(x, bool) or not isinstance(x, int | float) or not math.isfinite(x):
-                raise ConfigError(f"{self._name(key)}: expected finite numbers, got {x!r}")
+            if not _is_number(x):
+                raise ConfigError(f"{self._name(key)}: expected finite numbers, got {_show(x)}")
             if positive and x <= 0:
                 raise ConfigError(f"{self._name(key)}: must be > 0, got {x!r}")
             if nonneg and x < 0:
                 raise ConfigError(f"{self._name(key)}: must be >= 0, got {x!r}")
             out.append(float(x))
         return tuple(out)
+
+    def text(self, key: str, default: str) -> str:
+        v = self.raw(key, default)
+        if not isinstance(v, str):
+            raise ConfigError(f"{self._name(key)}: expected a string, got {_show(v)}")
+        return v
 
     def section(self, key: str, required: bool = True) -> _Section:
         return _Section(self.raw(key, ... if required else {}), self._name(key))
@@ -225,8 +247,8 @@ def _trajectory(sec: _Section) -> Trajectory:
 def parse_config(data: dict[str, Any], source: str = "") -> Config:
     """Validate a parsed TOML document and return the Config it describes."""
     top = _Section(data, "")
-    name = top.raw("name", Path(source).stem if source else "custom")
-    description = top.raw("description", "")
+    name = top.text("name", Path(source).stem if source else "custom")
+    description = top.text("description", "")
 
     sim = top.section("simulation")
     step = sim.number("step", positive=True)
@@ -235,10 +257,7 @@ def parse_config(data: dict[str, Any], source: str = "") -> Config:
     controller = sim.string("controller", tuple(CONTROLLERS), "adrc")
     actuators = sim.string("actuators", ACTUATOR_MODES, "ideal")
     sim.done()
-    if duration < step:
-        raise ConfigError("simulation.duration: shorter than one step")
-    if metrics_start >= duration:
-        raise ConfigError("simulation.metrics_start: must be before the end of the run")
+    config_checks.check_time_grid(duration, step, metrics_start)
 
     robots_raw = top.raw("robots")
     if not isinstance(robots_raw, list):
@@ -279,12 +298,14 @@ def parse_config(data: dict[str, Any], source: str = "") -> Config:
         or any(not isinstance(row, list) or len(row) != n for row in adj_raw)
     ):
         raise ConfigError(f"graph.adjacency: expected {n} rows of {n} weights (one per robot)")
-    try:
-        adjacency = np.array(adj_raw, dtype=float)
-    except (TypeError, ValueError):
-        raise ConfigError("graph.adjacency: weights must be numbers") from None
-    if not np.all(np.isfinite(adjacency)) or np.any(adjacency < 0):
-        raise ConfigError("graph.adjacency: weights must be finite and >= 0")
+    for i, row in enumerate(adj_raw):
+        for j, w in enumerate(row):
+            if not _is_number(w) or w < 0:
+                raise ConfigError(
+                    f"graph.adjacency: the weight with which robot {i + 1} hears robot {j + 1} must be a "
+                    f"finite number >= 0, got {_show(w)}"
+                )
+    adjacency = np.array(adj_raw, dtype=float)
     if np.any(np.diag(adjacency) != 0):
         raise ConfigError("graph.adjacency: a robot cannot hear itself (diagonal must be 0)")
     leader = graph.vector("leader", n, nonneg=True)
@@ -314,6 +335,8 @@ def parse_config(data: dict[str, Any], source: str = "") -> Config:
     if chi_max_deg >= 90.0:
         raise ConfigError(f"allocation.chi_max_deg: must be < 90, got {chi_max_deg!r}")
     base_raw = al.raw("f_x_base", "auto")
+    if base_raw != "auto" and not _is_number(base_raw):
+        raise ConfigError(f'allocation.f_x_base: expected "auto" or a number >= 0, got {_show(base_raw)}')
     f_x_base = None if base_raw == "auto" else al.number("f_x_base", nonneg=True)
     f_x_min = al.number("f_x_min", 0.1, nonneg=True)
     al.done()
@@ -334,11 +357,7 @@ def parse_config(data: dict[str, Any], source: str = "") -> Config:
     pl.done()
     top.done()
 
-    for i, r in enumerate(robots):
-        if max(abs(x) for x in r.position) > pos_limit:
-            raise ConfigError(f"robots[{i}].position: outside limits.position = {pos_limit}")
-
-    return Config(
+    cfg = Config(
         name=name,
         description=description,
         duration=duration,
@@ -367,19 +386,30 @@ def parse_config(data: dict[str, Any], source: str = "") -> Config:
         robots=tuple(robots),
         source=source,
     )
+    config_checks.check(cfg)
+    return cfg
 
 
 def load_config(path: str | Path) -> Config:
     """Read and validate a scenario TOML file."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        raw = p.read_bytes()
     except OSError as e:
         raise ConfigError(f"config: cannot read {p}: {e.strerror}") from None
+    try:
+        text = raw.decode("utf-8-sig")  # a byte-order mark, as some editors write, is fine
+    except UnicodeDecodeError as e:
+        raise ConfigError(
+            f"config: {p.name} is not UTF-8 text (byte 0x{raw[e.start]:02x} at offset {e.start}); "
+            "save it as UTF-8"
+        ) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"config: {p.name} is not valid TOML: {e}") from None
+    except RecursionError:
+        raise ConfigError(f"config: {p.name} nests arrays or tables too deeply to read") from None
     return parse_config(data, str(p))
 
 
@@ -387,8 +417,110 @@ def load_config(path: str | Path) -> Config:
 # typed parameters
 
 
+# RobotParams / AllocationParams field -> the config field it comes from (for error messages)
+PARAM_SOURCES = {
+    "h": "simulation.step",
+    "vertex": "formation.radius",
+    "neighbour_vertex": "formation.radius",
+    "cos_g0": "formation.yaw",
+    "sin_g0": "formation.yaw",
+    "alpha": "graph.leader",
+    "neighbour_weight": "graph.adjacency",
+    "k1": "adrc.k1",
+    "td_speed": "adrc.td_speed",
+    "l1": "adrc.bandwidth",
+    "l2": "adrc.bandwidth",
+    "b0": "adrc.b0",
+    "beta": "adrc.beta",
+    "kp": "pid.kp",
+    "ki": "pid.ki",
+    "kd": "pid.kd",
+    "v_max": "limits.v_max",
+    "pos_limit": "limits.position",
+    "vel_limit": "limits.velocity",
+    "yaw_limit": "limits.yaw",
+    "f_x_base": "allocation.f_x_base",
+    "f_max": "allocation.f_max",
+    "chi_max": "allocation.chi_max_deg",
+    "cot_chi_max": "allocation.chi_max_deg",
+    "f_x_min": "allocation.f_x_min",
+}
+
+
+def _fits_as_limit(b: Backend, limit: float) -> bool:
+    """An input limit is only a limit if every input beyond the type's range fails ``|x| <= limit``:
+    a float limit must stay finite, a fixed-point one must not saturate (inputs saturate to the
+    same largest value and would pass)."""
+    typed = b.const(limit)
+    if b.kind == "fixed":
+        return b.bits(typed) != b.bits(b.const(math.inf))
+    return math.isfinite(b.to_float(typed))
+
+
+def format_advice(value: float) -> str:
+    """The backends that hold ``|x| = value`` with room above it: ``q21 or fewer fractional
+    bits``, or the float ones when no Q format does."""
+    from busr.numeric import Fixed  # local: the Q formats only matter here
+
+    for frac in range(28, 3, -1):
+        if value < Fixed(frac).max_real:
+            return f"q{frac} or fewer fractional bits" if frac < 28 else "any q format"
+    return "f32 or f64 (no fixed-point format holds it)"
+
+
+def check_limits_fit(cfg: Config, b: Backend) -> None:
+    """A ConfigError if an input limit does not fit backend ``b`` (see ``_fits_as_limit``)."""
+    for name, lim in (
+        ("limits.position", cfg.pos_limit),
+        ("limits.velocity", cfg.vel_limit),
+        ("limits.yaw", cfg.yaw_limit),
+    ):
+        if not _fits_as_limit(b, lim):
+            top = getattr(b, "max_real", None) or float(np.finfo(np.float32).max)
+            fix = format_advice(lim) if b.kind == "fixed" else "f64"
+            raise ConfigError(
+                f"{name}: {lim:g} does not fit {b.name} (|x| < {top:g}), so inputs beyond the type's range "
+                f"would pass the input check; lower it or use {fix}"
+            )
+
+
+def typed_values(p: RobotParams) -> list[tuple[str, Value]]:
+    """(field name, value) of every real-valued parameter, allocation's included."""
+    out: list[tuple[str, Value]] = []
+    for obj in (p, p.alloc):
+        for f in dataclasses.fields(obj):
+            v = getattr(obj, f.name)
+            if isinstance(v, AllocationParams | bool) or f.name == "controller":
+                continue
+            flat = list(v) if isinstance(v, tuple) else [v]
+            while any(isinstance(x, tuple) for x in flat):
+                flat = [y for x in flat for y in (x if isinstance(x, tuple) else (x,))]
+            out.extend((f.name, x) for x in flat)
+    return out
+
+
+def _check_finite(b: Backend, p: RobotParams) -> None:
+    for name, v in typed_values(p):
+        if not math.isfinite(b.to_float(v)):
+            raise ConfigError(
+                f"{PARAM_SOURCES.get(name, name)}: the parameter {name} overflows {b.name}; "
+                "lower it or use f64"
+            )
+
+
 def robot_params(cfg: Config, b: Backend, i: int, controller: str, actuators: str) -> RobotParams:
-    """The typed parameters of robot i: every constant rounded once to the backend type."""
+    """The typed parameters of robot i: every constant rounded once to the backend type.
+
+    Refuses (ConfigError) input limits that do not fit the type, and parameters a float type
+    cannot hold: with them ``controller.step`` could not keep its promise of a fault and the
+    safe output for every out-of-range or non-finite input."""
+    check_limits_fit(cfg, b)
+    p = _robot_params(cfg, b, i, controller, actuators)
+    _check_finite(b, p)
+    return p
+
+
+def _robot_params(cfg: Config, b: Backend, i: int, controller: str, actuators: str) -> RobotParams:
     c = b.const
     vec = lambda xs: tuple(c(x) for x in xs)  # noqa: E731
     vertex = lambda j: vec(frames.vertex_offset(cfg.radius, j, cfg.n))  # noqa: E731

@@ -2,16 +2,35 @@
 
 State per robot: x, y, z, theta (inertial), u, v, w, r (body).  The actuator force is held
 over each step (zero-order hold); disturbances are evaluated at the RK4 stage times.
+
+A step whose result is not finite, or (given ``StateLimits``) leaves the positions and
+velocities the controller accepts, raises ``DivergenceError`` naming the first robot, the step
+and the value: a run never carries on with NaN.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
 from busr.allocation import SURGE_SIGN, SWAY_SIGN
+from busr.errors import DivergenceError
+
+STATE_NAMES = ("position x", "position y", "position z", "yaw", "velocity u", "velocity v", "velocity w",
+               "yaw rate r")  # fmt: skip
+STATE_UNITS = ("m", "m", "m", "rad", "m/s", "m/s", "m/s", "rad/s")
+
+
+@dataclass(frozen=True)
+class StateLimits:
+    """What the run may reach: |x|, |y|, |z| <= position, |u|, |v|, |w| <= velocity (the config's
+    ``limits``: beyond them the controller only gives its safe output)."""
+
+    position: float
+    velocity: float
 
 
 class Plant:
@@ -23,11 +42,13 @@ class Plant:
         a2: Sequence[float],
         b: Sequence[float],
         disturbance: Callable[[float], np.ndarray],
+        limits: StateLimits | None = None,
     ) -> None:
         self.a1 = np.asarray(a1, dtype=float)  # (4,) per axis u, v, w, r
         self.a2 = np.asarray(a2, dtype=float)
         self.b = np.asarray(b, dtype=float)
         self.disturbance = disturbance  # t -> (n, 4) forces Omega_f (N, N m)
+        self.limits = limits
 
     def derivative(self, x: np.ndarray, tau: np.ndarray, t: float) -> np.ndarray:
         """d/dt of the (n, 8) state under body forces tau (n, 4) at time t."""
@@ -43,12 +64,38 @@ class Plant:
         return dx
 
     def step(self, x: np.ndarray, tau: np.ndarray, t: float, h: float) -> np.ndarray:
-        """One classical RK4 step of length h with tau held."""
-        k1 = self.derivative(x, tau, t)
-        k2 = self.derivative(x + 0.5 * h * k1, tau, t + 0.5 * h)
-        k3 = self.derivative(x + 0.5 * h * k2, tau, t + 0.5 * h)
-        k4 = self.derivative(x + h * k3, tau, t + h)
-        return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        """One classical RK4 step of length h with tau held; DivergenceError if the new state is
+        not finite or leaves ``limits``."""
+        with np.errstate(all="ignore"):  # overflow is reported below, as a divergence
+            k1 = self.derivative(x, tau, t)
+            k2 = self.derivative(x + 0.5 * h * k1, tau, t + 0.5 * h)
+            k3 = self.derivative(x + 0.5 * h * k2, tau, t + 0.5 * h)
+            k4 = self.derivative(x + h * k3, tau, t + h)
+            nxt = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        check_state(nxt, int(round((t + h) / h)), t + h, self.limits)
+        return nxt
+
+
+def check_state(x: np.ndarray, k: int, t: float, limits: StateLimits | None = None) -> None:
+    """DivergenceError for the first robot (then field) of the (n, 8) state x at step k that is
+    not finite or beyond ``limits``."""
+    bad = ~np.isfinite(x)
+    if limits is not None:
+        with np.errstate(invalid="ignore"):
+            bad[:, 0:3] |= np.abs(x[:, 0:3]) > limits.position
+            bad[:, 4:7] |= np.abs(x[:, 4:7]) > limits.velocity
+    if not bad.any():
+        return
+    i, f = (int(v) for v in np.argwhere(bad)[0])
+    value = float(x[i, f])
+    where = ""
+    if math.isfinite(value) and limits is not None:
+        name, bound = ("limits.position", limits.position) if f < 3 else ("limits.velocity", limits.velocity)
+        where = f", beyond {name} = {bound:g} {STATE_UNITS[f]}"
+    raise DivergenceError(
+        f"diverged: robot {i + 1} at step {k} (t = {t:g} s): {STATE_NAMES[f]} = {value:.6g} {STATE_UNITS[f]}"
+        f"{where}; check the plant, the disturbances, the gains and the limits"
+    )
 
 
 def thruster_force(thrust: Sequence[float], servo: Sequence[float]) -> tuple[float, float, float]:

@@ -14,7 +14,15 @@ from collections import defaultdict
 from collections.abc import Callable
 
 from busr.numeric import F64, Backend, Fixed
-from busr.params import Config, ConfigError
+from busr.params import (
+    PARAM_SOURCES,
+    Config,
+    ConfigError,
+    check_limits_fit,
+    format_advice,
+    robot_params,
+    typed_values,
+)
 
 MARGIN = 2.0  # required headroom: peak * MARGIN must fit the format
 
@@ -69,26 +77,41 @@ def integer_bits_needed(peak: float) -> int:
 
 
 def check_fixed_limits(cfg: Config, b: Backend) -> None:
-    """Raise ConfigError if the input limits do not fit fixed-point backend ``b``."""
+    """Raise ConfigError if the input limits do not fit backend ``b`` (``robot_params`` checks
+    the same; this says so before anything else is built)."""
+    check_limits_fit(cfg, b)
+
+
+def check_fixed_params(cfg: Config, b: Backend, controller: str, actuators: str) -> None:
+    """Before a fixed-point run: a ConfigError with the format to use if a parameter saturates
+    (a gain, omega^2, ...), found from the parameters alone instead of after the run."""
     if not isinstance(b, Fixed):
         return
-    for name, lim in (("limits.position", cfg.pos_limit), ("limits.velocity", cfg.vel_limit)):
-        if lim >= b.max_real:
-            raise ConfigError(
-                f"{name}: {lim:g} does not fit {b.name} (|x| < {b.max_real:g}); "
-                f"lower it or use fewer fractional bits"
-            )
+    ends = {b.bits(b.const(math.inf)), b.bits(b.const(-math.inf))}
+    for i in range(cfg.n):
+        for name, v in typed_values(robot_params(cfg, b, i, controller, actuators)):
+            if b.bits(v) in ends:
+                raise _too_narrow(
+                    cfg,
+                    b,
+                    controller,
+                    actuators,
+                    f"the parameter {name} ({PARAM_SOURCES.get(name, name)}) saturates",
+                )
 
 
 def fixed_overflow_error(cfg: Config, b: Fixed, controller: str, actuators: str) -> ConfigError:
     """The config error for a run in which fixed-point ops saturated, with the format to use."""
+    what = f"{b.saturations} ops saturated, first in {b.first_saturation}"
+    return _too_narrow(cfg, b, controller, actuators, what)
+
+
+def _too_narrow(cfg: Config, b: Fixed, controller: str, actuators: str, what: str) -> ConfigError:
     peaks = scenario_ranges(cfg, controller, actuators)
     block, peak = next(iter(peaks.items()), ("", 0.0))
-    bits = 31 - integer_bits_needed(peak)
     return ConfigError(
-        f"numeric: {b.name} (|x| < {b.max_real:g}) is too narrow for this scenario: {b.saturations} ops "
-        f"saturated, first in {b.first_saturation}; the range analysis finds {peak:.4g} in {block}, "
-        f"so use q{bits} or fewer fractional bits"
+        f"numeric: {b.name} (|x| < {b.max_real:g}) is too narrow for this scenario: {what}; the range "
+        f"analysis finds {peak:.4g} in {block}, so use {format_advice(peak * MARGIN)}"
     )
 
 

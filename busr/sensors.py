@@ -13,7 +13,10 @@ from busr.numeric import Backend
 
 
 def wrap_angle(a: float) -> float:
-    """Yaw as an IMU reports it: in [-pi, pi)."""
+    """Yaw as an IMU reports it: in [-pi, pi).  NaN and +-inf pass through unchanged (there is no
+    angle to wrap), so the controller's input check sees them and gives its safe output."""
+    if not math.isfinite(a):
+        return a
     return math.fmod(math.fmod(a + math.pi, 2.0 * math.pi) + 2.0 * math.pi, 2.0 * math.pi) - math.pi
 
 

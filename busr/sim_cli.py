@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import json
-from pathlib import Path
 
+from busr.budget import check_run_size
+from busr.cli_checks import input_file, json_on_stdout, output_file, write_json
 from busr.metrics import Metrics, compute_metrics
 from busr.numeric import Backend, Fixed, make_backend
 from busr.params import ACTUATOR_MODES, Config, ConfigError, load_config
-from busr.ranges import check_fixed_limits, fixed_overflow_error
+from busr.ranges import check_fixed_limits, check_fixed_params, fixed_overflow_error
 from busr.scenario_files import load_scenario, shipped_scenarios
 from busr.simulate import SimResult, simulate
 
@@ -25,7 +25,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "(Tables 3/4), pairwise formation distance error, Euclidean error stats (Table 5).",
     )
     add_scenario_arguments(p)
-    p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
+    p.add_argument("--json", metavar="FILE", help="write the metrics as JSON (- for stdout)")
     p.add_argument("--plot", metavar="FILE.png", help="write a figure like the paper's Figures 10-19")
     p.set_defaults(handler=run)
 
@@ -37,6 +37,7 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--controller", choices=("adrc", "pid"), help="default: the scenario's (adrc)")
     p.add_argument("--numeric", default="f64", help="f64 | f32 | fixed | qF (F fractional bits), default f64")
     p.add_argument("--actuators", choices=ACTUATOR_MODES, help="default: the scenario's (ideal)")
+    p.add_argument("--force", action="store_true", help="run even if the run is longer than 10^7 robot-steps")
 
 
 def resolve_scenario(args: argparse.Namespace) -> Config:
@@ -44,10 +45,12 @@ def resolve_scenario(args: argparse.Namespace) -> Config:
     if args.scenario and args.config:
         raise ConfigError("scenario: give either SCENARIO or --config FILE, not both")
     if args.config:
+        input_file(args.config, "--config")
         return load_config(args.config)
     if not args.scenario:
         raise ConfigError(f"scenario: missing (one of {', '.join(shipped_scenarios())}, or --config FILE)")
     if args.scenario.endswith(".toml"):
+        input_file(args.scenario, "SCENARIO")
         return load_config(args.scenario)
     return load_scenario(args.scenario)
 
@@ -57,6 +60,20 @@ def resolve_backend(name: str) -> Backend:
         return make_backend(name)
     except ValueError as e:
         raise ConfigError(f"numeric: {e}") from None
+
+
+def check_before_run(cfg: Config, b: Backend, controller: str, actuators: str, force: bool) -> None:
+    """Everything about a recorded run that can be refused before it starts."""
+    check_run_size(cfg, force=force, records=True)
+    check_fixed_limits(cfg, b)
+    check_fixed_params(cfg, b, controller, actuators)
+
+
+def plot_suffixes() -> list[str]:
+    """The figure formats matplotlib writes (.png, .pdf, .svg, ...)."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    return [f".{ext}" for ext in FigureCanvasBase.get_supported_filetypes()]
 
 
 def run_scenario(cfg: Config, b: Backend, controller: str, actuators: str) -> SimResult:
@@ -72,20 +89,25 @@ def run_scenario(cfg: Config, b: Backend, controller: str, actuators: str) -> Si
 
 
 def run(args: argparse.Namespace) -> int:
+    output_file(args.json, "--json", stdout=True)
+    if args.plot is not None:
+        output_file(args.plot, "--plot", suffixes=plot_suffixes())
     cfg = resolve_scenario(args)
     b = resolve_backend(args.numeric)
     controller = args.controller or cfg.controller
     actuators = args.actuators or cfg.actuators
-    result = run_scenario(cfg, b, controller, actuators)
-    m = compute_metrics(result)
-    print(format_report(result, m, args.numeric))
-    if args.json:
-        Path(args.json).write_text(json.dumps(report_dict(result, m, args.numeric), indent=2) + "\n")
-    if args.plot:
-        from busr.plot import plot_result
+    check_before_run(cfg, b, controller, actuators, args.force)
+    with json_on_stdout(args.json) as stdout:
+        result = run_scenario(cfg, b, controller, actuators)
+        m = compute_metrics(result)
+        print(format_report(result, m, args.numeric))
+        if args.json:
+            write_json(args.json, report_dict(result, m, args.numeric), stdout=stdout)
+        if args.plot:
+            from busr.plot import plot_result
 
-        plot_result(result, args.plot)
-        print(f"figure written to {args.plot}")
+            plot_result(result, args.plot)
+            print(f"figure written to {args.plot}")
     return 0
 
 

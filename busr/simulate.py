@@ -13,7 +13,7 @@ from busr import frames
 from busr.controller import RobotOutputs, initial_state, step
 from busr.numeric import F64, Backend
 from busr.params import AXES, Config, robot_params
-from busr.plant import Plant, thruster_force
+from busr.plant import Plant, StateLimits, thruster_force
 from busr.sensors import make_inputs
 from busr.trajectory import leader_state
 
@@ -117,7 +117,8 @@ def simulate(
     params = [robot_params(cfg, b, i, controller, actuators) for i in range(cfg.n)]
     neighbours = [cfg.neighbours(i) for i in range(cfg.n)]
     states = [initial_state(b) for _ in range(cfg.n)]
-    plant = Plant(cfg.plant_a1, cfg.plant_a2, cfg.plant_b, disturbance_function(cfg))
+    limits = StateLimits(cfg.pos_limit, cfg.vel_limit)
+    plant = Plant(cfg.plant_a1, cfg.plant_a2, cfg.plant_b, disturbance_function(cfg), limits)
     x = initial_plant_state(cfg)
     n_steps, n, h = cfg.steps, cfg.n, cfg.step
     rec = {
