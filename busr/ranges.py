@@ -136,5 +136,17 @@ def range_table() -> str:
     return "\n".join(rows)
 
 
-if __name__ == "__main__":
+def main(argv: list[str] | None = None) -> int:
+    """``python -m busr.ranges``: print the table (it takes no options)."""
+    from busr.cli_checks import OneLineParser
+
+    OneLineParser(
+        prog="python -m busr.ranges",
+        description="Print the fixed-point range table of docs/numerics.md (the shipped scenarios, float64).",
+    ).parse_args(argv)
     print(range_table())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -6,9 +6,12 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+import jinja2
+
+from busr.cli_checks import check_int, input_dir, input_file, output_dir
 from busr.params import ConfigError
 from codegen.generator import generate
-from codegen.targets import TARGETS
+from codegen.targets import TARGETS, resolve
 
 
 def register(subparsers: Any) -> None:
@@ -42,15 +45,16 @@ def register(subparsers: Any) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    if args.config is not None and not Path(args.config).is_file():
-        raise ConfigError(f"config: cannot read {args.config}")
-    code = generate(
-        args.target,
-        args.numeric,
-        args.config,
-        max_neighbours=args.max_neighbours,
-        template_dir=args.templates,
-    )
+    resolve(args.target, args.numeric)
+    input_file(args.config, "--config")
+    input_dir(args.templates, "--templates")
+    check_int(args.max_neighbours, "--max-neighbours", 1, 1024)
+    if args.check:
+        if Path(args.out).exists() and not Path(args.out).is_dir():
+            raise ConfigError(f"--out: {args.out} is a file, not a folder of generated sources")
+    else:
+        output_dir(args.out, "--out")
+    code = generate_checked(args)
     for name in code.overridden_templates:
         print(f"busr codegen: template {name} from {args.templates} (overrides the built-in one)")
     out = Path(args.out)
@@ -62,13 +66,36 @@ def main(args: argparse.Namespace) -> int:
             return 1
         print(f"busr codegen: {out} is up to date ({len(files)} files)")
         return 0
-    code.write(out)
+    try:
+        code.write(out)
+    except OSError as e:
+        raise ConfigError(f"--out: cannot write {out} ({e.strerror})") from None
     mn = code.manifest["inputs"]["max_neighbours"]
     print(
         f"busr codegen: wrote {len(files)} files to {out} "
         f"(target {code.target}, numeric {code.numeric}, max neighbours {mn})"
     )
     return 0
+
+
+def generate_checked(args: argparse.Namespace):
+    """``generate`` with the errors of user templates as one-line ConfigErrors."""
+    try:
+        return generate(
+            args.target,
+            args.numeric,
+            args.config,
+            max_neighbours=args.max_neighbours,
+            template_dir=args.templates,
+        )
+    except jinja2.TemplateSyntaxError as e:
+        raise ConfigError(f"--templates: {e.filename or e.name}, line {e.lineno}: {e.message}") from None
+    except jinja2.TemplateError as e:
+        raise ConfigError(f"--templates: a template does not render: {e.message}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"--templates: a template in {args.templates} is not UTF-8 text") from None
+    except OSError as e:
+        raise ConfigError(f"--templates: cannot read {e.filename} ({e.strerror})") from None
 
 
 def _same(path: Path, text: str) -> bool:

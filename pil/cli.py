@@ -3,15 +3,18 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import tempfile
 from pathlib import Path
 from typing import Any
 
+from busr.budget import check_run_size
+from busr.cli_checks import check_int, input_file, json_on_stdout, output_dir, output_file, write_json
 from busr.params import Config, ConfigError, load_config
+from busr.ranges import check_fixed_limits
 from busr.scenario_files import load_scenario, scenario_path, shipped_scenarios
-from pil.build import BuildError, build_firmware
+from codegen.targets import resolve
+from pil.build import MAX_ROBOTS, BuildError, build_firmware
 from pil.link import LinkError
 from pil.runner import run_pil
 from pil.toolchain import ToolchainMissingError
@@ -35,7 +38,7 @@ def register(subparsers: Any) -> None:
     )
     _common(b)
     b.add_argument("--out", required=True, metavar="DIR", help="build folder (created)")
-    b.add_argument("--json", metavar="FILE", help="write the report as JSON")
+    b.add_argument("--json", metavar="FILE", help="write the report as JSON (- for stdout)")
     b.set_defaults(handler=build_main)
 
     p = subparsers.add_parser(
@@ -57,7 +60,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--steps", type=int, metavar="N", help="stop after N steps")
     p.add_argument("--keep-going", action="store_true", help="finish the run after a mismatch")
     p.add_argument("--out", metavar="DIR", help="keep the firmware build here (default: a temporary folder)")
-    p.add_argument("--json", metavar="FILE", help="write the counts as JSON (as busr sil does)")
+    p.add_argument("--json", metavar="FILE", help="write the counts as JSON (as busr sil does; - for stdout)")
+    p.add_argument("--force", action="store_true", help="run even if the run is longer than 10^7 robot-steps")
     p.set_defaults(handler=pil_main)
 
 
@@ -72,15 +76,29 @@ def _environment_error(e: Exception) -> int:
     return EXIT_ENVIRONMENT
 
 
+def _check_build(args: argparse.Namespace) -> Config | None:
+    """Target, numeric, config and output paths, before any tool is looked for."""
+    resolve(args.target, args.numeric)
+    output_dir(args.out, "--out")
+    output_file(args.json, "--json", stdout=True)
+    input_file(args.config, "--config")
+    cfg = load_config(args.config) if args.config else None
+    if cfg is not None and cfg.n > MAX_ROBOTS:
+        raise ConfigError(f"robots: the firmware holds {MAX_ROBOTS} robots, the scenario has {cfg.n}")
+    return cfg
+
+
 def build_main(args: argparse.Namespace) -> int:
+    _check_build(args)
     config = Path(args.config) if args.config else None
-    try:
-        fw = build_firmware(args.target, args.numeric, Path(args.out), config)
-    except (ToolchainMissingError, BuildError) as e:
-        return _environment_error(e)
-    print(fw.report())
-    if args.json:
-        Path(args.json).write_text(json.dumps(fw.to_dict(), indent=2) + "\n", encoding="utf-8")
+    with json_on_stdout(args.json) as stdout:
+        try:
+            fw = build_firmware(args.target, args.numeric, Path(args.out), config)
+        except (ToolchainMissingError, BuildError) as e:
+            return _environment_error(e)
+        print(fw.report())
+        if args.json:
+            write_json(args.json, fw.to_dict(), stdout=stdout)
     return 0
 
 
@@ -92,33 +110,39 @@ def _scenario(args: argparse.Namespace) -> tuple[Config, Path]:
 
 
 def pil_main(args: argparse.Namespace) -> int:
-    if args.steps is not None and args.steps < 1:
-        raise ConfigError("steps: must be >= 1")
+    check_int(args.steps, "--steps", 1)
+    _check_build(args)
     cfg, path = _scenario(args)
-    try:
-        with tempfile.TemporaryDirectory(prefix="busr-pil-") as tmp:
-            out = Path(args.out) if args.out else Path(tmp)
-            fw = build_firmware(args.target, args.numeric, out, path)
-            print(fw.report())
-            r = run_pil(
-                cfg,
-                args.target,
-                fw.numeric,
-                args.controller,
-                args.actuators,
-                build=fw,
-                max_steps=args.steps,
-                keep_going=args.keep_going,
-            )
-    except (ToolchainMissingError, BuildError, LinkError) as e:
-        return _environment_error(e)
-    print(
-        f"busr pil: {r.scenario} {r.numeric} {r.controller} {r.actuators} on {args.target} (emulated): "
-        f"{r.robots} robots {r.steps} steps {r.values_compared} values {r.mismatches} mismatches "
-        f"{r.fault_steps} faults {r.seconds:.1f} s"
-    )
-    summary = report([r], r.seconds)
-    summary["target"] = args.target
-    if args.json:
-        Path(args.json).write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    _, b = resolve(args.target, args.numeric)
+    check_run_size(cfg, max_steps=args.steps, force=args.force)
+    check_fixed_limits(cfg, b)
+    if cfg.n > MAX_ROBOTS:
+        raise ConfigError(f"robots: the firmware holds {MAX_ROBOTS} robots, the scenario has {cfg.n}")
+    with json_on_stdout(args.json) as stdout:
+        try:
+            with tempfile.TemporaryDirectory(prefix="busr-pil-") as tmp:
+                out = Path(args.out) if args.out else Path(tmp)
+                fw = build_firmware(args.target, args.numeric, out, path)
+                print(fw.report())
+                r = run_pil(
+                    cfg,
+                    args.target,
+                    fw.numeric,
+                    args.controller,
+                    args.actuators,
+                    build=fw,
+                    max_steps=args.steps,
+                    keep_going=args.keep_going,
+                )
+        except (ToolchainMissingError, BuildError, LinkError) as e:
+            return _environment_error(e)
+        print(
+            f"busr pil: {r.scenario} {r.numeric} {r.controller} {r.actuators} on {args.target} (emulated): "
+            f"{r.robots} robots {r.steps} steps {r.values_compared} values {r.mismatches} mismatches "
+            f"{r.fault_steps} faults {r.seconds:.1f} s"
+        )
+        summary = report([r], r.seconds)
+        summary["target"] = args.target
+        if args.json:
+            write_json(args.json, summary, stdout=stdout)
     return 1 if r.mismatches else 0

@@ -3,14 +3,28 @@
 from __future__ import annotations
 
 import argparse
-import json
-from pathlib import Path
+import math
 from typing import Any
 
+from busr.budget import check_run_size
+from busr.cli_checks import check_int, input_file, json_on_stdout, output_file, write_json
+from busr.numeric import make_backend
 from busr.params import ConfigError
+from busr.ranges import check_fixed_limits
 from busr.scenario_files import shipped_scenarios
-from sil.matrix import ALL_ACTUATORS, ALL_CONTROLLERS, ALL_NUMERICS, expand, make_jobs, run_jobs
+from sil.matrix import (
+    ALL_ACTUATORS,
+    ALL_CONTROLLERS,
+    ALL_NUMERICS,
+    Job,
+    expand,
+    job_config,
+    make_jobs,
+    run_jobs,
+)
 from sil.runner import CALL_MODES, RunResult
+
+MAX_JOBS = 256
 
 
 def register(subparsers: Any) -> None:
@@ -39,7 +53,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--steps", type=int, metavar="N", help="stop each run after N steps")
     p.add_argument("--keep-going", action="store_true", help="finish a run after a mismatch (count them all)")
     p.add_argument("--jobs", type=int, default=None, metavar="N", help="worker processes (default 2)")
-    p.add_argument("--json", metavar="FILE", help="write the counts and every run as JSON")
+    p.add_argument("--json", metavar="FILE", help="write the counts and every run as JSON (- for stdout)")
+    p.add_argument("--force", action="store_true", help="run even if a run is longer than 10^7 robot-steps")
     p.set_defaults(handler=main)
 
 
@@ -51,26 +66,43 @@ def _row(r: RunResult) -> str:
     )
 
 
+def _selection(value: str, every: tuple[str, ...] | list[str], option: str) -> list[str]:
+    chosen = expand(value, every)
+    if not chosen:
+        raise ConfigError(f"{option}: nothing selected; give {', '.join(every)} or all")
+    return chosen
+
+
+def check_jobs(jobs: list[Job], force: bool) -> None:
+    """Before anything is built: every config loads, fits its numeric type and the budget."""
+    for job in jobs:
+        cfg = job_config(job)
+        check_run_size(cfg, max_steps=job.max_steps, force=force)
+        check_fixed_limits(cfg, make_backend(job.numeric))
+
+
 def main(args: argparse.Namespace) -> int:
-    if args.steps is not None and args.steps < 1:
-        raise ConfigError("steps: must be >= 1")
-    if args.jobs is not None and args.jobs < 1:
-        raise ConfigError("jobs: must be >= 1")
+    check_int(args.steps, "--steps", 1)
+    check_int(args.jobs, "--jobs", 1, MAX_JOBS)
+    output_file(args.json, "--json", stdout=True)
+    input_file(args.config, "--config")
     jobs = make_jobs(
-        expand(args.scenario, shipped_scenarios()),
-        expand(args.numeric, ALL_NUMERICS),
-        expand(args.controller, ALL_CONTROLLERS),
-        expand(args.actuators, ALL_ACTUATORS),
+        _selection(args.scenario, shipped_scenarios(), "--scenario"),
+        _selection(args.numeric, ALL_NUMERICS, "--numeric"),
+        _selection(args.controller, ALL_CONTROLLERS, "--controller"),
+        _selection(args.actuators, ALL_ACTUATORS, "--actuators"),
         config_file=args.config,
         call=args.call,
         max_steps=args.steps,
         keep_going=args.keep_going,
     )
-    print(f"busr sil: {len(jobs)} runs, host build, {args.call} calls")
-    results, wall = run_jobs(jobs, args.jobs, on_result=lambda r: print(_row(r), flush=True))
-    summary = report(results, wall)
-    if args.json:
-        Path(args.json).write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    check_jobs(jobs, args.force)
+    with json_on_stdout(args.json) as stdout:
+        print(f"busr sil: {len(jobs)} runs, host build, {args.call} calls")
+        results, wall = run_jobs(jobs, args.jobs, on_result=lambda r: print(_row(r), flush=True))
+        summary = report(results, wall)
+        if args.json:
+            write_json(args.json, summary, stdout=stdout)
     return 1 if summary["mismatches"] else 0
 
 
@@ -95,7 +127,20 @@ def summarise(results: list[RunResult], wall: float) -> dict[str, Any]:
         "robot_steps": sum(r.steps * r.robots for r in results),
         "values_compared": sum(r.values_compared for r in results),
         "mismatches": sum(r.mismatches for r in results),
-        "first_mismatch": first.to_dict() if first else None,
+        "first_mismatch": _json_values(first.to_dict()) if first else None,
         "wall_seconds": round(wall, 3),
-        "runs": [r.to_dict() for r in results],
+        "runs": [_json_values(r.to_dict()) for r in results],
     }
+
+
+def _json_values(d: dict[str, Any]) -> dict[str, Any]:
+    """A mismatch may hold a NaN or an infinity (the value that differed, next to its bits):
+    written as text (``"nan"``), so that the JSON stays strict."""
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            v = _json_values(v)
+        elif isinstance(v, float) and not math.isfinite(v):
+            v = repr(v)
+        out[k] = v
+    return out

@@ -34,12 +34,12 @@ class Job:
 
     def cost(self) -> float:
         """Rough relative cost (robot-steps), to start long runs first."""
-        cfg = _config(self)
+        cfg = job_config(self)
         steps = cfg.steps if self.max_steps is None else min(cfg.steps, self.max_steps)
         return steps * cfg.n
 
 
-def _config(job: Job) -> Config:
+def job_config(job: Job) -> Config:
     return load_config(Path(job.scenario)) if job.is_file else load_scenario(job.scenario)
 
 
@@ -84,7 +84,7 @@ def make_jobs(
 
 def run_job(job: Job) -> RunResult:
     return run_sil(
-        _config(job),
+        job_config(job),
         job.numeric,
         job.controller,
         job.actuators,
@@ -103,8 +103,8 @@ def run_jobs(
     for nm in dict.fromkeys(j.numeric for j in jobs):
         build_numeric(nm)
     for j in jobs:  # config errors surface before any work starts
-        _config(j)
-    workers = workers or min(2, os.cpu_count() or 1)
+        job_config(j)
+    workers = min(workers or min(2, os.cpu_count() or 1), max(1, len(jobs)))
     order = sorted(range(len(jobs)), key=lambda k: -jobs[k].cost())
     results: list[RunResult | None] = [None] * len(jobs)
     if workers <= 1 or len(jobs) == 1:
