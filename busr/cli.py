@@ -15,7 +15,7 @@ from busr.cli_checks import OneLineParser
 from busr.errors import EXIT_CONFIG, EXIT_DIVERGED, ConfigError, DivergenceError, one_line
 
 # modules that add subcommands: each defines register(subparsers) -> None
-COMMAND_MODULES = ("busr.sim_cli", "codegen.cli", "sil.cli", "busr.protocol.cli", "pil.cli")
+COMMAND_MODULES = ("busr.sim_cli", "codegen.cli", "sil.cli", "bus.cli", "pil.cli")
 
 
 def build_parser() -> argparse.ArgumentParser:
