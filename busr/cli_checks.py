@@ -1,7 +1,7 @@
 """What every command checks before it starts work: options, output paths, input files.
 
-Each check raises ``ConfigError`` whose message starts with the option (``--json: ...``) and
-says the fix; ``busr.cli`` prints it as one line on stderr with exit code 2.  ``OneLineParser``
+Each check raises ``ConfigError`` whose message starts with the option (``json: ...`` for
+``--json``) and says the fix; ``busr.cli`` prints it as one line on stderr, exit code 2.  ``OneLineParser``
 gives argparse's own errors (unknown option, missing or malformed value) the same shape.
 ``write_json`` writes strict JSON (no NaN or infinity) to a file or, for ``-``, to stdout.
 """
@@ -182,7 +182,7 @@ def non_finite_path(obj: Any, where: str = "") -> str | None:
     return None
 
 
-def write_json(path: str, data: Any, option: str = "--json", stdout: IO[str] | None = None) -> None:
+def write_json(path: str, data: Any, option: str = "json", stdout: IO[str] | None = None) -> None:
     """Strict JSON (``allow_nan=False``) to ``path``, or to ``stdout`` for ``-``."""
     bad = non_finite_path(data)
     if bad is not None:

@@ -45,12 +45,12 @@ def resolve_scenario(args: argparse.Namespace) -> Config:
     if args.scenario and args.config:
         raise ConfigError("scenario: give either SCENARIO or --config FILE, not both")
     if args.config:
-        input_file(args.config, "--config")
+        input_file(args.config, "config")
         return load_config(args.config)
     if not args.scenario:
         raise ConfigError(f"scenario: missing (one of {', '.join(shipped_scenarios())}, or --config FILE)")
     if args.scenario.endswith(".toml"):
-        input_file(args.scenario, "SCENARIO")
+        input_file(args.scenario, "scenario")
         return load_config(args.scenario)
     return load_scenario(args.scenario)
 
@@ -89,9 +89,9 @@ def run_scenario(cfg: Config, b: Backend, controller: str, actuators: str) -> Si
 
 
 def run(args: argparse.Namespace) -> int:
-    output_file(args.json, "--json", stdout=True)
+    output_file(args.json, "json", stdout=True)
     if args.plot is not None:
-        output_file(args.plot, "--plot", suffixes=plot_suffixes())
+        output_file(args.plot, "plot", suffixes=plot_suffixes())
     cfg = resolve_scenario(args)
     b = resolve_backend(args.numeric)
     controller = args.controller or cfg.controller

@@ -46,14 +46,14 @@ def register(subparsers: Any) -> None:
 
 def main(args: argparse.Namespace) -> int:
     resolve(args.target, args.numeric)
-    input_file(args.config, "--config")
-    input_dir(args.templates, "--templates")
-    check_int(args.max_neighbours, "--max-neighbours", 1, 1024)
+    input_file(args.config, "config")
+    input_dir(args.templates, "templates")
+    check_int(args.max_neighbours, "max_neighbours", 1, 1024)
     if args.check:
         if Path(args.out).exists() and not Path(args.out).is_dir():
-            raise ConfigError(f"--out: {args.out} is a file, not a folder of generated sources")
+            raise ConfigError(f"out: {args.out} is a file, not a folder of generated sources")
     else:
-        output_dir(args.out, "--out")
+        output_dir(args.out, "out")
     code = generate_checked(args)
     for name in code.overridden_templates:
         print(f"busr codegen: template {name} from {args.templates} (overrides the built-in one)")
@@ -69,7 +69,7 @@ def main(args: argparse.Namespace) -> int:
     try:
         code.write(out)
     except OSError as e:
-        raise ConfigError(f"--out: cannot write {out} ({e.strerror})") from None
+        raise ConfigError(f"out: cannot write {out} ({e.strerror})") from None
     mn = code.manifest["inputs"]["max_neighbours"]
     print(
         f"busr codegen: wrote {len(files)} files to {out} "
@@ -89,13 +89,13 @@ def generate_checked(args: argparse.Namespace):
             template_dir=args.templates,
         )
     except jinja2.TemplateSyntaxError as e:
-        raise ConfigError(f"--templates: {e.filename or e.name}, line {e.lineno}: {e.message}") from None
+        raise ConfigError(f"templates: {e.filename or e.name}, line {e.lineno}: {e.message}") from None
     except jinja2.TemplateError as e:
-        raise ConfigError(f"--templates: a template does not render: {e.message}") from None
+        raise ConfigError(f"templates: a template does not render: {e.message}") from None
     except UnicodeDecodeError:
-        raise ConfigError(f"--templates: a template in {args.templates} is not UTF-8 text") from None
+        raise ConfigError(f"templates: a template in {args.templates} is not UTF-8 text") from None
     except OSError as e:
-        raise ConfigError(f"--templates: cannot read {e.filename} ({e.strerror})") from None
+        raise ConfigError(f"templates: cannot read {e.filename} ({e.strerror})") from None
 
 
 def _same(path: Path, text: str) -> bool:

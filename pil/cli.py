@@ -79,9 +79,9 @@ def _environment_error(e: Exception) -> int:
 def _check_build(args: argparse.Namespace) -> Config | None:
     """Target, numeric, config and output paths, before any tool is looked for."""
     resolve(args.target, args.numeric)
-    output_dir(args.out, "--out")
-    output_file(args.json, "--json", stdout=True)
-    input_file(args.config, "--config")
+    output_dir(args.out, "out")
+    output_file(args.json, "json", stdout=True)
+    input_file(args.config, "config")
     cfg = load_config(args.config) if args.config else None
     if cfg is not None and cfg.n > MAX_ROBOTS:
         raise ConfigError(f"robots: the firmware holds {MAX_ROBOTS} robots, the scenario has {cfg.n}")
@@ -110,7 +110,7 @@ def _scenario(args: argparse.Namespace) -> tuple[Config, Path]:
 
 
 def pil_main(args: argparse.Namespace) -> int:
-    check_int(args.steps, "--steps", 1)
+    check_int(args.steps, "steps", 1)
     _check_build(args)
     cfg, path = _scenario(args)
     _, b = resolve(args.target, args.numeric)

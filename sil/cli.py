@@ -82,15 +82,15 @@ def check_jobs(jobs: list[Job], force: bool) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    check_int(args.steps, "--steps", 1)
-    check_int(args.jobs, "--jobs", 1, MAX_JOBS)
-    output_file(args.json, "--json", stdout=True)
-    input_file(args.config, "--config")
+    check_int(args.steps, "steps", 1)
+    check_int(args.jobs, "jobs", 1, MAX_JOBS)
+    output_file(args.json, "json", stdout=True)
+    input_file(args.config, "config")
     jobs = make_jobs(
-        _selection(args.scenario, shipped_scenarios(), "--scenario"),
-        _selection(args.numeric, ALL_NUMERICS, "--numeric"),
-        _selection(args.controller, ALL_CONTROLLERS, "--controller"),
-        _selection(args.actuators, ALL_ACTUATORS, "--actuators"),
+        _selection(args.scenario, shipped_scenarios(), "scenario"),
+        _selection(args.numeric, ALL_NUMERICS, "numeric"),
+        _selection(args.controller, ALL_CONTROLLERS, "controller"),
+        _selection(args.actuators, ALL_ACTUATORS, "actuators"),
         config_file=args.config,
         call=args.call,
         max_steps=args.steps,
