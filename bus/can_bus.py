@@ -71,26 +71,31 @@ def opened(opts: BusOptions, **extra: object) -> Iterator[can.BusABC]:
         bus.shutdown()
 
 
+def writable_suffixes() -> list[str]:
+    """Log suffixes python-can can write on this machine (``.mf4`` only with asammdf)."""
+    import importlib.util
+
+    from can.io.logger import MESSAGE_WRITERS
+
+    return sorted(s for s in MESSAGE_WRITERS if s != ".mf4" or importlib.util.find_spec("asammdf"))
+
+
 def open_logger(path: str | Path) -> can.io.generic.MessageWriter:
     """A python-can log writer chosen by the file suffix (.blf, .asc, ...)."""
     try:
         return can.Logger(str(path))
-    except ValueError as e:
+    except (ValueError, NotImplementedError, ImportError) as e:
         raise ConfigError(f"log: {e} (use .blf or .asc)") from None
     except OSError as e:
         raise ConfigError(f"log: cannot write {path}: {e.strerror}") from None
 
 
 def read_log(path: str | Path) -> Iterator[can.Message]:
-    """The frames of a python-can log file."""
-    p = Path(path)
-    if not p.is_file():
-        raise ConfigError(f"log: no file {p}")
-    try:
-        reader = can.LogReader(str(p))
-    except ValueError as e:
-        raise ConfigError(f"log: {e}") from None
-    yield from reader
+    """The frames of a python-can log file; every parse failure is a ConfigError naming the
+    file and the line or offset (``bus.logs``)."""
+    from bus.logs import read_log as read
+
+    return read(path)
 
 
 def frame(can_id: int, data: bytes, timestamp: float | None = None) -> can.Message:

@@ -3,11 +3,19 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import time
 from pathlib import Path
 
+from busr.cli_checks import (
+    check_float,
+    check_int,
+    input_dir,
+    json_on_stdout,
+    output_dir,
+    output_file,
+    write_json,
+)
 from busr.params import ACTUATOR_MODES, ConfigError
 from busr.protocol.spec import (
     DEFAULT_MAX_DELTA,
@@ -74,7 +82,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         help=f"largest accepted counter step (default {DEFAULT_MAX_DELTA})",
     )
     p.add_argument("--log", metavar="FILE", help="write the traffic as a python-can log (.blf, .asc)")
-    p.add_argument("--json", metavar="FILE", help="write the frame counts and metrics as JSON")
+    p.add_argument("--json", metavar="FILE", help="write the frame counts and metrics as JSON (- for stdout)")
+    p.add_argument("--force", action="store_true", help="run even if the run is longer than 10^7 robot-steps")
     p.add_argument(
         "--compare",
         action=argparse.BooleanOptionalAction,
@@ -151,6 +160,10 @@ def _bus_options(args: argparse.Namespace):
 
     if args.bitrate is not None and args.bitrate <= 0:
         raise ConfigError(f"bitrate: must be > 0, got {args.bitrate}")
+    for name in ("interface", "channel"):
+        value = getattr(args, name)
+        if value is not None and not value.strip():
+            raise ConfigError(f"{name}: empty; give a python-can {name} or leave the option out")
     return BusOptions(args.interface, args.channel, args.bitrate)
 
 
@@ -171,20 +184,48 @@ def _counter(c: int) -> int:
 
 
 def run_stream_cmd(args: argparse.Namespace) -> int:
+    from bus.can_bus import writable_suffixes
+    from busr.sim_cli import check_before_run, resolve_backend, resolve_scenario
+
+    output_file(args.json, "json", stdout=True)
+    output_file(args.log, "log", suffixes=writable_suffixes())
+    check_int(args.timeout_periods, "timeout_periods", 1)
+    check_int(args.max_delta, "max_delta", 1, 15)
+    cfg = resolve_scenario(args)
+    b = resolve_backend(args.numeric)
+    controller = args.controller or cfg.controller
+    check_before_run(cfg, b, controller, args.actuators, args.force)
+    check_bus_timing(cfg, args.timeout_periods)
+    opts = _bus_options(args)
+    with json_on_stdout(args.json) as stdout:
+        _stream(args, cfg, controller, opts, stdout)
+    return 0
+
+
+def check_bus_timing(cfg, timeout_periods: int) -> None:
+    """The control period in whole microseconds (the receiver's clock) and a watchdog timeout the
+    receiver's 32-bit microsecond counter holds."""
+    from busr.protocol.receiver import U32
+
+    period_us = int(round(cfg.step * 1e6))
+    if period_us < 1:
+        raise ConfigError(
+            f"simulation.step: {cfg.step:g} s is under the receiver's 1 us clock; the bus needs a longer step"
+        )
+    if timeout_periods * period_us > U32:
+        raise ConfigError(
+            f"timeout_periods: {timeout_periods} periods of {period_us} us exceed the receiver's 32-bit "
+            "microsecond counter; give fewer"
+        )
+
+
+def _stream(args: argparse.Namespace, cfg, controller: str, opts, stdout) -> None:
     from tqdm import tqdm
 
     from bus.can_bus import open_logger
     from bus.stream import run_stream
-    from busr.numeric import Fixed
-    from busr.ranges import check_fixed_limits
-    from busr.sim_cli import resolve_backend, resolve_scenario
+    from busr.sim_cli import resolve_backend
 
-    cfg = resolve_scenario(args)
-    b = resolve_backend(args.numeric)
-    if isinstance(b, Fixed):
-        check_fixed_limits(cfg, b)
-    controller = args.controller or cfg.controller
-    opts = _bus_options(args)
     log = open_logger(args.log) if args.log else None
     try:
         with tqdm(total=cfg.steps, delay=1.0, unit="step", desc=cfg.name, leave=False, disable=None) as bar:
@@ -206,10 +247,9 @@ def run_stream_cmd(args: argparse.Namespace) -> int:
             log.stop()
     print(format_stream_report(report, args, opts))
     if args.json:
-        Path(args.json).write_text(json.dumps(stream_report_dict(report, args), indent=2) + "\n")
+        write_json(args.json, stream_report_dict(report, args), stdout=stdout)
     if args.log:
         print(f"log written to {args.log}")
-    return 0
 
 
 def stream_report_dict(report, args: argparse.Namespace) -> dict:
@@ -348,9 +388,13 @@ def run_estop(args: argparse.Namespace) -> int:
 
 def run_monitor(args: argparse.Namespace) -> int:
     from bus.can_bus import describe, interpret, opened, read_log
+    from bus.logs import check_readable
 
     if args.count is not None and args.count < 1:
         raise ConfigError(f"count: must be >= 1, got {args.count}")
+    check_float(args.duration, "duration", positive=True)
+    if args.log:
+        check_readable(args.log)
     n = bad = 0
 
     def show(msg) -> bool:
@@ -384,6 +428,7 @@ def run_dbc(args: argparse.Namespace) -> int:
 
     if not 1 <= args.robots <= MAX_ROBOT:
         raise ConfigError(f"robots: {args.robots} outside 1..{MAX_ROBOT}")
+    output_file(args.out, "out")
     try:
         p = write_dbc(args.out, range(1, args.robots + 1))
     except OSError as e:
@@ -393,13 +438,25 @@ def run_dbc(args: argparse.Namespace) -> int:
 
 
 def run_c(args: argparse.Namespace) -> int:
+    import jinja2
+
     from codegen.protocol_gen import write
 
+    output_dir(args.out, "out")
+    input_dir(args.templates, "templates")
     tdir = Path(args.templates) if args.templates else None
     try:
         r = write(Path(args.out), tdir)
     except FileNotFoundError as e:
         raise ConfigError(str(e)) from None
+    except jinja2.TemplateSyntaxError as e:
+        raise ConfigError(f"templates: {e.filename or e.name}, line {e.lineno}: {e.message}") from None
+    except jinja2.TemplateError as e:
+        raise ConfigError(f"templates: a template does not render: {e.message}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"templates: a template in {args.templates} is not UTF-8 text") from None
+    except OSError as e:
+        raise ConfigError(f"out: cannot write {e.filename} ({e.strerror})") from None
     for t in r.overridden:
         print(f"template {t}: from {tdir}")
     print(f"wrote {', '.join(sorted(r.files))} to {args.out}")

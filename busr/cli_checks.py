@@ -1,8 +1,9 @@
 """What every command checks before it starts work: options, output paths, input files.
 
 Each check raises ``ConfigError`` whose message starts with the option (``json: ...`` for
-``--json``) and says the fix; ``busr.cli`` prints it as one line on stderr, exit code 2.  ``OneLineParser``
-gives argparse's own errors (unknown option, missing or malformed value) the same shape.
+``--json``) and says the fix; ``busr.cli`` prints it as one line on stderr, exit code 2.
+``OneLineParser`` gives argparse's own errors (unknown option, missing or malformed value) the
+same shape.
 ``write_json`` writes strict JSON (no NaN or infinity) to a file or, for ``-``, to stdout.
 """
 
@@ -86,7 +87,7 @@ def output_file(
     if suffixes is not None:
         allowed = sorted({s.lower() for s in suffixes})
         if p.suffix.lower() not in allowed:
-            raise ConfigError(f"{option}: {p.name} must end in {', '.join(allowed)}")
+            raise ConfigError(f"{option}: cannot write {p.name}: give a name ending in {', '.join(allowed)}")
     if p.is_dir():
         raise ConfigError(f"{option}: {p} is a folder; give a file name")
     if p.exists() and not os.access(p, os.W_OK):
