@@ -56,7 +56,13 @@ def _suffix(p: Path) -> str:
 def check_readable(path: str | Path) -> Path:
     """The log file, or a ConfigError: missing, a folder, unreadable, or a format python-can
     cannot read here."""
-    p = Path(path)
+    try:
+        return _check_readable(Path(path))
+    except OSError as e:
+        raise ConfigError(f"{FIELD}: cannot use {path} ({e.strerror}); give another file") from None
+
+
+def _check_readable(p: Path) -> Path:
     if not p.exists():
         raise ConfigError(f"{FIELD}: no file {p}")
     if p.is_dir():

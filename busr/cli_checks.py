@@ -11,14 +11,15 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import json
 import math
 import os
 import sys
 import tempfile
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
-from typing import IO, Any, NoReturn
+from typing import IO, Any, NoReturn, TypeVar
 
 from busr.errors import EXIT_CONFIG, ConfigError, DivergenceError, one_line
 
@@ -56,6 +57,22 @@ def check_float(value: float | None, option: str, *, positive: bool = False) -> 
 
 # ---------------------------------------------------------------------------------------- paths
 
+_Check = TypeVar("_Check", bound=Callable[..., None])
+
+
+def _os_errors_named(check: _Check) -> _Check:
+    """A path check ``check(path, option, ...)`` whose OS errors (a name too long, a loop of
+    links, no permission to look) become ConfigErrors naming the option."""
+
+    @functools.wraps(check)
+    def wrapped(path: str | None, option: str, *args: Any, **kwargs: Any) -> None:
+        try:
+            check(path, option, *args, **kwargs)
+        except OSError as e:
+            raise ConfigError(f"{option}: cannot use {path} ({e.strerror}); give another path") from None
+
+    return wrapped  # type: ignore[return-value]
+
 
 def _writable_folder(folder: Path, option: str, what: str) -> None:
     """``folder`` exists, is a folder and a file can be created in it (tried, then removed)."""
@@ -70,6 +87,7 @@ def _writable_folder(folder: Path, option: str, what: str) -> None:
         raise ConfigError(f"{option}: cannot write in {folder} ({e.strerror}); {what}") from None
 
 
+@_os_errors_named
 def output_file(
     path: str | None, option: str, *, stdout: bool = False, suffixes: Iterable[str] | None = None
 ) -> None:
@@ -95,6 +113,7 @@ def output_file(
     _writable_folder(p.parent, option, "give another file name")
 
 
+@_os_errors_named
 def output_dir(path: str | None, option: str) -> None:
     """A folder the command will create if needed and write into: not an existing file, and
     its nearest existing ancestor a folder one can write in."""
@@ -118,6 +137,7 @@ def output_dir(path: str | None, option: str) -> None:
     _writable_folder(ancestor, option, "give another folder")
 
 
+@_os_errors_named
 def input_file(path: str | None, option: str, *, suffixes: Iterable[str] | None = None) -> None:
     """A file the command will read: exists, is a file, can be opened (and has a suffix the
     command reads, when ``suffixes`` is given)."""
@@ -141,6 +161,7 @@ def input_file(path: str | None, option: str, *, suffixes: Iterable[str] | None 
         raise ConfigError(f"{option}: cannot read {p} ({e.strerror})") from None
 
 
+@_os_errors_named
 def input_dir(path: str | None, option: str) -> None:
     """A folder the command will read from."""
     if path is None:

@@ -15,10 +15,9 @@ def shipped_scenarios() -> list[str]:
 
 
 def scenario_path(name: str) -> Path:
-    p = SCENARIO_DIR / f"{name}.toml"
-    if not p.is_file():
+    if name not in shipped_scenarios():
         raise ConfigError(f"scenario: unknown scenario {name!r} (shipped: {', '.join(shipped_scenarios())})")
-    return p
+    return SCENARIO_DIR / f"{name}.toml"
 
 
 def load_scenario(name: str) -> Config:
