@@ -258,9 +258,11 @@ def check_blf(path: str | Path) -> int:
     header = _FILE_HEADER.unpack_from(data, 0)
     if header[0] != b"LOGG":
         raise _blf_error(p, 0, f"no BLF signature (LOGG), found {header[0]!r}")
-    header_size, declared_objects = header[1], header[12]
-    if not _FILE_HEADER.size <= header_size <= size:
-        raise _blf_error(p, 4, f"file header size {header_size} outside {_FILE_HEADER.size}..{size}")
+    header_size, file_size, declared_objects = header[1], header[10], header[12]
+    if not _blf.FILE_HEADER_SIZE <= header_size <= size:
+        raise _blf_error(p, 4, f"file header size {header_size} outside {_blf.FILE_HEADER_SIZE}..{size}")
+    if file_size not in (0, header_size, size):  # header_size: a writer that never finished
+        raise _blf_error(p, 16, f"the header gives a file size of {file_size} bytes, the file has {size}")
     inner = bytearray()
     pos = header_size
     while pos < size:

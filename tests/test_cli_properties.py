@@ -1,0 +1,993 @@
+"""Every subcommand driven with generated bad arguments and files (hypothesis).
+
+Each case takes a command line that would work and breaks exactly one thing: an option's value
+(out of range, not a number, NaN, an unknown name), an output path (a missing folder, a folder
+where a file is wanted, a file where a folder is wanted, a name too long, ``-`` where stdout
+is not possible), an input file (missing, a folder, random bytes, not UTF-8, not TOML, a config
+with one bad field, a CAN log with garbage in it), an unknown option or a missing one.  Every
+case must end with exit code 2 (1 for a run that diverges), exactly one line on stderr naming
+what is wrong, and no traceback.  The commands run in this process (stdout and stderr
+captured), so a case costs milliseconds: nothing reaches the work.  The number of generated
+cases is printed at the end of the session.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import io
+import json
+import math
+import os
+import re
+import shutil
+import tempfile
+import tomllib
+from collections import Counter
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from functools import cache
+from pathlib import Path
+
+import can
+import pytest
+from hypothesis import HealthCheck, event, given, settings
+from hypothesis import strategies as st
+
+from busr import ranges
+from busr.cli import build_parser, main
+from busr.errors import ConfigError
+from busr.numeric import make_backend
+from busr.params import TABLE2_A1, TABLE2_A2, TABLE2_B
+from busr.protocol.spec import SERVO, THRUST, Message
+from busr.scenario_files import scenario_path, shipped_scenarios
+from codegen.targets import resolve
+
+EXAMPLES = {"sim": 200, "bus monitor": 120, "codegen": 80, "bus stream": 80}  # per command; others:
+OTHER_EXAMPLES = 50
+CASES: Counter[str] = Counter()
+
+
+class _CaseCount:
+    """Prints the number of generated cases in pytest's terminal summary."""
+
+    def pytest_terminal_summary(self, terminalreporter) -> None:  # noqa: ANN001 - pytest's hook
+        if CASES:
+            per = ", ".join(f"{k} {v}" for k, v in sorted(CASES.items()))
+            terminalreporter.write_line(
+                f"CLI bad-input property test: {sum(CASES.values())} generated cases ({per})"
+            )
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _report_case_count(request: pytest.FixtureRequest) -> None:
+    manager = request.config.pluginmanager
+    if not manager.has_plugin("busr-cli-case-count"):
+        manager.register(_CaseCount(), "busr-cli-case-count")
+
+
+# ---------------------------------------------------------------------------------------- running
+
+
+@dataclass
+class Result:
+    code: int
+    out: str
+    err: str
+
+
+def run_cli(argv: list[str], entry: Callable[[list[str]], int] = main) -> Result:
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = entry(argv)
+        except SystemExit as e:  # argparse
+            code = e.code if isinstance(e.code, int) else 2
+    return Result(code, out.getvalue(), err.getvalue())
+
+
+def assert_one_line_error(r: Result, expect: int, argv: list[str]) -> None:
+    lines = r.err.splitlines()
+    assert "Traceback" not in r.err, (argv, r.err)
+    assert r.code == expect, (argv, r.code, r.err[-2000:])
+    assert len(lines) == 1, (argv, lines)
+    assert lines[0].startswith(("busr", "python -m busr.ranges")) and "error" in lines[0], (argv, lines)
+
+
+# ---------------------------------------------------------------------------------------- a workspace
+
+
+@cache
+def _logs() -> dict[str, bytes]:
+    """A valid .blf and .asc of a few command frames."""
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for suffix in (".blf", ".asc"):
+            p = Path(tmp) / f"good{suffix}"
+            w = can.Logger(str(p))
+            for k in range(6):
+                m = can.Message(arbitration_id=0x101 + k % 2, data=bytes([k] * 8), is_extended_id=False)
+                m.timestamp = 1.0 + 0.02 * k
+                w.on_message_received(m)
+            w.stop()
+            out[suffix] = p.read_bytes()
+    return out
+
+
+@contextlib.contextmanager
+def workspace() -> Iterator[Path]:
+    """A fresh folder (the current one meanwhile) with a file, a folder and valid inputs."""
+    old = Path.cwd()
+    with tempfile.TemporaryDirectory(prefix="busr-bad-") as tmp:
+        ws = Path(tmp)
+        (ws / "afile").write_text("a file\n")
+        (ws / "adir").mkdir()
+        shutil.copy(scenario_path("straight"), ws / "good.toml")
+        for suffix, data in _logs().items():
+            (ws / f"good{suffix}").write_bytes(data)
+        os.chdir(ws)
+        try:
+            yield ws
+        finally:
+            os.chdir(old)
+
+
+# ---------------------------------------------------------------------------------------- values
+
+TEXT = st.text(st.characters(blacklist_categories=("Cs",), blacklist_characters="\x00"), max_size=12)
+NAME = st.text(
+    st.characters(whitelist_categories=("L", "N"), whitelist_characters="_-. "), min_size=1, max_size=12
+)
+LONG_NAME = st.integers(256, 400).map(lambda n: "y" * n)
+
+
+def _parses(cast: Callable[[str], object], s: str) -> object | None:
+    try:
+        return cast(s)
+    except (ValueError, OverflowError):
+        return None
+
+
+def bad_int(lo: int, hi: int | None = None) -> st.SearchStrategy[str]:
+    """Text that argparse or the command refuses for an int option in lo..hi."""
+    numbers = [st.integers(max_value=lo - 1)] + ([st.integers(min_value=hi + 1)] if hi is not None else [])
+    text = TEXT.filter(
+        lambda s: (v := _parses(int, s)) is None or v < lo or (hi is not None and v > hi)  # type: ignore[operator]
+    )
+    return st.one_of(*(n.map(str) for n in numbers), text)
+
+
+def bad_float(
+    lo: float | None = None, hi: float | None = None, positive: bool = False
+) -> st.SearchStrategy[str]:
+    """Text for a float option that is refused: not a number, NaN, infinite, out of range."""
+
+    def bad(s: str) -> bool:
+        v = _parses(float, s)
+        if v is None or not math.isfinite(v):  # type: ignore[arg-type]
+            return True
+        return (positive and v <= 0) or (lo is not None and v < lo) or (hi is not None and v > hi)  # type: ignore[operator]
+
+    special = st.sampled_from(["nan", "inf", "-inf", "1e400", "NaN"])
+    out = [special, TEXT.filter(bad)]
+    if positive:
+        out.append(st.floats(max_value=0.0, allow_nan=False).map(repr))
+    if lo is not None:
+        out.append(st.floats(max_value=lo, exclude_max=True, allow_nan=False, allow_infinity=False).map(repr))
+    if hi is not None:
+        out.append(st.floats(min_value=hi, exclude_min=True, allow_nan=False, allow_infinity=False).map(repr))
+    return st.one_of(*out)
+
+
+def bad_choice(choices: tuple[str, ...]) -> st.SearchStrategy[str]:
+    return TEXT.filter(lambda s: s not in choices)
+
+
+def _backend_ok(name: str) -> bool:
+    try:
+        make_backend(name)
+    except ValueError:
+        return False
+    return True
+
+
+def bad_numeric(target: str | None = None) -> st.SearchStrategy[str]:
+    """A backend name that does not exist, or (with a target) one the target does not take."""
+
+    def bad(s: str) -> bool:
+        if target is None:
+            return not _backend_ok(s)
+        try:
+            resolve(target, s)
+        except ConfigError:
+            return True
+        return False
+
+    formats = st.integers(-5, 60).map(lambda f: f"q{f}")
+    names = st.sampled_from(["f16", "f128", "fixed32", "double", "", "all"])
+    unsupported = [n for n in ("f64", "f32", "fixed", "q8") if bad(n)]  # by this target
+    return st.one_of(TEXT, formats, names, *([st.sampled_from(unsupported)] if unsupported else [])).filter(
+        bad
+    )
+
+
+def bad_selection(every: tuple[str, ...] | list[str], valid: Callable[[str], bool]) -> st.SearchStrategy[str]:
+    """A ``busr sil`` selection (``a,b`` or ``all``) with an unknown item or nothing in it."""
+
+    def bad(s: str) -> bool:
+        if s == "all":
+            return False
+        items = [c.strip() for c in s.split(",") if c.strip()]
+        return not items or not all(valid(i) for i in items)
+
+    mixed = st.lists(st.one_of(st.sampled_from(list(every)), TEXT), min_size=1, max_size=3).map(",".join)
+    return st.one_of(TEXT, mixed, st.just(","), st.just(" ")).filter(bad)
+
+
+# ---------------------------------------------------------------------------------------- paths
+
+
+@st.composite
+def bad_output_file(draw: st.DrawFn, stdout: bool = False, suffix: str = ".json") -> str:
+    name = draw(NAME.filter(lambda s: s.strip(" .") != "")) + suffix
+    kinds = ["missing folder", "a folder", "under a file", "empty", "too long"] + (
+        [] if stdout else ["stdout"]
+    )
+    kind = draw(st.sampled_from(kinds))
+    event(f"output file: {kind}")
+    return {
+        "missing folder": lambda: str(Path("missing") / name),
+        "a folder": lambda: "adir",
+        "under a file": lambda: str(Path("afile") / name),
+        "empty": lambda: "",
+        "too long": lambda: draw(LONG_NAME) + suffix,
+        "stdout": lambda: "-",
+    }[kind]()
+
+
+@st.composite
+def bad_output_dir(draw: st.DrawFn) -> str:
+    kind = draw(st.sampled_from(["a file", "under a file", "too long", "empty"]))
+    event(f"output folder: {kind}")
+    name = draw(NAME.filter(lambda s: s.strip(" .") != ""))
+    return {
+        "a file": "afile",
+        "under a file": str(Path("afile") / name),
+        "too long": draw(LONG_NAME),
+        "empty": "",
+    }[kind]
+
+
+@st.composite
+def bad_input_dir(draw: st.DrawFn) -> str:
+    kind = draw(st.sampled_from(["missing", "a file", "too long"]))
+    event(f"input folder: {kind}")
+    return {"missing": "nosuch-folder", "a file": "afile", "too long": draw(LONG_NAME)}[kind]
+
+
+# ---------------------------------------------------------------------------------------- configs
+
+
+def _toml_key(k: str) -> str:
+    return k if re.fullmatch(r"[A-Za-z0-9_-]+", k) else json.dumps(k, ensure_ascii=False)
+
+
+def toml_value(v: object) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return "nan" if math.isnan(v) else ("inf" if v == math.inf else "-inf" if v == -math.inf else repr(v))
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)
+    if isinstance(v, list):
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{_toml_key(k)} = {toml_value(x)}" for k, x in v.items()) + " }"
+    raise TypeError(v)
+
+
+def dump_toml(data: dict) -> str:
+    """Enough TOML for a scenario: scalars, [tables] and [[arrays of tables]], inline below."""
+    lines: list[str] = []
+    tables = {k: v for k, v in data.items() if isinstance(v, dict)}
+    arrays = {
+        k: v for k, v in data.items() if isinstance(v, list) and v and all(isinstance(x, dict) for x in v)
+    }
+    for k, v in data.items():
+        if k not in tables and k not in arrays:
+            lines.append(f"{_toml_key(k)} = {toml_value(v)}")
+    for k, v in tables.items():
+        lines.append(f"[{_toml_key(k)}]")
+        lines += [f"{_toml_key(kk)} = {toml_value(vv)}" for kk, vv in v.items()]
+    for k, items in arrays.items():
+        for item in items:
+            lines.append(f"[[{_toml_key(k)}]]")
+            lines += [f"{_toml_key(kk)} = {toml_value(vv)}" for kk, vv in item.items()]
+    return "\n".join(lines) + "\n"
+
+
+@cache
+def _straight() -> dict:
+    return tomllib.loads(scenario_path("straight").read_text(encoding="utf-8"))
+
+
+def test_the_toml_writer_round_trips_the_shipped_scenario() -> None:
+    assert tomllib.loads(dump_toml(_straight())) == _straight()
+
+
+NOT_A_NUMBER = st.one_of(st.booleans(), TEXT, st.just([1.0]), st.just({"a": 1}))
+NON_FINITE = st.sampled_from([math.nan, math.inf, -math.inf])
+NOT_POSITIVE = st.one_of(
+    st.floats(max_value=0.0, allow_nan=False, allow_infinity=False), st.integers(max_value=0)
+)
+NEGATIVE = st.one_of(st.floats(max_value=-1e-300, allow_infinity=False), st.integers(max_value=-1))
+HUGE = st.floats(1e3, 1e300)
+
+
+def positive_bad() -> st.SearchStrategy[object]:
+    return st.one_of(NOT_POSITIVE, NON_FINITE, NOT_A_NUMBER)
+
+
+def nonneg_bad() -> st.SearchStrategy[object]:
+    return st.one_of(NEGATIVE, NON_FINITE, NOT_A_NUMBER)
+
+
+def any_number_bad() -> st.SearchStrategy[object]:
+    return st.one_of(NON_FINITE, NOT_A_NUMBER)
+
+
+def vector_bad(
+    length: int, element: st.SearchStrategy[object], good: tuple[float, ...] | None = None
+) -> st.SearchStrategy[object]:
+    """A list of valid values (``good``, default 1.0 each) with one bad element, or a list of the
+    wrong length."""
+    base = list(good or (1.0,) * length)
+
+    @st.composite
+    def one_bad(draw: st.DrawFn) -> list:
+        v = list(base)
+        v[draw(st.integers(0, length - 1))] = draw(element)
+        return v
+
+    wrong_length = st.integers(0, 6).filter(lambda n: n != length).map(lambda n: [1.0] * n)
+    return st.one_of(one_bad(), wrong_length)
+
+
+# (path in the parsed straight.toml, values that make it invalid); robots.N picks a robot
+FIELD_ERRORS: list[tuple[str, st.SearchStrategy[object]]] = [
+    ("simulation.step", st.one_of(positive_bad(), st.floats(0.21, 1e300), st.floats(5e-324, 1.3e-8))),
+    ("simulation.duration", st.one_of(positive_bad(), st.floats(1e-6, 5.0), st.floats(1e9, 1e300))),
+    ("simulation.metrics_start", st.one_of(nonneg_bad(), st.floats(60.0, 1e300))),
+    ("simulation.controller", st.one_of(bad_choice(("adrc", "pid")), st.integers())),
+    ("simulation.actuators", st.one_of(bad_choice(("ideal", "limited")), st.integers())),
+    ("formation.radius", st.one_of(positive_bad(), st.floats(995.0, 1e300))),
+    ("formation.yaw", any_number_bad()),
+    (
+        "graph.adjacency",
+        st.one_of(vector_bad(3, st.just([0, 0, 1])), st.just([[1, 0, 1], [1, 0, 0], [0, 1, 0]])),
+    ),
+    (
+        "graph.adjacency",
+        st.builds(
+            lambda w, i, j: [
+                [w if (r, c) == (i, j) else x for c, x in enumerate(row)]
+                for r, row in enumerate([[0, 0, 1], [1, 0, 0], [0, 1, 0]])
+            ],
+            nonneg_bad(),
+            st.integers(0, 2),
+            st.integers(0, 2),
+        ),
+    ),
+    ("graph.leader", st.one_of(vector_bad(3, nonneg_bad()), st.just([0.0, 0.0, 0.0]))),
+    ("trajectory.type", st.one_of(bad_choice(("line", "helix", "rectangle")), st.integers())),
+    ("trajectory.start", vector_bad(3, st.one_of(any_number_bad(), st.floats(1000.0, 1e300)))),
+    ("trajectory.velocity", vector_bad(3, st.one_of(any_number_bad(), st.floats(17.0, 1e300)))),
+    ("adrc.k1", st.one_of(positive_bad(), vector_bad(3, positive_bad()))),
+    ("adrc.td_speed", positive_bad()),
+    ("adrc.bandwidth", st.one_of(positive_bad(), vector_bad(3, positive_bad()))),
+    ("adrc.b0", positive_bad()),
+    ("adrc.beta", st.one_of(positive_bad(), vector_bad(3, positive_bad()))),
+    ("pid.kp", positive_bad()),
+    ("pid.ki", nonneg_bad()),
+    ("pid.kd", nonneg_bad()),
+    ("allocation.f_max", positive_bad()),
+    ("allocation.chi_max_deg", st.one_of(positive_bad(), st.floats(90.0, 1e300))),
+    (
+        "allocation.f_x_base",
+        st.one_of(NEGATIVE, NON_FINITE, TEXT.filter(lambda s: s != "auto"), st.booleans()),
+    ),
+    ("allocation.f_x_min", nonneg_bad()),
+    ("limits.v_max", positive_bad()),
+    ("limits.position", st.one_of(positive_bad(), st.floats(1e-9, 3.49))),
+    ("limits.velocity", st.one_of(positive_bad(), st.floats(1e-9, 0.099), st.floats(375.0, 1e300))),
+    ("limits.yaw", st.one_of(positive_bad(), st.floats(1e-9, 3.14))),
+    (
+        "plant.a1",
+        vector_bad(
+            4, st.one_of(any_number_bad(), st.floats(0.0, 1e300), st.floats(-1e300, -140.0)), TABLE2_A1
+        ),
+    ),
+    (
+        "plant.a2",
+        vector_bad(
+            4, st.one_of(any_number_bad(), st.floats(0.24, 1e300), st.floats(-1e300, -0.24)), TABLE2_A2
+        ),
+    ),
+    ("plant.b", vector_bad(4, positive_bad(), TABLE2_B)),
+    ("robots.N.position", vector_bad(3, st.one_of(any_number_bad(), st.floats(1000.001, 1e300)))),
+    ("robots.N.velocity", vector_bad(3, st.one_of(any_number_bad(), st.floats(50.001, 1e300)))),
+    ("robots.N.yaw", any_number_bad()),
+    ("robots.N.disturbance.u", st.one_of(NOT_A_NUMBER, st.just([3.0]))),
+    ("robots.N.disturbance.v", st.fixed_dictionaries({"amplitude": st.just(1.0), "period": positive_bad()})),
+    (
+        "robots.N.disturbance.w",
+        st.fixed_dictionaries({"amplitude": any_number_bad(), "period": st.just(1.0)}),
+    ),
+    (
+        "robots.N.disturbance.w",
+        st.fixed_dictionaries({"amplitude": st.just(1.0), "period": st.floats(5e-324, 1e-307)}),
+    ),
+    ("name", st.one_of(st.integers(), st.booleans(), st.just([1]))),
+    ("simulation", st.one_of(st.integers(), TEXT, st.just([1]))),
+    ("robots", st.one_of(st.just([]), st.just({"position": [0.0, 0.0, 0.0]}), st.integers())),
+]
+
+REQUIRED = [
+    "simulation",
+    "simulation.step",
+    "simulation.duration",
+    "formation",
+    "formation.radius",
+    "graph",
+    "graph.adjacency",
+    "graph.leader",
+    "trajectory",
+    "trajectory.type",
+    "trajectory.start",
+    "trajectory.velocity",
+    "adrc",
+    "adrc.k1",
+    "adrc.td_speed",
+    "adrc.bandwidth",
+    "adrc.b0",
+    "adrc.beta",
+    "robots",
+    "robots.N.position",
+]
+
+KNOWN_KEYS = {
+    "": {
+        "name",
+        "description",
+        "simulation",
+        "formation",
+        "graph",
+        "trajectory",
+        "adrc",
+        "pid",
+        "allocation",
+        "limits",
+        "plant",
+        "robots",
+    },
+    "simulation": {"duration", "step", "metrics_start", "controller", "actuators"},
+    "formation": {"radius", "yaw"},
+    "graph": {"adjacency", "leader"},
+    "trajectory": {"type", "start", "velocity"},
+    "adrc": {"k1", "td_speed", "bandwidth", "b0", "beta"},
+    "pid": {"kp", "ki", "kd"},
+    "allocation": {"f_max", "chi_max_deg", "f_x_base", "f_x_min"},
+    "limits": {"v_max", "position", "velocity", "yaw"},
+    "plant": {"a1", "a2", "b"},
+    "robots.N": {"position", "yaw", "velocity", "disturbance"},
+}
+
+
+def _walk(data: dict, path: str, robot: int) -> tuple[dict, str]:
+    keys = path.replace("robots.N", f"robots.{robot}").split(".")
+    d: object = data
+    for k in keys[:-1]:
+        d = d[int(k)] if isinstance(d, list) else d.setdefault(k, {})  # type: ignore[index,union-attr]
+    return d, keys[-1]  # type: ignore[return-value]
+
+
+@st.composite
+def bad_config(draw: st.DrawFn, run: bool = False) -> tuple[str, int]:
+    """TOML text of the straight scenario with one thing wrong, and the exit code it must give.
+    ``run``: also faults only a run can see (too many robot-steps: 2; a diverging plant: 1)."""
+    data = copy.deepcopy(_straight())
+    robot = draw(st.integers(0, 2))
+    kinds = ["field", "missing", "unknown key", "too few robots"] + (["budget", "diverges"] if run else [])
+    kind = draw(st.sampled_from(kinds))
+    event(f"config: {kind}")
+    expect = 2
+    if kind == "field":
+        path, values = draw(st.sampled_from(FIELD_ERRORS))
+        event(f"config field: {path}")
+        d, k = _walk(data, path, robot)
+        d[k] = draw(values)
+    elif kind == "missing":
+        d, k = _walk(data, draw(st.sampled_from(REQUIRED)), robot)
+        d.pop(k, None)
+    elif kind == "unknown key":
+        section = draw(st.sampled_from(sorted(KNOWN_KEYS)))
+        key = draw(TEXT.filter(lambda s, sec=section: s not in KNOWN_KEYS[sec]))
+        target = data if section == "" else _walk(data, section + ".x", robot)[0]
+        target[key] = 1.0
+    elif kind == "too few robots":
+        data["robots"] = data["robots"][: draw(st.integers(0, 1))]
+    elif kind == "budget":
+        data["simulation"]["step"] = draw(st.floats(1.5e-8, 1.7e-5))
+    else:  # a constant current no thruster holds against: the plant leaves limits.velocity
+        axis = draw(st.sampled_from(["u", "v", "w"]))
+        force = draw(st.floats(1e5, 1e300)) * draw(st.sampled_from([1.0, -1.0]))
+        data["robots"][robot]["disturbance"][axis] = {"amplitude": 0.0, "period": 1.0, "offset": force}
+        expect = 1
+    return dump_toml(data), expect
+
+
+@st.composite
+def bad_config_file(draw: st.DrawFn, run: bool = False) -> tuple[str, int]:
+    """A --config argument that cannot work, and its exit code."""
+    kind = draw(
+        st.sampled_from(
+            [
+                "config",
+                "config",
+                "config",
+                "missing",
+                "a folder",
+                "too long",
+                "random bytes",
+                "not UTF-8",
+                "not TOML",
+            ]
+        )
+    )
+    event(f"config file: {kind}")
+    if kind == "missing":
+        return "nosuch.toml", 2
+    if kind == "a folder":
+        return "adir", 2
+    if kind == "too long":
+        return draw(LONG_NAME) + ".toml", 2
+    name = "bad.toml"
+    if kind == "config":
+        text, expect = draw(bad_config(run))
+        Path(name).write_text(text, encoding="utf-8")
+        return name, expect
+    if kind == "random bytes":
+        data = draw(st.binary(max_size=200))
+    elif kind == "not UTF-8":
+        data = draw(st.binary(max_size=50)) + b"\xff\xfe" + draw(st.binary(max_size=50))
+    else:
+        data = ("[" + draw(TEXT) + "\nx = = 1\n").encode("utf-8")
+    Path(name).write_bytes(data)
+    return name, 2
+
+
+# ---------------------------------------------------------------------------------------- logs
+
+
+@st.composite
+def bad_log(draw: st.DrawFn) -> str:
+    """A --log file to read that is broken (or not readable here)."""
+    blf, asc = _logs()[".blf"], _logs()[".asc"]
+    kind = draw(
+        st.sampled_from(
+            [
+                "missing",
+                "a folder",
+                "format",
+                "random .blf",
+                "LOGG + garbage",
+                "truncated .blf",
+                "garbage after .blf",
+                "random .asc",
+                "garbage line in .asc",
+                "bad frame in .asc",
+                "empty .asc",
+            ]
+        )
+    )
+    event(f"log: {kind}")
+    if kind == "missing":
+        return "nosuch.blf"
+    if kind == "a folder":
+        return "adir"
+    if kind == "format":
+        name = "x" + draw(st.sampled_from([".mf4", ".xyz", ".gz", ".blf2", ""]))
+        Path(name).write_bytes(b"")
+        return name
+    nonzero = st.binary(min_size=1, max_size=64).filter(lambda b: any(b) and not b.startswith(b"LOBJ"))
+    garbage = st.binary(max_size=400).filter(_not_an_empty_blf_header)
+    data = {
+        "random .blf": lambda: draw(garbage),
+        "LOGG + garbage": lambda: draw(
+            garbage.map(lambda b: b"LOGG" + b[4:]).filter(_not_an_empty_blf_header)
+        ),
+        "truncated .blf": lambda: blf[: draw(st.integers(0, len(blf) - 1))],
+        "garbage after .blf": lambda: blf + draw(nonzero),
+        "random .asc": lambda: draw(
+            st.binary(max_size=300).filter(lambda b: not re.match(rb"\s*(date|base)", b))
+        ),
+        "garbage line in .asc": lambda: _asc_with_line(asc, draw(st.integers(0, 8)), "zz " + draw(TEXT)),
+        "bad frame in .asc": lambda: asc.replace(
+            b" 101 ", b" " + draw(st.sampled_from([b"XYZ", b"1g"])) + b" ", 1
+        ),
+        "empty .asc": lambda: draw(st.sampled_from([b"", b"\n\n", b"// only a comment\n"])),
+    }[kind]()
+    name = "bad" + (".blf" if "blf" in kind or "LOGG" in kind else ".asc")
+    Path(name).write_bytes(data)
+    return name
+
+
+def _not_an_empty_blf_header(data: bytes) -> bool:
+    """Random bytes could, by a fluke, spell a valid BLF file header with no objects after it
+    (header size = file size): an empty log, rightly read as 0 frames."""
+    return len(data) < 144 or int.from_bytes(data[4:8], "little") != len(data)
+
+
+def _asc_with_line(asc: bytes, at: int, line: str) -> bytes:
+    lines = asc.split(b"\n")
+    lines.insert(min(at, len(lines)), line.encode("utf-8"))
+    return b"\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------------- commands
+
+
+def _options_of(argv: list[str]) -> set[str]:
+    """Every option string of the (sub)command ``argv`` starts with, and of the parsers above it."""
+    parser = build_parser()
+    found: set[str] = set()
+    for word in [*argv, None]:
+        sub = None
+        for action in parser._actions:  # argparse keeps its actions here
+            found |= set(action.option_strings)
+            if action.choices and isinstance(action.choices, dict) and word in action.choices:
+                sub = action.choices[word]
+        if sub is None:
+            break
+        parser = sub
+    return found
+
+
+@st.composite
+def unknown_option(draw: st.DrawFn, argv: list[str]) -> list[str]:
+    known = _options_of(argv)
+    opt = "--" + draw(
+        st.text(
+            st.characters(whitelist_categories=("Ll", "Nd"), whitelist_characters="-_"),
+            min_size=1,
+            max_size=10,
+        )
+    )
+    if any(k.startswith(opt) for k in known):  # an abbreviation argparse would accept
+        opt = "--zz" + opt
+    return [*argv, opt, *draw(st.lists(TEXT.filter(lambda s: not s.startswith("-")), max_size=1))]
+
+
+@dataclass(frozen=True)
+class Command:
+    """A command line that works, and how each of its options can be broken."""
+
+    base: list[str]
+    options: dict[str, Callable[[], st.SearchStrategy]]  # option -> bad values (str, or a (path, code) pair)
+    required: tuple[str, ...] = ()
+
+
+def _range(m: Message) -> tuple[float, float]:
+    sig = m.values[0]
+    return sig.physical(sig.raw_min), sig.physical(sig.raw_max)
+
+
+def _targets_numerics(target: str) -> Callable[[], st.SearchStrategy]:
+    return lambda: bad_numeric(target)
+
+
+COMMANDS: dict[str, Command] = {
+    "sim": Command(
+        ["sim", "straight"],
+        {
+            "SCENARIO": lambda: TEXT.filter(lambda s: s not in shipped_scenarios() and not s.startswith("-")),
+            "--numeric": lambda: bad_numeric(),
+            "--controller": lambda: bad_choice(("adrc", "pid")),
+            "--actuators": lambda: bad_choice(("ideal", "limited")),
+            "--json": lambda: bad_output_file(stdout=True),
+            "--plot": lambda: st.one_of(
+                bad_output_file(suffix=".png"),
+                NAME.filter(lambda s: "." not in s),
+                NAME.map(lambda s: s + ".xyz"),
+            ),
+            "--config": lambda: bad_config_file(run=True),
+        },
+    ),
+    "codegen": Command(
+        ["codegen", "--target", "host", "--numeric", "f64", "--out", "gen"],
+        {
+            "--target": lambda: bad_choice(("host", "jetson", "stm32f407")),
+            "--numeric": lambda: bad_numeric("host"),
+            "--config": lambda: bad_config_file(),
+            "--max-neighbours": lambda: bad_int(1, 1024),
+            "--templates": lambda: st.one_of(bad_input_dir(), bad_templates("codegen")),
+            "--out": lambda: bad_output_dir(),
+        },
+        required=("--target", "--numeric", "--out"),
+    ),
+    "sil": Command(
+        [
+            "sil",
+            "--scenario",
+            "straight",
+            "--numeric",
+            "f64",
+            "--controller",
+            "adrc",
+            "--actuators",
+            "ideal",
+            "--steps",
+            "3",
+        ],
+        {
+            "--scenario": lambda: bad_selection(shipped_scenarios(), lambda s: s in shipped_scenarios()),
+            "--numeric": lambda: bad_selection(("f64", "f32", "fixed"), _backend_ok),
+            "--controller": lambda: bad_selection(("adrc", "pid"), lambda s: s in ("adrc", "pid")),
+            "--actuators": lambda: bad_selection(("ideal", "limited"), lambda s: s in ("ideal", "limited")),
+            "--call": lambda: bad_choice(("batch", "single")),
+            "--steps": lambda: bad_int(1),
+            "--jobs": lambda: bad_int(1, 256),
+            "--json": lambda: bad_output_file(stdout=True),
+            "--config": lambda: bad_config_file(),
+        },
+    ),
+    "pil": Command(
+        ["pil", "--target", "jetson", "--numeric", "f64", "--steps", "3"],
+        {
+            "--target": lambda: bad_choice(("stm32f407", "jetson")),
+            "--numeric": _targets_numerics("jetson"),
+            "--scenario": lambda: TEXT.filter(lambda s: s not in shipped_scenarios()),
+            "--controller": lambda: bad_choice(("adrc", "pid")),
+            "--steps": lambda: bad_int(1),
+            "--out": lambda: bad_output_dir(),
+            "--json": lambda: bad_output_file(stdout=True),
+            "--config": lambda: bad_config_file(),
+        },
+        required=("--target", "--numeric"),
+    ),
+    "firmware build": Command(
+        ["firmware", "build", "--target", "stm32f407", "--numeric", "f32", "--out", "fw"],
+        {
+            "--target": lambda: bad_choice(("stm32f407", "jetson")),
+            "--numeric": _targets_numerics("stm32f407"),
+            "--config": lambda: bad_config_file(),
+            "--out": lambda: bad_output_dir(),
+            "--json": lambda: bad_output_file(stdout=True),
+        },
+        required=("--target", "--numeric", "--out"),
+    ),
+    "bus stream": Command(
+        [
+            "bus",
+            "stream",
+            "straight",
+            "--interface",
+            "virtual",
+            "--channel",
+            "busr-bad",
+            "--receiver",
+            "python",
+            "--no-compare",
+        ],
+        {
+            "SCENARIO": lambda: TEXT.filter(lambda s: s not in shipped_scenarios() and not s.startswith("-")),
+            "--numeric": lambda: bad_numeric(),
+            "--receiver": lambda: bad_choice(("c", "python")),
+            "--timeout-periods": lambda: bad_int(1),
+            "--max-delta": lambda: bad_int(1, 15),
+            "--log": lambda: st.one_of(bad_output_file(suffix=".blf"), NAME.map(lambda s: s + ".xyz")),
+            "--json": lambda: bad_output_file(stdout=True),
+            "--bitrate": lambda: bad_int(1),
+            "--interface": lambda: TEXT.filter(lambda s: s not in can.VALID_INTERFACES),
+            "--config": lambda: bad_config_file(run=True),
+        },
+    ),
+    "bus send": Command(
+        [
+            "bus",
+            "send",
+            "--robot",
+            "1",
+            "--thrust",
+            "1",
+            "1",
+            "1",
+            "1",
+            "--servo",
+            "0",
+            "0",
+            "0",
+            "0",
+            "--interface",
+            "virtual",
+            "--channel",
+            "busr-bad",
+        ],
+        {
+            "--robot": lambda: bad_int(1, 15),
+            "--thrust": lambda: bad_vector(bad_float(*_range(THRUST))),
+            "--servo": lambda: bad_vector(bad_float(*_range(SERVO))),
+            "--counter": lambda: bad_int(0, 15),
+            "--repeat": lambda: bad_int(1),
+            "--bitrate": lambda: bad_int(1),
+            "--interface": lambda: TEXT.filter(lambda s: s not in can.VALID_INTERFACES),
+        },
+        required=("--robot", "--thrust", "--servo"),
+    ),
+    "bus estop": Command(
+        ["bus", "estop", "--robot", "1", "--interface", "virtual", "--channel", "busr-bad"],
+        {
+            "--robot": lambda: bad_int(0, 15),
+            "--counter": lambda: bad_int(0, 15),
+            "--bitrate": lambda: bad_int(1),
+            "--interface": lambda: TEXT.filter(lambda s: s not in can.VALID_INTERFACES),
+        },
+        required=("--robot",),
+    ),
+    "bus monitor": Command(
+        ["bus", "monitor", "--interface", "virtual", "--channel", "busr-bad", "--duration", "0.01"],
+        {
+            "--log": lambda: bad_log(),
+            "--count": lambda: bad_int(1),
+            "--duration": lambda: bad_float(positive=True),
+        },
+    ),
+    "protocol dbc": Command(
+        ["protocol", "dbc", "--out", "p.dbc"],
+        {"--out": lambda: bad_output_file(suffix=".dbc"), "--robots": lambda: bad_int(1, 15)},
+        required=("--out",),
+    ),
+    "protocol c": Command(
+        ["protocol", "c", "--out", "pc"],
+        {
+            "--out": lambda: bad_output_dir(),
+            "--templates": lambda: st.one_of(bad_input_dir(), bad_templates("protocol")),
+        },
+        required=("--out",),
+    ),
+}
+
+
+@st.composite
+def bad_vector(draw: st.DrawFn, element: st.SearchStrategy[str]) -> list[str]:
+    """Four values with one bad, or the wrong count."""
+    if draw(st.booleans()):
+        v = ["1e-3"] * 4
+        v[draw(st.integers(0, 3))] = draw(element)
+        return v
+    return ["0"] * draw(st.sampled_from([0, 1, 2, 3]))
+
+
+@st.composite
+def bad_templates(draw: st.DrawFn, kind: str) -> str:
+    """A template folder whose override of a shipped template does not render."""
+    if kind == "codegen":
+        from codegen.generator import FILES
+
+        names = sorted(t for t, _, _ in FILES)  # every one is rendered for the host target
+    else:
+        from codegen.protocol_gen import TEMPLATES
+
+        names = sorted(TEMPLATES.values())
+    name = draw(st.sampled_from(names))
+    body = draw(st.sampled_from(["syntax", "undefined", "not UTF-8"]))
+    event(f"template: {body}")
+    folder = Path("tpl")
+    folder.mkdir(exist_ok=True)
+    data = {
+        "syntax": lambda: ("{% if %}" + draw(TEXT)).encode("utf-8"),
+        "undefined": lambda: (
+            "{{ nosuch_" + draw(st.from_regex(r"[a-z]{1,8}", fullmatch=True)) + " }}"
+        ).encode(),
+        "not UTF-8": lambda: b"\xff\xfe{{ x }}",
+    }[body]()
+    (folder / name).write_bytes(data)
+    return str(folder)
+
+
+@st.composite
+def bad_command_line(draw: st.DrawFn, name: str) -> tuple[list[str], int]:
+    """A command line of ``name`` with one thing broken, and the exit code it must give."""
+    cmd = COMMANDS[name]
+    choices = ["option", "option", "option", "unknown option"] + (["missing option"] if cmd.required else [])
+    kind = draw(st.sampled_from(choices))
+    if kind == "unknown option":
+        event("unknown option")
+        return draw(unknown_option(cmd.base)), 2
+    if kind == "missing option":
+        opt = draw(st.sampled_from(cmd.required))
+        event(f"missing {opt}")
+        return _without(cmd.base, opt), 2
+    opt = draw(st.sampled_from(sorted(cmd.options)))
+    event(f"bad {opt}")
+    value = draw(cmd.options[opt]())
+    expect = 2
+    if isinstance(value, tuple):
+        value, expect = value
+    values = value if isinstance(value, list) else [value]
+    argv = _without(cmd.base, opt)
+    if opt == "SCENARIO":
+        return [*argv[: len(name.split())], *values, *argv[len(name.split()) :]], expect
+    if opt == "--config" and name in ("sim", "bus stream"):
+        argv = _without_scenario(argv, name)
+    return [*argv, f"{opt}={values[0]}"] if len(values) == 1 else [*argv, opt, *values], expect
+
+
+def _without(argv: list[str], opt: str) -> list[str]:
+    """``argv`` without option ``opt`` and its values (SCENARIO: the positional)."""
+    if opt == "SCENARIO":
+        return [a for a in argv if a != "straight"]
+    out, skip = [], False
+    for a in argv:
+        if a == opt:
+            skip = True
+            continue
+        if skip and not a.startswith("--"):
+            continue
+        skip = False
+        out.append(a)
+    return out
+
+
+def _without_scenario(argv: list[str], name: str) -> list[str]:
+    return [a for a in argv if a != "straight"]
+
+
+@pytest.mark.parametrize("name", sorted(COMMANDS))
+def test_bad_input_gives_one_line_and_exit_code(name: str) -> None:
+    @settings(
+        max_examples=EXAMPLES.get(name, OTHER_EXAMPLES),
+        deadline=None,
+        suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
+        database=None,
+    )
+    @given(data=st.data())
+    def cases(data: st.DataObject) -> None:
+        with workspace():
+            argv, expect = data.draw(bad_command_line(name))
+            r = run_cli(argv)
+        CASES[name] += 1
+        assert_one_line_error(r, expect, argv)
+
+    cases()
+
+
+@settings(max_examples=OTHER_EXAMPLES, deadline=None, database=None)
+@given(data=st.data())
+def test_bad_top_level_and_ranges_arguments(data: st.DataObject) -> None:
+    """Unknown commands, no command, and ``python -m busr.ranges`` with anything at all."""
+    commands = {"sim", "codegen", "sil", "pil", "firmware", "bus", "protocol"} | set(_subcommands())
+    kind = data.draw(st.sampled_from(["no command", "unknown command", "ranges"]))
+    event(kind)
+    if kind == "ranges":
+        word = data.draw(
+            st.one_of(TEXT.filter(lambda s: not s.startswith("-") and s != ""), TEXT.map(lambda s: "--x" + s))
+        )
+        argv, entry = [word], ranges.main
+    else:
+        argv = (
+            []
+            if kind == "no command"
+            else [data.draw(TEXT.filter(lambda s: s not in commands and s[:1] != "-"))]
+        )
+        entry = main
+    with workspace():
+        r = run_cli(argv, entry)
+    CASES["top level and ranges"] += 1
+    assert_one_line_error(r, 2, argv)
+
+
+def _subcommands() -> list[str]:
+    return [a for a in build_parser()._actions if a.choices and isinstance(a.choices, dict)][0].choices  # type: ignore[return-value]
