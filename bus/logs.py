@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import IO
 
 import can
+from can.io import asc as _asc
 from can.io import blf as _blf
 
 from busr.errors import ConfigError
@@ -175,6 +176,7 @@ class _Lines:
         self.asc = asc
         self.line = 0
         self.header = False  # .asc: a date or base line was seen
+        self.frames: list[int] = []  # .asc: lines that python-can must turn into a frame
 
     def __iter__(self) -> _Lines:
         return self
@@ -202,11 +204,23 @@ class _Lines:
         elif _ASC_TIMESTAMPED.match(s):
             if not self.header:
                 raise self.error("a timestamped line before the ASC header (a 'date' or 'base' line)")
+            if _asc.ASC_MESSAGE_REGEX.match(s):
+                self.frames.append(self.line)
         elif not _ASC_KNOWN.match(s):
             raise self.error(f"not an ASC line: {s[:40]!r}")
 
-    def error(self, what: str) -> ConfigError:
-        return ConfigError(f"{FIELD}: {self.p.name} line {self.line}: {what}")
+    def error(self, what: str, line: int | None = None) -> ConfigError:
+        return ConfigError(f"{FIELD}: {self.p.name} line {line or self.line}: {what}")
+
+    def check_frames(self, upto: int) -> None:
+        """Every frame line before line ``upto`` gave a frame (python-can drops some silently:
+        the first line after the header when neither 'internal events logged' nor 'Begin
+        Triggerblock' follows it)."""
+        while self.frames and self.frames[0] < upto:
+            line = self.frames.pop(0)
+            raise self.error("a CAN frame python-can skips (is a 'Begin Triggerblock' line missing?)", line)
+        if self.frames and self.frames[0] == upto:
+            self.frames.pop(0)
 
     def close(self) -> None:
         """python-can closes its file when done; the raw file is closed by its owner."""
@@ -221,7 +235,9 @@ def _read_text(p: Path, suffix: str, compressed: bool) -> Iterator[can.Message]:
             for msg in TEXT_READERS[suffix](lines):
                 if warned.first is not None:
                     break
+                lines.check_frames(lines.line)
                 yield msg
+            lines.check_frames(lines.line + 1)
         except ConfigError:
             raise
         except (OSError, EOFError) as e:

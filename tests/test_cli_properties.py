@@ -589,6 +589,7 @@ def bad_log(draw: st.DrawFn) -> str:
                 "garbage line in .asc",
                 "bad frame in .asc",
                 "empty .asc",
+                "asc frame python-can skips",
             ]
         )
     )
@@ -618,6 +619,9 @@ def bad_log(draw: st.DrawFn) -> str:
             b" 101 ", b" " + draw(st.sampled_from([b"XYZ", b"1g"])) + b" ", 1
         ),
         "empty .asc": lambda: draw(st.sampled_from([b"", b"\n\n", b"// only a comment\n"])),
+        "asc frame python-can skips": lambda: b"\n".join(
+            line for line in asc.split(b"\n") if not line.lower().startswith((b"internal", b"begin"))
+        ),
     }[kind]()
     name = "bad" + (".blf" if "blf" in kind or "LOGG" in kind else ".asc")
     Path(name).write_bytes(data)
