@@ -89,7 +89,8 @@ def test_a_changed_block_changes_the_c_and_sil_stays_exact(tmp_path: Path) -> No
     assert old in src
     adrc.write_text(src.replace(old, "b.add(z2, b.add(b.mul(l1, e), b.mul(b0, tau)))"), encoding="utf-8")
     env = {**os.environ, "PYTHONPATH": str(copy), "BUSR_CACHE": str(tmp_path / "cache")}
-    gen = _run(["-m", "busr.cli", "codegen", "--target", "host", "--numeric", "f32", "--out", "gen"], copy, env)
+    codegen = ["-m", "busr.cli", "codegen", "--target", "host", "--numeric", "f32", "--out", "gen"]
+    gen = _run(codegen, copy, env)
     assert gen.returncode == 0, gen.stderr
     original = generate("host", "f32").files["busr_adrc.c"]
     changed = (copy / "gen" / "busr_adrc.c").read_text(encoding="utf-8")
