@@ -34,6 +34,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from busr import numeric  # noqa: E402
+from busr.record import Recorder, Sink  # noqa: E402
 from busr.scenario_files import load_scenario, scenario_path  # noqa: E402
 from busr.simulate import simulate  # noqa: E402
 from pil.build import build_firmware  # noqa: E402
@@ -42,29 +43,31 @@ from pil.toolchain import ToolchainMissingError  # noqa: E402
 
 OPS = ("add", "sub", "mul", "div", "neg", "abs", "sqrt", "mul_int", "round_to_int", "min", "max")
 COMPARES = ("lt", "le", "gt", "ge", "eq")
+COUNTED = frozenset((*OPS, *COMPARES))
 _PC = re.compile(rb"\[[0-9a-f]+/([0-9a-f]+)/")
+
+
+class CountSink(Sink):
+    """Consumer of the recording (``busr.record``): how many backend ops of each kind ran."""
+
+    def __init__(self) -> None:
+        self.counts: Counter = Counter()
+
+    def op(self, name: str, args: tuple, result: object) -> None:
+        if name == "is_finite_within":  # |a| <= limit: an abs and a compare
+            self.counts["abs"] += 1
+            self.counts["le"] += 1
+        elif name == "clamp":  # min(max(a, lo), hi)
+            self.counts["max"] += 1
+            self.counts["min"] += 1
+        elif name in COUNTED:
+            self.counts[name] += 1
 
 
 def counting_backend(b: numeric.Backend) -> tuple[numeric.Backend, Counter]:
     """A backend that computes exactly as ``b`` and counts every op it is asked for."""
-    counts: Counter = Counter()
-    base = type(b)
-
-    def wrap(name: str):
-        op = getattr(b, name)
-
-        def counted(self, *args):
-            counts[name] += 1
-            return op(*args)
-
-        return counted
-
-    ns = {name: wrap(name) for name in (*OPS, *COMPARES)}
-    ns["is_finite_within"] = lambda self, a, limit: self.le(self.abs(a), limit)
-    cls = type(f"Counting{base.__name__}", (base,), ns)
-    c = cls.__new__(cls)
-    c.__dict__.update(b.__dict__)
-    return c, counts
+    sink = CountSink()
+    return Recorder(b, sink), sink.counts
 
 
 def op_count(numeric_name: str, steps: int) -> tuple[float, dict[str, int]]:

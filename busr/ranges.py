@@ -1,7 +1,8 @@
 """Range analysis for the fixed-point formats: the peak |value| of every op, per block.
 
-``RangeRecorder`` is the F64 backend that also records, for each controller function that
-computes, the largest magnitude any op result reached.  Running a scenario with it gives the
+``RangeRecorder`` runs the F64 backend through the one recording mechanism
+(``busr.record``) with a sink that keeps, for each block, the largest magnitude any op result
+reached.  Running a scenario with it gives the
 integer bits a Q format needs; ``check_fixed_range`` turns that into a config error when the
 chosen format is too narrow (docs/numerics.md has the table for the shipped scenarios).
 """
@@ -11,7 +12,6 @@ from __future__ import annotations
 import math
 import sys
 from collections import defaultdict
-from collections.abc import Callable
 
 from busr.numeric import F64, Backend, Fixed
 from busr.params import (
@@ -23,43 +23,34 @@ from busr.params import (
     robot_params,
     typed_values,
 )
+from busr.record import ARITHMETIC, BlockSink, Recorder
 
 MARGIN = 2.0  # required headroom: peak * MARGIN must fit the format
 
 
-def _recorded(op: Callable) -> Callable:
-    def f(self: RangeRecorder, *args: float) -> float:
-        return self._rec(op(*args))
-
-    return f
-
-
-class RangeRecorder(F64):
-    """F64 arithmetic that records max |result| per calling function."""
-
-    name = "f64"
+class PeakSink(BlockSink):
+    """Consumer of the recording (``busr.record``): max |result| of every op, per block."""
 
     def __init__(self) -> None:
+        super().__init__()
         self.peaks: dict[str, float] = defaultdict(float)
 
-    def _rec(self, v: float) -> float:
-        site = sys._getframe(2).f_code.co_name
-        a = math.fabs(v)
+    def op(self, name: str, args: tuple, result: object) -> None:
+        if name not in ARITHMETIC:
+            return
+        a = math.fabs(result)  # type: ignore[arg-type]
+        site = self.site
         if a > self.peaks[site] and math.isfinite(a):
             self.peaks[site] = a
-        return v
-
-    add = _recorded(F64.add)
-    sub = _recorded(F64.sub)
-    mul = _recorded(F64.mul)
-    div = _recorded(F64.div)
-    neg = _recorded(F64.neg)
-    sqrt = _recorded(F64.sqrt)
-    mul_int = _recorded(F64.mul_int)
 
     @property
     def peak(self) -> float:
         return max(self.peaks.values(), default=0.0)
+
+
+def RangeRecorder() -> Recorder:  # noqa: N802 (kept as the name callers know)
+    """A float64 backend that records the peak magnitude per block (``.sink.peaks``)."""
+    return Recorder(F64(), PeakSink())
 
 
 def scenario_ranges(cfg: Config, controller: str, actuators: str) -> dict[str, float]:
@@ -68,7 +59,8 @@ def scenario_ranges(cfg: Config, controller: str, actuators: str) -> dict[str, f
 
     rec = RangeRecorder()
     simulate(cfg, rec, controller, actuators)
-    return dict(sorted(rec.peaks.items(), key=lambda kv: -kv[1]))
+    peaks = rec.sink.peaks  # type: ignore[attr-defined]
+    return dict(sorted(peaks.items(), key=lambda kv: -kv[1]))
 
 
 def integer_bits_needed(peak: float) -> int:
