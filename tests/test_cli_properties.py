@@ -878,9 +878,9 @@ def bad_vector(draw: st.DrawFn, element: st.SearchStrategy[str]) -> list[str]:
 def bad_templates(draw: st.DrawFn, kind: str) -> str:
     """A template folder whose override of a shipped template does not render."""
     if kind == "codegen":
-        from codegen.generator import FILES
+        from codegen.generator import SKELETONS
 
-        names = sorted(t for t, _, _ in FILES)  # every one is rendered for the host target
+        names = sorted(SKELETONS)  # every one is rendered for the host target
     else:
         from codegen.protocol_gen import TEMPLATES
 
