@@ -1,7 +1,10 @@
-"""The ``busr`` command line: ``busr sim | codegen | sil | bus | protocol ...``.
+# PYTHON_ARGCOMPLETE_OK
+"""The ``busr`` command line: ``busr sim | codegen | sil | pil | bus | protocol ...``.
 
 Each command group lives in its own module with ``register(subparsers)``; this module only
-dispatches.  Config errors print one line naming the field and exit with code 2.
+dispatches and adds what every command shares: ``--version``, ``-v``/``-q`` (``busr.cliutil``),
+defaults in every ``--help``, and tab completion (argcomplete).  Config errors print one line
+naming the field and exit with code 2.
 """
 
 from __future__ import annotations
@@ -10,16 +13,49 @@ import argparse
 import importlib
 import sys
 
+from busr import __version__
+from busr.cliutil import HelpFormatter, add_verbosity, setup_logging
 from busr.params import ConfigError
 
 # modules that add subcommands: each defines register(subparsers) -> None
-COMMAND_MODULES = ("busr.sim_cli", "codegen.cli", "sil.cli", "busr.protocol.cli", "pil.cli")
+COMMAND_MODULES = (
+    "busr.sim_cli",
+    "codegen.cli",
+    "sil.cli",
+    "pil.cli",
+    "busr.protocol.cli",
+    "busr.completion_cli",
+)
+
+
+def _subparsers(p: argparse.ArgumentParser) -> list[argparse.ArgumentParser]:
+    """The parsers of p's subcommands (one level)."""
+    out: list[argparse.ArgumentParser] = []
+    for a in p._actions:
+        if isinstance(a, argparse._SubParsersAction):
+            out += list(dict.fromkeys(a.choices.values()))
+    return out
+
+
+def _finish(p: argparse.ArgumentParser) -> None:
+    """Every parser below p: the shared formatter, and -v/-q on the commands that run."""
+    for sp in _subparsers(p):
+        sp.formatter_class = HelpFormatter
+        if _subparsers(sp):
+            _finish(sp)
+        else:
+            add_verbosity(sp)
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="busr", description="VS-C-POV-ADRC formation control: simulate, generate C, prove equivalence."
+        prog="busr",
+        description="VS-C-POV-ADRC formation control: simulate, generate C, prove equivalence, "
+        "drive thrusters over CAN or serial.",
+        formatter_class=HelpFormatter,
     )
+    parser.add_argument("--version", action="version", version=f"busr {__version__}")
+    add_verbosity(parser, top=True)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMAND_MODULES:
         try:
@@ -29,12 +65,20 @@ def build_parser() -> argparse.ArgumentParser:
                 raise
             continue
         module.register(sub)
+    _finish(parser)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
+    try:
+        import argcomplete
+    except ModuleNotFoundError:  # completion is optional at run time
+        pass
+    else:
+        argcomplete.autocomplete(parser)
     args = parser.parse_args(argv)
+    setup_logging(args.verbose, args.quiet)
     try:
         return int(args.handler(args) or 0)
     except ConfigError as e:

@@ -54,12 +54,14 @@ class RangeRecorder(F64):
         return max(self.peaks.values(), default=0.0)
 
 
-def scenario_ranges(cfg: Config, controller: str, actuators: str) -> dict[str, float]:
+def scenario_ranges(
+    cfg: Config, controller: str, actuators: str, progress: Callable[[int, int], None] | None = None
+) -> dict[str, float]:
     """Peak |value| per block over a float64 run of the scenario."""
     from busr.simulate import simulate  # local: simulate imports this module's users
 
     rec = RangeRecorder()
-    simulate(cfg, rec, controller, actuators)
+    simulate(cfg, rec, controller, actuators, progress=progress)
     return dict(sorted(rec.peaks.items(), key=lambda kv: -kv[1]))
 
 
@@ -92,7 +94,7 @@ def fixed_overflow_error(cfg: Config, b: Fixed, controller: str, actuators: str)
     )
 
 
-def range_table() -> str:
+def range_table(progress: Callable[[int, int], None] | None = None) -> str:
     """Markdown table of the range analysis over the shipped scenarios (for docs/numerics.md)."""
     from busr.scenario_files import load_scenario, shipped_scenarios
 
@@ -104,7 +106,7 @@ def range_table() -> str:
         cfg = load_scenario(name)
         for controller in ("adrc", "pid"):
             for actuators in ("ideal", "limited"):
-                peaks = scenario_ranges(cfg, controller, actuators)
+                peaks = scenario_ranges(cfg, controller, actuators, progress)
                 block, peak = next(iter(peaks.items()))
                 bits = integer_bits_needed(peak)
                 rows.append(
@@ -113,5 +115,16 @@ def range_table() -> str:
     return "\n".join(rows)
 
 
+def main() -> None:
+    """``python -m busr.ranges``: the table, with a progress bar over the 12 runs."""
+    from busr.cliutil import progress
+    from busr.scenario_files import load_scenario, shipped_scenarios
+
+    total = 4 * sum(load_scenario(name).steps for name in shipped_scenarios())
+    with progress(total, "range analysis") as bar:
+        table = range_table(lambda k, n: bar.update(1))
+    print(table)
+
+
 if __name__ == "__main__":
-    print(range_table())
+    main()

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from busr.cliutil import log
 from busr.params import ConfigError
 from codegen.generator import generate
 from codegen.targets import TARGETS
@@ -52,7 +53,7 @@ def main(args: argparse.Namespace) -> int:
         template_dir=args.templates,
     )
     for name in code.overridden_templates:
-        print(f"busr codegen: template {name} from {args.templates} (overrides the built-in one)")
+        log.warning(f"codegen: template {name} from {args.templates} (overrides the built-in one)")
     out = Path(args.out)
     files = code.all_files()
     if args.check:
@@ -64,8 +65,8 @@ def main(args: argparse.Namespace) -> int:
         return 0
     code.write(out)
     mn = code.manifest["inputs"]["max_neighbours"]
-    print(
-        f"busr codegen: wrote {len(files)} files to {out} "
+    log.info(
+        f"codegen: wrote {len(files)} files to {out} "
         f"(target {code.target}, numeric {code.numeric}, max neighbours {mn})"
     )
     return 0

@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import re
 import subprocess
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -111,8 +112,11 @@ def build_firmware(
     *,
     extra_cflags: tuple[str, ...] = (),
     max_robots: int = MAX_ROBOTS,
+    progress: Callable[[str], None] | None = None,
 ) -> FirmwareBuild:
-    """Generate, cross-compile and link the firmware of (target, numeric) into ``out``."""
+    """Generate, cross-compile and link the firmware of (target, numeric) into ``out``.
+
+    ``progress(name)`` is called after each compiled object and linked image."""
     if target not in ("stm32f407", "jetson"):
         raise ConfigError(f"target: firmware targets are stm32f407 and jetson, not {target!r}")
     tgt, b = resolve(target, numeric)
@@ -140,9 +144,14 @@ def build_firmware(
     sources += [gen / n for n in sorted(render_protocol().files) if n.endswith(".c")]
     sources += [gen / "pil_glue.c", common / "frame.c", common / "pil_server.c"]
 
+    def run(cmd: list[str]) -> None:
+        _run(cmd)
+        if progress is not None:
+            progress(Path(cmd[-1]).name)
+
     def compile_one(src: Path, name: str | None = None, defines: tuple[str, ...] = ()) -> Path:
         o = obj / f"{name or src.stem}.o"
-        _run([tools.cc, *cflags, *defines, "-c", str(src), "-o", str(o)])
+        run([tools.cc, *cflags, *defines, "-c", str(src), "-o", str(o)])
         return o
 
     objects = [compile_one(s) for s in sources]
@@ -150,7 +159,7 @@ def build_firmware(
     if target == "stm32f407":
         objects += [compile_one(board / s) for s in STM32_BOARD]
         start = obj / "startup.o"
-        _run([tools.cc, *tgt.arch_flags, "-c", str(board / "startup.s"), "-o", str(start)])
+        run([tools.cc, *tgt.arch_flags, "-c", str(board / "startup.s"), "-o", str(start)])
         objects.append(start)
         pil_objs = [
             compile_one(board / "main_pil.c"),
@@ -173,7 +182,7 @@ def build_firmware(
         ]
         for name, extra in (("pil", pil_objs), ("fw", fw_objs), ("onboard", onboard_objs)):
             elf = out / f"busr-{name}.elf"
-            _run(
+            run(
                 [
                     tools.cc,
                     *ld,
@@ -188,7 +197,7 @@ def build_firmware(
     else:
         objects += [compile_one(board / "main.c"), compile_one(board / "link.c")]
         exe = out / "busr-jetson"
-        _run(
+        run(
             [
                 tools.cc,
                 *tgt.arch_flags,

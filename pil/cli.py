@@ -9,9 +9,10 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from busr.cliutil import log, plural, progress
 from busr.params import Config, ConfigError, load_config
 from busr.scenario_files import load_scenario, scenario_path, shipped_scenarios
-from pil.build import BuildError, build_firmware
+from pil.build import BuildError, FirmwareBuild, build_firmware
 from pil.link import LinkError
 from pil.runner import run_pil
 from pil.toolchain import ToolchainMissingError
@@ -19,6 +20,7 @@ from sil.cli import report
 
 TARGETS = ("stm32f407", "jetson")
 EXIT_ENVIRONMENT = 3  # toolchain or emulator missing, build or link failure
+DEFAULT_SCENARIO = "straight"
 
 
 def register(subparsers: Any) -> None:
@@ -50,7 +52,9 @@ def register(subparsers: Any) -> None:
     )
     _common(p)
     p.add_argument(
-        "--scenario", default="straight", help=f"shipped scenario ({', '.join(shipped_scenarios())})"
+        "--scenario",
+        default=DEFAULT_SCENARIO,
+        help=f"shipped scenario ({', '.join(shipped_scenarios())})",
     )
     p.add_argument("--controller", choices=("adrc", "pid"), help="default: the scenario's")
     p.add_argument("--actuators", choices=("ideal", "limited"), help="default: the scenario's")
@@ -58,6 +62,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--keep-going", action="store_true", help="finish the run after a mismatch")
     p.add_argument("--out", metavar="DIR", help="keep the firmware build here (default: a temporary folder)")
     p.add_argument("--json", metavar="FILE", help="write the counts as JSON (as busr sil does)")
+    p.add_argument(
+        "--junit",
+        metavar="FILE",
+        help="write JUnit XML: the run as one test case, its first mismatch as the failure message "
+        "(an emulator or toolchain problem as an error)",
+    )
     p.set_defaults(handler=pil_main)
 
 
@@ -72,10 +82,16 @@ def _environment_error(e: Exception) -> int:
     return EXIT_ENVIRONMENT
 
 
+def _build(target: str, numeric: str, out: Path, config: Path | None) -> FirmwareBuild:
+    """build_firmware with a progress bar over the compiled and linked files."""
+    with progress(None, f"build {target} {numeric}", unit="file") as bar:
+        return build_firmware(target, numeric, out, config, progress=lambda name: bar.update(1))
+
+
 def build_main(args: argparse.Namespace) -> int:
     config = Path(args.config) if args.config else None
     try:
-        fw = build_firmware(args.target, args.numeric, Path(args.out), config)
+        fw = _build(args.target, args.numeric, Path(args.out), config)
     except (ToolchainMissingError, BuildError) as e:
         return _environment_error(e)
     print(fw.report())
@@ -91,34 +107,64 @@ def _scenario(args: argparse.Namespace) -> tuple[Config, Path]:
     return load_scenario(args.scenario), scenario_path(args.scenario)
 
 
+def describe_run(args: argparse.Namespace, cfg: Config) -> str:
+    """Which scenario, controller and actuator mode run, and which of them are defaults."""
+    if args.config:
+        scenario = f"scenario {cfg.name} (from {args.config})"
+    else:
+        default = " (the default; --scenario to choose)" if args.scenario == DEFAULT_SCENARIO else ""
+        scenario = f"scenario {cfg.name}{default}"
+    controller = args.controller or f"{cfg.controller} (the scenario's)"
+    actuators = args.actuators or f"{cfg.actuators} (the scenario's)"
+    steps = f"first {plural(min(args.steps, cfg.steps), 'step')}" if args.steps else plural(cfg.steps, "step")
+    return (
+        f"{scenario}, controller {controller}, actuators {actuators}, {steps} x {plural(cfg.n, 'robot')}, "
+        f"{args.target} {args.numeric} on its emulator"
+    )
+
+
 def pil_main(args: argparse.Namespace) -> int:
     if args.steps is not None and args.steps < 1:
         raise ConfigError("steps: must be >= 1")
     cfg, path = _scenario(args)
+    log.info(describe_run(args, cfg))
     try:
         with tempfile.TemporaryDirectory(prefix="busr-pil-") as tmp:
             out = Path(args.out) if args.out else Path(tmp)
-            fw = build_firmware(args.target, args.numeric, out, path)
+            fw = _build(args.target, args.numeric, out, path)
             print(fw.report())
-            r = run_pil(
-                cfg,
-                args.target,
-                fw.numeric,
-                args.controller,
-                args.actuators,
-                build=fw,
-                max_steps=args.steps,
-                keep_going=args.keep_going,
-            )
+            total = min(cfg.steps, args.steps) if args.steps else cfg.steps
+            with progress(total, f"busr pil {args.target}") as bar:
+                r = run_pil(
+                    cfg,
+                    args.target,
+                    fw.numeric,
+                    args.controller,
+                    args.actuators,
+                    build=fw,
+                    max_steps=args.steps,
+                    keep_going=args.keep_going,
+                    progress=lambda k, n: bar.update(1),
+                )
     except (ToolchainMissingError, BuildError, LinkError) as e:
+        if args.junit:
+            from sil.junit import write_junit
+
+            name = f"{cfg.name} {args.numeric} on {args.target}"
+            write_junit(args.junit, "busr pil", f"busr.pil.{args.target}", [], [(name, str(e))])
         return _environment_error(e)
     print(
         f"busr pil: {r.scenario} {r.numeric} {r.controller} {r.actuators} on {args.target} (emulated): "
-        f"{r.robots} robots {r.steps} steps {r.values_compared} values {r.mismatches} mismatches "
-        f"{r.fault_steps} faults {r.seconds:.1f} s"
+        f"{plural(r.robots, 'robot')} {plural(r.steps, 'step')} {plural(r.values_compared, 'value')} "
+        f"{plural(r.mismatches, 'mismatch')} {plural(r.fault_steps, 'fault')} {r.seconds:.1f} s"
     )
     summary = report([r], r.seconds)
     summary["target"] = args.target
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    if args.junit:
+        from sil.junit import write_junit
+
+        write_junit(args.junit, "busr pil", f"busr.pil.{args.target}", [r])
+        log.info(f"JUnit report written to {args.junit}")
     return 1 if r.mismatches else 0

@@ -7,9 +7,10 @@ import json
 from pathlib import Path
 from typing import Any
 
+from busr.cliutil import log, plural, progress
 from busr.params import ConfigError
 from busr.scenario_files import shipped_scenarios
-from sil.matrix import ALL_ACTUATORS, ALL_CONTROLLERS, ALL_NUMERICS, expand, make_jobs, run_jobs
+from sil.matrix import ALL_ACTUATORS, ALL_CONTROLLERS, ALL_NUMERICS, Job, expand, make_jobs, run_jobs
 from sil.runner import CALL_MODES, RunResult
 
 
@@ -38,16 +39,24 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--steps", type=int, metavar="N", help="stop each run after N steps")
     p.add_argument("--keep-going", action="store_true", help="finish a run after a mismatch (count them all)")
-    p.add_argument("--jobs", type=int, default=None, metavar="N", help="worker processes (default 2)")
+    p.add_argument(
+        "--jobs", type=int, default=None, metavar="N", help="worker processes (default: 2, at most the cores)"
+    )
     p.add_argument("--json", metavar="FILE", help="write the counts and every run as JSON")
+    p.add_argument(
+        "--junit",
+        metavar="FILE",
+        help="write JUnit XML: one test case per run, the first mismatch as its failure message",
+    )
     p.set_defaults(handler=main)
 
 
 def _row(r: RunResult) -> str:
     return (
-        f"  {r.scenario:<10} {r.numeric:<5} {r.controller:<4} {r.actuators:<8} {r.robots:>2} robots "
-        f"{r.steps:>6} steps {r.values_compared:>9} values {r.mismatches:>4} mismatches "
-        f"{r.fault_steps:>4} faults {r.seconds:6.1f} s"
+        f"  {r.scenario:<10} {r.numeric:<5} {r.controller:<4} {r.actuators:<8} "
+        f"{plural(r.robots, 'robot'):>9} {plural(r.steps, 'step'):>11} "
+        f"{plural(r.values_compared, 'value'):>16} "
+        f"{plural(r.mismatches, 'mismatch'):>15} {plural(r.fault_steps, 'fault'):>11} {r.seconds:6.1f} s"
     )
 
 
@@ -66,20 +75,57 @@ def main(args: argparse.Namespace) -> int:
         max_steps=args.steps,
         keep_going=args.keep_going,
     )
-    print(f"busr sil: {len(jobs)} runs, host build, {args.call} calls")
-    results, wall = run_jobs(jobs, args.jobs, on_result=lambda r: print(_row(r), flush=True))
+    print(f"busr sil: {plural(len(jobs), 'run')}, host build, {args.call} calls")
+    log.info(describe_matrix(args, jobs))
+    total = sum(j.steps() for j in jobs)
+    with progress(total, "busr sil") as bar:
+
+        def show(r: RunResult) -> None:
+            bar.clear()
+            print(_row(r), flush=True)
+
+        def steps(done: int) -> None:
+            bar.update(done - bar.n)
+
+        results, wall = run_jobs(jobs, args.jobs, on_result=show, on_steps=steps)
     summary = report(results, wall)
     if args.json:
         Path(args.json).write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    if args.junit:
+        from sil.junit import write_junit
+
+        write_junit(args.junit, "busr sil", "busr.sil", results)
+        log.info(f"JUnit report written to {args.junit}")
     return 1 if summary["mismatches"] else 0
+
+
+def describe_matrix(args: argparse.Namespace, jobs: list[Job]) -> str:
+    """What runs, saying which choices are defaults: no silent ``all``."""
+
+    def axis(label: str, value: str, chosen: list[str]) -> str:
+        names = list(dict.fromkeys(chosen))
+        return f"{label if len(names) > 1 else label.rstrip('s')} {', '.join(names)}" + (
+            " (all: the default)" if value == "all" else ""
+        )
+
+    scen = [args.config] if args.config else [j.scenario for j in jobs]
+    return "; ".join(
+        (
+            axis("scenarios", "file" if args.config else args.scenario, scen),
+            axis("numerics", args.numeric, [j.numeric for j in jobs]),
+            axis("controllers", args.controller, [j.controller for j in jobs]),
+            axis("actuators", args.actuators, [j.actuators for j in jobs]),
+            f"first {plural(args.steps, 'step')} of each" if args.steps else "every step",
+        )
+    )
 
 
 def report(results: list[RunResult], wall: float) -> dict[str, Any]:
     """Print the totals and the first mismatch of the runs; returns their ``summarise``."""
     summary = summarise(results, wall)
     print(
-        f"compared {summary['steps']} steps ({summary['robot_steps']} robot-steps), "
-        f"{summary['values_compared']} values: {summary['mismatches']} differed ({wall:.1f} s)"
+        f"compared {plural(summary['steps'], 'step')} ({plural(summary['robot_steps'], 'robot-step')}), "
+        f"{plural(summary['values_compared'], 'value')}: {summary['mismatches']} differed ({wall:.1f} s)"
     )
     first = next((r.first_mismatch for r in results if r.first_mismatch), None)
     if first is not None:

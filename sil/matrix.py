@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import time
 from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from itertools import product
 from pathlib import Path
@@ -32,11 +33,14 @@ class Job:
     keep_going: bool = False
     is_file: bool = False
 
+    def steps(self) -> int:
+        """Control steps the run takes (unless it stops at a mismatch)."""
+        cfg = _config(self)
+        return cfg.steps if self.max_steps is None else min(cfg.steps, self.max_steps)
+
     def cost(self) -> float:
         """Rough relative cost (robot-steps), to start long runs first."""
-        cfg = _config(self)
-        steps = cfg.steps if self.max_steps is None else min(cfg.steps, self.max_steps)
-        return steps * cfg.n
+        return self.steps() * _config(self).n
 
 
 def _config(job: Job) -> Config:
@@ -82,7 +86,23 @@ def make_jobs(
     ]
 
 
-def run_job(job: Job) -> RunResult:
+PROGRESS_EVERY = 50  # steps between progress reports of a worker
+
+_done_steps = None  # multiprocessing.Value in the workers: steps finished by every worker
+
+
+def _init_worker(counter) -> None:
+    global _done_steps
+    _done_steps = counter
+
+
+def _report_steps(k: int, n: int) -> None:
+    if _done_steps is not None and (k % PROGRESS_EVERY == 0 or k == n):
+        with _done_steps.get_lock():
+            _done_steps.value += PROGRESS_EVERY if k % PROGRESS_EVERY == 0 else k % PROGRESS_EVERY
+
+
+def run_job(job: Job, progress: Callable[[int, int], None] | None = None) -> RunResult:
     return run_sil(
         _config(job),
         job.numeric,
@@ -91,14 +111,24 @@ def run_job(job: Job) -> RunResult:
         call=job.call,
         max_steps=job.max_steps,
         keep_going=job.keep_going,
+        progress=progress,
     )
 
 
+def _run_in_worker(job: Job) -> RunResult:
+    return run_job(job, _report_steps)
+
+
 def run_jobs(
-    jobs: list[Job], workers: int | None = None, on_result: Callable[[RunResult], None] | None = None
+    jobs: list[Job],
+    workers: int | None = None,
+    on_result: Callable[[RunResult], None] | None = None,
+    on_steps: Callable[[int], None] | None = None,
 ) -> tuple[list[RunResult], float]:
     """Run every job (longest first) in ``workers`` processes; returns results in job order and
-    the wall time.  Builds happen once, up front, in this process (the cache serves the rest)."""
+    the wall time.  Builds happen once, up front, in this process (the cache serves the rest).
+    ``on_steps(total)`` is told, a few times a second, how many steps all runs have done (a run
+    that stops at a mismatch counts as done)."""
     t0 = time.perf_counter()
     for nm in dict.fromkeys(j.numeric for j in jobs):
         build_numeric(nm)
@@ -107,17 +137,35 @@ def run_jobs(
     workers = workers or min(2, os.cpu_count() or 1)
     order = sorted(range(len(jobs)), key=lambda k: -jobs[k].cost())
     results: list[RunResult | None] = [None] * len(jobs)
+    skipped = 0  # steps of runs that stopped early
+
+    def finished(k: int, r: RunResult) -> None:
+        nonlocal skipped
+        results[k] = r
+        skipped += jobs[k].steps() - r.steps
+        if on_result:
+            on_result(r)
+
     if workers <= 1 or len(jobs) == 1:
+        base = 0
         for k in order:
-            results[k] = run_job(jobs[k])
-            if on_result:
-                on_result(results[k])
+
+            def step_done(i: int, n: int, base: int = base) -> None:
+                if on_steps and (i % PROGRESS_EVERY == 0 or i == n):
+                    on_steps(base + i + skipped)
+
+            r = run_job(jobs[k], step_done)
+            base += r.steps
+            finished(k, r)
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(run_job, jobs[k]): k for k in order}
-            for fut in as_completed(futures):
-                k = futures[fut]
-                results[k] = fut.result()
-                if on_result:
-                    on_result(results[k])
+        counter = multiprocessing.get_context().Value("q", 0)
+        with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, initargs=(counter,)) as pool:
+            futures = {pool.submit(_run_in_worker, jobs[k]): k for k in order}
+            pending = set(futures)
+            while pending:
+                done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    finished(futures[fut], fut.result())
+                if on_steps:
+                    on_steps(counter.value + skipped)
     return [r for r in results if r is not None], time.perf_counter() - t0

@@ -239,7 +239,7 @@ def test_templates_can_be_overridden_and_it_is_stated(tmp_path: Path, capsys) ->
     ]
     assert main(args) == 0
     assert (out / "busr_pid.c").read_text() == "/* my own PID: f32 */\n"
-    assert "busr_pid.c.j2" in capsys.readouterr().out
+    assert "busr_pid.c.j2" in capsys.readouterr().err
     manifest = json.loads((out / MANIFEST).read_text())
     assert manifest["inputs"]["templates"]["busr_pid.c.j2"]["origin"] == "override"
     assert manifest["inputs"]["templates"]["busr_adrc.c.j2"]["origin"] == "builtin"

@@ -1,0 +1,8 @@
+"""``python -m busr``: the ``busr`` command."""
+
+import sys
+
+from busr.cli import main
+
+if __name__ == "__main__":
+    sys.exit(main())

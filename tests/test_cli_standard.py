@@ -1,0 +1,103 @@
+"""What users expect of any command line: --version, python -m, completion, -v/-q, defaults in
+--help, counted nouns."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+from importlib.metadata import version
+from pathlib import Path
+
+import pytest
+
+from busr import __version__
+from busr.cli import _subparsers, build_parser, main
+from busr.cliutil import HelpFormatter, plural
+
+
+def _every_parser(p: argparse.ArgumentParser, path: tuple[str, ...] = ()):
+    yield path, p
+    for a in p._actions:
+        if isinstance(a, argparse._SubParsersAction):
+            for name, sp in a.choices.items():
+                yield from _every_parser(sp, (*path, name))
+
+
+def test_version_matches_the_installed_distribution(capsys) -> None:
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0
+    assert capsys.readouterr().out.strip() == f"busr {__version__}"
+    assert version("busr") == __version__
+
+
+def test_python_m_busr_runs_the_command() -> None:
+    r = subprocess.run([sys.executable, "-m", "busr", "--help"], capture_output=True, text=True, check=True)
+    assert r.stdout.startswith("usage: busr")
+    for command in ("sim", "codegen", "sil", "pil", "bus", "protocol", "completion"):
+        assert command in r.stdout
+
+
+def test_every_default_is_shown_in_help() -> None:
+    checked = 0
+    for path, p in _every_parser(build_parser()):
+        assert p.formatter_class is HelpFormatter, path
+        text = p.format_help()
+        assert "default: None" not in text, path
+        fmt = HelpFormatter(p.prog)
+        for a in p._actions:
+            if a.default in (None, False, argparse.SUPPRESS) or isinstance(a, argparse._SubParsersAction):
+                continue
+            if not a.option_strings and a.nargs not in ("?", "*"):
+                continue
+            assert "default" in fmt._get_help_string(a).lower(), (path, a.dest)
+            checked += 1
+    assert checked > 10
+
+
+def test_leaf_commands_take_verbosity_flags() -> None:
+    for path, p in _every_parser(build_parser()):
+        if path and not _subparsers(p):
+            flags = {s for a in p._actions for s in a.option_strings}
+            assert {"-v", "-q"} <= flags, path
+
+
+def test_quiet_and_verbose_go_through_logging(tmp_path: Path) -> None:
+    def codegen(*flags: str) -> subprocess.CompletedProcess:
+        cmd = ["codegen", "--target", "host", "--numeric", "f64", "--out", str(tmp_path / "c")]
+        return subprocess.run(
+            [sys.executable, "-m", "busr", *flags, *cmd], capture_output=True, text=True, check=True
+        )
+
+    assert "busr: codegen: wrote" in codegen().stderr
+    assert codegen("-q").stderr == ""
+    assert "busr: codegen: wrote" in codegen("-v").stderr
+    assert (tmp_path / "c" / "busr_controller.c").is_file()
+
+
+def test_completion_script_and_live_completion(tmp_path: Path) -> None:
+    r = subprocess.run([sys.executable, "-m", "busr", "completion", "bash"], capture_output=True, text=True)
+    assert r.returncode == 0 and "complete" in r.stdout and "busr" in r.stdout
+    answer = tmp_path / "answer"
+    env = dict(
+        os.environ,
+        _ARGCOMPLETE="1",
+        _ARGCOMPLETE_IFS="\n",
+        _ARGCOMPLETE_STDOUT_FILENAME=str(answer),
+        COMP_LINE="busr si",
+        COMP_POINT="7",
+    )
+    subprocess.run([sys.executable, "-m", "busr.cli"], env=env, capture_output=True, timeout=60)
+    assert set(answer.read_text().split()) == {"sim", "sil"}
+    env.update(COMP_LINE="busr sil --nu", COMP_POINT="13")
+    subprocess.run([sys.executable, "-m", "busr.cli"], env=env, capture_output=True, timeout=60)
+    assert answer.read_text().split() == ["--numeric"]
+
+
+def test_counted_nouns() -> None:
+    assert plural(1, "run") == "1 run"
+    assert plural(2, "run") == "2 runs"
+    assert plural(0, "mismatch") == "0 mismatches"
+    assert plural(1, "mismatch") == "1 mismatch"
