@@ -6,6 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
+from busr.cliutil import log
 from busr.metrics import Metrics, compute_metrics
 from busr.numeric import Backend, Fixed, make_backend
 from busr.params import ACTUATOR_MODES, Config, ConfigError, load_config
@@ -14,6 +15,7 @@ from busr.scenario_files import load_scenario, shipped_scenarios
 from busr.simulate import SimResult, simulate
 
 AXIS_NAMES = ("X_I", "Y_I", "Z_I")
+Window = tuple[float, float] | None
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -26,7 +28,27 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_scenario_arguments(p)
     p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
-    p.add_argument("--plot", metavar="FILE.png", help="write a figure like the paper's Figures 10-19")
+    p.add_argument(
+        "--plot",
+        metavar="DIR",
+        help="write the figures of the paper's Figures 10-14 (15-19 for spiral) into DIR, PNG and PDF; "
+        "runs the other controller too, for the VS-C-POV-ADRC / VS-POP-PID comparisons",
+    )
+    p.add_argument(
+        "--compare",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="with --plot: run the other controller too and overlay it (--no-compare: this controller "
+        "only, axes scaled to it)",
+    )
+    p.add_argument(
+        "--window",
+        nargs=2,
+        type=float,
+        metavar=("T0", "T1"),
+        help="with --plot: show only t = T0..T1 s, axes scaled to it (default: the whole run, axes "
+        "scaled to the steady state, the transient in insets)",
+    )
     p.set_defaults(handler=run)
 
 
@@ -72,6 +94,7 @@ def run_scenario(cfg: Config, b: Backend, controller: str, actuators: str) -> Si
 
 
 def run(args: argparse.Namespace) -> int:
+    window = plot_window(args)
     cfg = resolve_scenario(args)
     b = resolve_backend(args.numeric)
     controller = args.controller or cfg.controller
@@ -82,11 +105,45 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         Path(args.json).write_text(json.dumps(report_dict(result, m, args.numeric), indent=2) + "\n")
     if args.plot:
-        from busr.plot import plot_result
-
-        plot_result(result, args.plot)
-        print(f"figure written to {args.plot}")
+        plot(args, cfg, result, window)
     return 0
+
+
+def plot_window(args: argparse.Namespace) -> Window:
+    """--plot and --window checked before anything runs."""
+    from busr.plot import FIGURES
+
+    if args.window and not args.plot:
+        raise ConfigError("window: only with --plot DIR")
+    if args.plot and Path(args.plot).suffix.lower() in (".png", ".pdf", ".svg"):
+        raise ConfigError(f"plot: {args.plot}: give a folder, the figures are {len(FIGURES)} files each")
+    if not args.window:
+        return None
+    t0, t1 = args.window
+    if not 0 <= t0 < t1:
+        raise ConfigError(f"window: need 0 <= T0 < T1, got {t0:g} {t1:g}")
+    return t0, t1
+
+
+def plot(args: argparse.Namespace, cfg: Config, result: SimResult, window: Window) -> None:
+    """The figures, with the other controller run for the comparisons."""
+    from busr.plot import FIGURES, FORMATS, label, write_figures
+
+    if window is not None and window[0] >= cfg.duration:
+        raise ConfigError(f"window: T0 = {window[0]:g} s is after the end of the run ({cfg.duration:g} s)")
+    runs = {result.controller: result}
+    other = "pid" if result.controller == "adrc" else "adrc"
+    if args.compare:
+        log.info(
+            f"plot: also running {label(other)} ({other}) on {cfg.name} with numeric {args.numeric}, "
+            f"{result.actuators} actuators, for the comparison figures (--no-compare: leave it out)"
+        )
+        runs[other] = run_scenario(cfg, resolve_backend(args.numeric), other, result.actuators)
+    try:
+        write_figures(runs, args.plot, window)
+    except OSError as e:
+        raise ConfigError(f"plot: cannot write into {args.plot}: {e.strerror}") from None
+    log.info(f"plot: wrote {', '.join(FIGURES)} ({' + '.join(FORMATS)}) into {args.plot}")
 
 
 def report_dict(r: SimResult, m: Metrics, numeric: str) -> dict:

@@ -72,11 +72,27 @@ def test_limited_mode_reports_saturation(capsys, tmp_path: Path) -> None:
     assert d["unallocated_peak"] > 0.0
 
 
-def test_plot_writes_png(tmp_path: Path) -> None:
-    png = tmp_path / "fig.png"
-    assert main(["sim", "straight", "--plot", str(png)]) == 0
-    data = png.read_bytes()
-    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 50_000
+def test_plot_writes_every_figure_as_png_and_pdf(tmp_path: Path, capsys) -> None:
+    from busr.plot import FIGURES
+
+    out = tmp_path / "figs"
+    assert main(["sim", "straight", "--plot", str(out)]) == 0
+    assert "also running VS-POP-PID (pid)" in capsys.readouterr().err  # no silent second run
+    expected = sorted(f"{n}.{e}" for n in FIGURES for e in ("pdf", "png"))
+    assert sorted(p.name for p in out.iterdir()) == expected
+    for name in FIGURES:
+        png = (out / f"{name}.png").read_bytes()
+        assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 50_000, name
+        assert (out / f"{name}.pdf").read_bytes()[:5] == b"%PDF-", name
+
+
+def test_plot_options_are_checked_before_running(tmp_path: Path, capsys) -> None:
+    assert main(["sim", "straight", "--plot", str(tmp_path / "fig.png")]) == 2
+    assert "plot: " in capsys.readouterr().err and not (tmp_path / "fig.png").exists()
+    assert main(["sim", "straight", "--window", "0", "10"]) == 2
+    assert "window: only with --plot" in capsys.readouterr().err
+    assert main(["sim", "straight", "--plot", str(tmp_path / "f"), "--window", "10", "5"]) == 2
+    assert "window: need 0 <= T0 < T1" in capsys.readouterr().err
 
 
 def _config_with(tmp_path: Path, old: str, new: str) -> str:
