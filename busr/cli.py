@@ -23,7 +23,7 @@ COMMAND_MODULES = (
     "codegen.cli",
     "sil.cli",
     "pil.cli",
-    "busr.protocol.cli",
+    "bus.cli",
     "busr.completion_cli",
 )
 
