@@ -2,8 +2,13 @@
 describe received frames in physical units, write and read logs (.blf, .asc, any python-can format).
 
 The bus is whatever python-can opens: ``interface``/``channel``/``bitrate`` when given, otherwise
-python-can's own configuration (``~/.canrc``, ``can.ini``, ``CAN_INTERFACE``/``CAN_CHANNEL``/
-``CAN_BITRATE``).  Tests use ``interface="virtual"``.
+python-can's own configuration: on Linux and macOS the files ``~/can.conf``, ``/etc/can.conf``,
+``~/.can``, ``~/.canrc`` (on Windows ``~/can.conf``, ``can.ini``, ``%APPDATA%/can.ini``; the list
+is python-can's ``can.util.CONFIG_FILES``) and the environment variables ``CAN_INTERFACE``,
+``CAN_CHANNEL``, ``CAN_BITRATE`` and ``CAN_CONFIG`` (JSON).  Tests use ``interface="virtual"``.
+
+Log formats are python-can's, chosen by suffix; a format whose package is missing (``.mf4``
+needs asammdf) is a one-line error naming the package.
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
+import can.util
 
 from busr.params import ConfigError
 from busr.protocol import codec
@@ -55,7 +61,7 @@ def open_bus(opts: BusOptions, **extra: object) -> can.BusABC:
         if not opts.interface and "interface" not in kwargs and "None" in str(e):
             raise ConfigError(
                 "interface: none given (--interface) and no python-can configuration found "
-                "(~/.canrc, can.ini or CAN_INTERFACE)"
+                f"({config_sources()})"
             ) from None
         raise ConfigError(
             f"interface: cannot open the bus ({opts.interface or 'python-can configuration'}): {e}"
@@ -71,25 +77,48 @@ def opened(opts: BusOptions, **extra: object) -> Iterator[can.BusABC]:
         bus.shutdown()
 
 
+def config_sources() -> str:
+    """Where python-can looks for its configuration on this platform."""
+    files = ", ".join(dict.fromkeys(can.util.CONFIG_FILES))
+    return f"{files}, or the CAN_INTERFACE / CAN_CHANNEL / CAN_BITRATE / CAN_CONFIG environment variables"
+
+
+# log formats that need a package python-can does not install by itself
+LOG_PACKAGES = {".mf4": "asammdf"}
+
+
+def _missing_package(path: str | Path, e: Exception) -> ConfigError:
+    suffix = Path(path).suffix.lower()
+    pkg = LOG_PACKAGES.get(suffix, "the package python-can names")
+    return ConfigError(f"log: {suffix} files need the {pkg} package (pip install {pkg}); or use .blf or .asc")
+
+
 def open_logger(path: str | Path) -> can.io.generic.MessageWriter:
     """A python-can log writer chosen by the file suffix (.blf, .asc, ...)."""
     try:
         return can.Logger(str(path))
     except ValueError as e:
         raise ConfigError(f"log: {e} (use .blf or .asc)") from None
+    except (ImportError, NotImplementedError) as e:
+        raise _missing_package(path, e) from None
     except OSError as e:
         raise ConfigError(f"log: cannot write {path}: {e.strerror}") from None
 
 
 def read_log(path: str | Path) -> Iterator[can.Message]:
-    """The frames of a python-can log file."""
+    """The frames of a python-can log file (ASC time stamps made absolute, as BLF's are)."""
     p = Path(path)
     if not p.is_file():
         raise ConfigError(f"log: no file {p}")
     try:
-        reader = can.LogReader(str(p))
+        if p.suffix.lower() == ".asc":
+            reader = can.ASCReader(str(p), relative_timestamp=False)
+        else:
+            reader = can.LogReader(str(p))
     except ValueError as e:
         raise ConfigError(f"log: {e}") from None
+    except (ImportError, NotImplementedError) as e:
+        raise _missing_package(p, e) from None
     yield from reader
 
 

@@ -1,27 +1,31 @@
-"""``busr bus stream | send | estop | monitor`` and ``busr protocol dbc | c``."""
+"""``busr bus stream | send | estop | monitor | node`` and ``busr protocol dbc | c``.
+
+Every ``busr bus`` command talks either to a python-can bus (``--interface``, ``--channel``,
+``--bitrate`` or python-can's configuration) or to a serial port (``--serial PORT --baud B``,
+the protocol's COBS + CRC-16 framing, ``bus.serial_port``)."""
 
 from __future__ import annotations
 
 import argparse
-import json
-import math
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
-from busr.params import ACTUATOR_MODES, ConfigError
+from bus import stream_cli
+from busr.cliutil import log
+from busr.params import ConfigError
 from busr.protocol.spec import (
+    CONTROL_PERIOD_US,
     DEFAULT_MAX_DELTA,
-    DEFAULT_TIMEOUT_PERIODS,
     ESTOP_RESET,
     ESTOP_STOP,
-    FAULT_NAMES,
     MAX_ROBOT,
+    SERIAL_BAUD,
     SERVO,
-    STATUS,
     THRUST,
 )
 
-AXIS_NAMES = ("X_I", "Y_I", "Z_I")
 # ``bus estop`` defaults: a RESET is released only with a counter 1..max_delta after the latching
 # STOP's (mod 16), so the default RESET follows the default STOP.
 STOP_DEFAULT_COUNTER = 0
@@ -31,58 +35,13 @@ RESET_DEFAULT_COUNTER = STOP_DEFAULT_COUNTER + 1
 def register(sub: argparse._SubParsersAction) -> None:
     bus = sub.add_parser(
         "bus",
-        help="thruster/servo commands over CAN (python-can)",
-        description="The command protocol on a python-can bus (docs/protocol.md).",
+        help="thruster/servo commands over CAN (python-can) or a serial port",
+        description="The command protocol on a python-can bus or, with --serial, on a serial port "
+        "(COBS + CRC-16 framing; docs/protocol.md).",
     )
     bsub = bus.add_subparsers(dest="bus_command", required=True, metavar="SUBCOMMAND")
 
-    p = bsub.add_parser(
-        "stream",
-        help="run a scenario closed loop through the bus",
-        description="Run a scenario closed loop; every step each robot's commands go out on "
-        "the bus, a firmware-side receiver per robot (the generated C) validates them, and "
-        "what it accepts drives the plant.  Prints frame counts and tracking errors, "
-        "next to the same run without the bus.",
-    )
-    p.add_argument("scenario", nargs="?", help="shipped scenario name or a .toml file")
-    p.add_argument("--config", metavar="FILE", help="a scenario TOML file of your own")
-    p.add_argument("--controller", choices=("adrc", "pid"), help="default: the scenario's")
-    p.add_argument("--numeric", default="f64", help="f64 | f32 | fixed | qF, default f64")
-    p.add_argument(
-        "--actuators",
-        choices=ACTUATOR_MODES,
-        default="limited",
-        help="default limited: the bus carries 0..3.8 N and +-pi/6, as the thrusters do; ideal "
-        "commands above that are clipped by the encoder (and reported)",
-    )
-    p.add_argument(
-        "--receiver",
-        choices=("c", "python"),
-        default="c",
-        help="firmware-side receiver: the generated C (default) or the Python reference",
-    )
-    p.add_argument(
-        "--timeout-periods",
-        type=int,
-        default=DEFAULT_TIMEOUT_PERIODS,
-        help=f"watchdog timeout in control periods (default {DEFAULT_TIMEOUT_PERIODS})",
-    )
-    p.add_argument(
-        "--max-delta",
-        type=int,
-        default=DEFAULT_MAX_DELTA,
-        help=f"largest accepted counter step (default {DEFAULT_MAX_DELTA})",
-    )
-    p.add_argument("--log", metavar="FILE", help="write the traffic as a python-can log (.blf, .asc)")
-    p.add_argument("--json", metavar="FILE", help="write the frame counts and metrics as JSON")
-    p.add_argument(
-        "--compare",
-        action=argparse.BooleanOptionalAction,
-        default=True,
-        help="also run without the bus and print the MSE deviation (default on)",
-    )
-    _bus_arguments(p)
-    p.set_defaults(handler=run_stream_cmd)
+    stream_cli.register(bsub, _link_arguments)
 
     p = bsub.add_parser("send", help="send one (or --repeat N) thrust + servo command pair")
     p.add_argument("--robot", type=int, required=True, help=f"robot id 1..{MAX_ROBOT}")
@@ -90,7 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--servo", type=float, nargs=4, required=True, metavar="CHI", help="chi1..chi4 (rad)")
     p.add_argument("--counter", type=int, default=0, help="alive counter of the first pair (0..15)")
     p.add_argument("--repeat", type=int, default=1, help="send N pairs, one per control period")
-    _bus_arguments(p)
+    _link_arguments(p)
     p.set_defaults(handler=run_send)
 
     p = bsub.add_parser(
@@ -117,15 +76,36 @@ def register(sub: argparse._SubParsersAction) -> None:
         f"a RESET); a RESET needs the latching STOP's counter + 1..max_delta (default "
         f"{DEFAULT_MAX_DELTA}), mod 16",
     )
-    _bus_arguments(p)
+    _link_arguments(p)
     p.set_defaults(handler=run_estop)
 
     p = bsub.add_parser("monitor", help="decode live traffic, or a log file, into physical units")
     p.add_argument("--log", metavar="FILE", help="read this python-can log (.blf, .asc) instead of the bus")
-    p.add_argument("--count", type=int, help="stop after N frames")
-    p.add_argument("--duration", type=float, help="stop after S seconds (live)")
-    _bus_arguments(p)
+    p.add_argument("--count", type=int, help="stop after N frames (default: no limit)")
+    p.add_argument("--duration", type=float, help="stop after S seconds, live (default: until Ctrl-C)")
+    _link_arguments(p)
     p.set_defaults(handler=run_monitor)
+
+    p = bsub.add_parser(
+        "node",
+        help="a software command node on a serial port (the generated receiver)",
+        description="Act as the thruster/servo node(s) on a serial line without hardware: frames "
+        "from the port go through the generated C deframer and receiver (one per --robot), status "
+        "frames go back every 100 ms.  With --pty it makes a pseudo-terminal pair and prints the "
+        "device to give bus stream / send / estop / monitor --serial.",
+    )
+    where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument("--serial", metavar="PORT", help="the node's end of an existing line")
+    where.add_argument("--pty", action="store_true", help="make a pseudo-terminal pair (POSIX)")
+    p.add_argument("--baud", type=int, default=SERIAL_BAUD, help="baud rate")
+    p.add_argument(
+        "--robot", type=int, action="append", metavar="R", help="robot id of a node (repeat; default: 1)"
+    )
+    p.add_argument(
+        "--receiver", choices=("c", "python"), default="c", help="the generated C or the Python one"
+    )
+    p.add_argument("--duration", type=float, help="stop after S seconds (default: until Ctrl-C)")
+    p.set_defaults(handler=run_node)
 
     proto = sub.add_parser("protocol", help="protocol artefacts: DBC file, generated C")
     psub = proto.add_subparsers(dest="protocol_command", required=True, metavar="SUBCOMMAND")
@@ -139,19 +119,48 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=run_c)
 
 
-def _bus_arguments(p: argparse.ArgumentParser) -> None:
+def _link_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("bus (python-can; unset options come from python-can's configuration)")
     g.add_argument("--interface", help="python-can interface: virtual, socketcan, pcan, slcan, ...")
     g.add_argument("--channel", help="channel, e.g. can0 or busr (virtual)")
     g.add_argument("--bitrate", type=int, help="bit rate (bit/s)")
+    s = p.add_argument_group("serial (instead of a CAN bus: the protocol's COBS + CRC-16 framing)")
+    s.add_argument(
+        "--serial",
+        metavar="PORT",
+        help="serial port: /dev/ttyUSB0, /dev/ttyTHS1, /dev/pts/N, COM4, socket://HOST:PORT, ...",
+    )
+    s.add_argument("--baud", type=int, default=SERIAL_BAUD, help="baud rate, with --serial")
 
 
-def _bus_options(args: argparse.Namespace):
+def link_options(args: argparse.Namespace):
+    """SerialOptions with --serial, else the python-can BusOptions."""
     from bus.can_bus import BusOptions
+    from bus.serial_port import SerialOptions
 
+    if args.serial is not None:
+        given = [f"--{n}" for n in ("interface", "channel", "bitrate") if getattr(args, n) is not None]
+        if given:
+            raise ConfigError(f"serial: --serial and {', '.join(given)} exclude each other (serial or CAN)")
+        if args.baud <= 0:
+            raise ConfigError(f"baud: must be > 0, got {args.baud}")
+        return SerialOptions(args.serial, args.baud)
+    if args.baud != SERIAL_BAUD:
+        raise ConfigError("baud: only with --serial")
     if args.bitrate is not None and args.bitrate <= 0:
         raise ConfigError(f"bitrate: must be > 0, got {args.bitrate}")
     return BusOptions(args.interface, args.channel, args.bitrate)
+
+
+@contextmanager
+def opened_link(args: argparse.Namespace) -> Iterator:
+    """The bus or serial port of the command line: ``send(msg)``, ``recv(timeout)``."""
+    from bus.can_bus import opened
+    from bus.serial_port import SerialOptions, opened_serial
+
+    opts = link_options(args)
+    with opened_serial(opts) if isinstance(opts, SerialOptions) else opened(opts) as link:
+        yield link
 
 
 def _robot(r: int, broadcast: bool = False) -> int:
@@ -167,133 +176,6 @@ def _counter(c: int) -> int:
     return c
 
 
-# ---------------------------------------------------------------------------------------- stream
-
-
-def run_stream_cmd(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
-    from bus.can_bus import open_logger
-    from bus.stream import run_stream
-    from busr.numeric import Fixed
-    from busr.ranges import check_fixed_limits
-    from busr.sim_cli import resolve_backend, resolve_scenario
-
-    cfg = resolve_scenario(args)
-    b = resolve_backend(args.numeric)
-    if isinstance(b, Fixed):
-        check_fixed_limits(cfg, b)
-    controller = args.controller or cfg.controller
-    opts = _bus_options(args)
-    log = open_logger(args.log) if args.log else None
-    try:
-        with tqdm(total=cfg.steps, delay=1.0, unit="step", desc=cfg.name, leave=False, disable=None) as bar:
-            report = run_stream(
-                cfg,
-                lambda: resolve_backend(args.numeric),
-                controller,
-                args.actuators,
-                opts,
-                receiver=args.receiver,
-                timeout_periods=args.timeout_periods,
-                max_delta=args.max_delta,
-                log=log,
-                compare=args.compare,
-                progress=lambda k, n: bar.update(1),
-            )
-    finally:
-        if log is not None:
-            log.stop()
-    print(format_stream_report(report, args, opts))
-    if args.json:
-        Path(args.json).write_text(json.dumps(stream_report_dict(report, args), indent=2) + "\n")
-    if args.log:
-        print(f"log written to {args.log}")
-    return 0
-
-
-def stream_report_dict(report, args: argparse.Namespace) -> dict:
-    """The JSON report of ``bus stream``."""
-    c = report.counts
-    return {
-        "scenario": report.result.config.name,
-        "controller": report.result.controller,
-        "numeric": args.numeric,
-        "actuators": report.result.actuators,
-        "receiver": args.receiver,
-        "steps": int(len(report.result.t)),
-        "frames": {
-            "commands_sent": c.commands_sent,
-            "accepted": c.accepted,
-            "rejected": c.rejected,
-            "rejected_by_reason": c.rejected_by_reason(),
-            "ignored": c.ignored,
-            "clipped": c.clipped,
-            "status_received": c.status_received,
-            "status_crc_errors": c.status_crc_errors,
-        },
-        "status": {str(k): v for k, v in c.status.items()},
-        "metrics": report.metrics.to_dict(),
-        "metrics_without_bus": report.reference.to_dict() if report.reference else None,
-        "wall_time_s": report.elapsed_s,
-    }
-
-
-def format_stream_report(report, args: argparse.Namespace, opts) -> str:
-    from bus.stream import max_mse_deviation
-
-    r, m, c, ref = report.result, report.metrics, report.counts, report.reference
-    cfg = r.config
-    where = f"{opts.interface or 'python-can config'}:{opts.channel or '-'}"
-    rej = ", ".join(f"{k} {v}" for k, v in c.rejected_by_reason().items()) or "none"
-    lines = [
-        f"{cfg.name} through the bus ({where}): {cfg.n} robots, {len(r.t)} steps at h = {cfg.step:g} s, "
-        f"controller {r.controller}, numeric {args.numeric}, actuators {r.actuators}, "
-        f"receiver {args.receiver}",
-        "",
-        f"Frames: {c.commands_sent} command frames sent, {c.accepted} accepted, {c.rejected} rejected "
-        f"({rej}); {c.ignored} seen by a node but addressed to another robot",
-        f"Encoder: {c.clipped} commanded values clipped to the bus range "
-        f"(thrust 0..{THRUST.values[0].physical(THRUST.values[0].raw_max):g} N, "
-        f"servo +-{SERVO.values[0].physical(SERVO.values[0].raw_max):g} rad)",
-        f"Status: {c.status_received} status frames from the MCUs ({c.status_crc_errors} with a bad CRC)",
-    ]
-    for robot, st in sorted(c.status.items()):
-        wd = STATUS.signal("wd_state").choices.get(int(st["wd_state"]), "?")
-        flags = "|".join(n for b, n in FAULT_NAMES.items() if int(st["fault"]) & b) or "-"
-        lines.append(
-            f"  robot {robot}: watchdog {wd}, faults {flags}, rejected length {st['rej_length']} "
-            f"crc {st['rej_crc']} counter {st['rej_counter']} range {st['rej_range']} pair {st['rej_pair']}"
-        )
-    lines += [
-        "",
-        f"Mean square tracking error over t >= {m.metrics_start:g} s (m^2)"
-        + ("   bus / without bus" if ref else ""),
-    ]
-    for i in range(cfg.n):
-        for a, name in enumerate(AXIS_NAMES):
-            row = f"  robot {i + 1} {name:<4} {m.mse[i][a]:12.4e}"
-            if ref:
-                dev = (m.mse[i][a] - ref.mse[i][a]) / ref.mse[i][a] if ref.mse[i][a] else math.inf
-                row += f"  {ref.mse[i][a]:12.4e}  {100 * dev:+8.3f} %"
-            lines.append(row)
-    lines.append(
-        f"Formation distance error: RMS {m.formation_error_rms:.4f} m, max {m.formation_error_max:.4f} m"
-        + (f" (without bus: RMS {ref.formation_error_rms:.4f} m)" if ref else "")
-    )
-    if ref:
-        lines.append(
-            f"Largest MSE deviation from the run without the bus: {100 * max_mse_deviation(m, ref):.3f} %"
-        )
-    if r.actuators == "ideal" and c.clipped:
-        lines.append(
-            "Note: ideal actuators ask for more than the thrusters (and the bus) carry; "
-            "use --actuators limited for a run the firmware can follow."
-        )
-    lines.append(f"Wall time {report.elapsed_s:.1f} s")
-    return "\n".join(lines)
-
-
 # ---------------------------------------------------------------------------------------- send / estop
 
 
@@ -305,8 +187,8 @@ def _check_range(kind: str, values: list[float], sig) -> None:
 
 
 def run_send(args: argparse.Namespace) -> int:
-    from bus.can_bus import command_frames, describe, opened
-    from busr.protocol.spec import CONTROL_PERIOD_US
+    from bus.can_bus import command_frames, describe
+    from bus.realtime import Pacer
 
     robot = _robot(args.robot)
     counter = _counter(args.counter)
@@ -314,21 +196,22 @@ def run_send(args: argparse.Namespace) -> int:
     _check_range("servo", args.servo, SERVO.values[0])
     if args.repeat < 1:
         raise ConfigError(f"repeat: must be >= 1, got {args.repeat}")
-    with opened(_bus_options(args)) as bus:
-        t0 = time.monotonic()
+    pacer = Pacer(CONTROL_PERIOD_US * 1e-6)
+    with opened_link(args) as link:
         for k in range(args.repeat):
-            if k:
-                time.sleep(max(0.0, t0 + k * CONTROL_PERIOD_US * 1e-6 - time.monotonic()))
+            pacer.wait(k)
             msgs, _ = command_frames(robot, args.thrust, args.servo, (counter + k) % 16)
             for m in msgs:
-                bus.send(m)
-                m.timestamp = time.time()
-                print(describe(m))
+                link.send(m)
+                m.timestamp, m.is_rx = time.time(), False
+            pacer.sent(k)
+            for m in msgs:
+                print(describe(m), flush=True)
     return 0
 
 
 def run_estop(args: argparse.Namespace) -> int:
-    from bus.can_bus import describe, estop_frame, opened
+    from bus.can_bus import describe, estop_frame
 
     robot = _robot(args.robot, broadcast=True)
     if args.counter is None:
@@ -336,9 +219,9 @@ def run_estop(args: argparse.Namespace) -> int:
     else:
         counter = _counter(args.counter)
     m = estop_frame(robot, ESTOP_RESET if args.reset else ESTOP_STOP, counter)
-    with opened(_bus_options(args)) as bus:
-        bus.send(m)
-    m.timestamp = time.time()
+    with opened_link(args) as link:
+        link.send(m)
+    m.timestamp, m.is_rx = time.time(), False
     print(describe(m))
     return 0
 
@@ -347,7 +230,7 @@ def run_estop(args: argparse.Namespace) -> int:
 
 
 def run_monitor(args: argparse.Namespace) -> int:
-    from bus.can_bus import describe, interpret, opened, read_log
+    from bus.can_bus import describe, interpret, read_log
 
     if args.count is not None and args.count < 1:
         raise ConfigError(f"count: must be >= 1, got {args.count}")
@@ -367,12 +250,48 @@ def run_monitor(args: argparse.Namespace) -> int:
                 break
     else:
         end = time.monotonic() + args.duration if args.duration else None
-        with opened(_bus_options(args)) as bus:
+        with opened_link(args) as link:
             while end is None or time.monotonic() < end:
-                msg = bus.recv(timeout=0.1 if end is None else max(0.0, min(0.1, end - time.monotonic())))
+                msg = link.recv(timeout=0.1 if end is None else max(0.0, min(0.1, end - time.monotonic())))
                 if msg is not None and show(msg):
                     break
+            errors = getattr(link, "framing_errors", None)
+        if errors is not None:
+            print(
+                f"{n} frames, {bad} with a bad CRC; serial framing errors: COBS {errors['cobs']}, "
+                f"length {errors['length']}, CRC {errors['crc']}"
+            )
+            return 0
     print(f"{n} frames, {bad} with a bad CRC")
+    return 0
+
+
+# ---------------------------------------------------------------------------------------- node
+
+
+def run_node(args: argparse.Namespace) -> int:
+    from bus.serial_node import PtyPort, SerialNode
+    from bus.serial_port import SerialLink, SerialOptions
+
+    robots = [_robot(r) for r in (args.robot or [1])]
+    if args.duration is not None and args.duration <= 0:
+        raise ConfigError(f"duration: must be > 0, got {args.duration:g}")
+    if args.pty:
+        link = PtyPort()
+        port, name = link, link.name
+        print(f"node on {name}: use --serial {name}", flush=True)
+    else:
+        link = SerialLink(SerialOptions(args.serial, args.baud))
+        port, name = link.port, args.serial
+    node = SerialNode(port, robots, args.receiver)
+    log.info(f"node: robots {', '.join(map(str, robots))} on {name}; Ctrl-C stops")
+    try:
+        node.run(args.duration)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        link.close()
+    print(node.summary())
     return 0
 
 
@@ -388,7 +307,7 @@ def run_dbc(args: argparse.Namespace) -> int:
         p = write_dbc(args.out, range(1, args.robots + 1))
     except OSError as e:
         raise ConfigError(f"out: cannot write {args.out}: {e.strerror}") from None
-    print(f"DBC for robots 1..{args.robots} written to {p}")
+    log.info(f"DBC for robots 1..{args.robots} written to {p}")
     return 0
 
 
@@ -401,6 +320,6 @@ def run_c(args: argparse.Namespace) -> int:
     except FileNotFoundError as e:
         raise ConfigError(str(e)) from None
     for t in r.overridden:
-        print(f"template {t}: from {tdir}")
-    print(f"wrote {', '.join(sorted(r.files))} to {args.out}")
+        log.warning(f"protocol c: template {t} from {tdir} (overrides the built-in one)")
+    log.info(f"protocol c: wrote {', '.join(sorted(r.files))} to {args.out}")
     return 0

@@ -1,9 +1,15 @@
 """The bus in the loop: every control step, each robot's allocated thrust and servo commands go out
 on a python-can bus; one firmware-side receiver node per robot (the generated C, or the Python
 reference) listens on the same bus, validates, and what it accepts and decodes drives the plant.
+Over a serial port instead (``bus.serial_stream``) the frames go to the device on the line.
 
 The host side encodes with the Python codec (bit-identical to the C encoder), so the protocol's
-quantisation, the receivers' checks and the watchdog are all inside the closed loop.
+quantisation, the receivers' checks and the watchdog are all inside the closed loop.  With a
+``Pacer`` (``--realtime``) every step's frames leave at its release time on the monotonic clock.
+
+Time stamps (what logs record): paced, the host's clock when the frames were sent; unpaced, the
+host's clock at the start plus the step's time in the scenario (the control schedule).  The
+host's own frames are marked transmitted (``is_rx=False``), the nodes' status frames received.
 """
 
 from __future__ import annotations
@@ -16,6 +22,8 @@ import can
 import numpy as np
 
 from bus.can_bus import BusOptions, command_frames, open_bus
+from bus.realtime import Pacer
+from bus.serial_port import SerialOptions
 from busr.controller import RobotOutputs
 from busr.metrics import Metrics, compute_metrics
 from busr.numeric import Backend
@@ -88,7 +96,10 @@ class BusActuators:
         tamper: Tamper | None = None,
         wait_s: float = 0.2,
         to_float: Callable[[object], float] = float,
+        pacer: Pacer | None = None,
     ) -> None:
+        self.pacer = pacer
+        self.clock = StepClock(cfg.step, pacer is not None)
         if cfg.n > MAX_ROBOT:
             raise ConfigError(f"robots: {cfg.n} robots, one bus carries at most {MAX_ROBOT}")
         if receiver not in RECEIVERS:
@@ -126,13 +137,19 @@ class BusActuators:
         for node, out in zip(self.nodes, outputs, strict=True):
             thrust = [tf(v) for v in out.thrust]
             servo = [tf(v) for v in out.servo]
-            msgs, clipped = command_frames(node.robot, thrust, servo, k, timestamp=t)
+            msgs, clipped = command_frames(node.robot, thrust, servo, k)
             self.counts.clipped += bin(clipped).count("1")
             frames += msgs
         if self.tamper is not None:
             frames = self.tamper(k, frames)
+        if self.pacer is not None:
+            self.pacer.wait(k)
+        stamp = self.clock.stamp(k)
         for m in frames:
+            m.timestamp, m.is_rx = stamp, False
             self._send(self.host, m)
+        if self.pacer is not None:
+            self.pacer.sent(k)
         self.counts.commands_sent += len(frames)
         thrust = np.zeros((len(self.nodes), 4))
         servo = np.zeros((len(self.nodes), 4))
@@ -142,7 +159,7 @@ class BusActuators:
             node.rx.poll(now_us)
             thrust[i], servo[i] = node.rx.output()
             if k % self.status_every == 0:
-                self._send(node.bus, _status_frame(node, t))
+                self._send(node.bus, _status_frame(node, stamp))
         self._drain_host()
         return thrust, servo
 
@@ -182,8 +199,9 @@ class BusActuators:
 
     def finish(self, t: float) -> StreamCounts:
         """A last status frame from every node, then the totals."""
+        stamp = self.clock.stamp(round(t / self.clock.step))
         for node in self.nodes:
-            self._send(node.bus, _status_frame(node, t))
+            self._send(node.bus, _status_frame(node, stamp))
         for _ in range(10):  # real buses: give the status frames a moment to arrive
             self._drain_host()
             if len(self.counts.status) == len(self.nodes) or self.opts.virtual:
@@ -202,10 +220,27 @@ class BusActuators:
         self.host.shutdown()
 
 
-def _status_frame(node: Node, t: float) -> can.Message:
-    m = can.Message(arbitration_id=STATUS.can_id(node.robot), data=node.rx.status(), is_extended_id=False)
-    m.timestamp = t
-    return m
+class StepClock:
+    """Time stamps of the frames of step k (see the module docstring)."""
+
+    def __init__(self, step: float, measured: bool) -> None:
+        self.step = step
+        self.measured = measured
+        self.start = time.time()
+
+    def stamp(self, k: int) -> float:
+        return time.time() if self.measured else self.start + k * self.step
+
+
+def _status_frame(node: Node, stamp: float) -> can.Message:
+    """The node's status frame; the host receives it."""
+    return can.Message(
+        arbitration_id=STATUS.can_id(node.robot),
+        data=node.rx.status(),
+        is_extended_id=False,
+        timestamp=stamp,
+        is_rx=True,
+    )
 
 
 def _make_receiver(kind: str, cfg: RxConfig):
@@ -223,6 +258,8 @@ class StreamReport:
     counts: StreamCounts
     reference: Metrics | None = None  # the same run without the bus (busr sim)
     elapsed_s: float = 0.0
+    pacing: dict | None = None  # Pacer.report() of a --realtime run
+    link: dict | None = None  # serial: port, bytes, framing errors, the device's status frames
 
 
 def run_stream(
@@ -230,7 +267,7 @@ def run_stream(
     backend: Callable[[], Backend],
     controller: str,
     actuators: str,
-    opts: BusOptions,
+    opts: BusOptions | SerialOptions,
     receiver: str = "c",
     timeout_periods: int = DEFAULT_TIMEOUT_PERIODS,
     max_delta: int = DEFAULT_MAX_DELTA,
@@ -238,19 +275,32 @@ def run_stream(
     compare: bool = True,
     tamper: Tamper | None = None,
     progress: Callable[[int, int], None] | None = None,
+    pacer: Pacer | None = None,
 ) -> StreamReport:
-    """Run the scenario closed loop through the bus (and, with ``compare``, once without it)."""
+    """Run the scenario closed loop through the bus or serial port (and, with ``compare``, once
+    without it); ``pacer`` paces the steps in real time."""
     t0 = time.perf_counter()
     b = backend()
-    path = BusActuators(cfg, opts, receiver, timeout_periods, max_delta, log, tamper, to_float=b.to_float)
+    if isinstance(opts, SerialOptions):
+        from bus.serial_stream import SerialActuators
+
+        path = SerialActuators(
+            cfg, opts, receiver, timeout_periods, max_delta, log, tamper, to_float=b.to_float, pacer=pacer
+        )
+    else:
+        path = BusActuators(
+            cfg, opts, receiver, timeout_periods, max_delta, log, tamper, to_float=b.to_float, pacer=pacer
+        )
     try:
         result = simulate(cfg, b, controller, actuators, progress=progress, actuator_path=path)
         counts = path.finish(cfg.steps * cfg.step)
+        link = path.link_report() if isinstance(opts, SerialOptions) else None
     finally:
         path.close()
     elapsed = time.perf_counter() - t0
     reference = compute_metrics(simulate(cfg, backend(), controller, actuators)) if compare else None
-    return StreamReport(result, compute_metrics(result), counts, reference, elapsed)
+    pacing = pacer.report() if pacer is not None else None
+    return StreamReport(result, compute_metrics(result), counts, reference, elapsed, pacing, link)
 
 
 def max_mse_deviation(m: Metrics, ref: Metrics) -> float:

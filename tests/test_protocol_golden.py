@@ -91,7 +91,7 @@ def test_a_template_folder_overrides_one_template_and_says_so(tmp_path, capsys):
     assert r.files["busr_serial.c"].endswith("/* site-specific note */\n")
     assert r.files["busr_rx.c"] == render().files["busr_rx.c"]
     assert main(["protocol", "c", "--out", str(tmp_path / "out"), "--templates", str(custom)]) == 0
-    assert f"template busr_serial.c.j2: from {custom}" in capsys.readouterr().out
+    assert f"template busr_serial.c.j2 from {custom} (overrides the built-in one)" in capsys.readouterr().err
     assert (tmp_path / "out" / "busr_serial.c").read_text().endswith("/* site-specific note */\n")
 
 

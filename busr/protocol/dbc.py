@@ -7,9 +7,23 @@ One DBC message per (message, robot): ``THRUST_CMD_3`` is robot 3's thrust comma
 from __future__ import annotations
 
 from collections.abc import Iterable
+from decimal import Decimal
 from pathlib import Path
 
 from busr.protocol.spec import BROADCAST, ENUM, MAX_ROBOT, MESSAGES, VALUE, Message, Signal
+
+
+def clean(x: float | int) -> float | int:
+    """x as a DBC file should print it: an int when whole, else the shortest float (no 1.0, no
+    3.8000000000000003)."""
+    d = Decimal(repr(x)).normalize()
+    return int(d) if d == d.to_integral_value() else float(d)
+
+
+def clean_physical(s: Signal, raw: int) -> float | int:
+    """raw * scale + offset in decimal arithmetic on the spec's decimal scale and offset: 7600 *
+    0.0005 is 3.8, where float64 gives 3.8000000000000003."""
+    return clean(float(raw * Decimal(repr(s.scale)) + Decimal(repr(s.offset))))
 
 
 def _signal(s: Signal, receiver: str):
@@ -17,7 +31,7 @@ def _signal(s: Signal, receiver: str):
     from cantools.database.conversion import BaseConversion
 
     if s.role == VALUE:
-        minimum, maximum = s.physical(s.raw_min), s.physical(s.raw_max)
+        minimum, maximum = clean_physical(s, s.raw_min), clean_physical(s, s.raw_max)
     else:
         minimum, maximum = s.raw_min, s.raw_max
     return DbcSignal(
@@ -27,7 +41,7 @@ def _signal(s: Signal, receiver: str):
         byte_order="little_endian",
         is_signed=s.signed,
         conversion=BaseConversion.factory(
-            scale=s.scale, offset=s.offset, choices=dict(s.choices) if s.role == ENUM else None
+            scale=clean(s.scale), offset=clean(s.offset), choices=dict(s.choices) if s.role == ENUM else None
         ),
         minimum=minimum,
         maximum=maximum,

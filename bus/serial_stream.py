@@ -1,0 +1,241 @@
+"""The closed loop over a serial port: every step each robot's thrust and servo frames go out on
+the line (COBS + CRC-16), and the status frames of the device(s) on it come back.
+
+The device's outputs are not observable over the link, so the plant is driven by a local model of
+the line: the bytes written go through the generated C deframer (or the Python one) to one
+receiver per robot, exactly what a node on the line decodes.  The device's own status frames
+(watchdog state, fault flags, reject counters) are collected per robot while streaming and for a
+moment after the last step, when a node's watchdog must expire.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import can
+import numpy as np
+
+from bus.can_bus import command_frames
+from bus.realtime import Pacer
+from bus.serial_port import SerialLink, SerialOptions
+from bus.stream import RECEIVERS, StepClock, StreamCounts, Tamper, _make_receiver
+from busr.controller import RobotOutputs
+from busr.params import Config, ConfigError
+from busr.protocol import codec
+from busr.protocol.receiver import RESULT_NAMES, RxConfig
+from busr.protocol.serial import SER_FRAME, Deframer
+from busr.protocol.spec import (
+    DEFAULT_MAX_DELTA,
+    DEFAULT_TIMEOUT_PERIODS,
+    DLC,
+    FAULT_DROPPED,
+    FAULT_NAMES,
+    FAULT_REJECTED,
+    MAX_ROBOT,
+    STATUS,
+    STATUS_PERIOD_US,
+    WD_ACTIVE,
+    WD_EXPIRED,
+)
+
+REJECT_FIELDS = ("rej_length", "rej_crc", "rej_counter", "rej_range", "rej_pair")
+SETTLE_PERIODS = 3.5  # status periods listened to after the last step (the watchdog expires in 1)
+WD_NAMES = STATUS.signal("wd_state").choices
+
+
+BEFORE, DURING, AFTER = "before", "during", "after"
+
+
+@dataclass
+class DeviceStatus:
+    """What one robot's node said about itself in its status frames, before, while and after the
+    stream ran.  The reject counters count since the node's power-up, so the stream's own rejects
+    are the growth from the first status frame heard."""
+
+    frames: int = 0
+    crc_errors: int = 0
+    first: dict | None = None
+    during: int = 0  # status frames received while streaming
+    active_during: int = 0  # ... whose watchdog was ACTIVE
+    expired_during: int = 0  # ... EXPIRED after it had been ACTIVE (a timeout mid-stream)
+    flags_during: int = 0  # OR of their fault flags
+    last_during: dict | None = None
+    after: dict | None = None  # the last one after the stream stopped
+
+    def add(self, values: dict, phase: str) -> None:
+        self.frames += 1
+        if self.first is None:
+            self.first = values
+        if phase == DURING:
+            self.during += 1
+            active = values["wd_state"] == WD_ACTIVE
+            self.expired_during += int(values["wd_state"] == WD_EXPIRED and self.active_during > 0)
+            self.active_during += int(active)
+            self.flags_during |= int(values["fault"])
+            self.last_during = values
+        elif phase == AFTER:
+            self.after = values
+
+    @property
+    def rejects_during(self) -> dict[str, int]:
+        if self.first is None or self.last_during is None:
+            return dict.fromkeys(REJECT_FIELDS, 0)
+        return {f: int(self.last_during[f]) - int(self.first[f]) for f in REJECT_FIELDS}
+
+    @property
+    def accepted_everything(self) -> bool:
+        """While streaming: no reject counted, no frame rejected or pair dropped, no timeout, and
+        the watchdog live at the end."""
+        return (
+            self.last_during is not None
+            and self.last_during["wd_state"] == WD_ACTIVE
+            and not any(self.rejects_during.values())
+            and not self.flags_during & (FAULT_REJECTED | FAULT_DROPPED)
+            and not self.expired_during
+        )
+
+    def to_dict(self) -> dict:
+        def flags(v: int) -> list[str]:
+            return [n for b, n in FAULT_NAMES.items() if v & b]
+
+        return {
+            "status_frames": self.frames,
+            "crc_errors": self.crc_errors,
+            "during_stream": self.during,
+            "active_during_stream": self.active_during,
+            "expired_during_stream": self.expired_during,
+            "flags_during_stream": flags(self.flags_during),
+            "rejects_during_stream": self.rejects_during,
+            "first": self.first,
+            "last_during_stream": self.last_during,
+            "after_stream": self.after,
+            "watchdog_after_stream": None if self.after is None else WD_NAMES[self.after["wd_state"]],
+            "accepted_everything": self.accepted_everything,
+        }
+
+
+class SerialActuators:
+    """``simulate``'s actuator path over a serial port (see busr.simulate.Actuators)."""
+
+    def __init__(
+        self,
+        cfg: Config,
+        opts: SerialOptions,
+        receiver: str = "c",
+        timeout_periods: int = DEFAULT_TIMEOUT_PERIODS,
+        max_delta: int = DEFAULT_MAX_DELTA,
+        log: can.io.generic.MessageWriter | None = None,
+        tamper: Tamper | None = None,
+        to_float: Callable[[object], float] = float,
+        pacer: Pacer | None = None,
+    ) -> None:
+        if cfg.n > MAX_ROBOT:
+            raise ConfigError(f"robots: {cfg.n} robots, one line carries at most {MAX_ROBOT}")
+        if receiver not in RECEIVERS:
+            raise ConfigError(f"receiver: expected one of {', '.join(RECEIVERS)}, got {receiver!r}")
+        if timeout_periods < 1:
+            raise ConfigError(f"timeout: must be >= 1 control period, got {timeout_periods}")
+        self.period_us = int(round(cfg.step * 1e6))
+        try:
+            rx_cfgs = [RxConfig(r, timeout_periods * self.period_us, max_delta) for r in range(1, cfg.n + 1)]
+        except ValueError as e:
+            raise ConfigError(str(e)) from None
+        self.nodes = [_make_receiver(receiver, rc) for rc in rx_cfgs]
+        self.line = _make_deframer(receiver)  # the local model of the line's decoding
+        self.to_float = to_float
+        self.log = log
+        self.tamper = tamper
+        self.pacer = pacer
+        self.clock = StepClock(cfg.step, pacer is not None)
+        self.status_every = max(1, STATUS_PERIOD_US // self.period_us)
+        self.settle_s = SETTLE_PERIODS * STATUS_PERIOD_US * 1e-6 / (pacer.speed if pacer else 1.0)
+        self.counts = StreamCounts()
+        self.devices: dict[int, DeviceStatus] = {}
+        self.opts = opts
+        self.link = SerialLink(opts)
+
+    def apply(self, k: int, t: float, outputs: list[RobotOutputs]) -> tuple[np.ndarray, np.ndarray]:
+        now_us = k * self.period_us
+        tf = self.to_float
+        frames: list[can.Message] = []
+        for robot, out in enumerate(outputs, start=1):
+            msgs, clipped = command_frames(robot, [tf(v) for v in out.thrust], [tf(v) for v in out.servo], k)
+            self.counts.clipped += bin(clipped).count("1")
+            frames += msgs
+        if self.tamper is not None:
+            frames = self.tamper(k, frames)
+        if self.pacer is not None:
+            self.pacer.wait(k)
+        stamp = self.clock.stamp(k)
+        wires = [self.link.send(m) for m in frames]
+        if self.pacer is not None:
+            self.pacer.sent(k)
+        for m, wire in zip(frames, wires, strict=True):
+            m.timestamp, m.is_rx, m.channel = stamp, False, self.opts.port
+            if self.log is not None:
+                self.log.on_message_received(m)
+            for byte in wire:
+                if self.line.feed(byte) == SER_FRAME:
+                    for rx in self.nodes:
+                        rx.frame(now_us, self.line.can_id, self.line.data)
+        self.counts.commands_sent += len(frames)
+        thrust = np.zeros((len(self.nodes), 4))
+        servo = np.zeros((len(self.nodes), 4))
+        for i, rx in enumerate(self.nodes):
+            rx.poll(now_us)
+            thrust[i], servo[i] = rx.output()
+            if k % self.status_every == 0:
+                self.counts.status[i + 1] = codec.decode(STATUS, rx.status())
+        self._read(DURING if k > 0 else BEFORE)
+        return thrust, servo
+
+    def _read(self, phase: str, timeout: float = 0.0) -> None:
+        for msg in self.link.receive(timeout):
+            rid = msg.arbitration_id - STATUS.base_id
+            if not 1 <= rid <= MAX_ROBOT or len(msg.data) != DLC:
+                continue
+            if self.log is not None:
+                self.log.on_message_received(msg)
+            dev = self.devices.setdefault(rid, DeviceStatus())
+            self.counts.status_received += 1
+            data = bytes(msg.data)
+            if codec.crc_ok(STATUS, rid, data):
+                dev.add(codec.decode(STATUS, data), phase)
+            else:
+                dev.crc_errors += 1
+                self.counts.status_crc_errors += 1
+
+    def finish(self, t: float) -> StreamCounts:
+        """Listen for the device's status frames a moment after the last step; the totals."""
+        self._read(DURING)
+        end = time.monotonic() + self.settle_s
+        while time.monotonic() < end:
+            self._read(AFTER, timeout=max(0.0, end - time.monotonic()))
+        results = [0] * len(RESULT_NAMES)
+        for rx in self.nodes:
+            for i, n in enumerate(rx.state.count):
+                results[i] += n
+        self.counts.results = results
+        return self.counts
+
+    def link_report(self) -> dict:
+        return {
+            "port": self.opts.port,
+            "baud": self.opts.baud,
+            "bytes_sent": self.link.bytes_sent,
+            "framing_errors": self.link.framing_errors,
+            "devices": {str(r): d.to_dict() for r, d in sorted(self.devices.items())},
+        }
+
+    def close(self) -> None:
+        self.link.close()
+
+
+def _make_deframer(kind: str):
+    if kind == "python":
+        return Deframer()
+    from sil.protocol_c import CDeframer
+
+    return CDeframer()

@@ -1,0 +1,281 @@
+"""``busr bus stream``: a scenario closed loop through a CAN bus or a serial port, optionally
+paced in real time; the report and its JSON."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+from bus.realtime import Pacer
+from bus.serial_port import SerialOptions
+from bus.stream import StreamReport
+from busr.cliutil import log, plural, progress
+from busr.params import ACTUATOR_MODES, ConfigError
+from busr.protocol.spec import (
+    CONTROL_PERIOD_US,
+    DEFAULT_MAX_DELTA,
+    DEFAULT_TIMEOUT_PERIODS,
+    FAULT_NAMES,
+    SERVO,
+    STATUS,
+    THRUST,
+)
+
+AXIS_NAMES = ("X_I", "Y_I", "Z_I")
+WD_NAMES = STATUS.signal("wd_state").choices
+
+
+def register(bsub: argparse._SubParsersAction, link_arguments) -> None:
+    p = bsub.add_parser(
+        "stream",
+        help="run a scenario closed loop through the bus or a serial port",
+        description="Run a scenario closed loop; every step each robot's commands go out on the bus "
+        "(a firmware-side receiver per robot, the generated C, validates them and what it accepts "
+        "drives the plant) or on a serial port (to the node(s) on the line, whose status frames come "
+        "back and are reported; the plant follows a local model of the line).  Prints frame counts "
+        "and tracking errors, next to the same run without the bus.  --realtime paces the steps at "
+        "the control period and reports deadline misses and send-time jitter.",
+    )
+    p.add_argument("scenario", nargs="?", help="shipped scenario name or a .toml file")
+    p.add_argument("--config", metavar="FILE", help="a scenario TOML file of your own")
+    p.add_argument("--controller", choices=("adrc", "pid"), help="default: the scenario's")
+    p.add_argument("--numeric", default="f64", help="f64 | f32 | fixed | qF, default f64")
+    p.add_argument(
+        "--actuators",
+        choices=ACTUATOR_MODES,
+        default="limited",
+        help="default limited: the bus carries 0..3.8 N and +-pi/6, as the thrusters do; ideal "
+        "commands above that are clipped by the encoder (and reported)",
+    )
+    p.add_argument(
+        "--receiver",
+        choices=("c", "python"),
+        default="c",
+        help="firmware-side receiver: the generated C (default) or the Python reference",
+    )
+    p.add_argument(
+        "--timeout-periods",
+        type=int,
+        default=DEFAULT_TIMEOUT_PERIODS,
+        help=f"watchdog timeout in control periods (default {DEFAULT_TIMEOUT_PERIODS})",
+    )
+    p.add_argument(
+        "--max-delta",
+        type=int,
+        default=DEFAULT_MAX_DELTA,
+        help=f"largest accepted counter step (default {DEFAULT_MAX_DELTA})",
+    )
+    p.add_argument(
+        "--realtime",
+        action="store_true",
+        help="pace the steps at the control period from the monotonic clock (default: as fast as "
+        "possible); reports deadline misses and send-time jitter",
+    )
+    p.add_argument(
+        "--speed",
+        type=float,
+        default=1.0,
+        metavar="X",
+        help="with --realtime: X times real time (an emulated target whose clock runs fast)",
+    )
+    p.add_argument("--log", metavar="FILE", help="write the traffic as a python-can log (.blf, .asc)")
+    p.add_argument("--json", metavar="FILE", help="write the frame counts and metrics as JSON")
+    p.add_argument(
+        "--compare",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="also run without the bus and print the MSE deviation (default on)",
+    )
+    link_arguments(p)
+    p.set_defaults(handler=run_stream_cmd)
+
+
+def run_stream_cmd(args: argparse.Namespace) -> int:
+    from bus.can_bus import open_logger
+    from bus.cli import link_options
+    from bus.stream import run_stream
+    from busr.numeric import Fixed
+    from busr.ranges import check_fixed_limits
+    from busr.sim_cli import resolve_backend, resolve_scenario
+
+    if args.speed <= 0 or not math.isfinite(args.speed):
+        raise ConfigError(f"speed: must be > 0, got {args.speed:g}")
+    if args.speed != 1.0 and not args.realtime:
+        raise ConfigError("speed: only with --realtime")
+    cfg = resolve_scenario(args)
+    b = resolve_backend(args.numeric)
+    if isinstance(b, Fixed):
+        check_fixed_limits(cfg, b)
+    controller = args.controller or cfg.controller
+    opts = link_options(args)
+    pacer = Pacer(cfg.step, args.speed) if args.realtime else None
+    writer = open_logger(args.log) if args.log else None
+    log.info(
+        f"stream: {cfg.name} ({plural(cfg.steps, 'step')} x {plural(cfg.n, 'robot')}), controller "
+        f"{controller}{'' if args.controller else ' (the scenario' + chr(39) + 's)'}, actuators "
+        f"{args.actuators}, receiver {args.receiver}, over {_where(opts)}, "
+        + (f"paced at {1e3 * cfg.step / args.speed:g} ms per step" if pacer else "as fast as possible")
+    )
+    try:
+        with progress(cfg.steps, cfg.name) as bar:
+            report = run_stream(
+                cfg,
+                lambda: resolve_backend(args.numeric),
+                controller,
+                args.actuators,
+                opts,
+                receiver=args.receiver,
+                timeout_periods=args.timeout_periods,
+                max_delta=args.max_delta,
+                log=writer,
+                compare=args.compare,
+                progress=lambda k, n: bar.update(1),
+                pacer=pacer,
+            )
+    finally:
+        if writer is not None:
+            writer.stop()
+    print(format_stream_report(report, args, opts))
+    if args.json:
+        Path(args.json).write_text(json.dumps(stream_report_dict(report, args), indent=2) + "\n")
+    if args.log:
+        log.info(f"log written to {args.log}")
+    return 0
+
+
+def _where(opts) -> str:
+    if isinstance(opts, SerialOptions):
+        return str(opts)
+    return f"{opts.interface or 'python-can config'}:{opts.channel or '-'}"
+
+
+def stream_report_dict(report: StreamReport, args: argparse.Namespace) -> dict:
+    """The JSON report of ``bus stream``."""
+    c = report.counts
+    pacing = report.pacing or {}
+    return {
+        "scenario": report.result.config.name,
+        "controller": report.result.controller,
+        "numeric": args.numeric,
+        "actuators": report.result.actuators,
+        "receiver": args.receiver,
+        "steps": int(len(report.result.t)),
+        "realtime": report.pacing is not None,
+        "period_us": pacing.get("period_us", CONTROL_PERIOD_US),
+        "speed": pacing.get("speed"),
+        "deadline_misses": pacing.get("deadline_misses"),
+        "jitter_us": pacing.get("jitter_us"),
+        "frames": {
+            "commands_sent": c.commands_sent,
+            "accepted": c.accepted,
+            "rejected": c.rejected,
+            "rejected_by_reason": c.rejected_by_reason(),
+            "ignored": c.ignored,
+            "clipped": c.clipped,
+            "status_received": c.status_received,
+            "status_crc_errors": c.status_crc_errors,
+        },
+        "status": {str(k): v for k, v in c.status.items()},
+        "serial": report.link,
+        "metrics": report.metrics.to_dict(),
+        "metrics_without_bus": report.reference.to_dict() if report.reference else None,
+        "wall_time_s": report.elapsed_s,
+    }
+
+
+def _flags(v: int) -> str:
+    return "|".join(n for b, n in FAULT_NAMES.items() if int(v) & b) or "-"
+
+
+def _device_lines(link: dict) -> list[str]:
+    fe = link["framing_errors"]
+    lines = [
+        f"Serial {link['port']}: {link['bytes_sent']} bytes sent; framing errors in what came back: "
+        f"COBS {fe['cobs']}, length {fe['length']}, CRC {fe['crc']}",
+    ]
+    if not link["devices"]:
+        lines.append("  no status frame from any device on the line")
+    for robot, d in link["devices"].items():
+        rej = d["rejects_during_stream"]
+        after = d["watchdog_after_stream"] or "no status frame after the stream"
+        verdict = "every pair accepted" if d["accepted_everything"] else "NOT every pair accepted"
+        lines.append(
+            f"  device robot {robot}: {d['status_frames']} status frames ({d['crc_errors']} bad CRC); "
+            f"while streaming {d['active_during_stream']} of {d['during_stream']} ACTIVE, "
+            f"{d['expired_during_stream']} EXPIRED, flags {'|'.join(d['flags_during_stream']) or '-'}, "
+            f"new rejects length {rej['rej_length']} crc {rej['rej_crc']} counter {rej['rej_counter']} "
+            f"range {rej['rej_range']} pair {rej['rej_pair']}: {verdict}; after the stream: watchdog {after}"
+        )
+    return lines
+
+
+def format_stream_report(report: StreamReport, args: argparse.Namespace, opts) -> str:
+    from bus.stream import max_mse_deviation
+
+    r, m, c, ref = report.result, report.metrics, report.counts, report.reference
+    cfg = r.config
+    serial = isinstance(opts, SerialOptions)
+    rej = ", ".join(f"{k} {v}" for k, v in c.rejected_by_reason().items()) or "none"
+    node = "the line's local model" if serial else "a node"
+    lines = [
+        f"{cfg.name} through {'the serial port' if serial else 'the bus'} ({_where(opts)}): "
+        f"{plural(cfg.n, 'robot')}, {plural(len(r.t), 'step')} at h = {cfg.step:g} s, "
+        f"controller {r.controller}, numeric {args.numeric}, actuators {r.actuators}, "
+        f"receiver {args.receiver}",
+        "",
+        f"Frames: {c.commands_sent} command frames sent, {c.accepted} accepted, {c.rejected} rejected "
+        f"({rej}) by {node}; {c.ignored} seen by a node but addressed to another robot",
+        f"Encoder: {c.clipped} commanded values clipped to the bus range "
+        f"(thrust 0..{THRUST.values[0].physical(THRUST.values[0].raw_max):g} N, "
+        f"servo +-{SERVO.values[0].physical(SERVO.values[0].raw_max):g} rad)",
+    ]
+    if serial:
+        lines += _device_lines(report.link)
+    else:
+        lines.append(
+            f"Status: {c.status_received} status frames from the MCUs ({c.status_crc_errors} with a bad CRC)"
+        )
+        for robot, st in sorted(c.status.items()):
+            lines.append(
+                f"  robot {robot}: watchdog {WD_NAMES.get(int(st['wd_state']), '?')}, faults "
+                f"{_flags(st['fault'])}, rejected length {st['rej_length']} crc {st['rej_crc']} counter "
+                f"{st['rej_counter']} range {st['rej_range']} pair {st['rej_pair']}"
+            )
+    if report.pacing:
+        pc, j = report.pacing, report.pacing["jitter_us"]
+        lines.append(
+            f"Real time: {pc['steps_paced']} steps paced every {pc['period_us'] / 1e3:g} ms"
+            + (f" ({pc['speed']:g} x real time)" if pc["speed"] != 1.0 else "")
+            + f"; {plural(pc['deadline_misses'], 'deadline miss', 'deadline misses')} (frames a whole "
+            f"period late); send-time jitter p50 {j['p50']:.0f} us, p99 {j['p99']:.0f} us, "
+            f"max {j['max']:.0f} us"
+        )
+    lines += [
+        "",
+        f"Mean square tracking error over t >= {m.metrics_start:g} s (m^2)"
+        + ("   bus / without bus" if ref else ""),
+    ]
+    for i in range(cfg.n):
+        for a, name in enumerate(AXIS_NAMES):
+            row = f"  robot {i + 1} {name:<4} {m.mse[i][a]:12.4e}"
+            if ref:
+                dev = (m.mse[i][a] - ref.mse[i][a]) / ref.mse[i][a] if ref.mse[i][a] else math.inf
+                row += f"  {ref.mse[i][a]:12.4e}  {100 * dev:+8.3f} %"
+            lines.append(row)
+    lines.append(
+        f"Formation distance error: RMS {m.formation_error_rms:.4f} m, max {m.formation_error_max:.4f} m"
+        + (f" (without bus: RMS {ref.formation_error_rms:.4f} m)" if ref else "")
+    )
+    if ref:
+        lines.append(
+            f"Largest MSE deviation from the run without the bus: {100 * max_mse_deviation(m, ref):.3f} %"
+        )
+    if r.actuators == "ideal" and c.clipped:
+        lines.append(
+            "Note: ideal actuators ask for more than the thrusters (and the bus) carry; "
+            "use --actuators limited for a run the firmware can follow."
+        )
+    lines.append(f"Wall time {report.elapsed_s:.1f} s")
+    return "\n".join(lines)
