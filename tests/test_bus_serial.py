@@ -1,0 +1,109 @@
+"""``busr bus ... --serial`` over a pseudo-terminal pair, the other end served by a software node
+(``bus.serial_node``: the generated C deframer and receiver through cffi, on the host clock)."""
+
+from __future__ import annotations
+
+import json
+import re
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from bus.serial_node import PtyPort, SerialNode
+from busr.cli import main
+from busr.protocol import spec
+from busr.protocol.receiver import ACCEPTED, IGNORED
+
+pytestmark = pytest.mark.usefixtures("host_compiler")
+
+
+@pytest.fixture
+def node() -> Iterator[tuple[SerialNode, str]]:
+    """Nodes for robots 1..3 on one end of a pty pair; yields (node, the host's device)."""
+    port = PtyPort()
+    n = SerialNode(port, robots=(1, 2, 3))
+    thread = threading.Thread(target=n.run, daemon=True)
+    thread.start()
+    try:
+        yield n, port.name
+    finally:
+        n.stop.set()
+        thread.join(5)
+        port.close()
+
+
+def test_stream_straight_over_serial_every_pair_accepted_and_the_watchdog_expires_after(node, tmp_path: Path):
+    n, dev = node
+    out = tmp_path / "stream.json"
+    assert main(["bus", "stream", "straight", "--serial", dev, "--json", str(out), "--no-compare"]) == 0
+    report = json.loads(out.read_text())
+    assert report["frames"]["commands_sent"] == 3000 * 3 * 2
+    assert report["frames"]["accepted"] == report["frames"]["commands_sent"]  # the line's local model
+    link = report["serial"]
+    assert link["port"] == dev and link["bytes_sent"] > 18000 * 10
+    assert link["framing_errors"] == {"cobs": 0, "length": 0, "crc": 0}
+    assert sorted(link["devices"]) == ["1", "2", "3"]
+    for d in link["devices"].values():  # what each node said about itself
+        assert d["accepted_everything"], d
+        assert d["during_stream"] >= 3 and d["active_during_stream"] >= d["during_stream"] - 1
+        assert d["expired_during_stream"] == 0 and not any(d["rejects_during_stream"].values())
+        assert d["watchdog_after_stream"] == "EXPIRED" and d["after_stream"]["fault"] & spec.FAULT_TIMEOUT
+    for robot in (1, 2, 3):  # and what the nodes hold
+        st = n.nodes[robot].state
+        assert st.applied == 3000
+        assert st.count[ACCEPTED] == 6000 and st.count[IGNORED] == 12000
+        assert sum(st.count[IGNORED + 1 :]) == 0
+
+
+def test_send_estop_and_monitor_over_serial(node, capsys) -> None:
+    n, dev = node
+    pair = ["--thrust", "1.5", "2", "0.5", "3.8", "--servo", "0.1", "-0.2", "0.3", "-0.5"]
+    assert main(["bus", "send", "--robot", "2", *pair, "--repeat", "3", "--serial", dev]) == 0
+    text = capsys.readouterr().out
+    assert text.count("THRUST_CMD robot 2") == 3 and "thrust_2=2.0000 N" in text
+    time.sleep(0.05)
+    thrust, servo = n.output(2)
+    assert thrust == pytest.approx([1.5, 2.0, 0.5, 3.8], abs=5e-4) and servo[1] == pytest.approx(
+        -0.2, abs=2e-4
+    )
+    assert n.nodes[2].state.applied == 3
+
+    assert main(["bus", "estop", "--robot", "2", "--serial", dev]) == 0
+    time.sleep(0.05)
+    assert n.nodes[2].state.estop == 1 and n.output(2) == ([0.0] * 4, [0.0] * 4)  # outputs zeroed
+    assert main(["bus", "send", "--robot", "2", *pair, "--counter", "3", "--serial", dev]) == 0
+    time.sleep(0.05)
+    assert n.output(2)[0] == [0.0] * 4  # latched: a new pair does not restart the thrusters
+
+    capsys.readouterr()
+    assert main(["bus", "monitor", "--serial", dev, "--count", "6", "--duration", "2"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert sum("STATUS robot" in s for s in lines) == 6
+    assert any("STATUS robot 2" in s and "ESTOP" in s for s in lines)
+    assert lines[-1] == "6 frames, 0 with a bad CRC; serial framing errors: COBS 0, length 0, CRC 0"
+
+
+def test_the_node_command_runs_on_a_pty_it_makes(capsys) -> None:
+    assert main(["bus", "node", "--pty", "--robot", "4", "--duration", "0.35"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("node on /dev/") and "robot 4: 0 frames accepted" in out
+    sent = int(re.search(r"(\d+) status frames sent", out).group(1))
+    assert 3 <= sent <= 4  # one every 100 ms from the start
+
+
+@pytest.mark.parametrize(
+    "argv, field",
+    [
+        (["bus", "estop", "--robot", "1", "--serial", "/dev/null", "--interface", "virtual"], "serial"),
+        (["bus", "estop", "--robot", "1", "--interface", "virtual", "--baud", "9600"], "baud"),
+        (["bus", "estop", "--robot", "1", "--serial", "/nonexistent/tty"], "serial"),
+        (["bus", "estop", "--robot", "1", "--serial", "loop://", "--baud", "0"], "baud"),
+    ],
+)
+def test_bad_serial_options_are_one_line_errors(argv, field, capsys) -> None:
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"busr: error: {field}:"), err
