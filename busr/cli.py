@@ -1,27 +1,64 @@
-"""The ``busr`` command line: ``busr sim | codegen | sil | bus | protocol ...``.
+# PYTHON_ARGCOMPLETE_OK
+"""The ``busr`` command line: ``busr sim | codegen | sil | pil | bus | protocol ...``.
 
 Each command group lives in its own module with ``register(subparsers)``; this module only
-dispatches.  Config errors print one line naming the field and exit with code 2; a run that
-diverged prints one line naming the robot, step and value and exits with code 1.
+dispatches and adds what every command shares: ``--version``, ``-v``/``-q`` (``busr.cliutil``),
+defaults in every ``--help``, and tab completion (argcomplete).  Config errors print one line
+naming the field and exit with code 2; a run that diverged prints one line naming the robot,
+step and value and exits with code 1.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
+from busr import __version__
 from busr.cli_checks import OneLineParser
+from busr.cliutil import HelpFormatter, add_verbosity, setup_logging
 from busr.errors import EXIT_CONFIG, EXIT_DIVERGED, ConfigError, DivergenceError, one_line
 
 # modules that add subcommands: each defines register(subparsers) -> None
-COMMAND_MODULES = ("busr.sim_cli", "codegen.cli", "sil.cli", "bus.cli", "pil.cli")
+COMMAND_MODULES = (
+    "busr.sim_cli",
+    "codegen.cli",
+    "sil.cli",
+    "pil.cli",
+    "bus.cli",
+    "busr.completion_cli",
+)
+
+
+def _subparsers(p: argparse.ArgumentParser) -> list[argparse.ArgumentParser]:
+    """The parsers of p's subcommands (one level)."""
+    out: list[argparse.ArgumentParser] = []
+    for a in p._actions:
+        if isinstance(a, argparse._SubParsersAction):
+            out += list(dict.fromkeys(a.choices.values()))
+    return out
+
+
+def _finish(p: argparse.ArgumentParser) -> None:
+    """Every parser below p: the shared formatter, and -v/-q on the commands that run."""
+    for sp in _subparsers(p):
+        sp.formatter_class = HelpFormatter
+        if _subparsers(sp):
+            _finish(sp)
+        else:
+            add_verbosity(sp)
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(
-        prog="busr", description="VS-C-POV-ADRC formation control: simulate, generate C, prove equivalence."
+        prog="busr",
+        description="VS-C-POV-ADRC formation control: simulate, generate C, prove equivalence, "
+        "drive thrusters over CAN or serial.",
+        formatter_class=HelpFormatter,
     )
+    parser.add_argument("--version", action="version", version=f"busr {__version__}")
+    add_verbosity(parser, top=True)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMAND_MODULES:
         try:
@@ -31,12 +68,20 @@ def build_parser() -> argparse.ArgumentParser:
                 raise
             continue
         module.register(sub)
+    _finish(parser)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
+    try:
+        import argcomplete
+    except ModuleNotFoundError:  # completion is optional at run time
+        pass
+    else:
+        argcomplete.autocomplete(parser)
     args = parser.parse_args(argv)
+    setup_logging(args.verbose, args.quiet)
     try:
         return int(args.handler(args) or 0)
     except ConfigError as e:
@@ -48,6 +93,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("busr: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # busr ... | head: the reader left
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
 
 
 if __name__ == "__main__":

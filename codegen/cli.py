@@ -9,6 +9,7 @@ from typing import Any
 import jinja2
 
 from busr.cli_checks import check_int, input_dir, input_file, output_dir
+from busr.cliutil import log
 from busr.params import ConfigError
 from codegen.generator import generate
 from codegen.targets import TARGETS, resolve
@@ -56,7 +57,7 @@ def main(args: argparse.Namespace) -> int:
         output_dir(args.out, "out")
     code = generate_checked(args)
     for name in code.overridden_templates:
-        print(f"busr codegen: template {name} from {args.templates} (overrides the built-in one)")
+        log.warning(f"codegen: template {name} from {args.templates} (overrides the built-in one)")
     out = Path(args.out)
     files = code.all_files()
     if args.check:
@@ -71,8 +72,8 @@ def main(args: argparse.Namespace) -> int:
     except OSError as e:
         raise ConfigError(f"out: cannot write {out} ({e.strerror})") from None
     mn = code.manifest["inputs"]["max_neighbours"]
-    print(
-        f"busr codegen: wrote {len(files)} files to {out} "
+    log.info(
+        f"codegen: wrote {len(files)} files to {out} "
         f"(target {code.target}, numeric {code.numeric}, max neighbours {mn})"
     )
     return 0

@@ -10,11 +10,12 @@ from typing import Any
 
 from busr.budget import check_run_size
 from busr.cli_checks import check_int, input_file, json_on_stdout, output_dir, output_file, write_json
+from busr.cliutil import log, plural, progress
 from busr.params import Config, ConfigError, load_config
 from busr.ranges import check_fixed_limits
 from busr.scenario_files import load_scenario, scenario_path, shipped_scenarios
 from codegen.targets import resolve
-from pil.build import MAX_ROBOTS, BuildError, build_firmware
+from pil.build import MAX_ROBOTS, BuildError, FirmwareBuild, build_firmware
 from pil.link import LinkError
 from pil.runner import run_pil
 from pil.toolchain import ToolchainMissingError
@@ -22,6 +23,7 @@ from sil.cli import report
 
 TARGETS = ("stm32f407", "jetson")
 EXIT_ENVIRONMENT = 3  # toolchain or emulator missing, build or link failure
+DEFAULT_SCENARIO = "straight"
 
 
 def register(subparsers: Any) -> None:
@@ -53,7 +55,9 @@ def register(subparsers: Any) -> None:
     )
     _common(p)
     p.add_argument(
-        "--scenario", default="straight", help=f"shipped scenario ({', '.join(shipped_scenarios())})"
+        "--scenario",
+        default=DEFAULT_SCENARIO,
+        help=f"shipped scenario ({', '.join(shipped_scenarios())})",
     )
     p.add_argument("--controller", choices=("adrc", "pid"), help="default: the scenario's")
     p.add_argument("--actuators", choices=("ideal", "limited"), help="default: the scenario's")
@@ -61,6 +65,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--keep-going", action="store_true", help="finish the run after a mismatch")
     p.add_argument("--out", metavar="DIR", help="keep the firmware build here (default: a temporary folder)")
     p.add_argument("--json", metavar="FILE", help="write the counts as JSON (as busr sil does; - for stdout)")
+    p.add_argument(
+        "--junit",
+        metavar="FILE",
+        help="write JUnit XML: the run as one test case, its first mismatch as the failure message "
+        "(an emulator or toolchain problem as an error)",
+    )
     p.add_argument("--force", action="store_true", help="run even if the run is longer than 10^7 robot-steps")
     p.set_defaults(handler=pil_main)
 
@@ -81,6 +91,7 @@ def _check_build(args: argparse.Namespace) -> Config | None:
     resolve(args.target, args.numeric)
     output_dir(args.out, "out")
     output_file(args.json, "json", stdout=True)
+    output_file(getattr(args, "junit", None), "junit")
     input_file(args.config, "config")
     cfg = load_config(args.config) if args.config else None
     if cfg is not None and cfg.n > MAX_ROBOTS:
@@ -88,12 +99,18 @@ def _check_build(args: argparse.Namespace) -> Config | None:
     return cfg
 
 
+def _build(target: str, numeric: str, out: Path, config: Path | None) -> FirmwareBuild:
+    """build_firmware with a progress bar over the compiled and linked files."""
+    with progress(None, f"build {target} {numeric}", unit="file") as bar:
+        return build_firmware(target, numeric, out, config, progress=lambda name: bar.update(1))
+
+
 def build_main(args: argparse.Namespace) -> int:
     _check_build(args)
     config = Path(args.config) if args.config else None
     with json_on_stdout(args.json) as stdout:
         try:
-            fw = build_firmware(args.target, args.numeric, Path(args.out), config)
+            fw = _build(args.target, args.numeric, Path(args.out), config)
         except (ToolchainMissingError, BuildError) as e:
             return _environment_error(e)
         print(fw.report())
@@ -109,6 +126,22 @@ def _scenario(args: argparse.Namespace) -> tuple[Config, Path]:
     return load_scenario(args.scenario), scenario_path(args.scenario)
 
 
+def describe_run(args: argparse.Namespace, cfg: Config) -> str:
+    """Which scenario, controller and actuator mode run, and which of them are defaults."""
+    if args.config:
+        scenario = f"scenario {cfg.name} (from {args.config})"
+    else:
+        default = " (the default; --scenario to choose)" if args.scenario == DEFAULT_SCENARIO else ""
+        scenario = f"scenario {cfg.name}{default}"
+    controller = args.controller or f"{cfg.controller} (the scenario's)"
+    actuators = args.actuators or f"{cfg.actuators} (the scenario's)"
+    steps = f"first {plural(min(args.steps, cfg.steps), 'step')}" if args.steps else plural(cfg.steps, "step")
+    return (
+        f"{scenario}, controller {controller}, actuators {actuators}, {steps} x {plural(cfg.n, 'robot')}, "
+        f"{args.target} {args.numeric} on its emulator"
+    )
+
+
 def pil_main(args: argparse.Namespace) -> int:
     check_int(args.steps, "steps", 1)
     _check_build(args)
@@ -118,31 +151,45 @@ def pil_main(args: argparse.Namespace) -> int:
     check_fixed_limits(cfg, b)
     if cfg.n > MAX_ROBOTS:
         raise ConfigError(f"robots: the firmware holds {MAX_ROBOTS} robots, the scenario has {cfg.n}")
+    log.info(describe_run(args, cfg))
     with json_on_stdout(args.json) as stdout:
         try:
             with tempfile.TemporaryDirectory(prefix="busr-pil-") as tmp:
                 out = Path(args.out) if args.out else Path(tmp)
-                fw = build_firmware(args.target, args.numeric, out, path)
+                fw = _build(args.target, args.numeric, out, path)
                 print(fw.report())
-                r = run_pil(
-                    cfg,
-                    args.target,
-                    fw.numeric,
-                    args.controller,
-                    args.actuators,
-                    build=fw,
-                    max_steps=args.steps,
-                    keep_going=args.keep_going,
-                )
+                total = min(cfg.steps, args.steps) if args.steps else cfg.steps
+                with progress(total, f"busr pil {args.target}") as bar:
+                    r = run_pil(
+                        cfg,
+                        args.target,
+                        fw.numeric,
+                        args.controller,
+                        args.actuators,
+                        build=fw,
+                        max_steps=args.steps,
+                        keep_going=args.keep_going,
+                        progress=lambda k, n: bar.update(1),
+                    )
         except (ToolchainMissingError, BuildError, LinkError) as e:
+            if args.junit:
+                from sil.junit import write_junit
+
+                name = f"{cfg.name} {args.numeric} on {args.target}"
+                write_junit(args.junit, "busr pil", f"busr.pil.{args.target}", [], [(name, str(e))])
             return _environment_error(e)
         print(
             f"busr pil: {r.scenario} {r.numeric} {r.controller} {r.actuators} on {args.target} (emulated): "
-            f"{r.robots} robots {r.steps} steps {r.values_compared} values {r.mismatches} mismatches "
-            f"{r.fault_steps} faults {r.seconds:.1f} s"
+            f"{plural(r.robots, 'robot')} {plural(r.steps, 'step')} {plural(r.values_compared, 'value')} "
+            f"{plural(r.mismatches, 'mismatch')} {plural(r.fault_steps, 'fault')} {r.seconds:.1f} s"
         )
         summary = report([r], r.seconds)
         summary["target"] = args.target
         if args.json:
             write_json(args.json, summary, stdout=stdout)
+    if args.junit:
+        from sil.junit import write_junit
+
+        write_junit(args.junit, "busr pil", f"busr.pil.{args.target}", [r])
+        log.info(f"JUnit report written to {args.junit}")
     return 1 if r.mismatches else 0
