@@ -1,4 +1,9 @@
-"""Closed-loop simulation: the float64 plant driven by the reference controller."""
+"""Closed-loop simulation: the float64 plant driven by the reference controller.
+
+Every robot of the run steps through the batch backend (``busr.batch``) in one call per step,
+in a ``busr.world.World``.  A recording backend (``busr.record.Recorder``: the range analysis,
+the op count) steps robot by robot on its scalar backend instead, as ``path="scalar"`` does;
+both paths give the same bits (tests/test_batch_closed_loop.py)."""
 
 from __future__ import annotations
 
@@ -10,12 +15,17 @@ from typing import Protocol
 import numpy as np
 
 from busr import frames
+from busr.batch import BatchFixed, make_batch
 from busr.controller import RobotOutputs, initial_state, step
-from busr.numeric import F64, Backend
+from busr.lanes import lane, reals, stack
+from busr.numeric import F64, Backend, Fixed
 from busr.params import AXES, Config, robot_params
-from busr.plant import Plant, StateLimits, thruster_force
+from busr.plant import Plant, StateLimits
 from busr.sensors import make_inputs
 from busr.trajectory import leader_state
+from busr.world import World, thruster_forces
+
+PATHS = ("batch", "scalar")
 
 
 @dataclass
@@ -39,6 +49,7 @@ class SimResult:
     saturation: np.ndarray  # (N, n) int flags
     fault: np.ndarray  # (N, n) int flags
     fixed_saturations: int  # fixed-point ops that clipped (0 for floats)
+    first_saturation: str | None = None  # the function of the first clipped op
 
 
 def disturbance_function(cfg: Config) -> Callable[[float], np.ndarray]:
@@ -57,17 +68,15 @@ def disturbance_function(cfg: Config) -> Callable[[float], np.ndarray]:
 
 
 _F64 = F64()
+_B64 = make_batch(_F64)
 
 
 def reference_positions(cfg: Config, leader_pos: list[float]) -> np.ndarray:
     """(n, 3) float64 virtual-structure references (eq. 21-22) for the metrics."""
     c, s = math.cos(cfg.formation_yaw), math.sin(cfg.formation_yaw)
-    return np.array(
-        [
-            frames.vs_reference(_F64, c, s, frames.vertex_offset(cfg.radius, i, cfg.n), leader_pos)
-            for i in range(cfg.n)
-        ]
-    )
+    vertices = np.array([frames.vertex_offset(cfg.radius, i, cfg.n) for i in range(cfg.n)])
+    ref = frames.vs_reference(_B64, c, s, [vertices[:, 0], vertices[:, 1]], leader_pos)
+    return np.stack([np.broadcast_to(v, (cfg.n,)) for v in ref], axis=1)
 
 
 def initial_plant_state(cfg: Config) -> np.ndarray:
@@ -107,13 +116,60 @@ def simulate(
     actuators: str | None = None,
     progress: Callable[[int, int], None] | None = None,
     actuator_path: Actuators | None = None,
+    path: str | None = None,
 ) -> SimResult:
     """Run the scenario closed loop with backend ``b``.
 
     ``actuator_path`` carries the commands to the plant (default: unchanged; the CAN bus
-    stream puts the protocol's encode, bus and receiver in between)."""
+    stream puts the protocol's encode, bus and receiver in between).  ``path``: ``batch``
+    (every robot in one batch call per step, the default) or ``scalar`` (robot by robot;
+    always so for a recording backend).  A fixed-point ``b`` gets the run's saturation count
+    (``b.saturations``, ``b.first_saturation``) as a scalar run would leave it."""
     controller = controller or cfg.controller
     actuators = actuators or cfg.actuators
+    path = path or ("scalar" if b.recording is not None else "batch")
+    if path not in PATHS:
+        raise ValueError(f"path must be one of {PATHS}, got {path!r}")
+    rec = _Record(cfg)
+    out_path = actuator_path or DirectActuators(b)
+    if path == "scalar":
+        _scalar_loop(cfg, b, controller, actuators, rec, out_path, progress)
+    else:
+        _batch_loop(cfg, b, controller, actuators, rec, out_path, progress)
+    return rec.result(cfg, b, controller, actuators)
+
+
+class _Record:
+    """What a run records at each control instant."""
+
+    FIELDS = (("pos", 3), ("ref", 3), ("vel_desired", 3), ("tau", 3), ("achieved", 3), ("force", 3),
+              ("thrust", 4), ("servo", 4))  # fmt: skip
+
+    def __init__(self, cfg: Config) -> None:
+        n_steps, n = cfg.steps, cfg.n
+        self.arrays = {k: np.zeros((n_steps, n, d)) for k, d in self.FIELDS}
+        self.yaw = np.zeros((n_steps, n))
+        self.sat = np.zeros((n_steps, n), dtype=np.int64)
+        self.fault = np.zeros((n_steps, n), dtype=np.int64)
+
+    def plant(self, k: int, cfg: Config, x: np.ndarray, lp: list[float]) -> None:
+        self.arrays["pos"][k] = x[:, 0:3]
+        self.arrays["ref"][k] = reference_positions(cfg, lp)
+        self.yaw[k] = x[:, 3]
+
+    def result(self, cfg: Config, b: Backend, controller: str, actuators: str) -> SimResult:
+        a = self.arrays
+        return SimResult(
+            cfg, b.name, controller, actuators, np.arange(cfg.steps) * cfg.step, a["pos"], self.yaw, a["ref"],
+            a["vel_desired"], a["tau"], a["achieved"], a["force"], a["thrust"], a["servo"], self.sat,
+            self.fault, getattr(b, "saturations", 0), getattr(b, "first_saturation", None),
+        )  # fmt: skip
+
+
+def _scalar_loop(
+    cfg: Config, b: Backend, controller: str, actuators: str, rec: _Record, out_path: Actuators,
+    progress: Callable[[int, int], None] | None,
+) -> None:  # fmt: skip
     params = [robot_params(cfg, b, i, controller, actuators) for i in range(cfg.n)]
     neighbours = [cfg.neighbours(i) for i in range(cfg.n)]
     states = [initial_state(b) for _ in range(cfg.n)]
@@ -121,67 +177,63 @@ def simulate(
     plant = Plant(cfg.plant_a1, cfg.plant_a2, cfg.plant_b, disturbance_function(cfg), limits)
     x = initial_plant_state(cfg)
     n_steps, n, h = cfg.steps, cfg.n, cfg.step
-    rec = {
-        k: np.zeros((n_steps, n, d))
-        for k, d in (
-            ("pos", 3),
-            ("ref", 3),
-            ("vel_desired", 3),
-            ("tau", 3),
-            ("achieved", 3),
-            ("force", 3),
-            ("thrust", 4),
-            ("servo", 4),
-        )
-    }
-    yaw = np.zeros((n_steps, n))
-    sat = np.zeros((n_steps, n), dtype=np.int64)
-    fault = np.zeros((n_steps, n), dtype=np.int64)
     tf = b.to_float
-    path = actuator_path or DirectActuators(b)
     for k in range(n_steps):
         t = k * h
         lp, lv = leader_state(cfg.trajectory, t)
-        rec["pos"][k] = x[:, 0:3]
-        rec["ref"][k] = reference_positions(cfg, lp)
-        yaw[k] = x[:, 3]
+        rec.plant(k, cfg, x, lp)
         outputs = []
         for i in range(n):
             inp = make_inputs(b, x[i, 0:3], x[i, 3], x[i, 4:7], lp, lv, [x[j, 0:3] for j in neighbours[i]])
             out, states[i] = step(b, params[i], states[i], inp)
             outputs.append(out)
-            _record(rec, k, i, out, tf)
-            sat[k, i] = out.saturation
-            fault[k, i] = out.fault
-        thrust, servo = path.apply(k, t, outputs)
-        tau_plant = np.zeros((n, 4))
-        for i in range(n):
-            tau_plant[i, 0:3] = thruster_force(thrust[i], servo[i])
-        rec["force"][k] = tau_plant[:, 0:3]
-        x = plant.step(x, tau_plant, t, h)
+            for name in ("vel_desired", "tau", "achieved", "thrust", "servo"):
+                rec.arrays[name][k, i] = [tf(v) for v in getattr(out, name)]
+            rec.sat[k, i] = out.saturation
+            rec.fault[k, i] = out.fault
+        thrust, servo = out_path.apply(k, t, outputs)
+        tau = thruster_forces(np.asarray(thrust, dtype=float), np.asarray(servo, dtype=float))
+        rec.arrays["force"][k] = tau
+        x = plant.step(x, np.concatenate([tau, np.zeros((n, 1))], axis=1), t, h)
         if progress is not None:
             progress(k + 1, n_steps)
-    return SimResult(
-        cfg,
-        b.name,
-        controller,
-        actuators,
-        np.arange(n_steps) * h,
-        rec["pos"],
-        yaw,
-        rec["ref"],
-        rec["vel_desired"],
-        rec["tau"],
-        rec["achieved"],
-        rec["force"],
-        rec["thrust"],
-        rec["servo"],
-        sat,
-        fault,
-        getattr(b, "saturations", 0),
-    )
 
 
-def _record(rec: dict[str, np.ndarray], k: int, i: int, out: RobotOutputs, tf: Callable) -> None:
-    for name in ("vel_desired", "tau", "achieved", "thrust", "servo"):  # as the controller output them
-        rec[name][k, i] = [tf(v) for v in getattr(out, name)]
+def _batch_loop(
+    cfg: Config, b: Backend, controller: str, actuators: str, rec: _Record, out_path: Actuators,
+    progress: Callable[[int, int], None] | None,
+) -> None:  # fmt: skip
+    n, n_steps = cfg.n, cfg.steps
+    bb = make_batch(b, n)
+    params = stack(bb, [robot_params(cfg, b, i, controller, actuators) for i in range(n)])
+    state = initial_state(bb)
+    world = World([cfg], limits=True)
+    direct = isinstance(out_path, DirectActuators)
+    for k in range(n_steps):
+        if isinstance(bb, BatchFixed):
+            bb.tick = k
+        m = world.measurements(k)
+        lp = [float(v) for v in m.leader_pos[0]]
+        rec.plant(k, cfg, world.x, lp)
+        out, state = step(bb, params, state, world.batch_inputs(bb, m))
+        for name in ("vel_desired", "tau", "achieved", "thrust", "servo"):
+            rec.arrays[name][k] = np.stack([reals(bb, v, n) for v in getattr(out, name)], axis=1)
+        rec.sat[k] = np.broadcast_to(out.saturation, (n,))
+        rec.fault[k] = np.broadcast_to(out.fault, (n,))
+        if direct:
+            thrust, servo = rec.arrays["thrust"][k], rec.arrays["servo"][k]
+        else:
+            thrust, servo = out_path.apply(k, k * cfg.step, [lane(out, i, bb) for i in range(n)])
+        tau = thruster_forces(np.asarray(thrust, dtype=float), np.asarray(servo, dtype=float))
+        rec.arrays["force"][k] = tau
+        diverged = world.step(k, tau)
+        if diverged:
+            raise diverged[0]
+        if progress is not None:
+            progress(k + 1, n_steps)
+    if isinstance(bb, BatchFixed) and isinstance(b, Fixed):
+        b.saturations += bb.saturations
+        if b.first_saturation is None:
+            b.first_saturation = bb.first_saturation
+
+

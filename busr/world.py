@@ -1,0 +1,237 @@
+"""The float64 world of one or many runs side by side: lane l is robot i of run r.
+
+Per step k a ``World`` gives every lane's measurements (``measurements``), turns them into
+typed controller inputs for a batch backend (``batch_inputs``, the vectorised
+``busr.sensors.make_inputs``), and moves every plant one RK4 step under the thrusters' forces
+(``step``).  Every float64 operation is the one the scalar code does, in the same order and
+element by element, so one run in a world gives the same bits as ``busr.plant.Plant`` with
+``busr.sensors``; runs that differ in their step, plant or limits each keep their own.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from busr.allocation import SURGE_SIGN, SWAY_SIGN
+from busr.batch import Batch
+from busr.controller import RobotInputs
+from busr.errors import DivergenceError
+from busr.params import AXES, Config
+from busr.plant import Plant, StateLimits, check_state
+from busr.trajectory import leader_state
+
+SQRT2 = math.sqrt(2.0)
+
+
+def thruster_forces(thrust: np.ndarray, servo: np.ndarray) -> np.ndarray:
+    """(n, 3) body forces of (n, 4) thrusts and servo angles: ``busr.plant.thruster_force``
+    robot by robot (numpy's float64 cos and sin are libm's, checked by the tests)."""
+    fu = np.zeros(thrust.shape[0])
+    fv = np.zeros(thrust.shape[0])
+    fw = np.zeros(thrust.shape[0])
+    for i in range(4):
+        fx = thrust[:, i] * np.cos(servo[:, i])
+        fu = fu + SURGE_SIGN[i] * fx
+        fv = fv + SWAY_SIGN[i] * fx
+        fw = fw + thrust[:, i] * np.sin(servo[:, i])
+    return np.stack([fu / SQRT2, fv / SQRT2, fw], axis=1)
+
+
+def wrap_angles(a: np.ndarray) -> np.ndarray:
+    """``busr.sensors.wrap_angle`` elementwise (fmod is exact; non-finite values pass)."""
+    with np.errstate(invalid="ignore"):
+        w = np.fmod(np.fmod(a + math.pi, 2.0 * math.pi) + 2.0 * math.pi, 2.0 * math.pi) - math.pi
+    return np.where(np.isfinite(a), w, a)
+
+
+@dataclass
+class Measurements:
+    """One step's float64 measurements and messages of every lane (what a robot's sensors and
+    radio give it); fault injection edits these before they are typed."""
+
+    pos: np.ndarray  # (L, 3)
+    yaw: np.ndarray  # (L,)
+    vel: np.ndarray  # (L, 3)
+    leader_pos: np.ndarray  # (L, 3)
+    leader_vel: np.ndarray  # (L, 3)
+    neighbour_pos: np.ndarray  # (L, K, 3), zero in unused slots
+
+
+class _Disturbances:
+    """Every lane's current forces (sum of sinusoids per axis), terms added in config order."""
+
+    def __init__(self, cfgs: Sequence[Config], lanes: int) -> None:
+        self.lanes = lanes
+        rows: list[tuple[int, int, int, float, float, float, float]] = []
+        lane = 0
+        for cfg in cfgs:
+            for r in cfg.robots:
+                for a, axis in enumerate(AXES):
+                    for rank, s in enumerate(r.disturbance.get(axis, ())):
+                        rows.append((rank, lane, a, s.amplitude, s.period, s.phase, s.offset))
+                lane += 1
+        self.ranks = []
+        for rank in sorted({row[0] for row in rows}):
+            sel = [row for row in rows if row[0] == rank]
+            cols = list(zip(*sel, strict=True))
+            self.ranks.append(
+                (np.array(cols[1]), np.array(cols[2]), *(np.array(c, dtype=float) for c in cols[3:]))
+            )
+
+    def __call__(self, t: float | np.ndarray) -> np.ndarray:
+        out = np.zeros((self.lanes, 4))
+        for lane, axis, amp, period, phase, offset in self.ranks:
+            tl = t[lane] if isinstance(t, np.ndarray) else t
+            out[lane, axis] += amp * np.sin(2.0 * math.pi * tl / period + phase) + offset
+        return out
+
+
+def _per_lane(values: Sequence[Sequence[float]], counts: Sequence[int]) -> np.ndarray:
+    """(4,) when every run has the same coefficients, else (L, 4)."""
+    if all(tuple(v) == tuple(values[0]) for v in values):
+        return np.asarray(values[0], dtype=float)
+    return np.repeat(np.asarray(values, dtype=float), counts, axis=0)
+
+
+class World:
+    """The plants of runs ``cfgs``, stepped together.  ``limits``: a step beyond a run's
+    ``limits.position`` / ``limits.velocity`` is a divergence (as in ``busr sim``); otherwise
+    only a non-finite state is (as in SIL)."""
+
+    def __init__(self, cfgs: Sequence[Config], limits: bool = True) -> None:
+        self.cfgs = list(cfgs)
+        counts = [c.n for c in self.cfgs]
+        self.start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        self.lanes = int(self.start[-1])
+        self.run_of = np.repeat(np.arange(len(self.cfgs)), counts)
+        self.limits = limits
+        self.x = np.concatenate([_initial(c) for c in self.cfgs])
+        nbrs = [[int(s + j) for j in c.neighbours(i)] for c, s in zip(self.cfgs, self.start, strict=False)
+                for i in range(c.n)]  # fmt: skip
+        self.k_slots = max((len(x) for x in nbrs), default=0)
+        self.nbr = np.full((self.lanes, self.k_slots), -1, dtype=np.int64)
+        for lane, row in enumerate(nbrs):
+            self.nbr[lane, : len(row)] = row
+        self._nbr_used = self.nbr >= 0
+        self._nbr_index = np.where(self._nbr_used, self.nbr, 0)
+        steps = {c.step for c in self.cfgs}
+        self.h: float | np.ndarray = steps.pop() if len(steps) == 1 else np.repeat([c.step for c in self.cfgs], counts)
+        self.plant = Plant(
+            _per_lane([c.plant_a1 for c in self.cfgs], counts),
+            _per_lane([c.plant_a2 for c in self.cfgs], counts),
+            _per_lane([c.plant_b for c in self.cfgs], counts),
+            _Disturbances(self.cfgs, self.lanes),
+        )
+        self.pos_limit = np.repeat([c.pos_limit for c in self.cfgs], counts)[:, None]
+        self.vel_limit = np.repeat([c.vel_limit for c in self.cfgs], counts)[:, None]
+
+    def time(self, k: int) -> float | np.ndarray:
+        """t_k of every run (a float when they share the step)."""
+        return k * self.h
+
+    def leader(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """(R, 3) leader positions and velocities of every run at its t_k."""
+        pv = [leader_state(c.trajectory, k * c.step) for c in self.cfgs]
+        return np.array([p for p, _ in pv]), np.array([v for _, v in pv])
+
+    def measurements(self, k: int) -> Measurements:
+        lp, lv = self.leader(k)
+        x = self.x
+        nb = x[self._nbr_index, 0:3]
+        nb[~self._nbr_used] = 0.0
+        return Measurements(
+            x[:, 0:3], x[:, 3], x[:, 4:7], lp[self.run_of], lv[self.run_of], nb
+        )
+
+    def batch_inputs(self, b: Batch, m: Measurements) -> RobotInputs:
+        """Typed inputs of every lane (``busr.sensors.make_inputs``, vectorised)."""
+        f = b.from_input
+        uniform = len(self.cfgs) == 1  # one leader: its values are scalars of the batch
+
+        def leader(a: np.ndarray) -> list:
+            return [f(float(a[0, i])) if uniform else f(a[:, i]) for i in range(3)]
+
+        return RobotInputs(
+            pos=[f(m.pos[:, i]) for i in range(3)],
+            yaw=f(wrap_angles(m.yaw)),
+            vel=[f(m.vel[:, i]) for i in range(3)],
+            leader_pos=leader(m.leader_pos),
+            leader_vel=leader(m.leader_vel),
+            neighbour_pos=[[f(m.neighbour_pos[:, j, i]) for i in range(3)] for j in range(self.k_slots)],
+        )
+
+    def step(self, k: int, tau: np.ndarray) -> dict[int, DivergenceError]:
+        """One RK4 step of every plant under body forces ``tau`` (L, 3); returns the runs that
+        diverged (run index -> the error a single run would raise)."""
+        forces = np.zeros((self.lanes, 4))
+        forces[:, 0:3] = tau
+        t, h = self.time(k), self.h
+        hc = h[:, None] if isinstance(h, np.ndarray) else h
+        p = self.plant
+        x = self.x
+        with np.errstate(all="ignore"):  # overflow is reported below, as a divergence
+            k1 = p.derivative(x, forces, t)
+            k2 = p.derivative(x + 0.5 * hc * k1, forces, t + 0.5 * h)
+            k3 = p.derivative(x + 0.5 * hc * k2, forces, t + 0.5 * h)
+            k4 = p.derivative(x + hc * k3, forces, t + h)
+            nxt = x + (hc / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        self.x = nxt
+        bad = ~np.isfinite(nxt).all(axis=1)
+        if self.limits:
+            with np.errstate(invalid="ignore"):
+                bad |= (np.abs(nxt[:, 0:3]) > self.pos_limit).any(axis=1)
+                bad |= (np.abs(nxt[:, 4:7]) > self.vel_limit).any(axis=1)
+        if not bad.any():
+            return {}
+        out = {}
+        for r in np.unique(self.run_of[bad]):
+            c = self.cfgs[r]
+            s, e = self.start[r], self.start[r + 1]
+            limits = StateLimits(c.pos_limit, c.vel_limit) if self.limits else None
+            try:
+                check_state(nxt[s:e], k + 1, k * c.step + c.step, limits)
+            except DivergenceError as err:
+                out[int(r)] = err
+        return out
+
+    def keep_runs(self, keep: Sequence[int]) -> np.ndarray:
+        """Drop every run not in ``keep`` (run indices, ascending); returns the kept lanes."""
+        lanes = np.concatenate([np.arange(self.start[r], self.start[r + 1]) for r in keep]) if keep else \
+            np.zeros(0, dtype=np.int64)  # fmt: skip
+        remap = np.full(self.lanes, -1, dtype=np.int64)
+        remap[lanes] = np.arange(len(lanes))
+        cfgs = [self.cfgs[r] for r in keep]
+        counts = [c.n for c in cfgs]
+        self.cfgs = cfgs
+        self.start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        self.lanes = int(self.start[-1])
+        self.run_of = np.repeat(np.arange(len(cfgs)), counts)
+        self.x = self.x[lanes]
+        self.nbr = np.where(self.nbr[lanes] >= 0, remap[np.maximum(self.nbr[lanes], 0)], -1)
+        self._nbr_used = self.nbr >= 0
+        self._nbr_index = np.where(self._nbr_used, self.nbr, 0)
+        if isinstance(self.h, np.ndarray):
+            self.h = self.h[lanes]
+        p = self.plant
+        self.plant = Plant(
+            p.a1[lanes] if p.a1.ndim == 2 else p.a1,
+            p.a2[lanes] if p.a2.ndim == 2 else p.a2,
+            p.b[lanes] if p.b.ndim == 2 else p.b,
+            _Disturbances(cfgs, self.lanes),
+        )
+        self.pos_limit = self.pos_limit[lanes]
+        self.vel_limit = self.vel_limit[lanes]
+        return lanes
+
+
+def _initial(cfg: Config) -> np.ndarray:
+    x = np.zeros((cfg.n, 8))
+    for i, r in enumerate(cfg.robots):
+        x[i, 0:3] = r.position
+        x[i, 3] = r.yaw
+        x[i, 4:7] = r.velocity
+    return x
