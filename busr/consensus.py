@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -49,15 +50,26 @@ def laplacian(adjacency: np.ndarray) -> np.ndarray:
     return np.diag(a.sum(axis=1)) - a
 
 
-def unreachable_from_leader(adjacency: np.ndarray, alpha: Sequence[float]) -> list[int]:
+def unreachable_from_leader(adjacency: Any, alpha: Sequence[float]) -> list[int]:
     """Robots (0-based) with no directed path from the leader (a_ij > 0: i hears j)."""
+    hears = [[(j, float(w)) for j, w in enumerate(row) if w > 0] for row in adjacency]
+    return unreachable(hears, alpha)
+
+
+def unreachable(hears: Sequence[Sequence[tuple[int, float]]], alpha: Sequence[float]) -> list[int]:
+    """``unreachable_from_leader`` with the graph given per robot i as the (j, a_ij) it hears."""
     n = len(alpha)
+    heard_by: list[list[int]] = [[] for _ in range(n)]  # j -> the robots that hear j
+    for i, row in enumerate(hears):
+        for j, w in row:
+            if w > 0:
+                heard_by[j].append(i)
     reached = {i for i in range(n) if alpha[i] > 0}
     frontier = list(reached)
     while frontier:
         j = frontier.pop()
-        for i in range(n):
-            if adjacency[i][j] > 0 and i not in reached:
+        for i in heard_by[j]:
+            if i not in reached:
                 reached.add(i)
                 frontier.append(i)
     return [i for i in range(n) if i not in reached]

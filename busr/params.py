@@ -70,7 +70,7 @@ class Config:
     actuators: str
     radius: float
     formation_yaw: float
-    adjacency: np.ndarray
+    hears: tuple[tuple[tuple[int, float], ...], ...]  # per robot i: (j, a_ij > 0), j ascending
     leader: tuple[float, ...]
     trajectory: Trajectory
     adrc: dict[str, tuple[float, float, float]]
@@ -100,11 +100,24 @@ class Config:
 
     def neighbours(self, i: int) -> list[int]:
         """Robots j that robot i hears (a_ij > 0), ascending."""
-        return [j for j in range(self.n) if self.adjacency[i][j] > 0]
+        return [j for j, _ in self.hears[i]]
+
+    def weight(self, i: int, j: int) -> float:
+        """a_ij: the weight with which robot i hears robot j (0 if it does not)."""
+        return next((w for k, w in self.hears[i] if k == j), 0.0)
+
+    @property
+    def adjacency(self) -> np.ndarray:
+        """The n x n weights a_ij."""
+        a = np.zeros((self.n, self.n))
+        for i, row in enumerate(self.hears):
+            for j, w in row:
+                a[i, j] = w
+        return a
 
     @property
     def max_neighbours(self) -> int:
-        return max(1, max(len(self.neighbours(i)) for i in range(self.n)))
+        return max(1, max(len(row) for row in self.hears))
 
 
 # ----------------------------------------------------------------------------------------
@@ -245,6 +258,68 @@ def _trajectory(sec: _Section) -> Trajectory:
     return Trajectory(kind, values)
 
 
+HURWITZ_CHECK_MAX = 256
+"""Above this many robots the eigenvalues of L + Q are not computed: with every robot reached from
+the leader (checked for every graph) L + Q is a nonsingular M-matrix, so -(L + Q) is Hurwitz."""
+
+
+def _dense(hears: tuple[tuple[tuple[int, float], ...], ...], n: int) -> np.ndarray:
+    a = np.zeros((n, n))
+    for i, row in enumerate(hears):
+        for j, w in row:
+            a[i, j] = w
+    return a
+
+
+def _graph(graph: _Section, n: int) -> tuple[tuple[tuple[int, float], ...], ...]:
+    """``adjacency`` (n x n weights) or ``edges`` ([i, j] or [i, j, w], robots numbered from 1:
+    robot i hears robot j with weight w, default 1): per robot, (j, a_ij) for every a_ij > 0."""
+    if graph.has("edges") or not graph.has("adjacency"):
+        if graph.has("adjacency"):
+            raise ConfigError("graph.edges: give either graph.adjacency or graph.edges, not both")
+        return _edges(graph.raw("edges"), n)
+    adj_raw = graph.raw("adjacency")
+    if (
+        not isinstance(adj_raw, list)
+        or len(adj_raw) != n
+        or any(not isinstance(row, list) or len(row) != n for row in adj_raw)
+    ):
+        raise ConfigError(f"graph.adjacency: expected {n} rows of {n} weights (one per robot)")
+    for i, row in enumerate(adj_raw):
+        for j, w in enumerate(row):
+            if not _is_number(w) or w < 0:
+                raise ConfigError(
+                    f"graph.adjacency: the weight with which robot {i + 1} hears robot {j + 1} must be a "
+                    f"finite number >= 0, got {_show(w)}"
+                )
+    if any(adj_raw[i][i] != 0 for i in range(n)):
+        raise ConfigError("graph.adjacency: a robot cannot hear itself (diagonal must be 0)")
+    return tuple(tuple((j, float(w)) for j, w in enumerate(row) if w > 0) for row in adj_raw)
+
+
+def _edges(raw: Any, n: int) -> tuple[tuple[tuple[int, float], ...], ...]:
+    if not isinstance(raw, list):
+        raise ConfigError("graph.edges: expected a list of [i, j] or [i, j, weight] (robot i hears robot j)")
+    rows: list[dict[int, float]] = [{} for _ in range(n)]
+    for k, e in enumerate(raw):
+        where = f"graph.edges[{k}]"
+        if not isinstance(e, list) or len(e) not in (2, 3):
+            raise ConfigError(f"{where}: expected [i, j] or [i, j, weight], got {_show(e)}")
+        i, j = e[0], e[1]
+        for r in (i, j):
+            if isinstance(r, bool) or not isinstance(r, int) or not 1 <= r <= n:
+                raise ConfigError(f"{where}: robots are numbered 1..{n}, got {_show(r)}")
+        w = e[2] if len(e) == 3 else 1.0
+        if not _is_number(w) or w <= 0:
+            raise ConfigError(f"{where}: the weight must be a finite number > 0, got {_show(w)}")
+        if i == j:
+            raise ConfigError(f"{where}: robot {i} cannot hear itself")
+        if j - 1 in rows[i - 1]:
+            raise ConfigError(f"{where}: robot {i} already hears robot {j}")
+        rows[i - 1][j - 1] = float(w)
+    return tuple(tuple(sorted(r.items())) for r in rows)
+
+
 def parse_config(data: dict[str, Any], source: str = "") -> Config:
     """Validate a parsed TOML document and return the Config it describes."""
     top = _Section(data, "")
@@ -292,29 +367,13 @@ def parse_config(data: dict[str, Any], source: str = "") -> Config:
     form.done()
 
     graph = top.section("graph")
-    adj_raw = graph.raw("adjacency")
-    if (
-        not isinstance(adj_raw, list)
-        or len(adj_raw) != n
-        or any(not isinstance(row, list) or len(row) != n for row in adj_raw)
-    ):
-        raise ConfigError(f"graph.adjacency: expected {n} rows of {n} weights (one per robot)")
-    for i, row in enumerate(adj_raw):
-        for j, w in enumerate(row):
-            if not _is_number(w) or w < 0:
-                raise ConfigError(
-                    f"graph.adjacency: the weight with which robot {i + 1} hears robot {j + 1} must be a "
-                    f"finite number >= 0, got {_show(w)}"
-                )
-    adjacency = np.array(adj_raw, dtype=float)
-    if np.any(np.diag(adjacency) != 0):
-        raise ConfigError("graph.adjacency: a robot cannot hear itself (diagonal must be 0)")
+    hears = _graph(graph, n)
     leader = graph.vector("leader", n, nonneg=True)
     graph.done()
-    lost = consensus.unreachable_from_leader(adjacency, leader)
+    lost = consensus.unreachable(hears, leader)
     if lost:
         raise ConfigError(f"graph: robot {lost[0] + 1} has no path to the leader (-(L + Q) is not Hurwitz)")
-    if consensus.hurwitz_margin(adjacency, leader) <= 0:
+    if n <= HURWITZ_CHECK_MAX and consensus.hurwitz_margin(_dense(hears, n), leader) <= 0:
         raise ConfigError("graph: -(L + Q) is not Hurwitz")
 
     trajectory = _trajectory(top.section("trajectory"))
@@ -370,7 +429,7 @@ def parse_config(data: dict[str, Any], source: str = "") -> Config:
         actuators=actuators,
         radius=radius,
         formation_yaw=formation_yaw,
-        adjacency=adjacency,
+        hears=hears,
         leader=leader,
         trajectory=trajectory,
         adrc=adrc_gains,
@@ -550,7 +609,7 @@ def _robot_params(cfg: Config, b: Backend, i: int, controller: str, actuators: s
         sin_g0=c(math.sin(cfg.formation_yaw)),
         alpha=c(cfg.leader[i]),
         n_neighbours=len(nb),
-        neighbour_weight=tuple(c(cfg.adjacency[i][j]) for j in nb),
+        neighbour_weight=tuple(c(w) for _, w in cfg.hears[i]),
         neighbour_vertex=tuple(vertex(j) for j in nb),
         k1=vec(ad["k1"]),
         td_speed=vec(ad["td_speed"]),

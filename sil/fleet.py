@@ -1,0 +1,254 @@
+"""Closed-loop SIL of many runs at once: every robot of every run in one batch step per step.
+
+A fleet is a list of runs of one numeric backend (any scenarios, controllers and actuator
+modes).  Per step k the runs' plants (``busr.world.World``) give every lane's measurements,
+typed once (``World.batch_inputs``); the batch reference (``busr.batch``) steps every lane and
+the C build steps every lane in one ``busr_step_batch`` call (or one ``busr_step`` per lane,
+``call="single"``) on the same typed inputs; every output and state scalar of every lane is
+compared as raw bits, counted per run; the C's thrusts and servo angles drive the plants.  A
+run that ends (its last step, its first mismatch unless ``keep_going``, or a divergence)
+leaves the fleet; the others go on.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from busr.batch import BatchFixed, make_batch
+from busr.controller import initial_state, step
+from busr.errors import DivergenceError
+from busr.lanes import columns, stack, take
+from busr.numeric import make_backend
+from busr.params import Config, robot_params
+from busr.world import World, thruster_forces
+from sil import layout as structs
+from sil.build import Build
+from sil.compare import Mismatch, StructComparator, bit_rows, first_mismatch
+from sil.layout import Layout, pack_params, real_dtype
+from sil.runner import COMMANDS, OUTPUT_FIELDS, STATE_FIELDS, RunResult, check_call
+
+INPUT_REALS = ("pos", "vel", "leader_pos", "leader_vel")
+
+
+@dataclass(frozen=True)
+class FleetRun:
+    """One run of a fleet."""
+
+    cfg: Config
+    controller: str
+    actuators: str
+    max_steps: int | None = None
+    label: str = ""  # RunResult.scenario (default: the config's name)
+
+    @property
+    def steps(self) -> int:
+        return self.cfg.steps if self.max_steps is None else min(self.cfg.steps, self.max_steps)
+
+
+@dataclass
+class FleetOutcome:
+    """A run's result, its divergence (if it diverged) and its fixed-point saturations."""
+
+    result: RunResult
+    diverged: DivergenceError | None = None
+    saturations: int = 0
+
+
+@dataclass
+class _Tally:
+    values: int = 0
+    mismatches: int = 0
+    faults: int = 0
+    saturated: int = 0
+    steps: int = 0
+    first: Mismatch | None = None
+    seconds: float = 0.0
+    diverged: DivergenceError | None = None
+    saturations: int = 0
+
+
+class CLanes:
+    """The C build's structs of every lane, in numpy arrays (``sil.layout``)."""
+
+    def __init__(self, build: Build, params: Sequence, b_real: type) -> None:
+        self.build = build
+        self.layout = Layout(build.ffi, build.max_neighbours)
+        n = len(params)
+        self.params = self.layout.array("busr_params", n)
+        for i, p in enumerate(params):
+            pack_params(self.params, i, p)
+        self.state = self.layout.array("busr_state", n)
+        self.inputs = self.layout.array("busr_inputs", n)
+        self.outputs = self.layout.array("busr_outputs", n)
+        self.real = b_real
+        self._pointers()
+        for i in range(n):
+            build.lib.busr_initial_state(self._s + i)
+
+    def _pointers(self) -> None:
+        lay = self.layout
+        self.n = len(self.params)
+        self._p = lay.pointer("busr_params", self.params)
+        self._s = lay.pointer("busr_state", self.state)
+        self._i = lay.pointer("busr_inputs", self.inputs)
+        self._o = lay.pointer("busr_outputs", self.outputs)
+
+    def keep(self, lanes: np.ndarray) -> None:
+        self.params = np.ascontiguousarray(self.params[lanes])
+        self.state = np.ascontiguousarray(self.state[lanes])
+        self.inputs = np.ascontiguousarray(self.inputs[lanes])
+        self.outputs = np.ascontiguousarray(self.outputs[lanes])
+        self._pointers()
+
+    def put_inputs(self, inp, k_slots: int) -> None:
+        """The typed batch inputs into the C structs (raw values, no conversion)."""
+        n, t = self.n, self.real
+        arr = self.inputs
+        for name in INPUT_REALS:
+            col = arr[name]
+            for a, v in enumerate(getattr(inp, name)):
+                col[:, a] = np.broadcast_to(np.asarray(v).astype(t), (n,))
+        arr["yaw"] = np.broadcast_to(np.asarray(inp.yaw).astype(t), (n,))
+        nb = arr["neighbour_pos"]
+        for j in range(k_slots):
+            for a in range(3):
+                nb[:, j, a] = np.broadcast_to(np.asarray(inp.neighbour_pos[j][a]).astype(t), (n,))
+
+    def step(self, call: str) -> None:
+        lib = self.build.lib
+        if call == "batch":
+            lib.busr_step_batch(self.n, self._p, self._s, self._i, self._o)
+        else:
+            for i in range(self.n):
+                lib.busr_step(self._p + i, self._s + i, self._i + i, self._o + i)
+
+    def rows(self) -> tuple[np.ndarray, np.ndarray]:
+        lay = self.layout
+        return (
+            bit_rows(lay.bits_view("busr_outputs", self.outputs), OUTPUT_FIELDS),
+            bit_rows(lay.bits_view("busr_state", self.state), STATE_FIELDS),
+        )
+
+
+def run_fleet(
+    runs: Sequence[FleetRun],
+    numeric: str,
+    build: Build,
+    *,
+    call: str = "batch",
+    keep_going: bool = False,
+    raise_divergence: bool = True,
+    progress: Callable[[int], None] | None = None,
+    perturb: Callable[[int, World, object], None] | None = None,
+) -> list[FleetOutcome]:
+    """Run every run closed loop against the C build ``build``; one outcome per run, in order.
+
+    ``progress(robot_steps)`` is told the robot-steps done after every step.  A divergence
+    raises (``raise_divergence``) or ends that run (its result counts what was compared
+    until then).  ``perturb(k, world, m)`` may edit
+    step k's measurements ``m`` before they are typed (fault injection)."""
+    check_call(call)
+    b = make_backend(numeric)
+    if build.numeric != b.name:
+        raise ValueError(f"build is {build.numeric}, fleet is {b.name}")
+    cfgs = [r.cfg for r in runs]
+    world = World(cfgs, limits=False)
+    if world.k_slots > build.max_neighbours:
+        raise ValueError(f"a robot hears {world.k_slots} neighbours, the build has {build.max_neighbours} slots")
+    scalar_params = [
+        robot_params(r.cfg, b, i, r.controller, r.actuators) for r in runs for i in range(r.cfg.n)
+    ]
+    bb = make_batch(b, world.lanes)
+    params = stack(bb, scalar_params)
+    state = initial_state(bb)
+    c = CLanes(build, scalar_params, real_dtype(b))
+    cmp_out = StructComparator(b, structs.OUTPUTS, "outputs", build.max_neighbours)
+    cmp_state = StructComparator(b, structs.STATE, "state", build.max_neighbours)
+    fault_at, sat_at = cmp_out.names.index("fault"), cmp_out.names.index("saturation")
+    commands_at = [cmp_out.names.index(name) for name in COMMANDS]
+    n_values = len(cmp_out.names) + len(cmp_state.names)
+
+    live = list(range(len(runs)))  # fleet run index -> runs index
+    tally = [_Tally() for _ in runs]
+    t0 = time.perf_counter()
+    k = 0
+    while live:
+        if isinstance(bb, BatchFixed):
+            bb.tick = k
+        m = world.measurements(k)
+        if perturb is not None:
+            perturb(k, world, m)
+        inp = world.batch_inputs(bb, m)
+        c.put_inputs(inp, world.k_slots)
+        with bb.quiet():
+            out, state = step(bb, params, state, inp)
+        c.step(call)
+        lanes = world.lanes
+        py_out, py_state = columns(bb, out, lanes), columns(bb, state, lanes)
+        c_out, c_state = c.rows()
+        d_out, d_state = c_out != py_out, c_state != py_state
+        per_lane = d_out.sum(axis=1) + d_state.sum(axis=1)
+        starts = world.start[:-1]
+        per_run = np.add.reduceat(per_lane, starts)
+        faults = np.add.reduceat(c_out[:, fault_at] != 0, starts)
+        saturated = np.add.reduceat(c_out[:, sat_at] != 0, starts)
+        ended = []
+        for fr, r in enumerate(live):
+            t = tally[r]
+            s, e = world.start[fr], world.start[fr + 1]
+            t.values += n_values * int(e - s)
+            t.steps += 1
+            t.faults += int(faults[fr])
+            t.saturated += int(saturated[fr])
+            if per_run[fr]:
+                t.mismatches += int(per_run[fr])
+                if t.first is None:
+                    compared = ((cmp_out, c_out[s:e], py_out[s:e]), (cmp_state, c_state[s:e], py_state[s:e]))
+                    run = runs[r]
+                    t.first = first_mismatch(run.label or run.cfg.name, run.controller, run.actuators, k, compared)
+                if not keep_going:
+                    ended.append(fr)
+                    continue
+            if t.steps >= runs[r].steps:
+                ended.append(fr)
+        commands = cmp_out.reals(c_out, commands_at) if lanes else np.zeros((0, 8))
+        diverged = world.step(k, thruster_forces(commands[:, 0:4], commands[:, 4:8]))
+        for fr, err in diverged.items():
+            if raise_divergence:
+                raise err
+            tally[live[fr]].diverged = err
+            if fr not in ended:
+                ended.append(fr)
+        if progress is not None:
+            progress(lanes)
+        if ended:
+            now = time.perf_counter() - t0
+            for fr in ended:
+                tally[live[fr]].seconds = now
+                if isinstance(bb, BatchFixed):
+                    s, e = world.start[fr], world.start[fr + 1]
+                    tally[live[fr]].saturations = int(bb.lane_saturations[s:e].sum())
+            keep = [fr for fr in range(len(live)) if fr not in ended]
+            kept = world.keep_runs(keep)
+            params, state = take(params, kept), take(state, kept)
+            c.keep(kept)
+            if isinstance(bb, BatchFixed):
+                bb.take_lanes(kept)
+            bb.lanes = world.lanes
+            live = [live[fr] for fr in keep]
+        k += 1
+    return [
+        FleetOutcome(
+            RunResult(
+                r.label or r.cfg.name, b.name, r.controller, r.actuators, call, r.cfg.n, t.steps, t.values,
+                t.mismatches, t.faults, t.saturated, t.seconds, t.first,
+            ),
+            t.diverged,
+            t.saturations,
+        )  # fmt: skip
+        for r, t in zip(runs, tally, strict=True)
+    ]
