@@ -125,6 +125,10 @@ class Batch(Backend):
     def select(self, p: Any, a: Any, b: Any) -> Any:
         if not isinstance(p, np.ndarray):
             return a if p else b
+        if p.all():  # uniform choices are common (a branch-free where is not: it mispredicts)
+            return a
+        if not p.any():
+            return b
         return np.where(p, a, b)
 
     # truth values and small integers
@@ -148,11 +152,18 @@ class Batch(Backend):
 
     @staticmethod
     def min(a: Value, b: Value) -> Value:
-        return np.where(np.less(a, b), a, b)
+        # np.minimum is ``a if a < b else b`` (ties give b) except with NaN, which it propagates
+        r = np.minimum(a, b)
+        if r.dtype.kind == "f" and np.isnan(r).any():
+            r = np.where(np.less(a, b), a, b)
+        return r
 
     @staticmethod
     def max(a: Value, b: Value) -> Value:
-        return np.where(np.greater(a, b), a, b)
+        r = np.maximum(a, b)
+        if r.dtype.kind == "f" and np.isnan(r).any():
+            r = np.where(np.greater(a, b), a, b)
+        return r
 
     def clamp(self, a: Value, lo: Value, hi: Value) -> Value:
         return self.min(self.max(a, lo), hi)
@@ -260,9 +271,9 @@ class BatchFixed(Batch):
             self._first_tick[new] = self.tick
 
     def _sat(self, x: Any) -> Any:
-        hi = np.greater(x, INT32_MAX)
-        lo = np.less(x, INT32_MIN)
-        if hi.any() or lo.any():
+        if x.max() > INT32_MAX or x.min() < INT32_MIN:
+            hi = np.greater(x, INT32_MAX)
+            lo = np.less(x, INT32_MIN)
             self._clipped(hi | lo, 3)
             x = np.where(hi, INT32_MAX, np.where(lo, INT32_MIN, x))
         return x

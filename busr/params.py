@@ -21,6 +21,7 @@ from busr import config_checks, consensus, frames
 from busr.allocation import AllocationParams
 from busr.controller import CONTROLLERS, RobotParams
 from busr.errors import ConfigError
+from busr.faults import InputFault, parse_faults
 from busr.numeric import Backend, Value
 
 # Table 2, per axis surge, sway, heave, yaw: du/dt = a1 u + a2 u^2 + b (tau + Omega)  (eq. 9/19)
@@ -89,6 +90,7 @@ class Config:
     plant_b: tuple[float, ...]
     robots: tuple[RobotConfig, ...]
     source: str = ""
+    faults: tuple[InputFault, ...] = ()  # injected input faults ([[faults]], busr.faults)
 
     @property
     def n(self) -> int:
@@ -417,6 +419,7 @@ def parse_config(data: dict[str, Any], source: str = "") -> Config:
     a2 = pl.vector("a2", 4, TABLE2_A2)
     bb = pl.vector("b", 4, TABLE2_B, positive=True)
     pl.done()
+    faults = parse_faults(top.raw("faults", []), n, [len(row) for row in hears])
     top.done()
 
     cfg = Config(
@@ -448,6 +451,7 @@ def parse_config(data: dict[str, Any], source: str = "") -> Config:
         plant_b=bb,
         robots=tuple(robots),
         source=source,
+        faults=faults,
     )
     config_checks.check(cfg)
     return cfg

@@ -17,6 +17,7 @@ import numpy as np
 from busr import frames
 from busr.batch import BatchFixed, make_batch
 from busr.controller import RobotOutputs, initial_state, step
+from busr.faults import apply_to_robot, by_step
 from busr.lanes import lane, reals, stack
 from busr.numeric import F64, Backend, Fixed
 from busr.params import AXES, Config, robot_params
@@ -178,13 +179,16 @@ def _scalar_loop(
     x = initial_plant_state(cfg)
     n_steps, n, h = cfg.steps, cfg.n, cfg.step
     tf = b.to_float
+    by_step_k = by_step(cfg.faults)
     for k in range(n_steps):
         t = k * h
         lp, lv = leader_state(cfg.trajectory, t)
         rec.plant(k, cfg, x, lp)
         outputs = []
+        faults = by_step_k.get(k, ())
         for i in range(n):
-            inp = make_inputs(b, x[i, 0:3], x[i, 3], x[i, 4:7], lp, lv, [x[j, 0:3] for j in neighbours[i]])
+            raw = (x[i, 0:3], x[i, 3], x[i, 4:7], lp, lv, [x[j, 0:3] for j in neighbours[i]])
+            inp = make_inputs(b, *apply_to_robot(faults, i, *raw) if faults else raw)
             out, states[i] = step(b, params[i], states[i], inp)
             outputs.append(out)
             for name in ("vel_desired", "tau", "achieved", "thrust", "servo"):

@@ -20,6 +20,7 @@ from busr.allocation import SURGE_SIGN, SWAY_SIGN
 from busr.batch import Batch
 from busr.controller import RobotInputs
 from busr.errors import DivergenceError
+from busr.faults import apply_to_arrays, by_step
 from busr.params import AXES, Config
 from busr.plant import Plant, StateLimits, check_state
 from busr.trajectory import leader_state
@@ -128,6 +129,7 @@ class World:
         )
         self.pos_limit = np.repeat([c.pos_limit for c in self.cfgs], counts)[:, None]
         self.vel_limit = np.repeat([c.vel_limit for c in self.cfgs], counts)[:, None]
+        self._faults = [by_step(c.faults) for c in self.cfgs]
 
     def time(self, k: int) -> float | np.ndarray:
         """t_k of every run (a float when they share the step)."""
@@ -143,14 +145,20 @@ class World:
         x = self.x
         nb = x[self._nbr_index, 0:3]
         nb[~self._nbr_used] = 0.0
-        return Measurements(
-            x[:, 0:3], x[:, 3], x[:, 4:7], lp[self.run_of], lv[self.run_of], nb
-        )
+        m = Measurements(x[:, 0:3], x[:, 3], x[:, 4:7], lp[self.run_of], lv[self.run_of], nb)
+        faulty = [(r, f[k]) for r, f in enumerate(self._faults) if k in f]
+        if faulty:
+            arrays = {"pos": m.pos.copy(), "yaw": m.yaw.copy(), "vel": m.vel.copy(), "leader_pos": m.leader_pos,
+                      "leader_vel": m.leader_vel, "neighbour_pos": nb}  # fmt: skip
+            for r, faults in faulty:
+                apply_to_arrays(faults, int(self.start[r]), arrays)
+            m = Measurements(**arrays)
+        return m
 
     def batch_inputs(self, b: Batch, m: Measurements) -> RobotInputs:
         """Typed inputs of every lane (``busr.sensors.make_inputs``, vectorised)."""
         f = b.from_input
-        uniform = len(self.cfgs) == 1  # one leader: its values are scalars of the batch
+        uniform = len(self.cfgs) == 1 and not self.cfgs[0].faults  # one leader: scalars of the batch
 
         def leader(a: np.ndarray) -> list:
             return [f(float(a[0, i])) if uniform else f(a[:, i]) for i in range(3)]
@@ -225,6 +233,7 @@ class World:
         )
         self.pos_limit = self.pos_limit[lanes]
         self.vel_limit = self.vel_limit[lanes]
+        self._faults = [self._faults[r] for r in keep]
         return lanes
 
 

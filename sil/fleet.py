@@ -147,7 +147,7 @@ def run_fleet(
 ) -> list[FleetOutcome]:
     """Run every run closed loop against the C build ``build``; one outcome per run, in order.
 
-    ``progress(robot_steps)`` is told the robot-steps done after every step.  A divergence
+    ``progress(runs)`` is told after every step how many runs it advanced.  A divergence
     raises (``raise_divergence``) or ends that run (its result counts what was compared
     until then).  ``perturb(k, world, m)`` may edit
     step k's measurements ``m`` before they are typed (fault injection)."""
@@ -215,7 +215,7 @@ def run_fleet(
                     continue
             if t.steps >= runs[r].steps:
                 ended.append(fr)
-        commands = cmp_out.reals(c_out, commands_at) if lanes else np.zeros((0, 8))
+        commands = bb.to_float(c_out[:, commands_at].astype(cmp_out.uint_t).view(cmp_out.real_t))
         diverged = world.step(k, thruster_forces(commands[:, 0:4], commands[:, 4:8]))
         for fr, err in diverged.items():
             if raise_divergence:
@@ -224,7 +224,7 @@ def run_fleet(
             if fr not in ended:
                 ended.append(fr)
         if progress is not None:
-            progress(lanes)
+            progress(len(live))
         if ended:
             now = time.perf_counter() - t0
             for fr in ended:

@@ -14,8 +14,10 @@ from pathlib import Path
 from busr.numeric import make_backend
 from busr.params import Config, ConfigError, load_config
 from busr.scenario_files import load_scenario, shipped_scenarios
+from codegen.generator import DEFAULT_MAX_NEIGHBOURS
 from sil.build import build_numeric
-from sil.runner import RunResult, run_sil
+from sil.fleet import FleetRun, run_fleet
+from sil.runner import RunResult
 
 ALL_NUMERICS = ("f64", "f32", "fixed")
 ALL_CONTROLLERS = ("adrc", "pid")
@@ -96,27 +98,34 @@ def _init_worker(counter) -> None:
     _done_steps = counter
 
 
-def _report_steps(k: int, n: int) -> None:
-    if _done_steps is not None and (k % PROGRESS_EVERY == 0 or k == n):
+def groups(jobs: Sequence[Job]) -> list[list[int]]:
+    """Job indices by (numeric, call): each group is one fleet (every robot of every run in one
+    batch step), largest first."""
+    by: dict[tuple[str, str], list[int]] = {}
+    for k, j in enumerate(jobs):
+        by.setdefault((j.numeric, j.call), []).append(k)
+    return sorted(by.values(), key=lambda g: -sum(jobs[k].cost() for k in g))
+
+
+def run_group(jobs: Sequence[Job], progress: Callable[[int], None] | None = None) -> list[RunResult]:
+    """One fleet: the jobs (one numeric and call mode) stepped together against the C build."""
+    first = jobs[0]
+    runs = [FleetRun(job_config(j), j.controller, j.actuators, j.max_steps) for j in jobs]
+    need = max(r.cfg.max_neighbours for r in runs)
+    build = build_numeric(first.numeric, max_neighbours=None if need <= DEFAULT_MAX_NEIGHBOURS else need)
+    outcomes = run_fleet(runs, first.numeric, build, call=first.call, keep_going=first.keep_going,
+                         progress=progress)  # fmt: skip
+    return [o.result for o in outcomes]
+
+
+def _report_steps(runs: int) -> None:
+    if _done_steps is not None:
         with _done_steps.get_lock():
-            _done_steps.value += PROGRESS_EVERY if k % PROGRESS_EVERY == 0 else k % PROGRESS_EVERY
+            _done_steps.value += runs
 
 
-def run_job(job: Job, progress: Callable[[int, int], None] | None = None) -> RunResult:
-    return run_sil(
-        job_config(job),
-        job.numeric,
-        job.controller,
-        job.actuators,
-        call=job.call,
-        max_steps=job.max_steps,
-        keep_going=job.keep_going,
-        progress=progress,
-    )
-
-
-def _run_in_worker(job: Job) -> RunResult:
-    return run_job(job, _report_steps)
+def _run_in_worker(jobs: list[Job]) -> list[RunResult]:
+    return run_group(jobs, _report_steps)
 
 
 def run_jobs(
@@ -125,47 +134,48 @@ def run_jobs(
     on_result: Callable[[RunResult], None] | None = None,
     on_steps: Callable[[int], None] | None = None,
 ) -> tuple[list[RunResult], float]:
-    """Run every job (longest first) in ``workers`` processes; returns results in job order and
-    the wall time.  Builds happen once, up front, in this process (the cache serves the rest).
-    ``on_steps(total)`` is told, a few times a second, how many steps all runs have done (a run
-    that stops at a mismatch counts as done)."""
+    """Run every job, one fleet per (numeric, call) group, in ``workers`` processes; returns
+    results in job order and the wall time.  Builds happen once, up front, in this process
+    (the cache serves the rest).  ``on_steps(total)`` is told, a few times a second, how many
+    steps all runs have done (a run that stops at a mismatch counts as done)."""
     t0 = time.perf_counter()
     for nm in dict.fromkeys(j.numeric for j in jobs):
         build_numeric(nm)
     for j in jobs:  # config errors surface before any work starts
         job_config(j)
-    workers = min(workers or min(2, os.cpu_count() or 1), max(1, len(jobs)))
-    order = sorted(range(len(jobs)), key=lambda k: -jobs[k].cost())
+    parts = groups(jobs)
+    workers = min(workers or min(2, os.cpu_count() or 1), max(1, len(parts)))
     results: list[RunResult | None] = [None] * len(jobs)
     skipped = 0  # steps of runs that stopped early
 
-    def finished(k: int, r: RunResult) -> None:
+    def finished(group: list[int], rs: list[RunResult]) -> None:
         nonlocal skipped
-        results[k] = r
-        skipped += jobs[k].steps() - r.steps
-        if on_result:
-            on_result(r)
+        for k, r in zip(group, rs, strict=True):
+            results[k] = r
+            skipped += jobs[k].steps() - r.steps
+            if on_result:
+                on_result(r)
 
-    if workers <= 1 or len(jobs) == 1:
-        base = 0
-        for k in order:
+    if workers <= 1 or len(parts) == 1:
+        done = 0
+        for group in parts:
 
-            def step_done(i: int, n: int, base: int = base) -> None:
-                if on_steps and (i % PROGRESS_EVERY == 0 or i == n):
-                    on_steps(base + i + skipped)
+            def step_done(runs: int) -> None:
+                nonlocal done
+                done += runs
+                if on_steps:
+                    on_steps(done + skipped)
 
-            r = run_job(jobs[k], step_done)
-            base += r.steps
-            finished(k, r)
+            finished(group, run_group([jobs[k] for k in group], step_done))
     else:
         counter = multiprocessing.get_context().Value("q", 0)
         with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, initargs=(counter,)) as pool:
-            futures = {pool.submit(_run_in_worker, jobs[k]): k for k in order}
+            futures = {pool.submit(_run_in_worker, [jobs[k] for k in g]): i for i, g in enumerate(parts)}
             pending = set(futures)
             while pending:
-                done, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
-                for fut in done:
-                    finished(futures[fut], fut.result())
+                done_f, pending = wait(pending, timeout=0.25, return_when=FIRST_COMPLETED)
+                for fut in done_f:
+                    finished(parts[futures[fut]], fut.result())
                 if on_steps:
                     on_steps(counter.value + skipped)
     return [r for r in results if r is not None], time.perf_counter() - t0

@@ -20,13 +20,15 @@ from typing import Protocol
 import numpy as np
 
 from busr.controller import RobotInputs, RobotParams, initial_state, step
+from busr.faults import apply_to_robot, by_step
 from busr.numeric import Backend, make_backend
 from busr.params import Config, ConfigError, robot_params
-from busr.plant import Plant, thruster_force
+from busr.plant import Plant
 from busr.ranges import check_fixed_limits
 from busr.sensors import make_inputs
 from busr.simulate import disturbance_function, initial_plant_state
 from busr.trajectory import leader_state
+from busr.world import thruster_forces
 from sil import layout as structs
 from sil.build import Build, build_numeric
 from sil.compare import Mismatch, StructComparator, bit_rows, first_mismatch
@@ -175,6 +177,7 @@ def closed_loop(
 
     plant = Plant(cfg.plant_a1, cfg.plant_a2, cfg.plant_b, disturbance_function(cfg))
     x = initial_plant_state(cfg)
+    fault_steps = by_step(cfg.faults)
     values = mismatches = faults = saturated = steps_done = 0
     first: Mismatch | None = None
     py_out = np.empty((n, len(cmp_out.names)), dtype=np.uint64)
@@ -186,9 +189,10 @@ def closed_loop(
             t = k * h
             lp, lv = leader_state(cfg.trajectory, t)
             inputs = []
+            faults = fault_steps.get(k, ())
             for i in range(n):
-                near = [x[j, 0:3] for j in neighbours[i]]
-                inp = make_inputs(b, x[i, 0:3], x[i, 3], x[i, 4:7], lp, lv, near)
+                raw = (x[i, 0:3], x[i, 3], x[i, 4:7], lp, lv, [x[j, 0:3] for j in neighbours[i]])
+                inp = make_inputs(b, *apply_to_robot(faults, i, *raw) if faults else raw)
                 out, states[i] = step(b, params[i], states[i], inp)
                 if k == 0 and i == 0:
                     cmp_out.check_names(out)
@@ -210,8 +214,7 @@ def closed_loop(
                 break
             commands = cmp_out.reals(c_out, commands_at)  # thrusts, then servo angles
             tau_plant = np.zeros((n, 4))
-            for i in range(n):
-                tau_plant[i, 0:3] = thruster_force(commands[i, 0:4], commands[i, 4:8])
+            tau_plant[:, 0:3] = thruster_forces(commands[:, 0:4], commands[:, 4:8])
             x = plant.step(x, tau_plant, t, h)
             if progress is not None:
                 progress(k + 1, n_steps)
@@ -233,10 +236,13 @@ def run_sil(
     max_steps: int | None = None,
     keep_going: bool = False,
     progress: Callable[[int, int], None] | None = None,
+    path: str = "batch",
 ) -> RunResult:
     """Run scenario ``cfg`` closed loop with the C controller of backend ``numeric``.
 
-    Stops after the first step with a mismatch unless ``keep_going``."""
+    ``path``: the reference steps every robot in one batch step (``batch``, ``sil.fleet``) or
+    robot by robot (``scalar``, ``closed_loop``).  Stops after the first step with a mismatch
+    unless ``keep_going``."""
     check_call(call)
     controller = controller or cfg.controller
     actuators = actuators or cfg.actuators
@@ -250,6 +256,20 @@ def run_sil(
             f"graph.adjacency: a robot hears {cfg.max_neighbours} neighbours, the build has "
             f"{build.max_neighbours} slots"
         )
+    if path == "batch":
+        from sil.fleet import FleetRun, run_fleet  # sil.fleet builds on this module
+
+        done = 0
+
+        def advanced(runs: int) -> None:
+            nonlocal done
+            done += runs
+            if progress is not None:
+                progress(done, n_steps)
+
+        n_steps = cfg.steps if max_steps is None else min(cfg.steps, max_steps)
+        run = FleetRun(cfg, controller, actuators, max_steps)
+        return run_fleet([run], numeric, build, call=call, keep_going=keep_going, progress=advanced)[0].result
     return closed_loop(
         cfg, b, controller, actuators, CDevice(build, call),
         max_steps=max_steps, keep_going=keep_going, progress=progress,
