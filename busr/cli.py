@@ -1,5 +1,5 @@
 # PYTHON_ARGCOMPLETE_OK
-"""The ``busr`` command line: ``busr sim | codegen | sil | pil | bus | protocol ...``.
+"""The ``busr`` command line: ``busr sim | codegen | sil | campaign | pil | bus | protocol ...``.
 
 Each command group lives in its own module with ``register(subparsers)``; this module only
 dispatches and adds what every command shares: ``--version``, ``-v``/``-q`` (``busr.cliutil``),
@@ -25,6 +25,7 @@ COMMAND_MODULES = (
     "busr.sim_cli",
     "codegen.cli",
     "sil.cli",
+    "campaign.cli",
     "pil.cli",
     "bus.cli",
     "busr.completion_cli",

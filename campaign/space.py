@@ -1,0 +1,229 @@
+"""The campaign's configuration space: random scenarios drawn from documented ranges.
+
+``draw(seed, index)`` is a pure function of (seed, index): the same pair gives the same run on
+any machine (numpy's PCG64 seeded with both).  Ranges (README, "Campaigns"):
+
+| dimension | range |
+|---|---|
+| robots | 2..32, on a regular polygon of radius 0.2..5 m, formation yaw -pi..pi |
+| graph | random digraph, each ordered pair heard with probability 0.05..0.6, weights 0.1..2; leader pins with probability 0.1..1; a robot the leader cannot reach gets a pin or an edge; every ``REFUSE_EVERY``-th draw also yields a graph with an unreachable robot, which validation must refuse |
+| start | vertex + N(0, 0..1 m) offsets, heading -pi..pi, body velocity -0.2..0.2 m/s |
+| gains (ADRC) | k1 0.2..3, td_speed 2..25, bandwidth 5..45 (h omega <= 0.9), b0 0.6..1.5 x Table 2, beta 2..20 |
+| gains (PID) | kp 2..20, ki 0..5, kd 0..3 |
+| currents | per robot and axis: none, constant (-1..1 N), or 1..2 sinusoids (amplitude 0..3 N, period 1..20 s, any phase, offset -1..1 N) |
+| trajectory | line (speed <= 0.3 m/s), helix or rectangle (size 0.5..5 m, period 20..120 s) |
+| actuators | ideal or limited; f_max 2..6 N, chi_max 15..60 deg, base auto or fixed 0.2..3 N, f_x_min 0..0.3 N, servo rate limit off or 100..1000 deg/s, v_max 0.2..1 m/s |
+| controller | adrc or pid |
+| numeric | f64, f32, fixed (q19) or qF with F in 8..26 (limits and sizes scaled to fit the format) |
+| steps | 100..400 at h = 0.01 or 0.02 s |
+| faults | in half the runs, 1..6 inputs replaced at random steps: NaN, +-inf, beyond the limit (1.01..10 x), near the limit (0.9..1 x), huge (1e30, floats) |
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from busr.numeric import Fixed
+from busr.params import TABLE2_B
+
+MAX_ROBOTS = 32
+MAX_NEIGHBOURS = MAX_ROBOTS - 1  # the campaign's builds hold every robot a robot can hear
+REFUSE_EVERY = 10
+NUMERICS = ("f64", "f32", "fixed", "qF")
+FAULT_INPUTS = ("pos", "yaw", "vel", "leader_pos", "leader_vel", "neighbour_pos")
+
+
+@dataclass(frozen=True)
+class Draw:
+    """One drawn run: the scenario document and the choices that are not part of it."""
+
+    index: int
+    data: dict[str, Any]
+    numeric: str
+    controller: str
+    actuators: str
+    refused: dict[str, Any] | None = None  # a document validation must refuse (or None)
+
+
+def _u(rng: np.random.Generator, lo: float, hi: float) -> float:
+    return round(float(rng.uniform(lo, hi)), 6)
+
+
+def _numeric(rng: np.random.Generator) -> str:
+    kind = NUMERICS[int(rng.integers(len(NUMERICS)))]
+    return f"q{int(rng.integers(8, 27))}" if kind == "qF" else kind
+
+
+def _scale(numeric: str) -> tuple[float, float]:
+    """(limits.position, limits.velocity) that fit the numeric type with room for the run."""
+    if numeric in ("f64", "f32"):
+        return 1000.0, 50.0
+    frac = 19 if numeric == "fixed" else int(numeric[1:])
+    top = Fixed(frac).max_real
+    return min(1000.0, math.floor(top * 0.45)), min(50.0, math.floor(top * 0.2 * 100) / 100)
+
+
+def _graph(rng: np.random.Generator, n: int) -> tuple[list[list[float]], list[float]]:
+    p = rng.uniform(0.05, 0.6)
+    adj = [[_u(rng, 0.1, 2.0) if i != j and rng.random() < p else 0.0 for j in range(n)] for i in range(n)]
+    q = rng.uniform(0.1, 1.0)
+    pins = [1.0 if rng.random() < q else 0.0 for _ in range(n)]
+    if not any(pins):
+        pins[int(rng.integers(n))] = 1.0
+    reached = _reached(adj, pins)
+    for i in range(n):  # connect every robot the leader cannot reach
+        if i not in reached:
+            if rng.random() < 0.5 or not reached:
+                pins[i] = 1.0
+            else:
+                adj[i][int(rng.choice(sorted(reached)))] = _u(rng, 0.1, 2.0)
+            reached = _reached(adj, pins)
+    return adj, pins
+
+
+def _reached(adj: list[list[float]], pins: list[float]) -> set[int]:
+    n = len(pins)
+    reached = {i for i in range(n) if pins[i] > 0}
+    grew = True
+    while grew:
+        grew = False
+        for i in range(n):
+            if i not in reached and any(adj[i][j] > 0 for j in reached):
+                reached.add(i)
+                grew = True
+    return reached
+
+
+def _cut(rng: np.random.Generator, adj: list[list[float]], pins: list[float]) -> tuple[list, list]:
+    """A graph in which robot ``lost`` has no path from the leader (validation must refuse it)."""
+    n = len(pins)
+    adj = [row[:] for row in adj]
+    pins = pins[:]
+    lost = int(rng.integers(n))
+    pins[lost] = 0.0
+    for j in range(n):
+        adj[lost][j] = 0.0
+    if not any(pins):
+        pins[(lost + 1) % n] = 1.0
+    return adj, pins
+
+
+def _current(rng: np.random.Generator) -> Any:
+    kind = rng.random()
+    if kind < 0.4:
+        return None
+    if kind < 0.6:
+        return {"amplitude": 0.0, "period": 1.0, "offset": _u(rng, -1.0, 1.0)}
+    terms = [
+        {"amplitude": _u(rng, 0.0, 3.0), "period": _u(rng, 1.0, 20.0), "phase": _u(rng, -math.pi, math.pi),
+         "offset": _u(rng, -1.0, 1.0)}
+        for _ in range(int(rng.integers(1, 3)))
+    ]  # fmt: skip
+    return terms if len(terms) > 1 else terms[0]
+
+
+def _trajectory(rng: np.random.Generator, size: float) -> dict[str, Any]:
+    kind = rng.random()
+    if kind < 0.4:
+        return {"type": "line", "start": [0.0, 0.0, 0.0], "velocity": [_u(rng, -0.17, 0.17) for _ in range(3)]}
+    if kind < 0.7:
+        return {"type": "helix", "radius": _u(rng, 0.5, size), "period": _u(rng, 20.0, 120.0),
+                "climb_rate": _u(rng, -0.05, 0.05)}  # fmt: skip
+    return {"type": "rectangle", "side": _u(rng, 0.5, size), "period": _u(rng, 20.0, 120.0)}
+
+
+def _faults(rng: np.random.Generator, n: int, steps: int, heard: list[int], limits: tuple[float, float],
+            floats: bool) -> list[dict[str, Any]]:  # fmt: skip
+    out = []
+    for _ in range(int(rng.integers(1, 7))):
+        robot = int(rng.integers(n))
+        kinds = [k for k in FAULT_INPUTS if k != "neighbour_pos" or heard[robot]]
+        name = kinds[int(rng.integers(len(kinds)))]
+        if name == "yaw":
+            field, limit = "yaw", 4.0
+        elif name == "neighbour_pos":
+            field, limit = f"neighbour_pos[{int(rng.integers(heard[robot]))}][{int(rng.integers(3))}]", limits[0]
+        else:
+            field = f"{name}[{int(rng.integers(3))}]"
+            limit = limits[0] if "pos" in name else limits[1]
+        sign = 1.0 if rng.random() < 0.5 else -1.0
+        pick = rng.random()
+        if pick < 0.25:
+            value = math.nan
+        elif pick < 0.4:
+            value = sign * math.inf
+        elif pick < 0.65:
+            value = sign * limit * _u(rng, 1.01, 10.0)
+        elif pick < 0.9 or not floats:
+            value = sign * limit * _u(rng, 0.9, 1.0)
+        else:
+            value = sign * 1e30
+        out.append({"step": int(rng.integers(steps)), "robot": robot + 1, "input": field, "value": value})
+    return out
+
+
+def draw(seed: int, index: int) -> Draw:
+    """Run ``index`` of the campaign with seed ``seed``."""
+    rng = np.random.default_rng([seed, index])
+    n = int(rng.integers(2, MAX_ROBOTS + 1))
+    numeric = _numeric(rng)
+    pos_limit, vel_limit = _scale(numeric)
+    size = min(5.0, pos_limit / 8.0)
+    radius = _u(rng, 0.2, size)
+    h = 0.01 if rng.random() < 0.3 else 0.02
+    steps = int(rng.integers(100, 401))
+    adj, pins = _graph(rng, n)
+    robots = []
+    spread = rng.uniform(0.0, min(1.0, size / 4))
+    for i in range(n):
+        a = 2.0 * math.pi * i / n
+        r: dict[str, Any] = {
+            "position": [round(radius * math.cos(a) + rng.normal(0, spread), 6),
+                         round(radius * math.sin(a) + rng.normal(0, spread), 6), round(rng.normal(0, spread), 6)],
+            "yaw": _u(rng, -math.pi, math.pi),
+            "velocity": [_u(rng, -0.2, 0.2) for _ in range(3)],
+        }  # fmt: skip
+        dist = {axis: c for axis in ("u", "v", "w") if (c := _current(rng)) is not None}
+        if dist:
+            r["disturbance"] = dist
+        robots.append(r)
+    base = "auto" if rng.random() < 0.6 else _u(rng, 0.2, 3.0)
+    allocation: dict[str, Any] = {"f_max": _u(rng, 2.0, 6.0), "chi_max_deg": _u(rng, 15.0, 60.0), "f_x_base": base,
+                                  "f_x_min": _u(rng, 0.0, 0.3)}  # fmt: skip
+    if rng.random() < 0.5:
+        allocation["servo_rate_deg_s"] = _u(rng, 100.0, 1000.0)
+    data: dict[str, Any] = {
+        "name": f"campaign-{seed}-{index}",
+        "description": f"busr campaign --seed {seed}, run {index}",
+        "simulation": {"duration": round(steps * h, 6), "step": h, "metrics_start": 0.0},
+        "formation": {"radius": radius, "yaw": _u(rng, -math.pi, math.pi)},
+        "graph": {"adjacency": adj, "leader": pins},
+        "trajectory": _trajectory(rng, size),
+        "adrc": {
+            "k1": [_u(rng, 0.2, 3.0) for _ in range(3)],
+            "td_speed": [_u(rng, 2.0, 25.0) for _ in range(3)],
+            "bandwidth": [_u(rng, 5.0, 0.9 / h if h > 0.02 else 45.0) for _ in range(3)],
+            "b0": [round(TABLE2_B[a] * _u(rng, 0.6, 1.5), 6) for a in range(3)],
+            "beta": [_u(rng, 2.0, 20.0) for _ in range(3)],
+        },
+        "pid": {"kp": [_u(rng, 2.0, 20.0) for _ in range(3)], "ki": [_u(rng, 0.0, 5.0) for _ in range(3)],
+                "kd": [_u(rng, 0.0, 3.0) for _ in range(3)]},  # fmt: skip
+        "allocation": allocation,
+        "limits": {"v_max": _u(rng, 0.2, 1.0), "position": pos_limit, "velocity": vel_limit, "yaw": 4.0},
+        "robots": robots,
+    }
+    if rng.random() < 0.5:
+        heard = [sum(1 for w in row if w > 0) for row in adj]
+        data["faults"] = _faults(rng, n, steps, heard, (pos_limit, vel_limit), numeric in ("f64", "f32"))
+    refused = None
+    if index % REFUSE_EVERY == REFUSE_EVERY - 1:
+        bad_adj, bad_pins = _cut(rng, adj, pins)
+        refused = {**data, "graph": {"adjacency": bad_adj, "leader": bad_pins}}
+        refused.pop("faults", None)
+    controller = "adrc" if rng.random() < 0.7 else "pid"
+    actuators = "limited" if rng.random() < 0.5 else "ideal"
+    return Draw(index, data, numeric, controller, actuators, refused)
