@@ -30,11 +30,23 @@ def _stats(x: np.ndarray) -> dict[str, float]:
     return {"min": float(np.min(x)), "max": float(np.max(x)), "median": float(np.median(x))}
 
 
-def formation_errors(pos: np.ndarray, ref: np.ndarray) -> np.ndarray:
-    """(N, pairs) distance errors between every two robots."""
+ALL_PAIRS_MAX = 64
+"""Up to this many robots the formation error is taken over every pair of robots; above, over the
+pairs that hear each other (the graph's edges), which keeps it linear in the robot count."""
+
+
+def formation_pairs(n: int, hears: tuple[tuple[tuple[int, float], ...], ...] | None = None) -> list[tuple[int, int]]:
+    """The robot pairs (i < j) whose distance errors make the formation error."""
+    if n <= ALL_PAIRS_MAX or hears is None:
+        return list(combinations(range(n), 2))
+    return sorted({(min(i, j), max(i, j)) for i, row in enumerate(hears) for j, _ in row})
+
+
+def formation_errors(pos: np.ndarray, ref: np.ndarray, pairs: list[tuple[int, int]] | None = None) -> np.ndarray:
+    """(N, pairs) distance errors between the robots of each pair (default: every pair)."""
     n = pos.shape[1]
     cols = []
-    for i, j in combinations(range(n), 2):
+    for i, j in pairs if pairs is not None else combinations(range(n), 2):
         d = np.linalg.norm(pos[:, i] - pos[:, j], axis=1)
         d_ref = np.linalg.norm(ref[:, i] - ref[:, j], axis=1)
         cols.append(np.abs(d - d_ref))
@@ -46,7 +58,7 @@ def compute_metrics(r: SimResult) -> Metrics:
     sel = r.t >= t0 - 1e-9
     err = r.pos[sel] - r.ref[sel]
     mse = np.mean(err**2, axis=0)  # (n, 3)
-    fe = formation_errors(r.pos[sel], r.ref[sel])
+    fe = formation_errors(r.pos[sel], r.ref[sel], formation_pairs(r.config.n, r.config.hears))
     euclid = np.linalg.norm(err, axis=2)  # (N, n)
     unalloc = np.linalg.norm(r.tau - r.achieved, axis=2) if r.actuators == "limited" else np.zeros(1)
     return Metrics(

@@ -9,14 +9,20 @@ from busr.params import Config, ConfigError, load_config
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 
 
-def shipped_scenarios() -> list[str]:
-    """Names of the shipped scenarios, sorted."""
-    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
+EXAMPLES = ("swarm1000",)
+"""Shipped scenarios that are examples of scale, not the paper's: loadable by name, left out of
+``all`` (``busr sil --scenario all``, the range table, the per-scenario tests)."""
+
+
+def shipped_scenarios(examples: bool = False) -> list[str]:
+    """Names of the shipped scenarios (the paper's; ``examples``: the large examples too), sorted."""
+    return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml") if examples or p.stem not in EXAMPLES)
 
 
 def scenario_path(name: str) -> Path:
-    if name not in shipped_scenarios():
-        raise ConfigError(f"scenario: unknown scenario {name!r} (shipped: {', '.join(shipped_scenarios())})")
+    if name not in shipped_scenarios(examples=True):
+        known = ", ".join(shipped_scenarios(examples=True))
+        raise ConfigError(f"scenario: unknown scenario {name!r} (shipped: {known})")
     return SCENARIO_DIR / f"{name}.toml"
 
 

@@ -55,7 +55,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     """SCENARIO | --config FILE, --controller, --numeric, --actuators (shared with other commands)."""
-    p.add_argument("scenario", nargs="?", help=f"shipped scenario: {', '.join(shipped_scenarios())}")
+    p.add_argument("scenario", nargs="?", help=f"shipped scenario: {', '.join(shipped_scenarios(examples=True))}")
     p.add_argument("--config", metavar="FILE", help="a scenario TOML file of your own (docs/config.md)")
     p.add_argument("--controller", choices=("adrc", "pid"), help="default: the scenario's (adrc)")
     p.add_argument("--numeric", default="f64", help="f64 | f32 | fixed | qF (F fractional bits), default f64")
@@ -71,7 +71,9 @@ def resolve_scenario(args: argparse.Namespace) -> Config:
         input_file(args.config, "config")
         return load_config(args.config)
     if not args.scenario:
-        raise ConfigError(f"scenario: missing (one of {', '.join(shipped_scenarios())}, or --config FILE)")
+        raise ConfigError(
+            f"scenario: missing (one of {', '.join(shipped_scenarios(examples=True))}, or --config FILE)"
+        )
     if args.scenario.endswith(".toml"):
         input_file(args.scenario, "scenario")
         return load_config(args.scenario)

@@ -61,12 +61,27 @@ def to_toml(data: dict[str, Any], header: str = "") -> str:
         elif not (isinstance(v, list) and v and isinstance(v[0], dict)):
             lines.append(f"{k} = {_value(v)}")
     for k, v in tables:
-        lines += ["", f"[{k}]"] + [f"{kk} = {_value(vv)}" for kk, vv in v.items()]
+        lines += ["", f"[{k}]"] + [f"{kk} = {_wrapped(vv)}" for kk, vv in v.items()]
     for k, v in data.items():
         if isinstance(v, list) and v and isinstance(v[0], dict):
             for item in v:
                 lines += ["", f"[[{k}]]"] + [f"{kk} = {_value(vv)}" for kk, vv in item.items()]
     return "\n".join(lines) + "\n"
+
+
+def _wrapped(v: Any, width: int = 100) -> str:
+    """A long array over several lines (items packed up to ``width`` characters)."""
+    text = _value(v)
+    if len(text) <= width or not isinstance(v, list | tuple):
+        return text
+    rows, row = [], ""
+    for item in (_value(x) for x in v):
+        if row and len(row) + len(item) + 2 > width - 4:
+            rows.append(row)
+            row = ""
+        row = f"{row}, {item}" if row else item
+    rows.append(row)
+    return "[\n    " + ",\n    ".join(rows) + ",\n]"
 
 
 def _value(v: Any) -> str:
@@ -79,7 +94,7 @@ def _value(v: Any) -> str:
             return "nan"
         if math.isinf(v):
             return "inf" if v > 0 else "-inf"
-        return repr(v)
+        return repr(float(v))
     if isinstance(v, int):
         return str(v)
     if isinstance(v, dict):

@@ -67,7 +67,7 @@ def make_jobs(
 ) -> list[Job]:
     """Every combination, validated (unknown names are config errors)."""
     names = [config_file] if config_file else list(scenarios)
-    known = shipped_scenarios()
+    known = shipped_scenarios(examples=True)
     for s in names if not config_file else []:
         if s not in known:
             raise ConfigError(f"scenario: unknown scenario {s!r} (shipped: {', '.join(known)})")

@@ -189,10 +189,10 @@ def closed_loop(
             t = k * h
             lp, lv = leader_state(cfg.trajectory, t)
             inputs = []
-            faults = fault_steps.get(k, ())
+            injected = fault_steps.get(k, ())
             for i in range(n):
                 raw = (x[i, 0:3], x[i, 3], x[i, 4:7], lp, lv, [x[j, 0:3] for j in neighbours[i]])
-                inp = make_inputs(b, *apply_to_robot(faults, i, *raw) if faults else raw)
+                inp = make_inputs(b, *apply_to_robot(injected, i, *raw) if injected else raw)
                 out, states[i] = step(b, params[i], states[i], inp)
                 if k == 0 and i == 0:
                     cmp_out.check_names(out)
