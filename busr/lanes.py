@@ -56,8 +56,9 @@ def _stack(b: Batch, items: Sequence[Any], real: bool) -> Any:
         longest = max(len(x) for x in items)
         if longest == 0:
             return type(first)()
-        proto = next(x for x in items if len(x))[0]
-        pad = _zeros_like(proto)
+        pad = None
+        if any(len(x) != longest for x in items):
+            pad = _zeros_like(next(x for x in items if len(x))[0])
         cols = [[x[k] if k < len(x) else pad for x in items] for k in range(longest)]
         return type(first)(_stack(b, col, real) for col in cols)
     return _leaf(b, items, real)
