@@ -5,10 +5,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import numpy as np
+
 from busr.budget import check_run_size
 from busr.cli_checks import input_file, json_on_stdout, output_dir, output_file, write_json
 from busr.cliutil import log
-from busr.metrics import Metrics, compute_metrics
+from busr.metrics import ALL_PAIRS_MAX, Metrics, compute_metrics
 from busr.numeric import Backend, Fixed, make_backend
 from busr.params import ACTUATOR_MODES, Config, ConfigError, load_config
 from busr.ranges import check_fixed_limits, check_fixed_params, fixed_overflow_error
@@ -16,6 +18,7 @@ from busr.scenario_files import load_scenario, shipped_scenarios
 from busr.simulate import SimResult, simulate
 
 AXIS_NAMES = ("X_I", "Y_I", "Z_I")
+WIDE_TABLE_ROBOTS = 16  # above, the tables show the worst and the mean robot instead of every robot
 Window = tuple[float, float] | None
 
 
@@ -188,19 +191,32 @@ def format_report(r: SimResult, m: Metrics, numeric: str) -> str:
         + f", actuators {r.actuators}",
         "",
         f"Mean square tracking error over t >= {m.metrics_start:g} s (m^2)",
-        "  along" + "".join(f"{'robot ' + str(i + 1):>12}" for i in range(cfg.n)),
     ]
-    for a, name in enumerate(AXIS_NAMES):
-        lines.append(f"  {name:<5}" + "".join(f"{m.mse[i][a]:12.3e}" for i in range(cfg.n)))
+    wide = cfg.n > WIDE_TABLE_ROBOTS
+    if wide:
+        mse = np.array(m.mse)
+        worst = np.argmax(mse, axis=0)
+        lines.append(f"  along{'worst robot':>16}{'max':>12}{'mean':>12}")
+        for a, name in enumerate(AXIS_NAMES):
+            lines.append(f"  {name:<5}{'robot ' + str(worst[a] + 1):>16}{mse[worst[a], a]:12.3e}{mse[:, a].mean():12.3e}")
+    else:
+        lines.append("  along" + "".join(f"{'robot ' + str(i + 1):>12}" for i in range(cfg.n)))
+        for a, name in enumerate(AXIS_NAMES):
+            lines.append(f"  {name:<5}" + "".join(f"{m.mse[i][a]:12.3e}" for i in range(cfg.n)))
+    pairs = "" if cfg.n <= ALL_PAIRS_MAX else " (pairs that hear each other)"
     lines += [
         "",
-        f"Formation distance error over t >= {m.metrics_start:g} s: "
+        f"Formation distance error over t >= {m.metrics_start:g} s{pairs}: "
         f"RMS {m.formation_error_rms:.4f} m, max {m.formation_error_max:.4f} m",
         "",
         f"{'Errors over t >= ' + format(m.metrics_start, 'g') + ' s (m)':<34}"
         + "      min       max    median",
     ]
-    rows = [(f"robot {i + 1} Euclidean trajectory", s) for i, s in enumerate(m.tracking_error_stats)]
+    stats = list(enumerate(m.tracking_error_stats))
+    if wide:  # the robot with the largest error, and the median robot
+        order = sorted(stats, key=lambda s: s[1]["max"])
+        stats = [order[len(order) // 2], order[-1]]
+    rows = [(f"robot {i + 1} Euclidean trajectory", s) for i, s in stats]
     rows.append(("formation distance error", m.formation_error_stats))
     for label, s in rows:
         lines.append(f"  {label:<32}{s['min']:9.4f} {s['max']:9.4f} {s['median']:9.4f}")

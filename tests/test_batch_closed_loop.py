@@ -1,0 +1,126 @@
+"""busr sim and busr sil through the batch backend: the same bits as robot by robot."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from busr.cli import main
+from busr.numeric import Fixed, make_backend
+from busr.params import parse_config
+from busr.plant import thruster_force
+from busr.scenario_files import EXAMPLES, load_scenario, shipped_scenarios
+from busr.simulate import simulate
+from busr.swarm import ring_config, ring_data
+from busr.world import thruster_forces
+from sil.build import build_numeric
+from sil.fleet import FleetRun, run_fleet
+from sil.runner import run_sil
+
+FIELDS = ("pos", "yaw", "ref", "vel_desired", "tau", "achieved", "force", "thrust", "servo", "saturation", "fault")
+SHORT = 150
+
+
+def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    return a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
+
+
+@pytest.mark.parametrize("scenario", shipped_scenarios())
+@pytest.mark.parametrize("numeric", ["f64", "f32", "fixed"])
+def test_busr_sim_batch_and_scalar_paths_give_the_same_bits(scenario: str, numeric: str) -> None:
+    cfg = load_scenario(scenario)
+    cfg = replace(cfg, duration=SHORT * cfg.step)
+    for controller, actuators in (("adrc", "ideal"), ("adrc", "limited"), ("pid", "limited")):
+        a = simulate(cfg, make_backend(numeric), controller, actuators, path="scalar")
+        b = simulate(cfg, make_backend(numeric), controller, actuators, path="batch")
+        bad = [f for f in FIELDS if not _same_bits(getattr(a, f), getattr(b, f))]
+        assert not bad, f"{scenario} {numeric} {controller} {actuators}: {bad} differ"
+        assert a.fixed_saturations == b.fixed_saturations
+
+
+def test_injected_faults_reach_both_paths_and_the_c_alike() -> None:
+    data = ring_data(6, duration=6.0)
+    data["faults"] = [
+        {"step": 3, "robot": 2, "input": "pos[0]", "value": math.nan},
+        {"step": 4, "robot": 3, "input": "yaw", "value": math.inf},
+        {"step": 5, "robot": 1, "input": "leader_vel[2]", "value": -1e9},
+        {"step": 6, "robot": 4, "input": "neighbour_pos[1][2]", "value": 5000.0},
+    ]
+    cfg = parse_config(data, "faults")
+    cfg = replace(cfg, duration=20 * cfg.step)
+    a = simulate(cfg, make_backend("f32"), path="scalar")
+    b = simulate(cfg, make_backend("f32"), path="batch")
+    assert all(_same_bits(getattr(a, f), getattr(b, f)) for f in FIELDS)
+    faulted = {(int(k), int(i)) for k, i in zip(*np.nonzero(b.fault), strict=True)}
+    assert {(3, 1), (4, 2), (5, 0), (6, 3)} <= faulted
+    r = run_sil(cfg, "f32", "adrc", "limited")
+    assert r.mismatches == 0 and r.fault_steps >= 4
+
+
+def test_a_saturating_fixed_run_counts_the_same_clips_in_both_paths() -> None:
+    cfg = load_scenario("straight")
+    cfg = replace(cfg, duration=60 * cfg.step, pos_limit=60.0, vel_limit=10.0)
+    a_b, b_b = Fixed(24), Fixed(24)
+    simulate(cfg, a_b, "adrc", "ideal", path="scalar")
+    simulate(cfg, b_b, "adrc", "ideal", path="batch")
+    assert a_b.saturations > 0
+    assert (b_b.saturations, b_b.first_saturation) == (a_b.saturations, a_b.first_saturation)
+
+
+def test_the_plant_forces_are_libm_cos_and_sin_robot_by_robot() -> None:
+    rng = np.random.default_rng(0)
+    thrust, servo = rng.uniform(0, 4, (5000, 4)), rng.uniform(-4, 4, (5000, 4))
+    got = thruster_forces(thrust, servo)
+    want = np.array([thruster_force(t, s) for t, s in zip(thrust, servo, strict=True)])
+    assert got.tobytes() == want.tobytes()
+
+
+def test_a_fleet_of_runs_gives_each_run_its_own_results() -> None:
+    """Runs of several scenarios, controllers and actuator modes stepped together report what each
+    would alone (values, faults, saturated steps)."""
+    build = build_numeric("f64")
+    runs = [FleetRun(load_scenario(s), c, a, 80 + 10 * k)
+            for k, (s, c, a) in enumerate([("straight", "adrc", "limited"), ("spiral", "pid", "ideal"),
+                                           ("rectangle", "adrc", "ideal"), ("straight", "pid", "limited")])]  # fmt: skip
+    together = [o.result for o in run_fleet(runs, "f64", build)]
+    for r, t in zip(runs, together, strict=True):
+        alone = run_sil(r.cfg, "f64", r.controller, r.actuators, max_steps=r.max_steps, path="scalar", build=build)
+        assert t.mismatches == 0
+        assert (t.steps, t.values_compared, t.fault_steps, t.saturated_steps) == (
+            alone.steps, alone.values_compared, alone.fault_steps, alone.saturated_steps)
+
+
+def test_swarm1000_is_shipped_as_an_example_and_runs(tmp_path) -> None:
+    assert "swarm1000" in EXAMPLES and "swarm1000" not in shipped_scenarios()
+    cfg = load_scenario("swarm1000")
+    assert cfg.n == 1000 and all(len(row) == 2 for row in cfg.hears) and cfg.steps * cfg.n <= 10**7
+    assert cfg.trajectory.type == "line"
+    short = replace(cfg, duration=10 * cfg.step, metrics_start=0.0)
+    r = simulate(short, make_backend("f64"))
+    assert r.pos.shape == (10, 1000, 3) and not r.fault.any()
+
+
+def test_busr_sim_json_of_a_large_ring_has_the_metrics(tmp_path) -> None:
+    from busr.swarm import to_toml
+
+    path = tmp_path / "ring80.toml"
+    path.write_text(to_toml(ring_data(80, duration=6.0)), encoding="utf-8")
+    out = tmp_path / "r.json"
+    assert main(["sim", "--config", str(path), "--json", str(out), "-q"]) == 0
+    d = json.loads(out.read_text())
+    assert len(d["mse"]) == 80 and d["formation_error_max"] > 0
+    assert max(max(row) for row in d["mse"]) < 0.05
+
+
+def test_ring_config_parses_edges_like_an_adjacency() -> None:
+    cfg = ring_config(5, duration=6.0)
+    dense = ring_data(5, duration=6.0)
+    adj = [[0.0] * 5 for _ in range(5)]
+    for i, j in dense["graph"].pop("edges"):
+        adj[i - 1][j - 1] = 1.0
+    dense["graph"]["adjacency"] = adj
+    assert parse_config(dense, "dense").hears == cfg.hears
