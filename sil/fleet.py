@@ -14,14 +14,14 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
 from busr.batch import BatchFixed, make_batch
-from busr.controller import initial_state, step
+from busr.controller import RobotOutputs, RobotState, initial_state, step
 from busr.errors import DivergenceError
-from busr.lanes import columns, stack, take
+from busr.lanes import stack, take
 from busr.numeric import make_backend
 from busr.params import Config, robot_params
 from busr.world import World, thruster_forces
@@ -29,7 +29,7 @@ from sil import layout as structs
 from sil.build import Build
 from sil.compare import Mismatch, StructComparator, bit_rows, first_mismatch
 from sil.layout import Layout, pack_params, real_dtype
-from sil.runner import COMMANDS, OUTPUT_FIELDS, STATE_FIELDS, RunResult, check_call
+from sil.runner import OUTPUT_FIELDS, STATE_FIELDS, RunResult, check_call
 
 INPUT_REALS = ("pos", "vel", "leader_pos", "leader_vel")
 
@@ -84,6 +84,8 @@ class CLanes:
         self.state = self.layout.array("busr_state", n)
         self.inputs = self.layout.array("busr_inputs", n)
         self.outputs = self.layout.array("busr_outputs", n)
+        self.py_outputs = self.layout.array("busr_outputs", n)  # the reference's, laid out as the C's
+        self.py_state = self.layout.array("busr_state", n)
         self.real = b_real
         self._pointers()
         for i in range(n):
@@ -102,6 +104,8 @@ class CLanes:
         self.state = np.ascontiguousarray(self.state[lanes])
         self.inputs = np.ascontiguousarray(self.inputs[lanes])
         self.outputs = np.ascontiguousarray(self.outputs[lanes])
+        self.py_outputs = np.ascontiguousarray(self.py_outputs[lanes])
+        self.py_state = np.ascontiguousarray(self.py_state[lanes])
         self._pointers()
 
     def put_inputs(self, inp, k_slots: int) -> None:
@@ -126,11 +130,37 @@ class CLanes:
             for i in range(self.n):
                 lib.busr_step(self._p + i, self._s + i, self._i + i, self._o + i)
 
-    def rows(self) -> tuple[np.ndarray, np.ndarray]:
+    def put_reference(self, out: RobotOutputs, state: RobotState) -> None:
+        """The reference's outputs and next state into structs laid out as the C's (raw values)."""
+        for arr, obj in ((self.py_outputs, out), (self.py_state, state)):
+            for f in fields(obj):
+                v = getattr(obj, f.name)
+                col = arr[f.name]
+                if isinstance(v, list):
+                    for a, x in enumerate(v):
+                        col[:, a] = x
+                else:
+                    col[:] = v
+
+    def differences(self) -> np.ndarray:
+        """(lanes,) how many output and state scalars differ between C and reference, as raw bits."""
         lay = self.layout
+        per_lane = np.zeros(self.n, dtype=np.int64)
+        for cname, c_arr, py_arr, names in (("busr_outputs", self.outputs, self.py_outputs, OUTPUT_FIELDS),
+                                            ("busr_state", self.state, self.py_state, STATE_FIELDS)):  # fmt: skip
+            cb, pb = lay.bits_view(cname, c_arr), lay.bits_view(cname, py_arr)
+            for name in names:
+                d = cb[name] != pb[name]
+                per_lane += d.reshape(self.n, -1).sum(axis=1) if d.ndim > 1 else d
+        return per_lane
+
+    def rows(self, reference: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """(outputs, state) raw-bit rows of the C structs (or the reference's)."""
+        lay = self.layout
+        out, state = (self.py_outputs, self.py_state) if reference else (self.outputs, self.state)
         return (
-            bit_rows(lay.bits_view("busr_outputs", self.outputs), OUTPUT_FIELDS),
-            bit_rows(lay.bits_view("busr_state", self.state), STATE_FIELDS),
+            bit_rows(lay.bits_view("busr_outputs", out), OUTPUT_FIELDS),
+            bit_rows(lay.bits_view("busr_state", state), STATE_FIELDS),
         )
 
 
@@ -168,8 +198,6 @@ def run_fleet(
     c = CLanes(build, scalar_params, real_dtype(b))
     cmp_out = StructComparator(b, structs.OUTPUTS, "outputs", build.max_neighbours)
     cmp_state = StructComparator(b, structs.STATE, "state", build.max_neighbours)
-    fault_at, sat_at = cmp_out.names.index("fault"), cmp_out.names.index("saturation")
-    commands_at = [cmp_out.names.index(name) for name in COMMANDS]
     n_values = len(cmp_out.names) + len(cmp_state.names)
 
     live = list(range(len(runs)))  # fleet run index -> runs index
@@ -188,14 +216,12 @@ def run_fleet(
             out, state = step(bb, params, state, inp)
         c.step(call)
         lanes = world.lanes
-        py_out, py_state = columns(bb, out, lanes), columns(bb, state, lanes)
-        c_out, c_state = c.rows()
-        d_out, d_state = c_out != py_out, c_state != py_state
-        per_lane = d_out.sum(axis=1) + d_state.sum(axis=1)
+        c.put_reference(out, state)
+        per_lane = c.differences()
         starts = world.start[:-1]
         per_run = np.add.reduceat(per_lane, starts)
-        faults = np.add.reduceat(c_out[:, fault_at] != 0, starts)
-        saturated = np.add.reduceat(c_out[:, sat_at] != 0, starts)
+        faults = np.add.reduceat(c.outputs["fault"] != 0, starts)
+        saturated = np.add.reduceat(c.outputs["saturation"] != 0, starts)
         ended = []
         for fr, r in enumerate(live):
             t = tally[r]
@@ -207,6 +233,7 @@ def run_fleet(
             if per_run[fr]:
                 t.mismatches += int(per_run[fr])
                 if t.first is None:
+                    (c_out, c_state), (py_out, py_state) = c.rows(), c.rows(reference=True)
                     compared = ((cmp_out, c_out[s:e], py_out[s:e]), (cmp_state, c_state[s:e], py_state[s:e]))
                     run = runs[r]
                     t.first = first_mismatch(run.label or run.cfg.name, run.controller, run.actuators, k, compared)
@@ -215,8 +242,8 @@ def run_fleet(
                     continue
             if t.steps >= runs[r].steps:
                 ended.append(fr)
-        commands = bb.to_float(c_out[:, commands_at].astype(cmp_out.uint_t).view(cmp_out.real_t))
-        diverged = world.step(k, thruster_forces(commands[:, 0:4], commands[:, 4:8]))
+        thrust, servo = bb.to_float(c.outputs["thrust"]), bb.to_float(c.outputs["servo"])
+        diverged = world.step(k, thruster_forces(thrust, servo))
         for fr, err in diverged.items():
             if raise_divergence:
                 raise err
