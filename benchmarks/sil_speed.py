@@ -62,11 +62,18 @@ def main(argv: list[str] | None = None) -> int:
             b, s = rate(numeric, n, "batch"), rate(numeric, n, "scalar")
             batch.setdefault(numeric, {})[str(n)] = round(b)
             scalar.setdefault(numeric, {})[str(n)] = round(s)
-            print(f"{numeric:<6} {n:5} robots: batch {b:12,.0f}  scalar {s:10,.0f} robot-steps/s  ({b / s:6.1f}x)",
-                  flush=True)  # fmt: skip
+            print(
+                f"{numeric:<6} {n:5} robots: batch {b:12,.0f}  scalar {s:10,.0f} robot-steps/s"
+                f"  ({b / s:6.1f}x)",
+                flush=True,
+            )
     top = str(max(args.robots))
     ratio = {nm: round(batch[nm][top] / scalar[nm][top], 1) for nm in NUMERICS}
-    out = {"sil_robot_steps_per_s": batch, "scalar_robot_steps_per_s": scalar, f"batch_over_scalar_{top}": ratio}
+    out = {
+        "sil_robot_steps_per_s": batch,
+        "scalar_robot_steps_per_s": scalar,
+        f"batch_over_scalar_{top}": ratio,
+    }
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2) + "\n", encoding="utf-8")
     return 0

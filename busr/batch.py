@@ -44,7 +44,9 @@ def merge(p: Any, a: Any, b: Any) -> Any:
     if a is b:
         return a
     if dataclasses.is_dataclass(a) and not isinstance(a, type):
-        return type(a)(**{f.name: merge(p, getattr(a, f.name), getattr(b, f.name)) for f in dataclasses.fields(a)})
+        return type(a)(
+            **{f.name: merge(p, getattr(a, f.name), getattr(b, f.name)) for f in dataclasses.fields(a)}
+        )
     if isinstance(a, list | tuple):
         return type(a)(merge(p, x, y) for x, y in zip(a, b, strict=True))
     return np.where(p, a, b)

@@ -19,7 +19,9 @@ import numpy as np
 from busr.errors import ConfigError
 
 INPUTS = ("pos", "yaw", "vel", "leader_pos", "leader_vel", "neighbour_pos")
-_NAME = re.compile(r"^(pos|vel|leader_pos|leader_vel)\[([0-2])\]$|^(yaw)$|^(neighbour_pos)\[(\d+)\]\[([0-2])\]$")
+_NAME = re.compile(
+    r"^(pos|vel|leader_pos|leader_vel)\[([0-2])\]$|^(yaw)$|^(neighbour_pos)\[(\d+)\]\[([0-2])\]$"
+)
 
 
 @dataclass(frozen=True)
@@ -74,7 +76,9 @@ def parse_faults(raw: Any, n: int, n_heard: Sequence[int]) -> tuple[InputFault, 
         else:
             slot = int(m.group(5))
             if slot >= n_heard[robot - 1]:
-                raise ConfigError(f"{where}.input: robot {robot} hears {n_heard[robot - 1]} robots, no slot {slot}")
+                raise ConfigError(
+                    f"{where}.input: robot {robot} hears {n_heard[robot - 1]} robots, no slot {slot}"
+                )
             fault = InputFault(step, robot - 1, "neighbour_pos", (slot, int(m.group(6))), float(value))
         out.append(fault)
     return tuple(out)
@@ -95,9 +99,15 @@ def apply_to_arrays(faults: Sequence[InputFault], lane0: int, arrays: dict[str, 
 
 
 def apply_to_robot(
-    faults: Sequence[InputFault], robot: int, pos: Any, yaw: float, vel: Any, leader_pos: Any, leader_vel: Any,
+    faults: Sequence[InputFault],
+    robot: int,
+    pos: Any,
+    yaw: float,
+    vel: Any,
+    leader_pos: Any,
+    leader_vel: Any,
     neighbour_pos: Any,
-) -> tuple[list[float], float, list[float], list[float], list[float], list[list[float]]]:  # fmt: skip
+) -> tuple[list[float], float, list[float], list[float], list[float], list[list[float]]]:
     """One robot's float64 inputs (``make_inputs``' arguments) with its faults of this step."""
     vals = {
         "pos": [float(x) for x in pos],

@@ -50,7 +50,9 @@ def _stack(b: Batch, items: Sequence[Any], real: bool) -> Any:
         s = describe(type(first))
         kw = {}
         for f in s.fields:
-            kw[f.name] = _stack(b, [getattr(x, f.name) for x in items], f.ctype == REAL or f.nested is not None)
+            kw[f.name] = _stack(
+                b, [getattr(x, f.name) for x in items], f.ctype == REAL or f.nested is not None
+            )
         return type(first)(**kw)
     if isinstance(first, list | tuple):
         longest = max(len(x) for x in items)

@@ -35,14 +35,19 @@ ALL_PAIRS_MAX = 64
 pairs that hear each other (the graph's edges), which keeps it linear in the robot count."""
 
 
-def formation_pairs(n: int, hears: tuple[tuple[tuple[int, float], ...], ...] | None = None) -> list[tuple[int, int]]:
+Hears = tuple[tuple[tuple[int, float], ...], ...]
+
+
+def formation_pairs(n: int, hears: Hears | None = None) -> list[tuple[int, int]]:
     """The robot pairs (i < j) whose distance errors make the formation error."""
     if n <= ALL_PAIRS_MAX or hears is None:
         return list(combinations(range(n), 2))
     return sorted({(min(i, j), max(i, j)) for i, row in enumerate(hears) for j, _ in row})
 
 
-def formation_errors(pos: np.ndarray, ref: np.ndarray, pairs: list[tuple[int, int]] | None = None) -> np.ndarray:
+def formation_errors(
+    pos: np.ndarray, ref: np.ndarray, pairs: list[tuple[int, int]] | None = None
+) -> np.ndarray:
     """(N, pairs) distance errors between the robots of each pair (default: every pair)."""
     n = pos.shape[1]
     cols = []

@@ -58,7 +58,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     """SCENARIO | --config FILE, --controller, --numeric, --actuators (shared with other commands)."""
-    p.add_argument("scenario", nargs="?", help=f"shipped scenario: {', '.join(shipped_scenarios(examples=True))}")
+    names = ", ".join(shipped_scenarios(examples=True))
+    p.add_argument("scenario", nargs="?", help=f"shipped scenario: {names}")
     p.add_argument("--config", metavar="FILE", help="a scenario TOML file of your own (docs/config.md)")
     p.add_argument("--controller", choices=("adrc", "pid"), help="default: the scenario's (adrc)")
     p.add_argument("--numeric", default="f64", help="f64 | f32 | fixed | qF (F fractional bits), default f64")
@@ -198,7 +199,8 @@ def format_report(r: SimResult, m: Metrics, numeric: str) -> str:
         worst = np.argmax(mse, axis=0)
         lines.append(f"  along{'worst robot':>16}{'max':>12}{'mean':>12}")
         for a, name in enumerate(AXIS_NAMES):
-            lines.append(f"  {name:<5}{'robot ' + str(worst[a] + 1):>16}{mse[worst[a], a]:12.3e}{mse[:, a].mean():12.3e}")
+            who = f"robot {worst[a] + 1}"
+            lines.append(f"  {name:<5}{who:>16}{mse[worst[a], a]:12.3e}{mse[:, a].mean():12.3e}")
     else:
         lines.append("  along" + "".join(f"{'robot ' + str(i + 1):>12}" for i in range(cfg.n)))
         for a, name in enumerate(AXIS_NAMES):

@@ -111,8 +111,11 @@ class World:
         self.run_of = np.repeat(np.arange(len(self.cfgs)), counts)
         self.limits = limits
         self.x = np.concatenate([_initial(c) for c in self.cfgs])
-        nbrs = [[int(s + j) for j in c.neighbours(i)] for c, s in zip(self.cfgs, self.start, strict=False)
-                for i in range(c.n)]  # fmt: skip
+        nbrs = [
+            [int(s + j) for j in c.neighbours(i)]
+            for c, s in zip(self.cfgs, self.start, strict=False)
+            for i in range(c.n)
+        ]
         self.k_slots = max((len(x) for x in nbrs), default=0)
         self.nbr = np.full((self.lanes, self.k_slots), -1, dtype=np.int64)
         for lane, row in enumerate(nbrs):
@@ -120,7 +123,9 @@ class World:
         self._nbr_used = self.nbr >= 0
         self._nbr_index = np.where(self._nbr_used, self.nbr, 0)
         steps = {c.step for c in self.cfgs}
-        self.h: float | np.ndarray = steps.pop() if len(steps) == 1 else np.repeat([c.step for c in self.cfgs], counts)
+        self.h: float | np.ndarray = (
+            steps.pop() if len(steps) == 1 else np.repeat([c.step for c in self.cfgs], counts)
+        )
         self.plant = Plant(
             _per_lane([c.plant_a1 for c in self.cfgs], counts),
             _per_lane([c.plant_a2 for c in self.cfgs], counts),
@@ -148,8 +153,14 @@ class World:
         m = Measurements(x[:, 0:3], x[:, 3], x[:, 4:7], lp[self.run_of], lv[self.run_of], nb)
         faulty = [(r, f[k]) for r, f in enumerate(self._faults) if k in f]
         if faulty:
-            arrays = {"pos": m.pos.copy(), "yaw": m.yaw.copy(), "vel": m.vel.copy(), "leader_pos": m.leader_pos,
-                      "leader_vel": m.leader_vel, "neighbour_pos": nb}  # fmt: skip
+            arrays = {
+                "pos": m.pos.copy(),
+                "yaw": m.yaw.copy(),
+                "vel": m.vel.copy(),
+                "leader_pos": m.leader_pos,
+                "leader_vel": m.leader_vel,
+                "neighbour_pos": nb,
+            }
             for r, faults in faulty:
                 apply_to_arrays(faults, int(self.start[r]), arrays)
             m = Measurements(**arrays)
@@ -208,8 +219,11 @@ class World:
 
     def keep_runs(self, keep: Sequence[int]) -> np.ndarray:
         """Drop every run not in ``keep`` (run indices, ascending); returns the kept lanes."""
-        lanes = np.concatenate([np.arange(self.start[r], self.start[r + 1]) for r in keep]) if keep else \
-            np.zeros(0, dtype=np.int64)  # fmt: skip
+        lanes = (
+            np.concatenate([np.arange(self.start[r], self.start[r + 1]) for r in keep])
+            if keep
+            else np.zeros(0, dtype=np.int64)
+        )
         remap = np.full(self.lanes, -1, dtype=np.int64)
         remap[lanes] = np.arange(len(lanes))
         cfgs = [self.cfgs[r] for r in keep]

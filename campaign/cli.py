@@ -30,13 +30,22 @@ def register(subparsers: Any) -> None:
     p.add_argument("--runs", type=int, default=100, help="runs to execute")
     p.add_argument("--seed", type=int, default=1, help="campaign seed: the same seed draws the same runs")
     p.add_argument("--chunk", type=int, default=DEFAULT_CHUNK, help="runs per Dask task")
-    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="a running Dask scheduler (default: a LocalCluster)")
+    p.add_argument(
+        "--scheduler", metavar="tcp://HOST:PORT", help="a running Dask scheduler (default: a LocalCluster)"
+    )
     p.add_argument("--workers", type=int, default=2, help="LocalCluster worker processes")
-    p.add_argument("--coverage", action="store_true",
-                   help="instrumented builds (--coverage -O0): line and branch coverage of the generated C")  # fmt: skip
+    p.add_argument(
+        "--coverage",
+        action="store_true",
+        help="instrumented builds (--coverage -O0): line and branch coverage of the generated C",
+    )
     p.add_argument("--max-steps", type=int, metavar="N", help="cut every run after N steps")
-    p.add_argument("--failures", metavar="DIR", default="campaign-failures",
-                   help="where failing runs are written (scenario TOML with replay command and step)")  # fmt: skip
+    p.add_argument(
+        "--failures",
+        metavar="DIR",
+        default="campaign-failures",
+        help="where failing runs are written (scenario TOML with replay command and step)",
+    )
     p.add_argument("--no-shrink", action="store_true", help="do not shrink failing runs")
     p.add_argument("--json", metavar="FILE", help="write the results as JSON (- for stdout)")
     p.set_defaults(handler=main)
@@ -63,10 +72,16 @@ def main(args: argparse.Namespace) -> int:
         print(f"busr campaign: {plural(args.runs, 'run')}, seed {args.seed}, on {where}")
         with progress(args.runs, "busr campaign", unit="run") as bar:
             result = run_campaign(
-                args.runs, args.seed, chunk=args.chunk, scheduler=args.scheduler, workers=args.workers,
-                coverage=args.coverage, max_steps=args.max_steps, shrink=not args.no_shrink,
+                args.runs,
+                args.seed,
+                chunk=args.chunk,
+                scheduler=args.scheduler,
+                workers=args.workers,
+                coverage=args.coverage,
+                max_steps=args.max_steps,
+                shrink=not args.no_shrink,
                 on_runs=bar.update,
-            )  # fmt: skip
+            )
         report = finish(result, Path(args.failures))
         print_report(report)
         if args.json:
@@ -89,8 +104,11 @@ def finish(result: dict[str, Any], failures: Path) -> dict[str, Any]:
         if "shrunk" in f:
             spath = failures / f"run{f['index']}-shrunk.toml"
             spath.write_text(f["shrunk"]["document"], encoding="utf-8")
-            entry["shrunk"] = {"file": str(spath), "robots": f["shrunk"]["robots"],
-                               "first_mismatch": f["shrunk"]["first_mismatch"]}  # fmt: skip
+            entry["shrunk"] = {
+                "file": str(spath),
+                "robots": f["shrunk"]["robots"],
+                "first_mismatch": f["shrunk"]["first_mismatch"],
+            }
         written.append(entry)
     for h in result["validation_holes"]:
         failures.mkdir(parents=True, exist_ok=True)
@@ -121,8 +139,15 @@ def finish(result: dict[str, Any], failures: Path) -> dict[str, Any]:
     }
 
 
-CONTROLLER_FILES = ("busr_adrc.c", "busr_allocation.c", "busr_consensus.c", "busr_controller.c", "busr_frames.c",
-                    "busr_pid.c", "busr_trig.c")  # fmt: skip
+CONTROLLER_FILES = (
+    "busr_adrc.c",
+    "busr_allocation.c",
+    "busr_consensus.c",
+    "busr_controller.c",
+    "busr_frames.c",
+    "busr_pid.c",
+    "busr_trig.c",
+)
 """The generated controller C (the numeric header and the batch loop are counted apart)."""
 
 
@@ -133,7 +158,11 @@ def controller_branches(cov: dict[str, Any]) -> dict[str, Any]:
         if name.split("/", 1)[1] in CONTROLLER_FILES:
             covered += row["branches"]["covered"]
             total += row["branches"]["total"]
-    return {"covered": covered, "total": total, "percent": round(100.0 * covered / total, 2) if total else None}
+    return {
+        "covered": covered,
+        "total": total,
+        "percent": round(100.0 * covered / total, 2) if total else None,
+    }
 
 
 def print_report(r: dict[str, Any]) -> None:
@@ -146,8 +175,10 @@ def print_report(r: dict[str, Any]) -> None:
     if r["coverage"]:
         for name, row in r["coverage"].items():
             lines, br = row["lines"], row["branches"]
-            print(f"  {name:<28} lines {lines['percent']:6.2f} % of {lines['total']:4}, "
-                  f"branches {br['percent']:6.2f} % of {br['total']:4}")  # fmt: skip
+            print(
+                f"  {name:<28} lines {lines['percent']:6.2f} % of {lines['total']:4}, "
+                f"branches {br['percent']:6.2f} % of {br['total']:4}"
+            )
         c = r["controller_branch_coverage"]
         print(f"controller C branch coverage: {c['percent']} % ({c['covered']} of {c['total']})")
     for f in r["failures"]:

@@ -45,7 +45,8 @@ def validate(d: Draw, data: dict[str, Any] | None = None) -> Config:
 
 
 def replay_command(d: Draw, path: str = "FILE") -> str:
-    return f"busr sil --config {path} --numeric {d.numeric} --controller {d.controller} --actuators {d.actuators}"
+    choices = f"--numeric {d.numeric} --controller {d.controller} --actuators {d.actuators}"
+    return f"busr sil --config {path} {choices}"
 
 
 def failing_document(d: Draw, data: dict[str, Any], first: dict[str, Any] | None, note: str = "") -> str:
@@ -70,10 +71,22 @@ def run_chunk(
 ) -> dict[str, Any]:
     """Runs ``indices`` of campaign ``seed``: counts, failing runs, coverage counts."""
     t0 = time.perf_counter()
-    out: dict[str, Any] = {"runs": 0, "values_compared": 0, "mismatches": 0, "robot_steps": 0,
-                           "refused_configs": 0, "refused": [], "validation_holes": [], "diverged": [],
-                           "fault_runs": 0, "fault_steps": 0, "saturated_steps": 0, "numerics": {},
-                           "failures": [], "coverage": {}}  # fmt: skip
+    out: dict[str, Any] = {
+        "runs": 0,
+        "values_compared": 0,
+        "mismatches": 0,
+        "robot_steps": 0,
+        "refused_configs": 0,
+        "refused": [],
+        "validation_holes": [],
+        "diverged": [],
+        "fault_runs": 0,
+        "fault_steps": 0,
+        "saturated_steps": 0,
+        "numerics": {},
+        "failures": [],
+        "coverage": {},
+    }
     by_numeric: dict[str, list[tuple[Draw, Config]]] = {}
     for i in indices:
         d = draw(seed, i)
@@ -111,17 +124,26 @@ def run_chunk(
                 out["diverged"].append({"index": d.index, "error": str(o.diverged)})
             if r.mismatches:
                 first = _json_values(r.first_mismatch.to_dict()) if r.first_mismatch else None
-                failure = {"index": d.index, "numeric": numeric, "controller": d.controller,
-                           "actuators": d.actuators, "first_mismatch": first, "replay": replay_command(d),
-                           "document": failing_document(d, d.data, first)}  # fmt: skip
+                failure = {
+                    "index": d.index,
+                    "numeric": numeric,
+                    "controller": d.controller,
+                    "actuators": d.actuators,
+                    "first_mismatch": first,
+                    "replay": replay_command(d),
+                    "document": failing_document(d, d.data, first),
+                }
                 if shrink:
                     from campaign.shrink import shrink_failure
 
                     small = shrink_failure(d, cfg, build, first["step"] if first else r.steps)
                     if small is not None:
                         data, sfirst = small
-                        failure["shrunk"] = {"robots": len(data["robots"]), "first_mismatch": sfirst,
-                                             "document": failing_document(d, data, sfirst, " (shrunk)")}  # fmt: skip
+                        failure["shrunk"] = {
+                            "robots": len(data["robots"]),
+                            "first_mismatch": sfirst,
+                            "document": failing_document(d, data, sfirst, " (shrunk)"),
+                        }
                 out["failures"].append(failure)
     if coverage:
         out["coverage"] = cov.collect()

@@ -48,7 +48,9 @@ def _fewer_robots(data: dict[str, Any], m: int) -> dict[str, Any]:
     return out
 
 
-def shrink_failure(d: Draw, cfg: Any, build: Build, step: int) -> tuple[dict[str, Any], dict[str, Any]] | None:
+def shrink_failure(
+    d: Draw, cfg: Any, build: Build, step: int
+) -> tuple[dict[str, Any], dict[str, Any]] | None:
     """(smaller document, its first mismatch), or None if nothing smaller fails."""
     data = copy.deepcopy(d.data)
     h = data["simulation"]["step"]

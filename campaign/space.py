@@ -1,22 +1,9 @@
 """The campaign's configuration space: random scenarios drawn from documented ranges.
 
 ``draw(seed, index)`` is a pure function of (seed, index): the same pair gives the same run on
-any machine (numpy's PCG64 seeded with both).  Ranges (README, "Campaigns"):
-
-| dimension | range |
-|---|---|
-| robots | 2..32, on a regular polygon of radius 0.2..5 m, formation yaw -pi..pi |
-| graph | random digraph, each ordered pair heard with probability 0.05..0.6, weights 0.1..2; leader pins with probability 0.1..1; a robot the leader cannot reach gets a pin or an edge; every ``REFUSE_EVERY``-th draw also yields a graph with an unreachable robot, which validation must refuse |
-| start | vertex + N(0, 0..1 m) offsets, heading -pi..pi, body velocity -0.2..0.2 m/s |
-| gains (ADRC) | k1 0.2..3, td_speed 2..25, bandwidth 5..45 (h omega <= 0.9), b0 0.6..1.5 x Table 2, beta 2..20 |
-| gains (PID) | kp 2..20, ki 0..5, kd 0..3 |
-| currents | per robot and axis: none, constant (-1..1 N), or 1..2 sinusoids (amplitude 0..3 N, period 1..20 s, any phase, offset -1..1 N) |
-| trajectory | line (speed <= 0.3 m/s), helix or rectangle (size 0.5..5 m, period 20..120 s) |
-| actuators | ideal or limited; f_max 2..6 N, chi_max 15..60 deg, base auto or fixed 0.2..3 N, f_x_min 0..0.3 N, servo rate limit off or 100..1000 deg/s, v_max 0.2..1 m/s |
-| controller | adrc or pid |
-| numeric | f64, f32, fixed (q19) or qF with F in 8..26 (limits and sizes scaled to fit the format) |
-| steps | 100..400 at h = 0.01 or 0.02 s |
-| faults | in half the runs, 1..6 inputs replaced at random steps: NaN, +-inf, beyond the limit (1.01..10 x), near the limit (0.9..1 x), huge (1e30, floats) |
+any machine (numpy's PCG64 seeded with both).  The ranges are the README's table
+("Campaigns"): robots, graph (with refusal probes every ``REFUSE_EVERY``-th draw), start,
+ADRC and PID gains, currents, trajectory, actuators, controller, numeric, steps and faults.
 """
 
 from __future__ import annotations
@@ -119,25 +106,38 @@ def _current(rng: np.random.Generator) -> Any:
     if kind < 0.6:
         return {"amplitude": 0.0, "period": 1.0, "offset": _u(rng, -1.0, 1.0)}
     terms = [
-        {"amplitude": _u(rng, 0.0, 3.0), "period": _u(rng, 1.0, 20.0), "phase": _u(rng, -math.pi, math.pi),
-         "offset": _u(rng, -1.0, 1.0)}
+        {
+            "amplitude": _u(rng, 0.0, 3.0),
+            "period": _u(rng, 1.0, 20.0),
+            "phase": _u(rng, -math.pi, math.pi),
+            "offset": _u(rng, -1.0, 1.0),
+        }
         for _ in range(int(rng.integers(1, 3)))
-    ]  # fmt: skip
+    ]
     return terms if len(terms) > 1 else terms[0]
 
 
 def _trajectory(rng: np.random.Generator, size: float) -> dict[str, Any]:
     kind = rng.random()
     if kind < 0.4:
-        return {"type": "line", "start": [0.0, 0.0, 0.0], "velocity": [_u(rng, -0.17, 0.17) for _ in range(3)]}
+        return {
+            "type": "line",
+            "start": [0.0, 0.0, 0.0],
+            "velocity": [_u(rng, -0.17, 0.17) for _ in range(3)],
+        }
     if kind < 0.7:
-        return {"type": "helix", "radius": _u(rng, 0.5, size), "period": _u(rng, 20.0, 120.0),
-                "climb_rate": _u(rng, -0.05, 0.05)}  # fmt: skip
+        return {
+            "type": "helix",
+            "radius": _u(rng, 0.5, size),
+            "period": _u(rng, 20.0, 120.0),
+            "climb_rate": _u(rng, -0.05, 0.05),
+        }
     return {"type": "rectangle", "side": _u(rng, 0.5, size), "period": _u(rng, 20.0, 120.0)}
 
 
-def _faults(rng: np.random.Generator, n: int, steps: int, heard: list[int], limits: tuple[float, float],
-            floats: bool) -> list[dict[str, Any]]:  # fmt: skip
+def _faults(
+    rng: np.random.Generator, n: int, steps: int, heard: list[int], limits: tuple[float, float], floats: bool
+) -> list[dict[str, Any]]:
     out = []
     for _ in range(int(rng.integers(1, 7))):
         robot = int(rng.integers(n))
@@ -146,7 +146,10 @@ def _faults(rng: np.random.Generator, n: int, steps: int, heard: list[int], limi
         if name == "yaw":
             field, limit = "yaw", 4.0
         elif name == "neighbour_pos":
-            field, limit = f"neighbour_pos[{int(rng.integers(heard[robot]))}][{int(rng.integers(3))}]", limits[0]
+            field, limit = (
+                f"neighbour_pos[{int(rng.integers(heard[robot]))}][{int(rng.integers(3))}]",
+                limits[0],
+            )
         else:
             field = f"{name}[{int(rng.integers(3))}]"
             limit = limits[0] if "pos" in name else limits[1]
@@ -182,18 +185,25 @@ def draw(seed: int, index: int) -> Draw:
     for i in range(n):
         a = 2.0 * math.pi * i / n
         r: dict[str, Any] = {
-            "position": [round(radius * math.cos(a) + rng.normal(0, spread), 6),
-                         round(radius * math.sin(a) + rng.normal(0, spread), 6), round(rng.normal(0, spread), 6)],
+            "position": [
+                round(radius * math.cos(a) + rng.normal(0, spread), 6),
+                round(radius * math.sin(a) + rng.normal(0, spread), 6),
+                round(rng.normal(0, spread), 6),
+            ],
             "yaw": _u(rng, -math.pi, math.pi),
             "velocity": [_u(rng, -0.2, 0.2) for _ in range(3)],
-        }  # fmt: skip
+        }
         dist = {axis: c for axis in ("u", "v", "w") if (c := _current(rng)) is not None}
         if dist:
             r["disturbance"] = dist
         robots.append(r)
     base = "auto" if rng.random() < 0.6 else _u(rng, 0.2, 3.0)
-    allocation: dict[str, Any] = {"f_max": _u(rng, 2.0, 6.0), "chi_max_deg": _u(rng, 15.0, 60.0), "f_x_base": base,
-                                  "f_x_min": _u(rng, 0.0, 0.3)}  # fmt: skip
+    allocation: dict[str, Any] = {
+        "f_max": _u(rng, 2.0, 6.0),
+        "chi_max_deg": _u(rng, 15.0, 60.0),
+        "f_x_base": base,
+        "f_x_min": _u(rng, 0.0, 0.3),
+    }
     if rng.random() < 0.5:
         allocation["servo_rate_deg_s"] = _u(rng, 100.0, 1000.0)
     data: dict[str, Any] = {
@@ -210,8 +220,11 @@ def draw(seed: int, index: int) -> Draw:
             "b0": [round(TABLE2_B[a] * _u(rng, 0.6, 1.5), 6) for a in range(3)],
             "beta": [_u(rng, 2.0, 20.0) for _ in range(3)],
         },
-        "pid": {"kp": [_u(rng, 2.0, 20.0) for _ in range(3)], "ki": [_u(rng, 0.0, 5.0) for _ in range(3)],
-                "kd": [_u(rng, 0.0, 3.0) for _ in range(3)]},  # fmt: skip
+        "pid": {
+            "kp": [_u(rng, 2.0, 20.0) for _ in range(3)],
+            "ki": [_u(rng, 0.0, 5.0) for _ in range(3)],
+            "kd": [_u(rng, 0.0, 3.0) for _ in range(3)],
+        },
         "allocation": allocation,
         "limits": {"v_max": _u(rng, 0.2, 1.0), "position": pos_limit, "velocity": vel_limit, "yaw": 4.0},
         "robots": robots,

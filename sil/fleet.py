@@ -146,8 +146,10 @@ class CLanes:
         """(lanes,) how many output and state scalars differ between C and reference, as raw bits."""
         lay = self.layout
         per_lane = np.zeros(self.n, dtype=np.int64)
-        for cname, c_arr, py_arr, names in (("busr_outputs", self.outputs, self.py_outputs, OUTPUT_FIELDS),
-                                            ("busr_state", self.state, self.py_state, STATE_FIELDS)):  # fmt: skip
+        for cname, c_arr, py_arr, names in (
+            ("busr_outputs", self.outputs, self.py_outputs, OUTPUT_FIELDS),
+            ("busr_state", self.state, self.py_state, STATE_FIELDS),
+        ):
             cb, pb = lay.bits_view(cname, c_arr), lay.bits_view(cname, py_arr)
             for name in names:
                 d = cb[name] != pb[name]
@@ -188,7 +190,9 @@ def run_fleet(
     cfgs = [r.cfg for r in runs]
     world = World(cfgs, limits=False)
     if world.k_slots > build.max_neighbours:
-        raise ValueError(f"a robot hears {world.k_slots} neighbours, the build has {build.max_neighbours} slots")
+        raise ValueError(
+            f"a robot hears {world.k_slots} neighbours, the build has {build.max_neighbours} slots"
+        )
     scalar_params = [
         robot_params(r.cfg, b, i, r.controller, r.actuators) for r in runs for i in range(r.cfg.n)
     ]
@@ -215,7 +219,6 @@ def run_fleet(
         with bb.quiet():
             out, state = step(bb, params, state, inp)
         c.step(call)
-        lanes = world.lanes
         c.put_reference(out, state)
         per_lane = c.differences()
         starts = world.start[:-1]
@@ -236,7 +239,9 @@ def run_fleet(
                     (c_out, c_state), (py_out, py_state) = c.rows(), c.rows(reference=True)
                     compared = ((cmp_out, c_out[s:e], py_out[s:e]), (cmp_state, c_state[s:e], py_state[s:e]))
                     run = runs[r]
-                    t.first = first_mismatch(run.label or run.cfg.name, run.controller, run.actuators, k, compared)
+                    t.first = first_mismatch(
+                        run.label or run.cfg.name, run.controller, run.actuators, k, compared
+                    )
                 if not keep_going:
                     ended.append(fr)
                     continue
@@ -271,11 +276,22 @@ def run_fleet(
     return [
         FleetOutcome(
             RunResult(
-                r.label or r.cfg.name, b.name, r.controller, r.actuators, call, r.cfg.n, t.steps, t.values,
-                t.mismatches, t.faults, t.saturated, t.seconds, t.first,
+                r.label or r.cfg.name,
+                b.name,
+                r.controller,
+                r.actuators,
+                call,
+                r.cfg.n,
+                t.steps,
+                t.values,
+                t.mismatches,
+                t.faults,
+                t.saturated,
+                t.seconds,
+                t.first,
             ),
             t.diverged,
             t.saturations,
-        )  # fmt: skip
+        )
         for r, t in zip(runs, tally, strict=True)
     ]

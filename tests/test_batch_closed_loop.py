@@ -21,7 +21,19 @@ from sil.build import build_numeric
 from sil.fleet import FleetRun, run_fleet
 from sil.runner import run_sil
 
-FIELDS = ("pos", "yaw", "ref", "vel_desired", "tau", "achieved", "force", "thrust", "servo", "saturation", "fault")
+FIELDS = (
+    "pos",
+    "yaw",
+    "ref",
+    "vel_desired",
+    "tau",
+    "achieved",
+    "force",
+    "thrust",
+    "servo",
+    "saturation",
+    "fault",
+)
 SHORT = 150
 
 
@@ -83,15 +95,29 @@ def test_a_fleet_of_runs_gives_each_run_its_own_results() -> None:
     """Runs of several scenarios, controllers and actuator modes stepped together report what each
     would alone (values, faults, saturated steps)."""
     build = build_numeric("f64")
-    runs = [FleetRun(load_scenario(s), c, a, 80 + 10 * k)
-            for k, (s, c, a) in enumerate([("straight", "adrc", "limited"), ("spiral", "pid", "ideal"),
-                                           ("rectangle", "adrc", "ideal"), ("straight", "pid", "limited")])]  # fmt: skip
+    runs = [
+        FleetRun(load_scenario(s), c, a, 80 + 10 * k)
+        for k, (s, c, a) in enumerate(
+            [
+                ("straight", "adrc", "limited"),
+                ("spiral", "pid", "ideal"),
+                ("rectangle", "adrc", "ideal"),
+                ("straight", "pid", "limited"),
+            ]
+        )
+    ]
     together = [o.result for o in run_fleet(runs, "f64", build)]
     for r, t in zip(runs, together, strict=True):
-        alone = run_sil(r.cfg, "f64", r.controller, r.actuators, max_steps=r.max_steps, path="scalar", build=build)
+        alone = run_sil(
+            r.cfg, "f64", r.controller, r.actuators, max_steps=r.max_steps, path="scalar", build=build
+        )
         assert t.mismatches == 0
         assert (t.steps, t.values_compared, t.fault_steps, t.saturated_steps) == (
-            alone.steps, alone.values_compared, alone.fault_steps, alone.saturated_steps)
+            alone.steps,
+            alone.values_compared,
+            alone.fault_steps,
+            alone.saturated_steps,
+        )
 
 
 def test_swarm1000_is_shipped_as_an_example_and_runs(tmp_path) -> None:

@@ -26,15 +26,52 @@ LANES = 600
 
 def _f64_edges() -> list[float]:
     tiny = 5e-324
-    return [0.0, -0.0, tiny, -tiny, 2.2250738585072014e-308, 1.0, -1.0, 0.5, 1.5, 2.5, -2.5, 3.5, 1e308,
-            -1e308, 1.7976931348623157e308, math.inf, -math.inf, math.nan, 1e-300, 2.0**52 + 0.5, 1e16]  # fmt: skip
+    return [
+        0.0,
+        -0.0,
+        tiny,
+        -tiny,
+        2.2250738585072014e-308,
+        1.0,
+        -1.0,
+        0.5,
+        1.5,
+        2.5,
+        -2.5,
+        3.5,
+        1e308,
+        -1e308,
+        1.7976931348623157e308,
+        math.inf,
+        -math.inf,
+        math.nan,
+        1e-300,
+        2.0**52 + 0.5,
+        1e16,
+    ]
 
 
 def _values(b: Backend, rng: np.random.Generator, n: int) -> list[Any]:
     """n values of backend b: random over many magnitudes, with the edge cases mixed in."""
     if isinstance(b, Fixed):
-        edges = [0, 1, -1, INT32_MAX, INT32_MIN, INT32_MAX - 1, INT32_MIN + 1, b.one, -b.one, b.half, -b.half,
-                 b.half + b.one, 3 * b.half, -3 * b.half, 1 << 30, -(1 << 30)]  # fmt: skip
+        edges = [
+            0,
+            1,
+            -1,
+            INT32_MAX,
+            INT32_MIN,
+            INT32_MAX - 1,
+            INT32_MIN + 1,
+            b.one,
+            -b.one,
+            b.half,
+            -b.half,
+            b.half + b.one,
+            3 * b.half,
+            -3 * b.half,
+            1 << 30,
+            -(1 << 30),
+        ]
         mags = rng.integers(0, 32, n)
         rand = [int(x) for x in (rng.integers(-(2**31), 2**31, n) >> mags)]
         return [edges[i % len(edges)] if i % 4 == 0 else rand[i] for i in range(n)]
@@ -43,7 +80,12 @@ def _values(b: Backend, rng: np.random.Generator, n: int) -> list[Any]:
     vals = [edges[i % len(edges)] if i % 4 == 0 else float(rand[i]) for i in range(n)]
     if isinstance(b, F32):
         with np.errstate(over="ignore"):
-            f32_edges = [np.float32(1e-45), np.float32(-1e-45), np.float32(3.4028235e38), np.float32(1.17549435e-38)]
+            f32_edges = [
+                np.float32(1e-45),
+                np.float32(-1e-45),
+                np.float32(3.4028235e38),
+                np.float32(1.17549435e-38),
+            ]
             out = [np.float32(v) for v in vals]
             return [f32_edges[i % 4] if i % 7 == 0 else v for i, v in enumerate(out)]
     return vals
@@ -118,7 +160,9 @@ def test_every_op_gives_the_scalar_bits_lane_by_lane(numeric: str, op: str) -> N
 def test_fixed_sqrt_is_the_floor_integer_square_root_up_to_2_62(frac: int) -> None:
     b, bb = Fixed(frac), make_batch(Fixed(frac), 1)
     rng = np.random.default_rng(frac)
-    raw = np.concatenate([[INT32_MAX, INT32_MAX - 1, 1, 2, 3, 0, -1, INT32_MIN], rng.integers(1, 2**31, 20000)])
+    raw = np.concatenate(
+        [[INT32_MAX, INT32_MAX - 1, 1, 2, 3, 0, -1, INT32_MIN], rng.integers(1, 2**31, 20000)]
+    )
     squares = np.array([r * r for r in rng.integers(1, 2**15, 200)])  # perfect squares and neighbours
     raw = np.concatenate([raw, squares, squares - 1, squares + 1])
     raw = raw[(raw <= INT32_MAX) & (raw >= INT32_MIN)]
@@ -139,7 +183,10 @@ def test_saturations_are_counted_in_taken_lanes_only() -> None:
     with bb.quiet():
         out = bb.cond(take, lambda: doubled(bb, big), lambda: big)
     scalar = Fixed(19)
-    want = [scalar.cond(bool(t), lambda v=v: doubled(scalar, int(v)), lambda v=v: int(v)) for v, t in zip(big, take, strict=True)]
+    want = [
+        scalar.cond(bool(t), lambda v=v: doubled(scalar, int(v)), lambda v=v: int(v))
+        for v, t in zip(big, take, strict=True)
+    ]
     assert [int(v) for v in out] == want
     assert bb.saturations == scalar.saturations == 1
     assert list(bb.lane_saturations) == [1, 0, 0, 0]
@@ -161,7 +208,7 @@ class _Calls(Sink):
         return result
 
 
-class _Outside(Exception):
+class _OutsideError(Exception):
     pass
 
 
@@ -171,7 +218,7 @@ class _Domain(Sink):
 
     def op(self, name: str, args: tuple, result: Any) -> None:
         if name == "round_to_int" and not isinstance(args[0], int) and not abs(float(args[0])) < 2**30:
-            raise _Outside
+            raise _OutsideError
 
 
 def _leaves(tree: Any) -> list[Any]:
@@ -186,7 +233,11 @@ def _leaves(tree: Any) -> list[Any]:
 
 def _edge_like(b: Backend, v: Any, rng: np.random.Generator) -> Any:
     """A real argument replaced by an edge value of its type now and then."""
-    if isinstance(v, bool | np.bool_) or (isinstance(v, int) and not isinstance(b, Fixed)) or rng.random() > 0.3:
+    if (
+        isinstance(v, bool | np.bool_)
+        or (isinstance(v, int) and not isinstance(b, Fixed))
+        or rng.random() > 0.3
+    ):
         return v
     pool = _values(b, rng, 16)
     return pool[int(rng.integers(len(pool)))]
@@ -221,13 +272,27 @@ def test_every_block_gives_the_scalar_bits_on_recorded_and_edge_inputs(numeric: 
     cfg = replace(cfg, duration=40 * cfg.step)
     b = make_backend(numeric)
     sinks = []
-    for controller, actuators in (("adrc", "limited"), ("pid", "ideal"), ("adrc", "ideal"), ("pid", "limited")):
+    for controller, actuators in (
+        ("adrc", "limited"),
+        ("pid", "ideal"),
+        ("adrc", "ideal"),
+        ("pid", "limited"),
+    ):
         sink = _Calls(keep=12)
         simulate(cfg, Recorder(make_backend(numeric), sink), controller, actuators)
         sinks.append(sink)
     rng = np.random.default_rng(7)
     names = sorted({name for s in sinks for name in s.calls})
-    assert {"step", "sincos", "atan2", "hypot", "leso", "apply_limits", "pid_axis", "desired_velocity"} <= set(names)
+    assert {
+        "step",
+        "sincos",
+        "atan2",
+        "hypot",
+        "leso",
+        "apply_limits",
+        "pid_axis",
+        "desired_velocity",
+    } <= set(names)
     for name in names:
         calls = [c for s in sinks for c in s.calls.get(name, [])]
         fn = calls[0][0]
@@ -236,7 +301,9 @@ def test_every_block_gives_the_scalar_bits_on_recorded_and_edge_inputs(numeric: 
         for _, args, _ in calls:
             lanes_args.append(args)
             for _ in range(3):
-                lanes_args.append(tuple(a if k in counts else _perturbed(b, a, rng) for k, a in enumerate(args)))
+                lanes_args.append(
+                    tuple(a if k in counts else _perturbed(b, a, rng) for k, a in enumerate(args))
+                )
         want, keep = [], []
         for args in lanes_args:
             scalar = Recorder(make_backend(numeric), _Domain())
@@ -244,7 +311,7 @@ def test_every_block_gives_the_scalar_bits_on_recorded_and_edge_inputs(numeric: 
                 with np.errstate(all="ignore"), scalar.quiet():
                     want.append(fn(scalar, *args))
                 keep.append(args)
-            except (ValueError, OverflowError, _Outside):  # outside the ops' domain (e.g. sincos of NaN)
+            except (ValueError, OverflowError, _OutsideError):  # outside the ops' domain (e.g. sincos of NaN)
                 continue
         bb = make_batch(make_backend(numeric), len(keep))
         with bb.quiet():
@@ -259,8 +326,12 @@ def test_every_block_gives_the_scalar_bits_on_recorded_and_edge_inputs(numeric: 
 def test_the_recorded_blocks_are_the_reference_blocks() -> None:
     from busr import adrc, allocation, consensus, controller, frames, pid, trig
 
-    blocks = {n for m in (adrc, allocation, consensus, controller, frames, pid, trig)
-              for n, f in vars(m).items() if is_block(f)}  # fmt: skip
+    blocks = {
+        n
+        for m in (adrc, allocation, consensus, controller, frames, pid, trig)
+        for n, f in vars(m).items()
+        if is_block(f)
+    }
     assert {"step", "inputs_valid", "safe_outputs", "rate_limit", "force_of", "minimal_base"} <= blocks
 
 

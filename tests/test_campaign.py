@@ -24,10 +24,15 @@ def test_draws_are_reproducible_and_cover_the_documented_dimensions() -> None:
     assert draws[0].data != draw(2, 0).data
     sizes = {len(d.data["robots"]) for d in draws}
     assert min(sizes) >= 2 and max(sizes) <= MAX_ROBOTS and len(sizes) > 10
-    assert {d.controller for d in draws} == {"adrc", "pid"} and {d.actuators for d in draws} == {"ideal", "limited"}
+    assert {d.controller for d in draws} == {"adrc", "pid"} and {d.actuators for d in draws} == {
+        "ideal",
+        "limited",
+    }
     kinds = {d.numeric if not d.numeric.startswith("q") else "qF" for d in draws}
     assert {"f64", "f32", "fixed", "qF"} <= kinds
-    assert any("faults" in d.data for d in draws) and any("servo_rate_deg_s" in d.data["allocation"] for d in draws)
+    assert any("faults" in d.data for d in draws) and any(
+        "servo_rate_deg_s" in d.data["allocation"] for d in draws
+    )
     assert {d.data["trajectory"]["type"] for d in draws} == {"line", "helix", "rectangle"}
 
 
@@ -42,7 +47,10 @@ def test_every_refusal_probe_is_refused_and_every_other_draw_is_valid() -> None:
 
 
 def _small_f64(seed: int) -> int:
-    return min((i for i in range(80) if draw(seed, i).numeric == "f64"), key=lambda i: len(draw(seed, i).data["robots"]))
+    return min(
+        (i for i in range(80) if draw(seed, i).numeric == "f64"),
+        key=lambda i: len(draw(seed, i).data["robots"]),
+    )
 
 
 def test_a_wrong_build_fails_the_campaign_with_a_replayable_and_shrunk_scenario(tmp_path) -> None:
@@ -61,7 +69,10 @@ def test_a_wrong_build_fails_the_campaign_with_a_replayable_and_shrunk_scenario(
     first = failure["first_mismatch"]
     assert again.first_mismatch is not None
     assert (again.first_mismatch.step, again.first_mismatch.robot, again.first_mismatch.field) == (
-        first["step"], first["robot"], first["field"])
+        first["step"],
+        first["robot"],
+        first["field"],
+    )
     shrunk = failure["shrunk"]
     assert shrunk["robots"] <= len(d.data["robots"]) and shrunk["first_mismatch"] is not None
     small = tmp_path / "small.toml"
