@@ -36,8 +36,10 @@ def register(subparsers: Any) -> None:
     p.add_argument("--workers", type=int, default=2, help="LocalCluster worker processes")
     p.add_argument(
         "--coverage",
-        action="store_true",
-        help="instrumented builds (--coverage -O0): line and branch coverage of the generated C",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="instrumented builds (gcc --coverage -O0) and line and branch coverage of the generated C; "
+        "--no-coverage runs the -O2 builds of busr sil instead",
     )
     p.add_argument("--max-steps", type=int, metavar="N", help="cut every run after N steps")
     p.add_argument(

@@ -15,7 +15,7 @@ from typing import Any
 
 from campaign.engine import combine, run_chunk
 
-DEFAULT_CHUNK = 20
+DEFAULT_CHUNK = 50  # runs per task: the runs of one numeric in a task step together
 
 
 def chunks(runs: int, size: int) -> list[list[int]]:

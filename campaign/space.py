@@ -14,12 +14,15 @@ from typing import Any
 
 import numpy as np
 
+from busr.frames import vertex_offset
 from busr.numeric import Fixed
 from busr.params import TABLE2_B
 
 MAX_ROBOTS = 32
 MAX_NEIGHBOURS = MAX_ROBOTS - 1  # the campaign's builds hold every robot a robot can hear
 REFUSE_EVERY = 10
+HUGE_LIMITS = 0.2  # float runs whose limits.position is a quarter of the type's largest value
+EXACT_START = 0.05  # runs that start on their vertices at rest, leader still: zero first demand
 NUMERICS = ("f64", "f32", "fixed", "qF")
 FAULT_INPUTS = ("pos", "yaw", "vel", "leader_pos", "leader_vel", "neighbour_pos")
 
@@ -135,8 +138,19 @@ def _trajectory(rng: np.random.Generator, size: float) -> dict[str, Any]:
     return {"type": "rectangle", "side": _u(rng, 0.5, size), "period": _u(rng, 20.0, 120.0)}
 
 
+def _still() -> dict[str, Any]:
+    """The leader at rest at the origin."""
+    return {"type": "line", "start": [0.0, 0.0, 0.0], "velocity": [0.0, 0.0, 0.0]}
+
+
 def _faults(
-    rng: np.random.Generator, n: int, steps: int, heard: list[int], limits: tuple[float, float], floats: bool
+    rng: np.random.Generator,
+    n: int,
+    steps: int,
+    heard: list[int],
+    limits: tuple[float, float],
+    floats: bool,
+    huge: bool = False,
 ) -> list[dict[str, Any]]:
     out = []
     for _ in range(int(rng.integers(1, 7))):
@@ -155,7 +169,9 @@ def _faults(
             limit = limits[0] if "pos" in name else limits[1]
         sign = 1.0 if rng.random() < 0.5 else -1.0
         pick = rng.random()
-        if pick < 0.25:
+        if huge and "pos" in name and pick < 0.6:  # in range, from 1e-6 of the limit to the limit
+            value = sign * limit * 10.0 ** _u(rng, -6.0, 0.0)
+        elif pick < 0.25:
             value = math.nan
         elif pick < 0.4:
             value = sign * math.inf
@@ -176,6 +192,11 @@ def draw(seed: int, index: int) -> Draw:
     numeric = _numeric(rng)
     pos_limit, vel_limit = _scale(numeric)
     size = min(5.0, pos_limit / 8.0)
+    floats = numeric in ("f64", "f32")
+    huge = floats and rng.random() < HUGE_LIMITS
+    if huge:  # inputs may come near the type's range: overflow inside the step (FAULT_NUMERIC)
+        pos_limit = float(np.finfo(np.float32 if numeric == "f32" else np.float64).max) / 4.0
+    exact = rng.random() < EXACT_START
     radius = _u(rng, 0.2, size)
     h = 0.01 if rng.random() < 0.3 else 0.02
     steps = int(rng.integers(100, 401))
@@ -193,16 +214,19 @@ def draw(seed: int, index: int) -> Draw:
             "yaw": _u(rng, -math.pi, math.pi),
             "velocity": [_u(rng, -0.2, 0.2) for _ in range(3)],
         }
+        if exact:  # on its vertex, at rest: the first demand is exactly zero
+            r["position"] = [*vertex_offset(radius, i, n), 0.0]
+            r["velocity"] = [0.0, 0.0, 0.0]
         dist = {axis: c for axis in ("u", "v", "w") if (c := _current(rng)) is not None}
-        if dist:
+        if dist and not exact:
             r["disturbance"] = dist
         robots.append(r)
-    base = "auto" if rng.random() < 0.6 else _u(rng, 0.2, 3.0)
+    base = "auto" if rng.random() < 0.6 else (0.0 if rng.random() < 0.1 else _u(rng, 0.2, 3.0))
     allocation: dict[str, Any] = {
         "f_max": _u(rng, 2.0, 6.0),
         "chi_max_deg": _u(rng, 15.0, 60.0),
         "f_x_base": base,
-        "f_x_min": _u(rng, 0.0, 0.3),
+        "f_x_min": 0.0 if exact or rng.random() < 0.1 else _u(rng, 0.0, 0.3),
     }
     if rng.random() < 0.5:
         allocation["servo_rate_deg_s"] = _u(rng, 100.0, 1000.0)
@@ -210,9 +234,9 @@ def draw(seed: int, index: int) -> Draw:
         "name": f"campaign-{seed}-{index}",
         "description": f"busr campaign --seed {seed}, run {index}",
         "simulation": {"duration": round(steps * h, 6), "step": h, "metrics_start": 0.0},
-        "formation": {"radius": radius, "yaw": _u(rng, -math.pi, math.pi)},
+        "formation": {"radius": radius, "yaw": 0.0 if exact else _u(rng, -math.pi, math.pi)},
         "graph": {"adjacency": adj, "leader": pins},
-        "trajectory": _trajectory(rng, size),
+        "trajectory": _still() if exact else _trajectory(rng, size),
         "adrc": {
             "k1": [_u(rng, 0.2, 3.0) for _ in range(3)],
             "td_speed": [_u(rng, 2.0, 25.0) for _ in range(3)],
@@ -229,9 +253,9 @@ def draw(seed: int, index: int) -> Draw:
         "limits": {"v_max": _u(rng, 0.2, 1.0), "position": pos_limit, "velocity": vel_limit, "yaw": 4.0},
         "robots": robots,
     }
-    if rng.random() < 0.5:
+    if rng.random() < 0.5 or huge:
         heard = [sum(1 for w in row if w > 0) for row in adj]
-        data["faults"] = _faults(rng, n, steps, heard, (pos_limit, vel_limit), numeric in ("f64", "f32"))
+        data["faults"] = _faults(rng, n, steps, heard, (pos_limit, vel_limit), floats, huge)
     refused = None
     if index % REFUSE_EVERY == REFUSE_EVERY - 1:
         bad_adj, bad_pins = _cut(rng, adj, pins)
