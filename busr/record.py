@@ -10,8 +10,9 @@ every backend op, every structured choice and loop, and every block entry and ex
 - the fixed-point range analysis (``busr.ranges``) takes the peak magnitude per block;
 - the op count (``benchmarks/target_cost.py``) counts ops per kind.
 
-The concrete sinks evaluate choices and loops exactly as the scalar backends do, so a
-recorded run gives the same bits as an unrecorded one.
+The concrete sinks evaluate choices and loops as the recorded backend does (a scalar backend,
+or a batch backend of ``busr.batch``), so a recorded run gives the same bits as an unrecorded
+one.
 """
 
 from __future__ import annotations
@@ -73,15 +74,13 @@ class Sink:
         return fn(rec, *args)
 
     def cond(self, rec: Recorder, pred: Any, then: Callable[[], Any], other: Callable[[], Any]) -> Any:
-        return then() if pred else other()
+        return rec.inner.cond(pred, then, other)  # as the backend recorded does (scalar or batch)
 
     def fori(self, rec: Recorder, n: Any, body: Callable[[Any, Any], Any], init: Any) -> Any:
-        for j in range(n):
-            init = body(j, init)
-        return init
+        return rec.inner.fori(n, body, init)
 
     def map_slots(self, rec: Recorder, n: Any, fn: Callable[[Any], Any]) -> Any:
-        return [fn(j) for j in range(n)]
+        return rec.inner.map_slots(n, fn)
 
     def constants(self, rec: Recorder) -> Any:
         from busr.constants import constants

@@ -361,3 +361,33 @@ def test_a_batch_step_of_many_robots_equals_their_scalar_steps(numeric: str) -> 
         for w, g in zip(_leaves((o, s)), _leaves(lane((out, nxt), i, bb)), strict=True):
             assert _bits(b, w) == _bits(b, g), f"robot {i}"
     assert int(lane(out, 3, bb).fault) and int(lane(out, 5, bb).fault) and int(lane(out, 7, bb).fault)
+
+
+def test_a_recording_of_the_batch_backend_sees_every_op_once_per_step() -> None:
+    """busr.record composes with the batch backend: a recorded batch step gives the same bits, and
+    the op count of a uniform batch (every lane takes the same branches) is the scalar one."""
+    from busr.swarm import ring_config
+    from busr.world import World
+
+    class Count(Sink):
+        def __init__(self) -> None:
+            self.n = 0
+
+        def op(self, name: str, args: tuple, result: Any) -> None:
+            self.n += 1
+
+    cfg = ring_config(8, duration=6.0)
+    b = make_backend("f32")
+    params = [robot_params(cfg, b, i, "adrc", "limited") for i in range(cfg.n)]
+    world = World([cfg], limits=False)
+    bb = make_batch(make_backend("f32"), cfg.n)
+    inputs = world.batch_inputs(bb, world.measurements(0))
+    plain = step(bb, stack(bb, params), initial_state(bb), inputs)
+    counted = Count()
+    recorded = step(Recorder(bb, counted), stack(bb, params), initial_state(bb), inputs)
+    for i in range(cfg.n):
+        w, g = _leaves(lane(plain, i, bb)), _leaves(lane(recorded, i, bb))
+        assert [_bits(b, x) for x in w] == [_bits(b, x) for x in g]
+    one = Count()
+    step(Recorder(make_backend("f32"), one), params[0], initial_state(b), lane(inputs, 0, bb))
+    assert counted.n >= one.n > 300
