@@ -45,6 +45,7 @@ from codegen.targets import resolve
 
 EXAMPLES = {"sim": 200, "bus monitor": 120, "codegen": 80, "bus stream": 80}  # per command; others:
 OTHER_EXAMPLES = 50
+CONFIG_EXAMPLES = 300  # test_bad_config_field
 CASES: Counter[str] = Counter()
 
 
@@ -494,12 +495,15 @@ def _walk(data: dict, path: str, robot: int) -> tuple[dict, str]:
 
 
 @st.composite
-def bad_config(draw: st.DrawFn, run: bool = False) -> tuple[str, int]:
+def bad_config(draw: st.DrawFn, run: bool = False, kinds: tuple[str, ...] | None = None) -> tuple[str, int]:
     """TOML text of the straight scenario with one thing wrong, and the exit code it must give.
     ``run``: also faults only a run can see (too many robot-steps: 2; a diverging plant: 1)."""
     data = copy.deepcopy(_straight())
     robot = draw(st.integers(0, 2))
-    kinds = ["field", "missing", "unknown key", "too few robots"] + (["budget", "diverges"] if run else [])
+    if kinds is None:
+        kinds = ("field", "missing", "unknown key", "too few robots") + (
+            ("budget", "diverges") if run else ()
+        )
     kind = draw(st.sampled_from(kinds))
     event(f"config: {kind}")
     expect = 2
@@ -620,7 +624,9 @@ def bad_log(draw: st.DrawFn) -> str:
         ),
         "empty .asc": lambda: draw(st.sampled_from([b"", b"\n\n", b"// only a comment\n"])),
         "asc frame python-can skips": lambda: b"\n".join(
-            line for line in asc.split(b"\n") if not line.lower().startswith((b"internal", b"begin"))
+            line
+            for line in asc.split(b"\n")
+            if not line.lower().startswith((b"internal", b"begin")) and b"Start of" not in line
         ),
     }[kind]()
     name = "bad" + (".blf" if "blf" in kind or "LOGG" in kind else ".asc")
@@ -681,6 +687,7 @@ class Command:
     base: list[str]
     options: dict[str, Callable[[], st.SearchStrategy]]  # option -> bad values (str, or a (path, code) pair)
     required: tuple[str, ...] = ()
+    weights: tuple[tuple[str, int], ...] = ()  # options broken more often than the others (default 1)
 
 
 def _range(m: Message) -> tuple[float, float]:
@@ -708,6 +715,7 @@ COMMANDS: dict[str, Command] = {
             ),
             "--config": lambda: bad_config_file(run=True),
         },
+        weights=(("--config", 8),),
     ),
     "codegen": Command(
         ["codegen", "--target", "host", "--numeric", "f64", "--out", "gen"],
@@ -720,6 +728,7 @@ COMMANDS: dict[str, Command] = {
             "--out": lambda: bad_output_dir(),
         },
         required=("--target", "--numeric", "--out"),
+        weights=(("--config", 2), ("--templates", 2)),
     ),
     "sil": Command(
         [
@@ -797,6 +806,7 @@ COMMANDS: dict[str, Command] = {
             "--interface": lambda: TEXT.filter(lambda s: s not in can.VALID_INTERFACES),
             "--config": lambda: bad_config_file(run=True),
         },
+        weights=(("--config", 3), ("--log", 2)),
     ),
     "bus send": Command(
         [
@@ -847,6 +857,7 @@ COMMANDS: dict[str, Command] = {
             "--count": lambda: bad_int(1),
             "--duration": lambda: bad_float(positive=True),
         },
+        weights=(("--log", 8),),
     ),
     "protocol dbc": Command(
         ["protocol", "dbc", "--out", "p.dbc"],
@@ -905,7 +916,7 @@ def bad_templates(draw: st.DrawFn, kind: str) -> str:
 def bad_command_line(draw: st.DrawFn, name: str) -> tuple[list[str], int]:
     """A command line of ``name`` with one thing broken, and the exit code it must give."""
     cmd = COMMANDS[name]
-    choices = ["option", "option", "option", "unknown option"] + (["missing option"] if cmd.required else [])
+    choices = ["option"] * 6 + ["unknown option"] + (["missing option"] if cmd.required else [])
     kind = draw(st.sampled_from(choices))
     if kind == "unknown option":
         event("unknown option")
@@ -914,7 +925,8 @@ def bad_command_line(draw: st.DrawFn, name: str) -> tuple[list[str], int]:
         opt = draw(st.sampled_from(cmd.required))
         event(f"missing {opt}")
         return _without(cmd.base, opt), 2
-    opt = draw(st.sampled_from(sorted(cmd.options)))
+    weight = dict(cmd.weights)
+    opt = draw(st.sampled_from([o for o in sorted(cmd.options) for _ in range(weight.get(o, 1))]))
     event(f"bad {opt}")
     value = draw(cmd.options[opt]())
     expect = 2
@@ -949,8 +961,9 @@ def _without_scenario(argv: list[str], name: str) -> list[str]:
     return [a for a in argv if a != "straight"]
 
 
-@pytest.mark.parametrize("name", sorted(COMMANDS))
-def test_bad_input_gives_one_line_and_exit_code(name: str) -> None:
+def _command_test(name: str) -> Callable[..., None]:
+    """The property test of one command: ``test_bad_<command>``."""
+
     @settings(
         max_examples=EXAMPLES.get(name, OTHER_EXAMPLES),
         deadline=None,
@@ -958,14 +971,40 @@ def test_bad_input_gives_one_line_and_exit_code(name: str) -> None:
         database=None,
     )
     @given(data=st.data())
-    def cases(data: st.DataObject) -> None:
+    def test(data: st.DataObject) -> None:
         with workspace():
             argv, expect = data.draw(bad_command_line(name))
             r = run_cli(argv)
         CASES[name] += 1
         assert_one_line_error(r, expect, argv)
 
-    cases()
+    test.__name__ = test.__qualname__ = "test_bad_" + name.replace(" ", "_")
+    test.__doc__ = (
+        f"``busr {name}`` with one thing broken: exit 2 (1 if the run diverges), one line, no traceback."
+    )
+    return test
+
+
+for _name in COMMANDS:
+    globals()["test_bad_" + _name.replace(" ", "_")] = _command_test(_name)
+
+
+@settings(
+    max_examples=CONFIG_EXAMPLES,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
+    database=None,
+)
+@given(data=st.data())
+def test_bad_config_field(data: st.DataObject) -> None:
+    """``busr sim --config`` with one field of the scenario wrong (the schema's widest surface)."""
+    with workspace():
+        text, expect = data.draw(bad_config(run=True, kinds=("field",) * 6 + ("missing", "unknown key")))
+        Path("bad.toml").write_text(text, encoding="utf-8")
+        argv = ["sim", "--config", "bad.toml"]
+        r = run_cli(argv)
+    CASES["sim --config (fields)"] += 1
+    assert_one_line_error(r, expect, [*argv, text])
 
 
 @settings(max_examples=OTHER_EXAMPLES, deadline=None, database=None)
