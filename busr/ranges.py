@@ -88,16 +88,15 @@ def check_fixed_params(cfg: Config, b: Backend, controller: str, actuators: str)
     if not isinstance(b, Fixed):
         return
     ends = {b.bits(b.const(math.inf)), b.bits(b.const(-math.inf))}
+    exact = F64()
     for i in range(cfg.n):
-        for name, v in typed_values(robot_params(cfg, b, i, controller, actuators)):
+        typed = typed_values(robot_params(cfg, b, i, controller, actuators))
+        real = typed_values(robot_params(cfg, exact, i, controller, actuators))
+        for (name, v), (_, x) in zip(typed, real, strict=True):
             if b.bits(v) in ends:
-                raise _too_narrow(
-                    cfg,
-                    b,
-                    controller,
-                    actuators,
-                    f"the parameter {name} ({PARAM_SOURCES.get(name, name)}) saturates",
-                )
+                largest = max(abs(r) for _, r in real)
+                what = f"the parameter {name} = {x:.6g} ({PARAM_SOURCES.get(name, name)}) saturates"
+                raise _too_narrow(cfg, b, controller, actuators, what, at_least=largest)
 
 
 def fixed_overflow_error(cfg: Config, b: Fixed, controller: str, actuators: str) -> ConfigError:
@@ -106,12 +105,16 @@ def fixed_overflow_error(cfg: Config, b: Fixed, controller: str, actuators: str)
     return _too_narrow(cfg, b, controller, actuators, what)
 
 
-def _too_narrow(cfg: Config, b: Fixed, controller: str, actuators: str, what: str) -> ConfigError:
+def _too_narrow(
+    cfg: Config, b: Fixed, controller: str, actuators: str, what: str, at_least: float = 0.0
+) -> ConfigError:
+    """The error naming the format that holds the range analysis' peak (with its margin) and
+    any parameter up to ``at_least``; never a format that does not exist."""
     peaks = scenario_ranges(cfg, controller, actuators)
     block, peak = next(iter(peaks.items()), ("", 0.0))
     return ConfigError(
         f"numeric: {b.name} (|x| < {b.max_real:g}) is too narrow for this scenario: {what}; the range "
-        f"analysis finds {peak:.4g} in {block}, so use {format_advice(peak * MARGIN)}"
+        f"analysis finds {peak:.4g} in {block}, so use {format_advice(max(peak * MARGIN, at_least))}"
     )
 
 
