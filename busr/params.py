@@ -79,6 +79,7 @@ class Config:
     chi_max: float
     f_x_base: float | None  # None: auto
     f_x_min: float  # auto base: floor of each thruster's horizontal force
+    servo_rate: float | None  # limited actuators: servo slew limit (rad/s), None: off
     v_max: float
     pos_limit: float
     vel_limit: float
@@ -339,6 +340,8 @@ def parse_config(data: dict[str, Any], source: str = "") -> Config:
         raise ConfigError(f'allocation.f_x_base: expected "auto" or a number >= 0, got {_show(base_raw)}')
     f_x_base = None if base_raw == "auto" else al.number("f_x_base", nonneg=True)
     f_x_min = al.number("f_x_min", 0.1, nonneg=True)
+    rate_raw = al.raw("servo_rate_deg_s", "off")
+    servo_rate = None if rate_raw == "off" else math.radians(al.number("servo_rate_deg_s", positive=True))
     al.done()
 
     lim = top.section("limits", required=False)
@@ -376,6 +379,7 @@ def parse_config(data: dict[str, Any], source: str = "") -> Config:
         chi_max=math.radians(chi_max_deg),
         f_x_base=f_x_base,
         f_x_min=f_x_min,
+        servo_rate=servo_rate,
         v_max=v_max,
         pos_limit=pos_limit,
         vel_limit=vel_limit,
@@ -535,6 +539,8 @@ def _robot_params(cfg: Config, b: Backend, i: int, controller: str, actuators: s
         chi_max=c(cfg.chi_max),
         cot_chi_max=c(1.0 / math.tan(cfg.chi_max)),
         f_x_min=c(cfg.f_x_min),
+        rate_limited=cfg.servo_rate is not None,
+        servo_step_max=c((cfg.servo_rate or 0.0) * cfg.step),
     )
     return RobotParams(
         controller=CONTROLLERS[controller],
@@ -543,6 +549,7 @@ def _robot_params(cfg: Config, b: Backend, i: int, controller: str, actuators: s
         cos_g0=c(math.cos(cfg.formation_yaw)),
         sin_g0=c(math.sin(cfg.formation_yaw)),
         alpha=c(cfg.leader[i]),
+        n_neighbours=len(nb),
         neighbour_weight=tuple(c(cfg.adjacency[i][j]) for j in nb),
         neighbour_vertex=tuple(vertex(j) for j in nb),
         k1=vec(ad["k1"]),
