@@ -22,6 +22,7 @@ from busr.allocation import AllocationParams
 from busr.controller import CONTROLLERS, RobotParams
 from busr.errors import ConfigError
 from busr.numeric import Backend, Value
+from busr.structs import REAL
 
 # Table 2, per axis surge, sway, heave, yaw: du/dt = a1 u + a2 u^2 + b (tau + Omega)  (eq. 9/19)
 TABLE2_A1 = (-11.4387, -11.4506, -11.5714, -0.583)
@@ -448,6 +449,7 @@ PARAM_SOURCES = {
     "chi_max": "allocation.chi_max_deg",
     "cot_chi_max": "allocation.chi_max_deg",
     "f_x_min": "allocation.f_x_min",
+    "servo_step_max": "allocation.servo_rate_deg_s",
 }
 
 
@@ -489,14 +491,14 @@ def check_limits_fit(cfg: Config, b: Backend) -> None:
 
 
 def typed_values(p: RobotParams) -> list[tuple[str, Value]]:
-    """(field name, value) of every real-valued parameter, allocation's included."""
+    """(field name, value) of every real-valued parameter (the struct model's ``REAL`` fields),
+    allocation's included."""
     out: list[tuple[str, Value]] = []
     for obj in (p, p.alloc):
         for f in dataclasses.fields(obj):
-            v = getattr(obj, f.name)
-            if isinstance(v, AllocationParams | bool) or f.name == "controller":
+            if f.metadata.get("c", (None,))[0] != REAL:
                 continue
-            flat = list(v) if isinstance(v, tuple) else [v]
+            flat = list(v) if isinstance(v := getattr(obj, f.name), tuple) else [v]
             while any(isinstance(x, tuple) for x in flat):
                 flat = [y for x in flat for y in (x if isinstance(x, tuple) else (x,))]
             out.extend((f.name, x) for x in flat)
