@@ -891,20 +891,11 @@ def bad_vector(draw: st.DrawFn, element: st.SearchStrategy[str]) -> list[str]:
 
 @st.composite
 def bad_templates(draw: st.DrawFn, kind: str) -> str:
-    """A template folder whose override of a shipped template does not render."""
-    if kind == "codegen":
-        from codegen.generator import FILES
-
-        names = sorted(t for t, _, _ in FILES)  # every one is rendered for the host target
-    else:
-        from codegen.protocol_gen import TEMPLATES
-
-        names = sorted(TEMPLATES.values())
-    name = draw(st.sampled_from(names))
+    """A template folder that overrides every shipped template with one that does not render."""
+    shipped = Path(__file__).parent.parent / "codegen" / "templates"
+    names = sorted(p.name for p in (shipped if kind == "codegen" else shipped / "protocol").glob("*.j2"))
     body = draw(st.sampled_from(["syntax", "undefined", "not UTF-8"]))
     event(f"template: {body}")
-    folder = Path("tpl")
-    folder.mkdir(exist_ok=True)
     data = {
         "syntax": lambda: ("{% if %}" + draw(TEXT)).encode("utf-8"),
         "undefined": lambda: (
@@ -912,7 +903,10 @@ def bad_templates(draw: st.DrawFn, kind: str) -> str:
         ).encode(),
         "not UTF-8": lambda: b"\xff\xfe{{ x }}",
     }[body]()
-    (folder / name).write_bytes(data)
+    folder = Path("tpl")
+    folder.mkdir(exist_ok=True)
+    for name in names:
+        (folder / name).write_bytes(data)
     return str(folder)
 
 
