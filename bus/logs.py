@@ -232,7 +232,8 @@ def _read_text(p: Path, suffix: str, compressed: bool) -> Iterator[can.Message]:
         lines = _Lines(p, raw, asc=suffix == ".asc")
         warned.lines = lines
         try:
-            for msg in TEXT_READERS[suffix](lines):
+            options = {"relative_timestamp": False} if suffix == ".asc" else {}  # absolute, as BLF
+            for msg in TEXT_READERS[suffix](lines, **options):
                 if warned.first is not None:
                     break
                 lines.check_frames(lines.line)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import sys
 from collections import defaultdict
+from collections.abc import Callable
 
 from busr.numeric import F64, Backend, Fixed
 from busr.params import (
@@ -53,12 +54,14 @@ def RangeRecorder() -> Recorder:  # noqa: N802 (kept as the name callers know)
     return Recorder(F64(), PeakSink())
 
 
-def scenario_ranges(cfg: Config, controller: str, actuators: str) -> dict[str, float]:
+def scenario_ranges(
+    cfg: Config, controller: str, actuators: str, progress: Callable[[int, int], None] | None = None
+) -> dict[str, float]:
     """Peak |value| per block over a float64 run of the scenario."""
     from busr.simulate import simulate  # local: simulate imports this module's users
 
     rec = RangeRecorder()
-    simulate(cfg, rec, controller, actuators)
+    simulate(cfg, rec, controller, actuators, progress=progress)
     peaks = rec.sink.peaks  # type: ignore[attr-defined]
     return dict(sorted(peaks.items(), key=lambda kv: -kv[1]))
 
@@ -110,7 +113,7 @@ def _too_narrow(
     )
 
 
-def range_table() -> str:
+def range_table(progress: Callable[[int, int], None] | None = None) -> str:
     """Markdown table of the range analysis over the shipped scenarios (for docs/numerics.md)."""
     from busr.scenario_files import load_scenario, shipped_scenarios
 
@@ -122,7 +125,7 @@ def range_table() -> str:
         cfg = load_scenario(name)
         for controller in ("adrc", "pid"):
             for actuators in ("ideal", "limited"):
-                peaks = scenario_ranges(cfg, controller, actuators)
+                peaks = scenario_ranges(cfg, controller, actuators, progress)
                 block, peak = next(iter(peaks.items()))
                 bits = integer_bits_needed(peak)
                 rows.append(
@@ -132,14 +135,19 @@ def range_table() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m busr.ranges``: print the table (it takes no options)."""
+    """``python -m busr.ranges``: print the table (no options), with a progress bar over the runs."""
     from busr.cli_checks import OneLineParser
+    from busr.cliutil import progress
+    from busr.scenario_files import load_scenario, shipped_scenarios
 
     OneLineParser(
         prog="python -m busr.ranges",
         description="Print the fixed-point range table of docs/numerics.md (the shipped scenarios, float64).",
     ).parse_args(argv)
-    print(range_table())
+    total = 4 * sum(load_scenario(name).steps for name in shipped_scenarios())
+    with progress(total, "range analysis") as bar:
+        table = range_table(lambda k, n: bar.update(1))
+    print(table)
     return 0
 
 

@@ -160,7 +160,7 @@ def test_console_script_fails_in_under_a_second_on_a_missing_json_folder() -> No
     "argv",
     [
         ["sim", "straight", "--plot", "/nonexistent/fig.png"],
-        ["sim", "straight", "--plot", "fig.unknownformat"],
+        ["sim", "straight", "--plot", "afile/figures"],
         ["sil", "--scenario", "straight", "--json", "/nonexistent/x.json"],
         ["bus", "stream", "straight", "--interface", "virtual", "--json", "/nonexistent/x.json"],
         ["bus", "stream", "straight", "--interface", "virtual", "--log", "/nonexistent/x.blf"],

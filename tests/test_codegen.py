@@ -239,7 +239,7 @@ def test_templates_can_be_overridden_and_it_is_stated(tmp_path: Path, capsys) ->
     ]
     assert main(args) == 0
     assert (out / "busr_batch.c").read_text() == "/* my own batch loop: f32 */\n"
-    assert "busr_batch.c.j2" in capsys.readouterr().out
+    assert "busr_batch.c.j2" in capsys.readouterr().err
     manifest = json.loads((out / MANIFEST).read_text())
     assert manifest["inputs"]["templates"]["busr_batch.c.j2"]["origin"] == "override"
     assert manifest["inputs"]["templates"]["busr_block.c.j2"]["origin"] == "builtin"
