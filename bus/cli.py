@@ -288,8 +288,9 @@ def run_node(args: argparse.Namespace) -> int:
     from bus.serial_port import SerialLink, SerialOptions
 
     robots = [_robot(r) for r in (args.robot or [1])]
-    if args.duration is not None and args.duration <= 0:
-        raise ConfigError(f"duration: must be > 0, got {args.duration:g}")
+    check_float(args.duration, "duration", positive=True)
+    if args.baud <= 0:
+        raise ConfigError(f"baud: must be > 0, got {args.baud}")
     if args.pty:
         link = PtyPort()
         port, name = link, link.name

@@ -276,9 +276,11 @@ def run_stream(
     tamper: Tamper | None = None,
     progress: Callable[[int, int], None] | None = None,
     pacer: Pacer | None = None,
+    on_open: Callable[[], None] | None = None,
 ) -> StreamReport:
     """Run the scenario closed loop through the bus or serial port (and, with ``compare``, once
-    without it); ``pacer`` paces the steps in real time."""
+    without it); ``pacer`` paces the steps in real time.  ``on_open`` is called once the bus or
+    port is open, before the first step (what can fail before the run has failed by then)."""
     t0 = time.perf_counter()
     b = backend()
     if isinstance(opts, SerialOptions):
@@ -292,6 +294,8 @@ def run_stream(
             cfg, opts, receiver, timeout_periods, max_delta, log, tamper, to_float=b.to_float, pacer=pacer
         )
     try:
+        if on_open is not None:
+            on_open()
         result = simulate(cfg, b, controller, actuators, progress=progress, actuator_path=path)
         counts = path.finish(cfg.steps * cfg.step)
         link = path.link_report() if isinstance(opts, SerialOptions) else None

@@ -123,7 +123,7 @@ def _stream(args: argparse.Namespace, cfg, controller: str, opts, stdout) -> Non
 
     pacer = Pacer(cfg.step, args.speed) if args.realtime else None
     writer = open_logger(args.log) if args.log else None
-    log.info(
+    started = (
         f"stream: {cfg.name} ({plural(cfg.steps, 'step')} x {plural(cfg.n, 'robot')}), controller "
         f"{controller}{'' if args.controller else ' (the scenario' + chr(39) + 's)'}, actuators "
         f"{args.actuators}, receiver {args.receiver}, over {_where(opts)}, "
@@ -144,6 +144,7 @@ def _stream(args: argparse.Namespace, cfg, controller: str, opts, stdout) -> Non
                 compare=args.compare,
                 progress=lambda k, n: bar.update(1),
                 pacer=pacer,
+                on_open=lambda: log.info(started),  # once the link is open: errors before it stay one line
             )
     finally:
         if writer is not None:
@@ -170,8 +171,6 @@ def check_bus_timing(cfg, timeout_periods: int) -> None:
             f"timeout_periods: {timeout_periods} periods of {period_us} us exceed the receiver's 32-bit "
             "microsecond counter; give fewer"
         )
-
-
 
 
 def _where(opts) -> str:

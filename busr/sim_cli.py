@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 from busr.budget import check_run_size
@@ -112,6 +113,7 @@ def run(args: argparse.Namespace) -> int:
     b = resolve_backend(args.numeric)
     controller = args.controller or cfg.controller
     actuators = args.actuators or cfg.actuators
+    check_window(window, cfg)
     check_before_run(cfg, b, controller, actuators, args.force)
     with json_on_stdout(args.json) as stdout:
         result = run_scenario(cfg, b, controller, actuators)
@@ -135,17 +137,30 @@ def plot_window(args: argparse.Namespace) -> Window:
     if not args.window:
         return None
     t0, t1 = args.window
-    if not 0 <= t0 < t1:
-        raise ConfigError(f"window: need 0 <= T0 < T1, got {t0:g} {t1:g}")
+    if not (math.isfinite(t0) and math.isfinite(t1) and 0 <= t0 < t1):
+        raise ConfigError(f"window: need finite 0 <= T0 < T1, got {t0:g} {t1:g}")
     return t0, t1
+
+
+def check_window(window: Window, cfg: Config) -> None:
+    """The window starts before the end of the run and holds at least two samples to draw."""
+    if window is None:
+        return
+    t0, t1 = window
+    end = (cfg.steps - 1) * cfg.step
+    if t0 > end:
+        raise ConfigError(f"window: T0 = {t0:g} s is after the last sample of the run (t = {end:g} s)")
+    first, last = math.ceil(t0 / cfg.step - 1e-9), min(cfg.steps - 1, math.floor(t1 / cfg.step + 1e-9))
+    if last - first + 1 < 2:
+        raise ConfigError(
+            f"window: {t0:g}..{t1:g} s holds fewer than two samples (one every {cfg.step:g} s); widen it"
+        )
 
 
 def plot(args: argparse.Namespace, cfg: Config, result: SimResult, window: Window) -> None:
     """The figures, with the other controller run for the comparisons."""
     from busr.plot import FIGURES, FORMATS, label, write_figures
 
-    if window is not None and window[0] >= cfg.duration:
-        raise ConfigError(f"window: T0 = {window[0]:g} s is after the end of the run ({cfg.duration:g} s)")
     runs = {result.controller: result}
     other = "pid" if result.controller == "adrc" else "adrc"
     if args.compare:

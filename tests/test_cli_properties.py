@@ -692,6 +692,8 @@ class Command:
     options: dict[str, Callable[[], st.SearchStrategy]]  # option -> bad values (str, or a (path, code) pair)
     required: tuple[str, ...] = ()
     weights: tuple[tuple[str, int], ...] = ()  # options broken more often than the others (default 1)
+    positional: str | None = None  # the base's positional argument (broken as option "POSITIONAL")
+    companions: tuple[tuple[str, tuple[str, ...]], ...] = ()  # option -> what must come with it
 
 
 def _range(m: Message) -> tuple[float, float]:
@@ -703,23 +705,37 @@ def _targets_numerics(target: str) -> Callable[[], st.SearchStrategy]:
     return lambda: bad_numeric(target)
 
 
+def _link_faults() -> dict[str, Callable[[], st.SearchStrategy]]:
+    """The bus-or-serial options every ``busr bus`` command takes."""
+    return {
+        "--bitrate": lambda: bad_int(1),
+        "--interface": lambda: TEXT.filter(lambda s: s not in can.VALID_INTERFACES),
+        "--serial": lambda: bad_serial_port(),
+        "--baud": lambda: bad_baud(),
+    }
+
+
+SCENARIO_NAME = lambda: TEXT.filter(lambda s: s not in shipped_scenarios() and not s.startswith("-"))  # noqa: E731
+CAN = ["--interface", "virtual", "--channel", "busr-bad"]
+
 COMMANDS: dict[str, Command] = {
     "sim": Command(
         ["sim", "straight"],
         {
-            "SCENARIO": lambda: TEXT.filter(lambda s: s not in shipped_scenarios() and not s.startswith("-")),
+            "POSITIONAL": SCENARIO_NAME,
             "--numeric": lambda: bad_numeric(),
             "--controller": lambda: bad_choice(("adrc", "pid")),
             "--actuators": lambda: bad_choice(("ideal", "limited")),
             "--json": lambda: bad_output_file(stdout=True),
             "--plot": lambda: st.one_of(
-                bad_output_file(suffix=".png"),
-                NAME.filter(lambda s: "." not in s),
-                NAME.map(lambda s: s + ".xyz"),
+                bad_output_dir(), st.tuples(NAME, st.sampled_from([".png", ".pdf", ".svg"])).map("".join)
             ),
+            "--window": lambda: bad_window(),
             "--config": lambda: bad_config_file(run=True),
         },
-        weights=(("--config", 8),),
+        weights=(("--config", 8), ("--window", 2)),
+        positional="straight",
+        companions=(("--window", ("--plot", "adir")),),
     ),
     "codegen": Command(
         ["codegen", "--target", "host", "--numeric", "f64", "--out", "gen"],
@@ -757,6 +773,7 @@ COMMANDS: dict[str, Command] = {
             "--steps": lambda: bad_int(1),
             "--jobs": lambda: bad_int(1, 256),
             "--json": lambda: bad_output_file(stdout=True),
+            "--junit": lambda: bad_output_file(suffix=".xml"),
             "--config": lambda: bad_config_file(),
         },
     ),
@@ -770,6 +787,7 @@ COMMANDS: dict[str, Command] = {
             "--steps": lambda: bad_int(1),
             "--out": lambda: bad_output_dir(),
             "--json": lambda: bad_output_file(stdout=True),
+            "--junit": lambda: bad_output_file(suffix=".xml"),
             "--config": lambda: bad_config_file(),
         },
         required=("--target", "--numeric"),
@@ -786,82 +804,60 @@ COMMANDS: dict[str, Command] = {
         required=("--target", "--numeric", "--out"),
     ),
     "bus stream": Command(
-        [
-            "bus",
-            "stream",
-            "straight",
-            "--interface",
-            "virtual",
-            "--channel",
-            "busr-bad",
-            "--receiver",
-            "python",
-            "--no-compare",
-        ],
+        ["bus", "stream", "straight", *CAN, "--receiver", "python", "--no-compare"],
         {
-            "SCENARIO": lambda: TEXT.filter(lambda s: s not in shipped_scenarios() and not s.startswith("-")),
+            "POSITIONAL": SCENARIO_NAME,
             "--numeric": lambda: bad_numeric(),
             "--receiver": lambda: bad_choice(("c", "python")),
             "--timeout-periods": lambda: bad_int(1),
             "--max-delta": lambda: bad_int(1, 15),
+            "--speed": lambda: bad_float(positive=True),
             "--log": lambda: st.one_of(bad_output_file(suffix=".blf"), NAME.map(lambda s: s + ".xyz")),
             "--json": lambda: bad_output_file(stdout=True),
-            "--bitrate": lambda: bad_int(1),
-            "--interface": lambda: TEXT.filter(lambda s: s not in can.VALID_INTERFACES),
             "--config": lambda: bad_config_file(run=True),
+            **_link_faults(),
         },
         weights=(("--config", 3), ("--log", 2)),
+        positional="straight",
+        companions=(("--speed", ("--realtime",)),),
     ),
     "bus send": Command(
-        [
-            "bus",
-            "send",
-            "--robot",
-            "1",
-            "--thrust",
-            "1",
-            "1",
-            "1",
-            "1",
-            "--servo",
-            "0",
-            "0",
-            "0",
-            "0",
-            "--interface",
-            "virtual",
-            "--channel",
-            "busr-bad",
-        ],
+        ["bus", "send", "--robot", "1", "--thrust", "1", "1", "1", "1", "--servo", "0", "0", "0", "0", *CAN],
         {
             "--robot": lambda: bad_int(1, 15),
             "--thrust": lambda: bad_vector(bad_float(*_range(THRUST))),
             "--servo": lambda: bad_vector(bad_float(*_range(SERVO))),
             "--counter": lambda: bad_int(0, 15),
             "--repeat": lambda: bad_int(1),
-            "--bitrate": lambda: bad_int(1),
-            "--interface": lambda: TEXT.filter(lambda s: s not in can.VALID_INTERFACES),
+            **_link_faults(),
         },
         required=("--robot", "--thrust", "--servo"),
     ),
     "bus estop": Command(
-        ["bus", "estop", "--robot", "1", "--interface", "virtual", "--channel", "busr-bad"],
-        {
-            "--robot": lambda: bad_int(0, 15),
-            "--counter": lambda: bad_int(0, 15),
-            "--bitrate": lambda: bad_int(1),
-            "--interface": lambda: TEXT.filter(lambda s: s not in can.VALID_INTERFACES),
-        },
+        ["bus", "estop", "--robot", "1", *CAN],
+        {"--robot": lambda: bad_int(0, 15), "--counter": lambda: bad_int(0, 15), **_link_faults()},
         required=("--robot",),
     ),
     "bus monitor": Command(
-        ["bus", "monitor", "--interface", "virtual", "--channel", "busr-bad", "--duration", "0.01"],
+        ["bus", "monitor", *CAN, "--duration", "0.01"],
         {
             "--log": lambda: bad_log(),
             "--count": lambda: bad_int(1),
             "--duration": lambda: bad_float(positive=True),
+            **_link_faults(),
         },
         weights=(("--log", 8),),
+    ),
+    "bus node": Command(
+        ["bus", "node", "--pty", "--duration", "0.01"],
+        {
+            "--robot": lambda: bad_int(1, 15),
+            "--duration": lambda: bad_float(positive=True),
+            "--baud": lambda: bad_int(1),
+            "--receiver": lambda: bad_choice(("c", "python")),
+            "--serial": lambda: TEXT,  # with --pty: they exclude each other
+        },
+        required=("--pty",),
     ),
     "protocol dbc": Command(
         ["protocol", "dbc", "--out", "p.dbc"],
@@ -876,7 +872,52 @@ COMMANDS: dict[str, Command] = {
         },
         required=("--out",),
     ),
+    "completion": Command(
+        ["completion", "bash"],
+        {"POSITIONAL": lambda: bad_choice(("bash", "zsh", "fish", "tcsh", "powershell"))},
+        positional="bash",
+    ),
 }
+
+
+@st.composite
+def bad_window(draw: st.DrawFn) -> list[str]:
+    """``--window T0 T1`` that cannot be drawn for the straight run (60 s, a sample every 0.02 s)."""
+    kind = draw(st.sampled_from(["not finite", "order", "negative", "after the run", "no samples", "text"]))
+    event(f"window: {kind}")
+    if kind == "not finite":
+        pair = [draw(st.sampled_from(["nan", "inf", "-inf"])), draw(st.sampled_from(["1", "nan", "inf"]))]
+        return pair if draw(st.booleans()) else pair[::-1]
+    if kind == "order":
+        t0 = draw(st.floats(0.0, 50.0))
+        return [repr(t0), repr(draw(st.floats(0.0, t0)))]
+    if kind == "negative":
+        return [repr(draw(st.floats(-1e300, -1e-9))), "10"]
+    if kind == "after the run":
+        t0 = draw(st.floats(60.0, 1e300))
+        return [repr(t0), repr(t0 * 2.0 + 1.0)]
+    if kind == "no samples":  # between two samples
+        k = draw(st.integers(0, 2990))
+        return [repr(k * 0.02 + 0.001), repr(k * 0.02 + 0.011)]
+    return [draw(TEXT.filter(lambda s: _parses(float, s) is None)), "1"]
+
+
+@st.composite
+def bad_serial_port(draw: st.DrawFn) -> str:
+    """A --serial port that cannot be opened (never a network URL: nothing may leave the machine)."""
+    return draw(
+        st.sampled_from(["/dev/nosuch-busr", "afile", "adir", "", "spy://", "rfc2217://"]) | LONG_NAME
+    )
+
+
+def bad_baud() -> st.SearchStrategy[str]:
+    """--baud without --serial (any value but the default), or not a number."""
+    from busr.protocol.spec import SERIAL_BAUD
+
+    return st.one_of(
+        st.integers().filter(lambda b: b != SERIAL_BAUD).map(str),
+        TEXT.filter(lambda s: _parses(int, s) is None),
+    )
 
 
 @st.composite
@@ -931,18 +972,20 @@ def bad_command_line(draw: st.DrawFn, name: str) -> tuple[list[str], int]:
     if isinstance(value, tuple):
         value, expect = value
     values = value if isinstance(value, list) else [value]
+    if opt == "POSITIONAL":
+        at = cmd.base.index(cmd.positional)  # type: ignore[arg-type]
+        return [*cmd.base[:at], *values, *cmd.base[at + 1 :]], expect
     argv = _without(cmd.base, opt)
-    if opt == "SCENARIO":
-        return [*argv[: len(name.split())], *values, *argv[len(name.split()) :]], expect
-    if opt == "--config" and name in ("sim", "bus stream"):
-        argv = _without_scenario(argv, name)
+    if opt == "--config" and cmd.positional:
+        argv = [a for a in argv if a != cmd.positional]
+    if opt == "--serial" and name != "bus node":  # a serial port instead of the CAN bus
+        argv = _without(_without(argv, "--interface"), "--channel")
+    argv += list(dict(cmd.companions).get(opt, ()))
     return [*argv, f"{opt}={values[0]}"] if len(values) == 1 else [*argv, opt, *values], expect
 
 
 def _without(argv: list[str], opt: str) -> list[str]:
-    """``argv`` without option ``opt`` and its values (SCENARIO: the positional)."""
-    if opt == "SCENARIO":
-        return [a for a in argv if a != "straight"]
+    """``argv`` without option ``opt`` and its values."""
     out, skip = [], False
     for a in argv:
         if a == opt:
@@ -953,10 +996,6 @@ def _without(argv: list[str], opt: str) -> list[str]:
         skip = False
         out.append(a)
     return out
-
-
-def _without_scenario(argv: list[str], name: str) -> list[str]:
-    return [a for a in argv if a != "straight"]
 
 
 def _command_test(name: str) -> Callable[..., None]:
