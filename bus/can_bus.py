@@ -84,6 +84,8 @@ def writable_suffixes() -> list[str]:
     from can.io.logger import MESSAGE_WRITERS
 
     return sorted(s for s in MESSAGE_WRITERS if s != ".mf4" or importlib.util.find_spec("asammdf"))
+
+
 def config_sources() -> str:
     """Where python-can looks for its configuration on this platform."""
     files = ", ".join(dict.fromkeys(can.util.CONFIG_FILES))
@@ -98,6 +100,16 @@ def _missing_package(path: str | Path, e: Exception) -> ConfigError:
     suffix = Path(path).suffix.lower()
     pkg = LOG_PACKAGES.get(suffix, "the package python-can names")
     return ConfigError(f"log: {suffix} files need the {pkg} package (pip install {pkg}); or use .blf or .asc")
+
+
+def check_log_package(path: str | Path) -> None:
+    """A ConfigError naming the package when the log format of ``path`` needs one that is not
+    installed (``.mf4``: asammdf), before anything is read or run."""
+    import importlib.util
+
+    pkg = LOG_PACKAGES.get(Path(path).suffix.lower())
+    if pkg is not None and importlib.util.find_spec(pkg) is None:
+        raise _missing_package(path, ImportError(pkg))
 
 
 def open_logger(path: str | Path) -> can.io.generic.MessageWriter:

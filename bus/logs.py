@@ -26,6 +26,7 @@ import can
 from can.io import asc as _asc
 from can.io import blf as _blf
 
+from bus.can_bus import check_log_package
 from busr.errors import ConfigError
 
 FIELD = "log"
@@ -69,10 +70,10 @@ def _check_readable(p: Path) -> Path:
     if p.is_dir():
         raise ConfigError(f"{FIELD}: {p} is a folder; give a log file")
     suffix = _suffix(p)
+    check_log_package(p)
     if suffix not in readable_suffixes():
-        why = " (python-can needs the asammdf package for it)" if suffix == ".mf4" else ""
         raise ConfigError(
-            f"{FIELD}: cannot read {p.name}{why}; the formats read here are {', '.join(readable_suffixes())}"
+            f"{FIELD}: cannot read {p.name}; the formats read here are {', '.join(readable_suffixes())}"
         )
     try:
         with p.open("rb"):

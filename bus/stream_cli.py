@@ -93,11 +93,13 @@ def register(bsub: argparse._SubParsersAction, link_arguments) -> None:
 
 
 def run_stream_cmd(args: argparse.Namespace) -> int:
-    from bus.can_bus import writable_suffixes
+    from bus.can_bus import check_log_package, writable_suffixes
     from bus.cli import link_options
     from busr.sim_cli import check_before_run, resolve_backend, resolve_scenario
 
     output_file(args.json, "json", stdout=True)
+    if args.log is not None:
+        check_log_package(args.log)
     output_file(args.log, "log", suffixes=writable_suffixes())
     check_int(args.timeout_periods, "timeout_periods", 1)
     check_int(args.max_delta, "max_delta", 1, 15)

@@ -138,7 +138,7 @@ def plot_window(args: argparse.Namespace) -> Window:
         return None
     t0, t1 = args.window
     if not (math.isfinite(t0) and math.isfinite(t1) and 0 <= t0 < t1):
-        raise ConfigError(f"window: need finite 0 <= T0 < T1, got {t0:g} {t1:g}")
+        raise ConfigError(f"window: need 0 <= T0 < T1, both finite, got {t0:g} {t1:g}")
     return t0, t1
 
 

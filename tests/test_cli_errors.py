@@ -5,7 +5,7 @@ costs a second, not a run."""
 from __future__ import annotations
 
 import json
-import math
+import resource
 import subprocess
 import sys
 import time
@@ -143,17 +143,18 @@ def test_missing_json_folder_fails_in_under_a_second_before_the_run(capsys) -> N
 
 
 def test_console_script_fails_in_under_a_second_on_a_missing_json_folder() -> None:
+    """The whole process (start-up, every command's parser, the check): under a second of CPU.
+    CPU, not wall time, so that a machine shared with other jobs does not decide."""
     script = Path(sys.executable).parent / "busr"  # the console script of this environment
     cmd = [str(script)] if script.is_file() else [sys.executable, "-m", "busr.cli"]
-    best = math.inf
-    for _ in range(3):  # the best of three, so that a busy machine does not decide
-        t0 = time.perf_counter()
-        r = subprocess.run(
-            [*cmd, "sim", "straight", "--json", "/nonexistent/x.json"], capture_output=True, text=True
-        )
-        best = min(best, time.perf_counter() - t0)
-        assert r.returncode == 2 and len(r.stderr.splitlines()) == 1 and "Traceback" not in r.stderr
-    assert best < 1.0, f"{best:.2f} s"
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    r = subprocess.run(
+        [*cmd, "sim", "straight", "--json", "/nonexistent/x.json"], capture_output=True, text=True
+    )
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    assert r.returncode == 2 and len(r.stderr.splitlines()) == 1 and "Traceback" not in r.stderr
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    assert cpu < 1.0, f"{cpu:.2f} s of CPU"
 
 
 @pytest.mark.parametrize(
@@ -218,7 +219,7 @@ def _blf(tmp_path: Path) -> bytes:
         ("m.asc", b"", "m.asc: empty"),
         ("m.blf", b"LOGG" + bytes(range(200)), "m.blf offset"),
         ("m.blf", b"not a blf at all", "m.blf offset 0"),
-        ("run.mf4", b"", "cannot read run.mf4 (python-can needs the asammdf package for it)"),
+        ("run.mf4", b"", ".mf4 files need the asammdf package (pip install asammdf)"),
         ("run.xyz", b"", "cannot read run.xyz"),
     ],
 )

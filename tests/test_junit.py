@@ -37,7 +37,7 @@ def test_sil_writes_one_passing_case_per_run(tmp_path: Path) -> None:
     assert all(c.is_passed and c.classname == "busr.sil.straight" for c in cases)
     suite = next(iter(JUnitXml.fromfile(str(out))))
     assert (suite.tests, suite.failures, suite.errors) == (4, 0, 0)
-    assert cases[0].system_out.strip() == f"3 robots, 40 steps, {40 * 3 * 32} values compared, 0 differed"
+    assert cases[0].system_out.strip() == f"3 robots, 40 steps, {40 * 3 * 36} values compared, 0 differed"
 
 
 @pytest.mark.usefixtures("host_compiler")
