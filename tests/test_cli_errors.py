@@ -102,6 +102,13 @@ def test_a_diverging_run_is_exit_1_and_writes_no_json(tmp_path, capsys) -> None:
     assert not out.exists()
 
 
+def test_a_diverging_bus_stream_is_exit_1(tmp_path, capsys) -> None:
+    cfg = config(tmp_path, ("amplitude = 3.0, period = 12.0 }", "amplitude = 1e300, period = 12.0 }"))
+    argv = ["bus", "stream", "--config", cfg, "--interface", "virtual", "--channel", "busr-diverge"]
+    assert main([*argv, "--receiver", "python", "--no-compare", "-q"]) == 1
+    assert one_error_line(capsys).startswith("busr: error: diverged: robot 1 at step 1")
+
+
 def test_plant_divergence_beyond_the_limits_names_robot_step_and_value(tmp_path, capsys) -> None:
     cfg = config(tmp_path, ("disturbance.w = { amplitude = 3.0, period = 12.0 }",
                             "disturbance.w = { amplitude = 0.0, period = 1.0, offset = 1e5 }"))  # fmt: skip

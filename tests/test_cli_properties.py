@@ -88,9 +88,15 @@ def run_cli(argv: list[str], entry: Callable[[list[str]], int] = main) -> Result
 
 
 def assert_one_line_error(r: Result, expect: int, argv: list[str]) -> None:
+    """Exit code ``expect``, no traceback, and one line on stderr: the error.  A run that started
+    and then diverged (exit 1) may have logged the line that says what started (``busr bus
+    stream``'s, which -q turns off) before its one error line."""
     lines = r.err.splitlines()
     assert "Traceback" not in r.err, (argv, r.err)
     assert r.code == expect, (argv, r.code, r.err[-2000:])
+    if expect == 1:
+        started = [line for line in lines[:-1] if line.startswith("busr: ") and ": error: " not in line]
+        lines = lines[len(started) :] if len(started) == len(lines) - 1 else lines
     assert len(lines) == 1, (argv, lines)
     assert lines[0].startswith(("busr", "python -m busr.ranges")) and "error" in lines[0], (argv, lines)
 
