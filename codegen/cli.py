@@ -34,6 +34,19 @@ def register(subparsers: Any) -> None:
     )
     p.add_argument("--max-neighbours", type=int, metavar="K", help="neighbour slots (default: config or 8)")
     p.add_argument(
+        "--robot",
+        metavar="N|all",
+        help="with --config: also write busr_config.h/.c, robot N's (or every robot's) parameters as "
+        "const busr_params of exact literals",
+    )
+    p.add_argument("--controller", choices=("adrc", "pid"), help="with --robot: default the scenario's")
+    p.add_argument(
+        "--actuators",
+        choices=("ideal", "limited"),
+        help="with --robot: default limited on jetson/stm32f407 (firmware always runs limited), the "
+        "scenario's on host",
+    )
+    p.add_argument(
         "--templates", metavar="DIR", help="templates found here replace the built-in ones of the same name"
     )
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created if needed)")
@@ -88,6 +101,9 @@ def generate_checked(args: argparse.Namespace):
             args.config,
             max_neighbours=args.max_neighbours,
             template_dir=args.templates,
+            robots=args.robot,
+            controller=args.controller,
+            actuators=args.actuators,
         )
     except jinja2.TemplateSyntaxError as e:
         raise ConfigError(f"templates: {e.filename or e.name}, line {e.lineno}: {e.message}") from None

@@ -26,6 +26,7 @@ from busr.constants import constants
 from busr.numeric import Backend, Fixed, Value
 from busr.params import ConfigError, load_config
 from codegen.blocks import ModuleCode, controller_modules
+from codegen.config_c import parse_robots, render_config
 from codegen.cprint import dims_text
 from codegen.literals import c_literal, real_literal
 from codegen.targets import Target, resolve
@@ -186,6 +187,9 @@ def generate(
     max_neighbours: int | None = None,
     template_dir: str | Path | None = None,
     perturb: Mapping[str, int] | None = None,
+    robots: str | None = None,
+    controller: str | None = None,
+    actuators: str | None = None,
 ) -> GeneratedCode:
     """Generate the C sources of ``target`` with backend ``numeric``.
 
@@ -194,10 +198,16 @@ def generate(
     Templates found in ``template_dir`` replace the built-in ones of the same name.
     ``perturb`` (constant name -> raw-bit delta, e.g. {"inv_sqrt2": 1}) is a test hook that
     shifts constants by ulps/LSBs; it is recorded in the manifest and in the constants header.
+    ``robots`` (``"N"`` or ``"all"``, with ``config``) also writes busr_config.h/.c: those robots'
+    parameters as ``const busr_params`` (controller: the scenario's unless given; actuators:
+    ``limited`` on a firmware target, as the firmware always runs, the scenario's on the host).
     """
     tgt, b = resolve(target, numeric)
     config_info = None
     needed = 1
+    cfg = None
+    if robots is not None and config is None:
+        raise ConfigError("robot: needs --config FILE (the scenario the robots come from)")
     if config is not None:
         path = Path(config)
         cfg = load_config(path)
@@ -225,6 +235,18 @@ def generate(
         if origin == "override":
             overridden.append(name)
     files = _render_files(env, ctx, tgt, controller_modules(b, max_neighbours), max_neighbours)
+    if robots is not None and cfg is not None:
+        chosen = parse_robots(robots, cfg.n)
+        files.update(
+            render_config(
+                b,
+                cfg,
+                chosen,
+                controller or cfg.controller,
+                actuators or ("limited" if tgt.name != "host" else cfg.actuators),
+                Path(config).name,
+            )
+        )
 
     manifest = {
         "generator": "busr codegen",
