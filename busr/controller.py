@@ -15,7 +15,7 @@ from busr.allocation import Allocation, AllocationParams, allocate
 from busr.constants import constants
 from busr.numeric import Backend, Value
 from busr.record import block
-from busr.structs import INT, MAXN, REAL, CConstant, cfield, cstruct
+from busr.structs import INT, MAXN, REAL, CConstant, cfield, cstruct, describe
 from busr.trig import sincos
 
 ADRC = CConstant(0, "BUSR_CONTROLLER_ADRC", "VS-C-POV-ADRC")
@@ -235,14 +235,17 @@ def _checked_step(
     )
 
 
-def output_values(o: RobotOutputs) -> list[Value]:
-    """The real-valued outputs, in struct order."""
-    return [*o.vel_desired, *o.tau, *o.thrust, *o.servo, *o.achieved]
+def real_values(obj: RobotOutputs | RobotState) -> list[Value]:
+    """The real-valued fields of a struct-model instance, in struct order (from the model)."""
+    out: list[Value] = []
+    for f in describe(type(obj)).fields:
+        if f.ctype == REAL:
+            v = getattr(obj, f.name)
+            out.extend(v if f.dims else [v])
+    return out
 
 
-def state_values(s: RobotState) -> list[Value]:
-    """The real-valued state fields, in struct order."""
-    return [*s.td_x1, *s.leso_z1, *s.leso_z2, *s.pid_integral, *s.servo]
+output_values = state_values = real_values
 
 
 def named_fields(obj: RobotOutputs | RobotState) -> list[tuple[str, Value | int]]:
