@@ -521,28 +521,30 @@ def _writes(s: Any) -> set[int]:
 
 
 def _wrap(line: str, pad: str, width: int = 110) -> str:
-    """Break a long statement after commas at its outermost call's argument list."""
-    if len(line) <= width:
-        return line
-    depth, last_break, out, start = 0, 0, [], 0
+    """Break a long statement: after a comma (the shallowest that fits) or before && / ||."""
     cont = pad + INDENT * 2
-    for i, ch in enumerate(line):
-        if ch == "(":
-            depth += 1
-        elif ch == ")":
-            depth -= 1
-        elif ch == "," and depth == 1:
-            last_break = i + 1
-        elif depth == 0 and line.startswith((" && ", " || "), i):
-            last_break = i
-        if i - start >= width - (len(cont) if out else 0) and last_break > start:
-            out.append(line[start:last_break].rstrip())
-            start = last_break
-            while start < len(line) and line[start] == " ":
-                start += 1
-            last_break = start
-    out.append(line[start:])
-    return ("\n" + cont).join(out)
+    out: list[str] = []
+    rest = line
+    limit = width
+    while len(rest) > limit:
+        best, best_depth, depth = -1, 1 << 30, 0
+        for i, ch in enumerate(rest[:limit]):
+            if ch == "(":
+                depth += 1
+            elif ch == ")":
+                depth -= 1
+            elif ch == "," and i + 1 < len(rest) and depth <= best_depth + 1:
+                if depth <= best_depth or i > best:
+                    best, best_depth = i + 1, min(depth, best_depth)
+            elif rest.startswith((" && ", " || ", " | "), i) and depth <= best_depth:
+                best, best_depth = i, depth
+        if best <= len(cont):
+            break
+        out.append(rest[:best].rstrip())
+        rest = cont + rest[best:].lstrip()
+        limit = width
+    out.append(rest)
+    return "\n".join(out)
 
 
 def print_function(fn: Function) -> str:
