@@ -14,15 +14,18 @@ import numpy as np
 import pytest
 from pil_support import firmware
 
-from busr.scenario_files import load_scenario
+from busr.scenario_files import load_scenario, scenario_path
 from pil.link import LinkError, encode_frame
 from pil.runner import run_pil, target_link
 
 STEPS = 500  # 10 s of the scenario: the transient with the largest values and the settling
 
 # The one place the contracting flag appears: GCC fuses a*b+c into vfma on both ARM targets
-# (x86-64 without -mfma has no FMA, so host SIL cannot see this); PIL must report the change.
+# (x86-64 without -mfma has no FMA, so host SIL cannot see this).  The generated sources pin
+# fp-contract=off themselves, so the flag changes nothing; with that pragma removed, PIL must
+# report the change.
 FMA_CONTRACTION = "-ffp-contract=fast"
+CONTRACT_PRAGMA = '#pragma GCC optimize ("fp-contract=off")\n'
 
 
 @pytest.fixture(scope="module")
@@ -52,8 +55,30 @@ def test_straight_is_bit_exact_on_the_emulated_target(
 
 
 @pytest.mark.parametrize("target, numeric", [("stm32f407", "f32"), ("jetson", "f64")])
-def test_fma_contraction_is_caught_by_pil(root: Path, target: str, numeric: str) -> None:
+def test_forced_fma_contraction_changes_nothing(root: Path, target: str, numeric: str) -> None:
     fw = firmware(target, numeric, root, extra=(FMA_CONTRACTION,))
+    r = run_pil(load_scenario("straight"), target, numeric, build=fw, max_steps=100)
+    assert r.mismatches == 0 and r.values_compared == 100 * 3 * (19 + 17)
+
+
+@pytest.mark.parametrize("target, numeric", [("stm32f407", "f32"), ("jetson", "f64")])
+def test_fma_contraction_without_the_pragma_is_caught_by_pil(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, target: str, numeric: str
+) -> None:
+    import pil.build
+
+    generate = pil.build.generate
+
+    def without_pragma(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
+        code = generate(*args, **kwargs)
+        assert all(CONTRACT_PRAGMA in t for n, t in code.files.items() if n.endswith(".c"))
+        code.files = {n: t.replace(CONTRACT_PRAGMA, "") for n, t in code.files.items()}
+        return code
+
+    monkeypatch.setattr(pil.build, "generate", without_pragma)
+    fw = pil.build.build_firmware(
+        target, numeric, tmp_path, scenario_path("straight"), extra_cflags=(FMA_CONTRACTION,)
+    )
     r = run_pil(load_scenario("straight"), target, numeric, build=fw, max_steps=20, keep_going=True)
     m = r.first_mismatch
     assert r.mismatches > 0 and m is not None, "FMA contraction went unnoticed"
