@@ -93,11 +93,13 @@ def register(bsub: argparse._SubParsersAction, link_arguments) -> None:
 
 
 def run_stream_cmd(args: argparse.Namespace) -> int:
-    from bus.can_bus import writable_suffixes
+    from bus.can_bus import check_log_package, writable_suffixes
     from bus.cli import link_options
     from busr.sim_cli import check_before_run, resolve_backend, resolve_scenario
 
     output_file(args.json, "json", stdout=True)
+    if args.log is not None:
+        check_log_package(args.log)
     output_file(args.log, "log", suffixes=writable_suffixes())
     check_int(args.timeout_periods, "timeout_periods", 1)
     check_int(args.max_delta, "max_delta", 1, 15)
@@ -123,7 +125,7 @@ def _stream(args: argparse.Namespace, cfg, controller: str, opts, stdout) -> Non
 
     pacer = Pacer(cfg.step, args.speed) if args.realtime else None
     writer = open_logger(args.log) if args.log else None
-    log.info(
+    started = (
         f"stream: {cfg.name} ({plural(cfg.steps, 'step')} x {plural(cfg.n, 'robot')}), controller "
         f"{controller}{'' if args.controller else ' (the scenario' + chr(39) + 's)'}, actuators "
         f"{args.actuators}, receiver {args.receiver}, over {_where(opts)}, "
@@ -144,6 +146,7 @@ def _stream(args: argparse.Namespace, cfg, controller: str, opts, stdout) -> Non
                 compare=args.compare,
                 progress=lambda k, n: bar.update(1),
                 pacer=pacer,
+                on_open=lambda: log.info(started),  # once the link is open: errors before it stay one line
             )
     finally:
         if writer is not None:
@@ -170,8 +173,6 @@ def check_bus_timing(cfg, timeout_periods: int) -> None:
             f"timeout_periods: {timeout_periods} periods of {period_us} us exceed the receiver's 32-bit "
             "microsecond counter; give fewer"
         )
-
-
 
 
 def _where(opts) -> str:
