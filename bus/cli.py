@@ -127,24 +127,40 @@ def _link_arguments(p: argparse.ArgumentParser) -> None:
     s = p.add_argument_group("serial (instead of a CAN bus: the protocol's COBS + CRC-16 framing)")
     s.add_argument(
         "--serial",
+        action="append",
         metavar="PORT",
-        help="serial port: /dev/ttyUSB0, /dev/ttyTHS1, /dev/pts/N, COM4, socket://HOST:PORT, ...",
+        help="serial port: /dev/ttyUSB0, /dev/ttyTHS1, /dev/pts/N, COM4, socket://HOST:PORT, ...; "
+        "bus stream: R=PORT puts only robot R's frames on PORT (repeat for one line per robot)",
     )
     s.add_argument("--baud", type=int, default=SERIAL_BAUD, help="baud rate, with --serial")
 
 
-def link_options(args: argparse.Namespace):
-    """SerialOptions with --serial, else the python-can BusOptions."""
+def link_options(args: argparse.Namespace, many: bool = False):
+    """The python-can BusOptions, or with --serial the SerialOptions of the port (``many``: the
+    list of lines, ``R=PORT`` allowed)."""
     from bus.can_bus import BusOptions
-    from bus.serial_port import SerialOptions
+    from bus.serial_port import parse_line
 
-    if args.serial is not None:
+    if args.serial:
         given = [f"--{n}" for n in ("interface", "channel", "bitrate") if getattr(args, n) is not None]
         if given:
             raise ConfigError(f"serial: --serial and {', '.join(given)} exclude each other (serial or CAN)")
         if args.baud <= 0:
             raise ConfigError(f"baud: must be > 0, got {args.baud}")
-        return SerialOptions(args.serial, args.baud)
+        lines = [parse_line(text, args.baud) for text in args.serial]
+        for line in lines:
+            for r in line.robots or ():
+                _robot(r)
+        if not many:
+            if len(lines) > 1 or lines[0].robots is not None:
+                raise ConfigError(
+                    "serial: this command takes one PORT (R=PORT and several lines: bus stream)"
+                )
+            return lines[0]
+        robots = [r for line in lines for r in (line.robots or ())]
+        if len(set(robots)) != len(robots) or (len(lines) > 1 and any(line.robots is None for line in lines)):
+            raise ConfigError("serial: each robot on one line (PORT alone carries every robot)")
+        return lines
     if args.baud != SERIAL_BAUD:
         raise ConfigError("baud: only with --serial")
     if args.bitrate is not None and args.bitrate <= 0:

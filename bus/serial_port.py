@@ -9,6 +9,7 @@ objects, so the CAN tools of ``bus.can_bus`` (``describe``, logs) work on them u
 
 from __future__ import annotations
 
+import re
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -25,9 +26,22 @@ from busr.protocol.spec import SERIAL_BAUD
 class SerialOptions:
     port: str
     baud: int = SERIAL_BAUD
+    robots: tuple[int, ...] | None = None  # the robots whose frames this line carries (None: all)
+
+    def carries(self, robot: int) -> bool:
+        return self.robots is None or robot in self.robots
 
     def __str__(self) -> str:
-        return f"serial {self.port} at {self.baud} baud"
+        who = "" if self.robots is None else f" (robot {', '.join(map(str, self.robots))})"
+        return f"serial {self.port}{who} at {self.baud} baud"
+
+
+def parse_line(text: str, baud: int = SERIAL_BAUD) -> SerialOptions:
+    """``PORT`` (every robot's frames) or ``R=PORT`` (robot R's frames only)."""
+    m = re.fullmatch(r"(\d+)=(.+)", text)
+    if not m:
+        return SerialOptions(text, baud)
+    return SerialOptions(m.group(2), baud, (int(m.group(1)),))
 
 
 class SerialLink:
@@ -46,6 +60,7 @@ class SerialLink:
         self.deframer = Deframer()
         self.bytes_sent = 0
         self._queue: list[can.Message] = []
+        self._synced = False  # bytes before the first 0x00 are the tail of a frame sent before we listened
         self.port.reset_input_buffer()  # frames from before this run are not ours
 
     def write(self, wire: bytes) -> None:
@@ -70,6 +85,10 @@ class SerialLink:
         out: list[can.Message] = []
         while True:
             chunk = self.port.read(self.port.in_waiting or 1)
+            if not self._synced and chunk:
+                start = chunk.find(0)
+                self._synced = start >= 0
+                chunk = chunk[start:] if self._synced else b""
             for byte in chunk:
                 if self.deframer.feed(byte) == SER_FRAME:
                     d = self.deframer
@@ -94,6 +113,10 @@ class SerialLink:
         if not self._queue:
             self._queue = self.receive(float("inf") if timeout is None else timeout)
         return self._queue.pop(0) if self._queue else None
+
+    def drain(self) -> None:
+        """Wait until the bytes written have left (tcdrain on a tty)."""
+        self.port.flush()
 
     @property
     def framing_errors(self) -> dict[str, int]:

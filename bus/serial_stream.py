@@ -1,5 +1,7 @@
-"""The closed loop over a serial port: every step each robot's thrust and servo frames go out on
-the line (COBS + CRC-16), and the status frames of the device(s) on it come back.
+"""The closed loop over serial ports: every step each robot's thrust and servo frames go out on
+its line (COBS + CRC-16: one line for every robot, or one per robot with ``R=PORT``), and the
+status frames of the device(s) on the lines come back.  A robot without a line is driven by the
+local model alone.
 
 The device's outputs are not observable over the link, so the plant is driven by a local model of
 the line: the bytes written go through the generated C deframer (or the Python one) to one
@@ -25,7 +27,7 @@ from busr.controller import RobotOutputs
 from busr.params import Config, ConfigError
 from busr.protocol import codec
 from busr.protocol.receiver import RESULT_NAMES, RxConfig
-from busr.protocol.serial import SER_FRAME, Deframer
+from busr.protocol.serial import SER_FRAME, Deframer, frame_packet
 from busr.protocol.spec import (
     DEFAULT_MAX_DELTA,
     DEFAULT_TIMEOUT_PERIODS,
@@ -38,10 +40,13 @@ from busr.protocol.spec import (
     STATUS_PERIOD_US,
     WD_ACTIVE,
     WD_EXPIRED,
+    WD_WAITING,
+    message_for_id,
 )
 
 REJECT_FIELDS = ("rej_length", "rej_crc", "rej_counter", "rej_range", "rej_pair")
 SETTLE_PERIODS = 3.5  # status periods listened to after the last step (the watchdog expires in 1)
+SETTLE_MAX_S = 5.0  # ... or longer, until every node that was live says its watchdog expired
 WD_NAMES = STATUS.signal("wd_state").choices
 
 
@@ -54,11 +59,13 @@ class DeviceStatus:
     stream ran.  The reject counters count since the node's power-up, so the stream's own rejects
     are the growth from the first status frame heard."""
 
+    port: str = ""
     frames: int = 0
     crc_errors: int = 0
     first: dict | None = None
     during: int = 0  # status frames received while streaming
     active_during: int = 0  # ... whose watchdog was ACTIVE
+    waiting_during: int = 0  # ... still WAITING for a first pair (the line's latency at the start)
     expired_during: int = 0  # ... EXPIRED after it had been ACTIVE (a timeout mid-stream)
     flags_during: int = 0  # OR of their fault flags
     last_during: dict | None = None
@@ -73,6 +80,7 @@ class DeviceStatus:
             active = values["wd_state"] == WD_ACTIVE
             self.expired_during += int(values["wd_state"] == WD_EXPIRED and self.active_during > 0)
             self.active_during += int(active)
+            self.waiting_during += int(values["wd_state"] == WD_WAITING)
             self.flags_during |= int(values["fault"])
             self.last_during = values
         elif phase == AFTER:
@@ -101,10 +109,12 @@ class DeviceStatus:
             return [n for b, n in FAULT_NAMES.items() if v & b]
 
         return {
+            "port": self.port,
             "status_frames": self.frames,
             "crc_errors": self.crc_errors,
             "during_stream": self.during,
             "active_during_stream": self.active_during,
+            "waiting_during_stream": self.waiting_during,
             "expired_during_stream": self.expired_during,
             "flags_during_stream": flags(self.flags_during),
             "rejects_during_stream": self.rejects_during,
@@ -122,7 +132,7 @@ class SerialActuators:
     def __init__(
         self,
         cfg: Config,
-        opts: SerialOptions,
+        lines: list[SerialOptions],
         receiver: str = "c",
         timeout_periods: int = DEFAULT_TIMEOUT_PERIODS,
         max_delta: int = DEFAULT_MAX_DELTA,
@@ -153,8 +163,13 @@ class SerialActuators:
         self.settle_s = SETTLE_PERIODS * STATUS_PERIOD_US * 1e-6 / (pacer.speed if pacer else 1.0)
         self.counts = StreamCounts()
         self.devices: dict[int, DeviceStatus] = {}
-        self.opts = opts
-        self.link = SerialLink(opts)
+        self.lines: list[SerialLink] = []
+        try:
+            for opts in lines:
+                self.lines.append(SerialLink(opts))
+        except BaseException:
+            self.close()
+            raise
 
     def apply(self, k: int, t: float, outputs: list[RobotOutputs]) -> tuple[np.ndarray, np.ndarray]:
         now_us = k * self.period_us
@@ -169,14 +184,18 @@ class SerialActuators:
         if self.pacer is not None:
             self.pacer.wait(k)
         stamp = self.clock.stamp(k)
-        wires = [self.link.send(m) for m in frames]
+        robots = [(message_for_id(m.arbitration_id) or (None, 0))[1] for m in frames]
+        for link in self.lines:
+            for m, robot in zip(frames, robots, strict=True):
+                if link.opts.carries(robot):
+                    link.send(m)
         if self.pacer is not None:
             self.pacer.sent(k)
-        for m, wire in zip(frames, wires, strict=True):
-            m.timestamp, m.is_rx, m.channel = stamp, False, self.opts.port
+        for m in frames:
+            m.timestamp, m.is_rx = stamp, False
             if self.log is not None:
                 self.log.on_message_received(m)
-            for byte in wire:
+            for byte in frame_packet(m.arbitration_id, bytes(m.data)):
                 if self.line.feed(byte) == SER_FRAME:
                     for rx in self.nodes:
                         rx.frame(now_us, self.line.can_id, self.line.data)
@@ -192,13 +211,17 @@ class SerialActuators:
         return thrust, servo
 
     def _read(self, phase: str, timeout: float = 0.0) -> None:
-        for msg in self.link.receive(timeout):
+        for link in self.lines:
+            self._read_line(link, phase, timeout / len(self.lines))
+
+    def _read_line(self, link: SerialLink, phase: str, timeout: float) -> None:
+        for msg in link.receive(timeout):
             rid = msg.arbitration_id - STATUS.base_id
             if not 1 <= rid <= MAX_ROBOT or len(msg.data) != DLC:
                 continue
             if self.log is not None:
                 self.log.on_message_received(msg)
-            dev = self.devices.setdefault(rid, DeviceStatus())
+            dev = self.devices.setdefault(rid, DeviceStatus(port=link.opts.port))
             self.counts.status_received += 1
             data = bytes(msg.data)
             if codec.crc_ok(STATUS, rid, data):
@@ -208,11 +231,15 @@ class SerialActuators:
                 self.counts.status_crc_errors += 1
 
     def finish(self, t: float) -> StreamCounts:
-        """Listen for the device's status frames a moment after the last step; the totals."""
+        """Listen for the devices' status frames a moment after the last step; the totals."""
+        for link in self.lines:
+            link.drain()  # the frames still queued in the port reach the device first
         self._read(DURING)
-        end = time.monotonic() + self.settle_s
-        while time.monotonic() < end:
-            self._read(AFTER, timeout=max(0.0, end - time.monotonic()))
+        start = time.monotonic()
+        while (now := time.monotonic()) < start + SETTLE_MAX_S:
+            if now >= start + self.settle_s and self._settled():
+                break
+            self._read(AFTER, timeout=0.01)
         results = [0] * len(RESULT_NAMES)
         for rx in self.nodes:
             for i, n in enumerate(rx.state.count):
@@ -220,17 +247,33 @@ class SerialActuators:
         self.counts.results = results
         return self.counts
 
+    def _settled(self) -> bool:
+        """Every node that was live has said, after the stream, that it no longer is (a port
+        may still hold frames queued for a slow device)."""
+        return all(
+            d.after is not None and d.after["wd_state"] != WD_ACTIVE
+            for d in self.devices.values()
+            if d.last_during is not None and d.last_during["wd_state"] == WD_ACTIVE
+        )
+
     def link_report(self) -> dict:
         return {
-            "port": self.opts.port,
-            "baud": self.opts.baud,
-            "bytes_sent": self.link.bytes_sent,
-            "framing_errors": self.link.framing_errors,
+            "lines": [
+                {
+                    "port": link.opts.port,
+                    "baud": link.opts.baud,
+                    "robots": list(link.opts.robots) if link.opts.robots else "all",
+                    "bytes_sent": link.bytes_sent,
+                    "framing_errors": link.framing_errors,
+                }
+                for link in self.lines
+            ],
             "devices": {str(r): d.to_dict() for r, d in sorted(self.devices.items())},
         }
 
     def close(self) -> None:
-        self.link.close()
+        for link in self.lines:
+            link.close()
 
 
 def _make_deframer(kind: str):

@@ -267,7 +267,7 @@ def run_stream(
     backend: Callable[[], Backend],
     controller: str,
     actuators: str,
-    opts: BusOptions | SerialOptions,
+    opts: BusOptions | list[SerialOptions],
     receiver: str = "c",
     timeout_periods: int = DEFAULT_TIMEOUT_PERIODS,
     max_delta: int = DEFAULT_MAX_DELTA,
@@ -277,11 +277,12 @@ def run_stream(
     progress: Callable[[int, int], None] | None = None,
     pacer: Pacer | None = None,
 ) -> StreamReport:
-    """Run the scenario closed loop through the bus or serial port (and, with ``compare``, once
+    """Run the scenario closed loop through the bus or serial lines (and, with ``compare``, once
     without it); ``pacer`` paces the steps in real time."""
     t0 = time.perf_counter()
     b = backend()
-    if isinstance(opts, SerialOptions):
+    serial = isinstance(opts, list)
+    if serial:
         from bus.serial_stream import SerialActuators
 
         path = SerialActuators(
@@ -294,7 +295,7 @@ def run_stream(
     try:
         result = simulate(cfg, b, controller, actuators, progress=progress, actuator_path=path)
         counts = path.finish(cfg.steps * cfg.step)
-        link = path.link_report() if isinstance(opts, SerialOptions) else None
+        link = path.link_report() if serial else None
     finally:
         path.close()
     elapsed = time.perf_counter() - t0

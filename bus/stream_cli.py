@@ -9,7 +9,6 @@ import math
 from pathlib import Path
 
 from bus.realtime import Pacer
-from bus.serial_port import SerialOptions
 from bus.stream import StreamReport
 from busr.cliutil import log, plural, progress
 from busr.params import ACTUATOR_MODES, ConfigError
@@ -109,7 +108,7 @@ def run_stream_cmd(args: argparse.Namespace) -> int:
     if isinstance(b, Fixed):
         check_fixed_limits(cfg, b)
     controller = args.controller or cfg.controller
-    opts = link_options(args)
+    opts = link_options(args, many=True)
     pacer = Pacer(cfg.step, args.speed) if args.realtime else None
     writer = open_logger(args.log) if args.log else None
     log.info(
@@ -146,8 +145,8 @@ def run_stream_cmd(args: argparse.Namespace) -> int:
 
 
 def _where(opts) -> str:
-    if isinstance(opts, SerialOptions):
-        return str(opts)
+    if isinstance(opts, list):
+        return ", ".join(map(str, opts))
     return f"{opts.interface or 'python-can config'}:{opts.channel or '-'}"
 
 
@@ -190,11 +189,14 @@ def _flags(v: int) -> str:
 
 
 def _device_lines(link: dict) -> list[str]:
-    fe = link["framing_errors"]
-    lines = [
-        f"Serial {link['port']}: {link['bytes_sent']} bytes sent; framing errors in what came back: "
-        f"COBS {fe['cobs']}, length {fe['length']}, CRC {fe['crc']}",
-    ]
+    lines = []
+    for line in link["lines"]:
+        fe = line["framing_errors"]
+        who = "every robot" if line["robots"] == "all" else "robot " + ", ".join(map(str, line["robots"]))
+        lines.append(
+            f"Serial {line['port']} ({who}): {line['bytes_sent']} bytes sent; framing errors in what came "
+            f"back: COBS {fe['cobs']}, length {fe['length']}, CRC {fe['crc']}"
+        )
     if not link["devices"]:
         lines.append("  no status frame from any device on the line")
     for robot, d in link["devices"].items():
@@ -216,11 +218,11 @@ def format_stream_report(report: StreamReport, args: argparse.Namespace, opts) -
 
     r, m, c, ref = report.result, report.metrics, report.counts, report.reference
     cfg = r.config
-    serial = isinstance(opts, SerialOptions)
+    serial = isinstance(opts, list)
     rej = ", ".join(f"{k} {v}" for k, v in c.rejected_by_reason().items()) or "none"
     node = "the line's local model" if serial else "a node"
     lines = [
-        f"{cfg.name} through {'the serial port' if serial else 'the bus'} ({_where(opts)}): "
+        f"{cfg.name} through {'serial' if serial else 'the bus'} ({_where(opts)}): "
         f"{plural(cfg.n, 'robot')}, {plural(len(r.t), 'step')} at h = {cfg.step:g} s, "
         f"controller {r.controller}, numeric {args.numeric}, actuators {r.actuators}, "
         f"receiver {args.receiver}",

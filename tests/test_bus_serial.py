@@ -43,12 +43,14 @@ def test_stream_straight_over_serial_every_pair_accepted_and_the_watchdog_expire
     assert report["frames"]["commands_sent"] == 3000 * 3 * 2
     assert report["frames"]["accepted"] == report["frames"]["commands_sent"]  # the line's local model
     link = report["serial"]
-    assert link["port"] == dev and link["bytes_sent"] > 18000 * 10
-    assert link["framing_errors"] == {"cobs": 0, "length": 0, "crc": 0}
+    (line,) = link["lines"]
+    assert line["port"] == dev and line["robots"] == "all" and line["bytes_sent"] > 18000 * 10
+    assert line["framing_errors"] == {"cobs": 0, "length": 0, "crc": 0}
     assert sorted(link["devices"]) == ["1", "2", "3"]
     for d in link["devices"].values():  # what each node said about itself
         assert d["accepted_everything"], d
-        assert d["during_stream"] >= 3 and d["active_during_stream"] >= d["during_stream"] - 1
+        assert d["active_during_stream"] >= 3
+        assert d["active_during_stream"] + d["waiting_during_stream"] == d["during_stream"]
         assert d["expired_during_stream"] == 0 and not any(d["rejects_during_stream"].values())
         assert d["watchdog_after_stream"] == "EXPIRED" and d["after_stream"]["fault"] & spec.FAULT_TIMEOUT
     for robot in (1, 2, 3):  # and what the nodes hold
@@ -101,6 +103,10 @@ def test_the_node_command_runs_on_a_pty_it_makes(capsys) -> None:
         (["bus", "estop", "--robot", "1", "--interface", "virtual", "--baud", "9600"], "baud"),
         (["bus", "estop", "--robot", "1", "--serial", "/nonexistent/tty"], "serial"),
         (["bus", "estop", "--robot", "1", "--serial", "loop://", "--baud", "0"], "baud"),
+        (["bus", "estop", "--robot", "1", "--serial", "1=loop://"], "serial"),
+        (["bus", "stream", "straight", "--serial", "1=loop://", "--serial", "1=loop://"], "serial"),
+        (["bus", "stream", "straight", "--serial", "loop://", "--serial", "2=loop://"], "serial"),
+        (["bus", "stream", "straight", "--serial", "16=loop://"], "robot"),
     ],
 )
 def test_bad_serial_options_are_one_line_errors(argv, field, capsys) -> None:

@@ -15,6 +15,7 @@ typedef struct {
     uint32_t pclk2_hz;      /* APB2: USART1 */
     uint32_t tim_apb1_hz;   /* timer kernel clock on APB1 */
     int on_pll;             /* 0: HSE or PLL did not lock, running on the 16 MHz HSI */
+    int emulated;           /* 1: RCC reads as zero (an emulator): the nominal 168 MHz tree */
 } clocks_t;
 void clocks_init(clocks_t *out);
 void gpio_set_af(uint32_t port_base, unsigned pin, unsigned af, int pull_up);

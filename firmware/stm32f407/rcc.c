@@ -1,6 +1,12 @@
 /* Clock tree (RM0090 6.2, 7.3): HSE 8 MHz -> PLL (M 8, N 336, P 2, Q 7) -> SYSCLK 168 MHz,
  * AHB /1, APB1 /4 = 42 MHz (timers 84 MHz), APB2 /2 = 84 MHz.  Every wait is bounded: if the
- * crystal or the PLL does not come up the firmware stays on the 16 MHz HSI and says so. */
+ * crystal or the PLL does not come up the firmware stays on the 16 MHz HSI and says so.
+ *
+ * An RCC whose HSIRDY reads 0 is not silicon: the HSI is the reset clock and ready whenever code
+ * runs (RM0090 6.3.1, reset value of RCC_CR).  That is an emulator without a clock tree (QEMU's
+ * netduinoplus2 reads RCC as zero) whose core and SysTick run at the nominal 168 MHz; the firmware
+ * takes the nominal tree there, so its 50 Hz loop and watchdogs keep real time in emulation too
+ * (on the HSI figures they would run 10.5 times fast). */
 #include "board.h"
 
 #define HSE_HZ 8000000u
@@ -21,6 +27,14 @@ static int wait_set(volatile uint32_t *reg, uint32_t mask, uint32_t value)
     return 0;
 }
 
+static void nominal_tree(clocks_t *out)
+{
+    out->sysclk_hz = HSE_HZ / PLL_M * PLL_N / PLL_P;
+    out->pclk1_hz = out->sysclk_hz / 4u;
+    out->pclk2_hz = out->sysclk_hz / 2u;
+    out->tim_apb1_hz = out->pclk1_hz * 2u; /* APB prescaler != 1: timers run at 2 x PCLK (7.2) */
+}
+
 void clocks_init(clocks_t *out)
 {
     out->sysclk_hz = HSI_HZ;
@@ -28,6 +42,12 @@ void clocks_init(clocks_t *out)
     out->pclk2_hz = HSI_HZ;
     out->tim_apb1_hz = HSI_HZ;
     out->on_pll = 0;
+    out->emulated = 0;
+    if (!(RCC_CR & RCC_CR_HSIRDY)) {
+        nominal_tree(out);
+        out->emulated = 1;
+        return;
+    }
 
     RCC_APB1ENR |= RCC_APB1ENR_PWREN;
     PWR_CR |= PWR_CR_VOS;
@@ -52,10 +72,7 @@ void clocks_init(clocks_t *out)
         RCC_CFGR &= ~(RCC_CFGR_SW_MASK | RCC_CFGR_PPRE1_DIV4 | RCC_CFGR_PPRE2_DIV2);
         return;
     }
-    out->sysclk_hz = HSE_HZ / PLL_M * PLL_N / PLL_P;
-    out->pclk1_hz = out->sysclk_hz / 4u;
-    out->pclk2_hz = out->sysclk_hz / 2u;
-    out->tim_apb1_hz = out->pclk1_hz * 2u; /* APB prescaler != 1: timers run at 2 x PCLK (7.2) */
+    nominal_tree(out);
     out->on_pll = 1;
 }
 

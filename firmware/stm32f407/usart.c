@@ -2,7 +2,9 @@
  * buffer; transmit: polled on TXE.  QEMU models no baud rate, silicon needs BRR. */
 #include "board.h"
 
-#define RX_RING 1024u /* power of two */
+/* power of two, and more than one loop period at the line rate (921600 baud, 10 bits a byte,
+ * 20 ms: 1843 bytes), so a burst of frames the loop drains only at its next tick is not cut */
+#define RX_RING 2048u
 
 static volatile uint8_t rx_ring[RX_RING];
 static volatile uint32_t rx_head; /* written by the ISR */

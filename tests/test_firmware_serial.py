@@ -1,0 +1,122 @@
+"""The CLI's serial link against the real firmware: the STM32F407 command node (busr-fw.elf, robot
+1) on QEMU with USART1 on a pseudo-terminal.  ``busr bus stream straight --serial 1=PTY`` drives
+it every step (robot 1's frames on its line); the node's own status frames must say that every
+pair was accepted and, once the stream stops, that its watchdog expired; its receiver state in RAM
+must hold every pair applied; and ``busr bus estop --serial PTY`` must zero its thruster and servo
+outputs while commands go on.
+
+QEMU's USART takes one byte per turn of QEMU's main loop (some 15-40 kB/s here), so the stream
+runs unpaced: the pseudo-terminal stays full and the node gets pair after pair as fast as QEMU
+delivers them, several per 20 ms tick, every one applied.  The node keeps real time in QEMU (its
+heartbeat is checked: the firmware takes the nominal 168 MHz clock tree when RCC reads as zero),
+so its 100 ms watchdog tolerates the emulator's scheduling hiccups."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import serial
+from pil_support import firmware
+from qemu_node import TIM3_CCR1, TIM4_CCR1, QemuNode
+
+from bus.can_bus import command_frames
+from busr.cli import main
+from busr.protocol import codec, spec
+from busr.protocol.receiver import ACCEPTED, IGNORED
+from busr.protocol.serial import SER_FRAME, Deframer, frame_packet
+
+ROBOT = 1  # BUSR_ROBOT_ID of the default build
+THRUST_US_MIN, SERVO_US_NEUTRAL = 1000, 1500
+
+
+@pytest.fixture(scope="module")
+def fw(tmp_path_factory):
+    return firmware("stm32f407", "f32", tmp_path_factory.mktemp("fw-serial"))
+
+
+def _statuses(port: serial.Serial, seconds: float) -> list[tuple[float, dict]]:
+    d, out, end = Deframer(), [], time.monotonic() + seconds
+    while time.monotonic() < end:
+        for byte in port.read(port.in_waiting or 1):
+            if d.feed(byte) == SER_FRAME and d.can_id == spec.STATUS.can_id(ROBOT):
+                out.append((time.monotonic(), codec.decode(spec.STATUS, d.data)))
+    return out
+
+
+def _node_speed(pty: str) -> float:
+    """How many times faster than the host's clock the node's loop runs (from its heartbeat)."""
+    with serial.serial_for_url(pty, baudrate=spec.SERIAL_BAUD, timeout=0.01) as port:
+        port.reset_input_buffer()
+        beats = _statuses(port, 1.5)
+    assert len(beats) >= 5, "no status heartbeat from the node"
+    interval = (beats[-1][0] - beats[1][0]) / (len(beats) - 2)
+    return spec.STATUS_PERIOD_US * 1e-6 / interval
+
+
+def test_streaming_straight_over_serial_to_the_node_on_qemu(fw, tmp_path: Path) -> None:
+    with QemuNode(fw, tmp_path) as q:
+        speed = _node_speed(q.pty)
+        assert 0.7 < speed < 1.4, speed  # the node's 100 ms heartbeat takes 100 ms
+        ignored_before = q.rx_state().count[IGNORED]  # QemuNode's probe frames
+        out = tmp_path / "stream.json"
+        argv = ["bus", "stream", "straight", "--serial", f"{ROBOT}={q.pty}"]
+        assert main([*argv, "--json", str(out), "--no-compare"]) == 0
+        report = json.loads(out.read_text())
+        assert report["frames"]["commands_sent"] == 3000 * 3 * 2
+        devices = report["serial"]["devices"]
+        assert list(devices) == [str(ROBOT)]  # robots 2 and 3 have no node on this line
+        node = devices[str(ROBOT)]
+        # the node's own status frames: every pair accepted, then the watchdog
+        assert node["accepted_everything"], node
+        assert node["active_during_stream"] >= 10  # 100 ms heartbeats over the seconds of the stream
+        assert node["active_during_stream"] + node["waiting_during_stream"] == node["during_stream"]
+        assert node["expired_during_stream"] == 0 and node["flags_during_stream"] == []
+        assert not any(node["rejects_during_stream"].values())
+        assert node["watchdog_after_stream"] == "EXPIRED"
+        assert node["after_stream"]["fault"] & spec.FAULT_TIMEOUT
+        (line,) = report["serial"]["lines"]
+        assert line["robots"] == [ROBOT] and line["framing_errors"] == {"cobs": 0, "length": 0, "crc": 0}
+        # what the node holds in RAM: every pair of robot 1 applied (only its frames are on its line)
+        st = q.rx_state()
+        assert st.applied == 3000
+        assert st.count[ACCEPTED] == 6000 and st.count[IGNORED] == ignored_before
+        assert sum(st.count[i] for i in range(IGNORED + 1, len(st.count))) == 0
+        assert st.timeouts == 1  # only the one after the stream
+
+
+def test_an_estop_over_serial_zeroes_the_nodes_outputs_while_commands_go_on(fw, tmp_path: Path) -> None:
+    with QemuNode(fw, tmp_path) as q:
+        interval = spec.CONTROL_PERIOD_US * 1e-6
+        stop = threading.Event()
+
+        def commands() -> None:  # 2 N and 0.1 rad on every channel, one pair per node tick
+            with serial.serial_for_url(q.pty, baudrate=spec.SERIAL_BAUD) as port:
+                k = 0
+                while not stop.is_set():
+                    msgs, _ = command_frames(ROBOT, [2.0] * 4, [0.1] * 4, k % 16)
+                    port.write(b"".join(frame_packet(m.arbitration_id, bytes(m.data)) for m in msgs))
+                    k += 1
+                    time.sleep(interval)
+
+        sender = threading.Thread(target=commands, daemon=True)
+        sender.start()
+        try:
+            time.sleep(0.2)
+            thrust, servo = q.words(TIM3_CCR1, 4), q.words(TIM4_CCR1, 4)
+            assert thrust == [THRUST_US_MIN + 526] * 4, thrust  # 2 N of 3.8 N over 1000 us
+            assert servo == [SERVO_US_NEUTRAL + 64] * 4, servo  # 0.1 rad at 636 us/rad
+            assert main(["bus", "estop", "--robot", str(ROBOT), "--serial", q.pty]) == 0
+            time.sleep(0.3)
+            assert q.words(TIM3_CCR1, 4) == [THRUST_US_MIN] * 4  # zero thrust
+            assert q.words(TIM4_CCR1, 4) == [SERVO_US_NEUTRAL] * 4  # neutral servos
+            assert q.rx_state().estop == 1
+            with serial.serial_for_url(q.pty, baudrate=spec.SERIAL_BAUD, timeout=0.01) as port:
+                beats = _statuses(port, 0.3)
+            assert beats and all(s["fault"] & spec.FAULT_ESTOP for _, s in beats)
+        finally:
+            stop.set()
+            sender.join(5)
