@@ -163,21 +163,32 @@ def _legend(fig, axes) -> None:
     fig.legend(handles, labels, loc="outside lower center", ncols=max(1, len(labels)), frameon=False)
 
 
+def _moving_axes(runs: dict[str, SimResult]) -> list[int]:
+    """The inertial axes along which something moves (a planar run: X and Y only)."""
+    span = sum(
+        np.ptp(r.pos.reshape(-1, 3), axis=0) + np.ptp(r.ref.reshape(-1, 3), axis=0) for r in runs.values()
+    )
+    return [a for a in range(3) if span[a] > 1e-9] or [0]
+
+
 def _tracking_error(runs: dict[str, SimResult], window: Window):
     plt = _plt()
     first = next(iter(runs.values()))
     n, t, ss = first.pos.shape[1], first.t, first.config.metrics_start
-    fig, axs = plt.subplots(3, n, figsize=(3.4 * n, 7.2), sharex=True, squeeze=False, layout="constrained")
-    for a in range(3):
+    axes = _moving_axes(runs)
+    fig, axs = plt.subplots(
+        len(axes), n, figsize=(3.4 * n, 2.4 * len(axes)), sharex=True, squeeze=False, layout="constrained"
+    )
+    for row, a in enumerate(axes):
         for i in range(n):
-            ax = axs[a, i]
+            ax = axs[row, i]
             curves = _controller_curves(runs, lambda r, i=i, a=a: r.pos[:, i, a] - r.ref[:, i, a])
             _series(ax, t, curves, ss, window, floor=0.01)
-            if a == 0:
+            if row == 0:
                 ax.set_title(f"robot {i + 1}")
             if i == 0:
                 ax.set_ylabel(f"error along {AXES[a]} (m)")
-            if a == 2:
+            if row == len(axes) - 1:
                 ax.set_xlabel("t (s)")
     _legend(fig, axs[0, 0])
     fig.suptitle(
@@ -213,7 +224,8 @@ def _formation_error(runs: dict[str, SimResult], window: Window):
     _legend(fig, axs[0, 0])
     fig.suptitle(
         f"{first.config.name}: formation distance error "
-        r"$\left|\, \|p_i - p_j\| - \|r_i - r_j\| \,\right|$" "\n(p: positions, r: references)"
+        r"$\left|\, \|p_i - p_j\| - \|r_i - r_j\| \,\right|$"
+        "\n(p: positions, r: references)"
         "\n" + _note(fig, window, ss),
         fontsize=9,
     )
@@ -224,18 +236,20 @@ def _control_inputs(runs: dict[str, SimResult], window: Window):
     plt = _plt()
     first = next(iter(runs.values()))
     n, t, ss = first.pos.shape[1], first.t, first.config.metrics_start
+    cols = _moving_axes(runs)  # a planar run has no heave input
     fig, axs = plt.subplots(
-        n, 3, figsize=(10.2, 2.4 * n + 0.7), sharex=True, squeeze=False, layout="constrained"
-    )
+        n, len(cols), figsize=(3.4 * len(cols), 2.4 * n + 0.7), sharex=True, squeeze=False,
+        layout="constrained",
+    )  # fmt: skip
     for i in range(n):
-        for a in range(3):
-            ax = axs[i, a]
+        for col, a in enumerate(cols):
+            ax = axs[i, col]
             _series(
                 ax, t, _controller_curves(runs, lambda r, i=i, a=a: r.tau[:, i, a]), ss, window, floor=0.1
             )
             if i == 0:
                 ax.set_title(f"{TAUS[a]} (N)")
-            if a == 0:
+            if col == 0:
                 ax.set_ylabel(f"({chr(97 + i)}) robot {i + 1}")
             if i == n - 1:
                 ax.set_xlabel("t (s)")

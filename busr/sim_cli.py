@@ -82,11 +82,11 @@ def resolve_backend(name: str) -> Backend:
 
 
 def run_scenario(cfg: Config, b: Backend, controller: str, actuators: str) -> SimResult:
-    """Simulate with a progress bar (shown when the run takes over a second)."""
-    from tqdm import tqdm
+    """Simulate with a progress bar (shown when the run takes over a second, not with -q)."""
+    from busr.cliutil import progress
 
     check_fixed_limits(cfg, b)
-    with tqdm(total=cfg.steps, delay=1.0, unit="step", desc=cfg.name, leave=False, disable=None) as bar:
+    with progress(cfg.steps, f"{cfg.name} {controller}") as bar:
         result = simulate(cfg, b, controller, actuators, progress=lambda k, n: bar.update(1))
     if isinstance(b, Fixed) and b.saturations:
         raise fixed_overflow_error(cfg, b, controller, actuators)
