@@ -77,6 +77,15 @@ def opened(opts: BusOptions, **extra: object) -> Iterator[can.BusABC]:
         bus.shutdown()
 
 
+def writable_suffixes() -> list[str]:
+    """Log suffixes python-can can write on this machine (``.mf4`` only with asammdf)."""
+    import importlib.util
+
+    from can.io.logger import MESSAGE_WRITERS
+
+    return sorted(s for s in MESSAGE_WRITERS if s != ".mf4" or importlib.util.find_spec("asammdf"))
+
+
 def config_sources() -> str:
     """Where python-can looks for its configuration on this platform."""
     files = ", ".join(dict.fromkeys(can.util.CONFIG_FILES))
@@ -93,6 +102,18 @@ def _missing_package(path: str | Path, e: Exception) -> ConfigError:
     return ConfigError(f"log: {suffix} files need the {pkg} package (pip install {pkg}); or use .blf or .asc")
 
 
+def check_log_package(path: str | Path | None) -> None:
+    """A log format whose package is missing (``.mf4`` without asammdf) is a one-line error
+    naming the package, before anything runs."""
+    import importlib.util
+
+    if path is None:
+        return
+    pkg = LOG_PACKAGES.get(Path(path).suffix.lower())
+    if pkg is not None and importlib.util.find_spec(pkg) is None:
+        raise _missing_package(path, ImportError(pkg))
+
+
 def open_logger(path: str | Path) -> can.io.generic.MessageWriter:
     """A python-can log writer chosen by the file suffix (.blf, .asc, ...)."""
     try:
@@ -106,20 +127,11 @@ def open_logger(path: str | Path) -> can.io.generic.MessageWriter:
 
 
 def read_log(path: str | Path) -> Iterator[can.Message]:
-    """The frames of a python-can log file (ASC time stamps made absolute, as BLF's are)."""
-    p = Path(path)
-    if not p.is_file():
-        raise ConfigError(f"log: no file {p}")
-    try:
-        if p.suffix.lower() == ".asc":
-            reader = can.ASCReader(str(p), relative_timestamp=False)
-        else:
-            reader = can.LogReader(str(p))
-    except ValueError as e:
-        raise ConfigError(f"log: {e}") from None
-    except (ImportError, NotImplementedError) as e:
-        raise _missing_package(p, e) from None
-    yield from reader
+    """The frames of a python-can log file; every parse failure is a ConfigError naming the
+    file and the line or offset (``bus.logs``)."""
+    from bus.logs import read_log as read
+
+    return read(path)
 
 
 def frame(can_id: int, data: bytes, timestamp: float | None = None) -> can.Message:

@@ -13,6 +13,12 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from bus import stream_cli
+from busr.cli_checks import (
+    check_float,
+    input_dir,
+    output_dir,
+    output_file,
+)
 from busr.cliutil import log
 from busr.params import ConfigError
 from busr.protocol.spec import (
@@ -165,6 +171,10 @@ def link_options(args: argparse.Namespace, many: bool = False):
         raise ConfigError("baud: only with --serial")
     if args.bitrate is not None and args.bitrate <= 0:
         raise ConfigError(f"bitrate: must be > 0, got {args.bitrate}")
+    for name in ("interface", "channel"):
+        value = getattr(args, name)
+        if value is not None and not value.strip():
+            raise ConfigError(f"{name}: empty; give a python-can {name} or leave the option out")
     return BusOptions(args.interface, args.channel, args.bitrate)
 
 
@@ -247,9 +257,13 @@ def run_estop(args: argparse.Namespace) -> int:
 
 def run_monitor(args: argparse.Namespace) -> int:
     from bus.can_bus import describe, interpret, read_log
+    from bus.logs import check_readable
 
     if args.count is not None and args.count < 1:
         raise ConfigError(f"count: must be >= 1, got {args.count}")
+    check_float(args.duration, "duration", positive=True)
+    if args.log:
+        check_readable(args.log)
     n = bad = 0
 
     def show(msg) -> bool:
@@ -319,6 +333,7 @@ def run_dbc(args: argparse.Namespace) -> int:
 
     if not 1 <= args.robots <= MAX_ROBOT:
         raise ConfigError(f"robots: {args.robots} outside 1..{MAX_ROBOT}")
+    output_file(args.out, "out")
     try:
         p = write_dbc(args.out, range(1, args.robots + 1))
     except OSError as e:
@@ -328,13 +343,25 @@ def run_dbc(args: argparse.Namespace) -> int:
 
 
 def run_c(args: argparse.Namespace) -> int:
+    import jinja2
+
     from codegen.protocol_gen import write
 
+    output_dir(args.out, "out")
+    input_dir(args.templates, "templates")
     tdir = Path(args.templates) if args.templates else None
     try:
         r = write(Path(args.out), tdir)
     except FileNotFoundError as e:
         raise ConfigError(str(e)) from None
+    except jinja2.TemplateSyntaxError as e:
+        raise ConfigError(f"templates: {e.filename or e.name}, line {e.lineno}: {e.message}") from None
+    except jinja2.TemplateError as e:
+        raise ConfigError(f"templates: a template does not render: {e.message}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"templates: a template in {args.templates} is not UTF-8 text") from None
+    except OSError as e:
+        raise ConfigError(f"out: cannot write {e.filename} ({e.strerror})") from None
     for t in r.overridden:
         log.warning(f"protocol c: template {t} from {tdir} (overrides the built-in one)")
     log.info(f"protocol c: wrote {', '.join(sorted(r.files))} to {args.out}")

@@ -4,12 +4,11 @@ paced in real time; the report and its JSON."""
 from __future__ import annotations
 
 import argparse
-import json
 import math
-from pathlib import Path
 
 from bus.realtime import Pacer
 from bus.stream import StreamReport
+from busr.cli_checks import check_int, json_on_stdout, output_file, write_json
 from busr.cliutil import log, plural, progress
 from busr.params import ACTUATOR_MODES, ConfigError
 from busr.protocol.spec import (
@@ -80,7 +79,8 @@ def register(bsub: argparse._SubParsersAction, link_arguments) -> None:
         help="with --realtime: X times real time (an emulated target whose clock runs fast)",
     )
     p.add_argument("--log", metavar="FILE", help="write the traffic as a python-can log (.blf, .asc)")
-    p.add_argument("--json", metavar="FILE", help="write the frame counts and metrics as JSON")
+    p.add_argument("--json", metavar="FILE", help="write the frame counts and metrics as JSON (- for stdout)")
+    p.add_argument("--force", action="store_true", help="run even if the run is longer than 10^7 robot-steps")
     p.add_argument(
         "--compare",
         action=argparse.BooleanOptionalAction,
@@ -92,23 +92,35 @@ def register(bsub: argparse._SubParsersAction, link_arguments) -> None:
 
 
 def run_stream_cmd(args: argparse.Namespace) -> int:
-    from bus.can_bus import open_logger
+    from bus.can_bus import check_log_package, writable_suffixes
     from bus.cli import link_options
-    from bus.stream import run_stream
-    from busr.numeric import Fixed
-    from busr.ranges import check_fixed_limits
-    from busr.sim_cli import resolve_backend, resolve_scenario
+    from busr.sim_cli import check_before_run, resolve_backend, resolve_scenario
 
+    output_file(args.json, "json", stdout=True)
+    check_log_package(args.log)
+    output_file(args.log, "log", suffixes=writable_suffixes())
+    check_int(args.timeout_periods, "timeout_periods", 1)
+    check_int(args.max_delta, "max_delta", 1, 15)
     if args.speed <= 0 or not math.isfinite(args.speed):
         raise ConfigError(f"speed: must be > 0, got {args.speed:g}")
     if args.speed != 1.0 and not args.realtime:
         raise ConfigError("speed: only with --realtime")
     cfg = resolve_scenario(args)
     b = resolve_backend(args.numeric)
-    if isinstance(b, Fixed):
-        check_fixed_limits(cfg, b)
     controller = args.controller or cfg.controller
+    check_before_run(cfg, b, controller, args.actuators, args.force)
+    check_bus_timing(cfg, args.timeout_periods)
     opts = link_options(args, many=True)
+    with json_on_stdout(args.json) as stdout:
+        _stream(args, cfg, controller, opts, stdout)
+    return 0
+
+
+def _stream(args: argparse.Namespace, cfg, controller: str, opts, stdout) -> None:
+    from bus.can_bus import open_logger
+    from bus.stream import run_stream
+    from busr.sim_cli import resolve_backend
+
     pacer = Pacer(cfg.step, args.speed) if args.realtime else None
     writer = open_logger(args.log) if args.log else None
     log.info(
@@ -138,10 +150,28 @@ def run_stream_cmd(args: argparse.Namespace) -> int:
             writer.stop()
     print(format_stream_report(report, args, opts))
     if args.json:
-        Path(args.json).write_text(json.dumps(stream_report_dict(report, args), indent=2) + "\n")
+        write_json(args.json, stream_report_dict(report, args), stdout=stdout)
     if args.log:
         log.info(f"log written to {args.log}")
-    return 0
+
+
+def check_bus_timing(cfg, timeout_periods: int) -> None:
+    """The control period in whole microseconds (the receiver's clock) and a watchdog timeout the
+    receiver's 32-bit microsecond counter holds."""
+    from busr.protocol.receiver import U32
+
+    period_us = int(round(cfg.step * 1e6))
+    if period_us < 1:
+        raise ConfigError(
+            f"simulation.step: {cfg.step:g} s is under the receiver's 1 us clock; the bus needs a longer step"
+        )
+    if timeout_periods * period_us > U32:
+        raise ConfigError(
+            f"timeout_periods: {timeout_periods} periods of {period_us} us exceed the receiver's 32-bit "
+            "microsecond counter; give fewer"
+        )
+
+
 
 
 def _where(opts) -> str:

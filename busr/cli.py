@@ -4,7 +4,8 @@
 Each command group lives in its own module with ``register(subparsers)``; this module only
 dispatches and adds what every command shares: ``--version``, ``-v``/``-q`` (``busr.cliutil``),
 defaults in every ``--help``, and tab completion (argcomplete).  Config errors print one line
-naming the field and exit with code 2.
+naming the field and exit with code 2; a run that diverged prints one line naming the robot,
+step and value and exits with code 1.
 """
 
 from __future__ import annotations
@@ -15,8 +16,9 @@ import os
 import sys
 
 from busr import __version__
+from busr.cli_checks import OneLineParser
 from busr.cliutil import HelpFormatter, add_verbosity, setup_logging
-from busr.params import ConfigError
+from busr.errors import EXIT_CONFIG, EXIT_DIVERGED, ConfigError, DivergenceError, one_line
 
 # modules that add subcommands: each defines register(subparsers) -> None
 COMMAND_MODULES = (
@@ -49,7 +51,7 @@ def _finish(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="busr",
         description="VS-C-POV-ADRC formation control: simulate, generate C, prove equivalence, "
         "drive thrusters over CAN or serial.",
@@ -83,8 +85,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.handler(args) or 0)
     except ConfigError as e:
-        print(f"busr: error: {e}", file=sys.stderr)
-        return 2
+        print(f"busr: error: {one_line(e)}", file=sys.stderr)
+        return EXIT_CONFIG
+    except DivergenceError as e:
+        print(f"busr: error: {one_line(e)}", file=sys.stderr)
+        return EXIT_DIVERGED
     except KeyboardInterrupt:
         print("busr: interrupted", file=sys.stderr)
         return 130

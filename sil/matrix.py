@@ -35,15 +35,15 @@ class Job:
 
     def steps(self) -> int:
         """Control steps the run takes (unless it stops at a mismatch)."""
-        cfg = _config(self)
+        cfg = job_config(self)
         return cfg.steps if self.max_steps is None else min(cfg.steps, self.max_steps)
 
     def cost(self) -> float:
         """Rough relative cost (robot-steps), to start long runs first."""
-        return self.steps() * _config(self).n
+        return self.steps() * job_config(self).n
 
 
-def _config(job: Job) -> Config:
+def job_config(job: Job) -> Config:
     return load_config(Path(job.scenario)) if job.is_file else load_scenario(job.scenario)
 
 
@@ -104,7 +104,7 @@ def _report_steps(k: int, n: int) -> None:
 
 def run_job(job: Job, progress: Callable[[int, int], None] | None = None) -> RunResult:
     return run_sil(
-        _config(job),
+        job_config(job),
         job.numeric,
         job.controller,
         job.actuators,
@@ -133,8 +133,8 @@ def run_jobs(
     for nm in dict.fromkeys(j.numeric for j in jobs):
         build_numeric(nm)
     for j in jobs:  # config errors surface before any work starts
-        _config(j)
-    workers = workers or min(2, os.cpu_count() or 1)
+        job_config(j)
+    workers = min(workers or min(2, os.cpu_count() or 1), max(1, len(jobs)))
     order = sorted(range(len(jobs)), key=lambda k: -jobs[k].cost())
     results: list[RunResult | None] = [None] * len(jobs)
     skipped = 0  # steps of runs that stopped early
