@@ -267,7 +267,7 @@ def run_stream(
     backend: Callable[[], Backend],
     controller: str,
     actuators: str,
-    opts: BusOptions | SerialOptions,
+    opts: BusOptions | list[SerialOptions],
     receiver: str = "c",
     timeout_periods: int = DEFAULT_TIMEOUT_PERIODS,
     max_delta: int = DEFAULT_MAX_DELTA,
@@ -283,7 +283,8 @@ def run_stream(
     port is open, before the first step (what can fail before the run has failed by then)."""
     t0 = time.perf_counter()
     b = backend()
-    if isinstance(opts, SerialOptions):
+    serial = isinstance(opts, list)
+    if serial:
         from bus.serial_stream import SerialActuators
 
         path = SerialActuators(
@@ -298,7 +299,7 @@ def run_stream(
             on_open()
         result = simulate(cfg, b, controller, actuators, progress=progress, actuator_path=path)
         counts = path.finish(cfg.steps * cfg.step)
-        link = path.link_report() if isinstance(opts, SerialOptions) else None
+        link = path.link_report() if serial else None
     finally:
         path.close()
     elapsed = time.perf_counter() - t0

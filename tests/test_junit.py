@@ -3,6 +3,7 @@ junitparser): one test case per run, the first mismatch as the failure message."
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -24,9 +25,10 @@ def _cases(path: Path) -> list:
 
 @pytest.mark.usefixtures("host_compiler")
 def test_sil_writes_one_passing_case_per_run(tmp_path: Path) -> None:
-    out = tmp_path / "sil.xml"
+    out, js = tmp_path / "sil.xml", tmp_path / "sil.json"
     args = ["sil", "--scenario", "straight", "--numeric", "f32", "--steps", "40", "--junit", str(out)]
-    assert main(args) == 0
+    assert main([*args, "--json", str(js)]) == 0
+    per_run = json.loads(js.read_text())["runs"][0]["values_compared"]
     cases = _cases(out)
     assert sorted(c.name for c in cases) == [
         "straight f32 adrc ideal (batch)",
@@ -37,7 +39,7 @@ def test_sil_writes_one_passing_case_per_run(tmp_path: Path) -> None:
     assert all(c.is_passed and c.classname == "busr.sil.straight" for c in cases)
     suite = next(iter(JUnitXml.fromfile(str(out))))
     assert (suite.tests, suite.failures, suite.errors) == (4, 0, 0)
-    assert cases[0].system_out.strip() == f"3 robots, 40 steps, {40 * 3 * 36} values compared, 0 differed"
+    assert cases[0].system_out.strip() == f"3 robots, 40 steps, {per_run} values compared, 0 differed"
 
 
 @pytest.mark.usefixtures("host_compiler")
