@@ -147,4 +147,3 @@ class Function:
     returns: str | None  # REAL / INT / BOOL when the result is one scalar
     body: Block
     static: bool = False
-    inout: dict[int, Var] = field(default_factory=dict)  # result index -> parameter updated in place

@@ -223,7 +223,8 @@ class Tracer(Sink):
     def cond(self, rec: Recorder, pred: Any, then: Callable[[], Any], other: Callable[[], Any]) -> Any:
         if not isinstance(pred, Expr):
             return then() if pred else other()
-        _check_int(pred, "condition") if pred.t != BOOL else None
+        if pred.t != BOOL:
+            _check_int(pred, "condition")  # an int parameter such as p->limited tests != 0
         outer = self.block
         then_block, else_block = Block(parent=outer), Block(parent=outer)
         self.block = then_block
@@ -293,7 +294,7 @@ class Tracer(Sink):
 
     # --- functions --------------------------------------------------------------------
     def _function(self, fn: Callable[..., Any], specs: list[tuple[Any, ...]], root: bool = False) -> Function:
-        key = (fn, tuple(_spec_key(s) for s in specs))
+        key = (fn, tuple(specs))
         if key in self.functions:
             return self.functions[key]
         for other_key in self.functions:
@@ -712,7 +713,3 @@ def _leaf_paths(g: Any, path: tuple[Any, ...] = ()) -> Iterator[tuple[tuple[Any,
             yield from _leaf_paths(x, (*path, i))
     else:
         yield path, g
-
-
-def _spec_key(spec: tuple[Any, ...]) -> tuple[Any, ...]:
-    return spec
