@@ -102,11 +102,13 @@ def _missing_package(path: str | Path, e: Exception) -> ConfigError:
     return ConfigError(f"log: {suffix} files need the {pkg} package (pip install {pkg}); or use .blf or .asc")
 
 
-def check_log_package(path: str | Path) -> None:
-    """A ConfigError naming the package when the log format of ``path`` needs one that is not
-    installed (``.mf4``: asammdf), before anything is read or run."""
+def check_log_package(path: str | Path | None) -> None:
+    """A log format whose package is missing (``.mf4`` without asammdf) is a one-line error
+    naming the package, before anything runs."""
     import importlib.util
 
+    if path is None:
+        return
     pkg = LOG_PACKAGES.get(Path(path).suffix.lower())
     if pkg is not None and importlib.util.find_spec(pkg) is None:
         raise _missing_package(path, ImportError(pkg))
