@@ -10,6 +10,7 @@ from then on every opener finds the line connected both ways."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import socket
@@ -29,6 +30,14 @@ from sil import protocol_build
 PTY_LINE = re.compile(r"char device redirected to (\S+) \(label serial0\)")
 TIM3_CCR1 = 0x40000434  # thrusters 1..4 (us), RM0090 18.4.13
 TIM4_CCR1 = 0x40000834  # servos 1..4 (us)
+
+
+def raise_priority() -> None:
+    """For a child process that must keep real time on a loaded host (the emulated node's 100 ms
+    watchdog runs on the host's clock, and so must the stream feeding it): a higher scheduling
+    priority where that is allowed (root), the default elsewhere."""
+    with contextlib.suppress(OSError):
+        os.nice(-10)
 
 
 def symbol(build: FirmwareBuild, name: str, image: str = "fw") -> tuple[int, int]:
@@ -59,7 +68,9 @@ class QemuNode:
             "-kernel", str(self.build.image("fw")),
         ]  # fmt: skip
         self._out = self.log.open("wb")
-        self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=self._out, stderr=self._out)
+        self.proc = subprocess.Popen(
+            cmd, stdin=subprocess.DEVNULL, stdout=self._out, stderr=self._out, preexec_fn=raise_priority
+        )
         end = time.monotonic() + 30
         while not (m := PTY_LINE.search(self.log.read_text(errors="replace"))):
             if self.proc.poll() is not None or time.monotonic() > end:

@@ -14,6 +14,8 @@ so its 100 ms watchdog tolerates the emulator's scheduling hiccups."""
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -21,7 +23,7 @@ from pathlib import Path
 import pytest
 import serial
 from pil_support import firmware
-from qemu_node import TIM3_CCR1, TIM4_CCR1, QemuNode
+from qemu_node import TIM3_CCR1, TIM4_CCR1, QemuNode, raise_priority
 
 from bus.can_bus import command_frames
 from busr.cli import main
@@ -63,8 +65,20 @@ def test_streaming_straight_over_serial_to_the_node_on_qemu(fw, tmp_path: Path) 
         assert 0.7 < speed < 1.4, speed  # the node's 100 ms heartbeat takes 100 ms
         ignored_before = q.rx_state().count[IGNORED]  # QemuNode's probe frames
         out = tmp_path / "stream.json"
-        argv = ["bus", "stream", "straight", "--serial", f"{ROBOT}={q.pty}"]
-        assert main([*argv, "--json", str(out), "--no-compare"]) == 0
+        argv = [
+            "bus",
+            "stream",
+            "straight",
+            "--serial",
+            f"{ROBOT}={q.pty}",
+            "--json",
+            str(out),
+            "--no-compare",
+        ]
+        run = subprocess.run(  # as a user runs it, at the node's priority (see qemu_node)
+            [sys.executable, "-m", "busr", *argv], capture_output=True, text=True, preexec_fn=raise_priority
+        )
+        assert run.returncode == 0, run.stderr
         report = json.loads(out.read_text())
         assert report["frames"]["commands_sent"] == 3000 * 3 * 2
         devices = report["serial"]["devices"]
