@@ -92,14 +92,16 @@ def render_config(
         "#endif",
         "",
         f"#define BUSR_CONFIG_ROBOTS {len(robots)}  /* robots in this file */",
+        f"#define BUSR_CONFIG_STEP_US {round(cfg.step * 1e6)}u  /* the scenario's step h ({cfg.step!r} s) */",
         "",
     ]
     for i, name in zip(robots, names, strict=True):
         h.append(f"extern const busr_params {name};  /* robot {i + 1} of {cfg.n} */")
     h += [
         "",
-        "/* The robots in this file, in order. */",
+        "/* The robots in this file, in order, and their numbers in the scenario (1-based). */",
         "extern const busr_params *const busr_config_robots[BUSR_CONFIG_ROBOTS];",
+        "extern const unsigned char busr_config_robot_numbers[BUSR_CONFIG_ROBOTS];",
         "",
         "#ifdef __cplusplus",
         "}",
@@ -122,5 +124,8 @@ def render_config(
         c.append("")
     c.append("const busr_params *const busr_config_robots[BUSR_CONFIG_ROBOTS] = {")
     c += [f"    &{name}," for name in names]
+    c += ["};", ""]
+    c.append("const unsigned char busr_config_robot_numbers[BUSR_CONFIG_ROBOTS] = {")
+    c.append("    " + ", ".join(f"{i + 1}u" for i in robots) + ",")
     c += ["};", ""]
     return {"busr_config.h": "\n".join(h), "busr_config.c": "\n".join(c)}

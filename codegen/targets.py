@@ -53,6 +53,14 @@ TARGETS: dict[str, Target] = {
         ("-mcpu=cortex-a15", "-mfpu=neon-vfpv4", "-mfloat-abi=hard"),
         ("gcc-arm-linux-gnueabihf", "libc6-dev-armhf-cross"),
     ),
+    "jetson-aarch64": Target(
+        "jetson-aarch64",
+        "NVIDIA Jetson Nano / TX2 / Xavier / Orin, 64-bit ARMv8, Cortex-A57 to A78AE",
+        ("f64", "f32"),
+        "aarch64-linux-gnu-gcc",
+        ("-mcpu=cortex-a57",),
+        ("gcc-aarch64-linux-gnu", "libc6-dev-arm64-cross"),
+    ),
     "stm32f407": Target(
         "stm32f407",
         "STM32F407 MCU, Cortex-M4F with single-precision FPv4-SP",
@@ -69,6 +77,8 @@ PAIRS: tuple[tuple[str, str], ...] = (
     ("host", "fixed"),
     ("jetson", "f64"),
     ("jetson", "f32"),
+    ("jetson-aarch64", "f64"),
+    ("jetson-aarch64", "f32"),
     ("stm32f407", "f32"),
     ("stm32f407", "fixed"),
 )

@@ -15,13 +15,14 @@ from busr.params import Config, ConfigError, load_config
 from busr.ranges import check_fixed_limits
 from busr.scenario_files import load_scenario, scenario_path, shipped_scenarios
 from codegen.targets import resolve
+from pil.boards import BOARDS, DEFAULT_BOARD
 from pil.build import MAX_ROBOTS, BuildError, FirmwareBuild, build_firmware
 from pil.link import LinkError
 from pil.runner import run_pil
-from pil.toolchain import ToolchainMissingError
+from pil.toolchain import FIRMWARE_TARGETS, ToolchainMissingError
 from sil.cli import report
 
-TARGETS = ("stm32f407", "jetson")
+TARGETS = FIRMWARE_TARGETS
 EXIT_ENVIRONMENT = 3  # toolchain or emulator missing, build or link failure
 DEFAULT_SCENARIO = "straight"
 
@@ -39,9 +40,31 @@ def register(subparsers: Any) -> None:
         ),
     )
     _common(b)
+    _board(b)
     b.add_argument("--out", required=True, metavar="DIR", help="build folder (created)")
     b.add_argument("--json", metavar="FILE", help="write the report as JSON (- for stdout)")
     b.set_defaults(handler=build_main)
+
+    e = fw_sub.add_parser(
+        "export",
+        help="write a self-contained firmware project (CMake, make, README) for one robot",
+        description=(
+            "Write a project folder for robot N of a scenario: the generated controller with the robot's "
+            "parameters built in, the protocol C, the firmware glue, CMakeLists.txt with a cross toolchain "
+            "file, a plain Makefile and a README with the board's pins and how to flash and connect.  "
+            "Building it gives the command node, the on-board controller and the PIL image "
+            "(stm32f407: .elf, .bin, .hex) and prints their size report."
+        ),
+    )
+    e.add_argument("--target", required=True, choices=TARGETS)
+    e.add_argument("--numeric", required=True, help="stm32f407: f32, fixed or qF; jetson*: f64 or f32")
+    e.add_argument("--config", required=True, metavar="FILE", help="scenario TOML: the robot's parameters")
+    e.add_argument("--robot", required=True, type=int, metavar="N", help="the robot (1-based)")
+    _board(e)
+    e.add_argument(
+        "--out", required=True, metavar="DIR", help="project folder (new, empty or an earlier export)"
+    )
+    e.set_defaults(handler=export_main)
 
     p = subparsers.add_parser(
         "pil",
@@ -64,6 +87,12 @@ def register(subparsers: Any) -> None:
     p.add_argument("--steps", type=int, metavar="N", help="stop after N steps")
     p.add_argument("--keep-going", action="store_true", help="finish the run after a mismatch")
     p.add_argument("--out", metavar="DIR", help="keep the firmware build here (default: a temporary folder)")
+    p.add_argument(
+        "--elf",
+        metavar="FILE",
+        help="run this PIL image instead of building one (busr-pil.elf or busr-jetson from busr firmware "
+        "export, or from your own build with your own flags); its hello must match --target and --numeric",
+    )
     p.add_argument("--json", metavar="FILE", help="write the counts as JSON (as busr sil does; - for stdout)")
     p.add_argument(
         "--junit",
@@ -77,8 +106,16 @@ def register(subparsers: Any) -> None:
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--target", required=True, choices=TARGETS)
-    p.add_argument("--numeric", required=True, help="stm32f407: f32, fixed or qF; jetson: f64 or f32")
+    p.add_argument("--numeric", required=True, help="stm32f407: f32, fixed or qF; jetson*: f64 or f32")
     p.add_argument("--config", metavar="FILE", help="scenario TOML: sets the neighbour slots (and the run)")
+
+
+def _board(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--board",
+        choices=tuple(BOARDS),
+        help=f"stm32f407: the board header (pins, crystal; default {DEFAULT_BOARD})",
+    )
 
 
 def _environment_error(e: Exception) -> int:
@@ -99,24 +136,59 @@ def _check_build(args: argparse.Namespace) -> Config | None:
     return cfg
 
 
-def _build(target: str, numeric: str, out: Path, config: Path | None) -> FirmwareBuild:
+def _build(
+    target: str, numeric: str, out: Path, config: Path | None, board: str | None = None
+) -> FirmwareBuild:
     """build_firmware with a progress bar over the compiled and linked files."""
     with progress(None, f"build {target} {numeric}", unit="file") as bar:
-        return build_firmware(target, numeric, out, config, progress=lambda name: bar.update(1))
+        return build_firmware(target, numeric, out, config, board=board, progress=lambda name: bar.update(1))
+
+
+def _check_board(args: argparse.Namespace) -> None:
+    if getattr(args, "board", None) is not None and args.target != "stm32f407":
+        raise ConfigError(f"board: boards are for the stm32f407 target, not {args.target}")
 
 
 def build_main(args: argparse.Namespace) -> int:
     _check_build(args)
+    _check_board(args)
     config = Path(args.config) if args.config else None
     with json_on_stdout(args.json) as stdout:
         try:
-            fw = _build(args.target, args.numeric, Path(args.out), config)
+            fw = _build(args.target, args.numeric, Path(args.out), config, args.board)
         except (ToolchainMissingError, BuildError) as e:
             return _environment_error(e)
         print(fw.report())
         if args.json:
             write_json(args.json, fw.to_dict(), stdout=stdout)
     return 0
+
+
+def export_main(args: argparse.Namespace) -> int:
+    from pil.export import export_project
+
+    resolve(args.target, args.numeric)
+    _check_board(args)
+    input_file(args.config, "config")
+    output_dir(args.out, "out")
+    cfg = load_config(args.config)
+    check_int(args.robot, "robot", 1, cfg.n)
+    ex = export_project(
+        args.target, args.numeric, Path(args.config), args.robot, Path(args.out), board=args.board
+    )
+    print(ex.summary())
+    return 0
+
+
+def _elf_build(args: argparse.Namespace, b_name: str, out: Path) -> FirmwareBuild:
+    """A FirmwareBuild of an image built elsewhere: its layout is read from its hello."""
+    from pil.size_report import Image
+
+    path = Path(args.elf)
+    name = "pil" if args.target == "stm32f407" else "jetson"
+    return FirmwareBuild(
+        args.target, b_name, str(out), [], None, MAX_ROBOTS, 0, {name: Image(str(path.resolve()), 0, 0)}
+    )
 
 
 def _scenario(args: argparse.Namespace) -> tuple[Config, Path]:
@@ -151,13 +223,23 @@ def pil_main(args: argparse.Namespace) -> int:
     check_fixed_limits(cfg, b)
     if cfg.n > MAX_ROBOTS:
         raise ConfigError(f"robots: the firmware holds {MAX_ROBOTS} robots, the scenario has {cfg.n}")
+    if args.elf:
+        from pil.elf import check_image
+
+        input_file(args.elf, "elf")
+        check_image(Path(args.elf), args.target)
     log.info(describe_run(args, cfg))
     with json_on_stdout(args.json) as stdout:
         try:
             with tempfile.TemporaryDirectory(prefix="busr-pil-") as tmp:
                 out = Path(args.out) if args.out else Path(tmp)
-                fw = _build(args.target, args.numeric, out, path)
-                print(fw.report())
+                if args.elf:
+                    out.mkdir(parents=True, exist_ok=True)
+                    fw = _elf_build(args, b.name, out)
+                    log.info(f"running {args.elf} (not rebuilt)")
+                else:
+                    fw = _build(args.target, args.numeric, out, path)
+                    print(fw.report())
                 total = min(cfg.steps, args.steps) if args.steps else cfg.steps
                 with progress(total, f"busr pil {args.target}") as bar:
                     r = run_pil(

@@ -49,7 +49,7 @@ def qemu_command(
     if build.target == "stm32f407":
         chardev = f"socket,id=u1,host=127.0.0.1,port={port},server=on,wait=on,nodelay=on"
         return [
-            require("stm32f407").emulator,
+            require("stm32f407", compiler=False).emulator,
             "-M", "netduinoplus2",
             "-display", "none",
             "-monitor", "none",
@@ -59,7 +59,8 @@ def qemu_command(
             *extra,
             "-kernel", str(build.image(image)),
         ]  # fmt: skip
-    return [require("jetson").emulator, *extra, str(build.image("jetson")), "--pil"]
+    tools = require(build.target, compiler=False)
+    return [tools.emulator, "-L", tools.sysroot, *extra, str(build.image("jetson")), "--pil"]
 
 
 @contextmanager
@@ -99,15 +100,44 @@ def target_link(build: FirmwareBuild, log: Path, extra: tuple[str, ...] = ()) ->
             proc.wait()
 
 
+KIND_NAMES = {0: "f64", 1: "f32", 2: "fixed"}
+
+
+def hello_numeric(hello: bytes) -> str:
+    """The numeric backend a hello reply announces: f64, f32 or qF."""
+    _, kind, _, frac, *_ = _HELLO.unpack_from(hello, 1)
+    return f"q{frac}" if kind == 2 else KIND_NAMES.get(kind, f"kind {kind}")
+
+
+def hello_target(hello: bytes) -> str:
+    return hello[_HELLO.size + 1 :].decode("ascii", "replace")
+
+
 def check_hello(hello: bytes, b: Backend, lay: WireLayout, n_robots: int) -> None:
     """The firmware speaks this build's layout and holds enough robots."""
     version, kind, value_bytes, frac, max_robots, _, digest = _HELLO.unpack_from(hello, 1)
     if (kind, value_bytes, frac) != (glue.numeric_kind(b), b.bits_width // 8, getattr(b, "frac_bits", 0)):
-        raise LinkError(f"the firmware was built for another numeric backend than {b.name}")
+        raise LinkError(
+            f"the firmware was built for numeric {hello_numeric(hello)}, the run is {b.name}: "
+            "build it for this numeric or pass --numeric " + hello_numeric(hello)
+        )
     if digest != lay.digest():
         raise LinkError("the firmware's struct layout differs from the host's: rebuild it")
     if n_robots > max_robots:
         raise ConfigError(f"robots: the firmware holds {max_robots} robots, the scenario has {n_robots}")
+
+
+def neighbour_slots(hello: bytes, b: Backend, first: tuple[int, ...] = ()) -> int:
+    """The neighbour slots of an image built elsewhere: the count whose wire layout has the
+    hello's layout hash (tried first: ``first``, then 1..1024)."""
+    digest = _HELLO.unpack_from(hello, 1)[-1]
+    for k in (*first, *range(1, 1025)):
+        if wire_layout(b, k).digest() == digest:
+            return k
+    raise LinkError(
+        f"the image's struct layout (hash {digest:#010x}) is no {b.name} build of this busr version: "
+        "export or build it again from this checkout"
+    )
 
 
 def run_pil(
@@ -134,7 +164,7 @@ def run_pil(
     actuators = actuators or cfg.actuators
     b = make_backend(numeric)
     check_fixed_limits(cfg, b)
-    require(target)
+    require(target, compiler=build is None)
     if build is None:
         with tempfile.TemporaryDirectory(prefix="busr-pil-") as tmp:
             fw = build_firmware(target, numeric, Path(tmp), config_file)
@@ -145,19 +175,25 @@ def run_pil(
             )  # fmt: skip
     if build.numeric != b.name or build.target != target:
         raise ValueError(f"build is {build.target} {build.numeric}, run is {target} {b.name}")
-    if cfg.max_neighbours > build.max_neighbours:
-        raise ConfigError(
-            f"graph.adjacency: a robot hears {cfg.max_neighbours} neighbours, the firmware has "
-            f"{build.max_neighbours} slots (build it with --config)"
-        )
+    if build.max_neighbours is not None:
+        _check_slots(cfg, build.max_neighbours)
     t0 = time.perf_counter()
     with target_link(build, Path(build.out) / "emulator.log", emulator_args) as link:
-        device = LinkDevice(link, b, build, target)
+        device = LinkDevice(link, b, build, target, first=(cfg.max_neighbours, 8))
+        _check_slots(cfg, device.max_neighbours)
         r = closed_loop(
             cfg, b, controller, actuators, device,
             max_steps=max_steps, keep_going=keep_going, progress=progress, around_steps=around_steps,
         )  # fmt: skip
     return dataclasses.replace(r, seconds=time.perf_counter() - t0)  # boot and shutdown included
+
+
+def _check_slots(cfg: Config, slots: int) -> None:
+    if cfg.max_neighbours > slots:
+        raise ConfigError(
+            f"graph.adjacency: a robot hears {cfg.max_neighbours} neighbours, the firmware has "
+            f"{slots} slots (build it with --config)"
+        )
 
 
 class LinkDevice:
@@ -167,12 +203,20 @@ class LinkDevice:
 
     robot_major = True  # the first mismatch in reply order: robot by robot, outputs then state
 
-    def __init__(self, link: Link, b: Backend, build: FirmwareBuild, target: str) -> None:
+    def __init__(
+        self, link: Link, b: Backend, build: FirmwareBuild, target: str, first: tuple[int, ...] = ()
+    ) -> None:
         self.link = link
         self.b = b
         self.call = f"pil-{target}"
-        self.max_neighbours = build.max_neighbours
-        self.lay = wire_layout(b, build.max_neighbours)
+        if build.max_neighbours is None:  # an image built elsewhere: its hello says
+            check_hello_target(link.hello, target)
+            if hello_numeric(link.hello) != b.name:
+                check_hello(link.hello, b, wire_layout(b, 1), 0)  # raises, naming the image's numeric
+            self.max_neighbours = neighbour_slots(link.hello, b, first)
+        else:
+            self.max_neighbours = build.max_neighbours
+        self.lay = wire_layout(b, self.max_neighbours)
         self.params: Sequence[RobotParams] = ()
 
     def prepare(self, params: Sequence[RobotParams]) -> None:
@@ -191,6 +235,13 @@ class LinkDevice:
         out = np.array([lay.outputs.unpack_bits(rec[:osize]) for rec in records], dtype=np.uint64)
         state = np.array([lay.state.unpack_bits(rec[osize:]) for rec in records], dtype=np.uint64)
         return out, state
+
+
+def check_hello_target(hello: bytes, target: str) -> None:
+    """The image's hello names the target it was built for (``stm32f407``, ``jetson``, ...)."""
+    name = hello_target(hello)
+    if name != target:
+        raise LinkError(f"the image answers as target {name!r}, the run is {target}")
 
 
 def _records(reply: bytes, k: int, n: int, size: int) -> list[bytes]:

@@ -16,6 +16,10 @@ APT = {
     "arm-linux-gnueabihf-size": "binutils-arm-linux-gnueabihf",
     "armhf libc (libc.a)": "libc6-dev-armhf-cross",
     "qemu-arm": "qemu-user",
+    "aarch64-linux-gnu-gcc": "gcc-aarch64-linux-gnu",
+    "aarch64-linux-gnu-size": "binutils-aarch64-linux-gnu",
+    "arm64 libc (libc.a)": "libc6-dev-arm64-cross",
+    "qemu-aarch64": "qemu-user",
 }
 
 
@@ -26,6 +30,7 @@ class Tools:
     emulator: str
     libc_probe: str  # a library the link needs: missing -> the C library package is missing
     libc_name: str
+    sysroot: str = ""  # Linux targets: the C library's root (qemu-user -L, for dynamic images)
 
 
 TOOLS = {
@@ -42,8 +47,21 @@ TOOLS = {
         "qemu-arm",
         "-print-file-name=libc.a",
         "armhf libc (libc.a)",
+        "/usr/arm-linux-gnueabihf",
+    ),
+    "jetson-aarch64": Tools(
+        "aarch64-linux-gnu-gcc",
+        "aarch64-linux-gnu-size",
+        "qemu-aarch64",
+        "-print-file-name=libc.a",
+        "arm64 libc (libc.a)",
+        "/usr/aarch64-linux-gnu",
     ),
 }
+
+FIRMWARE_TARGETS = tuple(TOOLS)
+"""The targets with firmware (``busr firmware``, ``busr pil``)."""
+LINUX_TARGETS = ("jetson", "jetson-aarch64")
 
 
 class ToolchainMissingError(RuntimeError):
@@ -62,11 +80,12 @@ def in_ci() -> bool:
     return os.environ.get("CI", "").lower() in ("1", "true", "yes")
 
 
-def missing_tools(target: str, emulator: bool = True) -> list[str]:
-    """What ``target`` needs and this machine lacks (empty: everything is there)."""
+def missing_tools(target: str, emulator: bool = True, compiler: bool = True) -> list[str]:
+    """What ``target`` needs and this machine lacks (empty: everything is there).
+    ``compiler=False``: only the emulator (running an image built elsewhere)."""
     t = TOOLS[target]
-    missing = [c for c in (t.cc, t.size) if shutil.which(c) is None]
-    if t.cc not in missing:
+    missing = [c for c in (t.cc, t.size) if compiler and shutil.which(c) is None]
+    if compiler and t.cc not in missing:
         probe = subprocess.run([t.cc, t.libc_probe], capture_output=True, text=True).stdout.strip()
         if not os.path.isabs(probe):
             missing.append(t.libc_name)
@@ -75,9 +94,9 @@ def missing_tools(target: str, emulator: bool = True) -> list[str]:
     return missing
 
 
-def require(target: str, emulator: bool = True) -> Tools:
+def require(target: str, emulator: bool = True, compiler: bool = True) -> Tools:
     """The tools of ``target``, or ToolchainMissingError naming the apt packages."""
-    missing = missing_tools(target, emulator)
+    missing = missing_tools(target, emulator, compiler)
     if missing:
         raise ToolchainMissingError(missing)
     return TOOLS[target]

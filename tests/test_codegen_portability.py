@@ -60,7 +60,20 @@ def test_headers_compile_as_cpp(numeric: str, tmp_path: Path, require_tool) -> N
     assert 'extern "C"' in code.files["busr_controller.h"]
 
 
-@pytest.mark.parametrize(("target", "numeric"), [("stm32f407", "f32"), ("jetson", "f64"), ("jetson", "f32")])
+FUSED = ("vfma", "vfms", "vfnm", "fmadd", "fmsub", "fnmadd", "fnmsub", "fmla", "fmls")
+"""Fused multiply-adds: ARMv7 VFP/NEON (vfma.f32/f64, ...) and AArch64 (fmadd, vector fmla, ...)."""
+
+
+@pytest.mark.parametrize(
+    ("target", "numeric"),
+    [
+        ("stm32f407", "f32"),
+        ("jetson", "f64"),
+        ("jetson", "f32"),
+        ("jetson-aarch64", "f64"),
+        ("jetson-aarch64", "f32"),
+    ],
+)
 def test_no_fused_multiply_add_under_ide_flags(
     target: str, numeric: str, tmp_path: Path, require_tool
 ) -> None:
@@ -77,7 +90,7 @@ def test_no_fused_multiply_add_under_ide_flags(
             r = _compile(cc, [*ide, *extra], tmp_path / name, obj)
             assert r.returncode == 0, r.stderr
             dis = subprocess.run([objdump, "-d", str(obj)], capture_output=True, text=True, check=True).stdout
-            fused = [ln for ln in dis.splitlines() if any(op in ln for op in ("vfma", "vfms", "vfnm"))]
+            fused = [ln for ln in dis.splitlines() if any(f"\t{op}" in ln for op in FUSED)]
             assert fused == [], f"{name} {extra}: {fused[:3]}"
 
 

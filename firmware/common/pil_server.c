@@ -1,4 +1,12 @@
 /* PIL request/response server (see pil_server.h).  Static buffers only. */
+
+/* The FPU check ('F') computes a * b + a as two rounded operations, under any build flags (an
+ * IDE's gnu11 default would fuse it into one vfma), as the generated sources pin it. */
+#if defined(__clang__)
+#pragma STDC FP_CONTRACT OFF
+#elif defined(__GNUC__)
+#pragma GCC optimize ("fp-contract=off")
+#endif
 #include "pil_server.h"
 
 #include <math.h>

@@ -1,4 +1,4 @@
-/* busr-jetson: the formation controller on the Jetson (32-bit ARMv7 Cortex-A15, Linux).
+/* busr-jetson: the formation controller on the Jetson (Linux; TK1 Cortex-A15 or AArch64).
  *
  *   busr-jetson --pil
  *       PIL server on stdin/stdout (firmware/common/pil_server.h): the host sends parameters
@@ -8,7 +8,10 @@
  *       typed inputs) to stdin and reads the replies on stdout; after every step the thrust
  *       and servo commands go to the robot's STM32F407 as one THRUST_CMD + SERVO_CMD pair over
  *       SocketCAN or a serial port (COBS + CRC-16), and the MCU's status frames are reported on
- *       stderr.
+ *       stderr.  Built with busr_config.h (-DBUSR_HAVE_CONFIG), robot N's parameters are in
+ *       slot 0 from the start: no parameter upload is needed.
+ *
+ * The same source builds for the TK1 (32-bit ARMv7) and the 64-bit Jetsons (AArch64).
  */
 #define _DEFAULT_SOURCE
 #include <errno.h>
@@ -21,6 +24,15 @@
 #include "link.h"
 #include "pil_glue.h"
 #include "pil_server.h"
+#ifdef BUSR_HAVE_CONFIG
+#include "busr_config.h" /* the scenario's parameters, built in */
+#endif
+
+#if defined(__aarch64__)
+#define TARGET_NAME "jetson-aarch64" /* Nano, TX2, Xavier, Orin: Cortex-A57 / Carmel / A78AE */
+#else
+#define TARGET_NAME "jetson" /* TK1: Cortex-A15 */
+#endif
 
 typedef struct {
     int in_fd;
@@ -124,7 +136,7 @@ int main(int argc, char **argv)
             return usage();
         }
     }
-    pil_transport_t t = {read_byte, write_all, &io, "jetson", 0};
+    pil_transport_t t = {read_byte, write_all, &io, TARGET_NAME, 0};
     if (!pil) {
         if ((can == 0) == (serial == 0) || robot < 1 || robot > (long)BUSR_MAX_ROBOT) {
             return usage();
@@ -136,6 +148,13 @@ int main(int argc, char **argv)
             return 1;
         }
         t.after_step = send_commands;
+#ifdef BUSR_HAVE_CONFIG
+        for (unsigned i = 0; i < BUSR_CONFIG_ROBOTS; i++) {
+            if (busr_config_robot_numbers[i] == robot) {
+                (void)pil_glue_load(0, busr_config_robots[i]); /* slot 0; a 'P' request replaces it */
+            }
+        }
+#endif
     }
     int code = pil_serve(&t);
     return code < 0 ? 0 : code;

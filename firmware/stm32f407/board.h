@@ -6,7 +6,17 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "busr_protocol.h" /* the control period */
 #include "stm32f407_regs.h"
+
+/* ---- the board: every pin, the crystal (one header per board, boards/) ---- */
+#if defined(BUSR_BOARD_STM32F407VG)
+#include "boards/stm32f407vg.h"
+#elif defined(BUSR_BOARD_NETDUINOPLUS2)
+#include "boards/netduinoplus2.h"
+#else
+#include "boards/stm32f407zgt6.h" /* the paper's board */
+#endif
 
 /* ---- clocks (rcc.c) ---- */
 typedef struct {
@@ -17,6 +27,7 @@ typedef struct {
     int on_pll;             /* 0: HSE or PLL did not lock, running on the 16 MHz HSI */
 } clocks_t;
 void clocks_init(clocks_t *out);
+/* A pin (BOARD_PIN_*: port base, pin, alternate function) in that function; enables its port. */
 void gpio_set_af(uint32_t port_base, unsigned pin, unsigned af, int pull_up);
 
 /* ---- USART1 (usart.c): interrupt-driven receive ring, polled transmit ---- */
@@ -38,8 +49,8 @@ int bxcan_send(const can_frame_t *f);                 /* 0, or -1 if no mailbox 
 int bxcan_receive(can_frame_t *f);                    /* 1 if a frame was taken from the ring */
 uint32_t bxcan_dropped(void);
 
-/* ---- PWM (pwm.c): TIM3 CH1..4 = thrusters 1..4, TIM4 CH1..4 = servos 1..4, 50 Hz ---- */
-#define PWM_PERIOD_US 20000u
+/* ---- PWM (pwm.c): TIM3 CH1..4 = thrusters 1..4, TIM4 CH1..4 = servos 1..4 ---- */
+#define PWM_PERIOD_US BUSR_CONTROL_PERIOD_US /* one pulse per control step */
 #define THRUST_US_MIN 1000u   /* ESC: zero thrust */
 #define THRUST_US_MAX 2000u   /* ESC: F_max */
 #define SERVO_US_NEUTRAL 1500u

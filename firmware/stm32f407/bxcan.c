@@ -1,4 +1,4 @@
-/* bxCAN1 on PB8 (RX) / PB9 (TX), classic CAN 2.0 (RM0090 32).  Bit timing for 42 MHz APB1:
+/* bxCAN1 on BOARD_PIN_CAN1_RX / _TX (PB8 / PB9 on the ZGT6), classic CAN 2.0 (RM0090 32).  Bit timing for 42 MHz APB1:
  * prescaler 42 MHz / (bitrate * 14 tq), 1 + 11 + 2 tq, sample point 85.7 %.  One filter bank
  * in mask mode accepts every frame into FIFO 0; the protocol receiver does the filtering.
  * FIFO 0 pending interrupt -> a ring buffer drained by the control loop. */
@@ -27,10 +27,9 @@ static int wait_msr(uint32_t mask, uint32_t value)
 
 int bxcan_init(uint32_t pclk1_hz, uint32_t bitrate)
 {
-    RCC_AHB1ENR |= RCC_AHB1ENR_GPIOBEN;
     RCC_APB1ENR |= RCC_APB1ENR_CAN1EN;
-    gpio_set_af(GPIOB_BASE, 8u, CAN1_AF, 1);
-    gpio_set_af(GPIOB_BASE, 9u, CAN1_AF, 0);
+    gpio_set_af(BOARD_PIN_CAN1_RX, 1);
+    gpio_set_af(BOARD_PIN_CAN1_TX, 0);
 
     CAN_MCR = (CAN_MCR & ~CAN_MCR_SLEEP) | CAN_MCR_INRQ; /* leave sleep, enter initialisation */
     if (wait_msr(CAN_MSR_INAK | CAN_MSR_SLAK, CAN_MSR_INAK) != 0) {

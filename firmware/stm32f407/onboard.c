@@ -10,6 +10,12 @@
 #include "busr_protocol.h"
 #include "pil_glue.h"
 #include "pil_server.h"
+#ifdef BUSR_HAVE_CONFIG
+#include "busr_config.h" /* the scenario's parameters, built in: no upload needed */
+#if BUSR_CONFIG_STEP_US != BUSR_CONTROL_PERIOD_US
+#error "busr_config.h: the scenario's control step is not the firmware's control period (BUSR_CONTROL_PERIOD_US)"
+#endif
+#endif
 
 #define SLOT 0u
 #define S_HEADER 9u                   /* 'S' u32 seq, u8 count, u8 slot, u16 len */
@@ -70,6 +76,13 @@ void onboard_init(uint8_t robot)
     ob.robot = robot;
     ob.need_reset = 1;
     ob.wd_state = BUSR_WD_WAITING;
+#ifdef BUSR_HAVE_CONFIG
+    for (unsigned i = 0; i < BUSR_CONFIG_ROBOTS; i++) {
+        if (busr_config_robot_numbers[i] == robot && pil_glue_load(SLOT, busr_config_robots[i]) == 0) {
+            ob.have_params = 1; /* an upload ('P') still replaces them */
+        }
+    }
+#endif
 }
 
 static void params(size_t n)

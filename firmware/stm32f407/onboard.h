@@ -1,6 +1,10 @@
 /* On-board controller mode of the deployment image (busr-onboard.elf, main.c built with
  * -DBUSR_ONBOARD): the generated controller runs on the MCU in the 50 Hz loop.
  *
+ * Built with busr_config.h (-DBUSR_HAVE_CONFIG: busr codegen/firmware build/firmware export with
+ * --config), the image holds its robot's parameters (the entry of busr_config_robots whose number
+ * is the robot id) and steps as soon as inputs arrive; an upload replaces them.
+ *
  * USART1 carries, next to the serial protocol's packets, frames (busr_frame_*, the generated COBS + CRC-16 framing) in
  * the PIL wire layout (pil/layout.py; all integers little endian):
  *   'H'                                  -> 'h' hello as in PIL (max robots 1)

@@ -1,11 +1,15 @@
 /* Actuator PWM (RM0090 18.3.9, PWM mode 1 with preload): 1 us counter tick, 20 ms period.
- * TIM3 CH1..CH4 on PC6..PC9 drive the four thruster ESCs, TIM4 CH1..CH4 on PD12..PD15 the
- * four servos.  Pulse widths are clamped to the ESC / servo range here, whatever the caller. */
+ * TIM3 CH1..CH4 drive the four thruster ESCs, TIM4 CH1..CH4 the four servos (pins:
+ * BOARD_PIN_THRUSTER1..4 and BOARD_PIN_SERVO1..4, PC6..PC9 and PD12..PD15 on the ZGT6).  The
+ * period is the control period: one pulse per step.  Pulse widths are clamped to the ESC / servo range here, whatever the caller. */
 #include "board.h"
 #include "busr_protocol.h"
 
 #define SERVO_US_MIN 1000u
 #define SERVO_US_MAX 2000u
+
+/* C99 compile-time check: the period fits the 16-bit timers at 1 us and is longer than a pulse */
+typedef char pwm_period_fits[(PWM_PERIOD_US <= 65536u && PWM_PERIOD_US > THRUST_US_MAX) ? 1 : -1];
 
 static void timer_init(uint32_t base, uint32_t tim_clk_hz, uint32_t idle_us)
 {
@@ -24,14 +28,17 @@ static void timer_init(uint32_t base, uint32_t tim_clk_hz, uint32_t idle_us)
 
 void pwm_init(uint32_t tim_clk_hz)
 {
-    RCC_AHB1ENR |= RCC_AHB1ENR_GPIOCEN | RCC_AHB1ENR_GPIODEN;
     RCC_APB1ENR |= RCC_APB1ENR_TIM3EN | RCC_APB1ENR_TIM4EN;
     timer_init(TIM3_BASE, tim_clk_hz, THRUST_US_MIN);
     timer_init(TIM4_BASE, tim_clk_hz, SERVO_US_NEUTRAL);
-    for (unsigned i = 0; i < 4u; i++) {
-        gpio_set_af(GPIOC_BASE, 6u + i, TIM_AF, 0);
-        gpio_set_af(GPIOD_BASE, 12u + i, TIM_AF, 0);
-    }
+    gpio_set_af(BOARD_PIN_THRUSTER1, 0);
+    gpio_set_af(BOARD_PIN_THRUSTER2, 0);
+    gpio_set_af(BOARD_PIN_THRUSTER3, 0);
+    gpio_set_af(BOARD_PIN_THRUSTER4, 0);
+    gpio_set_af(BOARD_PIN_SERVO1, 0);
+    gpio_set_af(BOARD_PIN_SERVO2, 0);
+    gpio_set_af(BOARD_PIN_SERVO3, 0);
+    gpio_set_af(BOARD_PIN_SERVO4, 0);
 }
 
 static uint32_t clamp_us(uint32_t us, uint32_t lo, uint32_t hi)

@@ -1,11 +1,12 @@
-/* Clock tree (RM0090 6.2, 7.3): HSE 8 MHz -> PLL (M 8, N 336, P 2, Q 7) -> SYSCLK 168 MHz,
+/* Clock tree (RM0090 6.2, 7.3): HSE (BOARD_HSE_HZ) / BOARD_PLL_M = 1 MHz -> PLL (N 336, P 2,
+ * Q 7) -> SYSCLK 168 MHz,
  * AHB /1, APB1 /4 = 42 MHz (timers 84 MHz), APB2 /2 = 84 MHz.  Every wait is bounded: if the
  * crystal or the PLL does not come up the firmware stays on the 16 MHz HSI and says so. */
 #include "board.h"
 
-#define HSE_HZ 8000000u
+#define HSE_HZ BOARD_HSE_HZ
 #define HSI_HZ 16000000u
-#define PLL_M 8u
+#define PLL_M BOARD_PLL_M
 #define PLL_N 336u
 #define PLL_P 2u
 #define PLL_Q 7u
@@ -61,6 +62,8 @@ void clocks_init(clocks_t *out)
 
 void gpio_set_af(uint32_t port_base, unsigned pin, unsigned af, int pull_up)
 {
+    RCC_AHB1ENR |= 1u << ((port_base - GPIOA_BASE) / 0x400u); /* GPIOxEN, x from the port address */
+    (void)RCC_AHB1ENR; /* read back: the port clock is on before its registers are written */
     uint32_t two = 2u * pin;
     GPIO_MODER(port_base) = (GPIO_MODER(port_base) & ~(3u << two)) | (GPIO_MODE_AF << two);
     GPIO_OSPEEDR(port_base) = (GPIO_OSPEEDR(port_base) & ~(3u << two)) | (GPIO_SPEED_HIGH << two);

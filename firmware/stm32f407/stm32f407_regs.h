@@ -1,4 +1,4 @@
-/* STM32F407VG register map: only the registers and bits this firmware uses.
+/* STM32F407 register map (every xG part and the F405): only the registers and bits this firmware uses.
  *
  * Peripheral addresses and bit positions from RM0090 (STM32F405/415/407/417 reference manual,
  * rev. 19); core registers from PM0214 (Cortex-M4 programming manual).  Section numbers are
@@ -61,10 +61,7 @@
 #define RCC_CFGR_PPRE1_DIV4 (5u << 10) /* [12:10] APB1 = HCLK / 4 */
 #define RCC_CFGR_PPRE2_DIV2 (4u << 13) /* [15:13] APB2 = HCLK / 2 */
 
-#define RCC_AHB1ENR_GPIOAEN (1u << 0)
-#define RCC_AHB1ENR_GPIOBEN (1u << 1)
-#define RCC_AHB1ENR_GPIOCEN (1u << 2)
-#define RCC_AHB1ENR_GPIODEN (1u << 3)
+/* RCC_AHB1ENR bit n (n = 0 for A .. 8 for I): GPIO port n, whose registers are at GPIOA_BASE + n * 0x400 */
 #define RCC_APB1ENR_TIM3EN (1u << 1)
 #define RCC_APB1ENR_TIM4EN (1u << 2)
 #define RCC_APB1ENR_CAN1EN (1u << 25)
@@ -81,6 +78,11 @@
 #define GPIOB_BASE 0x40020400u
 #define GPIOC_BASE 0x40020800u
 #define GPIOD_BASE 0x40020C00u
+#define GPIOE_BASE 0x40021000u
+#define GPIOF_BASE 0x40021400u
+#define GPIOG_BASE 0x40021800u
+#define GPIOH_BASE 0x40021C00u
+#define GPIOI_BASE 0x40022000u
 #define GPIO_MODER(b) REG32((b) + 0x00u)   /* 2 bits per pin: 10 = alternate function */
 #define GPIO_OSPEEDR(b) REG32((b) + 0x08u) /* 2 bits per pin: 10 = high speed */
 #define GPIO_PUPDR(b) REG32((b) + 0x0Cu)   /* 2 bits per pin: 01 = pull-up */
@@ -105,7 +107,6 @@
 #define USART_CR1_TE (1u << 3)
 #define USART_CR1_RXNEIE (1u << 5)
 #define USART_CR1_UE (1u << 13)
-#define USART1_AF 7u /* PA9 TX, PA10 RX (datasheet DS8626 table 9) */
 
 /* ---- General-purpose timers TIM3/TIM4 (RM0090 18.4) ---------------------------------- */
 #define TIM3_BASE 0x40000400u
@@ -123,7 +124,6 @@
 #define TIM_EGR_UG (1u << 0)
 #define TIM_CCMR_PWM1_PRELOAD 0x68u /* OCxM = 110 (PWM mode 1) | OCxPE, low byte of a channel */
 #define TIM_CCER_CCE(ch) (1u << (4u * (uint32_t)(ch)))
-#define TIM_AF 2u /* TIM3 CH1..4 on PC6..PC9, TIM4 CH1..4 on PD12..PD15 */
 
 /* ---- Independent watchdog (RM0090 21.4) ---------------------------------------------- */
 #define IWDG_BASE 0x40003000u
@@ -181,7 +181,6 @@
 #define CAN_BTR_TS1_POS 16u
 #define CAN_BTR_TS2_POS 20u
 #define CAN_BTR_SJW_POS 24u
-#define CAN1_AF 9u /* PB8 RX, PB9 TX */
 
 /* ---- Cortex-M4 core (PM0214 4.3-4.6) ------------------------------------------------- */
 #define SCB_VTOR REG32(0xE000ED08u)

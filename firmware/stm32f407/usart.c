@@ -1,4 +1,4 @@
-/* USART1 on PA9 (TX) / PA10 (RX), 8N1 (RM0090 30.6).  Receive: RXNE interrupt into a ring
+/* USART1 on BOARD_PIN_USART1_TX / _RX (PA9 / PA10 on the ZGT6), 8N1 (RM0090 30.6).  Receive: RXNE interrupt into a ring
  * buffer; transmit: polled on TXE.  QEMU models no baud rate, silicon needs BRR. */
 #include "board.h"
 
@@ -11,10 +11,9 @@ static volatile uint32_t rx_dropped;
 
 void usart1_init(uint32_t pclk2_hz, uint32_t baud)
 {
-    RCC_AHB1ENR |= RCC_AHB1ENR_GPIOAEN;
     RCC_APB2ENR |= RCC_APB2ENR_USART1EN;
-    gpio_set_af(GPIOA_BASE, 9u, USART1_AF, 0);
-    gpio_set_af(GPIOA_BASE, 10u, USART1_AF, 1);
+    gpio_set_af(BOARD_PIN_USART1_TX, 0);
+    gpio_set_af(BOARD_PIN_USART1_RX, 1);
     USART1_CR1 = 0;
     USART1_CR2 = 0; /* 1 stop bit */
     USART1_CR3 = 0; /* no flow control */

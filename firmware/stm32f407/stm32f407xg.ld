@@ -1,6 +1,7 @@
-/* STM32F407VG: 1 MiB flash, 128 KiB SRAM (SRAM1 112 KiB + SRAM2 16 KiB, contiguous) and
- * 64 KiB core-coupled memory (RM0090 2.3).  The stack sits at the top of SRAM (QEMU's
- * netduinoplus2 maps no CCM); .ccmram is available for data the DMA never touches. */
+/* STM32F407xG (the ZGT6 and the VG) and the F405RG of the emulation: 1 MiB flash, 128 KiB SRAM
+ * (SRAM1 112 KiB + SRAM2 16 KiB, contiguous) and 64 KiB core-coupled memory (RM0090 2.3).  The
+ * stack sits at the top of SRAM (QEMU's netduinoplus2 maps no CCM); .ccmram is available for
+ * data the DMA never touches. */
 ENTRY(Reset_Handler)
 
 MEMORY

@@ -1,0 +1,204 @@
+"""``busr firmware export``: a self-contained firmware project for one robot of a scenario.
+
+The folder holds the generated sources (controller, the robot's ``busr_config``, protocol, PIL
+glue), the firmware glue copied from ``firmware/``, a ``CMakeLists.txt`` with a toolchain file
+under ``cmake/``, a plain ``Makefile``, the size and stack report tool (``tools/``), the
+scenario file, ``busr-export.json`` (the inputs) and a README with the board's pin map and how
+to build, flash and connect.  Nothing in it refers back to this checkout; the same inputs give
+byte-identical files.  What goes into each image is ``pil.project``'s description, the one
+``busr firmware build`` compiles.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import shlex
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import jinja2
+
+import busr
+from busr.params import ConfigError, load_config
+from busr.protocol import spec
+from codegen.targets import WARNING_FLAGS
+from pil import boards
+from pil.build import ANALYSIS_FLAGS, LINUX_LINK, STM32_LINK
+from pil.project import FIRMWARE_DIR, Project, make_project
+from pil.toolchain import TOOLS
+
+TEMPLATES = Path(__file__).parent / "templates" / "export"
+TOOLS_DIR = Path(__file__).parent
+GENERATED = "generated"
+EXPORT_JSON = "busr-export.json"
+
+PREFIX = {
+    "stm32f407": "arm-none-eabi",
+    "jetson": "arm-linux-gnueabihf",
+    "jetson-aarch64": "aarch64-linux-gnu",
+}
+
+
+@dataclass(frozen=True)
+class Export:
+    out: Path
+    target: str
+    numeric: str
+    robot: int
+    files: tuple[str, ...]  # every file written, relative to out
+    toolchain_file: str
+    images: tuple[str, ...]  # the files the build links: busr-pil.elf, ...
+
+    def summary(self) -> str:
+        return (
+            f"busr firmware export: {self.target} {self.numeric}, robot {self.robot} -> {self.out} "
+            f"({len(self.files)} files)\n"
+            f"  build: cmake -S {self.out} -B {self.out}/build "
+            f"-DCMAKE_TOOLCHAIN_FILE={self.out}/{self.toolchain_file} && cmake --build {self.out}/build\n"
+            f"  images: {', '.join(self.images)} (see {self.out}/README.md)"
+        )
+
+
+def _env() -> jinja2.Environment:
+    return jinja2.Environment(
+        loader=jinja2.FileSystemLoader(str(TEMPLATES)),
+        undefined=jinja2.StrictUndefined,
+        keep_trailing_newline=True,
+        trim_blocks=True,
+        lstrip_blocks=True,
+        autoescape=False,
+    )
+
+
+def _src(root: str, path: str) -> str:
+    return f"{GENERATED}/{path}" if root == "gen" else f"firmware/{path}"
+
+
+def _context(proj: Project, config: Path, robot: int) -> dict[str, Any]:
+    cfg = load_config(config)
+    t = proj.tgt
+    common = [_src(u.root, u.path) for u in proj.common]
+    images = [
+        {
+            "name": im.name,
+            "target": Path(im.file).stem if im.file.endswith(".elf") else im.file,
+            "file": im.file,
+            "sources": [_src(u.root, u.path) for u in im.units],
+            "defines": list(im.defines),
+            "summary": im.summary,
+        }
+        for im in proj.images
+    ]
+    board_defines = [d for d in proj.defines if d.startswith("BUSR_BOARD_")]
+    defines = [d for d in proj.defines if not d.startswith("BUSR_BOARD_")]
+    board = boards.read(proj.board) if proj.board else None
+    contract = [f for f in t.flags if f not in t.arch_flags and f not in WARNING_FLAGS]
+    return {
+        "version": busr.__version__,
+        "target": proj.target,
+        "description": t.description,
+        "numeric": proj.b.name,
+        "mcu": proj.mcu,
+        "robot": robot,
+        "robots": cfg.n,
+        "scenario": cfg.name,
+        "config_file": f"scenario/{config.name}",
+        "prefix": PREFIX[proj.target],
+        "arch_flags": " ".join(t.arch_flags),
+        "contract_flags": " ".join(contract),
+        "warning_flags": " ".join(WARNING_FLAGS),
+        "analysis_flags": " ".join(ANALYSIS_FLAGS),
+        "link_flags": " ".join(STM32_LINK if proj.mcu else LINUX_LINK),
+        "linker_script": f"firmware/{proj.linker_script}" if proj.linker_script else None,
+        "defines": defines,
+        "board_defines": board_defines,
+        "boards": list(boards.BOARDS.values()),
+        "board": board,
+        "board_name": proj.board,
+        "includes": [GENERATED if p == "." else _src(r, p) for r, p in proj.include_dirs],
+        "common": common,
+        "images": images,
+        "toolchain_file": f"cmake/{PREFIX[proj.target]}.cmake",
+        "apt": " ".join(t.apt_packages),
+        "emulator": TOOLS[proj.target].emulator,
+        "max_neighbours": proj.max_neighbours,
+        "baud": spec.SERIAL_BAUD,
+        "can_bitrate": spec.CAN_BITRATE,
+        "period_ms": spec.CONTROL_PERIOD_US // 1000,
+        "timeout_ms": spec.DEFAULT_TIMEOUT_PERIODS * spec.CONTROL_PERIOD_US // 1000,
+        "status_ms": spec.STATUS_PERIOD_US // 1000,
+        "quote": shlex.quote,
+    }
+
+
+def export_project(
+    target: str,
+    numeric: str,
+    config: Path,
+    robot: int,
+    out: Path,
+    *,
+    board: str | None = None,
+) -> Export:
+    """Write the project of robot ``robot`` (1-based) of scenario ``config`` into ``out``."""
+    if target not in PREFIX:
+        raise ConfigError(f"target: firmware targets are {', '.join(PREFIX)}, not {target!r}")
+    proj = make_project(target, numeric, config, robots=str(robot), board=board)
+    if out.exists() and any(out.iterdir()):
+        old = out / EXPORT_JSON
+        if not old.is_file():
+            raise ConfigError(
+                f"out: {out} is not empty and holds no earlier export (give a new or empty folder)"
+            )
+    ctx = _context(proj, config, robot)
+    files: dict[str, bytes] = {}
+    for name, text in proj.generated.items():
+        files[f"{GENERATED}/{name}"] = text.encode("utf-8")
+    for rel in proj.firmware_files:
+        files[f"firmware/{rel}"] = (FIRMWARE_DIR / rel).read_bytes()
+    for tool in ("size_report.py", "stack.py"):
+        files[f"tools/{tool}"] = (TOOLS_DIR / tool).read_bytes()
+    files[ctx["config_file"]] = config.read_bytes()
+    env = _env()
+    rendered = {
+        "CMakeLists.txt": "CMakeLists.txt.j2",
+        "Makefile": "Makefile.j2",
+        "README.md": "README.md.j2",
+        ctx["toolchain_file"]: "toolchain.cmake.j2",
+        ".gitignore": "gitignore.j2",
+    }
+    for name, template in rendered.items():
+        files[name] = env.get_template(template).render(ctx).encode("utf-8")
+    record = {
+        "generator": "busr firmware export",
+        "version": busr.__version__,
+        "target": proj.target,
+        "numeric": proj.b.name,
+        "board": proj.board,
+        "robot": robot,
+        "config": {
+            "file": ctx["config_file"],
+            "name": ctx["scenario"],
+            "sha256": hashlib.sha256(config.read_bytes()).hexdigest(),
+        },
+        "max_neighbours": proj.max_neighbours,
+        "layout_hash": proj.layout_hash,
+        "flags": list(proj.tgt.flags),
+        "images": [im.file for im in proj.images],
+        "files": {n: hashlib.sha256(b).hexdigest() for n, b in sorted(files.items())},
+    }
+    files[EXPORT_JSON] = (json.dumps(record, indent=2) + "\n").encode("utf-8")
+
+    out.mkdir(parents=True, exist_ok=True)
+    for sub in (GENERATED, "firmware", "tools", "cmake", "scenario"):
+        if (out / sub).is_dir():
+            shutil.rmtree(out / sub)  # a re-export leaves no stale source behind
+    for name, data in sorted(files.items()):
+        p = out / name
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_bytes(data)
+    images = tuple(im["file"] for im in ctx["images"])
+    return Export(out, proj.target, proj.b.name, robot, tuple(sorted(files)), ctx["toolchain_file"], images)
