@@ -146,7 +146,9 @@ def build_firmware(
     common = [compile_unit(u, obj) for u in proj.common]
     images: dict[str, Image] = {}
     for spec in proj.images:
-        objects = common + [compile_unit(u, obj / spec.name, spec.defines) for u in spec.units]
+        objects = [
+            compile_unit(u, obj / spec.name, spec.defines) for u in spec.units
+        ] + common  # as CMake links
         exe = out / spec.file
         if proj.mcu:
             assert proj.linker_script is not None

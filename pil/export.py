@@ -77,6 +77,10 @@ def _src(root: str, path: str) -> str:
     return f"{GENERATED}/{path}" if root == "gen" else f"firmware/{path}"
 
 
+def _make_objects(image: str, sources: list[str]) -> str:
+    return " ".join(f"$(OUT)/{image}/{Path(src).with_suffix('.o')}" for src in sources)
+
+
 def _context(proj: Project, config: Path, robot: int) -> dict[str, Any]:
     cfg = load_config(config)
     t = proj.tgt
@@ -87,6 +91,7 @@ def _context(proj: Project, config: Path, robot: int) -> dict[str, Any]:
             "target": Path(im.file).stem if im.file.endswith(".elf") else im.file,
             "file": im.file,
             "sources": [_src(u.root, u.path) for u in im.units],
+            "objects": _make_objects(im.name, [_src(u.root, u.path) for u in im.units]),
             "defines": list(im.defines),
             "summary": im.summary,
         }

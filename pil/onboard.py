@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 from busr.controller import RobotInputs, RobotParams
 from busr.numeric import Backend
+from busr.protocol import spec
 from pil.link import ERRORS, Link, LinkError, encode_frame
 from pil.runner import check_hello
 from sil.layout import WireLayout, wire_layout
@@ -22,7 +23,7 @@ from sil.layout import WireLayout, wire_layout
 TELEMETRY = struct.Struct("<cIIBB8H")  # 't', tick, input seq, safe reason, flags, 8 pulses (us)
 STEPPED = 1  # busr_step ran this tick
 RESET = 2  # the controller state was reset to the initial state before the step
-TIMEOUT_TICKS = 5  # inputs older than this many loop periods: safe state
+TIMEOUT_TICKS = spec.DEFAULT_TIMEOUT_PERIODS  # inputs older than this many loop periods: safe state
 
 # safe reasons (safe_reason_t of firmware/stm32f407/board.h)
 SAFE_NONE, SAFE_BOOT, SAFE_TIMEOUT, SAFE_ESTOP, SAFE_CONTROLLER, SAFE_FAULT = range(6)

@@ -134,9 +134,9 @@ def neighbour_slots(hello: bytes, b: Backend, first: tuple[int, ...] = ()) -> in
     for k in (*first, *range(1, 1025)):
         if wire_layout(b, k).digest() == digest:
             return k
-    raise LinkError(
-        f"the image's struct layout (hash {digest:#010x}) is no {b.name} build of this busr version: "
-        "export or build it again from this checkout"
+    raise ConfigError(
+        f"elf: the image's struct layout (hash {digest:#010x}) is no {b.name} build of this busr "
+        "version: export or build it again from this checkout"
     )
 
 
@@ -209,10 +209,8 @@ class LinkDevice:
         self.link = link
         self.b = b
         self.call = f"pil-{target}"
-        if build.max_neighbours is None:  # an image built elsewhere: its hello says
-            check_hello_target(link.hello, target)
-            if hello_numeric(link.hello) != b.name:
-                check_hello(link.hello, b, wire_layout(b, 1), 0)  # raises, naming the image's numeric
+        if build.max_neighbours is None:  # an image built elsewhere (--elf): its hello says
+            check_external_hello(link.hello, b, target)
             self.max_neighbours = neighbour_slots(link.hello, b, first)
         else:
             self.max_neighbours = build.max_neighbours
@@ -237,11 +235,15 @@ class LinkDevice:
         return out, state
 
 
-def check_hello_target(hello: bytes, target: str) -> None:
-    """The image's hello names the target it was built for (``stm32f407``, ``jetson``, ...)."""
+def check_external_hello(hello: bytes, b: Backend, target: str) -> None:
+    """An image built elsewhere is a PIL image of this target and numeric (ConfigError naming
+    what it is instead)."""
     name = hello_target(hello)
     if name != target:
-        raise LinkError(f"the image answers as target {name!r}, the run is {target}")
+        raise ConfigError(f"elf: the image answers as target {name!r}, not {target} (give --target {name})")
+    numeric = hello_numeric(hello)
+    if numeric != b.name:
+        raise ConfigError(f"elf: the image computes in {numeric}, not {b.name} (--numeric {numeric})")
 
 
 def _records(reply: bytes, k: int, n: int, size: int) -> list[bytes]:

@@ -42,13 +42,17 @@ class Image:
     stack_unknown: list[str] = field(default_factory=list)
 
 
-def parse_sections(size_a_output: str) -> dict[str, int]:
-    """``size -A`` output -> {section: bytes}."""
+FLASH_BASE = 0x08000000
+FLASH_SECTIONS = (".isr_vector", ".text", ".ARM.exidx")  # run from flash (the .data image follows them)
+
+
+def parse_sections(size_a_output: str) -> dict[str, tuple[int, int]]:
+    """``size -A`` output -> {section: (bytes, address)}."""
     rows = {}
     for line in size_a_output.splitlines():
         m = re.match(r"^(\.\S+)\s+(\d+)\s+(\d+)", line)
         if m:
-            rows[m.group(1)] = int(m.group(2))
+            rows[m.group(1)] = (int(m.group(2)), int(m.group(3)))
     return rows
 
 
@@ -79,16 +83,21 @@ def stack(
     return depth, path, total, unknown
 
 
-def stm32_image(elf: Path, sections: dict[str, int], ci_files: list[Path]) -> Image:
-    flash = sum(sections.get(k, 0) for k in (".isr_vector", ".text", ".ARM.exidx", ".data"))
-    ram = sections.get(".data", 0) + sections.get(".bss", 0)
+def stm32_image(elf: Path, sections: dict[str, tuple[int, int]], ci_files: list[Path]) -> Image:
+    """Flash: from 0x08000000 to the end of the ``.data`` image (alignment gaps included, so it is
+    the size of the ``.bin``); RAM: ``.data`` + ``.bss``."""
+    size = {k: v[0] for k, v in sections.items()}
+    ends = [a + n for k, (n, a) in sections.items() if k in FLASH_SECTIONS and n]
+    flash = (max(ends) - FLASH_BASE if ends else 0) + size.get(".data", 0)
+    ram = size.get(".data", 0) + size.get(".bss", 0)
     depth, path, total, unknown = stack(ci_files, "main", STM32_ISRS)
-    return Image(str(elf), flash, ram, sections.get(".stack_reserve", 0), depth, path, total, unknown)
+    return Image(str(elf), flash, ram, size.get(".stack_reserve", 0), depth, path, total, unknown)
 
 
-def linux_image(exe: Path, sections: dict[str, int], ci_files: list[Path]) -> Image:
-    text = sum(v for k, v in sections.items() if k.startswith((".text", ".rodata", ".init", ".fini", ".ARM")))
-    ram = sum(v for k, v in sections.items() if k.startswith((".data", ".bss", ".tbss", ".tdata")))
+def linux_image(exe: Path, sections: dict[str, tuple[int, int]], ci_files: list[Path]) -> Image:
+    size = {k: v[0] for k, v in sections.items()}
+    text = sum(v for k, v in size.items() if k.startswith((".text", ".rodata", ".init", ".fini", ".ARM")))
+    ram = sum(v for k, v in size.items() if k.startswith((".data", ".bss", ".tbss", ".tdata")))
     depth, path, _, unknown = stack(ci_files, "main")
     return Image(str(exe), text, ram, 0, depth, path, depth, unknown)
 

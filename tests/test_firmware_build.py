@@ -13,7 +13,14 @@ from busr.params import ConfigError
 from pil import cli, toolchain
 from pil.build import FLASH_BYTES, SRAM_BYTES, build_firmware
 
-BUILDS = [("stm32f407", "f32"), ("stm32f407", "fixed"), ("jetson", "f64"), ("jetson", "f32")]
+BUILDS = [
+    ("stm32f407", "f32"),
+    ("stm32f407", "fixed"),
+    ("jetson", "f64"),
+    ("jetson", "f32"),
+    ("jetson-aarch64", "f64"),
+    ("jetson-aarch64", "f32"),
+]
 
 
 @pytest.fixture(scope="module")
@@ -31,6 +38,8 @@ def test_builds_warning_free_with_the_numeric_contract(root: Path, target: str, 
         assert im.stack > 0 and im.stack_path[0] == "main"
     report = json.loads((Path(fw.out) / "build.json").read_text())
     assert report["target"] == target and report["layout_hash"] == fw.layout_hash
+    assert report["config_robots"] == [1, 2, 3]  # straight's parameters are built in
+    assert "#define BUSR_CONFIG_ROBOTS 3" in (Path(fw.out) / "gen" / "busr_config.h").read_text()
 
 
 @pytest.mark.parametrize("numeric", ["f32", "fixed"])

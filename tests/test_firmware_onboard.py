@@ -144,3 +144,47 @@ def test_onboard_controller_matches_the_reference_and_times_out(tmp_path: Path, 
     assert all(m.thrust_us == (1000,) * 4 and m.servo_us == (1500,) * 4 for m in after)
     assert any(st["wd_state"] == spec.WD_ACTIVE for st in status), status
     assert status[-1]["wd_state"] == spec.WD_EXPIRED and status[-1]["fault"] & spec.FAULT_TIMEOUT
+
+
+def test_onboard_controller_runs_on_its_built_in_parameters(tmp_path: Path) -> None:
+    """No upload: the image holds robot 1's parameters (busr_config.h, limited actuators as the
+    firmware runs) and steps as soon as inputs arrive, bit for bit the reference on them."""
+    fw = firmware("stm32f407", "f32", tmp_path)
+    assert fw.robot_id == ROBOT and ROBOT in fw.config_robots
+    b = make_backend("f32")
+    cfg = load_scenario("straight")
+    params = robot_params(cfg, b, 0, cfg.controller, "limited")
+    inputs = [_inputs(b, cfg, k) for k in range(STEPS // 2)]
+    port = free_port()
+    with (tmp_path / "qemu-onboard-builtin.log").open("wb") as log:
+        proc = subprocess.Popen(
+            qemu_command(fw, port, image="onboard"), stdin=subprocess.DEVNULL, stdout=log, stderr=log
+        )
+        try:
+            stream = SocketStream(port, BOOT_TIMEOUT)
+            link = Link(stream)
+            link.handshake(BOOT_TIMEOUT)
+            ob = OnboardLink(link, b, fw.max_neighbours)
+            ob.check_hello()
+            got = [m for m in ob.poll(0.2) if isinstance(m, Telemetry)]
+            assert got and all(m.reason == SAFE_BOOT and not m.stepped for m in got)  # no inputs yet
+            for k, inp in enumerate(inputs):
+                ob.send_inputs(k, inp)
+                got += ob.poll(0.02)
+            got += ob.poll(0.1)
+            stream.close()
+        finally:
+            proc.kill()
+            proc.wait()
+    tlm = [m for m in got if isinstance(m, Telemetry) and m.stepped]
+    assert len(tlm) >= STEPS // 4, "the image did not step without a parameter upload"
+    assert tlm[0].flags & 2
+    lay = ob.lay
+    s = controller.initial_state(b)
+    for m in tlm:
+        if m.flags & 2:
+            s = controller.initial_state(b)
+        out, s = controller.step(b, params, s, inputs[m.seq])
+        assert m.result == lay.outputs.pack(out) + lay.state.pack(s), f"tick {m.tick} inputs {m.seq}"
+        assert (m.thrust_us, m.servo_us) == _pulses(b, out)
+    assert any(max(m.thrust_us) > 1000 for m in tlm), "no thrust driven"

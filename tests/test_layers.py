@@ -95,14 +95,37 @@ def test_firmware_spells_no_constant_the_generated_protocol_header_defines():
         *(k * s.codes_per_unit for m in spec.MESSAGES for s in m.values if s.codes_per_unit for k in (1, 2)),
         *(s.raw_max for m in (spec.THRUST, spec.SERVO) for s in m.values),
     }
-    files = ["stm32f407/main.c", "stm32f407/main_pil.c", "stm32f407/onboard.h", "stm32f407/onboard.c"]
-    files += ["stm32f407/pwm.c", "jetson/main.c", "common/pil_server.c"]
+    firmware = ROOT / "firmware"
+    files = sorted(str(p.relative_to(firmware)) for p in firmware.rglob("*.[ch]"))
+    assert "stm32f407/boards/stm32f407zgt6.h" in files and "stm32f407/pwm.c" in files
     literal = re.compile(r"(?<![\w.])(\d+)u?\b")
     found = []
     for f in files:
         code = re.sub(r"/\*.*?\*/|//[^\n]*", "", (ROOT / "firmware" / f).read_text(), flags=re.S)
         code = re.sub(r"#define \w+_US_(MIN|MAX|NEUTRAL) \d+u", "", code)  # pulse widths: hardware
+        code = re.sub(r"case (\d+):\s*return B\1;", "", code)  # termios speed table (jetson/link.c)
         found += [f"{f}: {m[1]}" for m in literal.finditer(code) if int(m[1]) in values]
         modulo = [m[1] for m in re.finditer(r"%\s*(\d+)", code) if int(m[1]) == spec.COUNTER_MODULO]
         found += [f"{f}: % {m}" for m in modulo]
     assert not found, found
+
+
+def test_every_pin_is_written_in_its_board_header():
+    """The drivers take every pin from the board header (firmware/stm32f407/boards/): each
+    gpio_set_af call names a BOARD_PIN_ macro, and every board defines the same signals."""
+    from pil.boards import BOARDS, read
+
+    used = set()
+    for p in sorted((ROOT / "firmware" / "stm32f407").glob("*.c")):
+        code = re.sub(r"/\*.*?\*/", "", p.read_text(), flags=re.S)
+        for m in re.finditer(r"\bgpio_set_af\(\s*([^,)]*)", code):
+            arg = m[1].strip()
+            if arg.startswith("uint32_t"):  # the definition
+                continue
+            assert arg.startswith("BOARD_PIN_"), f"{p.name}: gpio_set_af({arg}, ...)"
+            used.add(arg.removeprefix("BOARD_PIN_"))
+    assert len(used) == 12  # USART1 TX/RX, CAN1 RX/TX, 4 thrusters, 4 servos
+    for name in BOARDS:
+        info = read(name)
+        assert {p.signal for p in info.pins} == used, name
+        assert len({(p.port, p.pin) for p in info.pins}) == len(info.pins), f"{name}: a pin used twice"

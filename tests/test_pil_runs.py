@@ -1,28 +1,35 @@
-"""PIL: the firmware on emulated targets (QEMU netduinoplus2 Cortex-M4F, qemu-arm Cortex-A15)
-against the Python reference, bit for bit, closed loop.
+"""PIL: the firmware on emulated targets (QEMU netduinoplus2 Cortex-M4F, qemu-arm Cortex-A15,
+qemu-aarch64 for the 64-bit Jetsons) against the Python reference, bit for bit, closed loop.
 
 CI runs the first STEPS steps of straight on the STM32 builds (the whole scenario takes about
-20 s per build there, and `busr pil` runs it whole) and the whole scenario on the Jetson build."""
+20 s per build there, and `busr pil` runs it whole) and the whole scenario on the f64 Jetson
+builds."""
 
 from __future__ import annotations
 
+import json
 import os
 import struct
+import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
-from pil_support import firmware
+from pil_support import firmware, need_toolchain
 
-from busr.scenario_files import load_scenario
+from busr.scenario_files import load_scenario, scenario_path
+from codegen.targets import TARGETS
+from pil.build import build_firmware
 from pil.link import LinkError, encode_frame
 from pil.runner import run_pil, target_link
 
 STEPS = 500  # 10 s of the scenario: the transient with the largest values and the settling
 
-# The one place the contracting flag appears: GCC fuses a*b+c into vfma on both ARM targets
-# (x86-64 without -mfma has no FMA, so host SIL cannot see this); PIL must report the change.
+# GCC fuses a*b+c into vfma / fmadd on every ARM target when allowed (x86-64 without -mfma has
+# no FMA, so host SIL could not see it); the generated sources forbid it themselves, so forcing
+# it on the command line must change nothing.
 FMA_CONTRACTION = "-ffp-contract=fast"
+FUSED = ("\tvfma", "\tvfms", "\tvfnm", "\tfmadd", "\tfmsub", "\tfnmadd", "\tfnmsub", "\tfmla", "\tfmls")
 
 
 @pytest.fixture(scope="module")
@@ -37,6 +44,8 @@ def root(tmp_path_factory: pytest.TempPathFactory) -> Path:
         ("stm32f407", "fixed", STEPS),
         ("jetson", "f64", None),
         ("jetson", "f32", STEPS),
+        ("jetson-aarch64", "f64", None),
+        ("jetson-aarch64", "f32", STEPS),
     ],
 )
 def test_straight_is_bit_exact_on_the_emulated_target(
@@ -51,13 +60,32 @@ def test_straight_is_bit_exact_on_the_emulated_target(
     assert r.call == f"pil-{target}"
 
 
-@pytest.mark.parametrize("target, numeric", [("stm32f407", "f32"), ("jetson", "f64")])
-def test_fma_contraction_is_caught_by_pil(root: Path, target: str, numeric: str) -> None:
+@pytest.mark.parametrize(
+    "target, numeric", [("stm32f407", "f32"), ("jetson", "f64"), ("jetson-aarch64", "f64")]
+)
+def test_forced_fma_contraction_changes_nothing(root: Path, target: str, numeric: str) -> None:
     fw = firmware(target, numeric, root, extra=(FMA_CONTRACTION,))
-    r = run_pil(load_scenario("straight"), target, numeric, build=fw, max_steps=20, keep_going=True)
+    objdump = TARGETS[target].compiler.replace("gcc", "objdump")
+    controller = json.loads((Path(fw.out) / "gen" / "manifest.json").read_text())["files"]
+    for name in sorted(n for n in controller if n.endswith(".c")):  # the generated controller
+        o = Path(fw.out) / "obj" / f"{Path(name).stem}.o"
+        dis = subprocess.run([objdump, "-d", str(o)], capture_output=True, text=True, check=True).stdout
+        assert not [ln for ln in dis.splitlines() if any(op in ln for op in FUSED)], o.name
+    r = run_pil(load_scenario("straight"), target, numeric, build=fw, max_steps=STEPS)
+    assert r.mismatches == 0, r.first_mismatch.describe()
+
+
+@pytest.mark.parametrize("target, numeric", [("stm32f407", "f32"), ("jetson-aarch64", "f64")])
+def test_pil_catches_a_one_ulp_change(tmp_path: Path, target: str, numeric: str) -> None:
+    """A constant one ulp off in the firmware (codegen's perturb hook; inv_sqrt2 of eq. 11 only
+    enters the achieved force of limited mode): PIL names the field at step 0."""
+    need_toolchain(target)
+    fw = build_firmware(target, numeric, tmp_path, scenario_path("straight"), perturb={"inv_sqrt2": 1})
+    cfg = load_scenario("straight")
+    r = run_pil(cfg, target, numeric, actuators="limited", build=fw, max_steps=20, keep_going=True)
     m = r.first_mismatch
-    assert r.mismatches > 0 and m is not None, "FMA contraction went unnoticed"
-    assert m.step == 0 and m.c_bits != m.python_bits
+    assert r.mismatches > 0 and m is not None, "a one-ulp change went unnoticed"
+    assert (m.step, m.robot, m.field) == (0, 0, "outputs.achieved[0]") and m.c_bits != m.python_bits
     assert r.steps == 20  # --keep-going counts through to the end
 
 

@@ -10,7 +10,7 @@
 #define PLL_N 336u
 #define PLL_P 2u
 #define PLL_Q 7u
-#define READY_SPINS 100000u
+#define READY_SPINS (1u << 17) /* polls of a ready flag: tens of ms at 16 MHz (the HSE starts within 2 ms) */
 
 static int wait_set(volatile uint32_t *reg, uint32_t mask, uint32_t value)
 {
