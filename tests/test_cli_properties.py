@@ -42,6 +42,8 @@ from busr.params import TABLE2_A1, TABLE2_A2, TABLE2_B
 from busr.protocol.spec import SERVO, THRUST, Message
 from busr.scenario_files import scenario_path, shipped_scenarios
 from codegen.targets import resolve
+from pil.boards import BOARDS
+from pil.toolchain import FIRMWARE_TARGETS
 
 EXAMPLES = {"sim": 200, "bus monitor": 120, "codegen": 80, "bus stream": 80}  # per command; others:
 OTHER_EXAMPLES = 50
@@ -263,6 +265,22 @@ def bad_input_dir(draw: st.DrawFn) -> str:
     kind = draw(st.sampled_from(["missing", "a file", "too long"]))
     event(f"input folder: {kind}")
     return {"missing": "nosuch-folder", "a file": "afile", "too long": draw(LONG_NAME)}[kind]
+
+
+@st.composite
+def bad_elf_file(draw: st.DrawFn) -> str:
+    """A --elf argument no emulator should be started for."""
+    kind = draw(st.sampled_from(["missing", "a folder", "too long", "random bytes", "text", "truncated ELF"]))
+    event(f"elf file: {kind}")
+    if kind in ("missing", "a folder", "too long"):
+        return {"missing": "nosuch.elf", "a folder": "adir", "too long": draw(LONG_NAME) + ".elf"}[kind]
+    data = {
+        "random bytes": lambda: draw(st.binary(max_size=64)),
+        "text": lambda: b"this is a README\n",
+        "truncated ELF": lambda: b"\x7fELF\x01\x01\x01" + draw(st.binary(max_size=40)),
+    }[kind]()
+    Path("bad.elf").write_bytes(data)
+    return "bad.elf"
 
 
 # ---------------------------------------------------------------------------------------- configs
@@ -712,7 +730,7 @@ COMMANDS: dict[str, Command] = {
     "codegen": Command(
         ["codegen", "--target", "host", "--numeric", "f64", "--out", "gen"],
         {
-            "--target": lambda: bad_choice(("host", "jetson", "stm32f407")),
+            "--target": lambda: bad_choice(("host", "jetson", "jetson-aarch64", "stm32f407")),
             "--numeric": lambda: bad_numeric("host"),
             "--config": lambda: bad_config_file(),
             "--max-neighbours": lambda: bad_int(1, 1024),
@@ -750,8 +768,9 @@ COMMANDS: dict[str, Command] = {
     "pil": Command(
         ["pil", "--target", "jetson", "--numeric", "f64", "--steps", "3"],
         {
-            "--target": lambda: bad_choice(("stm32f407", "jetson")),
+            "--target": lambda: bad_choice(FIRMWARE_TARGETS),
             "--numeric": _targets_numerics("jetson"),
+            "--elf": lambda: bad_elf_file(),
             "--scenario": lambda: TEXT.filter(lambda s: s not in shipped_scenarios()),
             "--controller": lambda: bad_choice(("adrc", "pid")),
             "--steps": lambda: bad_int(1),
@@ -764,13 +783,27 @@ COMMANDS: dict[str, Command] = {
     "firmware build": Command(
         ["firmware", "build", "--target", "stm32f407", "--numeric", "f32", "--out", "fw"],
         {
-            "--target": lambda: bad_choice(("stm32f407", "jetson")),
+            "--target": lambda: bad_choice(FIRMWARE_TARGETS),
             "--numeric": _targets_numerics("stm32f407"),
             "--config": lambda: bad_config_file(),
+            "--board": lambda: bad_choice(tuple(BOARDS)),
             "--out": lambda: bad_output_dir(),
             "--json": lambda: bad_output_file(stdout=True),
         },
         required=("--target", "--numeric", "--out"),
+    ),
+    "firmware export": Command(
+        ["firmware", "export", "--target", "stm32f407", "--numeric", "f32", "--config", "good.toml",
+         "--robot", "1", "--out", "project"],  # fmt: skip
+        {
+            "--target": lambda: bad_choice(FIRMWARE_TARGETS),
+            "--numeric": _targets_numerics("stm32f407"),
+            "--config": lambda: bad_config_file(),
+            "--robot": lambda: bad_int(1, 3),
+            "--board": lambda: bad_choice(tuple(BOARDS)),
+            "--out": lambda: bad_output_dir(),
+        },
+        required=("--target", "--numeric", "--config", "--robot", "--out"),
     ),
     "bus stream": Command(
         [

@@ -36,16 +36,21 @@ STEPS = 40  # valid inputs streamed at 50 Hz
 FAULTY = 3  # then inputs outside the position limit (the controller reports FAULT_INPUT)
 
 
+THRUST_RAW_MAX = spec.THRUST.signal("thrust_1").raw_max  # the code of 3.8 N: 2000 us
+SERVO_CODES_PER_RAD = spec.SERVO.signal("servo_1").codes_per_unit
+SERVO_US_PER_RAD = 636  # firmware/stm32f407/board.h: the servo's calibration, hardware
+
+
 def _thrust_us(code: int) -> int:
     """firmware/stm32f407/pwm.c pwm_thrust_code_us, then the ESC clamp."""
-    us = 1000 if code <= 0 else 1000 + (code * 1000 + 7600 // 2) // 7600
+    us = 1000 if code <= 0 else 1000 + (code * 1000 + THRUST_RAW_MAX // 2) // THRUST_RAW_MAX
     return min(max(us, 1000), 2000)
 
 
 def _servo_us(code: int) -> int:
     """pwm_servo_code_us (C division truncates toward zero), then the servo clamp."""
-    n = code * 636 * 2 + (5000 if code >= 0 else -5000)
-    delta = abs(n) // 10000 * (1 if n >= 0 else -1)
+    n = code * SERVO_US_PER_RAD * 2 + (SERVO_CODES_PER_RAD if code >= 0 else -SERVO_CODES_PER_RAD)
+    delta = abs(n) // (2 * SERVO_CODES_PER_RAD) * (1 if n >= 0 else -1)
     return min(max(1500 + delta, 1000), 2000)
 
 
