@@ -7,7 +7,6 @@ import argparse
 import math
 
 from bus.realtime import Pacer
-from bus.serial_port import SerialOptions
 from bus.stream import StreamReport
 from busr.cli_checks import check_int, json_on_stdout, output_file, write_json
 from busr.cliutil import log, plural, progress
@@ -93,11 +92,12 @@ def register(bsub: argparse._SubParsersAction, link_arguments) -> None:
 
 
 def run_stream_cmd(args: argparse.Namespace) -> int:
-    from bus.can_bus import writable_suffixes
+    from bus.can_bus import check_log_package, writable_suffixes
     from bus.cli import link_options
     from busr.sim_cli import check_before_run, resolve_backend, resolve_scenario
 
     output_file(args.json, "json", stdout=True)
+    check_log_package(args.log)
     output_file(args.log, "log", suffixes=writable_suffixes())
     check_int(args.timeout_periods, "timeout_periods", 1)
     check_int(args.max_delta, "max_delta", 1, 15)
@@ -110,7 +110,7 @@ def run_stream_cmd(args: argparse.Namespace) -> int:
     controller = args.controller or cfg.controller
     check_before_run(cfg, b, controller, args.actuators, args.force)
     check_bus_timing(cfg, args.timeout_periods)
-    opts = link_options(args)
+    opts = link_options(args, many=True)
     with json_on_stdout(args.json) as stdout:
         _stream(args, cfg, controller, opts, stdout)
     return 0
@@ -123,7 +123,7 @@ def _stream(args: argparse.Namespace, cfg, controller: str, opts, stdout) -> Non
 
     pacer = Pacer(cfg.step, args.speed) if args.realtime else None
     writer = open_logger(args.log) if args.log else None
-    log.info(
+    started = (
         f"stream: {cfg.name} ({plural(cfg.steps, 'step')} x {plural(cfg.n, 'robot')}), controller "
         f"{controller}{'' if args.controller else ' (the scenario' + chr(39) + 's)'}, actuators "
         f"{args.actuators}, receiver {args.receiver}, over {_where(opts)}, "
@@ -144,6 +144,7 @@ def _stream(args: argparse.Namespace, cfg, controller: str, opts, stdout) -> Non
                 compare=args.compare,
                 progress=lambda k, n: bar.update(1),
                 pacer=pacer,
+                on_open=lambda: log.info(started),  # once the link is open: errors before it stay one line
             )
     finally:
         if writer is not None:
@@ -172,11 +173,9 @@ def check_bus_timing(cfg, timeout_periods: int) -> None:
         )
 
 
-
-
 def _where(opts) -> str:
-    if isinstance(opts, SerialOptions):
-        return str(opts)
+    if isinstance(opts, list):
+        return ", ".join(map(str, opts))
     return f"{opts.interface or 'python-can config'}:{opts.channel or '-'}"
 
 
@@ -219,11 +218,14 @@ def _flags(v: int) -> str:
 
 
 def _device_lines(link: dict) -> list[str]:
-    fe = link["framing_errors"]
-    lines = [
-        f"Serial {link['port']}: {link['bytes_sent']} bytes sent; framing errors in what came back: "
-        f"COBS {fe['cobs']}, length {fe['length']}, CRC {fe['crc']}",
-    ]
+    lines = []
+    for line in link["lines"]:
+        fe = line["framing_errors"]
+        who = "every robot" if line["robots"] == "all" else "robot " + ", ".join(map(str, line["robots"]))
+        lines.append(
+            f"Serial {line['port']} ({who}): {line['bytes_sent']} bytes sent; framing errors in what came "
+            f"back: COBS {fe['cobs']}, length {fe['length']}, CRC {fe['crc']}"
+        )
     if not link["devices"]:
         lines.append("  no status frame from any device on the line")
     for robot, d in link["devices"].items():
@@ -245,11 +247,11 @@ def format_stream_report(report: StreamReport, args: argparse.Namespace, opts) -
 
     r, m, c, ref = report.result, report.metrics, report.counts, report.reference
     cfg = r.config
-    serial = isinstance(opts, SerialOptions)
+    serial = isinstance(opts, list)
     rej = ", ".join(f"{k} {v}" for k, v in c.rejected_by_reason().items()) or "none"
     node = "the line's local model" if serial else "a node"
     lines = [
-        f"{cfg.name} through {'the serial port' if serial else 'the bus'} ({_where(opts)}): "
+        f"{cfg.name} through {'serial' if serial else 'the bus'} ({_where(opts)}): "
         f"{plural(cfg.n, 'robot')}, {plural(len(r.t), 'step')} at h = {cfg.step:g} s, "
         f"controller {r.controller}, numeric {args.numeric}, actuators {r.actuators}, "
         f"receiver {args.receiver}",

@@ -42,9 +42,12 @@ from busr.params import TABLE2_A1, TABLE2_A2, TABLE2_B
 from busr.protocol.spec import SERVO, THRUST, Message
 from busr.scenario_files import scenario_path, shipped_scenarios
 from codegen.targets import resolve
+from pil.boards import BOARDS
+from pil.toolchain import FIRMWARE_TARGETS
 
 EXAMPLES = {"sim": 200, "bus monitor": 120, "codegen": 80, "bus stream": 80}  # per command; others:
 OTHER_EXAMPLES = 50
+CONFIG_EXAMPLES = 300  # test_bad_config_field
 CASES: Counter[str] = Counter()
 
 
@@ -87,9 +90,15 @@ def run_cli(argv: list[str], entry: Callable[[list[str]], int] = main) -> Result
 
 
 def assert_one_line_error(r: Result, expect: int, argv: list[str]) -> None:
+    """Exit code ``expect``, no traceback, and one line on stderr: the error.  A run that started
+    and then diverged (exit 1) may have logged the line that says what started (``busr bus
+    stream``'s, which -q turns off) before its one error line."""
     lines = r.err.splitlines()
     assert "Traceback" not in r.err, (argv, r.err)
     assert r.code == expect, (argv, r.code, r.err[-2000:])
+    if expect == 1:
+        started = [line for line in lines[:-1] if line.startswith("busr: ") and ": error: " not in line]
+        lines = lines[len(started) :] if len(started) == len(lines) - 1 else lines
     assert len(lines) == 1, (argv, lines)
     assert lines[0].startswith(("busr", "python -m busr.ranges")) and "error" in lines[0], (argv, lines)
 
@@ -265,6 +274,22 @@ def bad_input_dir(draw: st.DrawFn) -> str:
     return {"missing": "nosuch-folder", "a file": "afile", "too long": draw(LONG_NAME)}[kind]
 
 
+@st.composite
+def bad_elf_file(draw: st.DrawFn) -> str:
+    """A --elf argument no emulator should be started for."""
+    kind = draw(st.sampled_from(["missing", "a folder", "too long", "random bytes", "text", "truncated ELF"]))
+    event(f"elf file: {kind}")
+    if kind in ("missing", "a folder", "too long"):
+        return {"missing": "nosuch.elf", "a folder": "adir", "too long": draw(LONG_NAME) + ".elf"}[kind]
+    data = {
+        "random bytes": lambda: draw(st.binary(max_size=64)),
+        "text": lambda: b"this is a README\n",
+        "truncated ELF": lambda: b"\x7fELF\x01\x01\x01" + draw(st.binary(max_size=40)),
+    }[kind]()
+    Path("bad.elf").write_bytes(data)
+    return "bad.elf"
+
+
 # ---------------------------------------------------------------------------------------- configs
 
 
@@ -399,6 +424,10 @@ FIELD_ERRORS: list[tuple[str, st.SearchStrategy[object]]] = [
         st.one_of(NEGATIVE, NON_FINITE, TEXT.filter(lambda s: s != "auto"), st.booleans()),
     ),
     ("allocation.f_x_min", nonneg_bad()),
+    (
+        "allocation.servo_rate_deg_s",
+        st.one_of(NOT_POSITIVE, NON_FINITE, st.booleans(), TEXT.filter(lambda s: s != "off")),
+    ),
     ("limits.v_max", positive_bad()),
     ("limits.position", st.one_of(positive_bad(), st.floats(1e-9, 3.49))),
     ("limits.velocity", st.one_of(positive_bad(), st.floats(1e-9, 0.099), st.floats(375.0, 1e300))),
@@ -478,7 +507,7 @@ KNOWN_KEYS = {
     "trajectory": {"type", "start", "velocity"},
     "adrc": {"k1", "td_speed", "bandwidth", "b0", "beta"},
     "pid": {"kp", "ki", "kd"},
-    "allocation": {"f_max", "chi_max_deg", "f_x_base", "f_x_min"},
+    "allocation": {"f_max", "chi_max_deg", "f_x_base", "f_x_min", "servo_rate_deg_s"},
     "limits": {"v_max", "position", "velocity", "yaw"},
     "plant": {"a1", "a2", "b"},
     "robots.N": {"position", "yaw", "velocity", "disturbance"},
@@ -494,12 +523,15 @@ def _walk(data: dict, path: str, robot: int) -> tuple[dict, str]:
 
 
 @st.composite
-def bad_config(draw: st.DrawFn, run: bool = False) -> tuple[str, int]:
+def bad_config(draw: st.DrawFn, run: bool = False, kinds: tuple[str, ...] | None = None) -> tuple[str, int]:
     """TOML text of the straight scenario with one thing wrong, and the exit code it must give.
     ``run``: also faults only a run can see (too many robot-steps: 2; a diverging plant: 1)."""
     data = copy.deepcopy(_straight())
     robot = draw(st.integers(0, 2))
-    kinds = ["field", "missing", "unknown key", "too few robots"] + (["budget", "diverges"] if run else [])
+    if kinds is None:
+        kinds = ("field", "missing", "unknown key", "too few robots") + (
+            ("budget", "diverges") if run else ()
+        )
     kind = draw(st.sampled_from(kinds))
     event(f"config: {kind}")
     expect = 2
@@ -620,7 +652,9 @@ def bad_log(draw: st.DrawFn) -> str:
         ),
         "empty .asc": lambda: draw(st.sampled_from([b"", b"\n\n", b"// only a comment\n"])),
         "asc frame python-can skips": lambda: b"\n".join(
-            line for line in asc.split(b"\n") if not line.lower().startswith((b"internal", b"begin"))
+            line
+            for line in asc.split(b"\n")
+            if not line.lower().startswith((b"internal", b"begin")) and b"Start of" not in line
         ),
     }[kind]()
     name = "bad" + (".blf" if "blf" in kind or "LOGG" in kind else ".asc")
@@ -681,6 +715,9 @@ class Command:
     base: list[str]
     options: dict[str, Callable[[], st.SearchStrategy]]  # option -> bad values (str, or a (path, code) pair)
     required: tuple[str, ...] = ()
+    weights: tuple[tuple[str, int], ...] = ()  # options broken more often than the others (default 1)
+    positional: str | None = None  # the base's positional argument (broken as option "POSITIONAL")
+    companions: tuple[tuple[str, tuple[str, ...]], ...] = ()  # option -> what must come with it
 
 
 def _range(m: Message) -> tuple[float, float]:
@@ -692,27 +729,42 @@ def _targets_numerics(target: str) -> Callable[[], st.SearchStrategy]:
     return lambda: bad_numeric(target)
 
 
+def _link_faults() -> dict[str, Callable[[], st.SearchStrategy]]:
+    """The bus-or-serial options every ``busr bus`` command takes."""
+    return {
+        "--bitrate": lambda: bad_int(1),
+        "--interface": lambda: TEXT.filter(lambda s: s not in can.VALID_INTERFACES),
+        "--serial": lambda: bad_serial_port(),
+        "--baud": lambda: bad_baud(),
+    }
+
+
+SCENARIO_NAME = lambda: TEXT.filter(lambda s: s not in shipped_scenarios() and not s.startswith("-"))  # noqa: E731
+CAN = ["--interface", "virtual", "--channel", "busr-bad"]
+
 COMMANDS: dict[str, Command] = {
     "sim": Command(
         ["sim", "straight"],
         {
-            "SCENARIO": lambda: TEXT.filter(lambda s: s not in shipped_scenarios() and not s.startswith("-")),
+            "POSITIONAL": SCENARIO_NAME,
             "--numeric": lambda: bad_numeric(),
             "--controller": lambda: bad_choice(("adrc", "pid")),
             "--actuators": lambda: bad_choice(("ideal", "limited")),
             "--json": lambda: bad_output_file(stdout=True),
             "--plot": lambda: st.one_of(
-                bad_output_file(suffix=".png"),
-                NAME.filter(lambda s: "." not in s),
-                NAME.map(lambda s: s + ".xyz"),
+                bad_output_dir(), st.tuples(NAME, st.sampled_from([".png", ".pdf", ".svg"])).map("".join)
             ),
+            "--window": lambda: bad_window(),
             "--config": lambda: bad_config_file(run=True),
         },
+        weights=(("--config", 8), ("--window", 2)),
+        positional="straight",
+        companions=(("--window", ("--plot", "adir")),),
     ),
     "codegen": Command(
         ["codegen", "--target", "host", "--numeric", "f64", "--out", "gen"],
         {
-            "--target": lambda: bad_choice(("host", "jetson", "stm32f407")),
+            "--target": lambda: bad_choice(("host", "jetson", "jetson-aarch64", "stm32f407")),
             "--numeric": lambda: bad_numeric("host"),
             "--config": lambda: bad_config_file(),
             "--max-neighbours": lambda: bad_int(1, 1024),
@@ -720,6 +772,7 @@ COMMANDS: dict[str, Command] = {
             "--out": lambda: bad_output_dir(),
         },
         required=("--target", "--numeric", "--out"),
+        weights=(("--config", 2), ("--templates", 2)),
     ),
     "sil": Command(
         [
@@ -744,19 +797,22 @@ COMMANDS: dict[str, Command] = {
             "--steps": lambda: bad_int(1),
             "--jobs": lambda: bad_int(1, 256),
             "--json": lambda: bad_output_file(stdout=True),
+            "--junit": lambda: bad_output_file(suffix=".xml"),
             "--config": lambda: bad_config_file(),
         },
     ),
     "pil": Command(
         ["pil", "--target", "jetson", "--numeric", "f64", "--steps", "3"],
         {
-            "--target": lambda: bad_choice(("stm32f407", "jetson")),
+            "--target": lambda: bad_choice(FIRMWARE_TARGETS),
             "--numeric": _targets_numerics("jetson"),
+            "--elf": lambda: bad_elf_file(),
             "--scenario": lambda: TEXT.filter(lambda s: s not in shipped_scenarios()),
             "--controller": lambda: bad_choice(("adrc", "pid")),
             "--steps": lambda: bad_int(1),
             "--out": lambda: bad_output_dir(),
             "--json": lambda: bad_output_file(stdout=True),
+            "--junit": lambda: bad_output_file(suffix=".xml"),
             "--config": lambda: bad_config_file(),
         },
         required=("--target", "--numeric"),
@@ -764,89 +820,83 @@ COMMANDS: dict[str, Command] = {
     "firmware build": Command(
         ["firmware", "build", "--target", "stm32f407", "--numeric", "f32", "--out", "fw"],
         {
-            "--target": lambda: bad_choice(("stm32f407", "jetson")),
+            "--target": lambda: bad_choice(FIRMWARE_TARGETS),
             "--numeric": _targets_numerics("stm32f407"),
             "--config": lambda: bad_config_file(),
+            "--board": lambda: bad_choice(tuple(BOARDS)),
             "--out": lambda: bad_output_dir(),
             "--json": lambda: bad_output_file(stdout=True),
         },
         required=("--target", "--numeric", "--out"),
     ),
-    "bus stream": Command(
-        [
-            "bus",
-            "stream",
-            "straight",
-            "--interface",
-            "virtual",
-            "--channel",
-            "busr-bad",
-            "--receiver",
-            "python",
-            "--no-compare",
-        ],
+    "firmware export": Command(
+        ["firmware", "export", "--target", "stm32f407", "--numeric", "f32", "--config", "good.toml",
+         "--robot", "1", "--out", "project"],  # fmt: skip
         {
-            "SCENARIO": lambda: TEXT.filter(lambda s: s not in shipped_scenarios() and not s.startswith("-")),
+            "--target": lambda: bad_choice(FIRMWARE_TARGETS),
+            "--numeric": _targets_numerics("stm32f407"),
+            "--config": lambda: bad_config_file(),
+            "--robot": lambda: bad_int(1, 3),
+            "--board": lambda: bad_choice(tuple(BOARDS)),
+            "--out": lambda: bad_output_dir(),
+        },
+        required=("--target", "--numeric", "--config", "--robot", "--out"),
+    ),
+    "bus stream": Command(
+        ["bus", "stream", "straight", *CAN, "--receiver", "python", "--no-compare"],
+        {
+            "POSITIONAL": SCENARIO_NAME,
             "--numeric": lambda: bad_numeric(),
             "--receiver": lambda: bad_choice(("c", "python")),
             "--timeout-periods": lambda: bad_int(1),
             "--max-delta": lambda: bad_int(1, 15),
+            "--speed": lambda: bad_float(positive=True),
             "--log": lambda: st.one_of(bad_output_file(suffix=".blf"), NAME.map(lambda s: s + ".xyz")),
             "--json": lambda: bad_output_file(stdout=True),
-            "--bitrate": lambda: bad_int(1),
-            "--interface": lambda: TEXT.filter(lambda s: s not in can.VALID_INTERFACES),
             "--config": lambda: bad_config_file(run=True),
+            **_link_faults(),
         },
+        weights=(("--config", 3), ("--log", 2)),
+        positional="straight",
+        companions=(("--speed", ("--realtime",)),),
     ),
     "bus send": Command(
-        [
-            "bus",
-            "send",
-            "--robot",
-            "1",
-            "--thrust",
-            "1",
-            "1",
-            "1",
-            "1",
-            "--servo",
-            "0",
-            "0",
-            "0",
-            "0",
-            "--interface",
-            "virtual",
-            "--channel",
-            "busr-bad",
-        ],
+        ["bus", "send", "--robot", "1", "--thrust", "1", "1", "1", "1", "--servo", "0", "0", "0", "0", *CAN],
         {
             "--robot": lambda: bad_int(1, 15),
             "--thrust": lambda: bad_vector(bad_float(*_range(THRUST))),
             "--servo": lambda: bad_vector(bad_float(*_range(SERVO))),
             "--counter": lambda: bad_int(0, 15),
             "--repeat": lambda: bad_int(1),
-            "--bitrate": lambda: bad_int(1),
-            "--interface": lambda: TEXT.filter(lambda s: s not in can.VALID_INTERFACES),
+            **_link_faults(),
         },
         required=("--robot", "--thrust", "--servo"),
     ),
     "bus estop": Command(
-        ["bus", "estop", "--robot", "1", "--interface", "virtual", "--channel", "busr-bad"],
-        {
-            "--robot": lambda: bad_int(0, 15),
-            "--counter": lambda: bad_int(0, 15),
-            "--bitrate": lambda: bad_int(1),
-            "--interface": lambda: TEXT.filter(lambda s: s not in can.VALID_INTERFACES),
-        },
+        ["bus", "estop", "--robot", "1", *CAN],
+        {"--robot": lambda: bad_int(0, 15), "--counter": lambda: bad_int(0, 15), **_link_faults()},
         required=("--robot",),
     ),
     "bus monitor": Command(
-        ["bus", "monitor", "--interface", "virtual", "--channel", "busr-bad", "--duration", "0.01"],
+        ["bus", "monitor", *CAN, "--duration", "0.01"],
         {
             "--log": lambda: bad_log(),
             "--count": lambda: bad_int(1),
             "--duration": lambda: bad_float(positive=True),
+            **_link_faults(),
         },
+        weights=(("--log", 8),),
+    ),
+    "bus node": Command(
+        ["bus", "node", "--pty", "--duration", "0.01"],
+        {
+            "--robot": lambda: bad_int(1, 15),
+            "--duration": lambda: bad_float(positive=True),
+            "--baud": lambda: bad_int(1),
+            "--receiver": lambda: bad_choice(("c", "python")),
+            "--serial": lambda: TEXT,  # with --pty: they exclude each other
+        },
+        required=("--pty",),
     ),
     "protocol dbc": Command(
         ["protocol", "dbc", "--out", "p.dbc"],
@@ -861,7 +911,52 @@ COMMANDS: dict[str, Command] = {
         },
         required=("--out",),
     ),
+    "completion": Command(
+        ["completion", "bash"],
+        {"POSITIONAL": lambda: bad_choice(("bash", "zsh", "fish", "tcsh", "powershell"))},
+        positional="bash",
+    ),
 }
+
+
+@st.composite
+def bad_window(draw: st.DrawFn) -> list[str]:
+    """``--window T0 T1`` that cannot be drawn for the straight run (60 s, a sample every 0.02 s)."""
+    kind = draw(st.sampled_from(["not finite", "order", "negative", "after the run", "no samples", "text"]))
+    event(f"window: {kind}")
+    if kind == "not finite":
+        pair = [draw(st.sampled_from(["nan", "inf", "-inf"])), draw(st.sampled_from(["1", "nan", "inf"]))]
+        return pair if draw(st.booleans()) else pair[::-1]
+    if kind == "order":
+        t0 = draw(st.floats(0.0, 50.0))
+        return [repr(t0), repr(draw(st.floats(0.0, t0)))]
+    if kind == "negative":
+        return [repr(draw(st.floats(-1e300, -1e-9))), "10"]
+    if kind == "after the run":
+        t0 = draw(st.floats(60.0, 1e300))
+        return [repr(t0), repr(t0 * 2.0 + 1.0)]
+    if kind == "no samples":  # between two samples
+        k = draw(st.integers(0, 2990))
+        return [repr(k * 0.02 + 0.001), repr(k * 0.02 + 0.011)]
+    return [draw(TEXT.filter(lambda s: _parses(float, s) is None)), "1"]
+
+
+@st.composite
+def bad_serial_port(draw: st.DrawFn) -> str:
+    """A --serial port that cannot be opened (never a network URL: nothing may leave the machine)."""
+    return draw(
+        st.sampled_from(["/dev/nosuch-busr", "afile", "adir", "", "spy://", "rfc2217://"]) | LONG_NAME
+    )
+
+
+def bad_baud() -> st.SearchStrategy[str]:
+    """--baud without --serial (any value but the default), or not a number."""
+    from busr.protocol.spec import SERIAL_BAUD
+
+    return st.one_of(
+        st.integers().filter(lambda b: b != SERIAL_BAUD).map(str),
+        TEXT.filter(lambda s: _parses(int, s) is None),
+    )
 
 
 @st.composite
@@ -876,20 +971,11 @@ def bad_vector(draw: st.DrawFn, element: st.SearchStrategy[str]) -> list[str]:
 
 @st.composite
 def bad_templates(draw: st.DrawFn, kind: str) -> str:
-    """A template folder whose override of a shipped template does not render."""
-    if kind == "codegen":
-        from codegen.generator import SKELETONS
-
-        names = sorted(SKELETONS)  # every one is rendered for the host target
-    else:
-        from codegen.protocol_gen import TEMPLATES
-
-        names = sorted(TEMPLATES.values())
-    name = draw(st.sampled_from(names))
+    """A template folder that overrides every shipped template with one that does not render."""
+    shipped = Path(__file__).parent.parent / "codegen" / "templates"
+    names = sorted(p.name for p in (shipped if kind == "codegen" else shipped / "protocol").glob("*.j2"))
     body = draw(st.sampled_from(["syntax", "undefined", "not UTF-8"]))
     event(f"template: {body}")
-    folder = Path("tpl")
-    folder.mkdir(exist_ok=True)
     data = {
         "syntax": lambda: ("{% if %}" + draw(TEXT)).encode("utf-8"),
         "undefined": lambda: (
@@ -897,7 +983,10 @@ def bad_templates(draw: st.DrawFn, kind: str) -> str:
         ).encode(),
         "not UTF-8": lambda: b"\xff\xfe{{ x }}",
     }[body]()
-    (folder / name).write_bytes(data)
+    folder = Path("tpl")
+    folder.mkdir(exist_ok=True)
+    for name in names:
+        (folder / name).write_bytes(data)
     return str(folder)
 
 
@@ -905,7 +994,7 @@ def bad_templates(draw: st.DrawFn, kind: str) -> str:
 def bad_command_line(draw: st.DrawFn, name: str) -> tuple[list[str], int]:
     """A command line of ``name`` with one thing broken, and the exit code it must give."""
     cmd = COMMANDS[name]
-    choices = ["option", "option", "option", "unknown option"] + (["missing option"] if cmd.required else [])
+    choices = ["option"] * 6 + ["unknown option"] + (["missing option"] if cmd.required else [])
     kind = draw(st.sampled_from(choices))
     if kind == "unknown option":
         event("unknown option")
@@ -914,25 +1003,28 @@ def bad_command_line(draw: st.DrawFn, name: str) -> tuple[list[str], int]:
         opt = draw(st.sampled_from(cmd.required))
         event(f"missing {opt}")
         return _without(cmd.base, opt), 2
-    opt = draw(st.sampled_from(sorted(cmd.options)))
+    weight = dict(cmd.weights)
+    opt = draw(st.sampled_from([o for o in sorted(cmd.options) for _ in range(weight.get(o, 1))]))
     event(f"bad {opt}")
     value = draw(cmd.options[opt]())
     expect = 2
     if isinstance(value, tuple):
         value, expect = value
     values = value if isinstance(value, list) else [value]
+    if opt == "POSITIONAL":
+        at = cmd.base.index(cmd.positional)  # type: ignore[arg-type]
+        return [*cmd.base[:at], *values, *cmd.base[at + 1 :]], expect
     argv = _without(cmd.base, opt)
-    if opt == "SCENARIO":
-        return [*argv[: len(name.split())], *values, *argv[len(name.split()) :]], expect
-    if opt == "--config" and name in ("sim", "bus stream"):
-        argv = _without_scenario(argv, name)
+    if opt == "--config" and cmd.positional:
+        argv = [a for a in argv if a != cmd.positional]
+    if opt == "--serial" and name != "bus node":  # a serial port instead of the CAN bus
+        argv = _without(_without(argv, "--interface"), "--channel")
+    argv += list(dict(cmd.companions).get(opt, ()))
     return [*argv, f"{opt}={values[0]}"] if len(values) == 1 else [*argv, opt, *values], expect
 
 
 def _without(argv: list[str], opt: str) -> list[str]:
-    """``argv`` without option ``opt`` and its values (SCENARIO: the positional)."""
-    if opt == "SCENARIO":
-        return [a for a in argv if a != "straight"]
+    """``argv`` without option ``opt`` and its values."""
     out, skip = [], False
     for a in argv:
         if a == opt:
@@ -945,12 +1037,9 @@ def _without(argv: list[str], opt: str) -> list[str]:
     return out
 
 
-def _without_scenario(argv: list[str], name: str) -> list[str]:
-    return [a for a in argv if a != "straight"]
+def _command_test(name: str) -> Callable[..., None]:
+    """The property test of one command: ``test_bad_<command>``."""
 
-
-@pytest.mark.parametrize("name", sorted(COMMANDS))
-def test_bad_input_gives_one_line_and_exit_code(name: str) -> None:
     @settings(
         max_examples=EXAMPLES.get(name, OTHER_EXAMPLES),
         deadline=None,
@@ -958,14 +1047,40 @@ def test_bad_input_gives_one_line_and_exit_code(name: str) -> None:
         database=None,
     )
     @given(data=st.data())
-    def cases(data: st.DataObject) -> None:
+    def test(data: st.DataObject) -> None:
         with workspace():
             argv, expect = data.draw(bad_command_line(name))
             r = run_cli(argv)
         CASES[name] += 1
         assert_one_line_error(r, expect, argv)
 
-    cases()
+    test.__name__ = test.__qualname__ = "test_bad_" + name.replace(" ", "_")
+    test.__doc__ = (
+        f"``busr {name}`` with one thing broken: exit 2 (1 if the run diverges), one line, no traceback."
+    )
+    return test
+
+
+for _name in COMMANDS:
+    globals()["test_bad_" + _name.replace(" ", "_")] = _command_test(_name)
+
+
+@settings(
+    max_examples=CONFIG_EXAMPLES,
+    deadline=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
+    database=None,
+)
+@given(data=st.data())
+def test_bad_config_field(data: st.DataObject) -> None:
+    """``busr sim --config`` with one field of the scenario wrong (the schema's widest surface)."""
+    with workspace():
+        text, expect = data.draw(bad_config(run=True, kinds=("field",) * 6 + ("missing", "unknown key")))
+        Path("bad.toml").write_text(text, encoding="utf-8")
+        argv = ["sim", "--config", "bad.toml"]
+        r = run_cli(argv)
+    CASES["sim --config (fields)"] += 1
+    assert_one_line_error(r, expect, [*argv, text])
 
 
 @settings(max_examples=OTHER_EXAMPLES, deadline=None, database=None)
