@@ -59,7 +59,7 @@ def main(args: argparse.Namespace) -> int:
     check_int(args.workers, "workers", 1, 256)
     check_int(args.max_steps, "max_steps", 1)
     check_int(args.seed, "seed", 0, 2**63 - 1)
-    if args.scheduler and not _SCHEDULER.match(args.scheduler):
+    if args.scheduler is not None and not _SCHEDULER.match(args.scheduler):
         raise ConfigError(f"scheduler: expected tcp://HOST:PORT, got {args.scheduler!r}")
     output_file(args.json, "json", stdout=True)
     output_dir(args.failures, "failures")

@@ -742,6 +742,8 @@ def _link_faults() -> dict[str, Callable[[], st.SearchStrategy]]:
 SCENARIO_NAME = lambda: TEXT.filter(lambda s: s not in shipped_scenarios() and not s.startswith("-"))  # noqa: E731
 CAN = ["--interface", "virtual", "--channel", "busr-bad"]
 
+SCHEDULER = re.compile(r"^(tcp|tls|inproc|ucx)://[^\s:]+(:\d+)?$")
+
 COMMANDS: dict[str, Command] = {
     "sim": Command(
         ["sim", "straight"],
@@ -799,6 +801,19 @@ COMMANDS: dict[str, Command] = {
             "--json": lambda: bad_output_file(stdout=True),
             "--junit": lambda: bad_output_file(suffix=".xml"),
             "--config": lambda: bad_config_file(),
+        },
+    ),
+    "campaign": Command(
+        ["campaign", "--runs", "1", "--max-steps", "2", "--no-coverage"],
+        {
+            "--runs": lambda: bad_int(1),
+            "--chunk": lambda: bad_int(1),
+            "--workers": lambda: bad_int(1, 256),
+            "--max-steps": lambda: bad_int(1),
+            "--seed": lambda: bad_int(0),
+            "--json": lambda: bad_output_file(stdout=True),
+            "--failures": lambda: bad_output_dir(),
+            "--scheduler": lambda: TEXT.filter(lambda s: not SCHEDULER.match(s)),
         },
     ),
     "pil": Command(

@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-UPPER = ("codegen", "sil", "pil", "bus")
+UPPER = ("codegen", "sil", "pil", "bus", "campaign")
 DISPATCHER = ROOT / "busr" / "cli.py"
 
 
@@ -40,6 +40,21 @@ def test_busr_imports_nothing_from_the_layers_above():
         if _upper(name)
     }
     assert not found, "busr/ imports from a layer above it:\n" + "\n".join(sorted(found))
+
+
+def test_campaign_sits_above_sil_and_below_the_cli():
+    """campaign/ builds on sil/ and busr/; nothing below it (busr, codegen, sil) imports it."""
+    below = {
+        f"{p.relative_to(ROOT)}: {name}"
+        for d in ("busr", "codegen", "sil")
+        for p in sorted((ROOT / d).rglob("*.py"))
+        if p != DISPATCHER
+        for name in _imported(p)
+        if name.split(".")[0] == "campaign"
+    }
+    assert not below, "a layer below campaign/ imports it:\n" + "\n".join(sorted(below))
+    used = {name.split(".")[0] for p in (ROOT / "campaign").rglob("*.py") for name in _imported(p)}
+    assert {"sil", "busr"} <= used and not used & {"pil", "bus"}
 
 
 def test_the_check_sees_imports_inside_functions(tmp_path):
