@@ -25,7 +25,10 @@ def _imported_top_level() -> dict[str, str]:
                 elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
                     names = [node.module]
                 for name in names:
-                    found.setdefault(name.split(".")[0], str(path.relative_to(ROOT)))
+                    top = name.split(".")[0]
+                    if (path.parent / f"{top}.py").is_file():  # a sibling module (an export's tools/)
+                        continue
+                    found.setdefault(top, str(path.relative_to(ROOT)))
     return found
 
 

@@ -81,16 +81,18 @@ def test_fma_contraction_without_the_pragma_is_caught_by_pil(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, target: str, numeric: str
 ) -> None:
     import pil.build
+    import pil.project
 
-    generate = pil.build.generate
+    generate = pil.project.generate
 
     def without_pragma(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
         code = generate(*args, **kwargs)
-        assert all(CONTRACT_PRAGMA in t for n, t in code.files.items() if n.endswith(".c"))
+        computing = [t for n, t in code.files.items() if n.endswith(".c") and n != "busr_config.c"]
+        assert computing and all(CONTRACT_PRAGMA in t for t in computing)
         code.files = {n: t.replace(CONTRACT_PRAGMA, "") for n, t in code.files.items()}
         return code
 
-    monkeypatch.setattr(pil.build, "generate", without_pragma)
+    monkeypatch.setattr(pil.project, "generate", without_pragma)
     fw = pil.build.build_firmware(
         target, numeric, tmp_path, scenario_path("straight"), extra_cflags=(FMA_CONTRACTION,)
     )

@@ -14,7 +14,7 @@
  * optimizations (STM32CubeIDE's gnu11 defaults contract a * b + c into vfma); clang honours
  * FP_CONTRACT OFF unless -ffp-contract=fast is given explicitly (then it ignores every
  * pragma: do not pass it).  -ffast-math and -ffinite-math-only are refused first (the
- * pragma below would also reset them for this file under GCC, which then redefines their macros).
+ * pragmas below would also reset them for this file under GCC, which redefines their macros).
  */
 #ifdef __FAST_MATH__
 #error "busr: never build with -ffast-math (results would differ from the reference)"
@@ -25,7 +25,9 @@
 #if defined(__clang__)
 #pragma STDC FP_CONTRACT OFF
 #elif defined(__GNUC__)
-#pragma GCC optimize ("fp-contract=off", "no-unsafe-math-optimizations", "no-associative-math", "no-reciprocal-math", "signed-zeros", "no-finite-math-only")
+#pragma GCC optimize ("fp-contract=off")
+#pragma GCC optimize ("no-unsafe-math-optimizations", "no-associative-math", "no-reciprocal-math")
+#pragma GCC optimize ("signed-zeros", "no-finite-math-only")
 #endif
 
 #include "busr_allocation.h"
@@ -49,8 +51,8 @@ busr_real busr_minimal_base(busr_real cot_chi_max, busr_real f_x_min, const busr
         busr_real fz)
 {
     const busr_real need = busr_max(busr_mul(cot_chi_max, busr_abs(fz)), f_x_min);
-    const busr_real base = busr_max(busr_max(busr_max(busr_sub(need, offsets[0]), busr_sub(need, offsets[1])), busr_sub(need, offsets[2])),
-            busr_sub(need, offsets[3]));
+    const busr_real base = busr_max(busr_max(busr_max(busr_sub(need, offsets[0]), busr_sub(need, offsets[1])),
+            busr_sub(need, offsets[2])), busr_sub(need, offsets[3]));
     return base;
 }
 
@@ -81,8 +83,8 @@ void busr_force_of(const busr_real thrust[4], const busr_real servo[4], busr_rea
     const busr_real fx_4 = busr_mul(thrust[3], c_4);
     const busr_real fu = busr_sub(busr_add(busr_add(busr_sub(BUSR_K_ZERO, fx), fx_2), fx_3), fx_4);
     const busr_real fv = busr_add(busr_add(busr_sub(busr_sub(BUSR_K_ZERO, fx), fx_2), fx_3), fx_4);
-    const busr_real fw = busr_add(busr_add(busr_add(busr_add(BUSR_K_ZERO, busr_mul(thrust[0], s)), busr_mul(thrust[1], s_2)), busr_mul(thrust[2], s_3)),
-            busr_mul(thrust[3], s_4));
+    const busr_real fw = busr_add(busr_add(busr_add(busr_add(BUSR_K_ZERO, busr_mul(thrust[0], s)),
+            busr_mul(thrust[1], s_2)), busr_mul(thrust[2], s_3)), busr_mul(thrust[3], s_4));
     out[0] = busr_mul(BUSR_K_INV_SQRT2, fu);
     out[1] = busr_mul(BUSR_K_INV_SQRT2, fv);
     out[2] = fw;
@@ -101,7 +103,9 @@ void busr_apply_limits(const busr_alloc_params *p, const busr_real thrust[4], co
     int32_t saturation;
     if (busr_gt(peak, p->f_max)) {
         const busr_real scale = busr_div(p->f_max, peak);
-        const int32_t flags = (((busr_gt(thrust[0], p->f_max) ? 1 : 0) | (busr_gt(thrust[1], p->f_max) ? 2 : 0)) | (busr_gt(thrust[2], p->f_max) ? 4 : 0)) | (busr_gt(thrust[3], p->f_max) ? 8 : 0);
+        const int32_t flags = (((busr_gt(thrust[0], p->f_max) ? 1 : 0)
+                | (busr_gt(thrust[1], p->f_max) ? 2 : 0)) | (busr_gt(thrust[2], p->f_max) ? 4 : 0))
+                | (busr_gt(thrust[3], p->f_max) ? 8 : 0);
         scaled[0] = busr_mul(thrust[0], scale);
         scaled[1] = busr_mul(thrust[1], scale);
         scaled[2] = busr_mul(thrust[2], scale);
@@ -123,7 +127,8 @@ void busr_apply_limits(const busr_alloc_params *p, const busr_real thrust[4], co
         const int out_of_range_2 = busr_gt(servo[1], p->chi_max) || busr_lt(servo[1], neg_chi_max);
         const int out_of_range_3 = busr_gt(servo[2], p->chi_max) || busr_lt(servo[2], neg_chi_max);
         const int out_of_range_4 = busr_gt(servo[3], p->chi_max) || busr_lt(servo[3], neg_chi_max);
-        const int32_t flags_2 = (((out_of_range ? 16 : 0) | (out_of_range_2 ? 32 : 0)) | (out_of_range_3 ? 64 : 0)) | (out_of_range_4 ? 128 : 0);
+        const int32_t flags_2 = (((out_of_range ? 16 : 0) | (out_of_range_2 ? 32 : 0))
+                | (out_of_range_3 ? 64 : 0)) | (out_of_range_4 ? 128 : 0);
         m = flags_2;
     }
     const int32_t saturation_2 = saturation | m;

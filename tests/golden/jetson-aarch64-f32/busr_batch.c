@@ -14,7 +14,7 @@
  * optimizations (STM32CubeIDE's gnu11 defaults contract a * b + c into vfma); clang honours
  * FP_CONTRACT OFF unless -ffp-contract=fast is given explicitly (then it ignores every
  * pragma: do not pass it).  -ffast-math and -ffinite-math-only are refused first (the
- * pragma below would also reset them for this file under GCC, which then redefines their macros).
+ * pragmas below would also reset them for this file under GCC, which redefines their macros).
  */
 #ifdef __FAST_MATH__
 #error "busr: never build with -ffast-math (results would differ from the reference)"
@@ -25,7 +25,9 @@
 #if defined(__clang__)
 #pragma STDC FP_CONTRACT OFF
 #elif defined(__GNUC__)
-#pragma GCC optimize ("fp-contract=off", "no-unsafe-math-optimizations", "no-associative-math", "no-reciprocal-math", "signed-zeros", "no-finite-math-only")
+#pragma GCC optimize ("fp-contract=off")
+#pragma GCC optimize ("no-unsafe-math-optimizations", "no-associative-math", "no-reciprocal-math")
+#pragma GCC optimize ("signed-zeros", "no-finite-math-only")
 #endif
 
 #include "busr_batch.h"

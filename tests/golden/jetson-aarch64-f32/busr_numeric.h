@@ -20,7 +20,7 @@ extern "C" {
 
 /* Checks in the preprocessor, so they hold in C99, C11 and C++ alike. */
 #if !defined(FLT_EVAL_METHOD) || FLT_EVAL_METHOD != 0
-#error "busr: float expressions must be evaluated in their own type (FLT_EVAL_METHOD 0; x87 or -fexcess-precision break bit-exactness)"
+#error "busr: float expressions must be evaluated in their own type (FLT_EVAL_METHOD 0, not x87)"
 #endif
 #ifdef __FAST_MATH__
 #error "busr: never build with -ffast-math (results would differ from the reference)"

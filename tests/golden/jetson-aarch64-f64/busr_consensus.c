@@ -14,7 +14,7 @@
  * optimizations (STM32CubeIDE's gnu11 defaults contract a * b + c into vfma); clang honours
  * FP_CONTRACT OFF unless -ffp-contract=fast is given explicitly (then it ignores every
  * pragma: do not pass it).  -ffast-math and -ffinite-math-only are refused first (the
- * pragma below would also reset them for this file under GCC, which then redefines their macros).
+ * pragmas below would also reset them for this file under GCC, which redefines their macros).
  */
 #ifdef __FAST_MATH__
 #error "busr: never build with -ffast-math (results would differ from the reference)"
@@ -25,7 +25,9 @@
 #if defined(__clang__)
 #pragma STDC FP_CONTRACT OFF
 #elif defined(__GNUC__)
-#pragma GCC optimize ("fp-contract=off", "no-unsafe-math-optimizations", "no-associative-math", "no-reciprocal-math", "signed-zeros", "no-finite-math-only")
+#pragma GCC optimize ("fp-contract=off")
+#pragma GCC optimize ("no-unsafe-math-optimizations", "no-associative-math", "no-reciprocal-math")
+#pragma GCC optimize ("signed-zeros", "no-finite-math-only")
 #endif
 
 #include "busr_consensus.h"
@@ -40,22 +42,22 @@ void busr_desired_velocity(const busr_real k1[3], busr_real alpha, int32_t n,
 {
     busr_real acc = busr_neg(busr_mul(alpha, busr_sub(pos[0], ref[0])));
     for (int32_t j = 0; j < n; ++j) {
-        const busr_real rel = busr_sub(busr_sub(pos[0], neighbour_pos[j][0]),
-                busr_sub(ref[0], neighbour_ref[j][0]));
+        const busr_real rel = busr_sub(busr_sub(pos[0], neighbour_pos[j][0]), busr_sub(ref[0],
+                neighbour_ref[j][0]));
         acc = busr_sub(acc, busr_mul(weights[j], rel));
     }
     const busr_real out_0 = busr_add(ref_vel[0], busr_mul(k1[0], acc));
     busr_real acc_2 = busr_neg(busr_mul(alpha, busr_sub(pos[1], ref[1])));
     for (int32_t j_2 = 0; j_2 < n; ++j_2) {
-        const busr_real rel_2 = busr_sub(busr_sub(pos[1], neighbour_pos[j_2][1]),
-                busr_sub(ref[1], neighbour_ref[j_2][1]));
+        const busr_real rel_2 = busr_sub(busr_sub(pos[1], neighbour_pos[j_2][1]), busr_sub(ref[1],
+                neighbour_ref[j_2][1]));
         acc_2 = busr_sub(acc_2, busr_mul(weights[j_2], rel_2));
     }
     const busr_real out_1 = busr_add(ref_vel[1], busr_mul(k1[1], acc_2));
     busr_real acc_3 = busr_neg(busr_mul(alpha, busr_sub(pos[2], ref[2])));
     for (int32_t j_3 = 0; j_3 < n; ++j_3) {
-        const busr_real rel_3 = busr_sub(busr_sub(pos[2], neighbour_pos[j_3][2]),
-                busr_sub(ref[2], neighbour_ref[j_3][2]));
+        const busr_real rel_3 = busr_sub(busr_sub(pos[2], neighbour_pos[j_3][2]), busr_sub(ref[2],
+                neighbour_ref[j_3][2]));
         acc_3 = busr_sub(acc_3, busr_mul(weights[j_3], rel_3));
     }
     const busr_real out_2 = busr_add(ref_vel[2], busr_mul(k1[2], acc_3));

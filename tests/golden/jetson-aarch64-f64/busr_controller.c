@@ -14,7 +14,7 @@
  * optimizations (STM32CubeIDE's gnu11 defaults contract a * b + c into vfma); clang honours
  * FP_CONTRACT OFF unless -ffp-contract=fast is given explicitly (then it ignores every
  * pragma: do not pass it).  -ffast-math and -ffinite-math-only are refused first (the
- * pragma below would also reset them for this file under GCC, which then redefines their macros).
+ * pragmas below would also reset them for this file under GCC, which redefines their macros).
  */
 #ifdef __FAST_MATH__
 #error "busr: never build with -ffast-math (results would differ from the reference)"
@@ -25,7 +25,9 @@
 #if defined(__clang__)
 #pragma STDC FP_CONTRACT OFF
 #elif defined(__GNUC__)
-#pragma GCC optimize ("fp-contract=off", "no-unsafe-math-optimizations", "no-associative-math", "no-reciprocal-math", "signed-zeros", "no-finite-math-only")
+#pragma GCC optimize ("fp-contract=off")
+#pragma GCC optimize ("no-unsafe-math-optimizations", "no-associative-math", "no-reciprocal-math")
+#pragma GCC optimize ("signed-zeros", "no-finite-math-only")
 #endif
 
 #include "busr_controller.h"
@@ -68,8 +70,9 @@ int busr_inputs_valid(const busr_params *p, const busr_inputs *inp)
             && busr_within(inp->leader_pos[0], p->pos_limit) && busr_within(inp->leader_pos[1], p->pos_limit)
             && busr_within(inp->leader_pos[2], p->pos_limit);
     for (int32_t j = 0; j < p->n_neighbours; ++j) {
-        ok = ok && busr_within(inp->neighbour_pos[j][0], p->pos_limit) && busr_within(inp->neighbour_pos[j][1],
-                p->pos_limit) && busr_within(inp->neighbour_pos[j][2], p->pos_limit);
+        ok = ok && busr_within(inp->neighbour_pos[j][0], p->pos_limit)
+                && busr_within(inp->neighbour_pos[j][1], p->pos_limit)
+                && busr_within(inp->neighbour_pos[j][2], p->pos_limit);
     }
     const int ok_2 = ok && busr_within(inp->vel[0], p->vel_limit) && busr_within(inp->vel[1], p->vel_limit)
             && busr_within(inp->vel[2], p->vel_limit) && busr_within(inp->leader_vel[0], p->vel_limit)
@@ -242,20 +245,20 @@ void busr_step(const busr_params *p, busr_state *s, const busr_inputs *inp, busr
                 && busr_within(vd[2], BUSR_K_FINITE_MAX) && busr_within(tau[0], BUSR_K_FINITE_MAX)
                 && busr_within(tau[1], BUSR_K_FINITE_MAX) && busr_within(tau[2], BUSR_K_FINITE_MAX)
                 && busr_within(al.thrust[0], BUSR_K_FINITE_MAX) && busr_within(al.thrust[1],
-                BUSR_K_FINITE_MAX) && busr_within(al.thrust[2], BUSR_K_FINITE_MAX) && busr_within(al.thrust[3],
-                BUSR_K_FINITE_MAX) && busr_within(al.servo[0], BUSR_K_FINITE_MAX) && busr_within(al.servo[1],
-                BUSR_K_FINITE_MAX) && busr_within(al.servo[2], BUSR_K_FINITE_MAX) && busr_within(al.servo[3],
-                BUSR_K_FINITE_MAX) && busr_within(al.achieved[0], BUSR_K_FINITE_MAX)
-                && busr_within(al.achieved[1], BUSR_K_FINITE_MAX) && busr_within(al.achieved[2],
-                BUSR_K_FINITE_MAX) && busr_within(td_x1[0], BUSR_K_FINITE_MAX) && busr_within(td_x1[1],
-                BUSR_K_FINITE_MAX) && busr_within(td_x1[2], BUSR_K_FINITE_MAX) && busr_within(z1[0],
-                BUSR_K_FINITE_MAX) && busr_within(z1[1], BUSR_K_FINITE_MAX) && busr_within(z1[2],
-                BUSR_K_FINITE_MAX) && busr_within(z2[0], BUSR_K_FINITE_MAX) && busr_within(z2[1],
-                BUSR_K_FINITE_MAX) && busr_within(z2[2], BUSR_K_FINITE_MAX) && busr_within(integral[0],
-                BUSR_K_FINITE_MAX) && busr_within(integral[1], BUSR_K_FINITE_MAX) && busr_within(integral[2],
-                BUSR_K_FINITE_MAX) && busr_within(al.servo[0], BUSR_K_FINITE_MAX) && busr_within(al.servo[1],
-                BUSR_K_FINITE_MAX) && busr_within(al.servo[2], BUSR_K_FINITE_MAX) && busr_within(al.servo[3],
-                BUSR_K_FINITE_MAX);
+                BUSR_K_FINITE_MAX) && busr_within(al.thrust[2], BUSR_K_FINITE_MAX)
+                && busr_within(al.thrust[3], BUSR_K_FINITE_MAX) && busr_within(al.servo[0],
+                BUSR_K_FINITE_MAX) && busr_within(al.servo[1], BUSR_K_FINITE_MAX) && busr_within(al.servo[2],
+                BUSR_K_FINITE_MAX) && busr_within(al.servo[3], BUSR_K_FINITE_MAX)
+                && busr_within(al.achieved[0], BUSR_K_FINITE_MAX) && busr_within(al.achieved[1],
+                BUSR_K_FINITE_MAX) && busr_within(al.achieved[2], BUSR_K_FINITE_MAX) && busr_within(td_x1[0],
+                BUSR_K_FINITE_MAX) && busr_within(td_x1[1], BUSR_K_FINITE_MAX) && busr_within(td_x1[2],
+                BUSR_K_FINITE_MAX) && busr_within(z1[0], BUSR_K_FINITE_MAX) && busr_within(z1[1],
+                BUSR_K_FINITE_MAX) && busr_within(z1[2], BUSR_K_FINITE_MAX) && busr_within(z2[0],
+                BUSR_K_FINITE_MAX) && busr_within(z2[1], BUSR_K_FINITE_MAX) && busr_within(z2[2],
+                BUSR_K_FINITE_MAX) && busr_within(integral[0], BUSR_K_FINITE_MAX) && busr_within(integral[1],
+                BUSR_K_FINITE_MAX) && busr_within(integral[2], BUSR_K_FINITE_MAX) && busr_within(al.servo[0],
+                BUSR_K_FINITE_MAX) && busr_within(al.servo[1], BUSR_K_FINITE_MAX) && busr_within(al.servo[2],
+                BUSR_K_FINITE_MAX) && busr_within(al.servo[3], BUSR_K_FINITE_MAX);
         if (ok) {
             out->vel_desired[0] = vd[0];
             out->vel_desired[1] = vd[1];
