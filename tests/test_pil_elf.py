@@ -74,17 +74,36 @@ def stm32_project(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
-@pytest.mark.parametrize("contraction", ["", " -ffp-contract=fast"], ids=["ide-defaults", "contract-fast"])
-def test_the_exported_pil_image_built_with_ide_flags_is_bit_exact(
-    stm32_project: Path, contraction: str, tmp_path: Path, require_tool
-) -> None:
+CONTRACTION = {"ide-defaults": "", "contract-fast": " -ffp-contract=fast"}
+
+
+@pytest.fixture(scope="module")
+def ide_builds(
+    stm32_project: Path, tmp_path_factory: pytest.TempPathFactory, require_tool
+) -> dict[str, Path]:
     cmake = require_tool("cmake", "cmake")
+    root = tmp_path_factory.mktemp("ide-builds")
+    for name, contraction in CONTRACTION.items():
+        _build(stm32_project, root / name, "cmake/arm-none-eabi.cmake", IDE_FLAGS + contraction, cmake)
+    return {name: root / name for name in CONTRACTION}
+
+
+def test_ide_flags_fuse_nothing_and_contraction_changes_no_byte(
+    ide_builds: dict[str, Path], require_tool
+) -> None:
     objdump = require_tool("arm-none-eabi-objdump", "binutils-arm-none-eabi")
-    build = tmp_path / "build"
-    _build(stm32_project, build, "cmake/arm-none-eabi.cmake", IDE_FLAGS + contraction, cmake)
-    for image in ("busr-pil.elf", "busr-fw.elf", "busr-onboard.elf"):
-        assert _fused(objdump, build / image) == [], image  # the pragmas win over the flags
-    r = _pil("stm32f407", "f32", build / "busr-pil.elf", tmp_path / "pil.json")
+    for image in ("busr-pil", "busr-fw", "busr-onboard"):
+        for build in ide_builds.values():
+            assert _fused(objdump, build / f"{image}.elf") == [], build / image  # the pragmas win
+        bins = {name: (build / f"{image}.bin").read_bytes() for name, build in ide_builds.items()}
+        assert bins["ide-defaults"] == bins["contract-fast"], image
+
+
+@pytest.mark.parametrize("build", list(CONTRACTION))
+def test_the_exported_pil_image_built_with_ide_flags_is_bit_exact(
+    ide_builds: dict[str, Path], build: str, tmp_path: Path
+) -> None:
+    r = _pil("stm32f407", "f32", ide_builds[build] / "busr-pil.elf", tmp_path / "pil.json")
     assert r["mismatches"] == 0, r["first_mismatch"]
     assert r["steps"] == STEPS and r["values_compared"] == STEPS * 3 * (19 + 17)
 
