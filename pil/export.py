@@ -164,8 +164,9 @@ def export_project(
         files[f"{GENERATED}/{name}"] = text.encode("utf-8")
     for rel in proj.firmware_files:
         files[f"firmware/{rel}"] = (FIRMWARE_DIR / rel).read_bytes()
-    for tool in ("size_report.py", "stack.py"):
-        files[f"tools/{tool}"] = (TOOLS_DIR / tool).read_bytes()
+    files["tools/size_report.py"] = (TOOLS_DIR / "size_report.py").read_bytes()
+    files["tools/pil/stack.py"] = (TOOLS_DIR / "stack.py").read_bytes()  # imported as pil.stack
+    files["tools/pil/__init__.py"] = b'"""The call-graph analysis of busr, for tools/size_report.py."""\n'
     files[ctx["config_file"]] = config.read_bytes()
     env = _env()
     rendered = {

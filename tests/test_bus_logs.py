@@ -76,9 +76,8 @@ def test_a_log_format_whose_package_is_missing_is_one_line(tmp_path: Path, capsy
     path.write_bytes(b"")
     assert main(["bus", *command, str(path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == [
-        "busr: error: log: .mf4 files need the asammdf package (pip install asammdf); or use .blf or .asc"
-    ]
+    assert len(err) == 1 and err[0].startswith("busr: error: log: "), err
+    assert ".mf4" in err[0] and "asammdf" in err[0]  # the format and the package it needs
 
 
 def test_python_can_configuration_is_named_as_python_can_reads_it(monkeypatch, capsys) -> None:

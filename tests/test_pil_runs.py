@@ -30,6 +30,7 @@ STEPS = 500  # 10 s of the scenario: the transient with the largest values and t
 # it on the command line must change nothing.
 FMA_CONTRACTION = "-ffp-contract=fast"
 FUSED = ("\tvfma", "\tvfms", "\tvfnm", "\tfmadd", "\tfmsub", "\tfnmadd", "\tfnmsub", "\tfmla", "\tfmls")
+CONTRACT_PRAGMA = '#pragma GCC optimize ("fp-contract=off")\n'
 
 
 @pytest.fixture(scope="module")
@@ -73,6 +74,32 @@ def test_forced_fma_contraction_changes_nothing(root: Path, target: str, numeric
         assert not [ln for ln in dis.splitlines() if any(op in ln for op in FUSED)], o.name
     r = run_pil(load_scenario("straight"), target, numeric, build=fw, max_steps=STEPS)
     assert r.mismatches == 0, r.first_mismatch.describe()
+
+
+@pytest.mark.parametrize("target, numeric", [("stm32f407", "f32"), ("jetson", "f64")])
+def test_fma_contraction_without_the_pragma_is_caught_by_pil(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, target: str, numeric: str
+) -> None:
+    import pil.build
+    import pil.project
+
+    generate = pil.project.generate  # what the build (and the export) generates with
+
+    def without_pragma(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
+        code = generate(*args, **kwargs)
+        sources = [n for n in code.files if n.endswith(".c") and n != "busr_config.c"]  # config: data
+        assert all(CONTRACT_PRAGMA in code.files[n] for n in sources)
+        code.files = {n: t.replace(CONTRACT_PRAGMA, "") for n, t in code.files.items()}
+        return code
+
+    monkeypatch.setattr(pil.project, "generate", without_pragma)
+    fw = pil.build.build_firmware(
+        target, numeric, tmp_path, scenario_path("straight"), extra_cflags=(FMA_CONTRACTION,)
+    )
+    r = run_pil(load_scenario("straight"), target, numeric, build=fw, max_steps=20, keep_going=True)
+    m = r.first_mismatch
+    assert r.mismatches > 0 and m is not None, "FMA contraction went unnoticed"
+    assert m.step == 0 and m.c_bits != m.python_bits
 
 
 @pytest.mark.parametrize("target, numeric", [("stm32f407", "f32"), ("jetson-aarch64", "f64")])
