@@ -25,9 +25,11 @@ def register(subparsers: Any) -> None:
             "give byte-identical files."
         ),
     )
-    p.add_argument("--target", required=True, choices=sorted(TARGETS), help="host (SIL), jetson or stm32f407")
     p.add_argument(
-        "--numeric", required=True, help="f64 or f32 (jetson), f32 or fixed/qF (stm32f407), any (host)"
+        "--target", required=True, choices=sorted(TARGETS), help="host (SIL), jetson, jetson-aarch64 or stm32f407"
+    )
+    p.add_argument(
+        "--numeric", required=True, help="f64 or f32 (jetson*), f32 or fixed/qF (stm32f407), any (host)"
     )
     p.add_argument(
         "--config", metavar="FILE", help="scenario TOML: sets BUSR_MAX_NEIGHBOURS to its largest in-degree"
