@@ -26,7 +26,10 @@ def register(subparsers: Any) -> None:
         ),
     )
     p.add_argument(
-        "--target", required=True, choices=sorted(TARGETS), help="host (SIL), jetson, jetson-aarch64 or stm32f407"
+        "--target",
+        required=True,
+        choices=sorted(TARGETS),
+        help="host (SIL), jetson, jetson-aarch64 or stm32f407",
     )
     p.add_argument(
         "--numeric", required=True, help="f64 or f32 (jetson*), f32 or fixed/qF (stm32f407), any (host)"
