@@ -71,7 +71,7 @@ def test_the_folder_is_self_contained_and_reproducible(project: Path, tmp_path: 
     for must in ("CMakeLists.txt", "Makefile", "README.md", "cmake/arm-none-eabi.cmake", "busr-export.json",
                  "generated/busr_config.c", "generated/busr_controller.c", "generated/busr_protocol.h",
                  "firmware/stm32f407/boards/stm32f407zgt6.h", "firmware/stm32f407/stm32f407xg.ld",
-                 "tools/size_report.py", "tools/stack.py", "scenario/straight.toml"):  # fmt: skip
+                 "tools/size_report.py", "tools/pil/stack.py", "scenario/straight.toml"):  # fmt: skip
         assert must in names, must
     for p in files:
         assert str(ROOT) not in p.read_text(encoding="utf-8", errors="replace"), f"{p} names the checkout"
