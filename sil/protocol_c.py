@@ -9,7 +9,7 @@ from collections.abc import Mapping
 
 from busr.protocol.codec import Encoded
 from busr.protocol.receiver import RxConfig, RxState
-from busr.protocol.spec import DLC, SERVO, THRUST, VALUE, Message
+from busr.protocol.spec import DLC, MAC, SERVO, THRUST, VALUE, Message
 from sil import protocol_build
 
 
@@ -23,7 +23,8 @@ def c_encode(msg: Message, values: Mapping[str, float | int], robot: int, counte
     ffi, lib = _lib()
     phys = ffi.new(f"busr_{msg.c_name}_t *")
     for s in msg.values:
-        setattr(phys, s.name, float(values[s.name]) if s.role == VALUE else int(values[s.name]))
+        v = values.get(s.name, 0) if s.role == MAC else values[s.name]
+        setattr(phys, s.name, float(v) if s.role == VALUE else int(v))
     out = ffi.new("uint8_t[8]")
     clipped = getattr(lib, f"busr_{msg.c_name}_encode")(phys, robot, counter & 0xFF, out)
     return Encoded(bytes(out), int(clipped))
@@ -43,7 +44,10 @@ class CReceiver:
     def __init__(self, cfg: RxConfig) -> None:
         self.ffi, self.lib = _lib()
         self.cfg = cfg
-        self._cfg = self.ffi.new("busr_rx_config_t *", (cfg.robot, cfg.timeout_us, cfg.max_delta))
+        self._key = c_key(cfg.key) if cfg.key is not None else self.ffi.NULL
+        self._cfg = self.ffi.new(
+            "busr_rx_config_t *", (cfg.robot, cfg.timeout_us, cfg.max_delta, self._key, cfg.window)
+        )
         self._st = self.ffi.new("busr_rx_state_t *")
         self.lib.busr_rx_init(self._st)
         self._thrust = self.ffi.new("int32_t[4]")
@@ -72,6 +76,14 @@ class CReceiver:
         self.lib.busr_rx_status(self._st, self._cfg, out)
         return bytes(out)
 
+    def sec_status(self, extra_flags: int = 0) -> bytes:
+        out = self.ffi.new("uint8_t[8]")
+        self.lib.busr_rx_sec_status(self._st, self._cfg, extra_flags, out)
+        return bytes(out)
+
+    def session(self, nonce: int) -> None:
+        self.lib.busr_rx_session(self._st, nonce & 0xFFFFFFFF)
+
     @property
     def state(self) -> RxState:
         """A snapshot of the C state as an ``RxState`` (for field-by-field comparison)."""
@@ -95,6 +107,14 @@ class CReceiver:
             applied=st.applied,
             dropped=st.dropped,
             timeouts=st.timeouts,
+            session=st.session,
+            nonce=st.nonce,
+            fv_last=st.fv_last,
+            pend_auth=st.pend_auth,
+            pend_servo=list(st.pend_servo),
+            pend_data=bytes(st.pend_data),
+            unauth=st.unauth,
+            sec_counter=st.sec_counter,
         )
 
 
@@ -166,3 +186,34 @@ def c_encode_frame(payload: bytes) -> bytes:
     out = ffi.new("uint8_t[]", len(payload) + len(payload) // 254 + 8)
     n = lib.busr_frame_encode(ffi.from_buffer(bytes(payload) or b"\0"), len(payload), out)
     return bytes(ffi.buffer(out, n))
+
+
+def c_key(key: bytes):
+    """A ``busr_cmac_key_t`` prepared by the generated C from a 16-byte key."""
+    ffi, lib = _lib()
+    k = ffi.new("busr_cmac_key_t *")
+    lib.busr_cmac_init(k, ffi.from_buffer(bytes(key)))
+    return k
+
+
+def c_cmac(key: bytes, msg: bytes) -> bytes:
+    """The full AES-128-CMAC of ``msg`` with the generated C."""
+    ffi, lib = _lib()
+    out = ffi.new("uint8_t[16]")
+    lib.busr_cmac(c_key(key), ffi.from_buffer(bytes(msg) or b"\0"), len(msg), out)
+    return bytes(out)
+
+
+def c_aes128(key: bytes, block: bytes) -> bytes:
+    ffi, lib = _lib()
+    out = ffi.new("uint8_t[16]")
+    lib.busr_aes128_encrypt(c_key(key), ffi.from_buffer(bytes(block)), out)
+    return bytes(out)
+
+
+def c_auth_sign(key: bytes, robot: int, nonce: int, fv: int, thrust: bytes, servo: bytes) -> bytes:
+    """The AUTH_CMD frame of a step, signed by the generated C."""
+    ffi, lib = _lib()
+    out = ffi.new("uint8_t[8]")
+    lib.busr_auth_cmd_sign(c_key(key), robot, nonce, fv, ffi.from_buffer(thrust), ffi.from_buffer(servo), out)
+    return bytes(out)

@@ -294,11 +294,12 @@ def test_out_of_range_values_with_a_valid_crc_are_rejected():
     ]
     for msg, raw in bad:
         assert rx.frame(0, msg.can_id(ROBOT), raw_frame(msg, ROBOT, 1, raw)) == REJ_RANGE, raw
-    reserved = bytearray(raw_frame(spec.ESTOP, ROBOT, 1, {"action": spec.ESTOP_STOP}))
-    reserved[7] = 0x80
-    reserved[0] = frame_crc(spec.ESTOP.can_id(ROBOT), reserved)
-    assert rx.frame(0, spec.ESTOP.can_id(ROBOT), bytes(reserved)) == REJ_RANGE  # reserved bits set
-    assert rx.status()["rej_range"] == 7
+    reserved = bytearray(raw_frame(spec.SYNC, ROBOT, 1, {}))  # AUTH_SYNC bits 12..15 are reserved
+    reserved[1] |= 0x80
+    reserved[0] = frame_crc(spec.SYNC.can_id(ROBOT), reserved)
+    keyed = Both(RxConfig(ROBOT, key=bytes(16)))
+    assert keyed.frame(0, spec.SYNC.can_id(ROBOT), bytes(reserved)) == REJ_RANGE  # reserved bits set
+    assert rx.status()["rej_range"] == 6
     assert rx.state.estop == 0
 
 

@@ -14,7 +14,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 from busr.protocol.e2e import frame_crc
-from busr.protocol.spec import CRC, DLC, VALUE, Message, Signal
+from busr.protocol.spec import CRC, DLC, MAC, VALUE, Message, Signal
 
 
 @dataclass(frozen=True)
@@ -74,11 +74,12 @@ def raw_field(s: Signal, u: int) -> int:
 
 
 def encode(msg: Message, values: Mapping[str, float | int], robot: int, counter: int = 0) -> Encoded:
-    """An E2E-protected frame of ``msg`` for ``robot`` with alive counter ``counter``."""
+    """An E2E-protected frame of ``msg`` for ``robot`` with alive counter ``counter`` (a MAC field
+    left out is 0)."""
     raw: dict[str, int] = {"counter": counter & 0xF}
     clipped = 0
     for i, s in enumerate(msg.values):
-        v = values[s.name]
+        v = values.get(s.name, 0) if s.role == MAC else values[s.name]  # no MAC: plain E2E mode
         r, c = quantise(s, v) if s.role == VALUE else clamp_int(s, int(v))
         raw[s.name] = r
         clipped |= int(c) << i

@@ -6,7 +6,8 @@ same decision for every frame and hold the same state (``tests/test_protocol_rec
 Rules, checked in this order for a frame addressed to this robot (anything else is IGNORED):
 1. length must be 8 (LENGTH); 2. the E2E CRC must match (CRC); 3. every value must be in its range
 and reserved bits zero (RANGE); 4. sequence:
-- a THRUST frame opens step c (its counter): with d = (c - last) mod 16, d = 0 is REPEATED and
+- a THRUST frame opens step c (its counter): with d = (c - last) mod 16 (last: the newest thrust
+  frame's counter; authenticated mode: the last applied step's), d = 0 is REPEATED and
   d > max_delta is STALE; otherwise it waits for its servo frame (a thrust still waiting is dropped);
 - a SERVO frame closes the step: its counter must equal that of the waiting thrust frame, which
   must be younger than the timeout (else PAIR; a repeat of the last applied servo is REPEATED).
@@ -19,15 +20,28 @@ and reserved bits zero (RANGE); 4. sequence:
   So a late duplicate or replay of an earlier RESET cannot release a newer STOP.
 The watchdog: ACTIVE while pairs arrive; no pair for ``timeout_us`` -> EXPIRED, output zero and the
 sequence is re-synchronised (the next thrust frame is accepted with any counter).
+
+Authenticated mode (``RxConfig.key`` set; ``busr.protocol.secoc``): a pair is applied only by the
+step's AUTH_CMD frame (same counter, younger than the timeout): its freshness counter, rebuilt from
+the 8 bits it carries, must be 1..window above the last accepted one in this session (else FRESH),
+and its MAC over both frames must match (else MAC; the pair keeps waiting).  A pair superseded or
+timed out before its AUTH_CMD counts as unauthenticated.  STOP is obeyed as before; a RESET needs
+its MAC (none: NOAUTH, wrong: MAC) and a fresh counter (its 4-bit counter, up to 15 ahead).
+AUTH_SYNC with a valid MAC over the current nonce ends the session: no command verifies until the
+firmware gives the next nonce (``rx_session``), and the counter restarts.  Without a session
+(after boot, until the RNG answered) nothing verifies (FRESH).  In plain mode AUTH_CMD and
+AUTH_SYNC frames are ignored and the MAC field of a RESET is not looked at.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from busr.protocol import secoc
 from busr.protocol.codec import pack, raw_field
 from busr.protocol.e2e import counter_delta, frame_crc
 from busr.protocol.spec import (
+    AUTH,
     BROADCAST,
     CONTROL_PERIOD_US,
     DEFAULT_MAX_DELTA,
@@ -41,8 +55,12 @@ from busr.protocol.spec import (
     FAULT_REJECTED,
     FAULT_TIMEOUT,
     MAX_ROBOT,
+    SEC_AUTH,
+    SEC_NO_SESSION,
+    SEC_STATUS,
     SERVO,
     STATUS,
+    SYNC,
     THRUST,
     WD_ACTIVE,
     WD_EXPIRED,
@@ -58,7 +76,13 @@ REJ_REPEATED = 4
 REJ_STALE = 5
 REJ_RANGE = 6
 REJ_PAIR = 7
-RESULT_NAMES = ("ACCEPTED", "IGNORED", "LENGTH", "CRC", "REPEATED", "STALE", "RANGE", "PAIR")
+REJ_MAC = 8  # authenticated mode: the MAC does not match
+REJ_FRESH = 9  # authenticated mode: freshness not above the last one, beyond the window, no session
+REJ_NOAUTH = 10  # authenticated mode: a RESET without a MAC
+RESULT_NAMES = (
+    *("ACCEPTED", "IGNORED", "LENGTH", "CRC", "REPEATED", "STALE", "RANGE", "PAIR"),
+    *("MAC", "FRESH", "NOAUTH"),
+)
 N_RESULTS = len(RESULT_NAMES)
 
 U32 = 0xFFFFFFFF
@@ -71,8 +95,18 @@ class RxConfig:
     robot: int
     timeout_us: int = DEFAULT_TIMEOUT_PERIODS * CONTROL_PERIOD_US
     max_delta: int = DEFAULT_MAX_DELTA
+    key: bytes | None = field(default=None, repr=False)  # authenticated mode: the robot's AES-128 key
+    window: int = secoc.DEFAULT_WINDOW  # freshness steps a command may jump ahead
+
+    @property
+    def auth(self) -> bool:
+        return self.key is not None
 
     def __post_init__(self) -> None:
+        if self.key is not None and len(self.key) != secoc.KEY_BYTES:
+            raise ValueError(f"key: {len(self.key)} bytes, expected {secoc.KEY_BYTES}")
+        if not 1 <= self.window < 1 << 8:
+            raise ValueError(f"window: {self.window} outside 1..255")
         if not 1 <= self.robot <= MAX_ROBOT:
             raise ValueError(f"robot: id {self.robot} outside 1..{MAX_ROBOT}")
         if not 1 <= self.timeout_us <= U32:
@@ -103,6 +137,14 @@ class RxState:
     applied: int = 0  # command pairs applied
     dropped: int = 0  # thrust frames dropped unpaired
     timeouts: int = 0  # watchdog expiries
+    session: int = 0  # authenticated mode: a nonce is set
+    nonce: int = 0
+    fv_last: int = 0  # freshness counter of the last accepted authenticated message
+    pend_auth: int = 0  # a complete pair waits for its AUTH_CMD
+    pend_servo: list[int] = field(default_factory=lambda: [0] * 4)
+    pend_data: bytes = bytes(16)  # the waiting pair's thrust and servo frames (the MAC's payload)
+    unauth: int = 0  # pairs superseded or timed out without their AUTH_CMD
+    sec_counter: int = 0
 
 
 def _inc(x: int) -> int:
@@ -119,13 +161,41 @@ def _in_range(msg: Message, u: int) -> bool:
     return all(s.raw_min <= raw_field(s, u) <= s.raw_max for s in msg.values if s.checked)
 
 
+def _drop_unauthenticated(st: RxState) -> None:
+    if st.pend_auth:
+        st.unauth = _inc(st.unauth)
+        st.pend_auth = 0
+
+
 def check_timeout(st: RxState, cfg: RxConfig, now_us: int) -> None:
     if st.wd_state == WD_ACTIVE and ((now_us - st.last_valid_us) & U32) >= cfg.timeout_us:
         st.wd_state = WD_EXPIRED
         st.synced = 0
         st.pend_valid = 0
+        _drop_unauthenticated(st)
         st.fault |= FAULT_TIMEOUT
         st.timeouts = _inc(st.timeouts)
+
+
+def rx_session(st: RxState, nonce: int) -> None:
+    """A new session nonce (the firmware's RNG, at boot and after an accepted AUTH_SYNC)."""
+    st.session = 1
+    st.nonce = nonce & U32
+    st.fv_last = 0
+    st.pend_auth = 0
+
+
+def _fresh(st: RxState, low: int, bits: int, window: int) -> int | None:
+    """The full freshness counter of a message carrying ``low``, or None if it is not fresh."""
+    if not st.session:
+        return None
+    c = secoc.reconstruct(st.fv_last, low, bits)
+    return c if c - st.fv_last <= window and c <= U32 else None
+
+
+def _mac_ok(cfg: RxConfig, st: RxState, can_id: int, counter: int, payload: bytes, mac: int) -> bool:
+    assert cfg.key is not None
+    return secoc.mac48(cfg.key, can_id, st.nonce, counter, payload) == mac
 
 
 def _result(st: RxState, r: int) -> int:
@@ -145,6 +215,10 @@ def rx_frame(st: RxState, cfg: RxConfig, now_us: int, can_id: int, data: bytes) 
         msg = SERVO
     elif can_id in (ESTOP.can_id(cfg.robot), ESTOP.can_id(BROADCAST)):
         msg = ESTOP
+    elif cfg.auth and can_id == AUTH.can_id(cfg.robot):
+        msg = AUTH
+    elif cfg.auth and can_id == SYNC.can_id(cfg.robot):
+        msg = SYNC
     else:
         return _result(st, IGNORED)
     if len(data) != DLC:
@@ -164,16 +238,41 @@ def rx_frame(st: RxState, cfg: RxConfig, now_us: int, can_id: int, data: bytes) 
         elif action == ESTOP_RESET:
             if not st.estop:
                 return _result(st, REJ_REPEATED)  # nothing to release
-            d = counter_delta(counter, st.stop_counter)
-            if d == 0:
-                return _result(st, REJ_REPEATED)
-            if d > cfg.max_delta:
-                return _result(st, REJ_STALE)
+            if cfg.auth:
+                mac = raw_field(ESTOP.signal("mac"), u)
+                if mac == 0:
+                    return _result(st, REJ_NOAUTH)
+                fv = _fresh(st, counter, 4, secoc.RESET_SPAN)
+                if fv is None:
+                    return _result(st, REJ_FRESH)
+                if not _mac_ok(cfg, st, can_id, fv, bytes(data[1:2]), mac):
+                    return _result(st, REJ_MAC)
+                st.fv_last = fv
+            else:
+                d = counter_delta(counter, st.stop_counter)
+                if d == 0:
+                    return _result(st, REJ_REPEATED)
+                if d > cfg.max_delta:
+                    return _result(st, REJ_STALE)
             st.estop = 0
             st.fault &= ~(FAULT_ESTOP | FAULT_TIMEOUT)
             st.wd_state = WD_WAITING
             st.synced = 0
             st.pend_valid = 0
+            _drop_unauthenticated(st)
+        return _result(st, ACCEPTED)
+    if msg is AUTH:
+        return _on_auth(st, cfg, now_us, can_id, u, counter)
+    if msg is SYNC:
+        if not st.session:
+            return _result(st, REJ_FRESH)
+        if not _mac_ok(cfg, st, can_id, 0, b"", raw_field(SYNC.signal("mac"), u)):
+            return _result(st, REJ_MAC)
+        st.session = 0  # the firmware draws the next nonce
+        st.fv_last = 0
+        st.pend_valid = 0
+        st.pend_auth = 0
+        st.synced = 0
         return _result(st, ACCEPTED)
     if msg is THRUST:
         if st.synced:
@@ -185,25 +284,53 @@ def rx_frame(st: RxState, cfg: RxConfig, now_us: int, can_id: int, data: bytes) 
         if st.pend_valid:
             st.dropped = _inc(st.dropped)
             st.fault |= FAULT_DROPPED
+        _drop_unauthenticated(st)
         st.pend_valid = 1
         st.pend_counter = counter
         st.pend_us = now_us
         st.pend_thrust = _values(THRUST, u)
-        st.last_counter = counter
-        st.synced = 1
+        st.pend_data = bytes(data) + st.pend_data[8:]
+        if not cfg.auth:  # authenticated: only an applied step moves the sequence on (_on_auth)
+            st.last_counter = counter
+            st.synced = 1
         return _result(st, ACCEPTED)
     # SERVO
     if st.pend_valid and counter == st.pend_counter and ((now_us - st.pend_us) & U32) < cfg.timeout_us:
-        st.thrust = list(st.pend_thrust)
-        st.servo = _values(SERVO, u)
         st.pend_valid = 0
-        st.wd_state = WD_ACTIVE
-        st.last_valid_us = now_us
-        st.applied = _inc(st.applied)
+        if cfg.auth:  # the step's AUTH_CMD applies it
+            st.pend_servo = _values(SERVO, u)
+            st.pend_data = st.pend_data[:8] + bytes(data)
+            st.pend_auth = 1
+            return _result(st, ACCEPTED)
+        _apply(st, now_us, st.pend_thrust, _values(SERVO, u))
         return _result(st, ACCEPTED)
     if not st.pend_valid and st.synced and counter == st.last_counter:
         return _result(st, REJ_REPEATED)
     return _result(st, REJ_PAIR)
+
+
+def _apply(st: RxState, now_us: int, thrust: list[int], servo: list[int]) -> None:
+    st.thrust = list(thrust)
+    st.servo = list(servo)
+    st.wd_state = WD_ACTIVE
+    st.last_valid_us = now_us
+    st.applied = _inc(st.applied)
+
+
+def _on_auth(st: RxState, cfg: RxConfig, now_us: int, can_id: int, u: int, counter: int) -> int:
+    if not (st.pend_auth and counter == st.pend_counter and ((now_us - st.pend_us) & U32) < cfg.timeout_us):
+        return _result(st, REJ_PAIR)
+    fv = _fresh(st, counter | raw_field(AUTH.signal("fresh_hi"), u) << 4, 8, cfg.window)
+    if fv is None:
+        return _result(st, REJ_FRESH)
+    if not _mac_ok(cfg, st, can_id, fv, st.pend_data, raw_field(AUTH.signal("mac"), u)):
+        return _result(st, REJ_MAC)  # the pair keeps waiting for its true AUTH_CMD
+    st.pend_auth = 0
+    st.fv_last = fv
+    st.last_counter = counter
+    st.synced = 1
+    _apply(st, now_us, st.pend_thrust, st.pend_servo)
+    return _result(st, ACCEPTED)
 
 
 def rx_poll(st: RxState, cfg: RxConfig, now_us: int) -> int:
@@ -244,7 +371,7 @@ def rx_status(st: RxState, cfg: RxConfig) -> bytes:
         "fault": st.fault,
         "rej_length": _sat8(st.count[REJ_LENGTH]),
         "rej_crc": _sat8(st.count[REJ_CRC]),
-        "rej_counter": _sat8(st.count[REJ_REPEATED] + st.count[REJ_STALE]),
+        "rej_counter": _sat8(st.count[REJ_REPEATED] + st.count[REJ_STALE] + st.count[REJ_FRESH]),
         "rej_range": _sat8(st.count[REJ_RANGE]),
         "rej_pair": _sat8(st.count[REJ_PAIR]),
     }
@@ -252,6 +379,23 @@ def rx_status(st: RxState, cfg: RxConfig) -> bytes:
     data[0] = frame_crc(STATUS.can_id(cfg.robot), data)
     st.status_counter = (st.status_counter + 1) & 0xF
     st.fault &= ~(FAULT_REJECTED | FAULT_DROPPED)
+    return bytes(data)
+
+
+def rx_sec_status(st: RxState, cfg: RxConfig, extra_flags: int = 0) -> bytes:
+    """The MCU's SEC_STATUS frame: authentication flags (``extra_flags`` from the firmware, e.g.
+    SEC_WEAK_NONCE), the session nonce, MAC and missing-authentication reject counters."""
+    flags = (SEC_AUTH if cfg.auth else 0) | (0 if st.session else SEC_NO_SESSION) | extra_flags
+    raw = {
+        "counter": st.sec_counter,
+        "flags": flags & 0xF,
+        "nonce": st.nonce if st.session else 0,
+        "rej_mac": _sat8(st.count[REJ_MAC]),
+        "rej_noauth": _sat8(_sat8(st.count[REJ_NOAUTH]) + _sat8(st.unauth)),
+    }
+    data = bytearray(pack(SEC_STATUS, raw))
+    data[0] = frame_crc(SEC_STATUS.can_id(cfg.robot), data)
+    st.sec_counter = (st.sec_counter + 1) & 0xF
     return bytes(data)
 
 
@@ -273,3 +417,9 @@ class Receiver:
 
     def status(self) -> bytes:
         return rx_status(self.state, self.cfg)
+
+    def sec_status(self, extra_flags: int = 0) -> bytes:
+        return rx_sec_status(self.state, self.cfg, extra_flags)
+
+    def session(self, nonce: int) -> None:
+        rx_session(self.state, nonce)

@@ -32,6 +32,7 @@ ENUM = "enum"  # an integer with named values (choices); values outside the choi
 COUNT = "count"  # an unsigned integer (flags, saturating counters)
 COUNTER = "counter"  # the alive counter / step sequence
 CRC = "crc"  # the E2E CRC-8
+MAC = "mac"  # a truncated AES-128-CMAC (authenticated mode): not range-checked
 
 
 @dataclass(frozen=True)
@@ -107,6 +108,11 @@ class Signal:
         """Whether the receiver range-checks this signal."""
         return self.role in (VALUE, ENUM) and (self.raw_min > self.field_min or self.raw_max < self.field_max)
 
+    @property
+    def wide(self) -> bool:
+        """Wider than 32 bits (a 64-bit field in C)."""
+        return self.length > 32
+
 
 def _exact_raw(s: Signal, phys: float) -> int:
     """The raw code of a range limit, which must be an exact multiple of the scale."""
@@ -172,6 +178,13 @@ THRUST_MAX = 3.8
 SERVO_SCALE = 0.0002  # rad per LSB: 5237 codes over +-0.5236 rad (12.4 bits)
 SERVO_MAX = 0.5236  # pi/6 = 0.52359878 rounded up to the LSB
 
+MAC_BITS = 48  # AES-128-CMAC truncated to its first 6 bytes (docs/protocol.md: why 48)
+FRESH_BITS = 8  # freshness bits on the bus: the 4-bit alive counter + 4 more in AUTH_CMD
+SEC_AUTH = 1  # SEC_STATUS flags: authentication required (a key is built in)
+SEC_NO_SESSION = 2  # no session nonce yet (after boot or a SYNC, until the RNG delivered one)
+SEC_WEAK_NONCE = 4  # the nonce did not come from the hardware RNG (it did not answer)
+SEC_FLAG_NAMES = {SEC_AUTH: "AUTH", SEC_NO_SESSION: "NO_SESSION", SEC_WEAK_NONCE: "WEAK_NONCE"}
+
 ESTOP_STOP = 1
 ESTOP_RESET = 2
 WD_WAITING = 0
@@ -205,6 +218,13 @@ ESTOP = Message(
             ENUM,
             choices={ESTOP_STOP: "STOP", ESTOP_RESET: "RESET"},
             comment="STOP latches zero thrust (whatever its counter); RESET releases the latch",
+        ),
+        Signal(
+            "mac",
+            16,
+            MAC_BITS,
+            MAC,
+            comment="authenticated mode: MAC of a RESET (counter = freshness bits 0..3); any on a STOP",
         ),
     ),
     comment="Emergency stop (highest priority). Robot 0 = every robot.",
@@ -287,7 +307,12 @@ STATUS = Message(
         ),
         Signal("rej_crc", 32, 8, COUNT, unit="frames", comment="frames rejected: bad CRC"),
         Signal(
-            "rej_counter", 40, 8, COUNT, unit="frames", comment="frames rejected: repeated or stale counter"
+            "rej_counter",
+            40,
+            8,
+            COUNT,
+            unit="frames",
+            comment="frames rejected: repeated or stale counter or freshness value",
         ),
         Signal("rej_range", 48, 8, COUNT, unit="frames", comment="frames rejected: value out of range"),
         Signal(
@@ -298,7 +323,63 @@ STATUS = Message(
     comment="MCU heartbeat/status: watchdog state, fault flags, saturating reject counters.",
 )
 
-MESSAGES: tuple[Message, ...] = (ESTOP, THRUST, SERVO, STATUS)
+AUTH = Message(
+    "AUTH_CMD",
+    "auth_cmd",
+    0x120,
+    "auth",
+    "HOST",
+    (
+        *_e2e("alive counter = the step's counter = bits 0..3 of the freshness value"),
+        Signal("fresh_hi", 12, 4, COUNT, comment="bits 4..7 of the freshness value"),
+        Signal(
+            "mac",
+            16,
+            MAC_BITS,
+            MAC,
+            comment="CMAC(key, data id, nonce, freshness, the step's thrust and servo frames), 48 bits",
+        ),
+    ),
+    cycle_us=CONTROL_PERIOD_US,
+    comment="Authenticated mode: MAC and freshness of a step; after its servo frame, applies the pair.",
+)
+SYNC = Message(
+    "AUTH_SYNC",
+    "auth_sync",
+    0x130,
+    "sync",
+    "HOST",
+    (
+        *_e2e(),
+        Signal("mac", 16, MAC_BITS, MAC, comment="CMAC(key, data id, current nonce, freshness 0), 48 bits"),
+    ),
+    comment="Authenticated mode: resynchronisation; the MCU draws a new nonce and restarts its freshness.",
+)
+SEC_STATUS = Message(
+    "SEC_STATUS",
+    "sec_status",
+    0x710,
+    "sec_status",
+    "MCU",
+    (
+        *_e2e(),
+        Signal("flags", 12, 4, COUNT, comment="bit 0 AUTH required, 1 NO_SESSION (no nonce), 2 WEAK_NONCE"),
+        Signal("nonce", 16, 32, COUNT, comment="session nonce (hardware RNG; new at every boot and SYNC)"),
+        Signal("rej_mac", 48, 8, COUNT, unit="frames", comment="frames rejected: bad MAC (saturates)"),
+        Signal(
+            "rej_noauth",
+            56,
+            8,
+            COUNT,
+            unit="frames",
+            comment="missing authentication: unauthenticated RESETs, pairs never authenticated",
+        ),
+    ),
+    cycle_us=STATUS_PERIOD_US,
+    comment="MCU security status: session nonce, authentication flags, MAC reject counters.",
+)
+
+MESSAGES: tuple[Message, ...] = (ESTOP, THRUST, SERVO, AUTH, SYNC, STATUS, SEC_STATUS)
 BY_ROLE = {m.role: m for m in MESSAGES}
 
 

@@ -152,6 +152,15 @@ static int32_t quantise(double v, const quant_t *p, uint32_t bit, uint32_t *clip
     return r;
 }
 
+static uint64_t clamp_u64(uint64_t v, uint64_t hi, uint32_t bit, uint32_t *clipped)
+{
+    if (v > hi) {
+        *clipped |= bit;
+        return hi;
+    }
+    return v;
+}
+
 static uint32_t clamp_u(uint32_t v, uint32_t lo, uint32_t hi, uint32_t bit, uint32_t *clipped)
 {
     if (v < lo) {
@@ -178,6 +187,7 @@ void busr_estop_pack(const busr_estop_raw_t *raw, uint8_t data[BUSR_DLC])
     u |= (uint64_t)((uint32_t)raw->crc & 0xFFu) << 0;
     u |= (uint64_t)((uint32_t)raw->counter & 0xFu) << 8;
     u |= (uint64_t)((uint32_t)raw->action & 0xFu) << 12;
+    u |= (raw->mac & 0xFFFFFFFFFFFFu) << 16;
     store_u64(u, data);
 }
 
@@ -187,6 +197,7 @@ void busr_estop_unpack(const uint8_t data[BUSR_DLC], busr_estop_raw_t *raw)
     raw->crc = field_u(u, 0u, 0xFFu);
     raw->counter = field_u(u, 8u, 0xFu);
     raw->action = field_u(u, 12u, 0xFu);
+    raw->mac = (u >> 16u) & 0xFFFFFFFFFFFFu;
 }
 
 uint32_t busr_estop_encode(const busr_estop_t *msg, uint8_t robot, uint8_t counter, uint8_t data[BUSR_DLC])
@@ -196,6 +207,7 @@ uint32_t busr_estop_encode(const busr_estop_t *msg, uint8_t robot, uint8_t count
     raw.crc = 0u;
     raw.counter = counter & 0xFu;
     raw.action = clamp_u(msg->action, BUSR_ESTOP_ACTION_RAW_MIN, BUSR_ESTOP_ACTION_RAW_MAX, 0x1u, &clipped);
+    raw.mac = clamp_u64(msg->mac, BUSR_ESTOP_MAC_RAW_MAX, 0x2u, &clipped);
     busr_estop_pack(&raw, data);
     data[0] = busr_e2e_crc(busr_estop_can_id(robot), data);
     return clipped;
@@ -206,15 +218,13 @@ void busr_estop_decode(const uint8_t data[BUSR_DLC], busr_estop_t *msg)
     busr_estop_raw_t raw;
     busr_estop_unpack(data, &raw);
     msg->action = raw.action;
+    msg->mac = raw.mac;
 }
 
 int busr_estop_in_range(const uint8_t data[BUSR_DLC])
 {
     busr_estop_raw_t raw;
     int ok = 1;
-    if ((busr_frame_u64(data) & UINT64_C(0xFFFFFFFFFFFF0000)) != 0u) {
-        ok = 0;
-    }
     busr_estop_unpack(data, &raw);
     if (raw.action < BUSR_ESTOP_ACTION_RAW_MIN || raw.action > BUSR_ESTOP_ACTION_RAW_MAX) {
         ok = 0;
@@ -372,6 +382,115 @@ int busr_servo_cmd_in_range(const uint8_t data[BUSR_DLC])
     return ok;
 }
 
+/* ---- AUTH_CMD ---- */
+
+uint32_t busr_auth_cmd_can_id(uint8_t robot)
+{
+    return BUSR_AUTH_CMD_BASE_ID + (uint32_t)robot;
+}
+
+void busr_auth_cmd_pack(const busr_auth_cmd_raw_t *raw, uint8_t data[BUSR_DLC])
+{
+    uint64_t u = 0u;
+    u |= (uint64_t)((uint32_t)raw->crc & 0xFFu) << 0;
+    u |= (uint64_t)((uint32_t)raw->counter & 0xFu) << 8;
+    u |= (uint64_t)((uint32_t)raw->fresh_hi & 0xFu) << 12;
+    u |= (raw->mac & 0xFFFFFFFFFFFFu) << 16;
+    store_u64(u, data);
+}
+
+void busr_auth_cmd_unpack(const uint8_t data[BUSR_DLC], busr_auth_cmd_raw_t *raw)
+{
+    uint64_t u = busr_frame_u64(data);
+    raw->crc = field_u(u, 0u, 0xFFu);
+    raw->counter = field_u(u, 8u, 0xFu);
+    raw->fresh_hi = field_u(u, 12u, 0xFu);
+    raw->mac = (u >> 16u) & 0xFFFFFFFFFFFFu;
+}
+
+uint32_t busr_auth_cmd_encode(const busr_auth_cmd_t *msg, uint8_t robot, uint8_t counter, uint8_t data[BUSR_DLC])
+{
+    busr_auth_cmd_raw_t raw;
+    uint32_t clipped = 0u;
+    raw.crc = 0u;
+    raw.counter = counter & 0xFu;
+    raw.fresh_hi = clamp_u(msg->fresh_hi, BUSR_AUTH_CMD_FRESH_HI_RAW_MIN, BUSR_AUTH_CMD_FRESH_HI_RAW_MAX, 0x1u, &clipped);
+    raw.mac = clamp_u64(msg->mac, BUSR_AUTH_CMD_MAC_RAW_MAX, 0x2u, &clipped);
+    busr_auth_cmd_pack(&raw, data);
+    data[0] = busr_e2e_crc(busr_auth_cmd_can_id(robot), data);
+    return clipped;
+}
+
+void busr_auth_cmd_decode(const uint8_t data[BUSR_DLC], busr_auth_cmd_t *msg)
+{
+    busr_auth_cmd_raw_t raw;
+    busr_auth_cmd_unpack(data, &raw);
+    msg->fresh_hi = raw.fresh_hi;
+    msg->mac = raw.mac;
+}
+
+int busr_auth_cmd_in_range(const uint8_t data[BUSR_DLC])
+{
+    busr_auth_cmd_raw_t raw;
+    int ok = 1;
+    busr_auth_cmd_unpack(data, &raw);
+    return ok;
+}
+
+/* ---- AUTH_SYNC ---- */
+
+uint32_t busr_auth_sync_can_id(uint8_t robot)
+{
+    return BUSR_AUTH_SYNC_BASE_ID + (uint32_t)robot;
+}
+
+void busr_auth_sync_pack(const busr_auth_sync_raw_t *raw, uint8_t data[BUSR_DLC])
+{
+    uint64_t u = 0u;
+    u |= (uint64_t)((uint32_t)raw->crc & 0xFFu) << 0;
+    u |= (uint64_t)((uint32_t)raw->counter & 0xFu) << 8;
+    u |= (raw->mac & 0xFFFFFFFFFFFFu) << 16;
+    store_u64(u, data);
+}
+
+void busr_auth_sync_unpack(const uint8_t data[BUSR_DLC], busr_auth_sync_raw_t *raw)
+{
+    uint64_t u = busr_frame_u64(data);
+    raw->crc = field_u(u, 0u, 0xFFu);
+    raw->counter = field_u(u, 8u, 0xFu);
+    raw->mac = (u >> 16u) & 0xFFFFFFFFFFFFu;
+}
+
+uint32_t busr_auth_sync_encode(const busr_auth_sync_t *msg, uint8_t robot, uint8_t counter, uint8_t data[BUSR_DLC])
+{
+    busr_auth_sync_raw_t raw;
+    uint32_t clipped = 0u;
+    raw.crc = 0u;
+    raw.counter = counter & 0xFu;
+    raw.mac = clamp_u64(msg->mac, BUSR_AUTH_SYNC_MAC_RAW_MAX, 0x1u, &clipped);
+    busr_auth_sync_pack(&raw, data);
+    data[0] = busr_e2e_crc(busr_auth_sync_can_id(robot), data);
+    return clipped;
+}
+
+void busr_auth_sync_decode(const uint8_t data[BUSR_DLC], busr_auth_sync_t *msg)
+{
+    busr_auth_sync_raw_t raw;
+    busr_auth_sync_unpack(data, &raw);
+    msg->mac = raw.mac;
+}
+
+int busr_auth_sync_in_range(const uint8_t data[BUSR_DLC])
+{
+    busr_auth_sync_raw_t raw;
+    int ok = 1;
+    if ((busr_frame_u64(data) & UINT64_C(0x000000000000F000)) != 0u) {
+        ok = 0;
+    }
+    busr_auth_sync_unpack(data, &raw);
+    return ok;
+}
+
 /* ---- STATUS ---- */
 
 uint32_t busr_status_can_id(uint8_t robot)
@@ -450,5 +569,68 @@ int busr_status_in_range(const uint8_t data[BUSR_DLC])
     if (raw.wd_state > BUSR_STATUS_WD_STATE_RAW_MAX) {
         ok = 0;
     }
+    return ok;
+}
+
+/* ---- SEC_STATUS ---- */
+
+uint32_t busr_sec_status_can_id(uint8_t robot)
+{
+    return BUSR_SEC_STATUS_BASE_ID + (uint32_t)robot;
+}
+
+void busr_sec_status_pack(const busr_sec_status_raw_t *raw, uint8_t data[BUSR_DLC])
+{
+    uint64_t u = 0u;
+    u |= (uint64_t)((uint32_t)raw->crc & 0xFFu) << 0;
+    u |= (uint64_t)((uint32_t)raw->counter & 0xFu) << 8;
+    u |= (uint64_t)((uint32_t)raw->flags & 0xFu) << 12;
+    u |= (uint64_t)((uint32_t)raw->nonce & 0xFFFFFFFFu) << 16;
+    u |= (uint64_t)((uint32_t)raw->rej_mac & 0xFFu) << 48;
+    u |= (uint64_t)((uint32_t)raw->rej_noauth & 0xFFu) << 56;
+    store_u64(u, data);
+}
+
+void busr_sec_status_unpack(const uint8_t data[BUSR_DLC], busr_sec_status_raw_t *raw)
+{
+    uint64_t u = busr_frame_u64(data);
+    raw->crc = field_u(u, 0u, 0xFFu);
+    raw->counter = field_u(u, 8u, 0xFu);
+    raw->flags = field_u(u, 12u, 0xFu);
+    raw->nonce = field_u(u, 16u, 0xFFFFFFFFu);
+    raw->rej_mac = field_u(u, 48u, 0xFFu);
+    raw->rej_noauth = field_u(u, 56u, 0xFFu);
+}
+
+uint32_t busr_sec_status_encode(const busr_sec_status_t *msg, uint8_t robot, uint8_t counter, uint8_t data[BUSR_DLC])
+{
+    busr_sec_status_raw_t raw;
+    uint32_t clipped = 0u;
+    raw.crc = 0u;
+    raw.counter = counter & 0xFu;
+    raw.flags = clamp_u(msg->flags, BUSR_SEC_STATUS_FLAGS_RAW_MIN, BUSR_SEC_STATUS_FLAGS_RAW_MAX, 0x1u, &clipped);
+    raw.nonce = clamp_u(msg->nonce, BUSR_SEC_STATUS_NONCE_RAW_MIN, BUSR_SEC_STATUS_NONCE_RAW_MAX, 0x2u, &clipped);
+    raw.rej_mac = clamp_u(msg->rej_mac, BUSR_SEC_STATUS_REJ_MAC_RAW_MIN, BUSR_SEC_STATUS_REJ_MAC_RAW_MAX, 0x4u, &clipped);
+    raw.rej_noauth = clamp_u(msg->rej_noauth, BUSR_SEC_STATUS_REJ_NOAUTH_RAW_MIN, BUSR_SEC_STATUS_REJ_NOAUTH_RAW_MAX, 0x8u, &clipped);
+    busr_sec_status_pack(&raw, data);
+    data[0] = busr_e2e_crc(busr_sec_status_can_id(robot), data);
+    return clipped;
+}
+
+void busr_sec_status_decode(const uint8_t data[BUSR_DLC], busr_sec_status_t *msg)
+{
+    busr_sec_status_raw_t raw;
+    busr_sec_status_unpack(data, &raw);
+    msg->flags = raw.flags;
+    msg->nonce = raw.nonce;
+    msg->rej_mac = raw.rej_mac;
+    msg->rej_noauth = raw.rej_noauth;
+}
+
+int busr_sec_status_in_range(const uint8_t data[BUSR_DLC])
+{
+    busr_sec_status_raw_t raw;
+    int ok = 1;
+    busr_sec_status_unpack(data, &raw);
     return ok;
 }

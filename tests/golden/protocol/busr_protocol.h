@@ -42,20 +42,24 @@ uint8_t busr_e2e_crc(uint32_t can_id, const uint8_t data[BUSR_DLC]);
 
 /* ---- ESTOP: base id 0x010u. Emergency stop (highest priority). Robot 0 = every robot. */
 #define BUSR_ESTOP_BASE_ID 0x010u
-#define BUSR_ESTOP_N_VALUES 1u
+#define BUSR_ESTOP_N_VALUES 2u
 #define BUSR_ESTOP_ACTION_RAW_MIN 1u
 #define BUSR_ESTOP_ACTION_RAW_MAX 2u /* 1..2 */
+#define BUSR_ESTOP_MAC_RAW_MIN 0u
+#define BUSR_ESTOP_MAC_RAW_MAX 281474976710655u /* 0..2.81475e+14 */
 
 /* raw field values, every signal */
 typedef struct {
     uint32_t crc; /* bits 0..7 */
     uint32_t counter; /* bits 8..11 */
     uint32_t action; /* bits 12..15 */
+    uint64_t mac; /* bits 16..63 */
 } busr_estop_raw_t;
 
 /* user values: physical units for quantities, integers otherwise */
 typedef struct {
     uint32_t action;
+    uint64_t mac;
 } busr_estop_t;
 
 uint32_t busr_estop_can_id(uint8_t robot);
@@ -180,6 +184,66 @@ void busr_servo_cmd_decode(const uint8_t data[BUSR_DLC], busr_servo_cmd_t *msg);
 /* 1 if every range-checked value is in range and reserved bits are zero. */
 int busr_servo_cmd_in_range(const uint8_t data[BUSR_DLC]);
 
+/* ---- AUTH_CMD: base id 0x120u. Authenticated mode: MAC and freshness of a step; after its servo frame, applies the pair. */
+#define BUSR_AUTH_CMD_BASE_ID 0x120u
+#define BUSR_AUTH_CMD_N_VALUES 2u
+#define BUSR_AUTH_CMD_FRESH_HI_RAW_MIN 0u
+#define BUSR_AUTH_CMD_FRESH_HI_RAW_MAX 15u /* 0..15 */
+#define BUSR_AUTH_CMD_MAC_RAW_MIN 0u
+#define BUSR_AUTH_CMD_MAC_RAW_MAX 281474976710655u /* 0..2.81475e+14 */
+
+/* raw field values, every signal */
+typedef struct {
+    uint32_t crc; /* bits 0..7 */
+    uint32_t counter; /* bits 8..11 */
+    uint32_t fresh_hi; /* bits 12..15 */
+    uint64_t mac; /* bits 16..63 */
+} busr_auth_cmd_raw_t;
+
+/* user values: physical units for quantities, integers otherwise */
+typedef struct {
+    uint32_t fresh_hi;
+    uint64_t mac;
+} busr_auth_cmd_t;
+
+uint32_t busr_auth_cmd_can_id(uint8_t robot);
+void busr_auth_cmd_pack(const busr_auth_cmd_raw_t *raw, uint8_t data[BUSR_DLC]);
+void busr_auth_cmd_unpack(const uint8_t data[BUSR_DLC], busr_auth_cmd_raw_t *raw);
+/* Quantise, pack and protect; returns the clip mask (bit i: value i saturated to its range). */
+uint32_t busr_auth_cmd_encode(const busr_auth_cmd_t *msg, uint8_t robot, uint8_t counter, uint8_t data[BUSR_DLC]);
+/* Values of a frame (no checks: the receiver checks). */
+void busr_auth_cmd_decode(const uint8_t data[BUSR_DLC], busr_auth_cmd_t *msg);
+/* 1 if every range-checked value is in range and reserved bits are zero. */
+int busr_auth_cmd_in_range(const uint8_t data[BUSR_DLC]);
+
+/* ---- AUTH_SYNC: base id 0x130u. Authenticated mode: resynchronisation; the MCU draws a new nonce and restarts its freshness. */
+#define BUSR_AUTH_SYNC_BASE_ID 0x130u
+#define BUSR_AUTH_SYNC_N_VALUES 1u
+#define BUSR_AUTH_SYNC_MAC_RAW_MIN 0u
+#define BUSR_AUTH_SYNC_MAC_RAW_MAX 281474976710655u /* 0..2.81475e+14 */
+
+/* raw field values, every signal */
+typedef struct {
+    uint32_t crc; /* bits 0..7 */
+    uint32_t counter; /* bits 8..11 */
+    uint64_t mac; /* bits 16..63 */
+} busr_auth_sync_raw_t;
+
+/* user values: physical units for quantities, integers otherwise */
+typedef struct {
+    uint64_t mac;
+} busr_auth_sync_t;
+
+uint32_t busr_auth_sync_can_id(uint8_t robot);
+void busr_auth_sync_pack(const busr_auth_sync_raw_t *raw, uint8_t data[BUSR_DLC]);
+void busr_auth_sync_unpack(const uint8_t data[BUSR_DLC], busr_auth_sync_raw_t *raw);
+/* Quantise, pack and protect; returns the clip mask (bit i: value i saturated to its range). */
+uint32_t busr_auth_sync_encode(const busr_auth_sync_t *msg, uint8_t robot, uint8_t counter, uint8_t data[BUSR_DLC]);
+/* Values of a frame (no checks: the receiver checks). */
+void busr_auth_sync_decode(const uint8_t data[BUSR_DLC], busr_auth_sync_t *msg);
+/* 1 if every range-checked value is in range and reserved bits are zero. */
+int busr_auth_sync_in_range(const uint8_t data[BUSR_DLC]);
+
 /* ---- STATUS: base id 0x700u. MCU heartbeat/status: watchdog state, fault flags, saturating reject counters. */
 #define BUSR_STATUS_BASE_ID 0x700u
 #define BUSR_STATUS_N_VALUES 7u
@@ -232,6 +296,75 @@ void busr_status_decode(const uint8_t data[BUSR_DLC], busr_status_t *msg);
 /* 1 if every range-checked value is in range and reserved bits are zero. */
 int busr_status_in_range(const uint8_t data[BUSR_DLC]);
 
+/* ---- SEC_STATUS: base id 0x710u. MCU security status: session nonce, authentication flags, MAC reject counters. */
+#define BUSR_SEC_STATUS_BASE_ID 0x710u
+#define BUSR_SEC_STATUS_N_VALUES 4u
+#define BUSR_SEC_STATUS_FLAGS_RAW_MIN 0u
+#define BUSR_SEC_STATUS_FLAGS_RAW_MAX 15u /* 0..15 */
+#define BUSR_SEC_STATUS_NONCE_RAW_MIN 0u
+#define BUSR_SEC_STATUS_NONCE_RAW_MAX 4294967295u /* 0..4.29497e+09 */
+#define BUSR_SEC_STATUS_REJ_MAC_RAW_MIN 0u
+#define BUSR_SEC_STATUS_REJ_MAC_RAW_MAX 255u /* 0..255 frames */
+#define BUSR_SEC_STATUS_REJ_NOAUTH_RAW_MIN 0u
+#define BUSR_SEC_STATUS_REJ_NOAUTH_RAW_MAX 255u /* 0..255 frames */
+
+/* raw field values, every signal */
+typedef struct {
+    uint32_t crc; /* bits 0..7 */
+    uint32_t counter; /* bits 8..11 */
+    uint32_t flags; /* bits 12..15 */
+    uint32_t nonce; /* bits 16..47 */
+    uint32_t rej_mac; /* bits 48..55 */
+    uint32_t rej_noauth; /* bits 56..63 */
+} busr_sec_status_raw_t;
+
+/* user values: physical units for quantities, integers otherwise */
+typedef struct {
+    uint32_t flags;
+    uint32_t nonce;
+    uint32_t rej_mac;
+    uint32_t rej_noauth;
+} busr_sec_status_t;
+
+uint32_t busr_sec_status_can_id(uint8_t robot);
+void busr_sec_status_pack(const busr_sec_status_raw_t *raw, uint8_t data[BUSR_DLC]);
+void busr_sec_status_unpack(const uint8_t data[BUSR_DLC], busr_sec_status_raw_t *raw);
+/* Quantise, pack and protect; returns the clip mask (bit i: value i saturated to its range). */
+uint32_t busr_sec_status_encode(const busr_sec_status_t *msg, uint8_t robot, uint8_t counter, uint8_t data[BUSR_DLC]);
+/* Values of a frame (no checks: the receiver checks). */
+void busr_sec_status_decode(const uint8_t data[BUSR_DLC], busr_sec_status_t *msg);
+/* 1 if every range-checked value is in range and reserved bits are zero. */
+int busr_sec_status_in_range(const uint8_t data[BUSR_DLC]);
+
+/* ---- AES-128-CMAC (NIST SP 800-38B), authenticated mode (busr_cmac.c) ---- */
+#define BUSR_KEY_BYTES 16u
+#define BUSR_MAC_BYTES 6u /* the CMAC truncated to its first bytes */
+#define BUSR_FRESH_BITS 8u
+#define BUSR_DEFAULT_WINDOW 100u
+#define BUSR_RESET_SPAN 15u
+#define BUSR_SEC_AUTH 1u
+#define BUSR_SEC_NO_SESSION 2u
+#define BUSR_SEC_WEAK_NONCE 4u
+
+/* A key prepared for CMAC: AES round keys and the two subkeys. */
+typedef struct {
+    uint8_t rk[176];
+    uint8_t k1[16];
+    uint8_t k2[16];
+} busr_cmac_key_t;
+
+void busr_cmac_init(busr_cmac_key_t *k, const uint8_t key[BUSR_KEY_BYTES]);
+void busr_aes128_encrypt(const busr_cmac_key_t *k, const uint8_t in[16], uint8_t out[16]);
+void busr_cmac(const busr_cmac_key_t *k, const uint8_t *msg, size_t n, uint8_t mac[16]);
+/* 1 if a[0..n) == b[0..n); the time does not depend on the bytes. */
+int busr_mac_equal(const uint8_t *a, const uint8_t *b, size_t n);
+/* The truncated MAC of (data id, nonce, counter, payload) (busr/protocol/secoc.py). */
+void busr_secoc_mac(const busr_cmac_key_t *k, uint32_t data_id, uint32_t nonce, uint32_t counter,
+                    const uint8_t *payload, size_t n, uint8_t mac[BUSR_MAC_BYTES]);
+/* The host's AUTH_CMD of a step (freshness counter fv) for its thrust and servo frames. */
+void busr_auth_cmd_sign(const busr_cmac_key_t *k, uint8_t robot, uint32_t nonce, uint32_t fv,
+                        const uint8_t thrust[BUSR_DLC], const uint8_t servo[BUSR_DLC], uint8_t data[BUSR_DLC]);
+
 /* ---- receiver (firmware side) ---- */
 typedef enum {
     BUSR_RX_ACCEPTED = 0,
@@ -241,14 +374,19 @@ typedef enum {
     BUSR_RX_REPEATED = 4,
     BUSR_RX_STALE = 5,
     BUSR_RX_RANGE = 6,
-    BUSR_RX_PAIR = 7
+    BUSR_RX_PAIR = 7,
+    BUSR_RX_MAC = 8,
+    BUSR_RX_FRESH = 9,
+    BUSR_RX_NOAUTH = 10
 } busr_rx_result_t;
-#define BUSR_RX_N_RESULTS 8u
+#define BUSR_RX_N_RESULTS 11u
 
 typedef struct {
     uint8_t robot;       /* this node's robot id, 1..BUSR_MAX_ROBOT */
     uint32_t timeout_us; /* watchdog: no valid command pair for this long zeroes the thrust */
     uint8_t max_delta;   /* largest accepted counter step (1 + lost steps), 1..15 */
+    const busr_cmac_key_t *key; /* authenticated mode: the robot's key; NULL: plain E2E mode */
+    uint8_t window;      /* authenticated mode: freshness steps a command may jump ahead, 1..255 */
 } busr_rx_config_t;
 
 typedef struct {
@@ -270,9 +408,22 @@ typedef struct {
     uint32_t applied;        /* pairs applied */
     uint32_t dropped;        /* thrust frames dropped unpaired */
     uint32_t timeouts;       /* watchdog expiries */
+    uint8_t session;         /* authenticated mode: a nonce is set */
+    uint32_t nonce;
+    uint32_t fv_last;        /* freshness counter of the last accepted authenticated message */
+    uint8_t pend_auth;       /* a complete pair waits for its AUTH_CMD */
+    int32_t pend_servo[4];
+    uint8_t pend_data[2u * BUSR_DLC]; /* the waiting pair's thrust and servo frames */
+    uint32_t unauth;         /* pairs superseded or timed out without their AUTH_CMD */
+    uint8_t sec_counter;
 } busr_rx_state_t;
 
 void busr_rx_init(busr_rx_state_t *st);
+/* A new session nonce (from the RNG: at boot and whenever st->session is 0 after an AUTH_SYNC). */
+void busr_rx_session(busr_rx_state_t *st, uint32_t nonce);
+/* The SEC_STATUS frame (id busr_sec_status_can_id(cfg->robot)); extra_flags e.g. BUSR_SEC_WEAK_NONCE. */
+void busr_rx_sec_status(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint8_t extra_flags,
+                        uint8_t data[BUSR_DLC]);
 /* Process one frame received at now_us (wrapping microsecond clock). */
 busr_rx_result_t busr_rx_frame(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
                                uint32_t can_id, const uint8_t *data, size_t len);

@@ -1,0 +1,128 @@
+"""Authenticated commands (AUTOSAR SecOC style): AES-128-CMAC (NIST SP 800-38B) truncated to 48
+bits over a data id, the authentic payload and the full freshness value.
+
+Full freshness value = (session nonce, 32-bit counter).  The MCU draws the nonce from its hardware
+RNG at every boot and at every authenticated resynchronisation (AUTH_SYNC) and announces it in
+SEC_STATUS; the counter restarts at 0 with each nonce and must rise with every accepted message,
+so nothing recorded under an earlier nonce or counter verifies again.  On the bus travel the low
+FRESH_BITS bits (AUTH_CMD: the alive counter + fresh_hi) or the low 4 (a RESET's counter); the
+receiver takes the smallest counter above its last one that ends in those bits.
+
+MAC input: data id (the CAN id of the authenticating frame, 2 bytes LE), nonce (4 bytes LE),
+counter (4 bytes LE), payload.  Payloads: a step = its THRUST_CMD and SERVO_CMD frames (16
+bytes); a RESET = byte 1 of its ESTOP frame (counter and action); an AUTH_SYNC = nothing, with
+counter 0 (never a command's).  The MAC is the CMAC's first 6 bytes, carried little-endian from
+bit 16 of the frame, so frame bytes 2..7 are those bytes in order.
+"""
+
+from __future__ import annotations
+
+from cryptography.hazmat.primitives import cmac
+from cryptography.hazmat.primitives.ciphers import algorithms
+
+from busr.protocol.codec import encode
+from busr.protocol.spec import AUTH, ESTOP, ESTOP_RESET, FRESH_BITS, MAC_BITS, SYNC
+
+KEY_BYTES = 16
+MAC_BYTES = MAC_BITS // 8
+U32 = 0xFFFFFFFF
+DEFAULT_WINDOW = 100  # freshness steps a command may jump ahead (2 s at 50 Hz); below 2**FRESH_BITS
+RESET_SPAN = 15  # a RESET carries 4 freshness bits
+
+
+def aes_cmac(key: bytes, msg: bytes) -> bytes:
+    """The full 16-byte AES-128-CMAC of ``msg``."""
+    c = cmac.CMAC(algorithms.AES(bytes(key)))
+    c.update(bytes(msg))
+    return c.finalize()
+
+
+def mac_input(data_id: int, nonce: int, counter: int, payload: bytes) -> bytes:
+    return (
+        (data_id & 0xFFFF).to_bytes(2, "little")
+        + (nonce & U32).to_bytes(4, "little")
+        + (counter & U32).to_bytes(4, "little")
+        + bytes(payload)
+    )
+
+
+def mac48(key: bytes, data_id: int, nonce: int, counter: int, payload: bytes) -> int:
+    """The truncated MAC as the value of a 48-bit signal (frame bytes 2..7 = CMAC bytes 0..5)."""
+    return int.from_bytes(aes_cmac(key, mac_input(data_id, nonce, counter, payload))[:MAC_BYTES], "little")
+
+
+def reconstruct(last: int, low: int, bits: int) -> int:
+    """The smallest counter above ``last`` whose low ``bits`` bits are ``low`` (1..2**bits ahead)."""
+    span = 1 << bits
+    c = (last & ~(span - 1)) | (low & (span - 1))
+    return c + span if c <= last else c
+
+
+def fresh_low(counter: int) -> tuple[int, int]:
+    """(alive counter, fresh_hi) carried for a counter."""
+    return counter & 0xF, (counter >> 4) & ((1 << (FRESH_BITS - 4)) - 1)
+
+
+def auth_frame(key: bytes, robot: int, nonce: int, fv: int, thrust: bytes, servo: bytes) -> bytes:
+    """The AUTH_CMD frame of a step with freshness counter ``fv`` for its two frames."""
+    counter, hi = fresh_low(fv)
+    mac = mac48(key, AUTH.can_id(robot), nonce, fv, bytes(thrust) + bytes(servo))
+    return encode(AUTH, {"fresh_hi": hi, "mac": mac}, robot, counter).data
+
+
+def reset_frame(key: bytes, robot: int, nonce: int, fv: int) -> bytes:
+    """An authenticated ESTOP RESET with freshness counter ``fv``."""
+    plain = encode(ESTOP, {"action": ESTOP_RESET, "mac": 0}, robot, fv & 0xF).data
+    mac = mac48(key, ESTOP.can_id(robot), nonce, fv, plain[1:2])
+    return encode(ESTOP, {"action": ESTOP_RESET, "mac": mac}, robot, fv & 0xF).data
+
+
+def sync_frame(key: bytes, robot: int, nonce: int) -> bytes:
+    """An AUTH_SYNC ending the session of ``nonce``."""
+    return encode(SYNC, {"mac": mac48(key, SYNC.can_id(robot), nonce, 0, b"")}, robot, 0).data
+
+
+class HostSession:
+    """The host's side of one robot's authenticated session: the nonce the MCU announced and the
+    freshness counter of the next message (every message the host authenticates takes the next)."""
+
+    def __init__(self, key: bytes, robot: int) -> None:
+        if len(key) != KEY_BYTES:
+            raise ValueError(f"key: {len(key)} bytes, expected {KEY_BYTES}")
+        self._key = bytes(key)
+        self.robot = robot
+        self.nonce: int | None = None
+        self.fv = 0  # freshness counter of the last message sent under this nonce
+
+    def __repr__(self) -> str:  # never show the key
+        return f"HostSession(robot={self.robot}, nonce={self.nonce}, fv={self.fv})"
+
+    def adopt(self, nonce: int) -> bool:
+        """Take the nonce of a SEC_STATUS frame; a new one restarts the counter.  True if new."""
+        if nonce == self.nonce:
+            return False
+        self.nonce, self.fv = nonce & U32, 0
+        return True
+
+    def _next(self) -> int:
+        if self.nonce is None:
+            raise RuntimeError("no session: the MCU's nonce (SEC_STATUS) has not been seen")
+        self.fv += 1
+        return self.fv
+
+    def auth(self, thrust: bytes, servo: bytes) -> bytes:
+        """The AUTH_CMD frame of the step whose frames are ``thrust`` and ``servo``; their alive
+        counter must be ``counter_of_next()``."""
+        return auth_frame(self._key, self.robot, self.nonce or 0, self._next(), thrust, servo)
+
+    def counter_of_next(self) -> int:
+        """The alive counter the next step's frames must carry (bits 0..3 of its freshness)."""
+        return (self.fv + 1) & 0xF
+
+    def reset(self) -> bytes:
+        return reset_frame(self._key, self.robot, self.nonce or 0, self._next())
+
+    def sync(self) -> bytes:
+        if self.nonce is None:
+            raise RuntimeError("no session: the MCU's nonce (SEC_STATUS) has not been seen")
+        return sync_frame(self._key, self.robot, self.nonce)
