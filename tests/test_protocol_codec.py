@@ -18,7 +18,8 @@ SETTINGS = settings(max_examples=400, deadline=None)
 def _value(s: spec.Signal) -> st.SearchStrategy:
     if s.role != spec.VALUE:
         top = 2**64 - 1 if s.wide else 2**32 - 1  # what the C field holds
-        return st.integers(0, top) | st.integers(s.raw_min - 2, min(s.raw_max + 2, top)).filter(lambda x: x >= 0)
+        near = st.integers(s.raw_min - 2, min(s.raw_max + 2, top)).filter(lambda x: x >= 0)
+        return st.integers(0, top) | near
     lo, hi, lsb = s.physical(s.raw_min), s.physical(s.raw_max), s.scale
     edges = [lo, hi, 0.0, -0.0, lo - lsb / 2, hi + lsb / 2, 0.5 * lsb, -0.5 * lsb, 2.5 * lsb, math.pi / 6]
     return st.one_of(
