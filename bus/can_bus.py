@@ -20,6 +20,9 @@ from busr.protocol import codec
 from busr.protocol.spec import (
     ESTOP,
     FAULT_NAMES,
+    MAC,
+    SEC_FLAG_NAMES,
+    SEC_STATUS,
     SERVO,
     STATUS,
     THRUST,
@@ -145,6 +148,11 @@ def _fmt_value(m: Message, name: str, v: float | int) -> str:
     if m is STATUS and name == "fault":
         flags = [n for bit, n in FAULT_NAMES.items() if int(v) & bit]
         return f"fault={'|'.join(flags) or '-'}"
+    if m is SEC_STATUS and name == "flags":
+        flags = [n for bit, n in SEC_FLAG_NAMES.items() if int(v) & bit]
+        return f"flags={'|'.join(flags) or '-'}"
+    if s.role == MAC or (m is SEC_STATUS and name == "nonce"):
+        return f"{name}={int(v):0{s.length // 4}x}"
     return f"{name}={int(v)}"
 
 

@@ -74,6 +74,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help=f"largest accepted counter step (default {DEFAULT_MAX_DELTA})",
     )
     p.add_argument("--log", metavar="FILE", help="write the traffic as a python-can log (.blf, .asc)")
+    _auth_argument(p)
     p.add_argument("--json", metavar="FILE", help="write the frame counts and metrics as JSON")
     p.add_argument(
         "--compare",
@@ -90,6 +91,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--servo", type=float, nargs=4, required=True, metavar="CHI", help="chi1..chi4 (rad)")
     p.add_argument("--counter", type=int, default=0, help="alive counter of the first pair (0..15)")
     p.add_argument("--repeat", type=int, default=1, help="send N pairs, one per control period")
+    _auth_argument(p)
     _bus_arguments(p)
     p.set_defaults(handler=run_send)
 
@@ -117,6 +119,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         f"a RESET); a RESET needs the latching STOP's counter + 1..max_delta (default "
         f"{DEFAULT_MAX_DELTA}), mod 16",
     )
+    _auth_argument(p, "a RESET")
     _bus_arguments(p)
     p.set_defaults(handler=run_estop)
 
@@ -126,6 +129,26 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--duration", type=float, help="stop after S seconds (live)")
     _bus_arguments(p)
     p.set_defaults(handler=run_monitor)
+
+    keys = sub.add_parser(
+        "keys",
+        help="robot keys of the authenticated commands",
+        description="Per-robot AES-128 keys of the authenticated command mode (docs/protocol.md).",
+    )
+    ksub = keys.add_subparsers(dest="keys_command", required=True, metavar="SUBCOMMAND")
+    p = ksub.add_parser(
+        "new",
+        help="add a random key for each robot to a key file (mode 0600)",
+        description="Add a fresh random 128-bit key for each robot to FILE (created with mode 0600; "
+        "keys already there are kept).  Build the robot's firmware with it (busr firmware build "
+        "--key FILE --robot N) and give the host the same file (--auth FILE).  Keys are never printed.",
+    )
+    p.add_argument(
+        "--robot", type=int, nargs="+", required=True, metavar="N", help=f"robot ids 1..{MAX_ROBOT}"
+    )
+    p.add_argument("--out", required=True, metavar="FILE", help="the key file (created or extended)")
+    p.add_argument("--replace", action="store_true", help="replace a robot's existing key")
+    p.set_defaults(handler=run_keys_new)
 
     proto = sub.add_parser("protocol", help="protocol artefacts: DBC file, generated C")
     psub = proto.add_subparsers(dest="protocol_command", required=True, metavar="SUBCOMMAND")
@@ -144,6 +167,22 @@ def _bus_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--interface", help="python-can interface: virtual, socketcan, pcan, slcan, ...")
     g.add_argument("--channel", help="channel, e.g. can0 or busr (virtual)")
     g.add_argument("--bitrate", type=int, help="bit rate (bit/s)")
+
+
+def _auth_argument(p: argparse.ArgumentParser, what: str = "every command pair") -> None:
+    p.add_argument(
+        "--auth",
+        metavar="KEYS",
+        help=f"authenticate {what} (AES-128-CMAC, docs/protocol.md) with the robot keys of this key "
+        'file (busr keys new) or of env:NAME (NAME="1=HEX,2=HEX"); the robots\' firmware must hold '
+        "the same keys: a robot that refuses the start-up handshake is an error",
+    )
+
+
+def _keys(args: argparse.Namespace):
+    from busr.protocol.keys import load_keys
+
+    return load_keys(args.auth) if getattr(args, "auth", None) else None
 
 
 def _bus_options(args: argparse.Namespace):
@@ -174,7 +213,7 @@ def run_stream_cmd(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from bus.can_bus import open_logger
-    from bus.stream import run_stream
+    from bus.stream import NodeOptions, run_stream
     from busr.numeric import Fixed
     from busr.ranges import check_fixed_limits
     from busr.sim_cli import resolve_backend, resolve_scenario
@@ -185,6 +224,7 @@ def run_stream_cmd(args: argparse.Namespace) -> int:
         check_fixed_limits(cfg, b)
     controller = args.controller or cfg.controller
     opts = _bus_options(args)
+    nodes = NodeOptions(args.receiver, args.timeout_periods, args.max_delta, _keys(args))
     log = open_logger(args.log) if args.log else None
     try:
         with tqdm(total=cfg.steps, delay=1.0, unit="step", desc=cfg.name, leave=False, disable=None) as bar:
@@ -194,9 +234,7 @@ def run_stream_cmd(args: argparse.Namespace) -> int:
                 controller,
                 args.actuators,
                 opts,
-                receiver=args.receiver,
-                timeout_periods=args.timeout_periods,
-                max_delta=args.max_delta,
+                nodes,
                 log=log,
                 compare=args.compare,
                 progress=lambda k, n: bar.update(1),
@@ -221,7 +259,9 @@ def stream_report_dict(report, args: argparse.Namespace) -> dict:
         "numeric": args.numeric,
         "actuators": report.result.actuators,
         "receiver": args.receiver,
+        "authenticated": bool(getattr(args, "auth", None)),
         "steps": int(len(report.result.t)),
+        "pairs": {"sent": c.pairs_sent, "applied": c.pairs_applied, "new_sessions": c.new_sessions},
         "frames": {
             "commands_sent": c.commands_sent,
             "accepted": c.accepted,
@@ -233,6 +273,7 @@ def stream_report_dict(report, args: argparse.Namespace) -> dict:
             "status_crc_errors": c.status_crc_errors,
         },
         "status": {str(k): v for k, v in c.status.items()},
+        "sec_status": {str(k): {n: v for n, v in s.items() if n != "nonce"} for k, s in c.sec_status.items()},
         "metrics": report.metrics.to_dict(),
         "metrics_without_bus": report.reference.to_dict() if report.reference else None,
         "wall_time_s": report.elapsed_s,
@@ -249,8 +290,10 @@ def format_stream_report(report, args: argparse.Namespace, opts) -> str:
     lines = [
         f"{cfg.name} through the bus ({where}): {cfg.n} robots, {len(r.t)} steps at h = {cfg.step:g} s, "
         f"controller {r.controller}, numeric {args.numeric}, actuators {r.actuators}, "
-        f"receiver {args.receiver}",
+        f"receiver {args.receiver}, {'authenticated (AES-128-CMAC)' if args.auth else 'plain E2E'}",
         "",
+        f"Pairs: {c.pairs_sent} sent, {c.pairs_applied} applied by the nodes"
+        + (f" ({c.new_sessions} new sessions after MCU resets)" if c.new_sessions else ""),
         f"Frames: {c.commands_sent} command frames sent, {c.accepted} accepted, {c.rejected} rejected "
         f"({rej}); {c.ignored} seen by a node but addressed to another robot",
         f"Encoder: {c.clipped} commanded values clipped to the bus range "
@@ -264,6 +307,7 @@ def format_stream_report(report, args: argparse.Namespace, opts) -> str:
         lines.append(
             f"  robot {robot}: watchdog {wd}, faults {flags}, rejected length {st['rej_length']} "
             f"crc {st['rej_crc']} counter {st['rej_counter']} range {st['rej_range']} pair {st['rej_pair']}"
+            + _sec_text(c.sec_status.get(robot))
         )
     lines += [
         "",
@@ -294,6 +338,15 @@ def format_stream_report(report, args: argparse.Namespace, opts) -> str:
     return "\n".join(lines)
 
 
+def _sec_text(sec: dict | None) -> str:
+    if not sec:
+        return ""
+    from busr.protocol.spec import SEC_FLAG_NAMES
+
+    flags = "|".join(n for b, n in SEC_FLAG_NAMES.items() if int(sec["flags"]) & b) or "-"
+    return f" mac {sec['rej_mac']} noauth {sec['rej_noauth']} (security {flags})"
+
+
 # ---------------------------------------------------------------------------------------- send / estop
 
 
@@ -305,8 +358,9 @@ def _check_range(kind: str, values: list[float], sig) -> None:
 
 
 def run_send(args: argparse.Namespace) -> int:
-    from bus.can_bus import command_frames, describe, opened
-    from busr.protocol.spec import CONTROL_PERIOD_US
+    from bus.auth_link import live_session
+    from bus.can_bus import command_frames, describe, frame, opened
+    from busr.protocol.spec import AUTH, CONTROL_PERIOD_US
 
     robot = _robot(args.robot)
     counter = _counter(args.counter)
@@ -314,12 +368,17 @@ def run_send(args: argparse.Namespace) -> int:
     _check_range("servo", args.servo, SERVO.values[0])
     if args.repeat < 1:
         raise ConfigError(f"repeat: must be >= 1, got {args.repeat}")
+    keys = _keys(args)
     with opened(_bus_options(args)) as bus:
+        session = live_session(bus, keys.for_robot(robot), robot, keys.source) if keys else None
         t0 = time.monotonic()
         for k in range(args.repeat):
             if k:
                 time.sleep(max(0.0, t0 + k * CONTROL_PERIOD_US * 1e-6 - time.monotonic()))
-            msgs, _ = command_frames(robot, args.thrust, args.servo, (counter + k) % 16)
+            c = session.counter_of_next() if session else (counter + k) % 16
+            msgs, _ = command_frames(robot, args.thrust, args.servo, c)
+            if session:
+                msgs.append(frame(AUTH.can_id(robot), session.auth(msgs[0].data, msgs[1].data)))
             for m in msgs:
                 bus.send(m)
                 m.timestamp = time.time()
@@ -328,15 +387,23 @@ def run_send(args: argparse.Namespace) -> int:
 
 
 def run_estop(args: argparse.Namespace) -> int:
-    from bus.can_bus import describe, estop_frame, opened
+    from bus.auth_link import live_session
+    from bus.can_bus import describe, estop_frame, frame, opened
+    from busr.protocol.spec import ESTOP
 
     robot = _robot(args.robot, broadcast=True)
     if args.counter is None:
         counter = RESET_DEFAULT_COUNTER if args.reset else STOP_DEFAULT_COUNTER
     else:
         counter = _counter(args.counter)
+    keys = _keys(args) if args.reset else None  # a STOP is obeyed without authentication
+    if keys and robot == 0:
+        raise ConfigError("robot: a RESET of every robot (0) cannot be authenticated (one key per robot)")
     m = estop_frame(robot, ESTOP_RESET if args.reset else ESTOP_STOP, counter)
     with opened(_bus_options(args)) as bus:
+        if keys:
+            session = live_session(bus, keys.for_robot(robot), robot, keys.source)
+            m = frame(ESTOP.can_id(robot), session.reset())
         bus.send(m)
     m.timestamp = time.time()
     print(describe(m))
@@ -352,12 +419,15 @@ def run_monitor(args: argparse.Namespace) -> int:
     if args.count is not None and args.count < 1:
         raise ConfigError(f"count: must be >= 1, got {args.count}")
     n = bad = 0
+    status: dict[int, dict] = {}  # robot -> the last STATUS and SEC_STATUS values, merged
 
     def show(msg) -> bool:
         nonlocal n, bad
         print(describe(msg), flush=True)
         d = interpret(msg)
         bad += int(d.message is not None and bool(d.values) and not d.crc_ok)
+        if d.crc_ok and d.message is not None and d.message.role in ("status", "sec_status"):
+            status.setdefault(d.robot, {}).update({f"{d.message.role}.{k}": v for k, v in d.values.items()})
         n += 1
         return args.count is not None and n >= args.count
 
@@ -373,6 +443,31 @@ def run_monitor(args: argparse.Namespace) -> int:
                 if msg is not None and show(msg):
                     break
     print(f"{n} frames, {bad} with a bad CRC")
+    for robot, st in sorted(status.items()):
+        print(f"robot {robot}, last status: " + reject_summary(st))
+    return 0
+
+
+def reject_summary(st: dict) -> str:
+    """The reject counters of a robot's last STATUS and SEC_STATUS (keys ``status.*``, ``sec_status.*``)."""
+    names = [("status.rej_length", "length"), ("status.rej_crc", "crc"), ("status.rej_range", "range")]
+    names += [("status.rej_pair", "pair"), ("status.rej_counter", "stale counter/freshness")]
+    names += [("sec_status.rej_mac", "bad MAC"), ("sec_status.rej_noauth", "missing authentication")]
+    parts = [f"{label} {int(st[k])}" for k, label in names if k in st]
+    return "rejected " + ", ".join(parts) if parts else "no counters"
+
+
+# ---------------------------------------------------------------------------------------- keys
+
+
+def run_keys_new(args: argparse.Namespace) -> int:
+    from busr.protocol.keys import new_keys
+
+    out = Path(args.out)
+    if out.is_dir():
+        raise ConfigError(f"out: {out} is a folder, expected a key file")
+    robots = new_keys(out, [_robot(r) for r in args.robot], replace=args.replace)
+    print(f"new key for robot {', '.join(map(str, robots))} in {out} (mode 0600; the keys are not shown)")
     return 0
 
 

@@ -3,11 +3,16 @@ on a python-can bus; one firmware-side receiver node per robot (the generated C,
 reference) listens on the same bus, validates, and what it accepts and decodes drives the plant.
 
 The host side encodes with the Python codec (bit-identical to the C encoder), so the protocol's
-quantisation, the receivers' checks and the watchdog are all inside the closed loop.
+quantisation, the receivers' checks and the watchdog are all inside the closed loop.  With keys
+(``NodeOptions.keys``) the loop runs authenticated: each node holds its robot's key and a session
+nonce from a simulated RNG, announces it in SEC_STATUS, and applies a pair only with its AUTH_CMD;
+the host first resynchronises every robot (AUTH_SYNC) and stops with a one-line error when a
+robot refuses (a wrong key).
 """
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -15,21 +20,28 @@ from dataclasses import dataclass, field
 import can
 import numpy as np
 
-from bus.can_bus import BusOptions, command_frames, open_bus
+from bus.can_bus import BusOptions, command_frames, frame, open_bus
 from busr.controller import RobotOutputs
 from busr.metrics import Metrics, compute_metrics
 from busr.numeric import Backend
 from busr.params import Config, ConfigError
 from busr.protocol import codec
+from busr.protocol.keys import Keys
 from busr.protocol.receiver import ACCEPTED, IGNORED, RESULT_NAMES, Receiver, RxConfig
+from busr.protocol.secoc import HostSession
 from busr.protocol.spec import (
+    AUTH,
     DEFAULT_MAX_DELTA,
     DEFAULT_TIMEOUT_PERIODS,
     MAX_ROBOT,
+    SEC_NO_SESSION,
+    SEC_STATUS,
     SERVO,
     STATUS,
     STATUS_PERIOD_US,
+    SYNC,
     THRUST,
+    message_for_id,
 )
 from busr.simulate import SimResult, simulate
 
@@ -37,6 +49,17 @@ Tamper = Callable[[int, list[can.Message]], list[can.Message]]
 """(step, the step's command frames) -> the frames actually sent (tests inject faults with it)."""
 
 RECEIVERS = ("c", "python")
+
+
+@dataclass(frozen=True)
+class NodeOptions:
+    """The firmware-side nodes and how the host talks to them."""
+
+    receiver: str = "c"  # the generated C through cffi, or the Python reference
+    timeout_periods: int = DEFAULT_TIMEOUT_PERIODS
+    max_delta: int = DEFAULT_MAX_DELTA
+    keys: Keys | None = None  # the host's keys: authenticated mode
+    node_keys: Keys | None = None  # the keys built into the nodes (default: the host's)
 
 
 @dataclass
@@ -57,6 +80,10 @@ class StreamCounts:
     clipped: int = 0  # commands saturated to the signal range by the host encoder
     results: list[int] = field(default_factory=lambda: [0] * len(RESULT_NAMES))  # summed over nodes
     status: dict[int, dict] = field(default_factory=dict)  # robot -> last decoded status
+    sec_status: dict[int, dict] = field(default_factory=dict)  # robot -> last decoded SEC_STATUS
+    pairs_sent: int = 0
+    pairs_applied: int = 0  # summed over the nodes
+    new_sessions: int = 0  # nonces the host adopted after the start (MCU resets)
 
     @property
     def accepted(self) -> int:
@@ -74,6 +101,11 @@ class StreamCounts:
         return {RESULT_NAMES[i]: n for i, n in enumerate(self.results) if i > IGNORED and n}
 
 
+def rng_nonce() -> int:
+    """The simulated MCU's hardware RNG."""
+    return int.from_bytes(os.urandom(4), "little")
+
+
 class BusActuators:
     """``simulate``'s actuator path through the bus (see busr.simulate.Actuators)."""
 
@@ -81,43 +113,101 @@ class BusActuators:
         self,
         cfg: Config,
         opts: BusOptions,
-        receiver: str = "c",
-        timeout_periods: int = DEFAULT_TIMEOUT_PERIODS,
-        max_delta: int = DEFAULT_MAX_DELTA,
+        nodes: NodeOptions | None = None,
         log: can.io.generic.MessageWriter | None = None,
         tamper: Tamper | None = None,
         wait_s: float = 0.2,
         to_float: Callable[[object], float] = float,
     ) -> None:
+        nodes = nodes or NodeOptions()
         if cfg.n > MAX_ROBOT:
             raise ConfigError(f"robots: {cfg.n} robots, one bus carries at most {MAX_ROBOT}")
-        if receiver not in RECEIVERS:
-            raise ConfigError(f"receiver: expected one of {', '.join(RECEIVERS)}, got {receiver!r}")
+        if nodes.receiver not in RECEIVERS:
+            raise ConfigError(f"receiver: expected one of {', '.join(RECEIVERS)}, got {nodes.receiver!r}")
         self.period_us = int(round(cfg.step * 1e6))
-        if timeout_periods < 1:
-            raise ConfigError(f"timeout: must be >= 1 control period, got {timeout_periods}")
+        if nodes.timeout_periods < 1:
+            raise ConfigError(f"timeout: must be >= 1 control period, got {nodes.timeout_periods}")
+        robots = range(1, cfg.n + 1)
+        keys, node_keys = nodes.keys, nodes.node_keys or nodes.keys
         try:
-            rx_cfgs = [RxConfig(r, timeout_periods * self.period_us, max_delta) for r in range(1, cfg.n + 1)]
+            self.rx_cfgs = [
+                RxConfig(
+                    r,
+                    nodes.timeout_periods * self.period_us,
+                    nodes.max_delta,
+                    key=node_keys.for_robot(r) if node_keys else None,
+                )
+                for r in robots
+            ]
         except ValueError as e:
             raise ConfigError(str(e)) from None
+        self.sessions = {r: HostSession(keys.for_robot(r), r) for r in robots} if keys else {}
+        self.key_source = keys.source if keys else ""
+        self._retired = [0] * len(RESULT_NAMES)  # counts of receivers replaced by reset_node
+        self._retired_applied = 0
         self.opts = opts
+        self.receiver = nodes.receiver
         self.to_float = to_float  # the backend's exact conversion of controller values
         self.log = log
         self.tamper = tamper
         self.wait_s = 0.0 if opts.virtual else wait_s
         self.status_every = max(1, STATUS_PERIOD_US // self.period_us)
-        extra = {"preserve_timestamps": True} if opts.virtual else {}
+        self._bus_extra = {"preserve_timestamps": True} if opts.virtual else {}
         self.counts = StreamCounts()
-        self.host = open_bus(opts, **extra)
+        self.host = open_bus(opts, **self._bus_extra)
         self.nodes: list[Node] = []
         try:
-            for rc in rx_cfgs:
-                rx = _make_receiver(receiver, rc)
-                ids = frozenset((THRUST.can_id(rc.robot), SERVO.can_id(rc.robot)))
-                self.nodes.append(Node(rc.robot, open_bus(opts, **extra), rx, ids))
+            for rc in self.rx_cfgs:
+                ids = frozenset(m.can_id(rc.robot) for m in (THRUST, SERVO, AUTH))
+                self.nodes.append(Node(rc.robot, open_bus(opts, **self._bus_extra), self._boot(rc), ids))
+            if self.sessions:
+                self.handshake()
         except BaseException:
             self.close()
             raise
+
+    @property
+    def auth(self) -> bool:
+        return bool(self.sessions)
+
+    def _boot(self, rc: RxConfig):
+        """A node's receiver as after power-up (with its session nonce in authenticated mode)."""
+        rx = Receiver(rc) if self.receiver == "python" else _c_receiver(rc)
+        if rc.auth:
+            rx.session(rng_nonce())
+        return rx
+
+    def reset_node(self, robot: int) -> None:
+        """A simulated MCU reset of one node: a fresh receiver and a new nonce."""
+        node = self.nodes[robot - 1]
+        for i, n in enumerate(node.rx.state.count):
+            self._retired[i] += n
+        self._retired_applied += node.rx.state.applied
+        node.rx = self._boot(self.rx_cfgs[robot - 1])
+
+    def handshake(self, t: float = 0.0) -> None:
+        """Authenticated start: learn each node's nonce, resynchronise it with AUTH_SYNC (its
+        freshness counter is unknown to a host that just started) and adopt the new nonce; a node
+        that refuses the SYNC holds another key: ConfigError."""
+        self._send_status(t, sec_only=True)
+        self._drain_host()
+        old = {}
+        for node in self.nodes:
+            s = self.sessions[node.robot]
+            if s.nonce is None:
+                raise ConfigError(f"auth: robot {node.robot} sent no SEC_STATUS: no authenticated node there")
+            old[node.robot] = s.nonce
+            self._send(self.host, frame(SYNC.can_id(node.robot), s.sync(), t))
+            self._drain(node, 0, 1)
+        self._send_status(t, sec_only=True)
+        self._drain_host()
+        for node in self.nodes:
+            if self.sessions[node.robot].nonce == old[node.robot]:
+                raise ConfigError(
+                    f"auth: robot {node.robot} refused the authentication handshake (AUTH_SYNC): the key "
+                    f"for robot {node.robot} in {self.key_source} is not the one built into its firmware"
+                )
+        self.counts.new_sessions = 0
 
     def apply(self, k: int, t: float, outputs: list[RobotOutputs]) -> tuple[np.ndarray, np.ndarray]:
         now_us = k * self.period_us
@@ -126,8 +216,13 @@ class BusActuators:
         for node, out in zip(self.nodes, outputs, strict=True):
             thrust = [tf(v) for v in out.thrust]
             servo = [tf(v) for v in out.servo]
-            msgs, clipped = command_frames(node.robot, thrust, servo, k, timestamp=t)
+            s = self.sessions.get(node.robot)
+            counter = s.counter_of_next() if s else k
+            msgs, clipped = command_frames(node.robot, thrust, servo, counter, timestamp=t)
+            if s:
+                msgs.append(frame(AUTH.can_id(node.robot), s.auth(msgs[0].data, msgs[1].data), t))
             self.counts.clipped += bin(clipped).count("1")
+            self.counts.pairs_sent += 1
             frames += msgs
         if self.tamper is not None:
             frames = self.tamper(k, frames)
@@ -141,10 +236,17 @@ class BusActuators:
             self._drain(node, now_us, expect)
             node.rx.poll(now_us)
             thrust[i], servo[i] = node.rx.output()
-            if k % self.status_every == 0:
-                self._send(node.bus, _status_frame(node, t))
+        if k % self.status_every == 0:
+            self._send_status(t)
         self._drain_host()
         return thrust, servo
+
+    def _send_status(self, t: float, sec_only: bool = False) -> None:
+        for node in self.nodes:
+            if not sec_only:
+                self._send(node.bus, frame(STATUS.can_id(node.robot), node.rx.status(), t))
+            if node.rx.cfg.auth:
+                self._send(node.bus, frame(SEC_STATUS.can_id(node.robot), node.rx.sec_status(), t))
 
     def _send(self, bus: can.BusABC, m: can.Message) -> None:
         """Send and log (every sender of the loop is in this process, so this logs all traffic)."""
@@ -161,39 +263,49 @@ class BusActuators:
             if msg is None:
                 if waiting:
                     continue
-                return
+                break
             if msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame:
                 continue
             node.rx.frame(now_us, msg.arbitration_id, bytes(msg.data))
-            if msg.arbitration_id in node.own_ids:
+            if msg.arbitration_id in node.own_ids or msg.arbitration_id == SYNC.can_id(node.robot):
                 got += 1
+        if node.rx.cfg.auth and not node.rx.state.session:  # the firmware draws the next nonce
+            node.rx.session(rng_nonce())
 
     def _drain_host(self) -> None:
         while (msg := self.host.recv(timeout=0.0)) is not None:
-            rid = msg.arbitration_id - STATUS.base_id
-            if msg.is_extended_id or not 1 <= rid <= MAX_ROBOT:
+            found = message_for_id(msg.arbitration_id)
+            if msg.is_extended_id or found is None or found[0] not in (STATUS, SEC_STATUS) or found[1] < 1:
                 continue
+            m, rid = found
             data = bytes(msg.data)
             self.counts.status_received += 1
-            if codec.crc_ok(STATUS, rid, data):
-                self.counts.status[rid] = codec.decode(STATUS, data)
-            else:
+            if not codec.crc_ok(m, rid, data):
                 self.counts.status_crc_errors += 1
+                continue
+            values = codec.decode(m, data)
+            if m is STATUS:
+                self.counts.status[rid] = values
+                continue
+            self.counts.sec_status[rid] = values
+            s = self.sessions.get(rid)
+            if s is not None and not int(values["flags"]) & SEC_NO_SESSION:
+                self.counts.new_sessions += int(s.adopt(int(values["nonce"])))
 
     def finish(self, t: float) -> StreamCounts:
         """A last status frame from every node, then the totals."""
-        for node in self.nodes:
-            self._send(node.bus, _status_frame(node, t))
+        self._send_status(t)
         for _ in range(10):  # real buses: give the status frames a moment to arrive
             self._drain_host()
             if len(self.counts.status) == len(self.nodes) or self.opts.virtual:
                 break
             time.sleep(0.01)
-        results = [0] * len(RESULT_NAMES)
+        results = list(self._retired)
         for node in self.nodes:
             for i, n in enumerate(node.rx.state.count):
                 results[i] += n
         self.counts.results = results
+        self.counts.pairs_applied = self._retired_applied + sum(n.rx.state.applied for n in self.nodes)
         return self.counts
 
     def close(self) -> None:
@@ -202,15 +314,7 @@ class BusActuators:
         self.host.shutdown()
 
 
-def _status_frame(node: Node, t: float) -> can.Message:
-    m = can.Message(arbitration_id=STATUS.can_id(node.robot), data=node.rx.status(), is_extended_id=False)
-    m.timestamp = t
-    return m
-
-
-def _make_receiver(kind: str, cfg: RxConfig):
-    if kind == "python":
-        return Receiver(cfg)
+def _c_receiver(cfg: RxConfig):
     from sil.protocol_c import CReceiver
 
     return CReceiver(cfg)
@@ -231,9 +335,7 @@ def run_stream(
     controller: str,
     actuators: str,
     opts: BusOptions,
-    receiver: str = "c",
-    timeout_periods: int = DEFAULT_TIMEOUT_PERIODS,
-    max_delta: int = DEFAULT_MAX_DELTA,
+    nodes: NodeOptions | None = None,
     log: can.io.generic.MessageWriter | None = None,
     compare: bool = True,
     tamper: Tamper | None = None,
@@ -242,7 +344,7 @@ def run_stream(
     """Run the scenario closed loop through the bus (and, with ``compare``, once without it)."""
     t0 = time.perf_counter()
     b = backend()
-    path = BusActuators(cfg, opts, receiver, timeout_periods, max_delta, log, tamper, to_float=b.to_float)
+    path = BusActuators(cfg, opts, nodes, log, tamper, to_float=b.to_float)
     try:
         result = simulate(cfg, b, controller, actuators, progress=progress, actuator_path=path)
         counts = path.finish(cfg.steps * cfg.step)

@@ -14,7 +14,7 @@ import pytest
 from can.interfaces import virtual
 
 from bus.can_bus import BusOptions
-from bus.stream import run_stream
+from bus.stream import NodeOptions, run_stream
 from busr.cli import main
 from busr.numeric import make_backend
 from busr.protocol import spec
@@ -67,7 +67,9 @@ def test_stream_straight_through_the_bus_rejects_nothing_and_tracks_like_the_sim
 def test_c_and_python_receivers_in_the_loop_give_the_same_trajectory():
     cfg = short_straight(2.0)
     runs = [
-        run_stream(cfg, lambda: make_backend("f32"), "adrc", "limited", VIRTUAL, receiver=r, compare=False)
+        run_stream(
+            cfg, lambda: make_backend("f32"), "adrc", "limited", VIRTUAL, NodeOptions(r), compare=False
+        )
         for r in ("c", "python")
     ]
     assert np.array_equal(runs[0].result.pos, runs[1].result.pos)
@@ -202,7 +204,8 @@ def test_a_stream_log_replays_in_the_monitor(tmp_path, capsys, suffix):
     lines = capsys.readouterr().out.splitlines()
     steps = 25
     status = 3 * (steps // 5 + 1)  # every 100 ms, plus the final one
-    assert lines[-1] == f"{steps * 6 + status} frames, 0 with a bad CRC"
+    assert lines[-4] == f"{steps * 6 + status} frames, 0 with a bad CRC"
+    assert lines[-1].startswith("robot 3, last status: rejected length 0, crc 0, range 0, pair 0")
     assert sum("THRUST_CMD robot 1" in s for s in lines) == steps
     assert sum("STATUS robot 3" in s and "wd_state=ACTIVE" in s for s in lines) == status // 3
 
@@ -225,7 +228,7 @@ def test_a_stream_log_replays_in_the_monitor(tmp_path, capsys, suffix):
         (["bus", "estop", "--robot", "1", "--interface", "nosuch"], "interface"),
         (["bus", "stream", "straight", "--interface", "virtual", "--log", "x.foo"], "log"),
         (["bus", "stream", "nosuch", "--interface", "virtual"], "scenario"),
-        (["bus", "monitor", "--log", "/nonexistent/x.blf"], "log"),
+        (["bus", "monitor", "--log", "no-such-folder/x.blf"], "log"),  # relative to tmp_path
         (["protocol", "dbc", "--out", "x.dbc", "--robots", "0"], "robots"),
     ],
 )

@@ -1,0 +1,242 @@
+"""Authenticated commands on the bus: keys, the authenticated stream, a recorded log replayed into
+freshly booted and reset receivers, a wrong key at start-up, the e-stop rules on a live node."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import stat
+import threading
+import time
+
+import can
+import pytest
+
+from bus.can_bus import BusOptions, read_log
+from bus.stream import BusActuators, NodeOptions, rng_nonce, run_stream
+from busr.cli import main
+from busr.numeric import make_backend
+from busr.params import ConfigError
+from busr.protocol import spec
+from busr.protocol.keys import load_keys
+from busr.protocol.receiver import REJ_MAC, REJ_NOAUTH, RxConfig
+from busr.scenario_files import load_scenario
+from busr.simulate import simulate
+from sil.protocol_c import CReceiver
+
+
+def short_straight(seconds: float):
+    return dataclasses.replace(load_scenario("straight"), duration=seconds, metrics_start=1.0)
+
+
+@pytest.fixture
+def keyfile(tmp_path):
+    path = tmp_path / "robots.keys"
+    assert main(["keys", "new", "--robot", "1", "2", "3", "--out", str(path)]) == 0
+    return path
+
+
+def test_keys_new_writes_a_private_file_and_never_prints_a_key(tmp_path, capsys):
+    keyfile = tmp_path / "new.keys"
+    assert main(["keys", "new", "--robot", "1", "2", "3", "--out", str(keyfile)]) == 0
+    assert stat.S_IMODE(keyfile.stat().st_mode) == 0o600
+    keys = load_keys(str(keyfile))
+    assert sorted(keys) == [1, 2, 3] and len(set(keys.values())) == 3
+    assert all(len(k) == 16 for k in keys.values())
+    out = capsys.readouterr().out
+    assert not any(k.hex() in out for k in keys.values()) and "robot 1, 2, 3" in out
+    assert all(k.hex() not in repr(keys) for k in keys.values())
+    assert main(["keys", "new", "--robot", "2", "--out", str(keyfile)]) == 2  # would replace a key
+    assert "already holds a key for robot 2" in capsys.readouterr().err
+    assert main(["keys", "new", "--robot", "4", "--out", str(keyfile)]) == 0
+    assert sorted(load_keys(str(keyfile))) == [1, 2, 3, 4] and load_keys(str(keyfile))[2] == keys[2]
+    os.chmod(keyfile, 0o644)
+    with pytest.raises(ConfigError, match="can be read by others"):
+        load_keys(str(keyfile))
+
+
+def test_keys_from_an_environment_variable(monkeypatch):
+    monkeypatch.setenv("BUSR_TEST_KEYS", f"1={'ab' * 16},3={'01' * 16}")
+    keys = load_keys("env:BUSR_TEST_KEYS")
+    assert keys[1] == bytes([0xAB]) * 16 and sorted(keys) == [1, 3]
+    with pytest.raises(ConfigError, match="no key for robot 2"):
+        keys.for_robot(2)
+    monkeypatch.setenv("BUSR_TEST_KEYS", "1=abcd")
+    with pytest.raises(ConfigError, match="not 32 hex digits"):
+        load_keys("env:BUSR_TEST_KEYS")
+
+
+def test_authenticated_stream_applies_every_pair_and_tracks_as_the_plain_one(tmp_path, keyfile, capsys):
+    runs = {}
+    for mode in ("plain", "auth"):
+        out = tmp_path / f"{mode}.json"
+        auth = ["--auth", str(keyfile)] if mode == "auth" else []
+        argv = ["bus", "stream", "straight", "--interface", "virtual", "--channel", "x", *auth]
+        assert main([*argv, "--json", str(out), "--no-compare"]) == 0
+        runs[mode] = json.loads(out.read_text())
+    text = capsys.readouterr().out
+    assert "authenticated (AES-128-CMAC)" in text and "9000 sent, 9000 applied" in text
+    a = runs["auth"]
+    assert a["authenticated"] and a["pairs"] == {"sent": 9000, "applied": 9000, "new_sessions": 0}
+    assert a["frames"]["commands_sent"] == 3 * 9000 and a["frames"]["rejected"] == 0
+    assert all(s["rej_mac"] == 0 and s["rej_noauth"] == 0 for s in a["sec_status"].values())
+    for row, ref in zip(a["metrics"]["mse"], runs["plain"]["metrics"]["mse"], strict=True):
+        for mse, ref_mse in zip(row, ref, strict=True):
+            assert abs(mse - ref_mse) <= 1e-4 * ref_mse  # within 0.01 %
+
+
+def _replay(log, receivers, reset_at: int | None = None) -> int:
+    """Feed a recorded log into receivers (robot -> receiver); the pairs they apply."""
+    frames = [m for m in read_log(log) if not m.is_extended_id]
+    for i, m in enumerate(frames):
+        if reset_at is not None and i == reset_at:  # an MCU reset in the middle: fresh state, new nonce
+            for r, rx in list(receivers.items()):
+                receivers[r] = CReceiver(rx.cfg)
+                receivers[r].session(rng_nonce())
+        for rx in receivers.values():
+            rx.frame(int(m.timestamp * 1e6) & 0xFFFFFFFF, m.arbitration_id, bytes(m.data))
+    return sum(rx.state.applied for rx in receivers.values())
+
+
+def test_a_recorded_log_replayed_into_booted_or_reset_receivers_applies_nothing(tmp_path, keyfile):
+    keys = load_keys(str(keyfile))
+    log = tmp_path / "run.blf"
+    rep = None
+    logger = can.Logger(str(log))
+    try:
+        rep = run_stream(
+            short_straight(2.0),
+            lambda: make_backend("f64"),
+            "adrc",
+            "limited",
+            BusOptions("virtual", "auth-log"),
+            NodeOptions(keys=keys),
+            log=logger,
+            compare=False,
+        )
+    finally:
+        logger.stop()
+    assert rep.counts.pairs_applied == rep.counts.pairs_sent == 300
+    n = sum(1 for m in read_log(log) if m.arbitration_id == spec.AUTH.can_id(1))
+    assert n == 100
+
+    def booted():
+        out = {}
+        for r in (1, 2, 3):
+            out[r] = CReceiver(RxConfig(r, key=keys[r]))
+            out[r].session(rng_nonce())
+        return out
+
+    fresh = booted()
+    assert _replay(log, fresh) == 0
+    assert all(rx.state.count[REJ_MAC] == 100 + 1 for rx in fresh.values())  # every AUTH_CMD and the SYNC
+    assert _replay(log, booted(), reset_at=400) == 0
+
+
+def test_an_mcu_reset_during_a_run_ends_the_old_session_and_the_host_follows(tmp_path, keyfile):
+    keys = load_keys(str(keyfile))
+    cfg = short_straight(2.0)
+    b = make_backend("f64")
+    log = tmp_path / "reset.blf"
+    logger = can.Logger(str(log))
+    path = BusActuators(cfg, BusOptions("virtual", "auth-reset"), NodeOptions(keys=keys), log=logger)
+    try:
+        path.tamper = lambda k, frames: (path.reset_node(2) if k == 40 else None) or frames
+        simulate(cfg, b, "adrc", "limited", actuator_path=path)
+        counts = path.finish(cfg.steps * cfg.step)
+    finally:
+        path.close()
+        logger.stop()
+    assert counts.new_sessions == 1  # the host took robot 2's new nonce from its SEC_STATUS
+    lost = counts.pairs_sent - counts.pairs_applied
+    assert 1 <= lost <= path.status_every + 1  # only until the next SEC_STATUS
+    assert counts.results[REJ_MAC] == lost
+    replayed = CReceiver(RxConfig(2, key=keys[2]))
+    replayed.session(rng_nonce())
+    assert _replay(log, {2: replayed}) == 0
+
+
+def test_a_wrong_key_is_a_one_line_error_at_start_up(tmp_path, keyfile, capsys):
+    other = tmp_path / "other.keys"
+    assert main(["keys", "new", "--robot", "1", "2", "3", "--out", str(other)]) == 0
+    with pytest.raises(ConfigError, match=r"^auth: robot 1 refused the authentication handshake"):
+        run_stream(
+            short_straight(0.2),
+            lambda: make_backend("f64"),
+            "adrc",
+            "limited",
+            BusOptions("virtual", "auth-wrong"),
+            NodeOptions(keys=load_keys(str(keyfile)), node_keys=load_keys(str(other))),
+            compare=False,
+        )
+
+
+class LiveNode:
+    """A firmware-like node on a virtual bus: receiver, status and SEC_STATUS every 100 ms, a new
+    nonce from the RNG whenever the session ended."""
+
+    def __init__(self, channel: str, cfg: RxConfig) -> None:
+        self.rx = CReceiver(cfg)
+        self.rx.session(rng_nonce())
+        self.bus = can.Bus(interface="virtual", channel=channel)
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.t0 = time.monotonic()
+
+    def _now(self) -> int:
+        return int((time.monotonic() - self.t0) * 1e6) & 0xFFFFFFFF
+
+    def _run(self) -> None:
+        next_status = 0.0
+        while not self.stop.is_set():
+            msg = self.bus.recv(timeout=0.01)
+            if msg is not None:
+                self.rx.frame(self._now(), msg.arbitration_id, bytes(msg.data))
+            if not self.rx.state.session:
+                self.rx.session(rng_nonce())
+            if time.monotonic() >= next_status:
+                next_status = time.monotonic() + 0.1
+                self.bus.send(
+                    can.Message(
+                        arbitration_id=spec.SEC_STATUS.can_id(self.rx.cfg.robot),
+                        data=self.rx.sec_status(),
+                        is_extended_id=False,
+                    )
+                )
+
+    def __enter__(self) -> LiveNode:
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop.set()
+        self.thread.join(timeout=5)
+        self.bus.shutdown()
+
+
+def test_estop_on_a_live_node_unauthenticated_stop_stops_unauthenticated_reset_is_refused(keyfile, capsys):
+    keys = load_keys(str(keyfile))
+    bus = ["--interface", "virtual", "--channel", "auth-live"]
+    send = ["bus", "send", "--robot", "1", "--thrust", "1", "1", "1", "1", "--servo", "0", "0", "0", "0"]
+    with LiveNode("auth-live", RxConfig(1, key=keys[1])) as node:
+        assert main([*send, "--repeat", "3", "--auth", str(keyfile), *bus]) == 0
+        time.sleep(0.1)
+        assert node.rx.state.applied == 3
+        assert main([*send, *bus]) == 0  # plain: never applied
+        assert main(["bus", "estop", "--robot", "1", *bus]) == 0  # an unauthenticated STOP
+        time.sleep(0.1)
+        assert node.rx.state.estop == 1 and node.rx.state.applied == 3
+        assert main(["bus", "estop", "--robot", "1", "--reset", *bus]) == 0  # unauthenticated RESET
+        time.sleep(0.1)
+        assert node.rx.state.estop == 1 and node.rx.state.count[REJ_NOAUTH] == 1
+        assert main(["bus", "estop", "--robot", "1", "--reset", "--auth", str(keyfile), *bus]) == 0
+        time.sleep(0.1)
+        assert node.rx.state.estop == 0
+        other = keyfile.parent / "other.keys"
+        assert main(["keys", "new", "--robot", "1", "--out", str(other)]) == 0
+        capsys.readouterr()
+        assert main([*send, "--auth", str(other), *bus]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "robot 1 refused the authentication handshake" in err[0]
+    assert main(["bus", "monitor", "--count", "1", "--duration", "0.3", *bus]) == 0
