@@ -9,6 +9,11 @@ and ``.ci`` files), the images, and ``build.json`` (the report).
              ``busr-onboard.elf`` (the same node with the controller on board: parameters and
              typed inputs over USART1, busr_step in the 50 Hz loop, telemetry).
   jetson:    ``busr-jetson`` (static ARMv7 Linux program: ``--pil`` or the deployment links).
+
+The deployment images authenticate commands (``-DBUSR_AUTH``): the robot's key goes into
+``gen/busr_key.c`` from its key file (``key``), or, without one, from a fresh key file
+``robot-N.keys`` written into the output folder (mode 0600) for the host to use; ``plain`` builds
+the E2E-only images for bench work.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from busr.params import ConfigError, load_config
+from busr.protocol.keys import load_keys, new_keys
 from codegen.generator import generate
 from codegen.protocol_gen import render as render_protocol
 from codegen.targets import resolve
@@ -34,7 +40,7 @@ ANALYSIS_FLAGS = ("-fstack-usage", "-fcallgraph-info=su", "-ffunction-sections",
 FLASH_BYTES = 1024 * 1024  # STM32F407VG
 SRAM_BYTES = 128 * 1024
 EXCEPTION_FRAME = 104  # bytes stacked per exception with the FP context (PM0214 2.3.7)
-STM32_BOARD = ("vectors.c", "rcc.c", "usart.c", "bxcan.c", "pwm.c", "systick.c", "watchdog.c")
+STM32_BOARD = ("vectors.c", "rcc.c", "usart.c", "bxcan.c", "pwm.c", "systick.c", "watchdog.c", "rng.c")
 STM32_ISRS = ("USART1_IRQHandler", "CAN1_RX0_IRQHandler", "SysTick_Handler")
 
 
@@ -64,6 +70,9 @@ class FirmwareBuild:
     max_robots: int
     layout_hash: int
     images: dict[str, Image]
+    robot: int = 1  # BUSR_ROBOT_ID of the deployment images
+    authenticated: bool = False  # the deployment images require authenticated commands
+    key_file: str = ""  # where the built-in key came from (the key itself is not in the report)
 
     def image(self, name: str) -> Path:
         return Path(self.images[name].path)
@@ -73,6 +82,10 @@ class FirmwareBuild:
 
     def report(self) -> str:
         lines = [f"busr firmware: {self.target} {self.numeric} -> {self.out}"]
+        if self.authenticated:
+            lines.append(f"  robot {self.robot}, authenticated commands, key from {self.key_file}")
+        else:
+            lines.append(f"  robot {self.robot}, plain E2E commands (no authentication: bench work only)")
         for name, im in self.images.items():
             if self.target == "stm32f407":
                 lines.append(
@@ -111,8 +124,13 @@ def build_firmware(
     *,
     extra_cflags: tuple[str, ...] = (),
     max_robots: int = MAX_ROBOTS,
+    robot: int = 1,
+    key_file: Path | None = None,
+    plain: bool = False,
 ) -> FirmwareBuild:
-    """Generate, cross-compile and link the firmware of (target, numeric) into ``out``."""
+    """Generate, cross-compile and link the firmware of (target, numeric) into ``out``; the
+    deployment images of ``robot`` hold its key from ``key_file`` (default: a new key file in
+    ``out``) unless ``plain``."""
     if target not in ("stm32f407", "jetson"):
         raise ConfigError(f"target: firmware targets are stm32f407 and jetson, not {target!r}")
     tgt, b = resolve(target, numeric)
@@ -121,6 +139,8 @@ def build_firmware(
         raise ConfigError(f"firmware: sources not found at {FIRMWARE_DIR} (use a source checkout)")
     if config is not None:
         load_config(config)  # a bad config is a ConfigError before anything is compiled
+    if plain and key_file is not None:
+        raise ConfigError("key: --plain builds without authentication, give no key file")
     code = generate(target, numeric, config)
     max_nb = int(code.manifest["inputs"]["max_neighbours"])
     lay = wire_layout(b, max_nb)
@@ -132,6 +152,18 @@ def build_firmware(
     code.write(gen)
     for name, text in {**render_protocol().files, **glue.render(b, lay, max_robots)}.items():
         (gen / name).write_text(text, encoding="utf-8")
+    auth_defines: tuple[str, ...] = (f"-DBUSR_ROBOT_ID={robot}u",)
+    key_source = ""
+    if not plain and target == "stm32f407":  # the Jetson is the sender: no receiver key there
+        if key_file is None:
+            key_file = out / f"robot-{robot}.keys"
+            if not key_file.exists():
+                new_keys(key_file, [robot])
+        keys = load_keys(str(key_file))
+        (gen / "busr_key.c").write_text(_key_source(keys.for_robot(robot), robot), encoding="utf-8")
+        (gen / "busr_key.c").chmod(0o600)
+        auth_defines += ("-DBUSR_AUTH",)
+        key_source = str(key_file)
 
     common = FIRMWARE_DIR / "common"
     board = FIRMWARE_DIR / target
@@ -156,9 +188,12 @@ def build_firmware(
             compile_one(board / "main_pil.c"),
             compile_one(board / "semihost.c", "semihost_pil", ("-DBUSR_SEMIHOSTING",)),
         ]
-        fw_objs = [compile_one(board / "main.c"), compile_one(board / "semihost.c")]
+        key_objs = [compile_one(gen / "busr_key.c")] if key_source else []
+        fw_objs = [compile_one(board / "main.c", defines=auth_defines), compile_one(board / "semihost.c")]
+        fw_objs += key_objs
         onboard_objs = [
-            compile_one(board / "main.c", "main_onboard", ("-DBUSR_ONBOARD",)),
+            *key_objs,
+            compile_one(board / "main.c", "main_onboard", ("-DBUSR_ONBOARD", *auth_defines)),
             compile_one(board / "onboard.c"),
             fw_objs[1],
         ]
@@ -203,10 +238,30 @@ def build_firmware(
         images["jetson"] = _linux_image(tools.size, exe, [*objects])
 
     result = FirmwareBuild(
-        target, b.name, str(out), [*tgt.flags, *extra_cflags], max_nb, max_robots, lay.digest(), images
+        target,
+        b.name,
+        str(out),
+        [*tgt.flags, *extra_cflags],
+        max_nb,
+        max_robots,
+        lay.digest(),
+        images,
+        robot,
+        bool(key_source),
+        key_source,
     )
     (out / "build.json").write_text(json.dumps(result.to_dict(), indent=2) + "\n", encoding="utf-8")
     return result
+
+
+def _key_source(key: bytes, robot: int) -> str:
+    """The C file holding a robot's key (only ever in a build folder, never in the repository)."""
+    body = ", ".join(f"0x{b:02X}u" for b in key)
+    return (
+        f"/* The AES-128 key of robot {robot}, from its key file (busr keys new). Secret: do not commit. */\n"
+        '#include "busr_protocol.h"\n\n'
+        f"const uint8_t busr_robot_key[BUSR_KEY_BYTES] = {{{body}}};\n"
+    )
 
 
 def _sections(size_tool: str, elf: Path) -> dict[str, int]:

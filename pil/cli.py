@@ -36,6 +36,17 @@ def register(subparsers: Any) -> None:
     _common(b)
     b.add_argument("--out", required=True, metavar="DIR", help="build folder (created)")
     b.add_argument("--json", metavar="FILE", help="write the report as JSON")
+    b.add_argument("--robot", type=int, default=1, help="robot id of the deployment images (default 1)")
+    auth = b.add_mutually_exclusive_group()
+    auth.add_argument(
+        "--key",
+        metavar="FILE",
+        help="key file (busr keys new) holding the robot's key, built into the deployment images, "
+        "which then accept authenticated commands only; default: a new key file robot-N.keys in --out",
+    )
+    auth.add_argument(
+        "--plain", action="store_true", help="no authentication, E2E only (bench work; not for deployment)"
+    )
     b.set_defaults(handler=build_main)
 
     p = subparsers.add_parser(
@@ -75,7 +86,17 @@ def _environment_error(e: Exception) -> int:
 def build_main(args: argparse.Namespace) -> int:
     config = Path(args.config) if args.config else None
     try:
-        fw = build_firmware(args.target, args.numeric, Path(args.out), config)
+        if not 1 <= args.robot <= 15:
+            raise ConfigError(f"robot: id {args.robot} outside 1..15")
+        fw = build_firmware(
+            args.target,
+            args.numeric,
+            Path(args.out),
+            config,
+            robot=args.robot,
+            key_file=Path(args.key) if args.key else None,
+            plain=args.plain,
+        )
     except (ToolchainMissingError, BuildError) as e:
         return _environment_error(e)
     print(fw.report())

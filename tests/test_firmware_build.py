@@ -90,3 +90,25 @@ def test_cli_without_toolchain_exits_3_naming_packages(
     args = _parse(["firmware", "build", "--target", "jetson", "--numeric", "f64", "--out", str(tmp_path)])
     assert args.handler(args) == cli.EXIT_ENVIRONMENT
     assert "gcc-arm-linux-gnueabihf" in capsys.readouterr().err
+
+
+def test_deployment_images_authenticate_by_default_and_plain_is_explicit(tmp_path: Path, capsys) -> None:
+    need_toolchain("stm32f407")
+    from busr.cli import main
+    from busr.protocol.keys import load_keys
+
+    keys = tmp_path / "fleet.keys"
+    assert main(["keys", "new", "--robot", "3", "--out", str(keys)]) == 0
+    fw = build_firmware("stm32f407", "f32", tmp_path / "auth", robot=3, key_file=keys)
+    assert fw.authenticated and fw.robot == 3 and fw.key_file == str(keys)
+    key = load_keys(str(keys))[3]
+    assert ", ".join(f"0x{b:02X}u" for b in key) in (Path(fw.out) / "gen" / "busr_key.c").read_text()
+    assert key.hex() not in fw.report() and key.hex() not in (Path(fw.out) / "build.json").read_text()
+    assert "busr_secoc_mac" in " ".join(fw.images["fw"].stack_path)  # the MAC check is on the deepest path
+    default = build_firmware("stm32f407", "f32", tmp_path / "default")
+    assert default.authenticated and Path(default.key_file) == tmp_path / "default" / "robot-1.keys"
+    plain = build_firmware("stm32f407", "f32", tmp_path / "plain", plain=True)
+    assert not plain.authenticated and "plain E2E" in plain.report()
+    assert plain.images["fw"].flash < fw.images["fw"].flash
+    with pytest.raises(ConfigError, match="^key: "):
+        build_firmware("stm32f407", "f32", tmp_path / "both", key_file=keys, plain=True)

@@ -1,66 +1,146 @@
 """The deployment image of the STM32F407 (busr-fw.elf) on QEMU: the 50 Hz loop, the protocol
-receiver behind USART1 (serial transport), the command watchdog and the status heartbeat."""
+receiver behind USART1 (serial transport), the command watchdog, the status heartbeat, and the
+authenticated mode it is built with by default: SEC_STATUS with the session nonce, AUTH_SYNC,
+authenticated pairs verified (0 rejected with the right key, all with another), the e-stop rules,
+and traffic recorded in one boot rejected in the next."""
 
 from __future__ import annotations
 
 import subprocess
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 from pil_support import firmware
 
-from busr.protocol import codec, spec
+from busr.protocol import codec, secoc, spec
+from busr.protocol.keys import load_keys
 from busr.protocol.serial import SER_FRAME, Deframer, frame_packet
 from pil.link import SocketStream
 from pil.runner import free_port, qemu_command
 
-ROBOT = 1  # BUSR_ROBOT_ID of the default build
+ROBOT = 1  # the default robot of busr firmware build
+STEPS = 20
 
 
-def _statuses(stream: SocketStream, deframer: Deframer, seconds: float) -> list[dict]:
-    """Status frames of the node received within ``seconds``."""
-    out, end = [], time.monotonic() + seconds
-    while time.monotonic() < end:
-        try:
-            chunk = stream.recv(max(0.01, end - time.monotonic()))
-        except TimeoutError:
-            break
-        for byte in chunk:
-            if deframer.feed(byte) == SER_FRAME and deframer.can_id == spec.STATUS.can_id(ROBOT):
-                out.append(codec.decode(spec.STATUS, deframer.data))
-    return out
+class Node:
+    """The image on QEMU, seen through USART1: decoded STATUS and SEC_STATUS frames."""
+
+    def __init__(self, stream: SocketStream) -> None:
+        self.stream = stream
+        self.d = Deframer()
+        self.status: list[dict] = []
+        self.sec: list[dict] = []
+
+    def listen(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            try:
+                chunk = self.stream.recv(max(0.01, end - time.monotonic()))
+            except TimeoutError:
+                break
+            for byte in chunk:
+                if self.d.feed(byte) != SER_FRAME:
+                    continue
+                if self.d.can_id == spec.STATUS.can_id(ROBOT):
+                    self.status.append(codec.decode(spec.STATUS, self.d.data))
+                elif self.d.can_id == spec.SEC_STATUS.can_id(ROBOT):
+                    assert codec.crc_ok(spec.SEC_STATUS, ROBOT, self.d.data)
+                    self.sec.append(codec.decode(spec.SEC_STATUS, self.d.data))
+
+    def send(self, can_id: int, data: bytes) -> bytes:
+        wire = frame_packet(can_id, data)
+        self.stream.send(wire)
+        return wire
+
+    def steps(self, host: secoc.HostSession, n: int = STEPS) -> bytes:
+        """n authenticated steps, each written at once, the next after the node's next status
+        frame; returns the bytes sent.  (QEMU models no RCC: the firmware sets its SysTick for the
+        16 MHz HSI while QEMU counts at 168 MHz, so the 50 Hz loop and its 100 ms command timeout
+        run about ten times fast; a backlog of steps on the emulated UART would then time out.)"""
+        sent = b""
+        for _ in range(n):
+            k = host.counter_of_next()
+            t = codec.encode(spec.THRUST, {f"thrust_{i + 1}": 1.0 for i in range(4)}, ROBOT, k).data
+            s = codec.encode(spec.SERVO, {f"servo_{i + 1}": 0.1 for i in range(4)}, ROBOT, k).data
+            step = frame_packet(spec.THRUST.can_id(ROBOT), t) + frame_packet(spec.SERVO.can_id(ROBOT), s)
+            step += frame_packet(spec.AUTH.can_id(ROBOT), host.auth(t, s))
+            seen = len(self.status)
+            self.stream.send(step)
+            sent += step
+            end = time.monotonic() + 1.0
+            while len(self.status) == seen and time.monotonic() < end:
+                self.listen(0.005)
+        return sent
 
 
-def _pair(counter: int) -> bytes:
-    thrust = codec.encode(spec.THRUST, {f"thrust_{i + 1}": 1.0 for i in range(4)}, ROBOT, counter)
-    servo = codec.encode(spec.SERVO, {f"servo_{i + 1}": 0.1 for i in range(4)}, ROBOT, counter)
-    return frame_packet(spec.THRUST.can_id(ROBOT), thrust.data) + frame_packet(
-        spec.SERVO.can_id(ROBOT), servo.data
-    )
-
-
-def test_node_reports_status_and_its_watchdog_expires_when_commands_stop(tmp_path: Path) -> None:
-    fw = firmware("stm32f407", "f32", tmp_path)
+@contextmanager
+def booted(fw, tmp_path: Path, name: str):
     port = free_port()
-    with (tmp_path / "qemu.log").open("wb") as log:
+    with (tmp_path / f"qemu-{name}.log").open("wb") as log:
         proc = subprocess.Popen(
             qemu_command(fw, port, image="fw"), stdin=subprocess.DEVNULL, stdout=log, stderr=log
         )
         try:
             stream = SocketStream(port, 30.0)
-            d = Deframer()
-            first = _statuses(stream, d, 1.0)
-            assert len(first) >= 3, "no 10 Hz status heartbeat"
-            assert first[-1]["wd_state"] == spec.WD_WAITING
-            for k in range(20):  # 0.4 s of commands at 50 Hz
-                stream.send(_pair(k % spec.COUNTER_MODULO))
-                time.sleep(0.02)
-            live = _statuses(stream, d, 0.15)
-            assert any(s["wd_state"] == spec.WD_ACTIVE for s in live), live
-            stopped = _statuses(stream, d, 1.0)
-            assert stopped[-1]["wd_state"] == spec.WD_EXPIRED
-            assert stopped[-1]["fault"] & spec.FAULT_TIMEOUT
+            yield Node(stream)
             stream.close()
         finally:
             proc.kill()
             proc.wait()
+
+
+def test_node_verifies_authenticated_pairs_over_serial_and_its_watchdog_expires(tmp_path: Path) -> None:
+    fw = firmware("stm32f407", "f32", tmp_path)
+    assert fw.authenticated and fw.robot == ROBOT
+    key = load_keys(fw.key_file).for_robot(ROBOT)
+    other = bytes(b ^ 0x5A for b in key)
+    with booted(fw, tmp_path, "first") as node:
+        node.listen(0.6)
+        assert len(node.status) >= 3, "no 10 Hz status heartbeat"
+        assert node.status[-1]["wd_state"] == spec.WD_WAITING
+        first = node.sec[-1]
+        assert first["flags"] & spec.SEC_AUTH and not first["flags"] & spec.SEC_NO_SESSION
+        host = secoc.HostSession(key, ROBOT)
+        host.adopt(first["nonce"])
+        node.send(spec.SYNC.can_id(ROBOT), host.sync())  # resynchronise: the MCU draws a new nonce
+        node.listen(0.3)
+        assert node.sec[-1]["nonce"] != first["nonce"] and node.sec[-1]["rej_mac"] == 0
+        host.adopt(node.sec[-1]["nonce"])
+        before = len(node.status)
+        recorded = node.steps(host)  # the right key: every pair verified
+        node.listen(0.15)
+        assert any(s["wd_state"] == spec.WD_ACTIVE for s in node.status[before:]), node.status[before:]
+        live = node.status[-1]
+        assert live["rej_counter"] == live["rej_pair"] == live["rej_crc"] == 0, live
+        assert node.sec[-1]["rej_mac"] == 0 and node.sec[-1]["rej_noauth"] == 0
+        node.listen(0.6)  # commands stop: the watchdog expires
+        assert (
+            node.status[-1]["wd_state"] == spec.WD_EXPIRED and node.status[-1]["fault"] & spec.FAULT_TIMEOUT
+        )
+
+        wrong = secoc.HostSession(other, ROBOT)  # another key: every pair rejected
+        wrong.adopt(node.sec[-1]["nonce"])
+        wrong.fv = host.fv
+        node.steps(wrong)
+        node.listen(0.3)
+        assert node.sec[-1]["rej_mac"] == STEPS and node.status[-1]["wd_state"] == spec.WD_EXPIRED
+
+        stop = codec.encode(spec.ESTOP, {"action": spec.ESTOP_STOP}, ROBOT, 0).data  # no MAC: obeyed
+        node.send(spec.ESTOP.can_id(ROBOT), stop)
+        plain_reset = codec.encode(spec.ESTOP, {"action": spec.ESTOP_RESET}, ROBOT, 1).data
+        node.send(spec.ESTOP.can_id(ROBOT), plain_reset)  # no MAC: refused
+        node.listen(0.3)
+        assert node.status[-1]["fault"] & spec.FAULT_ESTOP and node.sec[-1]["rej_noauth"] == 1
+        node.send(spec.ESTOP.can_id(ROBOT), host.reset())
+        node.listen(0.3)
+        assert not node.status[-1]["fault"] & spec.FAULT_ESTOP
+        weak = bool(node.sec[-1]["flags"] & spec.SEC_WEAK_NONCE)
+
+    with booted(fw, tmp_path, "second") as node:  # the next boot: a new nonce, the old traffic dead
+        node.listen(0.4)
+        assert node.sec[-1]["nonce"] not in (first["nonce"], host.nonce)
+        node.stream.send(recorded)
+        node.listen(0.4)
+        assert node.sec[-1]["rej_mac"] == STEPS and node.status[-1]["wd_state"] == spec.WD_WAITING
+    print(f"\nQEMU netduinoplus2: nonce from the {'fallback (no RNG modelled)' if weak else 'hardware RNG'}")

@@ -155,7 +155,7 @@ def test_forged_frames_are_rejected():
         spec.AUTH, {"fresh_hi": 0, "mac": int.from_bytes(os.urandom(6), "little")}, ROBOT, td[1] & 0xF
     ).data
     assert n.send([(ti, td), s, (ai, forged_mac)]) == [ACCEPTED, ACCEPTED, REJ_MAC]
-    assert n.state.applied == 0 and n.state.pend_auth == 1  # the pair waits for its true MAC
+    assert n.state.applied == 0 and n.state.pend_auth == 2  # the pair waits for its true MAC
     bent = bytearray(flip(td, 20))  # a flipped thrust bit with a recomputed CRC (a deliberate forgery)
     bent[0] = frame_crc(ti, bent)
     n2 = Node()

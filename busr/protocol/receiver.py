@@ -25,7 +25,8 @@ Authenticated mode (``RxConfig.key`` set; ``busr.protocol.secoc``): a pair is ap
 step's AUTH_CMD frame (same counter, younger than the timeout): its freshness counter, rebuilt from
 the 8 bits it carries, must be 1..window above the last accepted one in this session (else FRESH),
 and its MAC over both frames must match (else MAC; the pair keeps waiting).  A pair superseded or
-timed out before its AUTH_CMD counts as unauthenticated.  STOP is obeyed as before; a RESET needs
+superseded before its AUTH_CMD counts as unauthenticated; a watchdog expiry does not drop the
+halves of a step still waiting (each must come within the timeout of its thrust frame).  STOP is obeyed as before; a RESET needs
 its MAC (none: NOAUTH, wrong: MAC) and a fresh counter (its 4-bit counter, up to 15 ahead).
 AUTH_SYNC with a valid MAC over the current nonce ends the session: no command verifies until the
 firmware gives the next nonce (``rx_session``), and the counter restarts.  Without a session
@@ -140,10 +141,10 @@ class RxState:
     session: int = 0  # authenticated mode: a nonce is set
     nonce: int = 0
     fv_last: int = 0  # freshness counter of the last accepted authenticated message
-    pend_auth: int = 0  # a complete pair waits for its AUTH_CMD
+    pend_auth: int = 0  # a complete pair waits for its AUTH_CMD (2: after a bad one)
     pend_servo: list[int] = field(default_factory=lambda: [0] * 4)
     pend_data: bytes = bytes(16)  # the waiting pair's thrust and servo frames (the MAC's payload)
-    unauth: int = 0  # pairs superseded or timed out without their AUTH_CMD
+    unauth: int = 0  # pairs superseded without their AUTH_CMD
     sec_counter: int = 0
 
 
@@ -162,17 +163,17 @@ def _in_range(msg: Message, u: int) -> bool:
 
 
 def _drop_unauthenticated(st: RxState) -> None:
-    if st.pend_auth:
+    if st.pend_auth == 1:  # 2: a bad AUTH_CMD came (counted as MAC)
         st.unauth = _inc(st.unauth)
-        st.pend_auth = 0
+    st.pend_auth = 0
 
 
 def check_timeout(st: RxState, cfg: RxConfig, now_us: int) -> None:
     if st.wd_state == WD_ACTIVE and ((now_us - st.last_valid_us) & U32) >= cfg.timeout_us:
         st.wd_state = WD_EXPIRED
         st.synced = 0
-        st.pend_valid = 0
-        _drop_unauthenticated(st)
+        if not cfg.auth:  # authenticated: a waiting step keeps its chance (its own age is checked)
+            st.pend_valid = 0
         st.fault |= FAULT_TIMEOUT
         st.timeouts = _inc(st.timeouts)
 
@@ -324,7 +325,8 @@ def _on_auth(st: RxState, cfg: RxConfig, now_us: int, can_id: int, u: int, count
     if fv is None:
         return _result(st, REJ_FRESH)
     if not _mac_ok(cfg, st, can_id, fv, st.pend_data, raw_field(AUTH.signal("mac"), u)):
-        return _result(st, REJ_MAC)  # the pair keeps waiting for its true AUTH_CMD
+        st.pend_auth = 2  # the pair keeps waiting for its true AUTH_CMD
+        return _result(st, REJ_MAC)
     st.pend_auth = 0
     st.fv_last = fv
     st.last_counter = counter

@@ -67,6 +67,10 @@ void safe_state_enter(safe_reason_t reason);  /* zero thrust, neutral servos; ca
 safe_reason_t safe_state_reason(void);
 void safe_state_clear(void);
 
+/* ---- RNG (rng.c): 0 and a value that passed the checks, or -1 (no RNG: QEMU, a failed one) ---- */
+int rng_read(uint32_t *out);
+void rng_weak_seed(uint8_t out[16]); /* boot-to-boot variation when the RNG cannot serve */
+
 /* ---- semihosting (semihost.c, only with -DBUSR_SEMIHOSTING: faults on a real board) ---- */
 void semihost_exit(int code);
 

@@ -12,7 +12,12 @@
  * older than the watchdog timeout, the step reports a fault, or the receiver holds an e-stop.
  *
  * Both: the status heartbeat every 100 ms on both links, and the independent watchdog refreshed
- * only after a complete loop. */
+ * only after a complete loop.
+ *
+ * Authenticated mode (-DBUSR_AUTH, the default of busr firmware build): the robot's key
+ * (busr_key.c, generated from its key file) is built in; a pair is applied only with its valid
+ * AUTH_CMD, a RESET needs its MAC, and the session nonce comes from the RNG (rng.c) at boot and
+ * after every accepted AUTH_SYNC; SEC_STATUS goes out with the status heartbeat. */
 #include "board.h"
 #include "busr_protocol.h"
 #ifdef BUSR_ONBOARD
@@ -28,13 +33,53 @@
 #define STATUS_TICKS (BUSR_STATUS_PERIOD_US / US_PER_TICK)
 #define IWDG_TIMEOUT_MS (BUSR_DEFAULT_TIMEOUT_US / 1000u) /* the missed loops of the command timeout */
 
-static const busr_rx_config_t rx_cfg = {BUSR_ROBOT_ID, BUSR_DEFAULT_TIMEOUT_US, BUSR_DEFAULT_MAX_DELTA};
+#ifdef BUSR_AUTH
+extern const uint8_t busr_robot_key[BUSR_KEY_BYTES]; /* busr_key.c, generated from the key file */
+static busr_cmac_key_t key;
+static uint8_t sec_flags; /* BUSR_SEC_WEAK_NONCE once a nonce did not come from the RNG */
+#define RX_KEY (&key)
+#else
+#define RX_KEY NULL
+#endif
+static const busr_rx_config_t rx_cfg = {BUSR_ROBOT_ID, BUSR_DEFAULT_TIMEOUT_US, BUSR_DEFAULT_MAX_DELTA, RX_KEY,
+                                        BUSR_DEFAULT_WINDOW};
 static busr_rx_state_t rx;
 static busr_serial_deframer_t ser;
 
+/* Around every received frame: the instruction counter (benchmarks/auth_cost.py) counts between. */
+__attribute__((noinline)) void rx_mark_begin(void) { __asm volatile("" ::: "memory"); }
+__attribute__((noinline)) void rx_mark_end(void) { __asm volatile("" ::: "memory"); }
+
 static void handle_frame(uint32_t now_us, uint32_t id, const uint8_t *data, size_t len)
 {
+    rx_mark_begin();
     (void)busr_rx_frame(&rx, &rx_cfg, now_us, id, data, len);
+    rx_mark_end();
+}
+
+#ifdef BUSR_AUTH
+/* A session nonce: the RNG, or (no RNG) the boot-to-boot variation mixed with the key. */
+static void new_session(void)
+{
+    uint32_t nonce;
+    if (rng_read(&nonce) != 0) {
+        uint8_t seed[16];
+        uint8_t mac[16];
+        rng_weak_seed(seed);
+        busr_cmac(&key, seed, sizeof seed, mac);
+        nonce = (uint32_t)mac[0] | ((uint32_t)mac[1] << 8) | ((uint32_t)mac[2] << 16) | ((uint32_t)mac[3] << 24);
+        sec_flags |= BUSR_SEC_WEAK_NONCE;
+    }
+    busr_rx_session(&rx, nonce);
+}
+#endif
+
+static void send_both(const can_frame_t *f)
+{
+    (void)bxcan_send(f);
+    uint8_t wire[BUSR_SERIAL_MAX_WIRE];
+    size_t n = busr_serial_frame(f->id, f->data, f->len, wire);
+    usart1_write(wire, n);
 }
 
 static void send_status(void)
@@ -52,10 +97,12 @@ static void send_status(void)
     st.fault = (st.fault & ~(uint32_t)BUSR_FAULT_TIMEOUT) | (wd == BUSR_WD_EXPIRED ? BUSR_FAULT_TIMEOUT : 0u);
     (void)busr_status_encode(&st, BUSR_ROBOT_ID, (uint8_t)raw.counter, f.data);
 #endif
-    (void)bxcan_send(&f);
-    uint8_t wire[BUSR_SERIAL_MAX_WIRE];
-    size_t n = busr_serial_frame(f.id, f.data, f.len, wire);
-    usart1_write(wire, n);
+    send_both(&f);
+#ifdef BUSR_AUTH
+    can_frame_t s = {busr_sec_status_can_id(BUSR_ROBOT_ID), 0u, BUSR_DLC, {0}};
+    busr_rx_sec_status(&rx, &rx_cfg, sec_flags, s.data);
+    send_both(&s);
+#endif
 }
 
 #ifndef BUSR_ONBOARD
@@ -83,12 +130,18 @@ int main(void)
     int can_ok = bxcan_init(clk.pclk1_hz, BUSR_CAN_BITRATE) == 0;
     busr_rx_init(&rx);
     busr_serial_init(&ser);
+#ifdef BUSR_AUTH
+    busr_cmac_init(&key, busr_robot_key);
+#endif
 #ifdef BUSR_ONBOARD
     onboard_init(BUSR_ROBOT_ID);
 #endif
     systick_init(clk.sysclk_hz, LOOP_HZ);
     iwdg_start(IWDG_TIMEOUT_MS);
     irq_enable();
+#ifdef BUSR_AUTH
+    new_session(); /* after the SysTick runs: its phase feeds the RNG-less fallback */
+#endif
 
     uint32_t last = systick_ticks();
     for (;;) {
@@ -118,6 +171,11 @@ int main(void)
         onboard_tick(now, rx.estop);
 #else
         apply_outputs(busr_rx_poll(&rx, &rx_cfg, now_us));
+#endif
+#ifdef BUSR_AUTH
+        if (rx.session == 0u) { /* an AUTH_SYNC ended the session */
+            new_session();
+        }
 #endif
         if (now % STATUS_TICKS == 0u) {
             send_status();

@@ -76,6 +76,21 @@
 #define RCC_CSR_RMVF (1u << 24)
 #define RCC_CSR_IWDGRSTF (1u << 29)
 
+#define RCC_AHB2ENR REG32(RCC_BASE + 0x34u)
+#define RCC_AHB2ENR_RNGEN (1u << 6)
+
+/* ---- RNG (RM0090 24.4): clocked by PLL48CLK (PLLQ) ------------------------------------ */
+#define RNG_BASE 0x50060800u
+#define RNG_CR REG32(RNG_BASE + 0x00u)
+#define RNG_SR REG32(RNG_BASE + 0x04u)
+#define RNG_DR REG32(RNG_BASE + 0x08u)
+#define RNG_CR_RNGEN (1u << 2)
+#define RNG_SR_DRDY (1u << 0)
+#define RNG_SR_CECS (1u << 1) /* clock error: PLL48CLK too slow */
+#define RNG_SR_SECS (1u << 2) /* seed error: the analog noise source failed */
+#define RNG_SR_CEIS (1u << 5)
+#define RNG_SR_SEIS (1u << 6)
+
 /* ---- GPIO (RM0090 8.4) --------------------------------------------------------------- */
 #define GPIOA_BASE 0x40020000u
 #define GPIOB_BASE 0x40020400u

@@ -42,6 +42,8 @@ SECTIONS
     _ebss = .;
   } > SRAM
 
+  .noinit (NOLOAD) : { *(.noinit .noinit.*) } > SRAM   /* kept across a reset: not zeroed */
+
   .stack_reserve (NOLOAD) : {
     . = ALIGN(8);
     . = . + _min_stack;

@@ -411,10 +411,10 @@ typedef struct {
     uint8_t session;         /* authenticated mode: a nonce is set */
     uint32_t nonce;
     uint32_t fv_last;        /* freshness counter of the last accepted authenticated message */
-    uint8_t pend_auth;       /* a complete pair waits for its AUTH_CMD */
+    uint8_t pend_auth;       /* a complete pair waits for its AUTH_CMD (2: after a bad one) */
     int32_t pend_servo[4];
     uint8_t pend_data[2u * BUSR_DLC]; /* the waiting pair's thrust and servo frames */
-    uint32_t unauth;         /* pairs superseded or timed out without their AUTH_CMD */
+    uint32_t unauth;         /* pairs superseded without their AUTH_CMD */
     uint8_t sec_counter;
 } busr_rx_state_t;
 

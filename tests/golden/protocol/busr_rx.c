@@ -20,10 +20,10 @@ static uint32_t sat8(uint32_t x)
 
 static void drop_unauthenticated(busr_rx_state_t *st)
 {
-    if (st->pend_auth != 0u) {
+    if (st->pend_auth == 1u) { /* 2: a bad AUTH_CMD came (counted as MAC) */
         st->unauth = inc_sat(st->unauth);
-        st->pend_auth = 0u;
     }
+    st->pend_auth = 0u;
 }
 
 static void check_timeout(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us)
@@ -31,8 +31,9 @@ static void check_timeout(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint
     if (st->wd_state == BUSR_WD_ACTIVE && (uint32_t)(now_us - st->last_valid_us) >= cfg->timeout_us) {
         st->wd_state = BUSR_WD_EXPIRED;
         st->synced = 0u;
-        st->pend_valid = 0u;
-        drop_unauthenticated(st);
+        if (cfg->key == NULL) { /* authenticated: a waiting step keeps its chance (its age is checked) */
+            st->pend_valid = 0u;
+        }
         st->fault |= BUSR_FAULT_TIMEOUT;
         st->timeouts = inc_sat(st->timeouts);
     }
@@ -180,7 +181,8 @@ static busr_rx_result_t on_auth(busr_rx_state_t *st, const busr_rx_config_t *cfg
         return result(st, BUSR_RX_FRESH);
     }
     if (!mac_ok(st, cfg, can_id, fv, st->pend_data, 2u * BUSR_DLC, &data[2])) {
-        return result(st, BUSR_RX_MAC); /* the pair keeps waiting for its true AUTH_CMD */
+        st->pend_auth = 2u; /* the pair keeps waiting for its true AUTH_CMD */
+        return result(st, BUSR_RX_MAC);
     }
     st->pend_auth = 0u;
     st->fv_last = fv;
