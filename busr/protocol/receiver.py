@@ -24,10 +24,11 @@ sequence is re-synchronised (the next thrust frame is accepted with any counter)
 Authenticated mode (``RxConfig.key`` set; ``busr.protocol.secoc``): a pair is applied only by the
 step's AUTH_CMD frame (same counter, younger than the timeout): its freshness counter, rebuilt from
 the 8 bits it carries, must be 1..window above the last accepted one in this session (else FRESH),
-and its MAC over both frames must match (else MAC; the pair keeps waiting).  A pair superseded or
-superseded before its AUTH_CMD counts as unauthenticated; a watchdog expiry does not drop the
-halves of a step still waiting (each must come within the timeout of its thrust frame).  STOP is obeyed as before; a RESET needs
-its MAC (none: NOAUTH, wrong: MAC) and a fresh counter (its 4-bit counter, up to 15 ahead).
+and its MAC over both frames must match (else MAC; the pair keeps waiting).  A pair superseded
+before any AUTH_CMD came counts as unauthenticated; a watchdog expiry does not drop the halves of
+a step still waiting (each must come within the timeout of its thrust frame).  STOP is obeyed as
+before; a RESET needs its MAC (none: NOAUTH, wrong: MAC) and a fresh counter (its 4-bit counter,
+up to 15 ahead).
 AUTH_SYNC with a valid MAC over the current nonce ends the session: no command verifies until the
 firmware gives the next nonce (``rx_session``), and the counter restarts.  Without a session
 (after boot, until the RNG answered) nothing verifies (FRESH).  In plain mode AUTH_CMD and
