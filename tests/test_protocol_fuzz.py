@@ -1,5 +1,6 @@
-"""Fuzzing the generated C decoders (CAN receiver, serial deframer) with libFuzzer under
-AddressSanitizer and UndefinedBehaviorSanitizer, for a bounded time, with zero findings.
+"""Fuzzing the generated C decoders (CAN receiver, plain and authenticated, with the AES-CMAC;
+serial deframer) with libFuzzer under AddressSanitizer and UndefinedBehaviorSanitizer, for a
+bounded time, with zero findings.
 
 Needs clang with libFuzzer (Debian: ``apt-get install clang libclang-rt-14-dev``).  Under CI=true a
 missing tool fails the test; elsewhere it skips.  BUSR_FUZZ_SECONDS sets the time per target
@@ -91,6 +92,16 @@ def _seeds(t: str, corpus: Path) -> None:
             for (sel, d), r in zip(frames, ["thrust", "servo"] * 6 + ["estop"] * 2, strict=True)
         )
     (corpus / "valid").write_bytes(body)
+    if t == "fuzz_can_rx":  # authenticated (header bit 7, robot 1): steps with signed AUTH_CMDs,
+        recs = []  # a STOP, a signed RESET, a signed SYNC (the target signs on sel bit 3)
+        for k in range(1, 7):
+            th = codec.encode(spec.THRUST, {s.name: 0.5 for s in spec.THRUST.values}, robot, k).data
+            sv = codec.encode(spec.SERVO, {s.name: 0.1 for s in spec.SERVO.values}, robot, k).data
+            recs += [(0x08, th), (0x09, sv), (0x48, bytes(8))]
+        recs += [(0x02, codec.encode(spec.ESTOP, {"action": 1}, robot, 0).data)]
+        recs += [(0x0A, codec.encode(spec.ESTOP, {"action": 2}, robot, 7).data), (0xC8, bytes(8))]
+        auth = bytes([0xB4]) + b"".join(bytes([0xE0, 0x04, sel | 0x30, 8]) + d for sel, d in recs)
+        (corpus / "valid_auth").write_bytes(auth)
 
 
 def test_fuzz_the_c_decoders_under_asan_and_ubsan(tmp_path, capsys):

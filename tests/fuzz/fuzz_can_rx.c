@@ -1,14 +1,20 @@
 /* libFuzzer target: the generated CAN receiver (busr_rx_*) under ASan + UBSan.
  *
- * Input: byte 0 picks the node's robot id and max_delta; then records
+ * Input: byte 0 picks the node's robot id, max_delta (bits 4..6) and the authenticated mode (bit
+ * 7, with a fixed key); then records
  *   [dt_lo, dt_hi, sel, len, data[len]]
  * dt: time step in units of 16 us; sel: bits 0..2 choose the CAN id (own thrust, servo, e-stop,
- * broadcast e-stop, another robot's frame, status, two raw ids), bit 3 asks for a valid CRC
- * (so the counter, range and pairing logic is reached), bit 4 polls the watchdog, bit 5 makes a
- * status frame.  Each frame is copied into a buffer of exactly len bytes, so any read past the
- * frame is an ASan finding.  Invariants are checked after every call; a violation aborts.
- * E-stop rule: an accepted STOP always latches and records its counter; the latch is released
- * only by an accepted RESET whose counter is 1..max_delta after the recorded STOP counter.
+ * broadcast e-stop, another robot's frame, status, two raw ids), bit 6 instead the AUTH_CMD (bit
+ * 7: AUTH_SYNC), bit 3 asks for a valid CRC (so the counter, range and pairing logic is reached)
+ * and, in authenticated mode, a valid MAC for an AUTH_CMD, a RESET or a SYNC (freshness counter
+ * fv_last + 1 + dt_lo % 4), bit 4 polls the watchdog, bit 5 makes the status frames.  A node
+ * without a session gets a nonce from the record.  Each frame is copied into a buffer of exactly
+ * len bytes, so any read past the frame is an ASan finding.  Invariants are checked after every
+ * call; a violation aborts.  E-stop rule: an accepted STOP always latches and records its
+ * counter; the latch is released only by an accepted RESET whose counter is 1..max_delta after
+ * the recorded STOP counter (authenticated: whose freshness counter is new).  Authenticated: a
+ * pair is applied only by an accepted AUTH_CMD, and the freshness counter never goes back within
+ * a session.
  */
 #include <stdint.h>
 #include <stdlib.h>
@@ -16,9 +22,15 @@
 
 #include "busr_protocol.h"
 
+static const uint8_t fuzz_key[BUSR_KEY_BYTES] = {0x2Bu, 0x7Eu, 0x15u, 0x16u, 0x28u, 0xAEu, 0xD2u, 0xA6u,
+                                                  0xABu, 0xF7u, 0x15u, 0x88u, 0x09u, 0xCFu, 0x4Fu, 0x3Cu};
+
 static uint32_t pick_id(uint8_t sel, uint8_t robot, const uint8_t *rec)
 {
     uint8_t other = (uint8_t)(robot % BUSR_MAX_ROBOT + 1u);
+    if (sel & 0x40u) {
+        return (sel & 0x80u) ? busr_auth_sync_can_id(robot) : busr_auth_cmd_can_id(robot);
+    }
     switch (sel & 7u) {
     case 0: return busr_thrust_cmd_can_id(robot);
     case 1: return busr_servo_cmd_can_id(robot);
@@ -57,18 +69,41 @@ static void check_state(const busr_rx_state_t *st)
     }
 }
 
+/* A valid MAC (and CRC) for an authenticated frame, as the host would send it. */
+static void sign(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t id, uint8_t *frame,
+                 uint32_t ahead)
+{
+    uint32_t fv = st->fv_last + 1u + ahead;
+    if (id == busr_auth_cmd_can_id(cfg->robot)) {
+        busr_auth_cmd_sign(cfg->key, cfg->robot, st->nonce, fv, st->pend_data, &st->pend_data[BUSR_DLC], frame);
+    } else if (id == busr_auth_sync_can_id(cfg->robot)) {
+        busr_auth_sync_t m = {0u};
+        (void)busr_auth_sync_encode(&m, cfg->robot, 0u, frame);
+        busr_secoc_mac(cfg->key, id, st->nonce, 0u, NULL, 0u, &frame[2]);
+        frame[0] = busr_e2e_crc(id, frame);
+    } else if (id == busr_estop_can_id(cfg->robot) && (frame[1] >> 4) == BUSR_ESTOP_RESET) {
+        frame[1] = (uint8_t)((frame[1] & 0xF0u) | (fv & 0xFu));
+        busr_secoc_mac(cfg->key, id, st->nonce, fv, &frame[1], 1u, &frame[2]);
+        frame[0] = busr_e2e_crc(id, frame);
+    }
+}
+
 int LLVMFuzzerTestOneInput(const uint8_t *in, size_t n)
 {
     busr_rx_state_t st;
     busr_rx_config_t cfg;
+    busr_cmac_key_t key;
     uint32_t now = 0u;
     size_t i = 1u;
     if (n == 0u) {
         return 0;
     }
+    busr_cmac_init(&key, fuzz_key);
     cfg.robot = (uint8_t)(1u + in[0] % BUSR_MAX_ROBOT);
-    cfg.max_delta = (uint8_t)(1u + (in[0] >> 4) % 15u);
+    cfg.max_delta = (uint8_t)(1u + ((in[0] >> 4) & 7u));
     cfg.timeout_us = BUSR_DEFAULT_TIMEOUT_US;
+    cfg.key = (in[0] & 0x80u) ? &key : NULL;
+    cfg.window = BUSR_DEFAULT_WINDOW;
     busr_rx_init(&st);
     while (i + 4u <= n) {
         const uint8_t *rec = in + i;
@@ -82,7 +117,15 @@ int LLVMFuzzerTestOneInput(const uint8_t *in, size_t n)
         int is_estop = id == busr_estop_can_id(cfg.robot) || id == busr_estop_can_id(BUSR_BROADCAST);
         uint32_t counter = 0u;
         uint32_t action = 0u;
+        uint32_t applied = st.applied;
+        uint32_t fv_last = st.fv_last;
+        uint32_t nonce = st.nonce;
         i += 4u;
+        if (cfg.key != NULL && st.session == 0u) {
+            busr_rx_session(&st, (uint32_t)rec[0] | ((uint32_t)rec[2] << 8) | ((uint32_t)n << 16));
+            nonce = st.nonce;
+            fv_last = 0u;
+        }
         if (len > n - i) {
             len = n - i;
         }
@@ -94,6 +137,9 @@ int LLVMFuzzerTestOneInput(const uint8_t *in, size_t n)
         }
         if ((sel & 0x08u) && len == BUSR_DLC) {
             frame[0] = busr_e2e_crc(id, frame);
+            if (cfg.key != NULL && st.session != 0u) {
+                sign(&st, &cfg, id, frame, rec[0] % 4u);
+            }
         }
         if (len == BUSR_DLC) {
             counter = frame[1] & 0x0Fu;
@@ -109,7 +155,17 @@ int LLVMFuzzerTestOneInput(const uint8_t *in, size_t n)
         if (was_latched != 0u && st.estop == 0u) {
             uint32_t d = (counter - old_stop_counter) & (BUSR_COUNTER_MODULO - 1u);
             check(is_estop && r == BUSR_RX_ACCEPTED && action == BUSR_ESTOP_RESET);
-            check(d >= 1u && d <= cfg.max_delta);
+            check(cfg.key != NULL ? st.fv_last > fv_last : (d >= 1u && d <= cfg.max_delta));
+        }
+        if (cfg.key != NULL) {
+            if (st.applied != applied) {
+                check(id == busr_auth_cmd_can_id(cfg.robot) && r == BUSR_RX_ACCEPTED && st.fv_last > fv_last);
+            }
+            if (st.session != 0u && st.nonce == nonce) {
+                check(st.fv_last >= fv_last); /* never back within a session */
+            }
+        } else {
+            check(st.session == 0u && st.pend_auth == 0u);
         }
         if (!(is_estop && r == BUSR_RX_ACCEPTED && action == BUSR_ESTOP_STOP)) {
             check(st.stop_counter == old_stop_counter);
@@ -124,6 +180,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *in, size_t n)
             busr_rx_status(&st, &cfg, status);
             check(status[0] == busr_e2e_crc(busr_status_can_id(cfg.robot), status));
             check(busr_status_in_range(status));
+            busr_rx_sec_status(&st, &cfg, 0u, status);
+            check(status[0] == busr_e2e_crc(busr_sec_status_can_id(cfg.robot), status));
         }
         i += len;
     }

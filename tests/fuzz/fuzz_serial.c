@@ -22,7 +22,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *in, size_t n)
     busr_serial_deframer_t d;
     busr_serial_deframer_t again;
     busr_rx_state_t st;
-    busr_rx_config_t cfg = {1u, BUSR_DEFAULT_TIMEOUT_US, BUSR_DEFAULT_MAX_DELTA};
+    busr_rx_config_t cfg = {1u, BUSR_DEFAULT_TIMEOUT_US, BUSR_DEFAULT_MAX_DELTA, NULL, BUSR_DEFAULT_WINDOW};
     size_t i;
     busr_serial_init(&d);
     busr_rx_init(&st);

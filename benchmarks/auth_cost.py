@@ -1,0 +1,260 @@
+"""What authentication costs: instructions per verified command step on the Cortex-M4F (the
+STM32F407 command node, busr-fw.elf, under QEMU) with and without authentication, and the CAN bus
+load per robot at 50 Hz on 500 kbit/s, counted bit for bit on the frames a stream sends.
+
+Instructions: QEMU with ``-singlestep -d exec,nochain`` logs every instruction executed; logging
+is switched on through its monitor after boot, then steps go to the node over its serial link
+(each written at once, the next after the node's next status frame), and every instruction
+between the firmware's ``rx_mark_begin`` and ``rx_mark_end`` around ``busr_rx_frame`` (outside
+the caller) is counted: a step is its THRUST_CMD + SERVO_CMD (+ AUTH_CMD) frames.
+
+Bus load: each frame of a short authenticated stream of straight is laid out as on the wire
+(SOF, 11-bit id, RTR, IDE, r0, DLC, data, CRC-15, then CRC delimiter, ACK, EOF and the 3-bit
+intermission), with the stuff bits its content really needs (ISO 11898-1: after five equal bits,
+from SOF to the end of the CRC), and the bits per robot per second are summed at 50 Hz.
+
+    python benchmarks/auth_cost.py [--steps N] [--json FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+from target_cost import _PC, monitor_logging, symbols  # noqa: E402
+
+from bus.can_bus import BusOptions  # noqa: E402
+from bus.stream import NodeOptions, run_stream  # noqa: E402
+from busr.numeric import make_backend  # noqa: E402
+from busr.protocol import codec, secoc, spec  # noqa: E402
+from busr.protocol.keys import load_keys, new_keys  # noqa: E402
+from busr.protocol.serial import SER_FRAME, Deframer, frame_packet  # noqa: E402
+from busr.scenario_files import load_scenario  # noqa: E402
+from pil.build import build_firmware  # noqa: E402
+from pil.link import SocketStream  # noqa: E402
+from pil.runner import free_port, qemu_command  # noqa: E402
+from pil.toolchain import ToolchainMissingError  # noqa: E402
+
+BITRATE = spec.CAN_BITRATE
+ROBOT = 1
+VERIFY_MIN = 10_000  # instructions: a frame above ran the AES-CMAC (plain frames take a few hundred)
+
+
+# ------------------------------------------------------------------------------------ bus load
+
+
+def can_crc15(bits: list[int]) -> int:
+    crc = 0
+    for b in bits:
+        top = ((crc >> 14) & 1) ^ b
+        crc = (crc << 1) & 0x7FFF
+        if top:
+            crc ^= 0x4599
+    return crc
+
+
+def frame_bits(can_id: int, data: bytes) -> int:
+    """Bits a classic CAN 2.0A data frame takes on the wire, with its real stuff bits and the
+    3-bit intermission."""
+    bits = [0]  # SOF
+    bits += [(can_id >> (10 - i)) & 1 for i in range(11)] + [0, 0, 0]  # id, RTR, IDE, r0
+    bits += [(len(data) >> (3 - i)) & 1 for i in range(4)]
+    for byte in data:
+        bits += [(byte >> (7 - i)) & 1 for i in range(8)]
+    crc = can_crc15(bits)
+    bits += [(crc >> (14 - i)) & 1 for i in range(15)]
+    stuffed, run, last = 0, 0, None
+    for b in bits:  # a stuff bit after five equal bits; it counts in the next run
+        run = run + 1 if b == last else 1
+        last = b
+        if run == 5:
+            stuffed += 1
+            last, run = 1 - b, 1
+    return len(bits) + stuffed + 1 + 2 + 7 + 3  # CRC delimiter, ACK slot + delimiter, EOF, IFS
+
+
+def bus_load(seconds: float = 2.0) -> dict:
+    """Bits per robot per second of an authenticated and a plain stream of straight."""
+    cfg = dataclasses.replace(load_scenario("straight"), duration=seconds, metrics_start=0.0)
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        kf = Path(tmp) / "k.keys"
+        new_keys(kf, list(range(1, cfg.n + 1)))
+        for mode, keys in (("authenticated", load_keys(str(kf))), ("plain", None)):
+            frames: list[tuple[int, bytes]] = []
+
+            def keep(k, msgs, frames=frames):
+                frames.extend((m.arbitration_id, bytes(m.data)) for m in msgs)
+                return msgs
+
+            run_stream(
+                cfg, lambda: make_backend("f64"), "adrc", "limited", BusOptions("virtual", f"load-{mode}"),
+                NodeOptions(keys=keys), compare=False, tamper=keep,
+            )  # fmt: skip
+            bits = [frame_bits(i, d) for i, d in frames]
+            per_robot = sum(bits) / cfg.n / seconds
+            out[mode] = {
+                "frames_per_step": len(frames) / cfg.steps / cfg.n,
+                "bits_per_frame_mean": statistics.fmean(bits),
+                "bits_per_frame_max": max(bits),
+                "bits_per_robot_per_s": per_robot,
+                "share_of_bus_per_robot": per_robot / BITRATE,
+            }
+        status = [frame_bits(m.can_id(1), bytes(8)) for m in (spec.STATUS, spec.SEC_STATUS)]
+        out["mcu_status_bits_per_robot_per_s"] = status[0] * 10 + status[1] * 10  # both at 10 Hz
+        out["worst_case_frame_bits"] = 135  # 8 data bytes, every stuff bit possible
+    return out
+
+
+# ------------------------------------------------------------------------------------ instructions
+
+
+def count_frames(log: Path, elf: Path) -> list[int]:
+    """Instructions inside busr_rx_frame per received frame, from an exec log."""
+    syms = symbols(elf)
+    begin, end = syms["rx_mark_begin"][0], syms["rx_mark_end"][0]
+    lo, size = syms.get("handle_frame") or syms["main"]  # the caller, inlined into main or not
+    counts, inside, n = [], False, 0
+    with log.open("rb") as f:
+        for line in f:
+            m = _PC.search(line)
+            if not m:
+                continue
+            pc = int(m.group(1), 16)
+            if pc == begin:
+                inside, n = True, 0
+            elif pc == end:
+                if inside:
+                    counts.append(n)
+                inside = False
+            elif inside and not lo <= pc < lo + size:
+                n += 1
+    return counts
+
+
+def _statuses(stream: SocketStream, d: Deframer, seconds: float) -> list[tuple[int, bytes]]:
+    out, end = [], time.monotonic() + seconds
+    while time.monotonic() < end:
+        try:
+            chunk = stream.recv(max(0.005, end - time.monotonic()))
+        except TimeoutError:
+            break
+        for b in chunk:
+            if d.feed(b) == SER_FRAME:
+                out.append((d.can_id, d.data))
+    return out
+
+
+def measure(plain: bool, steps: int, tmp: Path) -> dict:
+    name = "plain" if plain else "authenticated"
+    fw = build_firmware("stm32f407", "f32", tmp / name, plain=plain)
+    key = None if plain else load_keys(fw.key_file).for_robot(ROBOT)
+    log, sock = tmp / f"exec-{name}.log", tmp / f"monitor-{name}.sock"
+    port = free_port()
+    extra = ("-singlestep", "-D", str(log), "-monitor", f"unix:{sock},server=on,wait=off")
+    proc = subprocess.Popen(
+        qemu_command(fw, port, extra, image="fw"), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    try:
+        stream, d = SocketStream(port, 30.0), Deframer()
+        seen = _statuses(stream, d, 0.5)
+        host = None
+        if key is not None:
+            host = secoc.HostSession(key, ROBOT)
+            sec = [codec.decode(spec.SEC_STATUS, x) for i, x in seen if i == spec.SEC_STATUS.can_id(ROBOT)]
+            host.adopt(int(sec[-1]["nonce"]))
+        with monitor_logging(sock):
+            for k in range(1, steps + 1):
+                c = host.counter_of_next() if host else k % 16
+                t = codec.encode(
+                    spec.THRUST, {f"thrust_{i + 1}": 1.0 + 0.1 * i for i in range(4)}, ROBOT, c
+                ).data
+                s = codec.encode(spec.SERVO, {f"servo_{i + 1}": 0.05 * i for i in range(4)}, ROBOT, c).data
+                wire = frame_packet(spec.THRUST.can_id(ROBOT), t) + frame_packet(spec.SERVO.can_id(ROBOT), s)
+                if host:
+                    wire += frame_packet(spec.AUTH.can_id(ROBOT), host.auth(t, s))
+                stream.send(wire)
+                end = time.monotonic() + 1.0
+                while not any(i == spec.STATUS.can_id(ROBOT) for i, _ in _statuses(stream, d, 0.01)):
+                    if time.monotonic() > end:
+                        break
+        stream.close()
+    finally:
+        proc.kill()
+        proc.wait()
+    counts = count_frames(log, fw.image("fw"))
+    log.unlink()
+    if plain:  # frames alternate thrust, servo
+        step = [counts[i] + counts[i + 1] for i in range(0, len(counts) - 1, 2)]
+        frames = [statistics.fmean(counts[0::2]), statistics.fmean(counts[1::2])]
+    else:  # a verified step ends with the frame that ran the CMAC (tens of thousands of instructions)
+        ends = [j for j in range(2, len(counts)) if counts[j] > VERIFY_MIN]
+        step = [counts[j - 2] + counts[j - 1] + counts[j] for j in ends]
+        frames = [statistics.fmean(counts[j - k] for j in ends) for k in (2, 1, 0)]
+    out = {
+        "image": name,
+        "steps_sent": steps,
+        "steps": len(step),
+        "instructions_per_step": {"mean": statistics.fmean(step), "min": min(step), "max": max(step)},
+        "instructions_per_frame": frames,
+        "flash_bytes": fw.images["fw"].flash,
+        "ram_bytes": fw.images["fw"].ram,
+        "stack_bytes": fw.images["fw"].stack,
+    }
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--steps", type=int, default=20, help="command steps to log")
+    ap.add_argument("--json", metavar="FILE")
+    args = ap.parse_args()
+    try:
+        with tempfile.TemporaryDirectory(prefix="busr-auth-") as tmp:
+            rows = [measure(plain, args.steps, Path(tmp)) for plain in (True, False)]
+    except ToolchainMissingError as e:
+        print(f"auth_cost: {e}", file=sys.stderr)
+        return 3
+    load = bus_load()
+    plain, auth = rows
+    print("Cortex-M4F (STM32F407 command node on QEMU netduinoplus2), instructions per command step:")
+    for r in rows:
+        i = r["instructions_per_step"]
+        frames = " + ".join(f"{x:.0f}" for x in r["instructions_per_frame"])
+        print(
+            f"  {r['image']:<13} {i['mean']:>8.0f} ({i['min']}..{i['max']})  frames {frames}  "
+            f"flash {r['flash_bytes']} B, RAM {r['ram_bytes']} B, stack {r['stack_bytes']} B, "
+            f"{r['steps']} of {r['steps_sent']} steps"
+        )
+    extra = auth["instructions_per_step"]["mean"] - plain["instructions_per_step"]["mean"]
+    us = extra / 168e6 * 1e6
+    print(f"  verification: {extra:.0f} more instructions per step ({us:.0f} us at 168 MHz, one cycle each)")
+    print(f"CAN bus load per robot at 50 Hz on {BITRATE // 1000} kbit/s (frames of a straight stream):")
+    for mode in ("plain", "authenticated"):
+        m = load[mode]
+        print(
+            f"  {mode:<13} {m['frames_per_step']:.0f} frames/step, {m['bits_per_frame_mean']:.1f} bits/frame "
+            f"(max {m['bits_per_frame_max']}), {m['bits_per_robot_per_s']:.0f} bit/s = "
+            f"{100 * m['share_of_bus_per_robot']:.2f} % of the bus"
+        )
+    s = load["mcu_status_bits_per_robot_per_s"]
+    print(f"  + the MCU's STATUS and SEC_STATUS at 10 Hz: {s} bit/s = {100 * s / BITRATE:.2f} %")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"steps": rows, "bus_load": load}, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
