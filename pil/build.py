@@ -154,7 +154,7 @@ def build_firmware(
         (gen / name).write_text(text, encoding="utf-8")
     auth_defines: tuple[str, ...] = (f"-DBUSR_ROBOT_ID={robot}u",)
     key_source = ""
-    if not plain and target == "stm32f407":  # the Jetson is the sender: no receiver key there
+    if not plain and (target == "stm32f407" or key_file is not None):  # a Jetson signs with a given key
         if key_file is None:
             key_file = out / f"robot-{robot}.keys"
             if not key_file.exists():
@@ -221,7 +221,9 @@ def build_firmware(
             )
             images[name] = _stm32_image(tools.size, elf, obj, [*objects, *extra])
     else:
-        objects += [compile_one(board / "main.c"), compile_one(board / "link.c")]
+        key_objs = [compile_one(gen / "busr_key.c")] if key_source else []
+        objects += [compile_one(board / "main.c", defines=auth_defines), compile_one(board / "link.c")]
+        objects += key_objs
         exe = out / "busr-jetson"
         _run(
             [

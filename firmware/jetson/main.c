@@ -8,11 +8,15 @@
  *       typed inputs) to stdin and reads the replies on stdout; after every step the thrust
  *       and servo commands go to the robot's STM32F407 as one THRUST_CMD + SERVO_CMD pair over
  *       SocketCAN or a serial port (COBS + CRC-16), and the MCU's status frames are reported on
- *       stderr.
+ *       stderr.  Built with a key (busr firmware build --target jetson --key FILE --robot N,
+ *       -DBUSR_AUTH) it authenticates them: at start-up it takes the MCU's nonce from SEC_STATUS,
+ *       resynchronises with AUTH_SYNC (a refusal is a one-line error, exit code 2), then sends
+ *       every step's AUTH_CMD, and follows a new nonce (an MCU reset) from SEC_STATUS.
  */
 #define _DEFAULT_SOURCE
 #include <errno.h>
 #include <stdio.h>
+#include <time.h>
 #include <stdlib.h>
 #include <string.h>
 #include <unistd.h>
@@ -31,7 +35,57 @@ typedef struct {
     bus_t bus;
     uint8_t robot;
     uint8_t counter;
+    int have_nonce; /* authenticated: the MCU's session */
+    uint32_t nonce;
+    uint32_t fv;    /* freshness counter of the last authenticated message sent */
 } io_t;
+
+#ifdef BUSR_AUTH
+extern const uint8_t busr_robot_key[BUSR_KEY_BYTES]; /* busr_key.c, generated from the key file */
+static busr_cmac_key_t key;
+#endif
+
+/* Takes the nonce of a SEC_STATUS frame; returns 1 if it is a new session (the counter restarts). */
+static int track_session(io_t *io, uint32_t id, const uint8_t data[BUSR_DLC])
+{
+    busr_sec_status_t st;
+    if (id != busr_sec_status_can_id(io->robot) || data[0] != busr_e2e_crc(id, data)) {
+        return 0;
+    }
+    busr_sec_status_decode(data, &st);
+    if ((st.flags & BUSR_SEC_NO_SESSION) != 0u || (io->have_nonce && st.nonce == io->nonce)) {
+        return 0;
+    }
+    io->have_nonce = 1;
+    io->nonce = st.nonce;
+    io->fv = 0u;
+    return 1;
+}
+
+#ifdef BUSR_AUTH
+static double seconds(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+/* Waits up to 1 s for the robot's next SEC_STATUS announcing a new session. */
+static int wait_session(io_t *io)
+{
+    double end = seconds() + 1.0;
+    uint32_t id;
+    uint8_t data[BUSR_DLC];
+    while (seconds() < end) {
+        if (!bus_poll(&io->bus, &id, data)) {
+            usleep(2000);
+        } else if (track_session(io, id, data)) {
+            return 1;
+        }
+    }
+    return 0;
+}
+#endif
 
 static int read_byte(void *ctx)
 {
@@ -75,13 +129,24 @@ static void send_commands(void *ctx, unsigned robot)
     busr_thrust_cmd_t t = {(double)o->thrust[0], (double)o->thrust[1], (double)o->thrust[2], (double)o->thrust[3]};
     busr_servo_cmd_t s = {(double)o->servo[0], (double)o->servo[1], (double)o->servo[2], (double)o->servo[3]};
     uint8_t data[BUSR_DLC];
-    uint32_t id = busr_thrust_cmd_encode(&t, io->robot, io->counter, data);
-    bus_send(&io->bus, id, data);
-    id = busr_servo_cmd_encode(&s, io->robot, io->counter, data);
-    bus_send(&io->bus, id, data);
+    uint8_t servo_data[BUSR_DLC];
+#ifdef BUSR_AUTH
+    io->counter = (uint8_t)((io->fv + 1u) % BUSR_COUNTER_MODULO); /* bits 0..3 of the freshness */
+#endif
+    (void)busr_thrust_cmd_encode(&t, io->robot, io->counter, data); /* returns the clip mask */
+    bus_send(&io->bus, busr_thrust_cmd_can_id(io->robot), data);
+    (void)busr_servo_cmd_encode(&s, io->robot, io->counter, servo_data);
+    bus_send(&io->bus, busr_servo_cmd_can_id(io->robot), servo_data);
+#ifdef BUSR_AUTH
+    uint8_t auth[BUSR_DLC];
+    io->fv++;
+    busr_auth_cmd_sign(&key, io->robot, io->nonce, io->fv, data, servo_data, auth);
+    bus_send(&io->bus, busr_auth_cmd_can_id(io->robot), auth);
+#endif
     io->counter = (uint8_t)((io->counter + 1u) % BUSR_COUNTER_MODULO);
     uint32_t rid;
     while (bus_poll(&io->bus, &rid, data)) {
+        (void)track_session(io, rid, data);
         if (rid == busr_status_can_id(io->robot)) {
             busr_status_t st;
             busr_status_decode(data, &st);
@@ -136,6 +201,26 @@ int main(int argc, char **argv)
             return 1;
         }
         t.after_step = send_commands;
+#ifdef BUSR_AUTH
+        busr_cmac_init(&key, busr_robot_key);
+        uint32_t old;
+        uint8_t sync[BUSR_DLC];
+        busr_auth_sync_t m = {0u};
+        if (!wait_session(&io)) {
+            fprintf(stderr, "busr-jetson: no SEC_STATUS from robot %ld within 1 s (authenticated firmware?)\n", robot);
+            return 2;
+        }
+        old = io.nonce;
+        (void)busr_auth_sync_encode(&m, io.robot, 0u, sync);
+        busr_secoc_mac(&key, busr_auth_sync_can_id(io.robot), io.nonce, 0u, NULL, 0u, &sync[2]);
+        sync[0] = busr_e2e_crc(busr_auth_sync_can_id(io.robot), sync);
+        bus_send(&io.bus, busr_auth_sync_can_id(io.robot), sync);
+        if (!wait_session(&io) || io.nonce == old) {
+            fprintf(stderr, "busr-jetson: robot %ld refused the authentication handshake (AUTH_SYNC): its "
+                            "firmware holds another key\n", robot);
+            return 2;
+        }
+#endif
     }
     int code = pil_serve(&t);
     return code < 0 ? 0 : code;
