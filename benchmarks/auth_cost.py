@@ -121,25 +121,19 @@ def bus_load(seconds: float = 2.0) -> dict:
 
 
 def count_frames(log: Path, elf: Path) -> list[int]:
-    """Instructions inside busr_rx_frame per received frame, from an exec log."""
+    """Instructions inside busr_rx_frame per received frame, from an exec log: every logged
+    instruction from ``rx_mark_begin`` to ``rx_mark_end``, the caller's own left out."""
     syms = symbols(elf)
     begin, end = syms["rx_mark_begin"][0], syms["rx_mark_end"][0]
     lo, size = syms.get("handle_frame") or syms["main"]  # the caller, inlined into main or not
-    counts, inside, n = [], False, 0
     with log.open("rb") as f:
-        for line in f:
-            m = _PC.search(line)
-            if not m:
-                continue
-            pc = int(m.group(1), 16)
-            if pc == begin:
-                inside, n = True, 0
-            elif pc == end:
-                if inside:
-                    counts.append(n)
-                inside = False
-            elif inside and not lo <= pc < lo + size:
-                n += 1
+        pcs = [int(m.group(1), 16) for m in map(_PC.search, f) if m]
+    starts = [i for i, pc in enumerate(pcs) if pc == begin]
+    counts = []
+    for s in starts:
+        stop = next((j for j in range(s + 1, len(pcs)) if pcs[j] == end), None)
+        if stop is not None:
+            counts.append(sum(1 for pc in pcs[s + 1 : stop] if not lo <= pc < lo + size))
     return counts
 
 

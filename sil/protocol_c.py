@@ -6,6 +6,7 @@ build is ``sil.protocol_build``."""
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import fields
 
 from busr.protocol.codec import Encoded
 from busr.protocol.receiver import RxConfig, RxState
@@ -86,36 +87,19 @@ class CReceiver:
 
     @property
     def state(self) -> RxState:
-        """A snapshot of the C state as an ``RxState`` (for field-by-field comparison)."""
-        st = self._st
-        return RxState(
-            wd_state=st.wd_state,
-            estop=st.estop,
-            stop_counter=st.stop_counter,
-            synced=st.synced,
-            last_counter=st.last_counter,
-            pend_valid=st.pend_valid,
-            pend_counter=st.pend_counter,
-            pend_us=st.pend_us,
-            pend_thrust=list(st.pend_thrust),
-            thrust=list(st.thrust),
-            servo=list(st.servo),
-            last_valid_us=st.last_valid_us,
-            fault=st.fault,
-            status_counter=st.status_counter,
-            count=list(st.count),
-            applied=st.applied,
-            dropped=st.dropped,
-            timeouts=st.timeouts,
-            session=st.session,
-            nonce=st.nonce,
-            fv_last=st.fv_last,
-            pend_auth=st.pend_auth,
-            pend_servo=list(st.pend_servo),
-            pend_data=bytes(st.pend_data),
-            unauth=st.unauth,
-            sec_counter=st.sec_counter,
-        )
+        """A snapshot of the C state as an ``RxState`` (for field-by-field comparison): the C
+        struct has the reference's fields, same names, same meaning."""
+        values = {}
+        for f in fields(RxState):
+            v = getattr(self._st, f.name)
+            if isinstance(v, int):
+                values[f.name] = v
+            else:  # a C array: bytes where the reference holds bytes, a list otherwise
+                values[f.name] = bytes(v) if isinstance(getattr(_BLANK, f.name), bytes) else list(v)
+        return RxState(**values)
+
+
+_BLANK = RxState()
 
 
 class CDeframer:
