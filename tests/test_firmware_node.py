@@ -21,6 +21,10 @@ from pil.runner import free_port, qemu_command
 
 ROBOT = 1  # the default robot of busr firmware build
 STEPS = 20
+# QEMU models no RCC: the firmware sets its SysTick for the 16 MHz HSI while QEMU counts at
+# 168 MHz, so the 50 Hz loop runs about ten times fast in real time.  The test image stretches the
+# command timeout ten times (main.c's BUSR_RX_TIMEOUT_US) to keep the real-time budget of 100 ms.
+EMULATED_TIMEOUT = ("-DBUSR_RX_TIMEOUT_US=1000000u",)
 
 
 class Node:
@@ -55,9 +59,7 @@ class Node:
 
     def steps(self, host: secoc.HostSession, n: int = STEPS) -> bytes:
         """n authenticated steps, each written at once, the next after the node's next status
-        frame; returns the bytes sent.  (QEMU models no RCC: the firmware sets its SysTick for the
-        16 MHz HSI while QEMU counts at 168 MHz, so the 50 Hz loop and its 100 ms command timeout
-        run about ten times fast; a backlog of steps on the emulated UART would then time out.)"""
+        frame (no backlog on the emulated UART); returns the bytes sent."""
         sent = b""
         for _ in range(n):
             k = host.counter_of_next()
@@ -91,7 +93,7 @@ def booted(fw, tmp_path: Path, name: str):
 
 
 def test_node_verifies_authenticated_pairs_over_serial_and_its_watchdog_expires(tmp_path: Path) -> None:
-    fw = firmware("stm32f407", "f32", tmp_path)
+    fw = firmware("stm32f407", "f32", tmp_path, EMULATED_TIMEOUT)
     assert fw.authenticated and fw.robot == ROBOT
     key = load_keys(fw.key_file).for_robot(ROBOT)
     other = bytes(b ^ 0x5A for b in key)

@@ -78,7 +78,7 @@ static int wait_session(io_t *io)
     uint8_t data[BUSR_DLC];
     while (seconds() < end) {
         if (!bus_poll(&io->bus, &id, data)) {
-            usleep(2000);
+            usleep(1000);
         } else if (track_session(io, id, data)) {
             return 1;
         }

@@ -41,7 +41,10 @@ static uint8_t sec_flags; /* BUSR_SEC_WEAK_NONCE once a nonce did not come from 
 #else
 #define RX_KEY NULL
 #endif
-static const busr_rx_config_t rx_cfg = {BUSR_ROBOT_ID, BUSR_DEFAULT_TIMEOUT_US, BUSR_DEFAULT_MAX_DELTA, RX_KEY,
+#ifndef BUSR_RX_TIMEOUT_US /* an emulator that runs the SysTick fast may stretch it (tests) */
+#define BUSR_RX_TIMEOUT_US BUSR_DEFAULT_TIMEOUT_US
+#endif
+static const busr_rx_config_t rx_cfg = {BUSR_ROBOT_ID, BUSR_RX_TIMEOUT_US, BUSR_DEFAULT_MAX_DELTA, RX_KEY,
                                         BUSR_DEFAULT_WINDOW};
 static busr_rx_state_t rx;
 static busr_serial_deframer_t ser;
