@@ -72,7 +72,7 @@ def test_protocol_framing_is_written_once():
     hand_written = [str(p.relative_to(ROOT)) for p in sources if C_FRAMING_DEF.search(p.read_text())]
     assert not hand_written, hand_written
     assert C_FRAMING_DEF.search("static long cobs_decode(const uint8_t *in, size_t n)\n{")
-    assert not C_FRAMING_DEF.search("    if (data[0] != busr_e2e_crc(id, data)) {")  # a call, not a definition
+    assert not C_FRAMING_DEF.search("    if (data[0] != busr_e2e_crc(id, data)) {")  # a call
     python = [
         p.relative_to(ROOT)
         for d in ("pil", "sil", "bus", "codegen")
