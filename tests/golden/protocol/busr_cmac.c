@@ -3,20 +3,50 @@
  * AES-128 (FIPS 197) and CMAC (NIST SP 800-38B) for the authenticated command mode.  Written for
  * the firmware: no heap, no tables indexed by secret data and no branch on the key, the message
  * or the MAC (the S-box is computed: inversion in GF(2^8) as x^254, four bytes at a time, then
- * the affine map), and the MAC comparison takes the same time whatever the bytes.
+ * the affine map; squarings as linear maps), and the MAC comparison takes the same time whatever
+ * the bytes.
  * Mirrors busr/protocol/secoc.py (the cryptography package's AES-CMAC).
  */
 #include "busr_protocol.h"
 
 /* GF(2^8) products of four byte lanes (AES polynomial x^8 + x^4 + x^3 + x + 1). */
-static uint32_t gf_mul4(uint32_t a, uint32_t b)
+static uint32_t xtime4(uint32_t a)
+{
+    return ((a & 0x7F7F7F7Fu) << 1) ^ (((a >> 7) & 0x01010101u) * 0x1Bu);
+}
+
+static uint32_t gf_mul4(uint32_t a, uint32_t b) /* unrolled: the inner loop of every S-box */
+{
+    uint32_t p = a & ((b & 0x01010101u) * 0xFFu);
+    a = xtime4(a);
+    p ^= a & (((b >> 1) & 0x01010101u) * 0xFFu);
+    a = xtime4(a);
+    p ^= a & (((b >> 2) & 0x01010101u) * 0xFFu);
+    a = xtime4(a);
+    p ^= a & (((b >> 3) & 0x01010101u) * 0xFFu);
+    a = xtime4(a);
+    p ^= a & (((b >> 4) & 0x01010101u) * 0xFFu);
+    a = xtime4(a);
+    p ^= a & (((b >> 5) & 0x01010101u) * 0xFFu);
+    a = xtime4(a);
+    p ^= a & (((b >> 6) & 0x01010101u) * 0xFFu);
+    a = xtime4(a);
+    return p ^ (a & (((b >> 7) & 0x01010101u) * 0xFFu));
+}
+
+/* GF(2^8) squares of four byte lanes: squaring is linear, so the square is the XOR of the squares
+ * of the set bits (bit i -> x^(2i) mod the polynomial), selected with masks. */
+static uint32_t gf_sq4(uint32_t a)
 {
     uint32_t p = 0u;
-    unsigned i;
-    for (i = 0u; i < 8u; i++) {
-        p ^= a & (((b >> i) & 0x01010101u) * 0xFFu);
-        a = ((a & 0x7F7F7F7Fu) << 1) ^ (((a >> 7) & 0x01010101u) * 0x1Bu);
-    }
+    p ^= 0x01010101u & ((a & 0x01010101u) * 0xFFu);
+    p ^= 0x04040404u & (((a >> 1) & 0x01010101u) * 0xFFu);
+    p ^= 0x10101010u & (((a >> 2) & 0x01010101u) * 0xFFu);
+    p ^= 0x40404040u & (((a >> 3) & 0x01010101u) * 0xFFu);
+    p ^= 0x1B1B1B1Bu & (((a >> 4) & 0x01010101u) * 0xFFu);
+    p ^= 0x6C6C6C6Cu & (((a >> 5) & 0x01010101u) * 0xFFu);
+    p ^= 0xABABABABu & (((a >> 6) & 0x01010101u) * 0xFFu);
+    p ^= 0x9A9A9A9Au & (((a >> 7) & 0x01010101u) * 0xFFu);
     return p;
 }
 
@@ -31,14 +61,11 @@ static uint32_t rotl_lanes(uint32_t x, unsigned k)
 /* the AES S-box of four bytes: inverse (x^254, 0 -> 0), then the affine map */
 static uint32_t sub_word(uint32_t x)
 {
-    uint32_t x2 = gf_mul4(x, x);
+    uint32_t x2 = gf_sq4(x);
     uint32_t x3 = gf_mul4(x2, x);
-    uint32_t x12 = gf_mul4(gf_mul4(x3, x3), gf_mul4(x3, x3));
+    uint32_t x12 = gf_sq4(gf_sq4(x3));
     uint32_t x15 = gf_mul4(x12, x3);
-    uint32_t x30 = gf_mul4(x15, x15);
-    uint32_t x60 = gf_mul4(x30, x30);
-    uint32_t x120 = gf_mul4(x60, x60);
-    uint32_t x240 = gf_mul4(x120, x120);
+    uint32_t x240 = gf_sq4(gf_sq4(gf_sq4(gf_sq4(x15))));
     uint32_t inv = gf_mul4(gf_mul4(x240, x12), x2);
     return inv ^ rotl_lanes(inv, 1u) ^ rotl_lanes(inv, 2u) ^ rotl_lanes(inv, 3u) ^ rotl_lanes(inv, 4u)
            ^ 0x63636363u;
