@@ -35,7 +35,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 from target_cost import _PC, monitor_logging, symbols  # noqa: E402
 
 from bus.can_bus import BusOptions  # noqa: E402
-from bus.stream import NodeOptions, run_stream  # noqa: E402
+from bus.stream import run_stream  # noqa: E402
 from busr.numeric import make_backend  # noqa: E402
 from busr.protocol import codec, secoc, spec  # noqa: E402
 from busr.protocol.keys import load_keys, new_keys  # noqa: E402
@@ -100,7 +100,7 @@ def bus_load(seconds: float = 2.0) -> dict:
 
             run_stream(
                 cfg, lambda: make_backend("f64"), "adrc", "limited", BusOptions("virtual", f"load-{mode}"),
-                NodeOptions(keys=keys), compare=False, tamper=keep,
+                keys=keys, compare=False, tamper=keep,
             )  # fmt: skip
             bits = [frame_bits(i, d) for i, d in frames]
             per_robot = sum(bits) / cfg.n / seconds

@@ -4,6 +4,7 @@ take the SYNC holds another key: a one-line ConfigError, before any command goes
 
 from __future__ import annotations
 
+import argparse
 import time
 
 import can
@@ -48,3 +49,21 @@ def live_session(bus: can.BusABC, key: bytes, robot: int, source: str, timeout: 
         )
     s.adopt(fresh)
     return s
+
+
+def auth_argument(p: argparse.ArgumentParser, what: str = "every command pair") -> None:
+    """The --auth option of a command that sends commands."""
+    p.add_argument(
+        "--auth",
+        metavar="KEYS",
+        help=f"authenticate {what} (AES-128-CMAC, docs/protocol.md) with the robot keys of this key "
+        'file (busr keys new) or of env:NAME (NAME="1=HEX,2=HEX"); the robots\' firmware must hold '
+        "the same keys: a robot that refuses the start-up handshake is an error",
+    )
+
+
+def auth_keys(args: argparse.Namespace):
+    """The keys of --auth, or None."""
+    from busr.protocol.keys import load_keys
+
+    return load_keys(args.auth) if getattr(args, "auth", None) else None

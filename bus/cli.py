@@ -1,27 +1,38 @@
-"""``busr bus stream | send | estop | monitor`` and ``busr protocol dbc | c``."""
+"""``busr bus stream | send | estop | monitor | node`` and ``busr protocol dbc | c``.
+
+Every ``busr bus`` command talks either to a python-can bus (``--interface``, ``--channel``,
+``--bitrate`` or python-can's configuration) or to a serial port (``--serial PORT --baud B``,
+the protocol's COBS + CRC-16 framing, ``bus.serial_port``)."""
 
 from __future__ import annotations
 
 import argparse
-import json
-import math
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
-from busr.params import ACTUATOR_MODES, ConfigError
+from bus import stream_cli
+from bus.auth_link import auth_argument, auth_keys
+from busr.cli_checks import (
+    check_float,
+    input_dir,
+    output_dir,
+    output_file,
+)
+from busr.cliutil import log
+from busr.params import ConfigError
 from busr.protocol.spec import (
+    CONTROL_PERIOD_US,
     DEFAULT_MAX_DELTA,
-    DEFAULT_TIMEOUT_PERIODS,
     ESTOP_RESET,
     ESTOP_STOP,
-    FAULT_NAMES,
     MAX_ROBOT,
+    SERIAL_BAUD,
     SERVO,
-    STATUS,
     THRUST,
 )
 
-AXIS_NAMES = ("X_I", "Y_I", "Z_I")
 # ``bus estop`` defaults: a RESET is released only with a counter 1..max_delta after the latching
 # STOP's (mod 16), so the default RESET follows the default STOP.
 STOP_DEFAULT_COUNTER = 0
@@ -31,59 +42,13 @@ RESET_DEFAULT_COUNTER = STOP_DEFAULT_COUNTER + 1
 def register(sub: argparse._SubParsersAction) -> None:
     bus = sub.add_parser(
         "bus",
-        help="thruster/servo commands over CAN (python-can)",
-        description="The command protocol on a python-can bus (docs/protocol.md).",
+        help="thruster/servo commands over CAN (python-can) or a serial port",
+        description="The command protocol on a python-can bus or, with --serial, on a serial port "
+        "(COBS + CRC-16 framing; docs/protocol.md).",
     )
     bsub = bus.add_subparsers(dest="bus_command", required=True, metavar="SUBCOMMAND")
 
-    p = bsub.add_parser(
-        "stream",
-        help="run a scenario closed loop through the bus",
-        description="Run a scenario closed loop; every step each robot's commands go out on "
-        "the bus, a firmware-side receiver per robot (the generated C) validates them, and "
-        "what it accepts drives the plant.  Prints frame counts and tracking errors, "
-        "next to the same run without the bus.",
-    )
-    p.add_argument("scenario", nargs="?", help="shipped scenario name or a .toml file")
-    p.add_argument("--config", metavar="FILE", help="a scenario TOML file of your own")
-    p.add_argument("--controller", choices=("adrc", "pid"), help="default: the scenario's")
-    p.add_argument("--numeric", default="f64", help="f64 | f32 | fixed | qF, default f64")
-    p.add_argument(
-        "--actuators",
-        choices=ACTUATOR_MODES,
-        default="limited",
-        help="default limited: the bus carries 0..3.8 N and +-pi/6, as the thrusters do; ideal "
-        "commands above that are clipped by the encoder (and reported)",
-    )
-    p.add_argument(
-        "--receiver",
-        choices=("c", "python"),
-        default="c",
-        help="firmware-side receiver: the generated C (default) or the Python reference",
-    )
-    p.add_argument(
-        "--timeout-periods",
-        type=int,
-        default=DEFAULT_TIMEOUT_PERIODS,
-        help=f"watchdog timeout in control periods (default {DEFAULT_TIMEOUT_PERIODS})",
-    )
-    p.add_argument(
-        "--max-delta",
-        type=int,
-        default=DEFAULT_MAX_DELTA,
-        help=f"largest accepted counter step (default {DEFAULT_MAX_DELTA})",
-    )
-    p.add_argument("--log", metavar="FILE", help="write the traffic as a python-can log (.blf, .asc)")
-    _auth_argument(p)
-    p.add_argument("--json", metavar="FILE", help="write the frame counts and metrics as JSON")
-    p.add_argument(
-        "--compare",
-        action=argparse.BooleanOptionalAction,
-        default=True,
-        help="also run without the bus and print the MSE deviation (default on)",
-    )
-    _bus_arguments(p)
-    p.set_defaults(handler=run_stream_cmd)
+    stream_cli.register(bsub, _link_arguments)
 
     p = bsub.add_parser("send", help="send one (or --repeat N) thrust + servo command pair")
     p.add_argument("--robot", type=int, required=True, help=f"robot id 1..{MAX_ROBOT}")
@@ -91,8 +56,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--servo", type=float, nargs=4, required=True, metavar="CHI", help="chi1..chi4 (rad)")
     p.add_argument("--counter", type=int, default=0, help="alive counter of the first pair (0..15)")
     p.add_argument("--repeat", type=int, default=1, help="send N pairs, one per control period")
-    _auth_argument(p)
-    _bus_arguments(p)
+    auth_argument(p)
+    _link_arguments(p)
     p.set_defaults(handler=run_send)
 
     p = bsub.add_parser(
@@ -119,16 +84,37 @@ def register(sub: argparse._SubParsersAction) -> None:
         f"a RESET); a RESET needs the latching STOP's counter + 1..max_delta (default "
         f"{DEFAULT_MAX_DELTA}), mod 16",
     )
-    _auth_argument(p, "a RESET")
-    _bus_arguments(p)
+    auth_argument(p, "a RESET")
+    _link_arguments(p)
     p.set_defaults(handler=run_estop)
 
     p = bsub.add_parser("monitor", help="decode live traffic, or a log file, into physical units")
     p.add_argument("--log", metavar="FILE", help="read this python-can log (.blf, .asc) instead of the bus")
-    p.add_argument("--count", type=int, help="stop after N frames")
-    p.add_argument("--duration", type=float, help="stop after S seconds (live)")
-    _bus_arguments(p)
+    p.add_argument("--count", type=int, help="stop after N frames (default: no limit)")
+    p.add_argument("--duration", type=float, help="stop after S seconds, live (default: until Ctrl-C)")
+    _link_arguments(p)
     p.set_defaults(handler=run_monitor)
+
+    p = bsub.add_parser(
+        "node",
+        help="a software command node on a serial port (the generated receiver)",
+        description="Act as the thruster/servo node(s) on a serial line without hardware: frames "
+        "from the port go through the generated C deframer and receiver (one per --robot), status "
+        "frames go back every 100 ms.  With --pty it makes a pseudo-terminal pair and prints the "
+        "device to give bus stream / send / estop / monitor --serial.",
+    )
+    where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument("--serial", metavar="PORT", help="the node's end of an existing line")
+    where.add_argument("--pty", action="store_true", help="make a pseudo-terminal pair (POSIX)")
+    p.add_argument("--baud", type=int, default=SERIAL_BAUD, help="baud rate")
+    p.add_argument(
+        "--robot", type=int, action="append", metavar="R", help="robot id of a node (repeat; default: 1)"
+    )
+    p.add_argument(
+        "--receiver", choices=("c", "python"), default="c", help="the generated C or the Python one"
+    )
+    p.add_argument("--duration", type=float, help="stop after S seconds (default: until Ctrl-C)")
+    p.set_defaults(handler=run_node)
 
     keys = sub.add_parser(
         "keys",
@@ -162,35 +148,68 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=run_c)
 
 
-def _bus_arguments(p: argparse.ArgumentParser) -> None:
+def _link_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("bus (python-can; unset options come from python-can's configuration)")
     g.add_argument("--interface", help="python-can interface: virtual, socketcan, pcan, slcan, ...")
     g.add_argument("--channel", help="channel, e.g. can0 or busr (virtual)")
     g.add_argument("--bitrate", type=int, help="bit rate (bit/s)")
-
-
-def _auth_argument(p: argparse.ArgumentParser, what: str = "every command pair") -> None:
-    p.add_argument(
-        "--auth",
-        metavar="KEYS",
-        help=f"authenticate {what} (AES-128-CMAC, docs/protocol.md) with the robot keys of this key "
-        'file (busr keys new) or of env:NAME (NAME="1=HEX,2=HEX"); the robots\' firmware must hold '
-        "the same keys: a robot that refuses the start-up handshake is an error",
+    s = p.add_argument_group("serial (instead of a CAN bus: the protocol's COBS + CRC-16 framing)")
+    s.add_argument(
+        "--serial",
+        action="append",
+        metavar="PORT",
+        help="serial port: /dev/ttyUSB0, /dev/ttyTHS1, /dev/pts/N, COM4, socket://HOST:PORT, ...; "
+        "bus stream: R=PORT puts only robot R's frames on PORT (repeat for one line per robot)",
     )
+    s.add_argument("--baud", type=int, default=SERIAL_BAUD, help="baud rate, with --serial")
 
 
-def _keys(args: argparse.Namespace):
-    from busr.protocol.keys import load_keys
-
-    return load_keys(args.auth) if getattr(args, "auth", None) else None
-
-
-def _bus_options(args: argparse.Namespace):
+def link_options(args: argparse.Namespace, many: bool = False):
+    """The python-can BusOptions, or with --serial the SerialOptions of the port (``many``: the
+    list of lines, ``R=PORT`` allowed)."""
     from bus.can_bus import BusOptions
+    from bus.serial_port import parse_line
 
+    if args.serial:
+        given = [f"--{n}" for n in ("interface", "channel", "bitrate") if getattr(args, n) is not None]
+        if given:
+            raise ConfigError(f"serial: --serial and {', '.join(given)} exclude each other (serial or CAN)")
+        if args.baud <= 0:
+            raise ConfigError(f"baud: must be > 0, got {args.baud}")
+        lines = [parse_line(text, args.baud) for text in args.serial]
+        for line in lines:
+            for r in line.robots or ():
+                _robot(r)
+        if not many:
+            if len(lines) > 1 or lines[0].robots is not None:
+                raise ConfigError(
+                    "serial: this command takes one PORT (R=PORT and several lines: bus stream)"
+                )
+            return lines[0]
+        robots = [r for line in lines for r in (line.robots or ())]
+        if len(set(robots)) != len(robots) or (len(lines) > 1 and any(line.robots is None for line in lines)):
+            raise ConfigError("serial: each robot on one line (PORT alone carries every robot)")
+        return lines
+    if args.baud != SERIAL_BAUD:
+        raise ConfigError("baud: only with --serial")
     if args.bitrate is not None and args.bitrate <= 0:
         raise ConfigError(f"bitrate: must be > 0, got {args.bitrate}")
+    for name in ("interface", "channel"):
+        value = getattr(args, name)
+        if value is not None and not value.strip():
+            raise ConfigError(f"{name}: empty; give a python-can {name} or leave the option out")
     return BusOptions(args.interface, args.channel, args.bitrate)
+
+
+@contextmanager
+def opened_link(args: argparse.Namespace) -> Iterator:
+    """The bus or serial port of the command line: ``send(msg)``, ``recv(timeout)``."""
+    from bus.can_bus import opened
+    from bus.serial_port import SerialOptions, opened_serial
+
+    opts = link_options(args)
+    with opened_serial(opts) if isinstance(opts, SerialOptions) else opened(opts) as link:
+        yield link
 
 
 def _robot(r: int, broadcast: bool = False) -> int:
@@ -206,147 +225,6 @@ def _counter(c: int) -> int:
     return c
 
 
-# ---------------------------------------------------------------------------------------- stream
-
-
-def run_stream_cmd(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
-    from bus.can_bus import open_logger
-    from bus.stream import NodeOptions, run_stream
-    from busr.numeric import Fixed
-    from busr.ranges import check_fixed_limits
-    from busr.sim_cli import resolve_backend, resolve_scenario
-
-    cfg = resolve_scenario(args)
-    b = resolve_backend(args.numeric)
-    if isinstance(b, Fixed):
-        check_fixed_limits(cfg, b)
-    controller = args.controller or cfg.controller
-    opts = _bus_options(args)
-    nodes = NodeOptions(args.receiver, args.timeout_periods, args.max_delta, _keys(args))
-    log = open_logger(args.log) if args.log else None
-    try:
-        with tqdm(total=cfg.steps, delay=1.0, unit="step", desc=cfg.name, leave=False, disable=None) as bar:
-            report = run_stream(
-                cfg,
-                lambda: resolve_backend(args.numeric),
-                controller,
-                args.actuators,
-                opts,
-                nodes,
-                log=log,
-                compare=args.compare,
-                progress=lambda k, n: bar.update(1),
-            )
-    finally:
-        if log is not None:
-            log.stop()
-    print(format_stream_report(report, args, opts))
-    if args.json:
-        Path(args.json).write_text(json.dumps(stream_report_dict(report, args), indent=2) + "\n")
-    if args.log:
-        print(f"log written to {args.log}")
-    return 0
-
-
-def stream_report_dict(report, args: argparse.Namespace) -> dict:
-    """The JSON report of ``bus stream``."""
-    c = report.counts
-    return {
-        "scenario": report.result.config.name,
-        "controller": report.result.controller,
-        "numeric": args.numeric,
-        "actuators": report.result.actuators,
-        "receiver": args.receiver,
-        "authenticated": bool(getattr(args, "auth", None)),
-        "steps": int(len(report.result.t)),
-        "pairs": {"sent": c.pairs_sent, "applied": c.pairs_applied, "new_sessions": c.new_sessions},
-        "frames": {
-            "commands_sent": c.commands_sent,
-            "accepted": c.accepted,
-            "rejected": c.rejected,
-            "rejected_by_reason": c.rejected_by_reason(),
-            "ignored": c.ignored,
-            "clipped": c.clipped,
-            "status_received": c.status_received,
-            "status_crc_errors": c.status_crc_errors,
-        },
-        "status": {str(k): v for k, v in c.status.items()},
-        "sec_status": {str(k): {n: v for n, v in s.items() if n != "nonce"} for k, s in c.sec_status.items()},
-        "metrics": report.metrics.to_dict(),
-        "metrics_without_bus": report.reference.to_dict() if report.reference else None,
-        "wall_time_s": report.elapsed_s,
-    }
-
-
-def format_stream_report(report, args: argparse.Namespace, opts) -> str:
-    from bus.stream import max_mse_deviation
-
-    r, m, c, ref = report.result, report.metrics, report.counts, report.reference
-    cfg = r.config
-    where = f"{opts.interface or 'python-can config'}:{opts.channel or '-'}"
-    rej = ", ".join(f"{k} {v}" for k, v in c.rejected_by_reason().items()) or "none"
-    lines = [
-        f"{cfg.name} through the bus ({where}): {cfg.n} robots, {len(r.t)} steps at h = {cfg.step:g} s, "
-        f"controller {r.controller}, numeric {args.numeric}, actuators {r.actuators}, "
-        f"receiver {args.receiver}, {'authenticated (AES-128-CMAC)' if args.auth else 'plain E2E'}",
-        "",
-        f"Pairs: {c.pairs_sent} sent, {c.pairs_applied} applied by the nodes"
-        + (f" ({c.new_sessions} new sessions after MCU resets)" if c.new_sessions else ""),
-        f"Frames: {c.commands_sent} command frames sent, {c.accepted} accepted, {c.rejected} rejected "
-        f"({rej}); {c.ignored} seen by a node but addressed to another robot",
-        f"Encoder: {c.clipped} commanded values clipped to the bus range "
-        f"(thrust 0..{THRUST.values[0].physical(THRUST.values[0].raw_max):g} N, "
-        f"servo +-{SERVO.values[0].physical(SERVO.values[0].raw_max):g} rad)",
-        f"Status: {c.status_received} status frames from the MCUs ({c.status_crc_errors} with a bad CRC)",
-    ]
-    for robot, st in sorted(c.status.items()):
-        wd = STATUS.signal("wd_state").choices.get(int(st["wd_state"]), "?")
-        flags = "|".join(n for b, n in FAULT_NAMES.items() if int(st["fault"]) & b) or "-"
-        lines.append(
-            f"  robot {robot}: watchdog {wd}, faults {flags}, rejected length {st['rej_length']} "
-            f"crc {st['rej_crc']} counter {st['rej_counter']} range {st['rej_range']} pair {st['rej_pair']}"
-            + _sec_text(c.sec_status.get(robot))
-        )
-    lines += [
-        "",
-        f"Mean square tracking error over t >= {m.metrics_start:g} s (m^2)"
-        + ("   bus / without bus" if ref else ""),
-    ]
-    for i in range(cfg.n):
-        for a, name in enumerate(AXIS_NAMES):
-            row = f"  robot {i + 1} {name:<4} {m.mse[i][a]:12.4e}"
-            if ref:
-                dev = (m.mse[i][a] - ref.mse[i][a]) / ref.mse[i][a] if ref.mse[i][a] else math.inf
-                row += f"  {ref.mse[i][a]:12.4e}  {100 * dev:+8.3f} %"
-            lines.append(row)
-    lines.append(
-        f"Formation distance error: RMS {m.formation_error_rms:.4f} m, max {m.formation_error_max:.4f} m"
-        + (f" (without bus: RMS {ref.formation_error_rms:.4f} m)" if ref else "")
-    )
-    if ref:
-        lines.append(
-            f"Largest MSE deviation from the run without the bus: {100 * max_mse_deviation(m, ref):.3f} %"
-        )
-    if r.actuators == "ideal" and c.clipped:
-        lines.append(
-            "Note: ideal actuators ask for more than the thrusters (and the bus) carry; "
-            "use --actuators limited for a run the firmware can follow."
-        )
-    lines.append(f"Wall time {report.elapsed_s:.1f} s")
-    return "\n".join(lines)
-
-
-def _sec_text(sec: dict | None) -> str:
-    if not sec:
-        return ""
-    from busr.protocol.spec import SEC_FLAG_NAMES
-
-    flags = "|".join(n for b, n in SEC_FLAG_NAMES.items() if int(sec["flags"]) & b) or "-"
-    return f" mac {sec['rej_mac']} noauth {sec['rej_noauth']} (security {flags})"
-
-
 # ---------------------------------------------------------------------------------------- send / estop
 
 
@@ -359,8 +237,9 @@ def _check_range(kind: str, values: list[float], sig) -> None:
 
 def run_send(args: argparse.Namespace) -> int:
     from bus.auth_link import live_session
-    from bus.can_bus import command_frames, describe, frame, opened
-    from busr.protocol.spec import AUTH, CONTROL_PERIOD_US
+    from bus.can_bus import command_frames, describe, frame
+    from bus.realtime import Pacer
+    from busr.protocol.spec import AUTH
 
     robot = _robot(args.robot)
     counter = _counter(args.counter)
@@ -368,27 +247,28 @@ def run_send(args: argparse.Namespace) -> int:
     _check_range("servo", args.servo, SERVO.values[0])
     if args.repeat < 1:
         raise ConfigError(f"repeat: must be >= 1, got {args.repeat}")
-    keys = _keys(args)
-    with opened(_bus_options(args)) as bus:
-        session = live_session(bus, keys.for_robot(robot), robot, keys.source) if keys else None
-        t0 = time.monotonic()
+    keys = auth_keys(args)
+    pacer = Pacer(CONTROL_PERIOD_US * 1e-6)
+    with opened_link(args) as link:
+        session = live_session(link, keys.for_robot(robot), robot, keys.source) if keys else None
         for k in range(args.repeat):
-            if k:
-                time.sleep(max(0.0, t0 + k * CONTROL_PERIOD_US * 1e-6 - time.monotonic()))
+            pacer.wait(k)
             c = session.counter_of_next() if session else (counter + k) % 16
             msgs, _ = command_frames(robot, args.thrust, args.servo, c)
             if session:
                 msgs.append(frame(AUTH.can_id(robot), session.auth(msgs[0].data, msgs[1].data)))
             for m in msgs:
-                bus.send(m)
-                m.timestamp = time.time()
-                print(describe(m))
+                link.send(m)
+                m.timestamp, m.is_rx = time.time(), False
+            pacer.sent(k)
+            for m in msgs:
+                print(describe(m), flush=True)
     return 0
 
 
 def run_estop(args: argparse.Namespace) -> int:
     from bus.auth_link import live_session
-    from bus.can_bus import describe, estop_frame, frame, opened
+    from bus.can_bus import describe, estop_frame, frame
     from busr.protocol.spec import ESTOP
 
     robot = _robot(args.robot, broadcast=True)
@@ -396,16 +276,16 @@ def run_estop(args: argparse.Namespace) -> int:
         counter = RESET_DEFAULT_COUNTER if args.reset else STOP_DEFAULT_COUNTER
     else:
         counter = _counter(args.counter)
-    keys = _keys(args) if args.reset else None  # a STOP is obeyed without authentication
+    keys = auth_keys(args) if args.reset else None  # a STOP is obeyed without authentication
     if keys and robot == 0:
         raise ConfigError("robot: a RESET of every robot (0) cannot be authenticated (one key per robot)")
     m = estop_frame(robot, ESTOP_RESET if args.reset else ESTOP_STOP, counter)
-    with opened(_bus_options(args)) as bus:
+    with opened_link(args) as link:
         if keys:
-            session = live_session(bus, keys.for_robot(robot), robot, keys.source)
+            session = live_session(link, keys.for_robot(robot), robot, keys.source)
             m = frame(ESTOP.can_id(robot), session.reset())
-        bus.send(m)
-    m.timestamp = time.time()
+        link.send(m)
+    m.timestamp, m.is_rx = time.time(), False
     print(describe(m))
     return 0
 
@@ -414,10 +294,14 @@ def run_estop(args: argparse.Namespace) -> int:
 
 
 def run_monitor(args: argparse.Namespace) -> int:
-    from bus.can_bus import describe, interpret, opened, read_log
+    from bus.can_bus import describe, interpret, read_log
+    from bus.logs import check_readable
 
     if args.count is not None and args.count < 1:
         raise ConfigError(f"count: must be >= 1, got {args.count}")
+    check_float(args.duration, "duration", positive=True)
+    if args.log:
+        check_readable(args.log)
     n = bad = 0
     status: dict[int, dict] = {}  # robot -> the last STATUS and SEC_STATUS values, merged
 
@@ -437,15 +321,27 @@ def run_monitor(args: argparse.Namespace) -> int:
                 break
     else:
         end = time.monotonic() + args.duration if args.duration else None
-        with opened(_bus_options(args)) as bus:
+        with opened_link(args) as link:
             while end is None or time.monotonic() < end:
-                msg = bus.recv(timeout=0.1 if end is None else max(0.0, min(0.1, end - time.monotonic())))
+                msg = link.recv(timeout=0.1 if end is None else max(0.0, min(0.1, end - time.monotonic())))
                 if msg is not None and show(msg):
                     break
+            errors = getattr(link, "framing_errors", None)
+        if errors is not None:
+            print(
+                f"{n} frames, {bad} with a bad CRC; serial framing errors: COBS {errors['cobs']}, "
+                f"length {errors['length']}, CRC {errors['crc']}"
+            )
+            _print_rejects(status)
+            return 0
     print(f"{n} frames, {bad} with a bad CRC")
+    _print_rejects(status)
+    return 0
+
+
+def _print_rejects(status: dict[int, dict]) -> None:
     for robot, st in sorted(status.items()):
         print(f"robot {robot}, last status: " + reject_summary(st))
-    return 0
 
 
 def reject_summary(st: dict) -> str:
@@ -471,6 +367,36 @@ def run_keys_new(args: argparse.Namespace) -> int:
     return 0
 
 
+# ---------------------------------------------------------------------------------------- node
+
+
+def run_node(args: argparse.Namespace) -> int:
+    from bus.serial_node import PtyPort, SerialNode
+    from bus.serial_port import SerialLink, SerialOptions
+
+    robots = [_robot(r) for r in (args.robot or [1])]
+    check_float(args.duration, "duration", positive=True)
+    if args.baud <= 0:
+        raise ConfigError(f"baud: must be > 0, got {args.baud}")
+    if args.pty:
+        link = PtyPort()
+        port, name = link, link.name
+        print(f"node on {name}: use --serial {name}", flush=True)
+    else:
+        link = SerialLink(SerialOptions(args.serial, args.baud))
+        port, name = link.port, args.serial
+    node = SerialNode(port, robots, args.receiver)
+    log.info(f"node: robots {', '.join(map(str, robots))} on {name}; Ctrl-C stops")
+    try:
+        node.run(args.duration)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        link.close()
+    print(node.summary())
+    return 0
+
+
 # ---------------------------------------------------------------------------------------- protocol
 
 
@@ -479,23 +405,36 @@ def run_dbc(args: argparse.Namespace) -> int:
 
     if not 1 <= args.robots <= MAX_ROBOT:
         raise ConfigError(f"robots: {args.robots} outside 1..{MAX_ROBOT}")
+    output_file(args.out, "out")
     try:
         p = write_dbc(args.out, range(1, args.robots + 1))
     except OSError as e:
         raise ConfigError(f"out: cannot write {args.out}: {e.strerror}") from None
-    print(f"DBC for robots 1..{args.robots} written to {p}")
+    log.info(f"DBC for robots 1..{args.robots} written to {p}")
     return 0
 
 
 def run_c(args: argparse.Namespace) -> int:
+    import jinja2
+
     from codegen.protocol_gen import write
 
+    output_dir(args.out, "out")
+    input_dir(args.templates, "templates")
     tdir = Path(args.templates) if args.templates else None
     try:
         r = write(Path(args.out), tdir)
     except FileNotFoundError as e:
         raise ConfigError(str(e)) from None
+    except jinja2.TemplateSyntaxError as e:
+        raise ConfigError(f"templates: {e.filename or e.name}, line {e.lineno}: {e.message}") from None
+    except jinja2.TemplateError as e:
+        raise ConfigError(f"templates: a template does not render: {e.message}") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"templates: a template in {args.templates} is not UTF-8 text") from None
+    except OSError as e:
+        raise ConfigError(f"out: cannot write {e.filename} ({e.strerror})") from None
     for t in r.overridden:
-        print(f"template {t}: from {tdir}")
-    print(f"wrote {', '.join(sorted(r.files))} to {args.out}")
+        log.warning(f"protocol c: template {t} from {tdir} (overrides the built-in one)")
+    log.info(f"protocol c: wrote {', '.join(sorted(r.files))} to {args.out}")
     return 0

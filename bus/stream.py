@@ -1,13 +1,20 @@
 """The bus in the loop: every control step, each robot's allocated thrust and servo commands go out
 on a python-can bus; one firmware-side receiver node per robot (the generated C, or the Python
 reference) listens on the same bus, validates, and what it accepts and decodes drives the plant.
+Over a serial port instead (``bus.serial_stream``) the frames go to the device on the line.
 
 The host side encodes with the Python codec (bit-identical to the C encoder), so the protocol's
-quantisation, the receivers' checks and the watchdog are all inside the closed loop.  With keys
-(``NodeOptions.keys``) the loop runs authenticated: each node holds its robot's key and a session
-nonce from a simulated RNG, announces it in SEC_STATUS, and applies a pair only with its AUTH_CMD;
-the host first resynchronises every robot (AUTH_SYNC) and stops with a one-line error when a
-robot refuses (a wrong key).
+quantisation, the receivers' checks and the watchdog are all inside the closed loop.  With a
+``Pacer`` (``--realtime``) every step's frames leave at its release time on the monotonic clock.
+
+Time stamps (what logs record): paced, the host's clock when the frames were sent; unpaced, the
+host's clock at the start plus the step's time in the scenario (the control schedule).  The
+host's own frames are marked transmitted (``is_rx=False``), the nodes' status frames received.
+
+With ``keys`` the loop runs authenticated: each node holds its robot's key (``node_keys``, default
+the host's) and a session nonce from a simulated RNG, announces it in SEC_STATUS, and applies a
+pair only with its AUTH_CMD; the host first resynchronises every robot (AUTH_SYNC) and stops with a
+one-line error when a robot refuses (a wrong key).
 """
 
 from __future__ import annotations
@@ -21,6 +28,8 @@ import can
 import numpy as np
 
 from bus.can_bus import BusOptions, command_frames, frame, open_bus
+from bus.realtime import Pacer
+from bus.serial_port import SerialOptions
 from busr.controller import RobotOutputs
 from busr.metrics import Metrics, compute_metrics
 from busr.numeric import Backend
@@ -49,17 +58,6 @@ Tamper = Callable[[int, list[can.Message]], list[can.Message]]
 """(step, the step's command frames) -> the frames actually sent (tests inject faults with it)."""
 
 RECEIVERS = ("c", "python")
-
-
-@dataclass(frozen=True)
-class NodeOptions:
-    """The firmware-side nodes and how the host talks to them."""
-
-    receiver: str = "c"  # the generated C through cffi, or the Python reference
-    timeout_periods: int = DEFAULT_TIMEOUT_PERIODS
-    max_delta: int = DEFAULT_MAX_DELTA
-    keys: Keys | None = None  # the host's keys: authenticated mode
-    node_keys: Keys | None = None  # the keys built into the nodes (default: the host's)
 
 
 @dataclass
@@ -113,28 +111,34 @@ class BusActuators:
         self,
         cfg: Config,
         opts: BusOptions,
-        nodes: NodeOptions | None = None,
+        receiver: str = "c",
+        timeout_periods: int = DEFAULT_TIMEOUT_PERIODS,
+        max_delta: int = DEFAULT_MAX_DELTA,
         log: can.io.generic.MessageWriter | None = None,
         tamper: Tamper | None = None,
         wait_s: float = 0.2,
         to_float: Callable[[object], float] = float,
+        pacer: Pacer | None = None,
+        keys: Keys | None = None,
+        node_keys: Keys | None = None,
     ) -> None:
-        nodes = nodes or NodeOptions()
+        self.pacer = pacer
+        self.clock = StepClock(cfg.step, pacer is not None)
         if cfg.n > MAX_ROBOT:
             raise ConfigError(f"robots: {cfg.n} robots, one bus carries at most {MAX_ROBOT}")
-        if nodes.receiver not in RECEIVERS:
-            raise ConfigError(f"receiver: expected one of {', '.join(RECEIVERS)}, got {nodes.receiver!r}")
+        if receiver not in RECEIVERS:
+            raise ConfigError(f"receiver: expected one of {', '.join(RECEIVERS)}, got {receiver!r}")
         self.period_us = int(round(cfg.step * 1e6))
-        if nodes.timeout_periods < 1:
-            raise ConfigError(f"timeout: must be >= 1 control period, got {nodes.timeout_periods}")
+        if timeout_periods < 1:
+            raise ConfigError(f"timeout: must be >= 1 control period, got {timeout_periods}")
         robots = range(1, cfg.n + 1)
-        keys, node_keys = nodes.keys, nodes.node_keys or nodes.keys
+        node_keys = node_keys or keys
         try:
             self.rx_cfgs = [
                 RxConfig(
                     r,
-                    nodes.timeout_periods * self.period_us,
-                    nodes.max_delta,
+                    timeout_periods * self.period_us,
+                    max_delta,
                     key=node_keys.for_robot(r) if node_keys else None,
                 )
                 for r in robots
@@ -145,34 +149,30 @@ class BusActuators:
         self.key_source = keys.source if keys else ""
         self._retired = [0] * len(RESULT_NAMES)  # counts of receivers replaced by reset_node
         self._retired_applied = 0
+        self.receiver = receiver
         self.opts = opts
-        self.receiver = nodes.receiver
         self.to_float = to_float  # the backend's exact conversion of controller values
         self.log = log
         self.tamper = tamper
         self.wait_s = 0.0 if opts.virtual else wait_s
         self.status_every = max(1, STATUS_PERIOD_US // self.period_us)
-        self._bus_extra = {"preserve_timestamps": True} if opts.virtual else {}
+        extra = {"preserve_timestamps": True} if opts.virtual else {}
         self.counts = StreamCounts()
-        self.host = open_bus(opts, **self._bus_extra)
+        self.host = open_bus(opts, **extra)
         self.nodes: list[Node] = []
         try:
             for rc in self.rx_cfgs:
                 ids = frozenset(m.can_id(rc.robot) for m in (THRUST, SERVO, AUTH))
-                self.nodes.append(Node(rc.robot, open_bus(opts, **self._bus_extra), self._boot(rc), ids))
+                self.nodes.append(Node(rc.robot, open_bus(opts, **extra), self._boot(rc), ids))
             if self.sessions:
                 self.handshake()
         except BaseException:
             self.close()
             raise
 
-    @property
-    def auth(self) -> bool:
-        return bool(self.sessions)
-
     def _boot(self, rc: RxConfig):
         """A node's receiver as after power-up (with its session nonce in authenticated mode)."""
-        rx = Receiver(rc) if self.receiver == "python" else _c_receiver(rc)
+        rx = _make_receiver(self.receiver, rc)
         if rc.auth:
             rx.session(rng_nonce())
         return rx
@@ -185,11 +185,12 @@ class BusActuators:
         self._retired_applied += node.rx.state.applied
         node.rx = self._boot(self.rx_cfgs[robot - 1])
 
-    def handshake(self, t: float = 0.0) -> None:
+    def handshake(self) -> None:
         """Authenticated start: learn each node's nonce, resynchronise it with AUTH_SYNC (its
         freshness counter is unknown to a host that just started) and adopt the new nonce; a node
         that refuses the SYNC holds another key: ConfigError."""
-        self._send_status(t, sec_only=True)
+        stamp = self.clock.stamp(0)
+        self._send_status(stamp, sec_only=True)
         self._drain_host()
         old = {}
         for node in self.nodes:
@@ -197,9 +198,9 @@ class BusActuators:
             if s.nonce is None:
                 raise ConfigError(f"auth: robot {node.robot} sent no SEC_STATUS: no authenticated node there")
             old[node.robot] = s.nonce
-            self._send(self.host, frame(SYNC.can_id(node.robot), s.sync(), t))
+            self._send(self.host, _host_frame(SYNC.can_id(node.robot), s.sync(), stamp))
             self._drain(node, 0, 1)
-        self._send_status(t, sec_only=True)
+        self._send_status(stamp, sec_only=True)
         self._drain_host()
         for node in self.nodes:
             if self.sessions[node.robot].nonce == old[node.robot]:
@@ -217,17 +218,22 @@ class BusActuators:
             thrust = [tf(v) for v in out.thrust]
             servo = [tf(v) for v in out.servo]
             s = self.sessions.get(node.robot)
-            counter = s.counter_of_next() if s else k
-            msgs, clipped = command_frames(node.robot, thrust, servo, counter, timestamp=t)
+            msgs, clipped = command_frames(node.robot, thrust, servo, s.counter_of_next() if s else k)
             if s:
-                msgs.append(frame(AUTH.can_id(node.robot), s.auth(msgs[0].data, msgs[1].data), t))
+                msgs.append(frame(AUTH.can_id(node.robot), s.auth(msgs[0].data, msgs[1].data)))
             self.counts.clipped += bin(clipped).count("1")
             self.counts.pairs_sent += 1
             frames += msgs
         if self.tamper is not None:
             frames = self.tamper(k, frames)
+        if self.pacer is not None:
+            self.pacer.wait(k)
+        stamp = self.clock.stamp(k)
         for m in frames:
+            m.timestamp, m.is_rx = stamp, False
             self._send(self.host, m)
+        if self.pacer is not None:
+            self.pacer.sent(k)
         self.counts.commands_sent += len(frames)
         thrust = np.zeros((len(self.nodes), 4))
         servo = np.zeros((len(self.nodes), 4))
@@ -237,16 +243,16 @@ class BusActuators:
             node.rx.poll(now_us)
             thrust[i], servo[i] = node.rx.output()
         if k % self.status_every == 0:
-            self._send_status(t)
+            self._send_status(stamp)
         self._drain_host()
         return thrust, servo
 
-    def _send_status(self, t: float, sec_only: bool = False) -> None:
+    def _send_status(self, stamp: float, sec_only: bool = False) -> None:
         for node in self.nodes:
             if not sec_only:
-                self._send(node.bus, frame(STATUS.can_id(node.robot), node.rx.status(), t))
+                self._send(node.bus, _status_frame(node, stamp))
             if node.rx.cfg.auth:
-                self._send(node.bus, frame(SEC_STATUS.can_id(node.robot), node.rx.sec_status(), t))
+                self._send(node.bus, _status_frame(node, stamp, SEC_STATUS))
 
     def _send(self, bus: can.BusABC, m: can.Message) -> None:
         """Send and log (every sender of the loop is in this process, so this logs all traffic)."""
@@ -294,7 +300,7 @@ class BusActuators:
 
     def finish(self, t: float) -> StreamCounts:
         """A last status frame from every node, then the totals."""
-        self._send_status(t)
+        self._send_status(self.clock.stamp(round(t / self.clock.step)))
         for _ in range(10):  # real buses: give the status frames a moment to arrive
             self._drain_host()
             if len(self.counts.status) == len(self.nodes) or self.opts.virtual:
@@ -314,7 +320,39 @@ class BusActuators:
         self.host.shutdown()
 
 
-def _c_receiver(cfg: RxConfig):
+class StepClock:
+    """Time stamps of the frames of step k (see the module docstring)."""
+
+    def __init__(self, step: float, measured: bool) -> None:
+        self.step = step
+        self.measured = measured
+        self.start = time.time()
+
+    def stamp(self, k: int) -> float:
+        return time.time() if self.measured else self.start + k * self.step
+
+
+def _status_frame(node: Node, stamp: float, msg=STATUS) -> can.Message:
+    """The node's STATUS (or SEC_STATUS) frame; the host receives it."""
+    return can.Message(
+        arbitration_id=msg.can_id(node.robot),
+        data=node.rx.status() if msg is STATUS else node.rx.sec_status(),
+        is_extended_id=False,
+        timestamp=stamp,
+        is_rx=True,
+    )
+
+
+def _host_frame(can_id: int, data: bytes, stamp: float) -> can.Message:
+    """A frame the host sends."""
+    m = frame(can_id, data, stamp)
+    m.is_rx = False
+    return m
+
+
+def _make_receiver(kind: str, cfg: RxConfig):
+    if kind == "python":
+        return Receiver(cfg)
     from sil.protocol_c import CReceiver
 
     return CReceiver(cfg)
@@ -327,6 +365,8 @@ class StreamReport:
     counts: StreamCounts
     reference: Metrics | None = None  # the same run without the bus (busr sim)
     elapsed_s: float = 0.0
+    pacing: dict | None = None  # Pacer.report() of a --realtime run
+    link: dict | None = None  # serial: port, bytes, framing errors, the device's status frames
 
 
 def run_stream(
@@ -334,25 +374,51 @@ def run_stream(
     backend: Callable[[], Backend],
     controller: str,
     actuators: str,
-    opts: BusOptions,
-    nodes: NodeOptions | None = None,
+    opts: BusOptions | list[SerialOptions],
+    receiver: str = "c",
+    timeout_periods: int = DEFAULT_TIMEOUT_PERIODS,
+    max_delta: int = DEFAULT_MAX_DELTA,
     log: can.io.generic.MessageWriter | None = None,
     compare: bool = True,
     tamper: Tamper | None = None,
     progress: Callable[[int, int], None] | None = None,
+    pacer: Pacer | None = None,
+    on_open: Callable[[], None] | None = None,
+    keys: Keys | None = None,
+    node_keys: Keys | None = None,
 ) -> StreamReport:
-    """Run the scenario closed loop through the bus (and, with ``compare``, once without it)."""
+    """Run the scenario closed loop through the bus or serial port (and, with ``compare``, once
+    without it); ``pacer`` paces the steps in real time.  ``on_open`` is called once the bus or
+    port is open, before the first step (what can fail before the run has failed by then).
+    ``keys``: authenticated commands (``node_keys``: those of the simulated nodes, default the same)."""
     t0 = time.perf_counter()
     b = backend()
-    path = BusActuators(cfg, opts, nodes, log, tamper, to_float=b.to_float)
+    serial = isinstance(opts, list)
+    if serial:
+        from bus.serial_stream import SerialActuators
+
+        if keys is not None:
+            raise ConfigError("auth: --auth over --serial is not supported yet (use a CAN interface)")
+        path = SerialActuators(
+            cfg, opts, receiver, timeout_periods, max_delta, log, tamper, to_float=b.to_float, pacer=pacer
+        )
+    else:
+        path = BusActuators(
+            cfg, opts, receiver, timeout_periods, max_delta, log, tamper, to_float=b.to_float, pacer=pacer,
+            keys=keys, node_keys=node_keys,
+        )  # fmt: skip
     try:
+        if on_open is not None:
+            on_open()
         result = simulate(cfg, b, controller, actuators, progress=progress, actuator_path=path)
         counts = path.finish(cfg.steps * cfg.step)
+        link = path.link_report() if serial else None
     finally:
         path.close()
     elapsed = time.perf_counter() - t0
     reference = compute_metrics(simulate(cfg, backend(), controller, actuators)) if compare else None
-    return StreamReport(result, compute_metrics(result), counts, reference, elapsed)
+    pacing = pacer.report() if pacer is not None else None
+    return StreamReport(result, compute_metrics(result), counts, reference, elapsed, pacing, link)
 
 
 def max_mse_deviation(m: Metrics, ref: Metrics) -> float:

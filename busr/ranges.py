@@ -1,7 +1,8 @@
 """Range analysis for the fixed-point formats: the peak |value| of every op, per block.
 
-``RangeRecorder`` is the F64 backend that also records, for each controller function that
-computes, the largest magnitude any op result reached.  Running a scenario with it gives the
+``RangeRecorder`` runs the F64 backend through the one recording mechanism
+(``busr.record``) with a sink that keeps, for each block, the largest magnitude any op result
+reached.  Running a scenario with it gives the
 integer bits a Q format needs; ``check_fixed_range`` turns that into a config error when the
 chosen format is too narrow (docs/numerics.md has the table for the shipped scenarios).
 """
@@ -14,53 +15,55 @@ from collections import defaultdict
 from collections.abc import Callable
 
 from busr.numeric import F64, Backend, Fixed
-from busr.params import Config, ConfigError
+from busr.params import (
+    PARAM_SOURCES,
+    Config,
+    ConfigError,
+    check_limits_fit,
+    format_advice,
+    robot_params,
+    typed_values,
+)
+from busr.record import ARITHMETIC, BlockSink, Recorder
 
 MARGIN = 2.0  # required headroom: peak * MARGIN must fit the format
 
 
-def _recorded(op: Callable) -> Callable:
-    def f(self: RangeRecorder, *args: float) -> float:
-        return self._rec(op(*args))
-
-    return f
-
-
-class RangeRecorder(F64):
-    """F64 arithmetic that records max |result| per calling function."""
-
-    name = "f64"
+class PeakSink(BlockSink):
+    """Consumer of the recording (``busr.record``): max |result| of every op, per block."""
 
     def __init__(self) -> None:
+        super().__init__()
         self.peaks: dict[str, float] = defaultdict(float)
 
-    def _rec(self, v: float) -> float:
-        site = sys._getframe(2).f_code.co_name
-        a = math.fabs(v)
+    def op(self, name: str, args: tuple, result: object) -> None:
+        if name not in ARITHMETIC:
+            return
+        a = math.fabs(result)  # type: ignore[arg-type]
+        site = self.site
         if a > self.peaks[site] and math.isfinite(a):
             self.peaks[site] = a
-        return v
-
-    add = _recorded(F64.add)
-    sub = _recorded(F64.sub)
-    mul = _recorded(F64.mul)
-    div = _recorded(F64.div)
-    neg = _recorded(F64.neg)
-    sqrt = _recorded(F64.sqrt)
-    mul_int = _recorded(F64.mul_int)
 
     @property
     def peak(self) -> float:
         return max(self.peaks.values(), default=0.0)
 
 
-def scenario_ranges(cfg: Config, controller: str, actuators: str) -> dict[str, float]:
+def RangeRecorder() -> Recorder:  # noqa: N802 (kept as the name callers know)
+    """A float64 backend that records the peak magnitude per block (``.sink.peaks``)."""
+    return Recorder(F64(), PeakSink())
+
+
+def scenario_ranges(
+    cfg: Config, controller: str, actuators: str, progress: Callable[[int, int], None] | None = None
+) -> dict[str, float]:
     """Peak |value| per block over a float64 run of the scenario."""
     from busr.simulate import simulate  # local: simulate imports this module's users
 
     rec = RangeRecorder()
-    simulate(cfg, rec, controller, actuators)
-    return dict(sorted(rec.peaks.items(), key=lambda kv: -kv[1]))
+    simulate(cfg, rec, controller, actuators, progress=progress)
+    peaks = rec.sink.peaks  # type: ignore[attr-defined]
+    return dict(sorted(peaks.items(), key=lambda kv: -kv[1]))
 
 
 def integer_bits_needed(peak: float) -> int:
@@ -69,30 +72,48 @@ def integer_bits_needed(peak: float) -> int:
 
 
 def check_fixed_limits(cfg: Config, b: Backend) -> None:
-    """Raise ConfigError if the input limits do not fit fixed-point backend ``b``."""
+    """Raise ConfigError if the input limits do not fit backend ``b`` (``robot_params`` checks
+    the same; this says so before anything else is built)."""
+    check_limits_fit(cfg, b)
+
+
+def check_fixed_params(cfg: Config, b: Backend, controller: str, actuators: str) -> None:
+    """Before a fixed-point run: a ConfigError with the format to use if a parameter saturates
+    (a gain, omega^2, ...), found from the parameters alone instead of after the run."""
     if not isinstance(b, Fixed):
         return
-    for name, lim in (("limits.position", cfg.pos_limit), ("limits.velocity", cfg.vel_limit)):
-        if lim >= b.max_real:
-            raise ConfigError(
-                f"{name}: {lim:g} does not fit {b.name} (|x| < {b.max_real:g}); "
-                f"lower it or use fewer fractional bits"
-            )
+    ends = {b.bits(b.const(math.inf)), b.bits(b.const(-math.inf))}
+    exact = F64()
+    for i in range(cfg.n):
+        typed = typed_values(robot_params(cfg, b, i, controller, actuators))
+        real = typed_values(robot_params(cfg, exact, i, controller, actuators))
+        for (name, v), (_, x) in zip(typed, real, strict=True):
+            if b.bits(v) in ends:
+                largest = max(abs(r) for _, r in real)
+                what = f"the parameter {name} = {x:.6g} ({PARAM_SOURCES.get(name, name)}) saturates"
+                raise _too_narrow(cfg, b, controller, actuators, what, at_least=largest)
 
 
 def fixed_overflow_error(cfg: Config, b: Fixed, controller: str, actuators: str) -> ConfigError:
     """The config error for a run in which fixed-point ops saturated, with the format to use."""
+    what = f"{b.saturations} ops saturated, first in {b.first_saturation}"
+    return _too_narrow(cfg, b, controller, actuators, what)
+
+
+def _too_narrow(
+    cfg: Config, b: Fixed, controller: str, actuators: str, what: str, at_least: float = 0.0
+) -> ConfigError:
+    """The error naming the format that holds the range analysis' peak (with its margin) and
+    any parameter up to ``at_least``; never a format that does not exist."""
     peaks = scenario_ranges(cfg, controller, actuators)
     block, peak = next(iter(peaks.items()), ("", 0.0))
-    bits = 31 - integer_bits_needed(peak)
     return ConfigError(
-        f"numeric: {b.name} (|x| < {b.max_real:g}) is too narrow for this scenario: {b.saturations} ops "
-        f"saturated, first in {b.first_saturation}; the range analysis finds {peak:.4g} in {block}, "
-        f"so use q{bits} or fewer fractional bits"
+        f"numeric: {b.name} (|x| < {b.max_real:g}) is too narrow for this scenario: {what}; the range "
+        f"analysis finds {peak:.4g} in {block}, so use {format_advice(max(peak * MARGIN, at_least))}"
     )
 
 
-def range_table() -> str:
+def range_table(progress: Callable[[int, int], None] | None = None) -> str:
     """Markdown table of the range analysis over the shipped scenarios (for docs/numerics.md)."""
     from busr.scenario_files import load_scenario, shipped_scenarios
 
@@ -104,7 +125,7 @@ def range_table() -> str:
         cfg = load_scenario(name)
         for controller in ("adrc", "pid"):
             for actuators in ("ideal", "limited"):
-                peaks = scenario_ranges(cfg, controller, actuators)
+                peaks = scenario_ranges(cfg, controller, actuators, progress)
                 block, peak = next(iter(peaks.items()))
                 bits = integer_bits_needed(peak)
                 rows.append(
@@ -113,5 +134,22 @@ def range_table() -> str:
     return "\n".join(rows)
 
 
+def main(argv: list[str] | None = None) -> int:
+    """``python -m busr.ranges``: print the table (no options), with a progress bar over the runs."""
+    from busr.cli_checks import OneLineParser
+    from busr.cliutil import progress
+    from busr.scenario_files import load_scenario, shipped_scenarios
+
+    OneLineParser(
+        prog="python -m busr.ranges",
+        description="Print the fixed-point range table of docs/numerics.md (the shipped scenarios, float64).",
+    ).parse_args(argv)
+    total = 4 * sum(load_scenario(name).steps for name in shipped_scenarios())
+    with progress(total, "range analysis") as bar:
+        table = range_table(lambda k, n: bar.update(1))
+    print(table)
+    return 0
+
+
 if __name__ == "__main__":
-    print(range_table())
+    sys.exit(main())

@@ -3,17 +3,21 @@
 from __future__ import annotations
 
 import argparse
-import json
+import math
 from pathlib import Path
 
+from busr.budget import check_run_size
+from busr.cli_checks import input_file, json_on_stdout, output_dir, output_file, write_json
+from busr.cliutil import log
 from busr.metrics import Metrics, compute_metrics
 from busr.numeric import Backend, Fixed, make_backend
 from busr.params import ACTUATOR_MODES, Config, ConfigError, load_config
-from busr.ranges import check_fixed_limits, fixed_overflow_error
+from busr.ranges import check_fixed_limits, check_fixed_params, fixed_overflow_error
 from busr.scenario_files import load_scenario, shipped_scenarios
 from busr.simulate import SimResult, simulate
 
 AXIS_NAMES = ("X_I", "Y_I", "Z_I")
+Window = tuple[float, float] | None
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -25,8 +29,28 @@ def register(sub: argparse._SubParsersAction) -> None:
         "(Tables 3/4), pairwise formation distance error, Euclidean error stats (Table 5).",
     )
     add_scenario_arguments(p)
-    p.add_argument("--json", metavar="FILE", help="write the metrics as JSON")
-    p.add_argument("--plot", metavar="FILE.png", help="write a figure like the paper's Figures 10-19")
+    p.add_argument("--json", metavar="FILE", help="write the metrics as JSON (- for stdout)")
+    p.add_argument(
+        "--plot",
+        metavar="DIR",
+        help="write the figures of the paper's Figures 10-14 (15-19 for spiral) into DIR, PNG and PDF; "
+        "runs the other controller too, for the VS-C-POV-ADRC / VS-POP-PID comparisons",
+    )
+    p.add_argument(
+        "--compare",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="with --plot: run the other controller too and overlay it (--no-compare: this controller "
+        "only, axes scaled to it)",
+    )
+    p.add_argument(
+        "--window",
+        nargs=2,
+        type=float,
+        metavar=("T0", "T1"),
+        help="with --plot: show only t = T0..T1 s, axes scaled to it (default: the whole run, axes "
+        "scaled to the steady state, the transient in insets)",
+    )
     p.set_defaults(handler=run)
 
 
@@ -37,6 +61,7 @@ def add_scenario_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--controller", choices=("adrc", "pid"), help="default: the scenario's (adrc)")
     p.add_argument("--numeric", default="f64", help="f64 | f32 | fixed | qF (F fractional bits), default f64")
     p.add_argument("--actuators", choices=ACTUATOR_MODES, help="default: the scenario's (ideal)")
+    p.add_argument("--force", action="store_true", help="run even if the run is longer than 10^7 robot-steps")
 
 
 def resolve_scenario(args: argparse.Namespace) -> Config:
@@ -44,10 +69,12 @@ def resolve_scenario(args: argparse.Namespace) -> Config:
     if args.scenario and args.config:
         raise ConfigError("scenario: give either SCENARIO or --config FILE, not both")
     if args.config:
+        input_file(args.config, "config")
         return load_config(args.config)
     if not args.scenario:
         raise ConfigError(f"scenario: missing (one of {', '.join(shipped_scenarios())}, or --config FILE)")
     if args.scenario.endswith(".toml"):
+        input_file(args.scenario, "scenario")
         return load_config(args.scenario)
     return load_scenario(args.scenario)
 
@@ -59,12 +86,19 @@ def resolve_backend(name: str) -> Backend:
         raise ConfigError(f"numeric: {e}") from None
 
 
+def check_before_run(cfg: Config, b: Backend, controller: str, actuators: str, force: bool) -> None:
+    """Everything about a recorded run that can be refused before it starts."""
+    check_run_size(cfg, force=force, records=True)
+    check_fixed_limits(cfg, b)
+    check_fixed_params(cfg, b, controller, actuators)
+
+
 def run_scenario(cfg: Config, b: Backend, controller: str, actuators: str) -> SimResult:
-    """Simulate with a progress bar (shown when the run takes over a second)."""
-    from tqdm import tqdm
+    """Simulate with a progress bar (shown when the run takes over a second, not with -q)."""
+    from busr.cliutil import progress
 
     check_fixed_limits(cfg, b)
-    with tqdm(total=cfg.steps, delay=1.0, unit="step", desc=cfg.name, leave=False, disable=None) as bar:
+    with progress(cfg.steps, f"{cfg.name} {controller}") as bar:
         result = simulate(cfg, b, controller, actuators, progress=lambda k, n: bar.update(1))
     if isinstance(b, Fixed) and b.saturations:
         raise fixed_overflow_error(cfg, b, controller, actuators)
@@ -72,21 +106,74 @@ def run_scenario(cfg: Config, b: Backend, controller: str, actuators: str) -> Si
 
 
 def run(args: argparse.Namespace) -> int:
+    output_file(args.json, "json", stdout=True)
+    window = plot_window(args)
+    output_dir(args.plot, "plot")
     cfg = resolve_scenario(args)
     b = resolve_backend(args.numeric)
     controller = args.controller or cfg.controller
     actuators = args.actuators or cfg.actuators
-    result = run_scenario(cfg, b, controller, actuators)
-    m = compute_metrics(result)
-    print(format_report(result, m, args.numeric))
-    if args.json:
-        Path(args.json).write_text(json.dumps(report_dict(result, m, args.numeric), indent=2) + "\n")
-    if args.plot:
-        from busr.plot import plot_result
-
-        plot_result(result, args.plot)
-        print(f"figure written to {args.plot}")
+    check_window(window, cfg)
+    check_before_run(cfg, b, controller, actuators, args.force)
+    with json_on_stdout(args.json) as stdout:
+        result = run_scenario(cfg, b, controller, actuators)
+        m = compute_metrics(result)
+        print(format_report(result, m, args.numeric))
+        if args.json:
+            write_json(args.json, report_dict(result, m, args.numeric), stdout=stdout)
+        if args.plot:
+            plot(args, cfg, result, window)
     return 0
+
+
+def plot_window(args: argparse.Namespace) -> Window:
+    """--plot and --window checked before anything runs."""
+    from busr.plot import FIGURES
+
+    if args.window and not args.plot:
+        raise ConfigError("window: only with --plot DIR")
+    if args.plot and Path(args.plot).suffix.lower() in (".png", ".pdf", ".svg"):
+        raise ConfigError(f"plot: {args.plot}: give a folder, the figures are {len(FIGURES)} files each")
+    if not args.window:
+        return None
+    t0, t1 = args.window
+    if not (math.isfinite(t0) and math.isfinite(t1) and 0 <= t0 < t1):
+        raise ConfigError(f"window: need 0 <= T0 < T1, both finite, got {t0:g} {t1:g}")
+    return t0, t1
+
+
+def check_window(window: Window, cfg: Config) -> None:
+    """The window starts before the end of the run and holds at least two samples to draw."""
+    if window is None:
+        return
+    t0, t1 = window
+    end = (cfg.steps - 1) * cfg.step
+    if t0 > end:
+        raise ConfigError(f"window: T0 = {t0:g} s is after the last sample of the run (t = {end:g} s)")
+    first, last = math.ceil(t0 / cfg.step - 1e-9), min(cfg.steps - 1, math.floor(t1 / cfg.step + 1e-9))
+    if last - first + 1 < 2:
+        raise ConfigError(
+            f"window: {t0:g}..{t1:g} s holds fewer than two samples (one every {cfg.step:g} s); widen it"
+        )
+
+
+def plot(args: argparse.Namespace, cfg: Config, result: SimResult, window: Window) -> None:
+    """The figures, with the other controller run for the comparisons."""
+    from busr.plot import FIGURES, FORMATS, label, write_figures
+
+    runs = {result.controller: result}
+    other = "pid" if result.controller == "adrc" else "adrc"
+    if args.compare:
+        log.info(
+            f"plot: also running {label(other)} ({other}) on {cfg.name} with numeric {args.numeric}, "
+            f"{result.actuators} actuators, for the comparison figures (--no-compare: leave it out)"
+        )
+        runs[other] = run_scenario(cfg, resolve_backend(args.numeric), other, result.actuators)
+    try:
+        write_figures(runs, args.plot, window)
+    except OSError as e:
+        raise ConfigError(f"plot: cannot write into {args.plot}: {e.strerror}") from None
+    log.info(f"plot: wrote {', '.join(FIGURES)} ({' + '.join(FORMATS)}) into {args.plot}")
 
 
 def report_dict(r: SimResult, m: Metrics, numeric: str) -> dict:

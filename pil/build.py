@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import re
 import subprocess
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -30,9 +31,9 @@ from codegen.generator import generate
 from codegen.protocol_gen import render as render_protocol
 from codegen.targets import resolve
 from pil import glue
-from pil.layout import wire_layout
 from pil.stack import CallGraph
 from pil.toolchain import require
+from sil.layout import wire_layout
 
 FIRMWARE_DIR = Path(__file__).resolve().parent.parent / "firmware"
 MAX_ROBOTS = 8  # robots one PIL image can hold (the host runs a whole formation on one target)
@@ -127,10 +128,13 @@ def build_firmware(
     robot: int = 1,
     key_file: Path | None = None,
     plain: bool = False,
+    progress: Callable[[str], None] | None = None,
 ) -> FirmwareBuild:
     """Generate, cross-compile and link the firmware of (target, numeric) into ``out``; the
     deployment images of ``robot`` hold its key from ``key_file`` (default: a new key file in
-    ``out``) unless ``plain``."""
+    ``out``) unless ``plain``.
+
+    ``progress(name)`` is called after each compiled object and linked image."""
     if target not in ("stm32f407", "jetson"):
         raise ConfigError(f"target: firmware targets are stm32f407 and jetson, not {target!r}")
     tgt, b = resolve(target, numeric)
@@ -172,9 +176,14 @@ def build_firmware(
     sources += [gen / n for n in sorted(render_protocol().files) if n.endswith(".c")]
     sources += [gen / "pil_glue.c", common / "pil_server.c"]
 
+    def run(cmd: list[str]) -> None:
+        _run(cmd)
+        if progress is not None:
+            progress(Path(cmd[-1]).name)
+
     def compile_one(src: Path, name: str | None = None, defines: tuple[str, ...] = ()) -> Path:
         o = obj / f"{name or src.stem}.o"
-        _run([tools.cc, *cflags, *defines, "-c", str(src), "-o", str(o)])
+        run([tools.cc, *cflags, *defines, "-c", str(src), "-o", str(o)])
         return o
 
     objects = [compile_one(s) for s in sources]
@@ -182,7 +191,7 @@ def build_firmware(
     if target == "stm32f407":
         objects += [compile_one(board / s) for s in STM32_BOARD]
         start = obj / "startup.o"
-        _run([tools.cc, *tgt.arch_flags, "-c", str(board / "startup.s"), "-o", str(start)])
+        run([tools.cc, *tgt.arch_flags, "-c", str(board / "startup.s"), "-o", str(start)])
         objects.append(start)
         pil_objs = [
             compile_one(board / "main_pil.c"),
@@ -208,7 +217,7 @@ def build_firmware(
         ]
         for name, extra in (("pil", pil_objs), ("fw", fw_objs), ("onboard", onboard_objs)):
             elf = out / f"busr-{name}.elf"
-            _run(
+            run(
                 [
                     tools.cc,
                     *ld,
@@ -225,7 +234,7 @@ def build_firmware(
         objects += [compile_one(board / "main.c", defines=auth_defines), compile_one(board / "link.c")]
         objects += key_objs
         exe = out / "busr-jetson"
-        _run(
+        run(
             [
                 tools.cc,
                 *tgt.arch_flags,

@@ -21,10 +21,7 @@ from pil.runner import free_port, qemu_command
 
 ROBOT = 1  # the default robot of busr firmware build
 STEPS = 20
-# QEMU models no RCC: the firmware sets its SysTick for the 16 MHz HSI while QEMU counts at
-# 168 MHz, so the 50 Hz loop runs about ten times fast in real time.  The test image stretches the
-# command timeout ten times (main.c's BUSR_RX_TIMEOUT_US) to keep the real-time budget of 100 ms.
-EMULATED_TIMEOUT = ("-DBUSR_RX_TIMEOUT_US=1000000u",)
+
 
 
 class Node:
@@ -93,7 +90,7 @@ def booted(fw, tmp_path: Path, name: str):
 
 
 def test_node_verifies_authenticated_pairs_over_serial_and_its_watchdog_expires(tmp_path: Path) -> None:
-    fw = firmware("stm32f407", "f32", tmp_path, EMULATED_TIMEOUT)
+    fw = firmware("stm32f407", "f32", tmp_path)
     assert fw.authenticated and fw.robot == ROBOT
     key = load_keys(fw.key_file).for_robot(ROBOT)
     other = bytes(b ^ 0x5A for b in key)

@@ -14,7 +14,7 @@ import pytest
 from can.interfaces import virtual
 
 from bus.can_bus import BusOptions
-from bus.stream import NodeOptions, run_stream
+from bus.stream import run_stream
 from busr.cli import main
 from busr.numeric import make_backend
 from busr.protocol import spec
@@ -67,9 +67,7 @@ def test_stream_straight_through_the_bus_rejects_nothing_and_tracks_like_the_sim
 def test_c_and_python_receivers_in_the_loop_give_the_same_trajectory():
     cfg = short_straight(2.0)
     runs = [
-        run_stream(
-            cfg, lambda: make_backend("f32"), "adrc", "limited", VIRTUAL, NodeOptions(r), compare=False
-        )
+        run_stream(cfg, lambda: make_backend("f32"), "adrc", "limited", VIRTUAL, receiver=r, compare=False)
         for r in ("c", "python")
     ]
     assert np.array_equal(runs[0].result.pos, runs[1].result.pos)

@@ -14,7 +14,7 @@ import can
 import pytest
 
 from bus.can_bus import BusOptions, read_log
-from bus.stream import BusActuators, NodeOptions, rng_nonce, run_stream
+from bus.stream import BusActuators, rng_nonce, run_stream
 from busr.cli import main
 from busr.numeric import make_backend
 from busr.params import ConfigError
@@ -111,7 +111,7 @@ def test_a_recorded_log_replayed_into_booted_or_reset_receivers_applies_nothing(
             "adrc",
             "limited",
             BusOptions("virtual", "auth-log"),
-            NodeOptions(keys=keys),
+            keys=keys,
             log=logger,
             compare=False,
         )
@@ -140,7 +140,7 @@ def test_an_mcu_reset_during_a_run_ends_the_old_session_and_the_host_follows(tmp
     b = make_backend("f64")
     log = tmp_path / "reset.blf"
     logger = can.Logger(str(log))
-    path = BusActuators(cfg, BusOptions("virtual", "auth-reset"), NodeOptions(keys=keys), log=logger)
+    path = BusActuators(cfg, BusOptions("virtual", "auth-reset"), log=logger, keys=keys)
     try:
         path.tamper = lambda k, frames: (path.reset_node(2) if k == 40 else None) or frames
         simulate(cfg, b, "adrc", "limited", actuator_path=path)
@@ -167,7 +167,8 @@ def test_a_wrong_key_is_a_one_line_error_at_start_up(tmp_path, keyfile, capsys):
             "adrc",
             "limited",
             BusOptions("virtual", "auth-wrong"),
-            NodeOptions(keys=load_keys(str(keyfile)), node_keys=load_keys(str(other))),
+            keys=load_keys(str(keyfile)),
+            node_keys=load_keys(str(other)),
             compare=False,
         )
 
