@@ -109,7 +109,9 @@ def _stm32_images() -> tuple[ImageSpec, ...]:
     )
 
 
-STM32_BOARD = ("vectors.c", "rcc.c", "usart.c", "bxcan.c", "pwm.c", "systick.c", "watchdog.c", "startup.s")
+STM32_BOARD = (
+    "vectors.c", "rcc.c", "usart.c", "bxcan.c", "pwm.c", "systick.c", "watchdog.c", "rng.c", "startup.s",
+)  # fmt: skip
 
 
 def make_project(

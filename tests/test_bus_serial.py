@@ -85,7 +85,8 @@ def test_send_estop_and_monitor_over_serial(node, capsys) -> None:
     lines = capsys.readouterr().out.splitlines()
     assert sum("STATUS robot" in s for s in lines) == 6
     assert any("STATUS robot 2" in s and "ESTOP" in s for s in lines)
-    assert lines[-1] == "6 frames, 0 with a bad CRC; serial framing errors: COBS 0, length 0, CRC 0"
+    assert "6 frames, 0 with a bad CRC; serial framing errors: COBS 0, length 0, CRC 0" in lines
+    assert lines[-1].startswith("robot ") and "last status: rejected" in lines[-1]  # per robot
 
 
 def test_the_node_command_runs_on_a_pty_it_makes(capsys) -> None:
