@@ -108,8 +108,8 @@ def test_deployment_images_authenticate_by_default_and_plain_is_explicit(tmp_pat
 
     keys = tmp_path / "fleet.keys"
     assert main(["keys", "new", "--robot", "3", "--out", str(keys)]) == 0
-    fw = build_firmware("stm32f407", "f32", tmp_path / "auth", robot=3, key_file=keys)
-    assert fw.authenticated and fw.robot == 3 and fw.key_file == str(keys)
+    fw = build_firmware("stm32f407", "f32", tmp_path / "auth", robot_id=3, key_file=keys)
+    assert fw.authenticated and fw.robot_id == 3 and fw.key_file == str(keys)
     key = load_keys(str(keys))[3]
     assert ", ".join(f"0x{b:02X}u" for b in key) in (Path(fw.out) / "gen" / "busr_key.c").read_text()
     assert key.hex() not in fw.report() and key.hex() not in (Path(fw.out) / "build.json").read_text()

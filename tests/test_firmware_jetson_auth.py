@@ -87,7 +87,7 @@ def test_jetson_authenticates_every_pair_and_refuses_to_start_with_another_key(t
     keys = tmp_path / "robots.keys"
     assert main(["keys", "new", "--robot", str(ROBOT), "--out", str(keys)]) == 0
     fw = build_firmware(
-        "jetson", "f64", tmp_path / "fw", scenario_path("straight"), robot=ROBOT, key_file=keys
+        "jetson", "f64", tmp_path / "fw", scenario_path("straight"), robot_id=ROBOT, key_file=keys
     )
     assert fw.authenticated
     key = load_keys(str(keys))[ROBOT]
