@@ -111,7 +111,8 @@ def test_make_and_busr_firmware_build_link_the_same_images(
     make = require_tool("make", "make")
     r = _run([make, "-C", str(project), f"OUT={tmp_path / 'out'}"])
     assert r.returncode == 0 and r.stderr == "", r.stderr
-    fw = build_firmware("stm32f407", "f32", tmp_path / "fw", STRAIGHT, robots="1")
+    # an export holds no key: its deployment images are the plain build's
+    fw = build_firmware("stm32f407", "f32", tmp_path / "fw", STRAIGHT, robots="1", plain=True)
     objcopy = require_tool("arm-none-eabi-objcopy", "binutils-arm-none-eabi")
     for name in IMAGES:
         cmake_bin = (build / f"{name}.bin").read_bytes()
