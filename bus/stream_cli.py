@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import math
 
+from bus.auth_link import auth_argument
 from bus.realtime import Pacer
 from bus.stream import StreamReport
 from busr.cli_checks import check_int, json_on_stdout, output_file, write_json
@@ -16,6 +17,7 @@ from busr.protocol.spec import (
     DEFAULT_MAX_DELTA,
     DEFAULT_TIMEOUT_PERIODS,
     FAULT_NAMES,
+    SEC_FLAG_NAMES,
     SERVO,
     STATUS,
     THRUST,
@@ -79,6 +81,7 @@ def register(bsub: argparse._SubParsersAction, link_arguments) -> None:
         help="with --realtime: X times real time (an emulated target whose clock runs fast)",
     )
     p.add_argument("--log", metavar="FILE", help="write the traffic as a python-can log (.blf, .asc)")
+    auth_argument(p)
     p.add_argument("--json", metavar="FILE", help="write the frame counts and metrics as JSON (- for stdout)")
     p.add_argument("--force", action="store_true", help="run even if the run is longer than 10^7 robot-steps")
     p.add_argument(
@@ -92,6 +95,7 @@ def register(bsub: argparse._SubParsersAction, link_arguments) -> None:
 
 
 def run_stream_cmd(args: argparse.Namespace) -> int:
+    from bus.auth_link import auth_keys
     from bus.can_bus import check_log_package, writable_suffixes
     from bus.cli import link_options
     from busr.sim_cli import check_before_run, resolve_backend, resolve_scenario
@@ -111,12 +115,16 @@ def run_stream_cmd(args: argparse.Namespace) -> int:
     check_before_run(cfg, b, controller, args.actuators, args.force)
     check_bus_timing(cfg, args.timeout_periods)
     opts = link_options(args, many=True)
+    keys = auth_keys(args)
+    if keys is not None:
+        for r in range(1, cfg.n + 1):
+            keys.for_robot(r)  # every robot's key before the run
     with json_on_stdout(args.json) as stdout:
-        _stream(args, cfg, controller, opts, stdout)
+        _stream(args, cfg, controller, opts, stdout, keys)
     return 0
 
 
-def _stream(args: argparse.Namespace, cfg, controller: str, opts, stdout) -> None:
+def _stream(args: argparse.Namespace, cfg, controller: str, opts, stdout, keys=None) -> None:
     from bus.can_bus import open_logger
     from bus.stream import run_stream
     from busr.sim_cli import resolve_backend
@@ -145,6 +153,7 @@ def _stream(args: argparse.Namespace, cfg, controller: str, opts, stdout) -> Non
                 progress=lambda k, n: bar.update(1),
                 pacer=pacer,
                 on_open=lambda: log.info(started),  # once the link is open: errors before it stay one line
+                keys=keys,
             )
     finally:
         if writer is not None:
@@ -189,7 +198,9 @@ def stream_report_dict(report: StreamReport, args: argparse.Namespace) -> dict:
         "numeric": args.numeric,
         "actuators": report.result.actuators,
         "receiver": args.receiver,
+        "authenticated": bool(getattr(args, "auth", None)),
         "steps": int(len(report.result.t)),
+        "pairs": {"sent": c.pairs_sent, "applied": c.pairs_applied, "new_sessions": c.new_sessions},
         "realtime": report.pacing is not None,
         "period_us": pacing.get("period_us", CONTROL_PERIOD_US),
         "speed": pacing.get("speed"),
@@ -206,11 +217,19 @@ def stream_report_dict(report: StreamReport, args: argparse.Namespace) -> dict:
             "status_crc_errors": c.status_crc_errors,
         },
         "status": {str(k): v for k, v in c.status.items()},
+        "sec_status": {str(k): {n: v for n, v in s.items() if n != "nonce"} for k, s in c.sec_status.items()},
         "serial": report.link,
         "metrics": report.metrics.to_dict(),
         "metrics_without_bus": report.reference.to_dict() if report.reference else None,
         "wall_time_s": report.elapsed_s,
     }
+
+
+def _sec_text(sec: dict | None) -> str:
+    if not sec:
+        return ""
+    flags = "|".join(n for b, n in SEC_FLAG_NAMES.items() if int(sec["flags"]) & b) or "-"
+    return f" mac {sec['rej_mac']} noauth {sec['rej_noauth']} (security {flags})"
 
 
 def _flags(v: int) -> str:
@@ -254,8 +273,10 @@ def format_stream_report(report: StreamReport, args: argparse.Namespace, opts) -
         f"{cfg.name} through {'serial' if serial else 'the bus'} ({_where(opts)}): "
         f"{plural(cfg.n, 'robot')}, {plural(len(r.t), 'step')} at h = {cfg.step:g} s, "
         f"controller {r.controller}, numeric {args.numeric}, actuators {r.actuators}, "
-        f"receiver {args.receiver}",
+        f"receiver {args.receiver}, {'authenticated (AES-128-CMAC)' if args.auth else 'plain E2E'}",
         "",
+        f"Pairs: {c.pairs_sent} sent, {c.pairs_applied} applied by the nodes"
+        + (f" ({c.new_sessions} new sessions after MCU resets)" if c.new_sessions else ""),
         f"Frames: {c.commands_sent} command frames sent, {c.accepted} accepted, {c.rejected} rejected "
         f"({rej}) by {node}; {c.ignored} seen by a node but addressed to another robot",
         f"Encoder: {c.clipped} commanded values clipped to the bus range "
@@ -273,6 +294,7 @@ def format_stream_report(report: StreamReport, args: argparse.Namespace, opts) -
                 f"  robot {robot}: watchdog {WD_NAMES.get(int(st['wd_state']), '?')}, faults "
                 f"{_flags(st['fault'])}, rejected length {st['rej_length']} crc {st['rej_crc']} counter "
                 f"{st['rej_counter']} range {st['rej_range']} pair {st['rej_pair']}"
+                + _sec_text(c.sec_status.get(robot))
             )
     if report.pacing:
         pc, j = report.pacing, report.pacing["jitter_us"]

@@ -11,6 +11,11 @@ Output folder: ``gen/`` (generated controller + busr_config + protocol + PIL glu
   jetson, jetson-aarch64:
              ``busr-jetson`` (static Linux program: ``--pil`` or the deployment links).
 What goes into each image is ``pil.project``'s description, shared with ``busr firmware export``.
+
+The deployment images authenticate commands (``-DBUSR_AUTH``): the robot's key goes into
+``gen/busr_key.c`` from its key file (``key_file``), or, without one, from a fresh key file
+``robot-N.keys`` written into the output folder (mode 0600) for the host to use; ``plain`` builds
+the E2E-only images for bench work.  The PIL image never holds a key.
 """
 
 from __future__ import annotations
@@ -18,9 +23,11 @@ from __future__ import annotations
 import json
 import subprocess
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
+from busr.params import ConfigError
+from busr.protocol.keys import load_keys, new_keys
 from pil.project import FIRMWARE_DIR, MAX_ROBOTS, Unit, make_project
 from pil.size_report import (
     EXCEPTION_FRAME,
@@ -71,6 +78,8 @@ class FirmwareBuild:
     board: str | None = None
     robot_id: int = 1
     config_robots: list[int] = field(default_factory=list)  # robots whose parameters are built in
+    authenticated: bool = False  # the deployment images require authenticated commands
+    key_file: str = ""  # where the built-in key came from (the key itself is not in the report)
 
     def image(self, name: str) -> Path:
         return Path(self.images[name].path)
@@ -81,6 +90,10 @@ class FirmwareBuild:
     def report(self) -> str:
         board = f" ({self.board})" if self.board else ""
         lines = [f"busr firmware: {self.target}{board} {self.numeric} -> {self.out}"]
+        if self.authenticated:
+            lines.append(f"  robot {self.robot_id}, authenticated commands, key from {self.key_file}")
+        else:
+            lines.append(f"  robot {self.robot_id}, plain E2E commands (no authentication: bench work only)")
         for name, im in self.images.items():
             lines += report_lines(name, im, self.target == "stm32f407")
         return "\n".join(lines)
@@ -105,15 +118,29 @@ def build_firmware(
     max_robots: int = MAX_ROBOTS,
     board: str | None = None,
     robots: str | None = None,
+    robot_id: int | None = None,
+    key_file: Path | None = None,
+    plain: bool = False,
     perturb: dict[str, int] | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> FirmwareBuild:
     """Generate, cross-compile and link the firmware of (target, numeric) into ``out``.
 
-    ``robots`` / ``board`` / ``perturb``: as ``pil.project.make_project``.  ``progress(name)`` is called after
-    each compiled object and linked image."""
+    ``robots`` / ``robot_id`` / ``board`` / ``perturb``: as ``pil.project.make_project``.  The
+    deployment images of robot ``robot_id`` hold its key from ``key_file`` (default: a new key file
+    in ``out``) unless ``plain``.  ``progress(name)`` is called after each compiled object and
+    linked image."""
+    if plain and key_file is not None:
+        raise ConfigError("key: --plain builds without authentication, give no key file")
     proj = make_project(
-        target, numeric, config, robots=robots, board=board, max_robots=max_robots, perturb=perturb
+        target,
+        numeric,
+        config,
+        robots=robots,
+        robot_id=robot_id,
+        board=board,
+        max_robots=max_robots,
+        perturb=perturb,
     )
     tools = require(target, emulator=False)
     out = out.resolve()
@@ -122,6 +149,18 @@ def build_firmware(
         d.mkdir(parents=True, exist_ok=True)
     for name, text in proj.generated.items():
         (gen / name).write_bytes(text.encode("utf-8"))
+    key_source = ""
+    if not plain and (proj.mcu or key_file is not None):  # a Jetson signs only with a given key
+        if key_file is None:
+            key_file = out / f"robot-{proj.robot_id}.keys"
+            if not key_file.exists():
+                new_keys(key_file, [proj.robot_id])
+        keys = load_keys(str(key_file))
+        (gen / "busr_key.c").write_text(
+            _key_source(keys.for_robot(proj.robot_id), proj.robot_id), encoding="utf-8"
+        )
+        (gen / "busr_key.c").chmod(0o600)
+        key_source = str(key_file)
     roots = {"gen": gen, "fw": FIRMWARE_DIR}
 
     def src(u: Unit) -> Path:
@@ -146,6 +185,10 @@ def build_firmware(
     common = [compile_unit(u, obj) for u in proj.common]
     images: dict[str, Image] = {}
     for spec in proj.images:
+        if key_source and spec.name != "pil":  # the deployment images check every command's MAC
+            spec = replace(
+                spec, units=(*spec.units, Unit("gen", "busr_key.c")), defines=(*spec.defines, "BUSR_AUTH")
+            )
         objects = [
             compile_unit(u, obj / spec.name, spec.defines) for u in spec.units
         ] + common  # as CMake links
@@ -173,6 +216,18 @@ def build_firmware(
         proj.board,
         proj.robot_id,
         list(proj.config_robots),
+        bool(key_source),
+        key_source,
     )
     (out / "build.json").write_text(json.dumps(result.to_dict(), indent=2) + "\n", encoding="utf-8")
     return result
+
+
+def _key_source(key: bytes, robot: int) -> str:
+    """The C file holding a robot's key (only ever in a build folder, never in the repository)."""
+    body = ", ".join(f"0x{b:02X}u" for b in key)
+    return (
+        f"/* The AES-128 key of robot {robot}, from its key file (busr keys new). Secret: do not commit. */\n"
+        '#include "busr_protocol.h"\n\n'
+        f"const uint8_t busr_robot_key[BUSR_KEY_BYTES] = {{{body}}};\n"
+    )

@@ -43,6 +43,17 @@ def register(subparsers: Any) -> None:
     _board(b)
     b.add_argument("--out", required=True, metavar="DIR", help="build folder (created)")
     b.add_argument("--json", metavar="FILE", help="write the report as JSON (- for stdout)")
+    b.add_argument("--robot", type=int, default=1, help="robot id of the deployment images (default 1)")
+    auth = b.add_mutually_exclusive_group()
+    auth.add_argument(
+        "--key",
+        metavar="FILE",
+        help="key file (busr keys new) holding the robot's key, built into the deployment images, "
+        "which then accept authenticated commands only; default: a new key file robot-N.keys in --out",
+    )
+    auth.add_argument(
+        "--plain", action="store_true", help="no authentication, E2E only (bench work; not for deployment)"
+    )
     b.set_defaults(handler=build_main)
 
     e = fw_sub.add_parser(
@@ -136,12 +147,10 @@ def _check_build(args: argparse.Namespace) -> Config | None:
     return cfg
 
 
-def _build(
-    target: str, numeric: str, out: Path, config: Path | None, board: str | None = None
-) -> FirmwareBuild:
+def _build(target: str, numeric: str, out: Path, config: Path | None, **options: object) -> FirmwareBuild:
     """build_firmware with a progress bar over the compiled and linked files."""
     with progress(None, f"build {target} {numeric}", unit="file") as bar:
-        return build_firmware(target, numeric, out, config, board=board, progress=lambda name: bar.update(1))
+        return build_firmware(target, numeric, out, config, progress=lambda name: bar.update(1), **options)
 
 
 def _check_board(args: argparse.Namespace) -> None:
@@ -153,9 +162,17 @@ def build_main(args: argparse.Namespace) -> int:
     _check_build(args)
     _check_board(args)
     config = Path(args.config) if args.config else None
+    if not 1 <= args.robot <= 15:
+        raise ConfigError(f"robot: id {args.robot} outside 1..15")
+    key_file = Path(args.key) if args.key else None
+    if key_file is not None:
+        input_file(args.key, "key")
     with json_on_stdout(args.json) as stdout:
         try:
-            fw = _build(args.target, args.numeric, Path(args.out), config, args.board)
+            fw = _build(
+                args.target, args.numeric, Path(args.out), config, board=args.board, robot_id=args.robot,
+                key_file=key_file, plain=args.plain,
+            )  # fmt: skip
         except (ToolchainMissingError, BuildError) as e:
             return _environment_error(e)
         print(fw.report())

@@ -71,7 +71,7 @@ def test_the_folder_is_self_contained_and_reproducible(project: Path, tmp_path: 
     for must in ("CMakeLists.txt", "Makefile", "README.md", "cmake/arm-none-eabi.cmake", "busr-export.json",
                  "generated/busr_config.c", "generated/busr_controller.c", "generated/busr_protocol.h",
                  "firmware/stm32f407/boards/stm32f407zgt6.h", "firmware/stm32f407/stm32f407xg.ld",
-                 "tools/size_report.py", "tools/stack.py", "scenario/straight.toml"):  # fmt: skip
+                 "tools/size_report.py", "tools/pil/stack.py", "scenario/straight.toml"):  # fmt: skip
         assert must in names, must
     for p in files:
         assert str(ROOT) not in p.read_text(encoding="utf-8", errors="replace"), f"{p} names the checkout"
@@ -111,7 +111,8 @@ def test_make_and_busr_firmware_build_link_the_same_images(
     make = require_tool("make", "make")
     r = _run([make, "-C", str(project), f"OUT={tmp_path / 'out'}"])
     assert r.returncode == 0 and r.stderr == "", r.stderr
-    fw = build_firmware("stm32f407", "f32", tmp_path / "fw", STRAIGHT, robots="1")
+    # an export holds no key: its deployment images are the plain build's
+    fw = build_firmware("stm32f407", "f32", tmp_path / "fw", STRAIGHT, robots="1", plain=True)
     objcopy = require_tool("arm-none-eabi-objcopy", "binutils-arm-none-eabi")
     for name in IMAGES:
         cmake_bin = (build / f"{name}.bin").read_bytes()

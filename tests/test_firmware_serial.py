@@ -37,7 +37,9 @@ THRUST_US_MIN, SERVO_US_NEUTRAL = 1000, 1500
 
 @pytest.fixture(scope="module")
 def fw(tmp_path_factory):
-    return firmware("stm32f407", "f32", tmp_path_factory.mktemp("fw-serial"))
+    # the plain E2E image (bench work): this tests the CLI's serial link, test_firmware_node.py the
+    # authenticated default
+    return firmware("stm32f407", "f32", tmp_path_factory.mktemp("fw-serial"), plain=True)
 
 
 def _statuses(port: serial.Serial, seconds: float) -> list[tuple[float, dict]]:
