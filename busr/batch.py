@@ -37,7 +37,18 @@ import numpy as np
 from busr.constants import constants
 from busr.numeric import F32, F64, INT32_MAX, INT32_MIN, Backend, Fixed, Value
 
-_ONE_LANE = np.ones(1, dtype=bool)
+_any = np.logical_or.reduce  # the ufunc reductions themselves: ndarray.any/max add a Python layer
+_all = np.logical_and.reduce
+_max = np.maximum.reduce
+_min = np.minimum.reduce
+
+
+def _some(p: Any) -> bool:
+    return bool(_any(p, axis=None)) if getattr(p, "ndim", 0) else bool(p)
+
+
+def _every(p: Any) -> bool:
+    return bool(_all(p, axis=None)) if getattr(p, "ndim", 0) else bool(p)
 
 
 def merge(p: Any, a: Any, b: Any) -> Any:
@@ -83,9 +94,9 @@ class Batch(Backend):
         """(some active lane has p, every active lane has p)."""
         act = self.active
         if act is None:
-            return bool(p.any()), bool(p.all())
+            return _some(p), _every(p)
         pa = p & act
-        return bool(pa.any()), bool(np.array_equal(pa, act))
+        return _some(pa), _every(pa == act)
 
     def cond(self, p: Any, then: Callable[[], Any], other: Callable[[], Any]) -> Any:
         if not isinstance(p, np.ndarray) or p.ndim == 0:
@@ -108,7 +119,7 @@ class Batch(Backend):
         carry = init
         for j in range(int(n.max(initial=0))):
             live = j < n
-            if live.all():
+            if _every(live):
                 carry = body(j, carry)
                 continue
             with self.masked(live):
@@ -128,9 +139,9 @@ class Batch(Backend):
     def select(self, p: Any, a: Any, b: Any) -> Any:
         if not isinstance(p, np.ndarray):
             return a if p else b
-        if p.all():  # uniform choices are common (a branch-free where is not: it mispredicts)
+        if _every(p):  # uniform choices are common (np.where on a mixed mask mispredicts)
             return a
-        if not p.any():
+        if not _some(p):
             return b
         return np.where(p, a, b)
 
@@ -157,14 +168,14 @@ class Batch(Backend):
     def min(a: Value, b: Value) -> Value:
         # np.minimum is ``a if a < b else b`` (ties give b) except with NaN, which it propagates
         r = np.minimum(a, b)
-        if r.dtype.kind == "f" and np.isnan(r).any():
+        if r.dtype.kind == "f" and _some(np.isnan(r)):
             r = np.where(np.less(a, b), a, b)
         return r
 
     @staticmethod
     def max(a: Value, b: Value) -> Value:
         r = np.maximum(a, b)
-        if r.dtype.kind == "f" and np.isnan(r).any():
+        if r.dtype.kind == "f" and _some(np.isnan(r)):
             r = np.where(np.greater(a, b), a, b)
         return r
 
@@ -209,7 +220,7 @@ class BatchFloat(Batch):
         if self.dtype is np.float64:
             # F64 (Python floats): x/0 is +-inf as in IEEE, but 0/0 and NaN/0 give math.nan
             undefined = np.equal(b, 0.0) & ~np.greater(np.abs(a), 0.0)
-            if undefined.any():
+            if _some(undefined):
                 q = np.where(undefined, np.nan, q)
         return q
 
@@ -268,19 +279,20 @@ class BatchFixed(Batch):
         hit = np.broadcast_to(np.asarray(hit, dtype=bool), (self.lanes,))
         if self.active is not None:
             hit = hit & self.active
-        if not hit.any():
+        if not _some(hit):
             return
         self.lane_saturations += hit
         self.saturations += int(np.count_nonzero(hit))
         new = hit & (self._first_tick < 0)
-        if new.any():
+        if _some(new):
             site = sys._getframe(depth).f_code.co_name
             for lane in np.flatnonzero(new):
                 self._first_site[int(lane)] = site
             self._first_tick[new] = self.tick
 
     def _sat(self, x: Any) -> Any:
-        if x.max() > INT32_MAX or x.min() < INT32_MIN:
+        top, bottom = (_max(x, axis=None), _min(x, axis=None)) if getattr(x, "ndim", 0) else (x, x)
+        if top > INT32_MAX or bottom < INT32_MIN:
             hi = np.greater(x, INT32_MAX)
             lo = np.less(x, INT32_MIN)
             self._clipped(hi | lo, 3)
@@ -338,7 +350,7 @@ class BatchFixed(Batch):
         d = np.where(zero, 1, b)
         q = np.abs(n) // np.abs(d)  # C99 division truncates toward zero
         q = np.where((n >= 0) == (d > 0), q, -q)
-        if zero.any():
+        if _some(zero):
             self._clipped(zero & (a != 0), 2)
             q = np.where(zero, np.where(a > 0, INT32_MAX, np.where(a < 0, INT32_MIN, 0)), q)
         return self._sat(q)
