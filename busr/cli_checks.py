@@ -115,8 +115,9 @@ def output_file(
 
 @_os_errors_named
 def output_dir(path: str | None, option: str) -> None:
-    """A folder the command will create if needed and write into: not an existing file, and
-    its nearest existing ancestor a folder one can write in."""
+    """A folder the command writes into: an existing folder one can write in, or a new one (the
+    command creates it) inside an existing, writable folder.  Missing parents are an error, not
+    created: a mistyped path costs a second, not a tree of folders somewhere."""
     if path is None:
         return
     if not path.strip() or path == STDOUT:
@@ -129,12 +130,10 @@ def output_dir(path: str | None, option: str) -> None:
             )
         _writable_folder(p, option, "give another folder")
         return
-    ancestor = p.absolute().parent
-    while not ancestor.exists():
-        ancestor = ancestor.parent
-    if not ancestor.is_dir():
-        raise ConfigError(f"{option}: {ancestor} is a file, so {p} cannot be created; give another folder")
-    _writable_folder(ancestor, option, "give another folder")
+    parent = p.absolute().parent
+    if parent.exists() and not parent.is_dir():
+        raise ConfigError(f"{option}: {parent} is a file, so {p} cannot be created; give another folder")
+    _writable_folder(parent, option, "give another folder")
 
 
 @_os_errors_named

@@ -169,6 +169,8 @@ def test_console_script_fails_in_under_a_second_on_a_missing_json_folder() -> No
     [
         ["sim", "straight", "--plot", "/nonexistent/fig.png"],
         ["sim", "straight", "--plot", "afile/figures"],
+        ["sim", "straight", "--plot", "/nonexistent/figures"],
+        ["codegen", "--target", "host", "--numeric", "f64", "--out", "missing/parent/gen"],
         ["sil", "--scenario", "straight", "--json", "/nonexistent/x.json"],
         ["bus", "stream", "straight", "--interface", "virtual", "--json", "/nonexistent/x.json"],
         ["bus", "stream", "straight", "--interface", "virtual", "--log", "/nonexistent/x.blf"],

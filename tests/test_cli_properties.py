@@ -256,12 +256,13 @@ def bad_output_file(draw: st.DrawFn, stdout: bool = False, suffix: str = ".json"
 
 @st.composite
 def bad_output_dir(draw: st.DrawFn) -> str:
-    kind = draw(st.sampled_from(["a file", "under a file", "too long", "empty"]))
+    kind = draw(st.sampled_from(["a file", "under a file", "missing parent", "too long", "empty"]))
     event(f"output folder: {kind}")
     name = draw(NAME.filter(lambda s: s.strip(" .") != ""))
     return {
         "a file": "afile",
         "under a file": str(Path("afile") / name),
+        "missing parent": str(Path("missing") / name),
         "too long": draw(LONG_NAME),
         "empty": "",
     }[kind]
