@@ -13,6 +13,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from bus import stream_cli
+from bus.auth_link import auth_argument, auth_keys
 from busr.cli_checks import (
     check_float,
     input_dir,
@@ -55,6 +56,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--servo", type=float, nargs=4, required=True, metavar="CHI", help="chi1..chi4 (rad)")
     p.add_argument("--counter", type=int, default=0, help="alive counter of the first pair (0..15)")
     p.add_argument("--repeat", type=int, default=1, help="send N pairs, one per control period")
+    auth_argument(p)
     _link_arguments(p)
     p.set_defaults(handler=run_send)
 
@@ -82,6 +84,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         f"a RESET); a RESET needs the latching STOP's counter + 1..max_delta (default "
         f"{DEFAULT_MAX_DELTA}), mod 16",
     )
+    auth_argument(p, "a RESET")
     _link_arguments(p)
     p.set_defaults(handler=run_estop)
 
@@ -112,6 +115,26 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--duration", type=float, help="stop after S seconds (default: until Ctrl-C)")
     p.set_defaults(handler=run_node)
+
+    keys = sub.add_parser(
+        "keys",
+        help="robot keys of the authenticated commands",
+        description="Per-robot AES-128 keys of the authenticated command mode (docs/protocol.md).",
+    )
+    ksub = keys.add_subparsers(dest="keys_command", required=True, metavar="SUBCOMMAND")
+    p = ksub.add_parser(
+        "new",
+        help="add a random key for each robot to a key file (mode 0600)",
+        description="Add a fresh random 128-bit key for each robot to FILE (created with mode 0600; "
+        "keys already there are kept).  Build the robot's firmware with it (busr firmware build "
+        "--key FILE --robot N) and give the host the same file (--auth FILE).  Keys are never printed.",
+    )
+    p.add_argument(
+        "--robot", type=int, nargs="+", required=True, metavar="N", help=f"robot ids 1..{MAX_ROBOT}"
+    )
+    p.add_argument("--out", required=True, metavar="FILE", help="the key file (created or extended)")
+    p.add_argument("--replace", action="store_true", help="replace a robot's existing key")
+    p.set_defaults(handler=run_keys_new)
 
     proto = sub.add_parser("protocol", help="protocol artefacts: DBC file, generated C")
     psub = proto.add_subparsers(dest="protocol_command", required=True, metavar="SUBCOMMAND")
@@ -213,8 +236,10 @@ def _check_range(kind: str, values: list[float], sig) -> None:
 
 
 def run_send(args: argparse.Namespace) -> int:
-    from bus.can_bus import command_frames, describe
+    from bus.auth_link import live_session
+    from bus.can_bus import command_frames, describe, frame
     from bus.realtime import Pacer
+    from busr.protocol.spec import AUTH
 
     robot = _robot(args.robot)
     counter = _counter(args.counter)
@@ -222,11 +247,16 @@ def run_send(args: argparse.Namespace) -> int:
     _check_range("servo", args.servo, SERVO.values[0])
     if args.repeat < 1:
         raise ConfigError(f"repeat: must be >= 1, got {args.repeat}")
+    keys = auth_keys(args)
     pacer = Pacer(CONTROL_PERIOD_US * 1e-6)
     with opened_link(args) as link:
+        session = live_session(link, keys.for_robot(robot), robot, keys.source) if keys else None
         for k in range(args.repeat):
             pacer.wait(k)
-            msgs, _ = command_frames(robot, args.thrust, args.servo, (counter + k) % 16)
+            c = session.counter_of_next() if session else (counter + k) % 16
+            msgs, _ = command_frames(robot, args.thrust, args.servo, c)
+            if session:
+                msgs.append(frame(AUTH.can_id(robot), session.auth(msgs[0].data, msgs[1].data)))
             for m in msgs:
                 link.send(m)
                 m.timestamp, m.is_rx = time.time(), False
@@ -237,15 +267,23 @@ def run_send(args: argparse.Namespace) -> int:
 
 
 def run_estop(args: argparse.Namespace) -> int:
-    from bus.can_bus import describe, estop_frame
+    from bus.auth_link import live_session
+    from bus.can_bus import describe, estop_frame, frame
+    from busr.protocol.spec import ESTOP
 
     robot = _robot(args.robot, broadcast=True)
     if args.counter is None:
         counter = RESET_DEFAULT_COUNTER if args.reset else STOP_DEFAULT_COUNTER
     else:
         counter = _counter(args.counter)
+    keys = auth_keys(args) if args.reset else None  # a STOP is obeyed without authentication
+    if keys and robot == 0:
+        raise ConfigError("robot: a RESET of every robot (0) cannot be authenticated (one key per robot)")
     m = estop_frame(robot, ESTOP_RESET if args.reset else ESTOP_STOP, counter)
     with opened_link(args) as link:
+        if keys:
+            session = live_session(link, keys.for_robot(robot), robot, keys.source)
+            m = frame(ESTOP.can_id(robot), session.reset())
         link.send(m)
     m.timestamp, m.is_rx = time.time(), False
     print(describe(m))
@@ -265,12 +303,15 @@ def run_monitor(args: argparse.Namespace) -> int:
     if args.log:
         check_readable(args.log)
     n = bad = 0
+    status: dict[int, dict] = {}  # robot -> the last STATUS and SEC_STATUS values, merged
 
     def show(msg) -> bool:
         nonlocal n, bad
         print(describe(msg), flush=True)
         d = interpret(msg)
         bad += int(d.message is not None and bool(d.values) and not d.crc_ok)
+        if d.crc_ok and d.message is not None and d.message.role in ("status", "sec_status"):
+            status.setdefault(d.robot, {}).update({f"{d.message.role}.{k}": v for k, v in d.values.items()})
         n += 1
         return args.count is not None and n >= args.count
 
@@ -291,8 +332,38 @@ def run_monitor(args: argparse.Namespace) -> int:
                 f"{n} frames, {bad} with a bad CRC; serial framing errors: COBS {errors['cobs']}, "
                 f"length {errors['length']}, CRC {errors['crc']}"
             )
+            _print_rejects(status)
             return 0
     print(f"{n} frames, {bad} with a bad CRC")
+    _print_rejects(status)
+    return 0
+
+
+def _print_rejects(status: dict[int, dict]) -> None:
+    for robot, st in sorted(status.items()):
+        print(f"robot {robot}, last status: " + reject_summary(st))
+
+
+def reject_summary(st: dict) -> str:
+    """The reject counters of a robot's last STATUS and SEC_STATUS (keys ``status.*``, ``sec_status.*``)."""
+    names = [("status.rej_length", "length"), ("status.rej_crc", "crc"), ("status.rej_range", "range")]
+    names += [("status.rej_pair", "pair"), ("status.rej_counter", "stale counter/freshness")]
+    names += [("sec_status.rej_mac", "bad MAC"), ("sec_status.rej_noauth", "missing authentication")]
+    parts = [f"{label} {int(st[k])}" for k, label in names if k in st]
+    return "rejected " + ", ".join(parts) if parts else "no counters"
+
+
+# ---------------------------------------------------------------------------------------- keys
+
+
+def run_keys_new(args: argparse.Namespace) -> int:
+    from busr.protocol.keys import new_keys
+
+    out = Path(args.out)
+    if out.is_dir():
+        raise ConfigError(f"out: {out} is a folder, expected a key file")
+    robots = new_keys(out, [_robot(r) for r in args.robot], replace=args.replace)
+    print(f"new key for robot {', '.join(map(str, robots))} in {out} (mode 0600; the keys are not shown)")
     return 0
 
 

@@ -5,8 +5,8 @@ graph (``stack.py``): the largest sum of frames along a call path from ``main``,
 STM32 that plus every interrupt handler nested once with its exception frame.
 
 Standard library only, so an exported project runs it from its ``tools/`` folder after each
-link (``python3 tools/size_report.py --elf busr-pil.elf --objects DIR ...``); ``busr firmware
-build`` uses the same functions.
+link (``python3 tools/size_report.py --elf busr-pil.elf --objects DIR ...``, with ``pil/stack.py``
+copied to ``tools/pil/``); ``busr firmware build`` uses the same functions.
 """
 
 from __future__ import annotations
@@ -19,10 +19,7 @@ import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-try:
-    from pil.stack import CallGraph
-except ImportError:  # tools/ of an exported project: stack.py sits beside this file
-    from stack import CallGraph  # type: ignore[no-redef]
+from pil.stack import CallGraph  # in an exported project: tools/pil/stack.py, beside this file
 
 FLASH_BYTES = 1024 * 1024  # STM32F407xG (ZGT6, VG)
 SRAM_BYTES = 128 * 1024

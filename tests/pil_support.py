@@ -23,11 +23,18 @@ def need_toolchain(target: str) -> None:
         pytest.skip(msg)
 
 
-def firmware(target: str, numeric: str, root: Path, extra: tuple[str, ...] = ()) -> FirmwareBuild:
-    """The firmware of (target, numeric) for the straight scenario, built once per session."""
+def firmware(
+    target: str, numeric: str, root: Path, extra: tuple[str, ...] = (), plain: bool = False
+) -> FirmwareBuild:
+    """The firmware of (target, numeric) for the straight scenario, built once per session; the
+    deployment images authenticated (a key file in the build folder) unless ``plain``."""
     need_toolchain(target)
-    key = (target, numeric, extra)
+    key = (target, numeric, extra, plain)
     if key not in _builds:
-        out = root / "-".join((target, numeric, *(e.strip("-") for e in extra)))
-        _builds[key] = build_firmware(target, numeric, out, scenario_path("straight"), extra_cflags=extra)
+        out = root / "-".join(
+            (target, numeric, *(e.strip("-") for e in extra), *(("plain",) if plain else ()))
+        )
+        _builds[key] = build_firmware(
+            target, numeric, out, scenario_path("straight"), extra_cflags=extra, plain=plain
+        )
     return _builds[key]

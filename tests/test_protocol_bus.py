@@ -202,7 +202,8 @@ def test_a_stream_log_replays_in_the_monitor(tmp_path, capsys, suffix):
     lines = capsys.readouterr().out.splitlines()
     steps = 25
     status = 3 * (steps // 5 + 1)  # every 100 ms, plus the final one
-    assert lines[-1] == f"{steps * 6 + status} frames, 0 with a bad CRC"
+    assert lines[-4] == f"{steps * 6 + status} frames, 0 with a bad CRC"
+    assert lines[-1].startswith("robot 3, last status: rejected length 0, crc 0, range 0, pair 0")
     assert sum("THRUST_CMD robot 1" in s for s in lines) == steps
     assert sum("STATUS robot 3" in s and "wd_state=ACTIVE" in s for s in lines) == status // 3
 
@@ -225,7 +226,7 @@ def test_a_stream_log_replays_in_the_monitor(tmp_path, capsys, suffix):
         (["bus", "estop", "--robot", "1", "--interface", "nosuch"], "interface"),
         (["bus", "stream", "straight", "--interface", "virtual", "--log", "x.foo"], "log"),
         (["bus", "stream", "nosuch", "--interface", "virtual"], "scenario"),
-        (["bus", "monitor", "--log", "/nonexistent/x.blf"], "log"),
+        (["bus", "monitor", "--log", "no-such-folder/x.blf"], "log"),  # relative to tmp_path
         (["protocol", "dbc", "--out", "x.dbc", "--robots", "0"], "robots"),
     ],
 )
