@@ -66,4 +66,7 @@ def auth_keys(args: argparse.Namespace):
     """The keys of --auth, or None."""
     from busr.protocol.keys import load_keys
 
-    return load_keys(args.auth) if getattr(args, "auth", None) else None
+    auth = getattr(args, "auth", None)
+    if auth is not None and not auth.strip():
+        raise ConfigError("auth: empty; give a key file (busr keys new) or env:NAME")
+    return load_keys(auth) if auth else None

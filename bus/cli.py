@@ -360,8 +360,7 @@ def run_keys_new(args: argparse.Namespace) -> int:
     from busr.protocol.keys import new_keys
 
     out = Path(args.out)
-    if out.is_dir():
-        raise ConfigError(f"out: {out} is a folder, expected a key file")
+    output_file(args.out, "out")
     robots = new_keys(out, [_robot(r) for r in args.robot], replace=args.replace)
     print(f"new key for robot {', '.join(map(str, robots))} in {out} (mode 0600; the keys are not shown)")
     return 0

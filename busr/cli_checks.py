@@ -27,10 +27,24 @@ STDOUT = "-"
 
 
 class OneLineParser(argparse.ArgumentParser):
-    """argparse with errors on one line (``busr sim: error: argument --steps: ...``), exit 2."""
+    """argparse with errors on one line (``busr sim: error: argument --steps: ...``), exit 2, and
+    no empty values: ``--config ""`` is refused instead of read as "no config" (no option of
+    busr means anything by an empty or blank string)."""
 
     def error(self, message: str) -> NoReturn:
         self.exit(EXIT_CONFIG, f"{self.prog}: error: {one_line(message)} (see {self.prog} --help)\n")
+
+    def parse_known_args(self, args=None, namespace=None):  # noqa: ANN001, ANN201 - argparse's signature
+        ns, extras = super().parse_known_args(args, namespace)
+        for action in self._actions:
+            value = getattr(ns, action.dest, None)
+            if value is action.default or isinstance(action, argparse._SubParsersAction):
+                continue
+            values = value if isinstance(value, list | tuple) else [value]
+            if any(isinstance(v, str) and not v.strip() for v in values):
+                name = "/".join(action.option_strings) or action.metavar or action.dest
+                self.error(f"argument {name}: empty value; give one or leave the option out")
+        return ns, extras
 
 
 # ---------------------------------------------------------------------------------------- numbers

@@ -733,6 +733,7 @@ def _targets_numerics(target: str) -> Callable[[], st.SearchStrategy]:
 def _link_faults() -> dict[str, Callable[[], st.SearchStrategy]]:
     """The bus-or-serial options every ``busr bus`` command takes."""
     return {
+        "--auth": lambda: bad_keys(),
         "--bitrate": lambda: bad_int(1),
         "--interface": lambda: TEXT.filter(lambda s: s not in can.VALID_INTERFACES),
         "--serial": lambda: bad_serial_port(),
@@ -827,12 +828,26 @@ COMMANDS: dict[str, Command] = {
             "--board": lambda: bad_choice(tuple(BOARDS)),
             "--out": lambda: bad_output_dir(),
             "--json": lambda: bad_output_file(stdout=True),
+            "--key": lambda: bad_keys(),
         },
         required=("--target", "--numeric", "--out"),
+        companions=(("--key", ("--robot", "1")),),
     ),
     "firmware export": Command(
-        ["firmware", "export", "--target", "stm32f407", "--numeric", "f32", "--config", "good.toml",
-         "--robot", "1", "--out", "project"],  # fmt: skip
+        [
+            "firmware",
+            "export",
+            "--target",
+            "stm32f407",
+            "--numeric",
+            "f32",
+            "--config",
+            "good.toml",
+            "--robot",
+            "1",
+            "--out",
+            "project",
+        ],  # fmt: skip
         {
             "--target": lambda: bad_choice(FIRMWARE_TARGETS),
             "--numeric": _targets_numerics("stm32f407"),
@@ -877,6 +892,12 @@ COMMANDS: dict[str, Command] = {
         ["bus", "estop", "--robot", "1", *CAN],
         {"--robot": lambda: bad_int(0, 15), "--counter": lambda: bad_int(0, 15), **_link_faults()},
         required=("--robot",),
+        companions=(("--auth", ("--reset",)),),  # a STOP goes out whatever the keys: only a RESET is signed
+    ),
+    "keys new": Command(
+        ["keys", "new", "--robot", "1", "2", "--out", "robots.keys"],
+        {"--robot": lambda: bad_vector_of_ids(), "--out": lambda: bad_output_file(suffix=".keys")},
+        required=("--robot", "--out"),
     ),
     "bus monitor": Command(
         ["bus", "monitor", *CAN, "--duration", "0.01"],
@@ -940,6 +961,43 @@ def bad_window(draw: st.DrawFn) -> list[str]:
         k = draw(st.integers(0, 2990))
         return [repr(k * 0.02 + 0.001), repr(k * 0.02 + 0.011)]
     return [draw(TEXT.filter(lambda s: _parses(float, s) is None)), "1"]
+
+
+@st.composite
+def bad_keys(draw: st.DrawFn) -> str:
+    """An --auth key source that cannot be used: no file, a folder, readable by others, not a key
+    file, no keys, a key that is not 32 hex digits, an unset environment variable, nothing."""
+    kind = draw(st.sampled_from(["missing", "a folder", "mode 0644", "not UTF-8", "not TOML", "no keys",
+                                 "bad hex", "unset env", "empty"]))  # fmt: skip
+    event(f"keys: {kind}")
+    if kind in ("missing", "a folder", "unset env", "empty"):
+        return {
+            "missing": "nosuch.keys",
+            "a folder": "adir",
+            "unset env": "env:BUSR_NO_SUCH_KEYS",
+            "empty": "",
+        }[kind]
+    data = {
+        "mode 0644": b'1 = "00112233445566778899aabbccddeeff"\n',
+        "not UTF-8": b"\xff\xfe" + draw(st.binary(max_size=30)),
+        "not TOML": ("1 = = " + draw(TEXT)).encode(),
+        "no keys": b"",
+        "bad hex": (
+            "1 = " + json.dumps(draw(TEXT.filter(lambda s: not re.fullmatch("[0-9a-fA-F]{32}", s))))
+        ).encode(),
+    }[kind]
+    p = Path("bad.keys")
+    p.write_bytes(data)
+    p.chmod(0o644 if kind == "mode 0644" else 0o600)
+    return str(p)
+
+
+def bad_vector_of_ids() -> st.SearchStrategy[list[str]]:
+    """``--robot N ...`` with one id outside 1..15 (or not a number), or none at all."""
+    one_bad = st.tuples(st.lists(st.integers(1, 15).map(str), max_size=2), bad_int(1, 15)).map(
+        lambda t: [*t[0], t[1]]
+    )
+    return st.one_of(one_bad, st.just([]))
 
 
 @st.composite
