@@ -9,7 +9,7 @@
  * host is told that replay protection across boots then rests on those, not on the RNG. */
 #include "board.h"
 
-#define RNG_SPINS 20000u /* DRDY comes within 40 RNG clocks (RM0090 24.3.1): about 1 us */
+#define RNG_SPINS 16384u /* a generous bound: DRDY comes within 40 RNG clocks (RM0090 24.3.1), about 1 us */
 
 static uint32_t previous;
 static uint32_t have_previous;
