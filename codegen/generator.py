@@ -30,6 +30,7 @@ from codegen.config_c import parse_robots, render_config
 from codegen.cprint import dims_text
 from codegen.literals import c_literal, real_literal
 from codegen.targets import Target, resolve
+from codegen.templating import environment
 
 TEMPLATE_DIR = Path(__file__).parent / "templates"
 DEFAULT_MAX_NEIGHBOURS = 8
@@ -117,17 +118,7 @@ def _sha256(data: bytes | str) -> str:
 
 
 def _environment(template_dir: Path | None) -> jinja2.Environment:
-    loaders: list[jinja2.BaseLoader] = [jinja2.FileSystemLoader(str(TEMPLATE_DIR))]
-    if template_dir is not None:
-        loaders.insert(0, jinja2.FileSystemLoader(str(template_dir)))
-    env = jinja2.Environment(
-        loader=jinja2.ChoiceLoader(loaders),
-        undefined=jinja2.StrictUndefined,
-        keep_trailing_newline=True,
-        trim_blocks=True,
-        lstrip_blocks=True,
-        autoescape=False,
-    )
+    env = environment(*([template_dir] if template_dir is not None else []), TEMPLATE_DIR)
     env.filters["dims"] = _dims
     return env
 

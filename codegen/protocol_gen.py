@@ -19,6 +19,7 @@ import jinja2
 
 from busr.protocol import e2e, secoc, serial, spec
 from busr.protocol.receiver import N_RESULTS, RESULT_NAMES
+from codegen.templating import environment
 
 TEMPLATE_DIR = Path(__file__).parent / "templates" / "protocol"
 TEMPLATES = {
@@ -119,24 +120,16 @@ def context() -> dict:
 
 
 def _environment(template_dir: Path | None) -> tuple[jinja2.Environment, set[str]]:
-    loaders: list[jinja2.BaseLoader] = []
+    folders: list[Path] = []
     overrides: set[str] = set()
     if template_dir is not None:
         d = Path(template_dir)
         if not d.is_dir():
             raise FileNotFoundError(f"templates: {d} is not a folder")
         overrides = {p.name for p in d.glob("*.j2")}
-        loaders.append(jinja2.FileSystemLoader(str(d)))
-    loaders.append(jinja2.FileSystemLoader(str(TEMPLATE_DIR)))
-    env = jinja2.Environment(
-        loader=jinja2.ChoiceLoader(loaders),
-        undefined=jinja2.StrictUndefined,
-        trim_blocks=True,
-        lstrip_blocks=True,
-        keep_trailing_newline=True,
-        autoescape=False,
-    )
-    return env, overrides
+        folders.append(d)
+    folders.append(TEMPLATE_DIR)
+    return environment(*folders), overrides
 
 
 def render(template_dir: Path | None = None) -> Rendered:

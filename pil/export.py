@@ -25,6 +25,7 @@ import busr
 from busr.params import ConfigError, load_config
 from busr.protocol import spec
 from codegen.targets import WARNING_FLAGS
+from codegen.templating import environment
 from pil import boards
 from pil.build import ANALYSIS_FLAGS, LINUX_LINK, STM32_LINK
 from pil.project import FIRMWARE_DIR, Project, make_project
@@ -63,14 +64,7 @@ class Export:
 
 
 def _env() -> jinja2.Environment:
-    return jinja2.Environment(
-        loader=jinja2.FileSystemLoader(str(TEMPLATES)),
-        undefined=jinja2.StrictUndefined,
-        keep_trailing_newline=True,
-        trim_blocks=True,
-        lstrip_blocks=True,
-        autoescape=False,
-    )
+    return environment(TEMPLATES)
 
 
 def _src(root: str, path: str) -> str:

@@ -12,9 +12,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import jinja2
-
 from busr.numeric import Backend
+from codegen.templating import environment
 from sil.layout import INT_BYTES, Codec, WireLayout
 
 KIND = {"f64": 0, "f32": 1}
@@ -36,14 +35,7 @@ def _rows(c: Codec, start: int = 0) -> list[dict[str, Any]]:
 
 def render(b: Backend, lay: WireLayout, max_robots: int) -> dict[str, str]:
     """{"pil_glue.h": ..., "pil_glue.c": ...}."""
-    env = jinja2.Environment(
-        loader=jinja2.FileSystemLoader(str(TEMPLATES)),
-        undefined=jinja2.StrictUndefined,
-        keep_trailing_newline=True,
-        trim_blocks=True,
-        lstrip_blocks=True,
-        autoescape=False,
-    )
+    env = environment(TEMPLATES)
     wide = b.bits_width == 64
     ctx = {
         "numeric": b.name,
