@@ -27,10 +27,24 @@ STDOUT = "-"
 
 
 class OneLineParser(argparse.ArgumentParser):
-    """argparse with errors on one line (``busr sim: error: argument --steps: ...``), exit 2."""
+    """argparse with errors on one line (``busr sim: error: argument --steps: ...``), exit 2, and
+    no empty values: ``--config ""`` is refused instead of read as "no config" (no option of
+    busr means anything by an empty or blank string)."""
 
     def error(self, message: str) -> NoReturn:
         self.exit(EXIT_CONFIG, f"{self.prog}: error: {one_line(message)} (see {self.prog} --help)\n")
+
+    def parse_known_args(self, args=None, namespace=None):  # noqa: ANN001, ANN201 - argparse's signature
+        ns, extras = super().parse_known_args(args, namespace)
+        for action in self._actions:
+            value = getattr(ns, action.dest, None)
+            if value is action.default or isinstance(action, argparse._SubParsersAction):
+                continue
+            values = value if isinstance(value, list | tuple) else [value]
+            if any(isinstance(v, str) and not v.strip() for v in values):
+                name = "/".join(action.option_strings) or action.metavar or action.dest
+                self.error(f"argument {name}: empty value; give one or leave the option out")
+        return ns, extras
 
 
 # ---------------------------------------------------------------------------------------- numbers
@@ -115,8 +129,9 @@ def output_file(
 
 @_os_errors_named
 def output_dir(path: str | None, option: str) -> None:
-    """A folder the command will create if needed and write into: not an existing file, and
-    its nearest existing ancestor a folder one can write in."""
+    """A folder the command writes into: an existing folder one can write in, or a new one (the
+    command creates it) inside an existing, writable folder.  Missing parents are an error, not
+    created: a mistyped path costs a second, not a tree of folders somewhere."""
     if path is None:
         return
     if not path.strip() or path == STDOUT:
@@ -129,12 +144,10 @@ def output_dir(path: str | None, option: str) -> None:
             )
         _writable_folder(p, option, "give another folder")
         return
-    ancestor = p.absolute().parent
-    while not ancestor.exists():
-        ancestor = ancestor.parent
-    if not ancestor.is_dir():
-        raise ConfigError(f"{option}: {ancestor} is a file, so {p} cannot be created; give another folder")
-    _writable_folder(ancestor, option, "give another folder")
+    parent = p.absolute().parent
+    if parent.exists() and not parent.is_dir():
+        raise ConfigError(f"{option}: {parent} is a file, so {p} cannot be created; give another folder")
+    _writable_folder(parent, option, "give another folder")
 
 
 @_os_errors_named
