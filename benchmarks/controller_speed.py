@@ -29,7 +29,7 @@ from busr.params import Config, parse_config, robot_params
 from busr.scenario_files import scenario_path
 from busr.sensors import make_inputs
 from sil.build import build_numeric
-from sil.layout import pack_inputs, pack_params
+from sil.layout import pack
 from sil.runner import CController
 
 NUMERICS = ("f64", "f32", "fixed")
@@ -92,8 +92,8 @@ def measure(n: int, numeric: str, min_time: float) -> dict[str, float]:
 
     c = CController(build_numeric(numeric), n)
     for i in range(n):
-        pack_params(c.params, i, params[i])
-        pack_inputs(c.inputs, i, inputs[i])
+        pack(c.params, i, params[i])
+        pack(c.inputs, i, inputs[i])
     with quiet(b):
         rates = {
             "python": _rate(python_step, n, min_time),

@@ -73,15 +73,14 @@ class Sink:
         return fn(rec, *args)
 
     def cond(self, rec: Recorder, pred: Any, then: Callable[[], Any], other: Callable[[], Any]) -> Any:
-        return then() if pred else other()
+        """Choices and loops: as the recorded backend evaluates them."""
+        return rec.inner.cond(pred, then, other)
 
     def fori(self, rec: Recorder, n: Any, body: Callable[[Any, Any], Any], init: Any) -> Any:
-        for j in range(n):
-            init = body(j, init)
-        return init
+        return rec.inner.fori(n, body, init)
 
     def map_slots(self, rec: Recorder, n: Any, fn: Callable[[Any], Any]) -> Any:
-        return [fn(j) for j in range(n)]
+        return rec.inner.map_slots(n, fn)
 
     def constants(self, rec: Recorder) -> Any:
         from busr.constants import constants

@@ -20,6 +20,7 @@ from sil.cmodule import BuildError, cache_dir, cached_module
 
 __all__ = ["Build", "BuildError", "build", "build_numeric", "cache_dir"]
 
+
 @dataclass(frozen=True)
 class Build:
     """A loaded build: its cffi ``ffi`` and ``lib``, and what it was generated from."""

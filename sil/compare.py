@@ -10,7 +10,7 @@ import numpy as np
 from busr.controller import RobotOutputs, RobotState, named_fields
 from busr.numeric import Backend
 from sil import layout as structs
-from sil.layout import FlatField, flat_fields, real_dtype, uint_dtype
+from sil.layout import Scalar, real_dtype, scalars, uint_dtype
 
 INT_MASK = 0xFFFFFFFF
 
@@ -48,7 +48,7 @@ class StructComparator:
     def __init__(self, b: Backend, s: structs.Struct, label: str, max_neighbours: int) -> None:
         self.b = b
         self.label = label
-        self.flat: list[FlatField] = flat_fields(s, max_neighbours)
+        self.flat: list[Scalar] = scalars(s, max_neighbours)
         self.names = [f.name for f in self.flat]
         self.real_idx = np.array([k for k, f in enumerate(self.flat) if f.real], dtype=np.intp)
         self.int_idx = np.array([k for k, f in enumerate(self.flat) if not f.real], dtype=np.intp)

@@ -4,7 +4,7 @@
   offsets and sizes from cffi), so a numpy array *is* an array of C structs: SIL fills inputs
   and parameters with the reference's typed values bit for bit and reads results back as raw
   bit patterns (``Layout``, ``pack``);
-- the flat list of scalars of a struct (``flat_fields``, ``scalars``): what the comparator
+- the flat list of scalars of a struct (``scalars``): what the comparator
   names and what the PIL link carries;
 - the PIL wire layout (``WireLayout``): every scalar in declaration order as raw little-endian
   bits; ``pil.glue`` emits the C that unpacks and packs the same fields.
@@ -52,9 +52,6 @@ class Scalar:
         return self.attrs[-1]
 
 
-FlatField = Scalar
-
-
 def scalars(s: Struct, max_neighbours: int, prefix: str = "", attrs: tuple[str, ...] = ()) -> list[Scalar]:
     """Every scalar of struct ``s`` in declaration order, nested structs expanded."""
     out: list[Scalar] = []
@@ -66,11 +63,6 @@ def scalars(s: Struct, max_neighbours: int, prefix: str = "", attrs: tuple[str, 
             suffix = "".join(f"[{i}]" for i in ix)
             out.append(Scalar(f"{prefix}{f.name}{suffix}", (*attrs, f.name), ix, f.ctype == REAL))
     return out
-
-
-def flat_fields(s: Struct, max_neighbours: int) -> list[Scalar]:
-    """Every scalar of a struct without nested structs, named like busr.controller.named_fields."""
-    return scalars(s, max_neighbours)
 
 
 def _value(obj: Any, x: Scalar) -> Any:
@@ -163,9 +155,6 @@ def pack(arr: np.ndarray, i: int, obj: Any) -> None:
             arr[f.name][i] = list(v)
         else:
             arr[f.name][i] = int(v) if isinstance(v, bool) else v
-
-
-pack_params = pack_inputs = pack_state = pack
 
 
 def real_dtype(b: Backend) -> type:

@@ -30,7 +30,7 @@ from busr.trajectory import leader_state
 from sil import layout as structs
 from sil.build import Build, build_numeric
 from sil.compare import Mismatch, StructComparator, bit_rows, first_mismatch
-from sil.layout import Layout, pack_inputs, pack_params
+from sil.layout import Layout, pack
 
 CALL_MODES = ("batch", "single")
 OUTPUT_FIELDS = tuple(f.name for f in structs.OUTPUTS.fields)
@@ -105,7 +105,7 @@ def check_call(call: str) -> None:
 class Device(Protocol):
     """A controller implementation the closed loop drives: n robots, each with its own state,
     kept by the device.  Results come back as raw bits, rows (n, scalars) of uint64 in
-    ``sil.layout.flat_fields`` order (``codegen.structs.OUTPUTS`` and ``STATE``)."""
+    ``sil.layout.scalars`` order (``codegen.structs.OUTPUTS`` and ``STATE``)."""
 
     call: str  # RunResult.call: "batch", "single", "pil-<target>"
     max_neighbours: int  # neighbour slots of the build
@@ -134,13 +134,13 @@ class CDevice:
     def prepare(self, params: Sequence[RobotParams]) -> None:
         self.c = c = CController(self.build, len(params))
         for i, p in enumerate(params):
-            pack_params(c.params, i, p)
+            pack(c.params, i, p)
         self._step = c.step_batch if self.call == "batch" else c.step_single
 
     def step(self, k: int, inputs: Sequence[RobotInputs]) -> tuple[np.ndarray, np.ndarray]:
         c = self.c
         for i, inp in enumerate(inputs):
-            pack_inputs(c.inputs, i, inp)
+            pack(c.inputs, i, inp)
         self._step()
         return bit_rows(c.output_bits(), OUTPUT_FIELDS), bit_rows(c.state_bits(), STATE_FIELDS)
 

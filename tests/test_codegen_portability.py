@@ -96,7 +96,7 @@ def test_no_fused_multiply_add_under_ide_flags(
 
 @pytest.mark.parametrize(
     ("flag", "why"),
-    [("-ffast-math", "never build with -ffast-math"), ("-ffinite-math-only", "-ffinite-math-only")],
+    [("-ffast-math", "never build with fast-math flags"), ("-ffinite-math-only", "finite-math-only mode")],
 )
 def test_unsafe_flags_refuse_to_build(flag: str, why: str, tmp_path: Path, host_compiler: str) -> None:
     code = generate("host", "f32")

@@ -28,7 +28,7 @@ from busr.scenario_files import scenario_path
 from sil import layout as structs
 from sil.build import Build, build_numeric
 from sil.compare import StructComparator
-from sil.layout import pack_inputs, pack_params, pack_state
+from sil.layout import pack
 from sil.runner import CController
 
 pytestmark = pytest.mark.usefixtures("host_compiler")
@@ -510,9 +510,9 @@ def test_step(numeric: str, data: st.DataObject) -> None:
         neighbour_pos=[three(pos) for _ in range(n)],
     )
     c = CController(m.build, 1)
-    pack_params(c.params, 0, p)
-    pack_state(c.state, 0, s)
-    pack_inputs(c.inputs, 0, inp)
+    pack(c.params, 0, p)
+    pack(c.state, 0, s)
+    pack(c.inputs, 0, inp)
     c.step_single()
     out, nxt = step(b, p, s, inp)
     event(f"fault={out.fault} saturation={'yes' if out.saturation else 'no'}")

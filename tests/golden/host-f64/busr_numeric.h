@@ -23,10 +23,10 @@ extern "C" {
 #error "busr: float expressions must be evaluated in their own type (FLT_EVAL_METHOD 0, not x87)"
 #endif
 #ifdef __FAST_MATH__
-#error "busr: never build with -ffast-math (results would differ from the reference)"
+#error "busr: never build with fast-math flags (results would differ from the reference)"
 #endif
 #if defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__
-#error "busr: never build with -ffinite-math-only: the input checks must see inf and NaN"
+#error "busr: never build in finite-math-only mode: the input checks must see inf and NaN"
 #endif
 #if DBL_MANT_DIG != 53 || DBL_MAX_EXP != 1024
 #error "busr: the f64 build needs an IEEE binary64 double (not -fshort-double or a 32-bit double ABI)"

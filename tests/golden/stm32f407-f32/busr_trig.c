@@ -10,17 +10,17 @@
 
 /*
  * Numeric contract, whatever the build's flags: no fused multiply-add and no algebra on floats.
- * GCC honours this per translation unit even under -ffp-contract=fast or -funsafe-math-
- * optimizations (STM32CubeIDE's gnu11 defaults contract a * b + c into vfma); clang honours
- * FP_CONTRACT OFF unless -ffp-contract=fast is given explicitly (then it ignores every
- * pragma: do not pass it).  -ffast-math and -ffinite-math-only are refused first (the
+ * GCC honours this per translation unit even when the command line forces contraction or
+ * unsafe math (STM32CubeIDE's gnu11 defaults contract a * b + c into vfma); clang honours
+ * FP_CONTRACT OFF unless contraction is forced on its command line (then it ignores every
+ * pragma: do not force it).  Fast-math and finite-math-only builds are refused first (the
  * pragmas below would also reset them for this file under GCC, which redefines their macros).
  */
 #ifdef __FAST_MATH__
-#error "busr: never build with -ffast-math (results would differ from the reference)"
+#error "busr: never build with fast-math flags (results would differ from the reference)"
 #endif
 #if defined(__FINITE_MATH_ONLY__) && __FINITE_MATH_ONLY__
-#error "busr: never build with -ffinite-math-only: the input checks must see inf and NaN"
+#error "busr: never build in finite-math-only mode: the input checks must see inf and NaN"
 #endif
 #if defined(__clang__)
 #pragma STDC FP_CONTRACT OFF
