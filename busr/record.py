@@ -74,7 +74,8 @@ class Sink:
         return fn(rec, *args)
 
     def cond(self, rec: Recorder, pred: Any, then: Callable[[], Any], other: Callable[[], Any]) -> Any:
-        return rec.inner.cond(pred, then, other)  # as the backend recorded does (scalar or batch)
+        """Choices and loops: as the recorded backend evaluates them."""
+        return rec.inner.cond(pred, then, other)
 
     def fori(self, rec: Recorder, n: Any, body: Callable[[Any, Any], Any], init: Any) -> Any:
         return rec.inner.fori(n, body, init)
