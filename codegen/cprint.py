@@ -76,7 +76,10 @@ C_KEYWORDS = frozenset(
     ]
 )
 INDENT = "    "
-_OPERATORS = {"land": "&&", "lor": "||", "iand": "&", "ior": "|", "iadd": "+", "ieq": "=="}
+# Truth values are ints 0 / 1 and printed expressions have no side effects, so the reference's
+# land / lor print as & / |: the validity and finiteness checks evaluate every term, branch-free
+# and in constant time; the decisions they feed are the C's ``if``s and ``?:``s.
+_OPERATORS = {"land": "&", "lor": "|", "iand": "&", "ior": "|", "iadd": "+", "ieq": "=="}
 
 
 def dims_text(dims: tuple[Any, ...], max_neighbours: int | None = None) -> str:
@@ -521,7 +524,7 @@ def _writes(s: Any) -> set[int]:
 
 
 def _wrap(line: str, pad: str, width: int = 110) -> str:
-    """Break a long statement: after a comma (the shallowest that fits) or before && / ||."""
+    """Break a long statement: after a comma (the shallowest that fits) or before & / |."""
     cont = pad + INDENT * 2
     out: list[str] = []
     rest = line
@@ -536,7 +539,7 @@ def _wrap(line: str, pad: str, width: int = 110) -> str:
             elif ch == "," and i + 1 < len(rest) and depth <= best_depth + 1:
                 if depth <= best_depth or i > best:
                     best, best_depth = i + 1, min(depth, best_depth)
-            elif rest.startswith((" && ", " || ", " | "), i) and depth <= best_depth:
+            elif rest.startswith((" & ", " | "), i) and depth <= best_depth:
                 best, best_depth = i, depth
         if best <= len(cont):
             break

@@ -123,10 +123,10 @@ void busr_apply_limits(const busr_alloc_params *p, const busr_real thrust[4], co
     if (p->auto_base) {
         m = 0;
     } else {
-        const int out_of_range = busr_gt(servo[0], p->chi_max) || busr_lt(servo[0], neg_chi_max);
-        const int out_of_range_2 = busr_gt(servo[1], p->chi_max) || busr_lt(servo[1], neg_chi_max);
-        const int out_of_range_3 = busr_gt(servo[2], p->chi_max) || busr_lt(servo[2], neg_chi_max);
-        const int out_of_range_4 = busr_gt(servo[3], p->chi_max) || busr_lt(servo[3], neg_chi_max);
+        const int out_of_range = busr_gt(servo[0], p->chi_max) | busr_lt(servo[0], neg_chi_max);
+        const int out_of_range_2 = busr_gt(servo[1], p->chi_max) | busr_lt(servo[1], neg_chi_max);
+        const int out_of_range_3 = busr_gt(servo[2], p->chi_max) | busr_lt(servo[2], neg_chi_max);
+        const int out_of_range_4 = busr_gt(servo[3], p->chi_max) | busr_lt(servo[3], neg_chi_max);
         const int32_t flags_2 = (((out_of_range ? 16 : 0) | (out_of_range_2 ? 32 : 0))
                 | (out_of_range_3 ? 64 : 0)) | (out_of_range_4 ? 128 : 0);
         m = flags_2;

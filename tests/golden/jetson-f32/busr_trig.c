@@ -78,7 +78,7 @@ busr_real busr_atan2(busr_real y, busr_real x)
 {
     const busr_real ax = busr_abs(x);
     const busr_real ay = busr_abs(y);
-    const int at_origin = busr_eq(ax, BUSR_K_ZERO) && busr_eq(ay, BUSR_K_ZERO);
+    const int at_origin = busr_eq(ax, BUSR_K_ZERO) & busr_eq(ay, BUSR_K_ZERO);
     busr_real m;
     if (at_origin) {
         m = BUSR_K_ZERO;
