@@ -180,7 +180,10 @@ class Batch(Backend):
         return r
 
     def clamp(self, a: Value, lo: Value, hi: Value) -> Value:
-        return self.min(self.max(a, lo), hi)
+        r = np.minimum(np.maximum(a, lo), hi)
+        if r.dtype.kind == "f" and _some(np.isnan(r)):  # a NaN anywhere reaches r: the exact way
+            r = self.min(self.max(a, lo), hi)
+        return r
 
     def is_finite_within(self, a: Value, limit: Value) -> Any:
         return np.less_equal(self.abs(a), limit)
@@ -217,7 +220,7 @@ class BatchFloat(Batch):
 
     def div(self, a: Value, b: Value) -> Value:
         q = np.divide(a, b)
-        if self.dtype is np.float64:
+        if self.dtype is np.float64 and not _every(b):
             # F64 (Python floats): x/0 is +-inf as in IEEE, but 0/0 and NaN/0 give math.nan
             undefined = np.equal(b, 0.0) & ~np.greater(np.abs(a), 0.0)
             if _some(undefined):
@@ -226,7 +229,7 @@ class BatchFloat(Batch):
 
     def sqrt(self, a: Value) -> Value:
         r = np.sqrt(a)
-        if self.dtype is np.float64:
+        if self.dtype is np.float64 and _some(np.isnan(r)):
             # F64: a negative argument gives math.nan, a NaN comes back unchanged (bit for bit)
             r = np.where(np.less(a, 0.0), np.nan, r)
             r = np.where(np.isnan(a), a, r)

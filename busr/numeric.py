@@ -339,7 +339,7 @@ class Fixed(Backend):
         if x != x:
             raise ValueError("NaN constant in fixed point")
         scaled = x * self.one
-        if not -2.0**31 <= scaled < 2.0**31:  # also catches inf, before floor() would overflow
+        if not -(2.0**31) <= scaled < 2.0**31:  # also catches inf, before floor() would overflow
             return INT32_MAX if x > 0 else INT32_MIN
         return _sat32(math.floor(scaled + 0.5))
 

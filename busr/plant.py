@@ -49,12 +49,13 @@ class Plant:
         self.b = np.asarray(b, dtype=float)
         self.disturbance = disturbance  # t -> (n, 4) forces Omega_f (N, N m)
         self.limits = limits
+        self._yaw_trig = _CosSin()
 
     def derivative(self, x: np.ndarray, tau: np.ndarray, t: float) -> np.ndarray:
         """d/dt of the (n, 8) state under body forces tau (n, 4) at time t."""
         th = x[:, 3]
         vel = x[:, 4:8]
-        c, s = np.cos(th), np.sin(th)
+        c, s = self._yaw_trig(th)
         dx = np.empty_like(x)
         dx[:, 0] = c * vel[:, 0] - s * vel[:, 1]  # eq. 3-4, eta' = J(theta) v
         dx[:, 1] = s * vel[:, 0] + c * vel[:, 1]
@@ -74,6 +75,22 @@ class Plant:
             nxt = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         check_state(nxt, int(round((t + h) / h)), t + h, self.limits)
         return nxt
+
+
+class _CosSin:
+    """``(np.cos(a), np.sin(a))``, kept for the next call with the same bits: the RK4 stages and
+    the steps of robots that do not turn see the same yaw, and libm is the costly part."""
+
+    def __init__(self) -> None:
+        self._key: np.ndarray | None = None
+        self._value: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))
+
+    def __call__(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        bits = a.view(np.uint64)
+        if self._key is None or self._key.shape != bits.shape or not np.array_equal(self._key, bits):
+            self._key = bits.copy()
+            self._value = (np.cos(a), np.sin(a))
+        return self._value
 
 
 def check_state(x: np.ndarray, k: int, t: float, limits: StateLimits | None = None) -> None:

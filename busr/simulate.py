@@ -239,5 +239,3 @@ def _batch_loop(
         b.saturations += bb.saturations
         if b.first_saturation is None:
             b.first_saturation = bb.first_saturation
-
-

@@ -167,20 +167,31 @@ class World:
         return m
 
     def batch_inputs(self, b: Batch, m: Measurements) -> RobotInputs:
-        """Typed inputs of every lane (``busr.sensors.make_inputs``, vectorised)."""
-        f = b.from_input
+        """Typed inputs of every lane (``busr.sensors.make_inputs``, vectorised): every
+        measurement a row of one (values, lanes) array typed in one conversion, so each input is
+        a contiguous row."""
         uniform = len(self.cfgs) == 1 and not self.cfgs[0].faults  # one leader: scalars of the batch
-
-        def leader(a: np.ndarray) -> list:
-            return [f(float(a[0, i])) if uniform else f(a[:, i]) for i in range(3)]
-
+        k = self.k_slots
+        rows = [m.pos.T, wrap_angles(m.yaw)[None], m.vel.T]
+        if not uniform:
+            rows += [m.leader_pos.T, m.leader_vel.T]
+        rows.append(m.neighbour_pos.reshape(self.lanes, 3 * k).T)
+        typed = b.from_input(np.concatenate(rows))
+        if uniform:
+            f = b.from_input
+            leader_pos = [f(float(m.leader_pos[0, i])) for i in range(3)]
+            leader_vel = [f(float(m.leader_vel[0, i])) for i in range(3)]
+            nb = 7
+        else:
+            leader_pos, leader_vel = list(typed[7:10]), list(typed[10:13])
+            nb = 13
         return RobotInputs(
-            pos=[f(m.pos[:, i]) for i in range(3)],
-            yaw=f(wrap_angles(m.yaw)),
-            vel=[f(m.vel[:, i]) for i in range(3)],
-            leader_pos=leader(m.leader_pos),
-            leader_vel=leader(m.leader_vel),
-            neighbour_pos=[[f(m.neighbour_pos[:, j, i]) for i in range(3)] for j in range(self.k_slots)],
+            pos=list(typed[0:3]),
+            yaw=typed[3],
+            vel=list(typed[4:7]),
+            leader_pos=leader_pos,
+            leader_vel=leader_vel,
+            neighbour_pos=[list(typed[nb + 3 * j : nb + 3 * j + 3]) for j in range(k)],
         )
 
     def step(self, k: int, tau: np.ndarray) -> dict[int, DivergenceError]:

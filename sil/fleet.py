@@ -28,7 +28,7 @@ from busr.world import World, thruster_forces
 from sil import layout as structs
 from sil.build import Build
 from sil.compare import Mismatch, StructComparator, bit_rows, first_mismatch
-from sil.layout import Layout, pack, real_dtype
+from sil.layout import Layout, pack
 from sil.runner import OUTPUT_FIELDS, STATE_FIELDS, RunResult, check_call
 
 INPUT_REALS = ("pos", "vel", "leader_pos", "leader_vel")
@@ -71,10 +71,31 @@ class _Tally:
     saturations: int = 0
 
 
+def _field_mask(dtype: np.dtype, names: Sequence[str]) -> np.ndarray:
+    """One struct as machine words: all ones under the compared fields, zero under padding."""
+    mask = np.zeros(dtype.itemsize, dtype=np.uint8)
+    for name in names:
+        sub, offset = dtype.fields[name][:2]
+        mask[offset : offset + sub.itemsize] = 0xFF
+    return mask.view(_word(dtype))
+
+
+def _word(dtype: np.dtype) -> type:
+    return next(w for w in (np.uint64, np.uint32, np.uint16, np.uint8) if dtype.itemsize % w().itemsize == 0)
+
+
+def _any_differs(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> bool:
+    """Whether a compared bit of some struct a[i] differs from b[i]: the raw words XORed under
+    the field mask, one pass over the arrays instead of one per field."""
+    w = _word(a.dtype)
+    x = np.bitwise_xor(a.view(w), b.view(w))
+    return bool(np.bitwise_and(x.reshape(len(a), -1), mask, out=x.reshape(len(a), -1)).any())
+
+
 class CLanes:
     """The C build's structs of every lane, in numpy arrays (``sil.layout``)."""
 
-    def __init__(self, build: Build, params: Sequence, b_real: type) -> None:
+    def __init__(self, build: Build, params: Sequence) -> None:
         self.build = build
         self.layout = Layout(build.ffi, build.max_neighbours)
         n = len(params)
@@ -86,7 +107,8 @@ class CLanes:
         self.outputs = self.layout.array("busr_outputs", n)
         self.py_outputs = self.layout.array("busr_outputs", n)  # the reference's, laid out as the C's
         self.py_state = self.layout.array("busr_state", n)
-        self.real = b_real
+        self._output_mask = _field_mask(self.outputs.dtype, OUTPUT_FIELDS)
+        self._state_mask = _field_mask(self.state.dtype, STATE_FIELDS)
         self._pointers()
         for i in range(n):
             build.lib.busr_initial_state(self._s + i)
@@ -109,18 +131,18 @@ class CLanes:
         self._pointers()
 
     def put_inputs(self, inp, k_slots: int) -> None:
-        """The typed batch inputs into the C structs (raw values, no conversion)."""
-        n, t = self.n, self.real
+        """The typed batch inputs into the C structs (raw values: assignment casts the int64
+        lanes of fixed point to int32 exactly, they are in range; scalars broadcast)."""
         arr = self.inputs
         for name in INPUT_REALS:
             col = arr[name]
             for a, v in enumerate(getattr(inp, name)):
-                col[:, a] = np.broadcast_to(np.asarray(v).astype(t), (n,))
-        arr["yaw"] = np.broadcast_to(np.asarray(inp.yaw).astype(t), (n,))
+                col[:, a] = v
+        arr["yaw"] = inp.yaw
         nb = arr["neighbour_pos"]
         for j in range(k_slots):
             for a in range(3):
-                nb[:, j, a] = np.broadcast_to(np.asarray(inp.neighbour_pos[j][a]).astype(t), (n,))
+                nb[:, j, a] = inp.neighbour_pos[j][a]
 
     def step(self, call: str) -> None:
         lib = self.build.lib
@@ -144,6 +166,17 @@ class CLanes:
 
     def differences(self) -> np.ndarray:
         """(lanes,) how many output and state scalars differ between C and reference, as raw bits."""
+        if not any(
+            _any_differs(c_arr, py_arr, mask)
+            for c_arr, py_arr, mask in (
+                (self.outputs, self.py_outputs, self._output_mask),
+                (self.state, self.py_state, self._state_mask),
+            )
+        ):
+            return np.zeros(self.n, dtype=np.int64)
+        return self._count_differences()
+
+    def _count_differences(self) -> np.ndarray:
         lay = self.layout
         per_lane = np.zeros(self.n, dtype=np.int64)
         for cname, c_arr, py_arr, names in (
@@ -199,7 +232,7 @@ def run_fleet(
     bb = make_batch(b, world.lanes)
     params = stack(bb, scalar_params)
     state = initial_state(bb)
-    c = CLanes(build, scalar_params, real_dtype(b))
+    c = CLanes(build, scalar_params)
     cmp_out = StructComparator(b, structs.OUTPUTS, "outputs", build.max_neighbours)
     cmp_state = StructComparator(b, structs.STATE, "state", build.max_neighbours)
     n_values = len(cmp_out.names) + len(cmp_state.names)
