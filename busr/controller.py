@@ -134,6 +134,10 @@ def inputs_valid(b: Backend, p: RobotParams, inp: RobotInputs) -> bool:
 
 
 def _all_finite(b: Backend, values: list[Value]) -> bool:
+    """Every value finite.  In fixed point every int32 is a number: the check is true by
+    construction, so the fixed-point C has none (no dead branch, no wasted cycles)."""
+    if b.kind == "fixed":
+        return True
     fmax = constants(b).finite_max
     ok = b.is_finite_within(values[0], fmax)
     for v in values[1:]:

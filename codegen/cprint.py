@@ -524,23 +524,26 @@ def _writes(s: Any) -> set[int]:
 
 
 def _wrap(line: str, pad: str, width: int = 110) -> str:
-    """Break a long statement: after a comma (the shallowest that fits) or before & / |."""
+    """Break a long statement: before the last & / | that fits (the shallowest), else after a
+    comma (the shallowest that fits, one level deeper allowed for a fuller line)."""
     cont = pad + INDENT * 2
     out: list[str] = []
     rest = line
     limit = width
     while len(rest) > limit:
-        best, best_depth, depth = -1, 1 << 30, 0
+        comma, comma_depth, depth = -1, 1 << 30, 0
+        op, op_depth = -1, 1 << 30
         for i, ch in enumerate(rest[:limit]):
             if ch == "(":
                 depth += 1
             elif ch == ")":
                 depth -= 1
-            elif ch == "," and i + 1 < len(rest) and depth <= best_depth + 1:
-                if depth <= best_depth or i > best:
-                    best, best_depth = i + 1, min(depth, best_depth)
-            elif rest.startswith((" & ", " | "), i) and depth <= best_depth:
-                best, best_depth = i, depth
+            elif ch == "," and i + 1 < len(rest) and depth <= comma_depth + 1:
+                if depth <= comma_depth or i > comma:
+                    comma, comma_depth = i + 1, min(depth, comma_depth)
+            elif rest.startswith((" & ", " | "), i) and depth <= op_depth:
+                op, op_depth = i, depth
+        best = op if op > len(cont) and op_depth <= comma_depth else comma
         if best <= len(cont):
             break
         out.append(rest[:best].rstrip())

@@ -70,8 +70,9 @@ int busr_inputs_valid(const busr_params *p, const busr_inputs *inp)
             & busr_within(inp->leader_pos[0], p->pos_limit) & busr_within(inp->leader_pos[1], p->pos_limit)
             & busr_within(inp->leader_pos[2], p->pos_limit);
     for (int32_t j = 0; j < p->n_neighbours; ++j) {
-        ok = ok & busr_within(inp->neighbour_pos[j][0], p->pos_limit) & busr_within(inp->neighbour_pos[j][1],
-                p->pos_limit) & busr_within(inp->neighbour_pos[j][2], p->pos_limit);
+        ok = ok & busr_within(inp->neighbour_pos[j][0], p->pos_limit)
+                & busr_within(inp->neighbour_pos[j][1], p->pos_limit)
+                & busr_within(inp->neighbour_pos[j][2], p->pos_limit);
     }
     const int ok_2 = ok & busr_within(inp->vel[0], p->vel_limit) & busr_within(inp->vel[1], p->vel_limit)
             & busr_within(inp->vel[2], p->vel_limit) & busr_within(inp->leader_vel[0], p->vel_limit)
@@ -239,64 +240,42 @@ void busr_step(const busr_params *p, busr_state *s, const busr_inputs *inp, busr
             z2[1] = s->leso_z2[1];
             z2[2] = s->leso_z2[2];
         }
-        const int32_t t1 = (al.saturation == 0) ? 0 : 1;
-        const int ok = busr_within(vd[0], BUSR_K_FINITE_MAX) & busr_within(vd[1], BUSR_K_FINITE_MAX)
-                & busr_within(vd[2], BUSR_K_FINITE_MAX) & busr_within(tau[0], BUSR_K_FINITE_MAX)
-                & busr_within(tau[1], BUSR_K_FINITE_MAX) & busr_within(tau[2], BUSR_K_FINITE_MAX)
-                & busr_within(al.thrust[0], BUSR_K_FINITE_MAX) & busr_within(al.thrust[1], BUSR_K_FINITE_MAX)
-                & busr_within(al.thrust[2], BUSR_K_FINITE_MAX) & busr_within(al.thrust[3], BUSR_K_FINITE_MAX)
-                & busr_within(al.servo[0], BUSR_K_FINITE_MAX) & busr_within(al.servo[1], BUSR_K_FINITE_MAX)
-                & busr_within(al.servo[2], BUSR_K_FINITE_MAX) & busr_within(al.servo[3], BUSR_K_FINITE_MAX)
-                & busr_within(al.achieved[0], BUSR_K_FINITE_MAX) & busr_within(al.achieved[1],
-                BUSR_K_FINITE_MAX) & busr_within(al.achieved[2], BUSR_K_FINITE_MAX) & busr_within(td_x1[0],
-                BUSR_K_FINITE_MAX) & busr_within(td_x1[1], BUSR_K_FINITE_MAX) & busr_within(td_x1[2],
-                BUSR_K_FINITE_MAX) & busr_within(z1[0], BUSR_K_FINITE_MAX) & busr_within(z1[1],
-                BUSR_K_FINITE_MAX) & busr_within(z1[2], BUSR_K_FINITE_MAX) & busr_within(z2[0],
-                BUSR_K_FINITE_MAX) & busr_within(z2[1], BUSR_K_FINITE_MAX) & busr_within(z2[2],
-                BUSR_K_FINITE_MAX) & busr_within(integral[0], BUSR_K_FINITE_MAX) & busr_within(integral[1],
-                BUSR_K_FINITE_MAX) & busr_within(integral[2], BUSR_K_FINITE_MAX) & busr_within(al.servo[0],
-                BUSR_K_FINITE_MAX) & busr_within(al.servo[1], BUSR_K_FINITE_MAX) & busr_within(al.servo[2],
-                BUSR_K_FINITE_MAX) & busr_within(al.servo[3], BUSR_K_FINITE_MAX);
-        if (ok) {
-            out->vel_desired[0] = vd[0];
-            out->vel_desired[1] = vd[1];
-            out->vel_desired[2] = vd[2];
-            out->tau[0] = tau[0];
-            out->tau[1] = tau[1];
-            out->tau[2] = tau[2];
-            out->thrust[0] = al.thrust[0];
-            out->thrust[1] = al.thrust[1];
-            out->thrust[2] = al.thrust[2];
-            out->thrust[3] = al.thrust[3];
-            out->servo[0] = al.servo[0];
-            out->servo[1] = al.servo[1];
-            out->servo[2] = al.servo[2];
-            out->servo[3] = al.servo[3];
-            out->achieved[0] = al.achieved[0];
-            out->achieved[1] = al.achieved[1];
-            out->achieved[2] = al.achieved[2];
-            out->saturation = al.saturation;
-            out->fault = 0;
-            s->td_x1[0] = td_x1[0];
-            s->td_x1[1] = td_x1[1];
-            s->td_x1[2] = td_x1[2];
-            s->leso_z1[0] = z1[0];
-            s->leso_z1[1] = z1[1];
-            s->leso_z1[2] = z1[2];
-            s->leso_z2[0] = z2[0];
-            s->leso_z2[1] = z2[1];
-            s->leso_z2[2] = z2[2];
-            s->pid_integral[0] = integral[0];
-            s->pid_integral[1] = integral[1];
-            s->pid_integral[2] = integral[2];
-            s->servo[0] = al.servo[0];
-            s->servo[1] = al.servo[1];
-            s->servo[2] = al.servo[2];
-            s->servo[3] = al.servo[3];
-            s->saturated = t1;
-        } else {
-            busr_safe_outputs(BUSR_FAULT_NUMERIC, out);
-        }
+        out->vel_desired[0] = vd[0];
+        out->vel_desired[1] = vd[1];
+        out->vel_desired[2] = vd[2];
+        out->tau[0] = tau[0];
+        out->tau[1] = tau[1];
+        out->tau[2] = tau[2];
+        out->thrust[0] = al.thrust[0];
+        out->thrust[1] = al.thrust[1];
+        out->thrust[2] = al.thrust[2];
+        out->thrust[3] = al.thrust[3];
+        out->servo[0] = al.servo[0];
+        out->servo[1] = al.servo[1];
+        out->servo[2] = al.servo[2];
+        out->servo[3] = al.servo[3];
+        out->achieved[0] = al.achieved[0];
+        out->achieved[1] = al.achieved[1];
+        out->achieved[2] = al.achieved[2];
+        out->saturation = al.saturation;
+        out->fault = 0;
+        s->td_x1[0] = td_x1[0];
+        s->td_x1[1] = td_x1[1];
+        s->td_x1[2] = td_x1[2];
+        s->leso_z1[0] = z1[0];
+        s->leso_z1[1] = z1[1];
+        s->leso_z1[2] = z1[2];
+        s->leso_z2[0] = z2[0];
+        s->leso_z2[1] = z2[1];
+        s->leso_z2[2] = z2[2];
+        s->pid_integral[0] = integral[0];
+        s->pid_integral[1] = integral[1];
+        s->pid_integral[2] = integral[2];
+        s->servo[0] = al.servo[0];
+        s->servo[1] = al.servo[1];
+        s->servo[2] = al.servo[2];
+        s->servo[3] = al.servo[3];
+        s->saturated = (al.saturation == 0) ? 0 : 1;
     } else {
         busr_safe_outputs(BUSR_FAULT_INPUT, out);
     }

@@ -70,8 +70,9 @@ int busr_inputs_valid(const busr_params *p, const busr_inputs *inp)
             & busr_within(inp->leader_pos[0], p->pos_limit) & busr_within(inp->leader_pos[1], p->pos_limit)
             & busr_within(inp->leader_pos[2], p->pos_limit);
     for (int32_t j = 0; j < p->n_neighbours; ++j) {
-        ok = ok & busr_within(inp->neighbour_pos[j][0], p->pos_limit) & busr_within(inp->neighbour_pos[j][1],
-                p->pos_limit) & busr_within(inp->neighbour_pos[j][2], p->pos_limit);
+        ok = ok & busr_within(inp->neighbour_pos[j][0], p->pos_limit)
+                & busr_within(inp->neighbour_pos[j][1], p->pos_limit)
+                & busr_within(inp->neighbour_pos[j][2], p->pos_limit);
     }
     const int ok_2 = ok & busr_within(inp->vel[0], p->vel_limit) & busr_within(inp->vel[1], p->vel_limit)
             & busr_within(inp->vel[2], p->vel_limit) & busr_within(inp->leader_vel[0], p->vel_limit)
@@ -247,16 +248,17 @@ void busr_step(const busr_params *p, busr_state *s, const busr_inputs *inp, busr
                 & busr_within(al.thrust[2], BUSR_K_FINITE_MAX) & busr_within(al.thrust[3], BUSR_K_FINITE_MAX)
                 & busr_within(al.servo[0], BUSR_K_FINITE_MAX) & busr_within(al.servo[1], BUSR_K_FINITE_MAX)
                 & busr_within(al.servo[2], BUSR_K_FINITE_MAX) & busr_within(al.servo[3], BUSR_K_FINITE_MAX)
-                & busr_within(al.achieved[0], BUSR_K_FINITE_MAX) & busr_within(al.achieved[1],
-                BUSR_K_FINITE_MAX) & busr_within(al.achieved[2], BUSR_K_FINITE_MAX) & busr_within(td_x1[0],
-                BUSR_K_FINITE_MAX) & busr_within(td_x1[1], BUSR_K_FINITE_MAX) & busr_within(td_x1[2],
-                BUSR_K_FINITE_MAX) & busr_within(z1[0], BUSR_K_FINITE_MAX) & busr_within(z1[1],
-                BUSR_K_FINITE_MAX) & busr_within(z1[2], BUSR_K_FINITE_MAX) & busr_within(z2[0],
-                BUSR_K_FINITE_MAX) & busr_within(z2[1], BUSR_K_FINITE_MAX) & busr_within(z2[2],
-                BUSR_K_FINITE_MAX) & busr_within(integral[0], BUSR_K_FINITE_MAX) & busr_within(integral[1],
-                BUSR_K_FINITE_MAX) & busr_within(integral[2], BUSR_K_FINITE_MAX) & busr_within(al.servo[0],
-                BUSR_K_FINITE_MAX) & busr_within(al.servo[1], BUSR_K_FINITE_MAX) & busr_within(al.servo[2],
-                BUSR_K_FINITE_MAX) & busr_within(al.servo[3], BUSR_K_FINITE_MAX);
+                & busr_within(al.achieved[0], BUSR_K_FINITE_MAX)
+                & busr_within(al.achieved[1], BUSR_K_FINITE_MAX)
+                & busr_within(al.achieved[2], BUSR_K_FINITE_MAX) & busr_within(td_x1[0], BUSR_K_FINITE_MAX)
+                & busr_within(td_x1[1], BUSR_K_FINITE_MAX) & busr_within(td_x1[2], BUSR_K_FINITE_MAX)
+                & busr_within(z1[0], BUSR_K_FINITE_MAX) & busr_within(z1[1], BUSR_K_FINITE_MAX)
+                & busr_within(z1[2], BUSR_K_FINITE_MAX) & busr_within(z2[0], BUSR_K_FINITE_MAX)
+                & busr_within(z2[1], BUSR_K_FINITE_MAX) & busr_within(z2[2], BUSR_K_FINITE_MAX)
+                & busr_within(integral[0], BUSR_K_FINITE_MAX) & busr_within(integral[1], BUSR_K_FINITE_MAX)
+                & busr_within(integral[2], BUSR_K_FINITE_MAX) & busr_within(al.servo[0], BUSR_K_FINITE_MAX)
+                & busr_within(al.servo[1], BUSR_K_FINITE_MAX) & busr_within(al.servo[2], BUSR_K_FINITE_MAX)
+                & busr_within(al.servo[3], BUSR_K_FINITE_MAX);
         if (ok) {
             out->vel_desired[0] = vd[0];
             out->vel_desired[1] = vd[1];
