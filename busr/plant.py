@@ -50,29 +50,46 @@ class Plant:
         self.disturbance = disturbance  # t -> (n, 4) forces Omega_f (N, N m)
         self.limits = limits
         self._yaw_trig = _CosSin()
+        # per-axis coefficients as (4, 1) columns, or (4, n) rows when each robot has its own
+        self._rows = tuple(
+            np.ascontiguousarray(c.T) if c.ndim == 2 else c[:, None] for c in (self.a1, self.a2, self.b)
+        )
 
     def derivative(self, x: np.ndarray, tau: np.ndarray, t: float) -> np.ndarray:
         """d/dt of the (n, 8) state under body forces tau (n, 4) at time t."""
-        th = x[:, 3]
-        vel = x[:, 4:8]
-        c, s = self._yaw_trig(th)
-        dx = np.empty_like(x)
-        dx[:, 0] = c * vel[:, 0] - s * vel[:, 1]  # eq. 3-4, eta' = J(theta) v
-        dx[:, 1] = s * vel[:, 0] + c * vel[:, 1]
-        dx[:, 2] = vel[:, 2]
-        dx[:, 3] = vel[:, 3]
-        dx[:, 4:8] = self.a1 * vel + self.a2 * vel * vel + self.b * (tau + self.disturbance(t))  # eq. 19
+        return self.rates(np.ascontiguousarray(x.T), np.ascontiguousarray(tau.T), t).T
+
+    def rates(self, xt: np.ndarray, tau_t: np.ndarray, t: float | np.ndarray) -> np.ndarray:
+        """``derivative`` with robots along the last axis: the (8, n) state, (4, n) forces (every
+        state variable a contiguous row, so numpy runs each op as one loop over the robots)."""
+        c, s = self._yaw_trig(xt[3])
+        u, v = xt[4], xt[5]
+        dx = np.empty_like(xt)
+        dx[0] = c * u - s * v  # eq. 3-4, eta' = J(theta) v
+        dx[1] = s * u + c * v
+        dx[2] = xt[6]
+        dx[3] = xt[7]
+        vel = xt[4:8]
+        a1, a2, b = self._rows
+        dx[4:8] = a1 * vel + a2 * vel * vel + b * (tau_t + self.disturbance(t).T)  # eq. 19
         return dx
+
+    def rk4(
+        self, xt: np.ndarray, tau_t: np.ndarray, t: float | np.ndarray, h: float | np.ndarray
+    ) -> np.ndarray:
+        """One classical RK4 step of the (8, n) state with the (4, n) forces held (``rates``);
+        ``h`` and ``t`` may be per robot (n,)."""
+        with np.errstate(all="ignore"):  # overflow is reported by the caller, as a divergence
+            k1 = self.rates(xt, tau_t, t)
+            k2 = self.rates(xt + 0.5 * h * k1, tau_t, t + 0.5 * h)
+            k3 = self.rates(xt + 0.5 * h * k2, tau_t, t + 0.5 * h)
+            k4 = self.rates(xt + h * k3, tau_t, t + h)
+            return xt + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
     def step(self, x: np.ndarray, tau: np.ndarray, t: float, h: float) -> np.ndarray:
         """One classical RK4 step of length h with tau held; DivergenceError if the new state is
         not finite or leaves ``limits``."""
-        with np.errstate(all="ignore"):  # overflow is reported below, as a divergence
-            k1 = self.derivative(x, tau, t)
-            k2 = self.derivative(x + 0.5 * h * k1, tau, t + 0.5 * h)
-            k3 = self.derivative(x + 0.5 * h * k2, tau, t + 0.5 * h)
-            k4 = self.derivative(x + h * k3, tau, t + h)
-            nxt = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        nxt = np.ascontiguousarray(self.rk4(np.ascontiguousarray(x.T), np.ascontiguousarray(tau.T), t, h).T)
         check_state(nxt, int(round((t + h) / h)), t + h, self.limits)
         return nxt
 

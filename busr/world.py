@@ -197,24 +197,16 @@ class World:
     def step(self, k: int, tau: np.ndarray) -> dict[int, DivergenceError]:
         """One RK4 step of every plant under body forces ``tau`` (L, 3); returns the runs that
         diverged (run index -> the error a single run would raise)."""
-        forces = np.zeros((self.lanes, 4))
-        forces[:, 0:3] = tau
-        t, h = self.time(k), self.h
-        hc = h[:, None] if isinstance(h, np.ndarray) else h
-        p = self.plant
-        x = self.x
-        with np.errstate(all="ignore"):  # overflow is reported below, as a divergence
-            k1 = p.derivative(x, forces, t)
-            k2 = p.derivative(x + 0.5 * hc * k1, forces, t + 0.5 * h)
-            k3 = p.derivative(x + 0.5 * hc * k2, forces, t + 0.5 * h)
-            k4 = p.derivative(x + hc * k3, forces, t + h)
-            nxt = x + (hc / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        forces_t = np.zeros((4, self.lanes))
+        forces_t[0:3] = tau.T
+        nxt_t = self.plant.rk4(np.ascontiguousarray(self.x.T), forces_t, self.time(k), self.h)
+        nxt = np.ascontiguousarray(nxt_t.T)
         self.x = nxt
-        bad = ~np.isfinite(nxt).all(axis=1)
+        bad = ~np.logical_and.reduce(np.isfinite(nxt_t), axis=0)
         if self.limits:
             with np.errstate(invalid="ignore"):
-                bad |= (np.abs(nxt[:, 0:3]) > self.pos_limit).any(axis=1)
-                bad |= (np.abs(nxt[:, 4:7]) > self.vel_limit).any(axis=1)
+                bad |= np.logical_or.reduce(np.abs(nxt_t[0:3]) > self.pos_limit.T, axis=0)
+                bad |= np.logical_or.reduce(np.abs(nxt_t[4:7]) > self.vel_limit.T, axis=0)
         if not bad.any():
             return {}
         out = {}
