@@ -31,14 +31,16 @@ SQRT2 = math.sqrt(2.0)
 def thruster_forces(thrust: np.ndarray, servo: np.ndarray) -> np.ndarray:
     """(n, 3) body forces of (n, 4) thrusts and servo angles: ``busr.plant.thruster_force``
     robot by robot (numpy's float64 cos and sin are libm's, checked by the tests)."""
+    thrust_t, servo_t = np.ascontiguousarray(thrust.T), np.ascontiguousarray(servo.T)
+    cos, sin = np.cos(servo_t), np.sin(servo_t)
     fu = np.zeros(thrust.shape[0])
     fv = np.zeros(thrust.shape[0])
     fw = np.zeros(thrust.shape[0])
     for i in range(4):
-        fx = thrust[:, i] * np.cos(servo[:, i])
+        fx = thrust_t[i] * cos[i]
         fu = fu + SURGE_SIGN[i] * fx
         fv = fv + SWAY_SIGN[i] * fx
-        fw = fw + thrust[:, i] * np.sin(servo[:, i])
+        fw = fw + thrust_t[i] * sin[i]
     return np.stack([fu / SQRT2, fv / SQRT2, fw], axis=1)
 
 
