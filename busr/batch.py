@@ -34,7 +34,6 @@ from typing import Any
 
 import numpy as np
 
-from busr.constants import constants
 from busr.numeric import F32, F64, INT32_MAX, INT32_MIN, Backend, Fixed, Value
 
 _any = np.logical_or.reduce  # the ufunc reductions themselves: ndarray.any/max add a Python layer
@@ -210,7 +209,6 @@ class BatchFloat(Batch):
         self.dtype = np.float64 if isinstance(inner, F64) else np.float32
         self.uint = np.uint64 if self.dtype is np.float64 else np.uint32
         self._half = self.dtype(0.5)
-        self._finite_max = constants(inner).finite_max
 
     add = staticmethod(np.add)
     sub = staticmethod(np.subtract)
@@ -237,11 +235,6 @@ class BatchFloat(Batch):
 
     def mul_int(self, a: Value, k: Any) -> Value:
         return np.multiply(a, np.asarray(k).astype(self.dtype))
-
-    def is_finite_within(self, a: Value, limit: Value) -> Any:
-        if limit is self._finite_max:  # |a| <= the largest finite value: exactly isfinite(a)
-            return np.isfinite(a)
-        return np.less_equal(np.abs(a), limit)
 
     def round_to_int(self, a: Value) -> Any:
         m = np.add(np.abs(a), self._half).astype(np.int64)

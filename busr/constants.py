@@ -46,7 +46,6 @@ class Constants:
     half_pi_hi: Value  # Cody-Waite split of pi/2: k * half_pi_hi is exact for |k| < 2**10
     half_pi_lo: Value
     tan_pi_8: Value  # atan argument reduction threshold
-    finite_max: Value  # largest finite value of the type: |x| <= finite_max rejects inf/NaN
     sin_coeffs: tuple[Value, ...]  # -1/3!, 1/5!, ... (Taylor, on |r| <= pi/4)
     cos_coeffs: tuple[Value, ...]  # -1/2!, 1/4!, ...
     atan_coeffs: tuple[Value, ...]  # -1/3, 1/5, ... (Taylor, on |t| <= tan(pi/8))
@@ -61,12 +60,6 @@ def _cody_waite_hi(x: float, precision_bits: int) -> float:
     exponent = math.frexp(x)[1]
     scale = 2.0 ** (keep - exponent)
     return math.floor(x * scale) / scale
-
-
-def _finite_max(b: Backend) -> Value:
-    if b.kind == "fixed":
-        return b.from_bits(0x7FFFFFFF)
-    return b.from_bits(0x7FEFFFFFFFFFFFFF if b.bits_width == 64 else 0x7F7FFFFF)
 
 
 def _build(b: Backend) -> Constants:
@@ -95,7 +88,6 @@ def _build(b: Backend) -> Constants:
         half_pi_hi=hi_c,
         half_pi_lo=c(lo),
         tan_pi_8=c(tan_pi_8),
-        finite_max=_finite_max(b),
         sin_coeffs=tuple(c((-1) ** (n + 1) / math.factorial(3 + 2 * n)) for n in range(n_sin)),
         cos_coeffs=tuple(c((-1) ** (n + 1) / math.factorial(2 + 2 * n)) for n in range(n_cos)),
         atan_coeffs=tuple(c((-1) ** (n + 1) / (3 + 2 * n)) for n in range(n_atan)),

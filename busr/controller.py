@@ -134,15 +134,16 @@ def inputs_valid(b: Backend, p: RobotParams, inp: RobotInputs) -> bool:
 
 
 def _all_finite(b: Backend, values: list[Value]) -> bool:
-    """Every value finite.  In fixed point every int32 is a number: the check is true by
-    construction, so the fixed-point C has none (no dead branch, no wasted cycles)."""
+    """Every value finite, branch-free in two ops per value: x - x is 0 for every finite x and
+    NaN for an infinity or a NaN, so the sum of the differences is 0 exactly when all are finite
+    (the check's terms cannot overflow).  In fixed point every int32 is a number: the check is
+    true by construction, so the fixed-point C has none."""
     if b.kind == "fixed":
         return True
-    fmax = constants(b).finite_max
-    ok = b.is_finite_within(values[0], fmax)
+    acc = b.sub(values[0], values[0])
     for v in values[1:]:
-        ok = b.land(ok, b.is_finite_within(v, fmax))
-    return ok
+        acc = b.add(acc, b.sub(v, v))
+    return b.eq(acc, constants(b).zero)
 
 
 @block

@@ -76,6 +76,9 @@ C_KEYWORDS = frozenset(
     ]
 )
 INDENT = "    "
+MAX_NESTING = 8
+"""Calls nested deeper than this inside one statement get a name of their own (readability)."""
+
 # Truth values are ints 0 / 1 and printed expressions have no side effects, so the reference's
 # land / lor print as & / |: the validity and finiteness checks evaluate every term, branch-free
 # and in constant time; the decisions they feed are the C's ``if``s and ``?:``s.
@@ -275,20 +278,28 @@ class _FunctionPrinter:
                 for r in self._roots(s):
                     visit(r, ("stmt", blk, i))
         final: dict[int, tuple[Block, int]] = {}
+        depth: dict[int, int] = {}  # nesting of an inlined value inside the statement it joins
         for node in reversed(order):
             us = users.get(id(node), [])
             where = pos[id(node)]
             final[id(node)] = where
+            depth[id(node)] = 0
             if len(us) != 1:
                 continue
             u = us[0]
             if node.name is not None and not self._same_name_use(node, u):
+                continue
+            if node.name is not None and u[0] == "node":
+                continue  # a rebinding chain (acc = f(acc, ...)): one statement per step
+            level = 1 if u[0] == "stmt" else depth[id(u[1])] + 1
+            if level > MAX_NESTING:
                 continue
             target = (u[1], u[2]) if u[0] == "stmt" else final[id(u[1])]
             if target[0] is not where[0] or self._hazard(node, where[0], where[1], target[1]):
                 continue
             self.inline.add(id(node))
             final[id(node)] = target
+            depth[id(node)] = level
 
     @staticmethod
     def _same_name_use(node: Op, user: Any) -> bool:

@@ -51,9 +51,11 @@ busr_real busr_minimal_base(busr_real cot_chi_max, busr_real f_x_min, const busr
         busr_real fz)
 {
     const busr_real need = busr_max(busr_mul(cot_chi_max, busr_abs(fz)), f_x_min);
-    const busr_real base = busr_max(busr_max(busr_max(busr_sub(need, offsets[0]), busr_sub(need, offsets[1])),
-            busr_sub(need, offsets[2])), busr_sub(need, offsets[3]));
-    return base;
+    const busr_real base = busr_sub(need, offsets[0]);
+    const busr_real base_2 = busr_max(base, busr_sub(need, offsets[1]));
+    const busr_real base_3 = busr_max(base_2, busr_sub(need, offsets[2]));
+    const busr_real base_4 = busr_max(base_3, busr_sub(need, offsets[3]));
+    return base_4;
 }
 
 /* Servo slew limit: the commanded angle moves towards target by at most step_max per step. */
@@ -69,25 +71,33 @@ void busr_force_of(const busr_real thrust[4], const busr_real servo[4], busr_rea
     busr_real c;
     busr_sincos(servo[0], &s, &c);
     const busr_real fx = busr_mul(thrust[0], c);
+    const busr_real fu = busr_sub(BUSR_K_ZERO, fx);
+    const busr_real fv = busr_sub(BUSR_K_ZERO, fx);
+    const busr_real fw = busr_add(BUSR_K_ZERO, busr_mul(thrust[0], s));
     busr_real s_2;
     busr_real c_2;
     busr_sincos(servo[1], &s_2, &c_2);
     const busr_real fx_2 = busr_mul(thrust[1], c_2);
+    const busr_real fu_2 = busr_add(fu, fx_2);
+    const busr_real fv_2 = busr_sub(fv, fx_2);
+    const busr_real fw_2 = busr_add(fw, busr_mul(thrust[1], s_2));
     busr_real s_3;
     busr_real c_3;
     busr_sincos(servo[2], &s_3, &c_3);
     const busr_real fx_3 = busr_mul(thrust[2], c_3);
+    const busr_real fu_3 = busr_add(fu_2, fx_3);
+    const busr_real fv_3 = busr_add(fv_2, fx_3);
+    const busr_real fw_3 = busr_add(fw_2, busr_mul(thrust[2], s_3));
     busr_real s_4;
     busr_real c_4;
     busr_sincos(servo[3], &s_4, &c_4);
     const busr_real fx_4 = busr_mul(thrust[3], c_4);
-    const busr_real fu = busr_sub(busr_add(busr_add(busr_sub(BUSR_K_ZERO, fx), fx_2), fx_3), fx_4);
-    const busr_real fv = busr_add(busr_add(busr_sub(busr_sub(BUSR_K_ZERO, fx), fx_2), fx_3), fx_4);
-    const busr_real fw = busr_add(busr_add(busr_add(busr_add(BUSR_K_ZERO, busr_mul(thrust[0], s)),
-            busr_mul(thrust[1], s_2)), busr_mul(thrust[2], s_3)), busr_mul(thrust[3], s_4));
-    out[0] = busr_mul(BUSR_K_INV_SQRT2, fu);
-    out[1] = busr_mul(BUSR_K_INV_SQRT2, fv);
-    out[2] = fw;
+    const busr_real fu_4 = busr_sub(fu_3, fx_4);
+    const busr_real fv_4 = busr_add(fv_3, fx_4);
+    const busr_real fw_4 = busr_add(fw_3, busr_mul(thrust[3], s_4));
+    out[0] = busr_mul(BUSR_K_INV_SQRT2, fu_4);
+    out[1] = busr_mul(BUSR_K_INV_SQRT2, fv_4);
+    out[2] = fw_4;
 }
 
 /*
@@ -98,19 +108,22 @@ void busr_force_of(const busr_real thrust[4], const busr_real servo[4], busr_rea
 void busr_apply_limits(const busr_alloc_params *p, const busr_real thrust[4], const busr_real servo[4],
         const busr_real servo_prev[4], busr_allocation *out)
 {
-    const busr_real peak = busr_max(busr_max(busr_max(thrust[0], thrust[1]), thrust[2]), thrust[3]);
+    const busr_real peak = busr_max(thrust[0], thrust[1]);
+    const busr_real peak_2 = busr_max(peak, thrust[2]);
+    const busr_real peak_3 = busr_max(peak_2, thrust[3]);
     busr_real scaled[4];
     int32_t saturation;
-    if (busr_gt(peak, p->f_max)) {
-        const busr_real scale = busr_div(p->f_max, peak);
-        const int32_t flags = (((busr_gt(thrust[0], p->f_max) ? 1 : 0)
-                | (busr_gt(thrust[1], p->f_max) ? 2 : 0)) | (busr_gt(thrust[2], p->f_max) ? 4 : 0))
-                | (busr_gt(thrust[3], p->f_max) ? 8 : 0);
+    if (busr_gt(peak_3, p->f_max)) {
+        const busr_real scale = busr_div(p->f_max, peak_3);
+        const int32_t flags = busr_gt(thrust[0], p->f_max) ? 1 : 0;
+        const int32_t flags_2 = flags | (busr_gt(thrust[1], p->f_max) ? 2 : 0);
+        const int32_t flags_3 = flags_2 | (busr_gt(thrust[2], p->f_max) ? 4 : 0);
+        const int32_t flags_4 = flags_3 | (busr_gt(thrust[3], p->f_max) ? 8 : 0);
         scaled[0] = busr_mul(thrust[0], scale);
         scaled[1] = busr_mul(thrust[1], scale);
         scaled[2] = busr_mul(thrust[2], scale);
         scaled[3] = busr_mul(thrust[3], scale);
-        saturation = flags;
+        saturation = flags_4;
     } else {
         scaled[0] = thrust[0];
         scaled[1] = thrust[1];
@@ -124,12 +137,14 @@ void busr_apply_limits(const busr_alloc_params *p, const busr_real thrust[4], co
         m = 0;
     } else {
         const int out_of_range = busr_gt(servo[0], p->chi_max) | busr_lt(servo[0], neg_chi_max);
+        const int32_t flags_5 = out_of_range ? 16 : 0;
         const int out_of_range_2 = busr_gt(servo[1], p->chi_max) | busr_lt(servo[1], neg_chi_max);
+        const int32_t flags_6 = flags_5 | (out_of_range_2 ? 32 : 0);
         const int out_of_range_3 = busr_gt(servo[2], p->chi_max) | busr_lt(servo[2], neg_chi_max);
+        const int32_t flags_7 = flags_6 | (out_of_range_3 ? 64 : 0);
         const int out_of_range_4 = busr_gt(servo[3], p->chi_max) | busr_lt(servo[3], neg_chi_max);
-        const int32_t flags_2 = (((out_of_range ? 16 : 0) | (out_of_range_2 ? 32 : 0))
-                | (out_of_range_3 ? 64 : 0)) | (out_of_range_4 ? 128 : 0);
-        m = flags_2;
+        const int32_t flags_8 = flags_7 | (out_of_range_4 ? 128 : 0);
+        m = flags_8;
     }
     const int32_t saturation_2 = saturation | m;
     const busr_real limited_thrust_0 = busr_clamp(scaled[0], BUSR_K_ZERO, p->f_max);

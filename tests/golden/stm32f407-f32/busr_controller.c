@@ -65,19 +65,25 @@ void busr_initial_state(busr_state *out)
 /* Every input finite and within its limit (all are checked). */
 int busr_inputs_valid(const busr_params *p, const busr_inputs *inp)
 {
-    int ok = busr_within(inp->yaw, p->yaw_limit) & busr_within(inp->pos[0], p->pos_limit)
-            & busr_within(inp->pos[1], p->pos_limit) & busr_within(inp->pos[2], p->pos_limit)
-            & busr_within(inp->leader_pos[0], p->pos_limit) & busr_within(inp->leader_pos[1], p->pos_limit)
-            & busr_within(inp->leader_pos[2], p->pos_limit);
+    const int ok = busr_within(inp->yaw, p->yaw_limit);
+    const int ok_2 = ok & busr_within(inp->pos[0], p->pos_limit);
+    const int ok_3 = ok_2 & busr_within(inp->pos[1], p->pos_limit);
+    const int ok_4 = ok_3 & busr_within(inp->pos[2], p->pos_limit);
+    const int ok_5 = ok_4 & busr_within(inp->leader_pos[0], p->pos_limit);
+    const int ok_6 = ok_5 & busr_within(inp->leader_pos[1], p->pos_limit);
+    int ok_7 = ok_6 & busr_within(inp->leader_pos[2], p->pos_limit);
     for (int32_t j = 0; j < p->n_neighbours; ++j) {
-        ok = ok & busr_within(inp->neighbour_pos[j][0], p->pos_limit)
-                & busr_within(inp->neighbour_pos[j][1], p->pos_limit)
-                & busr_within(inp->neighbour_pos[j][2], p->pos_limit);
+        const int ok_8 = ok_7 & busr_within(inp->neighbour_pos[j][0], p->pos_limit);
+        const int ok_9 = ok_8 & busr_within(inp->neighbour_pos[j][1], p->pos_limit);
+        ok_7 = ok_9 & busr_within(inp->neighbour_pos[j][2], p->pos_limit);
     }
-    const int ok_2 = ok & busr_within(inp->vel[0], p->vel_limit) & busr_within(inp->vel[1], p->vel_limit)
-            & busr_within(inp->vel[2], p->vel_limit) & busr_within(inp->leader_vel[0], p->vel_limit)
-            & busr_within(inp->leader_vel[1], p->vel_limit) & busr_within(inp->leader_vel[2], p->vel_limit);
-    return ok_2;
+    const int ok_10 = ok_7 & busr_within(inp->vel[0], p->vel_limit);
+    const int ok_11 = ok_10 & busr_within(inp->vel[1], p->vel_limit);
+    const int ok_12 = ok_11 & busr_within(inp->vel[2], p->vel_limit);
+    const int ok_13 = ok_12 & busr_within(inp->leader_vel[0], p->vel_limit);
+    const int ok_14 = ok_13 & busr_within(inp->leader_vel[1], p->vel_limit);
+    const int ok_15 = ok_14 & busr_within(inp->leader_vel[2], p->vel_limit);
+    return ok_15;
 }
 
 /* Zero thrust, neutral servos. */
@@ -241,25 +247,40 @@ void busr_step(const busr_params *p, busr_state *s, const busr_inputs *inp, busr
             z2[2] = s->leso_z2[2];
         }
         const int32_t t1 = (al.saturation == 0) ? 0 : 1;
-        const int ok = busr_within(vd[0], BUSR_K_FINITE_MAX) & busr_within(vd[1], BUSR_K_FINITE_MAX)
-                & busr_within(vd[2], BUSR_K_FINITE_MAX) & busr_within(tau[0], BUSR_K_FINITE_MAX)
-                & busr_within(tau[1], BUSR_K_FINITE_MAX) & busr_within(tau[2], BUSR_K_FINITE_MAX)
-                & busr_within(al.thrust[0], BUSR_K_FINITE_MAX) & busr_within(al.thrust[1], BUSR_K_FINITE_MAX)
-                & busr_within(al.thrust[2], BUSR_K_FINITE_MAX) & busr_within(al.thrust[3], BUSR_K_FINITE_MAX)
-                & busr_within(al.servo[0], BUSR_K_FINITE_MAX) & busr_within(al.servo[1], BUSR_K_FINITE_MAX)
-                & busr_within(al.servo[2], BUSR_K_FINITE_MAX) & busr_within(al.servo[3], BUSR_K_FINITE_MAX)
-                & busr_within(al.achieved[0], BUSR_K_FINITE_MAX)
-                & busr_within(al.achieved[1], BUSR_K_FINITE_MAX)
-                & busr_within(al.achieved[2], BUSR_K_FINITE_MAX) & busr_within(td_x1[0], BUSR_K_FINITE_MAX)
-                & busr_within(td_x1[1], BUSR_K_FINITE_MAX) & busr_within(td_x1[2], BUSR_K_FINITE_MAX)
-                & busr_within(z1[0], BUSR_K_FINITE_MAX) & busr_within(z1[1], BUSR_K_FINITE_MAX)
-                & busr_within(z1[2], BUSR_K_FINITE_MAX) & busr_within(z2[0], BUSR_K_FINITE_MAX)
-                & busr_within(z2[1], BUSR_K_FINITE_MAX) & busr_within(z2[2], BUSR_K_FINITE_MAX)
-                & busr_within(integral[0], BUSR_K_FINITE_MAX) & busr_within(integral[1], BUSR_K_FINITE_MAX)
-                & busr_within(integral[2], BUSR_K_FINITE_MAX) & busr_within(al.servo[0], BUSR_K_FINITE_MAX)
-                & busr_within(al.servo[1], BUSR_K_FINITE_MAX) & busr_within(al.servo[2], BUSR_K_FINITE_MAX)
-                & busr_within(al.servo[3], BUSR_K_FINITE_MAX);
-        if (ok) {
+        const busr_real acc = busr_sub(vd[0], vd[0]);
+        const busr_real acc_2 = busr_add(acc, busr_sub(vd[1], vd[1]));
+        const busr_real acc_3 = busr_add(acc_2, busr_sub(vd[2], vd[2]));
+        const busr_real acc_4 = busr_add(acc_3, busr_sub(tau[0], tau[0]));
+        const busr_real acc_5 = busr_add(acc_4, busr_sub(tau[1], tau[1]));
+        const busr_real acc_6 = busr_add(acc_5, busr_sub(tau[2], tau[2]));
+        const busr_real acc_7 = busr_add(acc_6, busr_sub(al.thrust[0], al.thrust[0]));
+        const busr_real acc_8 = busr_add(acc_7, busr_sub(al.thrust[1], al.thrust[1]));
+        const busr_real acc_9 = busr_add(acc_8, busr_sub(al.thrust[2], al.thrust[2]));
+        const busr_real acc_10 = busr_add(acc_9, busr_sub(al.thrust[3], al.thrust[3]));
+        const busr_real acc_11 = busr_add(acc_10, busr_sub(al.servo[0], al.servo[0]));
+        const busr_real acc_12 = busr_add(acc_11, busr_sub(al.servo[1], al.servo[1]));
+        const busr_real acc_13 = busr_add(acc_12, busr_sub(al.servo[2], al.servo[2]));
+        const busr_real acc_14 = busr_add(acc_13, busr_sub(al.servo[3], al.servo[3]));
+        const busr_real acc_15 = busr_add(acc_14, busr_sub(al.achieved[0], al.achieved[0]));
+        const busr_real acc_16 = busr_add(acc_15, busr_sub(al.achieved[1], al.achieved[1]));
+        const busr_real acc_17 = busr_add(acc_16, busr_sub(al.achieved[2], al.achieved[2]));
+        const busr_real acc_18 = busr_add(acc_17, busr_sub(td_x1[0], td_x1[0]));
+        const busr_real acc_19 = busr_add(acc_18, busr_sub(td_x1[1], td_x1[1]));
+        const busr_real acc_20 = busr_add(acc_19, busr_sub(td_x1[2], td_x1[2]));
+        const busr_real acc_21 = busr_add(acc_20, busr_sub(z1[0], z1[0]));
+        const busr_real acc_22 = busr_add(acc_21, busr_sub(z1[1], z1[1]));
+        const busr_real acc_23 = busr_add(acc_22, busr_sub(z1[2], z1[2]));
+        const busr_real acc_24 = busr_add(acc_23, busr_sub(z2[0], z2[0]));
+        const busr_real acc_25 = busr_add(acc_24, busr_sub(z2[1], z2[1]));
+        const busr_real acc_26 = busr_add(acc_25, busr_sub(z2[2], z2[2]));
+        const busr_real acc_27 = busr_add(acc_26, busr_sub(integral[0], integral[0]));
+        const busr_real acc_28 = busr_add(acc_27, busr_sub(integral[1], integral[1]));
+        const busr_real acc_29 = busr_add(acc_28, busr_sub(integral[2], integral[2]));
+        const busr_real acc_30 = busr_add(acc_29, busr_sub(al.servo[0], al.servo[0]));
+        const busr_real acc_31 = busr_add(acc_30, busr_sub(al.servo[1], al.servo[1]));
+        const busr_real acc_32 = busr_add(acc_31, busr_sub(al.servo[2], al.servo[2]));
+        const busr_real acc_33 = busr_add(acc_32, busr_sub(al.servo[3], al.servo[3]));
+        if (busr_eq(acc_33, BUSR_K_ZERO)) {
             out->vel_desired[0] = vd[0];
             out->vel_desired[1] = vd[1];
             out->vel_desired[2] = vd[2];

@@ -65,19 +65,25 @@ void busr_initial_state(busr_state *out)
 /* Every input finite and within its limit (all are checked). */
 int busr_inputs_valid(const busr_params *p, const busr_inputs *inp)
 {
-    int ok = busr_within(inp->yaw, p->yaw_limit) & busr_within(inp->pos[0], p->pos_limit)
-            & busr_within(inp->pos[1], p->pos_limit) & busr_within(inp->pos[2], p->pos_limit)
-            & busr_within(inp->leader_pos[0], p->pos_limit) & busr_within(inp->leader_pos[1], p->pos_limit)
-            & busr_within(inp->leader_pos[2], p->pos_limit);
+    const int ok = busr_within(inp->yaw, p->yaw_limit);
+    const int ok_2 = ok & busr_within(inp->pos[0], p->pos_limit);
+    const int ok_3 = ok_2 & busr_within(inp->pos[1], p->pos_limit);
+    const int ok_4 = ok_3 & busr_within(inp->pos[2], p->pos_limit);
+    const int ok_5 = ok_4 & busr_within(inp->leader_pos[0], p->pos_limit);
+    const int ok_6 = ok_5 & busr_within(inp->leader_pos[1], p->pos_limit);
+    int ok_7 = ok_6 & busr_within(inp->leader_pos[2], p->pos_limit);
     for (int32_t j = 0; j < p->n_neighbours; ++j) {
-        ok = ok & busr_within(inp->neighbour_pos[j][0], p->pos_limit)
-                & busr_within(inp->neighbour_pos[j][1], p->pos_limit)
-                & busr_within(inp->neighbour_pos[j][2], p->pos_limit);
+        const int ok_8 = ok_7 & busr_within(inp->neighbour_pos[j][0], p->pos_limit);
+        const int ok_9 = ok_8 & busr_within(inp->neighbour_pos[j][1], p->pos_limit);
+        ok_7 = ok_9 & busr_within(inp->neighbour_pos[j][2], p->pos_limit);
     }
-    const int ok_2 = ok & busr_within(inp->vel[0], p->vel_limit) & busr_within(inp->vel[1], p->vel_limit)
-            & busr_within(inp->vel[2], p->vel_limit) & busr_within(inp->leader_vel[0], p->vel_limit)
-            & busr_within(inp->leader_vel[1], p->vel_limit) & busr_within(inp->leader_vel[2], p->vel_limit);
-    return ok_2;
+    const int ok_10 = ok_7 & busr_within(inp->vel[0], p->vel_limit);
+    const int ok_11 = ok_10 & busr_within(inp->vel[1], p->vel_limit);
+    const int ok_12 = ok_11 & busr_within(inp->vel[2], p->vel_limit);
+    const int ok_13 = ok_12 & busr_within(inp->leader_vel[0], p->vel_limit);
+    const int ok_14 = ok_13 & busr_within(inp->leader_vel[1], p->vel_limit);
+    const int ok_15 = ok_14 & busr_within(inp->leader_vel[2], p->vel_limit);
+    return ok_15;
 }
 
 /* Zero thrust, neutral servos. */
