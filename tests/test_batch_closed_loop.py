@@ -11,14 +11,14 @@ import pytest
 
 from busr.cli import main
 from busr.numeric import Fixed, make_backend
-from busr.params import parse_config
+from busr.params import parse_config, robot_params
 from busr.plant import thruster_force
 from busr.scenario_files import EXAMPLES, load_scenario, shipped_scenarios
 from busr.simulate import simulate
 from busr.swarm import ring_config, ring_data
 from busr.world import thruster_forces
 from sil.build import build_numeric
-from sil.fleet import FleetRun, run_fleet
+from sil.fleet import CLanes, FleetRun, run_fleet
 from sil.runner import run_sil
 
 FIELDS = (
@@ -150,3 +150,25 @@ def test_ring_config_parses_edges_like_an_adjacency() -> None:
         adj[i - 1][j - 1] = 1.0
     dense["graph"]["adjacency"] = adj
     assert parse_config(dense, "dense").hears == cfg.hears
+
+
+@pytest.mark.parametrize("numeric", ["f64", "f32", "fixed"])
+def test_the_fleet_comparison_finds_one_flipped_bit_in_any_field_and_lane(numeric: str) -> None:
+    """The whole-struct word comparison counts exactly the scalars that differ, per lane, for a
+    single bit anywhere in any compared field (lowest and highest bit of its last scalar)."""
+    cfg = load_scenario("straight")
+    b = make_backend(numeric)
+    c = CLanes(build_numeric(numeric), [robot_params(cfg, b, i, "adrc", "limited") for i in range(cfg.n)])
+    assert not c.differences().any()
+    last = cfg.n - 1
+    for arr in (c.outputs, c.state):
+        for name in arr.dtype.names:
+            col = np.ascontiguousarray(arr[name]).reshape(cfg.n, -1)
+            raw = col.view(np.uint8).reshape(cfg.n, col.shape[1], -1)
+            for bit in (0, 8 * raw.shape[2] - 1):
+                raw[last, -1, bit // 8] ^= np.uint8(1 << (bit % 8))
+                arr[name] = col.reshape(arr[name].shape)
+                assert c.differences().tolist() == [0] * last + [1], (name, bit)
+                raw[last, -1, bit // 8] ^= np.uint8(1 << (bit % 8))
+                arr[name] = col.reshape(arr[name].shape)
+                assert not c.differences().any()
