@@ -28,7 +28,7 @@ from busr.world import World, thruster_forces
 from sil import layout as structs
 from sil.build import Build
 from sil.compare import Mismatch, StructComparator, bit_rows, first_mismatch
-from sil.layout import Layout, pack_params, real_dtype
+from sil.layout import Layout, pack, real_dtype
 from sil.runner import OUTPUT_FIELDS, STATE_FIELDS, RunResult, check_call
 
 INPUT_REALS = ("pos", "vel", "leader_pos", "leader_vel")
@@ -80,7 +80,7 @@ class CLanes:
         n = len(params)
         self.params = self.layout.array("busr_params", n)
         for i, p in enumerate(params):
-            pack_params(self.params, i, p)
+            pack(self.params, i, p)
         self.state = self.layout.array("busr_state", n)
         self.inputs = self.layout.array("busr_inputs", n)
         self.outputs = self.layout.array("busr_outputs", n)
