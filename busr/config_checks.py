@@ -50,6 +50,7 @@ def check(cfg: Config) -> None:
     _formation_within_limits(cfg)
     _plant_stable(cfg)
     _disturbances_finite(cfg)
+    _topology(cfg)
 
 
 def _robots_within_limits(cfg: Config) -> None:
@@ -160,3 +161,47 @@ def _disturbances_finite(cfg: Config) -> None:
                         f"{where}[{k}].period: {s.period:g} s is too short to evaluate over {end:g} s; "
                         "lengthen it"
                     )
+
+
+def _topology(cfg: Config) -> None:
+    """Every graph of ``[comms]`` (the schedule's, with its outages removed) reaches every robot
+    from the leader, or, with ``comms.dwell``, the graphs in force over every window of that
+    length do so together; a robot that no graph of the run reaches is refused either way."""
+    from busr.consensus import unreachable  # local: params imports this module
+
+    comms = cfg.comms
+    if comms is None:
+        return
+    segments = comms.segments(cfg.duration)
+    never = set(range(cfg.n))
+    for _, _, g in segments:
+        never &= set(unreachable(g, cfg.leader))
+    if never:
+        r = min(never) + 1
+        raise ConfigError(
+            f"comms.schedule: robot {r} is never reachable from the leader: no graph of the schedule "
+            "(outages removed) gives it a directed path; add a link to it or pin it (graph.leader)"
+        )
+    for k, (a, _, _) in enumerate(segments):
+        end = cfg.duration if comms.dwell is None else min(a + comms.dwell, cfg.duration)
+        union = [list(row) for row in segments[k][2]]
+        for b_start, _, g in segments[k + 1 :]:
+            if b_start >= end - METRICS_TOLERANCE or comms.dwell is None:
+                break
+            for i, row in enumerate(g):
+                union[i].extend(row)
+        lost = unreachable(union, cfg.leader)
+        if not lost:
+            continue
+        seg_end = segments[k][1]
+        if comms.dwell is None:
+            raise ConfigError(
+                f"comms.schedule: robot {lost[0] + 1} has no path from the leader over [{a:g}, {seg_end:g}) "
+                "s (the graph in force there, outages removed); fix the schedule or give comms.dwell, the "
+                "time over which the graphs together must reach every robot"
+            )
+        raise ConfigError(
+            f"comms.dwell: robot {lost[0] + 1} has no path from the leader in the graphs of "
+            f"[{a:g}, {end:g}) s taken together (dwell = {comms.dwell:g} s); lengthen comms.dwell or fix "
+            "the schedule"
+        )

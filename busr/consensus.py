@@ -9,6 +9,18 @@ import numpy as np
 
 from busr.numeric import Backend, Value
 from busr.record import block
+from busr.structs import CConstant
+
+MESSAGE_POSITION = CConstant(0, "BUSR_MESSAGE_POSITION", "a neighbour broadcasts its position (the paper)")
+MESSAGE_ERROR = CConstant(
+    1, "BUSR_MESSAGE_ERROR", "a neighbour broadcasts its error against its VS reference"
+)
+MESSAGES = {"position": MESSAGE_POSITION, "error": MESSAGE_ERROR}
+
+
+def fresh(b: Backend, max_age: Value, age: Value, valid: int) -> bool:
+    """A neighbour's last message counts: one was received and it is at most ``max_age`` old."""
+    return b.land(b.ieq(valid, 1), b.le(age, max_age))
 
 
 @block
@@ -21,27 +33,44 @@ def desired_velocity(
     pos: Sequence[Value],
     ref: Sequence[Value],
     ref_vel: Sequence[Value],
-    neighbour_pos: Sequence[Sequence[Value]],
+    neighbour_msg: Sequence[Sequence[Value]],
     neighbour_ref: Sequence[Sequence[Value]],
+    message: int,
+    max_age: Value,
+    age: Sequence[Value],
+    valid: Sequence[int],
 ) -> list[Value]:
     """Eq. 23, per RG axis a (all vectors in robot i's RG frame):
 
     v_d[a] = ref_vel[a] + k1[a] * ( -alpha (p[a] - ref[a])
                                     - sum_j a_ij ((p[a] - p_j[a]) - (ref[a] - ref_j[a])) )
 
-    over the n neighbours heard.  (The third line of eq. 23 prints z_rg-di for z_rg-refi: a
-    typo, read as the reference.)
+    over the n neighbours heard whose last message is fresh (received, age <= max_age).  With
+    BUSR_MESSAGE_POSITION the message is p_j as sent; with BUSR_MESSAGE_ERROR it is the
+    neighbour's own error e_j = p_j - ref_j as sent, and the term is (p[a] - ref[a]) - e_j[a]:
+    a delay then no longer biases a moving formation.  (The third line of eq. 23 prints z_rg-di
+    for z_rg-refi: a typo, read as the reference.)
     """
+    is_error = b.ieq(message, MESSAGE_ERROR)
     out = []
     for a in range(3):
 
         def neighbour_term(j: int, acc: Value, a: int = a) -> Value:
-            rel = b.sub(b.sub(pos[a], neighbour_pos[j][a]), b.sub(ref[a], neighbour_ref[j][a]))
-            return b.sub(acc, b.mul(weights[j], rel))
+            q = neighbour_msg[j][a]
+            rel_pos = b.sub(b.sub(pos[a], q), b.sub(ref[a], neighbour_ref[j][a]))
+            rel_err = b.sub(b.sub(pos[a], ref[a]), q)
+            rel = b.select(is_error, rel_err, rel_pos)
+            return b.select(fresh(b, max_age, age[j], valid[j]), b.sub(acc, b.mul(weights[j], rel)), acc)
 
         acc = b.fori(n, neighbour_term, b.neg(b.mul(alpha, b.sub(pos[a], ref[a]))))
         out.append(b.add(ref_vel[a], b.mul(k1[a], acc)))
     return out
+
+
+@block
+def fresh_count(b: Backend, max_age: Value, n: int, age: Sequence[Value], valid: Sequence[int]) -> int:
+    """How many of the n neighbours heard eq. 23 uses (their last message is fresh)."""
+    return b.fori(n, lambda j, used: b.iadd(used, b.select(fresh(b, max_age, age[j], valid[j]), 1, 0)), 0)
 
 
 def laplacian(adjacency: np.ndarray) -> np.ndarray:

@@ -12,6 +12,7 @@ from dataclasses import dataclass, fields
 
 from busr import adrc, consensus, frames, pid
 from busr.allocation import Allocation, AllocationParams, allocate
+from busr.consensus import MESSAGE_ERROR, MESSAGE_POSITION, MESSAGES  # noqa: F401
 from busr.constants import constants
 from busr.numeric import Backend, Value
 from busr.record import block
@@ -24,7 +25,7 @@ CONTROLLERS = {"adrc": ADRC, "pid": PID}
 
 FAULT_INPUT = CConstant(1, "BUSR_FAULT_INPUT", "an input is NaN, infinite or outside its limit")
 FAULT_NUMERIC = CConstant(2, "BUSR_FAULT_NUMERIC", "an output or state value came out non-finite")
-C_CONSTANTS = (ADRC, PID, FAULT_INPUT, FAULT_NUMERIC)
+C_CONSTANTS = (ADRC, PID, MESSAGE_POSITION, MESSAGE_ERROR, FAULT_INPUT, FAULT_NUMERIC)
 """Integer constants the C names (``#define`` in busr_types.h)."""
 
 
@@ -42,6 +43,8 @@ class RobotParams:
     n_neighbours: int = cfield(INT, (), "neighbours heard (<= BUSR_MAX_NEIGHBOURS)")
     neighbour_weight: tuple[Value, ...] = cfield(REAL, (MAXN,), "a_ij of each neighbour heard")
     neighbour_vertex: tuple[tuple[Value, Value], ...] = cfield(REAL, (MAXN, 2), "their vertices (eq. 21)")
+    message: int = cfield(INT, (), "BUSR_MESSAGE_POSITION or BUSR_MESSAGE_ERROR: what neighbours broadcast")
+    max_age: Value = cfield(REAL, (), "a message older than this (s) drops out of eq. 23")
     k1: tuple[Value, Value, Value] = cfield(REAL, (3,), "eq. 23 outer-loop gains (surge, sway, heave)")
     td_speed: tuple[Value, Value, Value] = cfield(REAL, (3,), "eq. 25 speed factor")
     l1: tuple[Value, Value, Value] = cfield(REAL, (3,), "eq. 26, 2 omega")
@@ -88,8 +91,10 @@ class RobotInputs:
     leader_pos: list[Value] = cfield(REAL, (3,), "virtual leader position at t_k (inertial)")
     leader_vel: list[Value] = cfield(REAL, (3,), "and velocity")
     neighbour_pos: list[list[Value]] = cfield(
-        REAL, (MAXN, 3), "as received, inertial (params.n_neighbours used)"
+        REAL, (MAXN, 3), "last message received, inertial: position, or error (BUSR_MESSAGE_ERROR)"
     )
+    neighbour_age: list[Value] = cfield(REAL, (MAXN,), "its age: now minus its send time stamp (s), >= 0")
+    neighbour_valid: list[int] = cfield(INT, (MAXN,), "1: a message was received, 0: none yet")
 
 
 @cstruct("busr_outputs", "Everything one step produces.")
@@ -100,7 +105,11 @@ class RobotOutputs:
     thrust: list[Value] = cfield(REAL, (4,), "F_1..F_4 (N)")
     servo: list[Value] = cfield(REAL, (4,), "chi_1..chi_4 (rad)")
     achieved: list[Value] = cfield(REAL, (3,), "B_X F (what the LESO is fed in limited mode)")
+    error: list[Value] = cfield(
+        REAL, (3,), "own position minus own VS reference, inertial (the BUSR_MESSAGE_ERROR broadcast)"
+    )
     saturation: int = cfield(INT, (), "allocation flags (bit i thrust i, bit 4+i servo i)")
+    neighbours_used: int = cfield(INT, (), "neighbours whose message was fresh enough for eq. 23")
     fault: int = cfield(INT, (), "BUSR_FAULT_* flags; nonzero means the safe output was given")
 
 
@@ -122,10 +131,14 @@ def inputs_valid(b: Backend, p: RobotParams, inp: RobotInputs) -> bool:
     for v in (*inp.pos, *inp.leader_pos):
         ok = b.land(ok, b.is_finite_within(v, p.pos_limit))
 
+    c = constants(b)
+
     def neighbour_ok(j: int, ok: bool) -> bool:
         for v in inp.neighbour_pos[j]:
             ok = b.land(ok, b.is_finite_within(v, p.pos_limit))
-        return ok
+        age, valid = inp.neighbour_age[j], inp.neighbour_valid[j]
+        ok = b.land(ok, b.land(b.ge(age, c.zero), b.is_finite_within(age, c.finite_max)))
+        return b.land(ok, b.lor(b.ieq(valid, 0), b.ieq(valid, 1)))
 
     ok = b.fori(p.n_neighbours, neighbour_ok, ok)
     for v in (*inp.vel, *inp.leader_vel):
@@ -145,7 +158,7 @@ def _all_finite(b: Backend, values: list[Value]) -> bool:
 def safe_outputs(b: Backend, fault: int) -> RobotOutputs:
     """Zero thrust, neutral servos."""
     z = constants(b).zero
-    return RobotOutputs([z] * 3, [z] * 3, [z] * 4, [z] * 4, [z] * 3, 0, fault)
+    return RobotOutputs([z] * 3, [z] * 3, [z] * 4, [z] * 4, [z] * 3, [z] * 3, 0, 0, fault)
 
 
 @block(writes={"s": 1})
@@ -182,10 +195,11 @@ def _checked_step(
     nref_rg = b.map_slots(n, lambda j: frames.to_rg(b, cos_t, sin_t, nref[j]))
 
     def adrc_demand() -> tuple[list[Value], list[Value], list[Value], list[Value]]:
-        # 3. consensus outer loop (eq. 23)
+        # 3. consensus outer loop (eq. 23), over the neighbours whose last message is fresh
         vd = consensus.desired_velocity(
-            b, p.k1, p.alpha, n, p.neighbour_weight, pos_rg, ref_rg, ref_vel_rg, npos_rg, nref_rg
-        )
+            b, p.k1, p.alpha, n, p.neighbour_weight, pos_rg, ref_rg, ref_vel_rg, npos_rg, nref_rg,
+            p.message, p.max_age, inp.neighbour_age, inp.neighbour_valid,
+        )  # fmt: skip
         vd = b.cond(p.limited, lambda: [b.clamp(v, b.neg(p.v_max), p.v_max) for v in vd], lambda: vd)
         # 4. three parallel first-order ADRCs (eq. 25, 27-28)
         td_x1, tau = [], []
@@ -226,7 +240,9 @@ def _checked_step(
         return z1, z2
 
     z1, z2 = b.cond(is_adrc, leso_update, lambda: (list(s.leso_z1), list(s.leso_z2)))
-    out = RobotOutputs(vd, tau, al.thrust, al.servo, al.achieved, al.saturation, 0)
+    error = [b.sub(inp.pos[a], ref[a]) for a in range(3)]
+    used = consensus.fresh_count(b, p.max_age, n, inp.neighbour_age, inp.neighbour_valid)
+    out = RobotOutputs(vd, tau, al.thrust, al.servo, al.achieved, error, al.saturation, used, 0)
     nxt = RobotState(td_x1, z1, z2, integral, al.servo, b.select(b.ieq(al.saturation, 0), 0, 1))
     return b.cond(
         _all_finite(b, output_values(out) + state_values(nxt)),

@@ -17,9 +17,10 @@ from typing import Any
 
 import numpy as np
 
+from busr import comms as comms_model
 from busr import config_checks, consensus, frames
 from busr.allocation import AllocationParams
-from busr.controller import CONTROLLERS, RobotParams
+from busr.controller import CONTROLLERS, MESSAGE_POSITION, MESSAGES, RobotParams
 from busr.errors import ConfigError
 from busr.faults import InputFault, parse_faults
 from busr.numeric import Backend, Value
@@ -92,6 +93,7 @@ class Config:
     robots: tuple[RobotConfig, ...]
     source: str = ""
     faults: tuple[InputFault, ...] = ()  # injected input faults ([[faults]], busr.faults)
+    comms: comms_model.Comms | None = None  # the link model ([comms]); None: ideal links
 
     @property
     def n(self) -> int:
@@ -214,6 +216,11 @@ class _Section:
 
     def section(self, key: str, required: bool = True) -> _Section:
         return _Section(self.raw(key, ... if required else {}), self._name(key))
+
+    @staticmethod
+    def section_of(data: Any, path: str) -> _Section:
+        """A table found inside this one (an element of an array of tables)."""
+        return _Section(data, path)
 
     def done(self) -> None:
         unknown = sorted(set(self.data) - self.used)
@@ -379,6 +386,10 @@ def parse_config(data: dict[str, Any], source: str = "") -> Config:
     if n <= HURWITZ_CHECK_MAX and consensus.hurwitz_margin(_dense(hears, n), leader) <= 0:
         raise ConfigError("graph: -(L + Q) is not Hurwitz")
 
+    comms = None
+    if top.has("comms"):
+        comms, hears = comms_model.parse_comms(top.section("comms"), n, hears, step, duration, _graph)
+
     trajectory = _trajectory(top.section("trajectory"))
 
     ad = top.section("adrc")
@@ -453,6 +464,7 @@ def parse_config(data: dict[str, Any], source: str = "") -> Config:
         robots=tuple(robots),
         source=source,
         faults=faults,
+        comms=comms,
     )
     config_checks.check(cfg)
     return cfg
@@ -513,6 +525,7 @@ PARAM_SOURCES = {
     "cot_chi_max": "allocation.chi_max_deg",
     "f_x_min": "allocation.f_x_min",
     "servo_step_max": "allocation.servo_rate_deg_s",
+    "max_age": "comms.max_age",
 }
 
 
@@ -617,6 +630,8 @@ def _robot_params(cfg: Config, b: Backend, i: int, controller: str, actuators: s
         n_neighbours=len(nb),
         neighbour_weight=tuple(c(w) for _, w in cfg.hears[i]),
         neighbour_vertex=tuple(vertex(j) for j in nb),
+        message=MESSAGES[cfg.comms.method] if cfg.comms else MESSAGE_POSITION,
+        max_age=c(cfg.comms.max_age if cfg.comms else comms_model.DEFAULT_MAX_AGE),
         k1=vec(ad["k1"]),
         td_speed=vec(ad["td_speed"]),
         l1=vec(2.0 * w for w in ad["bandwidth"]),

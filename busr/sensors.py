@@ -28,9 +28,13 @@ def make_inputs(
     leader_pos: Sequence[float],
     leader_vel: Sequence[float],
     neighbour_pos: Sequence[Sequence[float]],
+    neighbour_age: Sequence[float] | None = None,
+    neighbour_valid: Sequence[int] | None = None,
 ) -> RobotInputs:
-    """Typed inputs of one robot from float64 measurements and messages."""
+    """Typed inputs of one robot from float64 measurements and messages (ideal links unless
+    told: every message received, 0 s old)."""
     f = b.from_input
+    k = len(neighbour_pos)
     return RobotInputs(
         pos=[f(x) for x in pos],
         yaw=f(wrap_angle(yaw)),
@@ -38,4 +42,6 @@ def make_inputs(
         leader_pos=[f(x) for x in leader_pos],
         leader_vel=[f(x) for x in leader_vel],
         neighbour_pos=[[f(x) for x in q] for q in neighbour_pos],
+        neighbour_age=[f(x) for x in (neighbour_age if neighbour_age is not None else [0.0] * k)],
+        neighbour_valid=[int(v) for v in (neighbour_valid if neighbour_valid is not None else [1] * k)],
     )

@@ -19,6 +19,7 @@ from busr.batch import BatchFixed, make_batch
 from busr.controller import RobotOutputs, initial_state, step
 from busr.faults import apply_to_robot, by_step
 from busr.lanes import lane, reals, stack
+from busr.links import Links
 from busr.numeric import F64, Backend, Fixed
 from busr.params import AXES, Config, robot_params
 from busr.plant import Plant, StateLimits
@@ -51,6 +52,7 @@ class SimResult:
     fault: np.ndarray  # (N, n) int flags
     fixed_saturations: int  # fixed-point ops that clipped (0 for floats)
     first_saturation: str | None = None  # the function of the first clipped op
+    neighbours_used: np.ndarray | None = None  # (N, n) neighbours whose message eq. 23 used
 
 
 def disturbance_function(cfg: Config) -> Callable[[float], np.ndarray]:
@@ -152,6 +154,7 @@ class _Record:
         self.yaw = np.zeros((n_steps, n))
         self.sat = np.zeros((n_steps, n), dtype=np.int64)
         self.fault = np.zeros((n_steps, n), dtype=np.int64)
+        self.used = np.zeros((n_steps, n), dtype=np.int64)
 
     def plant(self, k: int, cfg: Config, x: np.ndarray, lp: list[float]) -> None:
         self.arrays["pos"][k] = x[:, 0:3]
@@ -163,7 +166,7 @@ class _Record:
         return SimResult(
             cfg, b.name, controller, actuators, np.arange(cfg.steps) * cfg.step, a["pos"], self.yaw, a["ref"],
             a["vel_desired"], a["tau"], a["achieved"], a["force"], a["thrust"], a["servo"], self.sat,
-            self.fault, getattr(b, "saturations", 0), getattr(b, "first_saturation", None),
+            self.fault, getattr(b, "saturations", 0), getattr(b, "first_saturation", None), self.used,
         )  # fmt: skip
 
 
@@ -172,7 +175,7 @@ def _scalar_loop(
     progress: Callable[[int, int], None] | None,
 ) -> None:  # fmt: skip
     params = [robot_params(cfg, b, i, controller, actuators) for i in range(cfg.n)]
-    neighbours = [cfg.neighbours(i) for i in range(cfg.n)]
+    links = Links([cfg])
     states = [initial_state(b) for _ in range(cfg.n)]
     limits = StateLimits(cfg.pos_limit, cfg.vel_limit)
     plant = Plant(cfg.plant_a1, cfg.plant_a2, cfg.plant_b, disturbance_function(cfg), limits)
@@ -186,15 +189,24 @@ def _scalar_loop(
         rec.plant(k, cfg, x, lp)
         outputs = []
         faults = by_step_k.get(k, ())
+        got = links.receive(k, x[:, 0:3])
         for i in range(n):
-            raw = (x[i, 0:3], x[i, 3], x[i, 4:7], lp, lv, [x[j, 0:3] for j in neighbours[i]])
-            inp = make_inputs(b, *apply_to_robot(faults, i, *raw) if faults else raw)
+            heard = len(params[i].neighbour_weight)
+            raw = (x[i, 0:3], x[i, 3], x[i, 4:7], lp, lv, got.payload[i, :heard])
+            inp = make_inputs(
+                b,
+                *apply_to_robot(faults, i, *raw) if faults else raw,
+                got.age[i, :heard],
+                got.valid[i, :heard],
+            )
             out, states[i] = step(b, params[i], states[i], inp)
             outputs.append(out)
+            rec.used[k, i] = out.neighbours_used
             for name in ("vel_desired", "tau", "achieved", "thrust", "servo"):
                 rec.arrays[name][k, i] = [tf(v) for v in getattr(out, name)]
             rec.sat[k, i] = out.saturation
             rec.fault[k, i] = out.fault
+        links.sent_errors(k, np.array([[tf(v) for v in o.error] for o in outputs]))
         thrust, servo = out_path.apply(k, t, outputs)
         tau = thruster_forces(np.asarray(thrust, dtype=float), np.asarray(servo, dtype=float))
         rec.arrays["force"][k] = tau
@@ -224,6 +236,9 @@ def _batch_loop(
             rec.arrays[name][k] = np.stack([reals(bb, v, n) for v in getattr(out, name)], axis=1)
         rec.sat[k] = np.broadcast_to(out.saturation, (n,))
         rec.fault[k] = np.broadcast_to(out.fault, (n,))
+        rec.used[k] = np.broadcast_to(out.neighbours_used, (n,))
+        if world.links.wants_errors:
+            world.broadcast(k, np.stack([reals(bb, v, n) for v in out.error], axis=1))
         if direct:
             thrust, servo = rec.arrays["thrust"][k], rec.arrays["servo"][k]
         else:
@@ -239,5 +254,3 @@ def _batch_loop(
         b.saturations += bb.saturations
         if b.first_saturation is None:
             b.first_saturation = bb.first_saturation
-
-

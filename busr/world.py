@@ -21,6 +21,7 @@ from busr.batch import Batch
 from busr.controller import RobotInputs
 from busr.errors import DivergenceError
 from busr.faults import apply_to_arrays, by_step
+from busr.links import Links
 from busr.params import AXES, Config
 from busr.plant import Plant, StateLimits, check_state
 from busr.trajectory import leader_state
@@ -59,7 +60,9 @@ class Measurements:
     vel: np.ndarray  # (L, 3)
     leader_pos: np.ndarray  # (L, 3)
     leader_vel: np.ndarray  # (L, 3)
-    neighbour_pos: np.ndarray  # (L, K, 3), zero in unused slots
+    neighbour_pos: np.ndarray  # (L, K, 3) last message received, zero in unused slots
+    neighbour_age: np.ndarray  # (L, K) its age (s)
+    neighbour_valid: np.ndarray  # (L, K) 1: received, 0: none yet (or an unused slot)
 
 
 class _Disturbances:
@@ -111,17 +114,8 @@ class World:
         self.run_of = np.repeat(np.arange(len(self.cfgs)), counts)
         self.limits = limits
         self.x = np.concatenate([_initial(c) for c in self.cfgs])
-        nbrs = [
-            [int(s + j) for j in c.neighbours(i)]
-            for c, s in zip(self.cfgs, self.start, strict=False)
-            for i in range(c.n)
-        ]
-        self.k_slots = max((len(x) for x in nbrs), default=0)
-        self.nbr = np.full((self.lanes, self.k_slots), -1, dtype=np.int64)
-        for lane, row in enumerate(nbrs):
-            self.nbr[lane, : len(row)] = row
-        self._nbr_used = self.nbr >= 0
-        self._nbr_index = np.where(self._nbr_used, self.nbr, 0)
+        self.links = Links(self.cfgs)
+        self.k_slots = self.links.k_slots
         steps = {c.step for c in self.cfgs}
         self.h: float | np.ndarray = (
             steps.pop() if len(steps) == 1 else np.repeat([c.step for c in self.cfgs], counts)
@@ -148,9 +142,11 @@ class World:
     def measurements(self, k: int) -> Measurements:
         lp, lv = self.leader(k)
         x = self.x
-        nb = x[self._nbr_index, 0:3]
-        nb[~self._nbr_used] = 0.0
-        m = Measurements(x[:, 0:3], x[:, 3], x[:, 4:7], lp[self.run_of], lv[self.run_of], nb)
+        got = self.links.receive(k, x[:, 0:3])
+        nb = got.payload
+        m = Measurements(
+            x[:, 0:3], x[:, 3], x[:, 4:7], lp[self.run_of], lv[self.run_of], nb, got.age, got.valid
+        )
         faulty = [(r, f[k]) for r, f in enumerate(self._faults) if k in f]
         if faulty:
             arrays = {
@@ -160,6 +156,8 @@ class World:
                 "leader_pos": m.leader_pos,
                 "leader_vel": m.leader_vel,
                 "neighbour_pos": nb,
+                "neighbour_age": got.age,
+                "neighbour_valid": got.valid,
             }
             for r, faults in faulty:
                 apply_to_arrays(faults, int(self.start[r]), arrays)
@@ -181,7 +179,13 @@ class World:
             leader_pos=leader(m.leader_pos),
             leader_vel=leader(m.leader_vel),
             neighbour_pos=[[f(m.neighbour_pos[:, j, i]) for i in range(3)] for j in range(self.k_slots)],
+            neighbour_age=[f(m.neighbour_age[:, j]) for j in range(self.k_slots)],
+            neighbour_valid=[m.neighbour_valid[:, j] for j in range(self.k_slots)],
         )
+
+    def broadcast(self, k: int, error: np.ndarray) -> None:
+        """The controllers' errors (L, 3) at step k: the error method's messages (``busr.links``)."""
+        self.links.sent_errors(k, error)
 
     def step(self, k: int, tau: np.ndarray) -> dict[int, DivergenceError]:
         """One RK4 step of every plant under body forces ``tau`` (L, 3); returns the runs that
@@ -224,8 +228,6 @@ class World:
             if keep
             else np.zeros(0, dtype=np.int64)
         )
-        remap = np.full(self.lanes, -1, dtype=np.int64)
-        remap[lanes] = np.arange(len(lanes))
         cfgs = [self.cfgs[r] for r in keep]
         counts = [c.n for c in cfgs]
         self.cfgs = cfgs
@@ -233,9 +235,7 @@ class World:
         self.lanes = int(self.start[-1])
         self.run_of = np.repeat(np.arange(len(cfgs)), counts)
         self.x = self.x[lanes]
-        self.nbr = np.where(self.nbr[lanes] >= 0, remap[np.maximum(self.nbr[lanes], 0)], -1)
-        self._nbr_used = self.nbr >= 0
-        self._nbr_index = np.where(self._nbr_used, self.nbr, 0)
+        self.links.keep(lanes, keep)
         if isinstance(self.h, np.ndarray):
             self.h = self.h[lanes]
         p = self.plant

@@ -121,6 +121,8 @@ class CLanes:
         for j in range(k_slots):
             for a in range(3):
                 nb[:, j, a] = np.broadcast_to(np.asarray(inp.neighbour_pos[j][a]).astype(t), (n,))
+            arr["neighbour_age"][:, j] = np.broadcast_to(np.asarray(inp.neighbour_age[j]).astype(t), (n,))
+            arr["neighbour_valid"][:, j] = np.broadcast_to(inp.neighbour_valid[j], (n,))
 
     def step(self, call: str) -> None:
         lib = self.build.lib
@@ -248,6 +250,8 @@ def run_fleet(
             if t.steps >= runs[r].steps:
                 ended.append(fr)
         thrust, servo = bb.to_float(c.outputs["thrust"]), bb.to_float(c.outputs["servo"])
+        if world.links.wants_errors:
+            world.broadcast(k, bb.to_float(c.outputs["error"]))
         diverged = world.step(k, thruster_forces(thrust, servo))
         for fr, err in diverged.items():
             if raise_divergence:

@@ -21,6 +21,7 @@ import numpy as np
 
 from busr.controller import RobotInputs, RobotParams, initial_state, step
 from busr.faults import apply_to_robot, by_step
+from busr.links import Links
 from busr.numeric import Backend, make_backend
 from busr.params import Config, ConfigError, robot_params
 from busr.plant import Plant
@@ -167,13 +168,14 @@ def closed_loop(
     n, h = cfg.n, cfg.step
     n_steps = cfg.steps if max_steps is None else min(cfg.steps, max_steps)
     params = [robot_params(cfg, b, i, controller, actuators) for i in range(n)]
-    neighbours = [cfg.neighbours(i) for i in range(n)]
+    links = Links([cfg])
     states = [initial_state(b) for _ in range(n)]
     cmp_out = StructComparator(b, structs.OUTPUTS, "outputs", device.max_neighbours)
     cmp_state = StructComparator(b, structs.STATE, "state", device.max_neighbours)
     cmp_state.check_names(states[0])
     fault_at, sat_at = cmp_out.names.index("fault"), cmp_out.names.index("saturation")
     commands_at = [cmp_out.names.index(name) for name in COMMANDS]
+    error_at = [cmp_out.names.index(f"error[{a}]") for a in range(3)]
 
     plant = Plant(cfg.plant_a1, cfg.plant_a2, cfg.plant_b, disturbance_function(cfg))
     x = initial_plant_state(cfg)
@@ -190,9 +192,14 @@ def closed_loop(
             lp, lv = leader_state(cfg.trajectory, t)
             inputs = []
             injected = fault_steps.get(k, ())
+            got = links.receive(k, x[:, 0:3])
             for i in range(n):
-                raw = (x[i, 0:3], x[i, 3], x[i, 4:7], lp, lv, [x[j, 0:3] for j in neighbours[i]])
-                inp = make_inputs(b, *apply_to_robot(injected, i, *raw) if injected else raw)
+                heard = len(params[i].neighbour_weight)
+                raw = (x[i, 0:3], x[i, 3], x[i, 4:7], lp, lv, got.payload[i, :heard])
+                inp = make_inputs(
+                    b, *apply_to_robot(injected, i, *raw) if injected else raw,
+                    got.age[i, :heard], got.valid[i, :heard],
+                )  # fmt: skip
                 out, states[i] = step(b, params[i], states[i], inp)
                 if k == 0 and i == 0:
                     cmp_out.check_names(out)
@@ -213,6 +220,7 @@ def closed_loop(
             if mismatches and not keep_going:
                 break
             commands = cmp_out.reals(c_out, commands_at)  # thrusts, then servo angles
+            links.sent_errors(k, cmp_out.reals(c_out, error_at))
             tau_plant = np.zeros((n, 4))
             tau_plant[:, 0:3] = thruster_forces(commands[:, 0:4], commands[:, 4:8])
             x = plant.step(x, tau_plant, t, h)
