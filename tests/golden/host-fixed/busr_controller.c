@@ -70,14 +70,16 @@ int busr_inputs_valid(const busr_params *p, const busr_inputs *inp)
             && busr_within(inp->leader_pos[0], p->pos_limit) && busr_within(inp->leader_pos[1], p->pos_limit)
             && busr_within(inp->leader_pos[2], p->pos_limit);
     for (int32_t j = 0; j < p->n_neighbours; ++j) {
-        ok = ok && busr_within(inp->neighbour_pos[j][0], p->pos_limit)
+        const int ok_2 = ok && busr_within(inp->neighbour_pos[j][0], p->pos_limit)
                 && busr_within(inp->neighbour_pos[j][1], p->pos_limit)
-                && busr_within(inp->neighbour_pos[j][2], p->pos_limit);
+                && busr_within(inp->neighbour_pos[j][2], p->pos_limit)
+                && (busr_ge(inp->neighbour_age[j], BUSR_K_ZERO) && busr_within(inp->neighbour_age[j], BUSR_K_FINITE_MAX));
+        ok = ok_2 && ((inp->neighbour_valid[j] == 0) || (inp->neighbour_valid[j] == 1));
     }
-    const int ok_2 = ok && busr_within(inp->vel[0], p->vel_limit) && busr_within(inp->vel[1], p->vel_limit)
+    const int ok_3 = ok && busr_within(inp->vel[0], p->vel_limit) && busr_within(inp->vel[1], p->vel_limit)
             && busr_within(inp->vel[2], p->vel_limit) && busr_within(inp->leader_vel[0], p->vel_limit)
             && busr_within(inp->leader_vel[1], p->vel_limit) && busr_within(inp->leader_vel[2], p->vel_limit);
-    return ok_2;
+    return ok_3;
 }
 
 /* Zero thrust, neutral servos. */
@@ -100,7 +102,11 @@ void busr_safe_outputs(int32_t fault, busr_outputs *out)
     out->achieved[0] = BUSR_K_ZERO;
     out->achieved[1] = BUSR_K_ZERO;
     out->achieved[2] = BUSR_K_ZERO;
+    out->error[0] = BUSR_K_ZERO;
+    out->error[1] = BUSR_K_ZERO;
+    out->error[2] = BUSR_K_ZERO;
     out->saturation = 0;
+    out->neighbours_used = 0;
     out->fault = fault;
 }
 
@@ -142,7 +148,8 @@ void busr_step(const busr_params *p, busr_state *s, const busr_inputs *inp, busr
         if (is_adrc) {
             busr_real vd_2[3];
             busr_desired_velocity(p->k1, p->alpha, p->n_neighbours, p->neighbour_weight, pos_rg, ref_rg,
-                    ref_vel_rg, npos_rg, nref_rg, vd_2);
+                    ref_vel_rg, npos_rg, nref_rg, p->message, p->max_age, inp->neighbour_age,
+                    inp->neighbour_valid, vd_2);
             if (p->alloc.limited) {
                 vd[0] = busr_clamp(vd_2[0], busr_neg(p->v_max), p->v_max);
                 vd[1] = busr_clamp(vd_2[1], busr_neg(p->v_max), p->v_max);
@@ -240,6 +247,11 @@ void busr_step(const busr_params *p, busr_state *s, const busr_inputs *inp, busr
             z2[1] = s->leso_z2[1];
             z2[2] = s->leso_z2[2];
         }
+        const busr_real error_0 = busr_sub(inp->pos[0], ref[0]);
+        const busr_real error_1 = busr_sub(inp->pos[1], ref[1]);
+        const busr_real error_2 = busr_sub(inp->pos[2], ref[2]);
+        const int32_t used = busr_fresh_count(p->max_age, p->n_neighbours, inp->neighbour_age,
+                inp->neighbour_valid);
         const int32_t t1 = (al.saturation == 0) ? 0 : 1;
         const int ok = busr_within(vd[0], BUSR_K_FINITE_MAX) && busr_within(vd[1], BUSR_K_FINITE_MAX)
                 && busr_within(vd[2], BUSR_K_FINITE_MAX) && busr_within(tau[0], BUSR_K_FINITE_MAX)
@@ -250,15 +262,17 @@ void busr_step(const busr_params *p, busr_state *s, const busr_inputs *inp, busr
                 BUSR_K_FINITE_MAX) && busr_within(al.servo[1], BUSR_K_FINITE_MAX) && busr_within(al.servo[2],
                 BUSR_K_FINITE_MAX) && busr_within(al.servo[3], BUSR_K_FINITE_MAX)
                 && busr_within(al.achieved[0], BUSR_K_FINITE_MAX) && busr_within(al.achieved[1],
-                BUSR_K_FINITE_MAX) && busr_within(al.achieved[2], BUSR_K_FINITE_MAX) && busr_within(td_x1[0],
-                BUSR_K_FINITE_MAX) && busr_within(td_x1[1], BUSR_K_FINITE_MAX) && busr_within(td_x1[2],
-                BUSR_K_FINITE_MAX) && busr_within(z1[0], BUSR_K_FINITE_MAX) && busr_within(z1[1],
-                BUSR_K_FINITE_MAX) && busr_within(z1[2], BUSR_K_FINITE_MAX) && busr_within(z2[0],
-                BUSR_K_FINITE_MAX) && busr_within(z2[1], BUSR_K_FINITE_MAX) && busr_within(z2[2],
-                BUSR_K_FINITE_MAX) && busr_within(integral[0], BUSR_K_FINITE_MAX) && busr_within(integral[1],
-                BUSR_K_FINITE_MAX) && busr_within(integral[2], BUSR_K_FINITE_MAX) && busr_within(al.servo[0],
-                BUSR_K_FINITE_MAX) && busr_within(al.servo[1], BUSR_K_FINITE_MAX) && busr_within(al.servo[2],
-                BUSR_K_FINITE_MAX) && busr_within(al.servo[3], BUSR_K_FINITE_MAX);
+                BUSR_K_FINITE_MAX) && busr_within(al.achieved[2], BUSR_K_FINITE_MAX) && busr_within(error_0,
+                BUSR_K_FINITE_MAX) && busr_within(error_1, BUSR_K_FINITE_MAX) && busr_within(error_2,
+                BUSR_K_FINITE_MAX) && busr_within(td_x1[0], BUSR_K_FINITE_MAX) && busr_within(td_x1[1],
+                BUSR_K_FINITE_MAX) && busr_within(td_x1[2], BUSR_K_FINITE_MAX) && busr_within(z1[0],
+                BUSR_K_FINITE_MAX) && busr_within(z1[1], BUSR_K_FINITE_MAX) && busr_within(z1[2],
+                BUSR_K_FINITE_MAX) && busr_within(z2[0], BUSR_K_FINITE_MAX) && busr_within(z2[1],
+                BUSR_K_FINITE_MAX) && busr_within(z2[2], BUSR_K_FINITE_MAX) && busr_within(integral[0],
+                BUSR_K_FINITE_MAX) && busr_within(integral[1], BUSR_K_FINITE_MAX) && busr_within(integral[2],
+                BUSR_K_FINITE_MAX) && busr_within(al.servo[0], BUSR_K_FINITE_MAX) && busr_within(al.servo[1],
+                BUSR_K_FINITE_MAX) && busr_within(al.servo[2], BUSR_K_FINITE_MAX) && busr_within(al.servo[3],
+                BUSR_K_FINITE_MAX);
         if (ok) {
             out->vel_desired[0] = vd[0];
             out->vel_desired[1] = vd[1];
@@ -277,7 +291,11 @@ void busr_step(const busr_params *p, busr_state *s, const busr_inputs *inp, busr
             out->achieved[0] = al.achieved[0];
             out->achieved[1] = al.achieved[1];
             out->achieved[2] = al.achieved[2];
+            out->error[0] = error_0;
+            out->error[1] = error_1;
+            out->error[2] = error_2;
             out->saturation = al.saturation;
+            out->neighbours_used = used;
             out->fault = 0;
             s->td_x1[0] = td_x1[0];
             s->td_x1[1] = td_x1[1];

@@ -37,31 +37,52 @@
 /* Eq. 23, per RG axis a (all vectors in robot i's RG frame): */
 void busr_desired_velocity(const busr_real k1[3], busr_real alpha, int32_t n,
         const busr_real weights[BUSR_MAX_NEIGHBOURS], const busr_real pos[3], const busr_real ref[3],
-        const busr_real ref_vel[3], busr_real neighbour_pos[BUSR_MAX_NEIGHBOURS][3],
-        busr_real neighbour_ref[BUSR_MAX_NEIGHBOURS][3], busr_real out[3])
+        const busr_real ref_vel[3], busr_real neighbour_msg[BUSR_MAX_NEIGHBOURS][3],
+        busr_real neighbour_ref[BUSR_MAX_NEIGHBOURS][3], int32_t message, busr_real max_age,
+        const busr_real age[BUSR_MAX_NEIGHBOURS], const int32_t valid[BUSR_MAX_NEIGHBOURS], busr_real out[3])
 {
+    const int is_error = message == BUSR_MESSAGE_ERROR;
     busr_real acc = busr_neg(busr_mul(alpha, busr_sub(pos[0], ref[0])));
     for (int32_t j = 0; j < n; ++j) {
-        const busr_real rel = busr_sub(busr_sub(pos[0], neighbour_pos[j][0]), busr_sub(ref[0],
+        const busr_real rel_pos = busr_sub(busr_sub(pos[0], neighbour_msg[j][0]), busr_sub(ref[0],
                 neighbour_ref[j][0]));
-        acc = busr_sub(acc, busr_mul(weights[j], rel));
+        const busr_real rel_err = busr_sub(busr_sub(pos[0], ref[0]), neighbour_msg[j][0]);
+        const busr_real rel = is_error ? rel_err : rel_pos;
+        acc = ((valid[j] == 1) && busr_le(age[j], max_age)) ? busr_sub(acc, busr_mul(weights[j], rel)) : acc;
     }
     const busr_real out_0 = busr_add(ref_vel[0], busr_mul(k1[0], acc));
     busr_real acc_2 = busr_neg(busr_mul(alpha, busr_sub(pos[1], ref[1])));
     for (int32_t j_2 = 0; j_2 < n; ++j_2) {
-        const busr_real rel_2 = busr_sub(busr_sub(pos[1], neighbour_pos[j_2][1]), busr_sub(ref[1],
+        const busr_real rel_pos_2 = busr_sub(busr_sub(pos[1], neighbour_msg[j_2][1]), busr_sub(ref[1],
                 neighbour_ref[j_2][1]));
-        acc_2 = busr_sub(acc_2, busr_mul(weights[j_2], rel_2));
+        const busr_real rel_err_2 = busr_sub(busr_sub(pos[1], ref[1]), neighbour_msg[j_2][1]);
+        const busr_real rel_2 = is_error ? rel_err_2 : rel_pos_2;
+        acc_2 = ((valid[j_2] == 1) && busr_le(age[j_2], max_age)) ? busr_sub(acc_2, busr_mul(weights[j_2],
+                rel_2)) : acc_2;
     }
     const busr_real out_1 = busr_add(ref_vel[1], busr_mul(k1[1], acc_2));
     busr_real acc_3 = busr_neg(busr_mul(alpha, busr_sub(pos[2], ref[2])));
     for (int32_t j_3 = 0; j_3 < n; ++j_3) {
-        const busr_real rel_3 = busr_sub(busr_sub(pos[2], neighbour_pos[j_3][2]), busr_sub(ref[2],
+        const busr_real rel_pos_3 = busr_sub(busr_sub(pos[2], neighbour_msg[j_3][2]), busr_sub(ref[2],
                 neighbour_ref[j_3][2]));
-        acc_3 = busr_sub(acc_3, busr_mul(weights[j_3], rel_3));
+        const busr_real rel_err_3 = busr_sub(busr_sub(pos[2], ref[2]), neighbour_msg[j_3][2]);
+        const busr_real rel_3 = is_error ? rel_err_3 : rel_pos_3;
+        acc_3 = ((valid[j_3] == 1) && busr_le(age[j_3], max_age)) ? busr_sub(acc_3, busr_mul(weights[j_3],
+                rel_3)) : acc_3;
     }
     const busr_real out_2 = busr_add(ref_vel[2], busr_mul(k1[2], acc_3));
     out[0] = out_0;
     out[1] = out_1;
     out[2] = out_2;
+}
+
+/* How many of the n neighbours heard eq. 23 uses (their last message is fresh). */
+int32_t busr_fresh_count(busr_real max_age, int32_t n, const busr_real age[BUSR_MAX_NEIGHBOURS],
+        const int32_t valid[BUSR_MAX_NEIGHBOURS])
+{
+    int32_t m = 0;
+    for (int32_t j = 0; j < n; ++j) {
+        m = m + (((valid[j] == 1) && busr_le(age[j], max_age)) ? 1 : 0);
+    }
+    return m;
 }

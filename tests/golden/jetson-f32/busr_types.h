@@ -17,6 +17,8 @@
 
 #define BUSR_CONTROLLER_ADRC 0  /* VS-C-POV-ADRC */
 #define BUSR_CONTROLLER_PID 1  /* VS-POP-PID baseline */
+#define BUSR_MESSAGE_POSITION 0  /* a neighbour broadcasts its position (the paper) */
+#define BUSR_MESSAGE_ERROR 1  /* a neighbour broadcasts its error against its VS reference */
 #define BUSR_FAULT_INPUT 1  /* an input is NaN, infinite or outside its limit */
 #define BUSR_FAULT_NUMERIC 2  /* an output or state value came out non-finite */
 
@@ -52,6 +54,8 @@ typedef struct {
     int32_t n_neighbours;  /* neighbours heard (<= BUSR_MAX_NEIGHBOURS) */
     busr_real neighbour_weight[BUSR_MAX_NEIGHBOURS];  /* a_ij of each neighbour heard */
     busr_real neighbour_vertex[BUSR_MAX_NEIGHBOURS][2];  /* their vertices (eq. 21) */
+    int32_t message;  /* BUSR_MESSAGE_POSITION or BUSR_MESSAGE_ERROR: what neighbours broadcast */
+    busr_real max_age;  /* a message older than this (s) drops out of eq. 23 */
     busr_real k1[3];  /* eq. 23 outer-loop gains (surge, sway, heave) */
     busr_real td_speed[3];  /* eq. 25 speed factor */
     busr_real l1[3];  /* eq. 26, 2 omega */
@@ -85,7 +89,9 @@ typedef struct {
     busr_real vel[3];  /* own body (= RG) velocity u, v, w (m/s) */
     busr_real leader_pos[3];  /* virtual leader position at t_k (inertial) */
     busr_real leader_vel[3];  /* and velocity */
-    busr_real neighbour_pos[BUSR_MAX_NEIGHBOURS][3];  /* as received, inertial (params.n_neighbours used) */
+    busr_real neighbour_pos[BUSR_MAX_NEIGHBOURS][3];  /* last message received, inertial: position, or error (BUSR_MESSAGE_ERROR) */
+    busr_real neighbour_age[BUSR_MAX_NEIGHBOURS];  /* its age: now minus its send time stamp (s), >= 0 */
+    int32_t neighbour_valid[BUSR_MAX_NEIGHBOURS];  /* 1: a message was received, 0: none yet */
 } busr_inputs;
 
 /* Everything one step produces. */
@@ -95,7 +101,9 @@ typedef struct {
     busr_real thrust[4];  /* F_1..F_4 (N) */
     busr_real servo[4];  /* chi_1..chi_4 (rad) */
     busr_real achieved[3];  /* B_X F (what the LESO is fed in limited mode) */
+    busr_real error[3];  /* own position minus own VS reference, inertial (the BUSR_MESSAGE_ERROR broadcast) */
     int32_t saturation;  /* allocation flags (bit i thrust i, bit 4+i servo i) */
+    int32_t neighbours_used;  /* neighbours whose message was fresh enough for eq. 23 */
     int32_t fault;  /* BUSR_FAULT_* flags; nonzero means the safe output was given */
 } busr_outputs;
 
