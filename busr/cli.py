@@ -23,6 +23,7 @@ from busr.errors import EXIT_CONFIG, EXIT_DIVERGED, ConfigError, DivergenceError
 # modules that add subcommands: each defines register(subparsers) -> None
 COMMAND_MODULES = (
     "busr.sim_cli",
+    "busr.comms_cli",
     "codegen.cli",
     "sil.cli",
     "campaign.cli",

@@ -68,6 +68,7 @@ class Comms:
     schedule: tuple[Phase, ...]  # phases[0].start == 0: the [graph] (or the first listed graph)
     outages: tuple[Outage, ...] = ()
     dwell: float | None = None  # s: the leader must reach every robot jointly over each window
+    age_discount: float | None = None  # s: eq. 23 weight a_ij T / (T + age); None: no discount
 
     def graph_at(self, t: float) -> Hears:
         k = max(i for i, p in enumerate(self.schedule) if p.start <= t + TIME_TOL)
@@ -230,6 +231,7 @@ def parse_comms(
             )
     max_age = sec.number("max_age", DEFAULT_MAX_AGE, positive=True)
     method = sec.string("method", METHODS, "position")
+    discount = sec.number("age_discount", positive=True) if sec.has("age_discount") else None
     phases = [Phase(0.0, hears)]
     raw = sec.raw("schedule", [])
     if not isinstance(raw, list):
@@ -268,5 +270,5 @@ def parse_comms(
     sec.done()
     slots = union_graph(phases, lambda k: f"comms.schedule[{k - 1}]" if k else "graph")
     comms = Comms(seed, period, phase, latency, jitter, loss, burst, max_age, method, tuple(phases),
-                  tuple(outages), dwell)  # fmt: skip
+                  tuple(outages), dwell, discount)  # fmt: skip
     return comms, slots

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from busr.constants import constants
 from busr.numeric import Backend, Value
 from busr.record import block
 from busr.structs import CConstant
@@ -37,6 +38,7 @@ def desired_velocity(
     neighbour_ref: Sequence[Sequence[Value]],
     message: int,
     max_age: Value,
+    age_rate: Value,
     age: Sequence[Value],
     valid: Sequence[int],
 ) -> list[Value]:
@@ -45,13 +47,16 @@ def desired_velocity(
     v_d[a] = ref_vel[a] + k1[a] * ( -alpha (p[a] - ref[a])
                                     - sum_j a_ij ((p[a] - p_j[a]) - (ref[a] - ref_j[a])) )
 
-    over the n neighbours heard whose last message is fresh (received, age <= max_age).  With
+    over the n neighbours heard whose last message is fresh (received, age <= max_age), each
+    weight discounted by its message's age: a_ij / (1 + age_rate age) (age_rate 0: a_ij).  With
     BUSR_MESSAGE_POSITION the message is p_j as sent; with BUSR_MESSAGE_ERROR it is the
     neighbour's own error e_j = p_j - ref_j as sent, and the term is (p[a] - ref[a]) - e_j[a]:
     a delay then no longer biases a moving formation.  (The third line of eq. 23 prints z_rg-di
     for z_rg-refi: a typo, read as the reference.)
     """
     is_error = b.ieq(message, MESSAGE_ERROR)
+    one = constants(b).one
+    weight = b.map_slots(n, lambda j: b.mul(weights[j], b.div(one, b.add(one, b.mul(age_rate, age[j])))))
     out = []
     for a in range(3):
 
@@ -60,7 +65,7 @@ def desired_velocity(
             rel_pos = b.sub(b.sub(pos[a], q), b.sub(ref[a], neighbour_ref[j][a]))
             rel_err = b.sub(b.sub(pos[a], ref[a]), q)
             rel = b.select(is_error, rel_err, rel_pos)
-            return b.select(fresh(b, max_age, age[j], valid[j]), b.sub(acc, b.mul(weights[j], rel)), acc)
+            return b.select(fresh(b, max_age, age[j], valid[j]), b.sub(acc, b.mul(weight[j], rel)), acc)
 
         acc = b.fori(n, neighbour_term, b.neg(b.mul(alpha, b.sub(pos[a], ref[a]))))
         out.append(b.add(ref_vel[a], b.mul(k1[a], acc)))

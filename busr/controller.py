@@ -45,6 +45,7 @@ class RobotParams:
     neighbour_vertex: tuple[tuple[Value, Value], ...] = cfield(REAL, (MAXN, 2), "their vertices (eq. 21)")
     message: int = cfield(INT, (), "BUSR_MESSAGE_POSITION or BUSR_MESSAGE_ERROR: what neighbours broadcast")
     max_age: Value = cfield(REAL, (), "a message older than this (s) drops out of eq. 23")
+    age_rate: Value = cfield(REAL, (), "eq. 23 weight a_ij / (1 + age_rate age), 1/s (0: no discount)")
     k1: tuple[Value, Value, Value] = cfield(REAL, (3,), "eq. 23 outer-loop gains (surge, sway, heave)")
     td_speed: tuple[Value, Value, Value] = cfield(REAL, (3,), "eq. 25 speed factor")
     l1: tuple[Value, Value, Value] = cfield(REAL, (3,), "eq. 26, 2 omega")
@@ -198,7 +199,7 @@ def _checked_step(
         # 3. consensus outer loop (eq. 23), over the neighbours whose last message is fresh
         vd = consensus.desired_velocity(
             b, p.k1, p.alpha, n, p.neighbour_weight, pos_rg, ref_rg, ref_vel_rg, npos_rg, nref_rg,
-            p.message, p.max_age, inp.neighbour_age, inp.neighbour_valid,
+            p.message, p.max_age, p.age_rate, inp.neighbour_age, inp.neighbour_valid,
         )  # fmt: skip
         vd = b.cond(p.limited, lambda: [b.clamp(v, b.neg(p.v_max), p.v_max) for v in vd], lambda: vd)
         # 4. three parallel first-order ADRCs (eq. 25, 27-28)

@@ -526,6 +526,7 @@ PARAM_SOURCES = {
     "f_x_min": "allocation.f_x_min",
     "servo_step_max": "allocation.servo_rate_deg_s",
     "max_age": "comms.max_age",
+    "age_rate": "comms.age_discount",
 }
 
 
@@ -632,6 +633,7 @@ def _robot_params(cfg: Config, b: Backend, i: int, controller: str, actuators: s
         neighbour_vertex=tuple(vertex(j) for j in nb),
         message=MESSAGES[cfg.comms.method] if cfg.comms else MESSAGE_POSITION,
         max_age=c(cfg.comms.max_age if cfg.comms else comms_model.DEFAULT_MAX_AGE),
+        age_rate=c(1.0 / cfg.comms.age_discount if cfg.comms and cfg.comms.age_discount else 0.0),
         k1=vec(ad["k1"]),
         td_speed=vec(ad["td_speed"]),
         l1=vec(2.0 * w for w in ad["bandwidth"]),

@@ -1,0 +1,82 @@
+"""Heat maps of a link-model sweep (``busr.comms_sweep.sweep``): one figure per scenario.
+
+Rows: formation distance error max and mean square tracking error over t >= t0; columns: the
+methods; cells: latency (x) by loss (y), the value printed in each, a diverged run marked.  The
+dashed line is the classical full-delay margin of the consensus loop (``busr.delay_margin``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from busr.plot import DPI, _plt
+
+ROWS = (("formation_error_max", "formation error max (m)"), ("mse_mean", "mean MSE (m$^2$)"))
+
+
+def _grid(cells: list[dict[str, Any]], method: str, key: str, lat: list, loss: list) -> np.ndarray:
+    g = np.full((len(loss), len(lat)), np.nan)
+    for c in cells:
+        if c["method"] == method and c.get(key) is not None:
+            g[loss.index(c["loss"]), lat.index(c["latency"])] = c[key]
+    return g
+
+
+def heatmaps(result: dict[str, Any], out: Path) -> list[Path]:
+    """Write ``comms_<scenario>.png`` (and .pdf) into ``out``; returns the files."""
+    plt = _plt()
+    from matplotlib.colors import LogNorm
+
+    lat, loss, methods = result["latencies"], result["losses"], result["methods"]
+    paths: list[Path] = []
+    for name, sc in result["scenarios"].items():
+        fig, axes = plt.subplots(len(ROWS), len(methods), figsize=(3.3 * len(methods), 5.6), squeeze=False,
+                                 constrained_layout=True)  # fmt: skip
+        for r, (key, label) in enumerate(ROWS):
+            grids = [_grid(sc["cells"], m, key, lat, loss) for m in methods]
+            vals = np.concatenate([g[np.isfinite(g)] for g in grids] + [np.array([sc["ideal"][key]])])
+            norm = LogNorm(vmin=max(vals.min(), 1e-9), vmax=vals.max())
+            for c, (m, g) in enumerate(zip(methods, grids, strict=True)):
+                ax = axes[r][c]
+                im = ax.imshow(g, origin="lower", cmap="viridis", norm=norm, aspect="auto")
+                ax.grid(False)
+                for yi in range(len(loss)):
+                    for xi in range(len(lat)):
+                        v = g[yi, xi]
+                        fmt = "{:.3f}" if key != "mse_mean" else "{:.0e}"
+                        text = fmt.format(v) if np.isfinite(v) else "div."
+                        light = np.isfinite(v) and norm(v) < 0.6
+                        ax.text(xi, yi, text, ha="center", va="center", fontsize=6.5,
+                                color="white" if light else "black")  # fmt: skip
+                ax.set_xticks(range(len(lat)), [f"{x:g}" for x in lat])
+                ax.set_yticks(range(len(loss)), [f"{int(round(100 * x))}" for x in loss])
+                margin = sc["margins"].get("full_delay")
+                if margin is not None and lat[0] <= margin <= lat[-1]:
+                    xm = np.interp(margin, lat, range(len(lat)))
+                    ax.axvline(xm, color="tab:red", ls="--", lw=1)
+                    if r == 0:
+                        ax.text(xm, -0.45, f" full-delay\n bound {margin:.2f} s", color="tab:red",
+                                fontsize=6.5, va="bottom", ha="left")  # fmt: skip
+                if r == 0:
+                    ax.set_title(f"method: {m}")
+                if r == len(ROWS) - 1:
+                    ax.set_xlabel("latency (s)")
+                if c == 0:
+                    ax.set_ylabel("loss (%)")
+            fig.colorbar(im, ax=list(axes[r]), label=label, shrink=0.9)
+        ideal = sc["ideal"]
+        fig.suptitle(
+            f"{name} ({sc['robots']} robots): t >= {result['t0']:g} s, broadcasts every "
+            f"{result['comms'].get('period', 0.2):g} s; ideal links: formation error max "
+            f"{ideal['formation_error_max']:.3f} m, mean MSE {ideal['mse_mean']:.1e} m$^2$",
+            fontsize=9,
+        )
+        for ext in ("png", "pdf"):
+            p = out / f"comms_{name}.{ext}"
+            fig.savefig(p, dpi=DPI)
+            paths.append(p)
+        plt.close(fig)
+    return paths
