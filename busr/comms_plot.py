@@ -14,7 +14,11 @@ import numpy as np
 
 from busr.plot import DPI, _plt
 
-ROWS = (("formation_error_max", "formation error max (m)"), ("mse_mean", "mean MSE (m$^2$)"))
+ROWS = (
+    ("formation_error_max", "formation error max,\nt >= t0 (m)"),
+    ("formation_error_max_settled", "formation error max,\nlast 10 s (m)"),
+    ("mse_mean", "mean MSE, t >= t0 (m$^2$)"),
+)
 
 
 def _grid(cells: list[dict[str, Any]], method: str, key: str, lat: list, loss: list) -> np.ndarray:
@@ -33,11 +37,13 @@ def heatmaps(result: dict[str, Any], out: Path) -> list[Path]:
     lat, loss, methods = result["latencies"], result["losses"], result["methods"]
     paths: list[Path] = []
     for name, sc in result["scenarios"].items():
-        fig, axes = plt.subplots(len(ROWS), len(methods), figsize=(3.3 * len(methods), 5.6), squeeze=False,
+        fig, axes = plt.subplots(len(ROWS), len(methods), figsize=(3.3 * len(methods), 8.2), squeeze=False,
                                  constrained_layout=True)  # fmt: skip
         for r, (key, label) in enumerate(ROWS):
             grids = [_grid(sc["cells"], m, key, lat, loss) for m in methods]
-            vals = np.concatenate([g[np.isfinite(g)] for g in grids] + [np.array([sc["ideal"][key]])])
+            ideal_value = np.array([sc["ideal"].get(key, np.nan)])
+            vals = np.concatenate([g[np.isfinite(g)] for g in grids] + [ideal_value])
+            vals = vals[np.isfinite(vals)]
             norm = LogNorm(vmin=max(vals.min(), 1e-9), vmax=vals.max())
             for c, (m, g) in enumerate(zip(methods, grids, strict=True)):
                 ax = axes[r][c]
@@ -57,9 +63,6 @@ def heatmaps(result: dict[str, Any], out: Path) -> list[Path]:
                 if margin is not None and lat[0] <= margin <= lat[-1]:
                     xm = np.interp(margin, lat, range(len(lat)))
                     ax.axvline(xm, color="tab:red", ls="--", lw=1)
-                    if r == 0:
-                        ax.text(xm, -0.45, f" full-delay\n bound {margin:.2f} s", color="tab:red",
-                                fontsize=6.5, va="bottom", ha="left")  # fmt: skip
                 if r == 0:
                     ax.set_title(f"method: {m}")
                 if r == len(ROWS) - 1:
@@ -68,10 +71,14 @@ def heatmaps(result: dict[str, Any], out: Path) -> list[Path]:
                     ax.set_ylabel("loss (%)")
             fig.colorbar(im, ax=list(axes[r]), label=label, shrink=0.9)
         ideal = sc["ideal"]
+        bound = sc["margins"].get("full_delay")
+        diverged = sum(1 for c in sc["cells"] if c.get("diverged"))
         fig.suptitle(
-            f"{name} ({sc['robots']} robots): t >= {result['t0']:g} s, broadcasts every "
+            f"{name} ({sc['robots']} robots), t0 = {result['t0']:g} s, broadcasts every "
             f"{result['comms'].get('period', 0.2):g} s; ideal links: formation error max "
-            f"{ideal['formation_error_max']:.3f} m, mean MSE {ideal['mse_mean']:.1e} m$^2$",
+            f"{ideal['formation_error_max']:.3f} m, mean MSE {ideal['mse_mean']:.1e} m$^2$\n"
+            + (f"red dashes: the classical full-delay bound {bound:.2f} s; " if bound is not None else "")
+            + f"{diverged} of {len(sc['cells'])} runs diverged",
             fontsize=9,
         )
         for ext in ("png", "pdf"):

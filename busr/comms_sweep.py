@@ -39,6 +39,7 @@ METHODS: dict[str, dict[str, Any]] = {
 }
 """The sweep's methods: name -> the ``[comms]`` keys that make it."""
 T0 = 10.0  # s: the sweep's metrics window starts here (after the transient)
+SETTLED = 10.0  # s: the last stretch of a run, where a slow convergence has settled
 
 
 def with_comms(
@@ -108,13 +109,16 @@ def reference_track(cfg: Config) -> np.ndarray:
 
 def cell_metrics(cfg: Config, pos: np.ndarray, ref: np.ndarray, t0: float = T0) -> dict[str, float]:
     """Formation distance error (RMS, max) and mean square tracking error (mean and worst robot
-    axis) over t >= t0."""
-    sel = np.arange(cfg.steps) * cfg.step >= t0 - 1e-9
+    axis) over t >= t0, and the formation error max over the run's last ``SETTLED`` seconds."""
+    t = np.arange(cfg.steps) * cfg.step
+    sel = t >= t0 - 1e-9
     fe = formation_errors(pos[sel], ref[sel], formation_pairs(cfg.n, cfg.hears))
     mse = np.mean((pos[sel] - ref[sel]) ** 2, axis=0)
+    last = t[sel] >= t[-1] - SETTLED - 1e-9
     return {
         "formation_error_rms": float(np.sqrt(np.mean(fe**2))),
         "formation_error_max": float(np.max(fe)),
+        "formation_error_max_settled": float(np.max(fe[last])),
         "mse_mean": float(np.mean(mse)),
         "mse_max": float(np.max(mse)),
     }

@@ -105,7 +105,7 @@ def test_the_exported_pil_image_built_with_ide_flags_is_bit_exact(
 ) -> None:
     r = _pil("stm32f407", "f32", ide_builds[build] / "busr-pil.elf", tmp_path / "pil.json")
     assert r["mismatches"] == 0, r["first_mismatch"]
-    assert r["steps"] == STEPS and r["values_compared"] == STEPS * 3 * (19 + 17)
+    assert r["steps"] == STEPS and r["values_compared"] == STEPS * 3 * (23 + 17)
 
 
 def test_an_aarch64_build_at_o3_with_contraction_is_bit_exact(tmp_path: Path, require_tool) -> None:

@@ -57,7 +57,7 @@ def test_straight_is_bit_exact_on_the_emulated_target(
     r = run_pil(cfg, target, fw.numeric, build=fw, max_steps=steps)
     assert r.mismatches == 0, r.first_mismatch.describe()
     assert r.steps == (steps or cfg.steps)
-    assert r.values_compared == r.steps * cfg.n * (19 + 17)
+    assert r.values_compared == r.steps * cfg.n * (23 + 17)
     assert r.call == f"pil-{target}"
 
 

@@ -29,7 +29,7 @@ def test_every_mode_is_bit_exact_over_the_transient(scenario: str, numeric: str)
             r = run_sil(cfg, numeric, controller, actuators, max_steps=SHORT)
             assert r.mismatches == 0, r.first_mismatch.describe()
             assert r.steps == SHORT
-            assert r.values_compared == SHORT * cfg.n * (19 + 17)
+            assert r.values_compared == SHORT * cfg.n * (23 + 17)
 
 
 @pytest.mark.parametrize("numeric", ALL_NUMERICS)
@@ -103,7 +103,7 @@ def test_cli_json_counts(tmp_path: Path, capsys) -> None:
     assert main([*args, "--steps", "50", "--json", str(out)]) == 0
     report = json.loads(out.read_text())
     assert report["steps"] == 100 and report["mismatches"] == 0
-    assert report["values_compared"] == 100 * 3 * 36
+    assert report["values_compared"] == 100 * 3 * 40
     assert [r["controller"] for r in report["runs"]] == ["adrc", "pid"]
     assert "compared 100 steps (300 robot-steps), 10800 values: 0 differed" in capsys.readouterr().out
 
