@@ -9,7 +9,7 @@ from busr.params import Config, ConfigError, load_config
 SCENARIO_DIR = Path(__file__).parent / "scenarios"
 
 
-EXAMPLES = ("pentagon", "straight_delay", "straight_lossy", "straight_outage", "swarm1000")
+EXAMPLES = ("pentagon", "pentagon_outage", "straight_delay", "straight_lossy", "straight_outage", "swarm1000")
 """Shipped scenarios that are examples of scale, not the paper's: loadable by name, left out of
 ``all`` (``busr sil --scenario all``, the range table, the per-scenario tests)."""
 

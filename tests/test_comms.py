@@ -144,15 +144,21 @@ def test_bursty_loss_with_half_a_second_latency() -> None:
     assert cell_metrics(st, pos, ref)["formation_error_max"] > 0.08  # the naive method does not
 
 
-def test_robot_3_deaf_for_10_s_recovers_within_10_s() -> None:
-    cfg = load_scenario("straight_outage")
-    r = simulate(cfg, make_backend("f64"))
+@pytest.mark.parametrize("scenario", ["straight_outage", "pentagon_outage"])
+def test_robot_3_deaf_for_10_s_recovers_within_10_s(scenario: str) -> None:
+    """Robot 3 hears nobody over [20, 30) s: in `pentagon_outage` it (and robots 4 and 5 behind
+    it) then has no path from the leader and the formation error rises; within 10 s of the links
+    returning it is back under 0.05 m for good."""
+    r = simulate(load_scenario(scenario), make_backend("f64"))
     t = r.t
     deaf = (t >= 21.0) & (t < 30.0)  # its last message aged out 1 s into the outage
-    assert (r.neighbours_used[deaf, 2] == 0).all() and (r.neighbours_used[deaf, :2] == 1).all()
+    others = np.delete(np.arange(r.pos.shape[1]), 2)
+    assert (r.neighbours_used[deaf, 2] == 0).all() and (r.neighbours_used[deaf][:, others] == 1).all()
     assert (r.neighbours_used[t >= 31.0, 2] == 1).all()
     fe = formation_errors(r.pos, r.ref).max(axis=1)
-    assert fe[(t >= 40.0)].max() < 0.05  # back under 0.05 m within 10 s of the links returning
+    assert fe[t >= 40.0].max() < 0.05  # back under 0.05 m within 10 s of the links returning
+    if scenario == "pentagon_outage":
+        assert fe[deaf].max() > 0.055 > fe[(t >= 10.0) & (t < 20.0)].max()
 
 
 def _refusal(tmp_path, capsys, comms_toml: str) -> str:
@@ -201,7 +207,8 @@ def test_a_link_keeps_one_weight_across_graphs() -> None:
 
 
 def test_the_comms_examples_stay_out_of_all() -> None:
-    assert {"straight_delay", "straight_lossy", "straight_outage", "pentagon"}.isdisjoint(shipped_scenarios())
+    examples = {"straight_delay", "straight_lossy", "straight_outage", "pentagon", "pentagon_outage"}
+    assert examples.isdisjoint(shipped_scenarios())
 
 
 def test_delay_margins() -> None:
