@@ -3,7 +3,8 @@
 ``draw(seed, index)`` is a pure function of (seed, index): the same pair gives the same run on
 any machine (numpy's PCG64 seeded with both).  The ranges are the README's table
 ("Campaigns"): robots, graph (with refusal probes every ``REFUSE_EVERY``-th draw), start,
-ADRC and PID gains, currents, trajectory, actuators, controller, numeric, steps and faults.
+ADRC and PID gains, currents, trajectory, actuators, controller, numeric, steps, faults and
+links (``[comms]``).
 """
 
 from __future__ import annotations
@@ -37,6 +38,10 @@ class Draw:
     controller: str
     actuators: str
     refused: dict[str, Any] | None = None  # a document validation must refuse (or None)
+
+
+COMMS_SHARE = 0.5
+"""Share of the runs whose messages go through a ``[comms]`` link model (busr.comms)."""
 
 
 def _u(rng: np.random.Generator, lo: float, hi: float) -> float:
@@ -263,4 +268,34 @@ def draw(seed: int, index: int) -> Draw:
         refused.pop("faults", None)
     controller = "adrc" if rng.random() < 0.7 else "pid"
     actuators = "limited" if rng.random() < 0.5 else "ideal"
+    crng = np.random.default_rng([seed, index, 1])  # its own stream: the draws above stay as they were
+    if crng.random() < COMMS_SHARE:
+        data["comms"] = _comms(crng, h, steps, pins)
     return Draw(index, data, numeric, controller, actuators, refused)
+
+
+def _comms(rng: np.random.Generator, h: float, steps: int, pins: list[float]) -> dict[str, Any]:
+    """A ``[comms]`` table: broadcast period, latency, jitter, loss (bursty or not), method, age
+    limit and discount, and an outage of a robot that hears the leader (so every graph still
+    reaches every robot)."""
+    end = steps * h
+    out: dict[str, Any] = {
+        "seed": int(rng.integers(0, 2**31)),
+        "period": round(h * int(rng.integers(1, 11)), 6),
+        "latency": _u(rng, 0.0, min(0.5, end / 2)),
+        "jitter": _u(rng, 0.0, 0.1) if rng.random() < 0.5 else 0.0,
+        "loss": _u(rng, 0.0, 0.6) if rng.random() < 0.7 else 0.0,
+        "method": "error" if rng.random() < 0.5 else "position",
+        "max_age": _u(rng, 0.1, 3.0),
+    }
+    if out["loss"] > 0 and rng.random() < 0.5:
+        out["burst_length"] = _u(rng, max(1.0, out["loss"] / (1.0 - out["loss"])) + 0.01, 8.0)
+    if rng.random() < 0.5:
+        out["age_discount"] = _u(rng, 0.2, 3.0)
+    pinned = [i for i, w in enumerate(pins) if w > 0]
+    if rng.random() < 0.5:
+        start = _u(rng, 0.0, end / 2)
+        out["outages"] = [
+            {"robot": int(rng.choice(pinned)) + 1, "start": start, "end": start + _u(rng, h, end / 2)}
+        ]
+    return out

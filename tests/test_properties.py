@@ -279,13 +279,23 @@ def test_desired_velocity(numeric: str, data: st.DataObject) -> None:
     nref = [data.draw(vec(b, 3)) for _ in range(n)]
     cn = m.ffi.new(f"busr_real[{max(n, 1)}][3]", [[m.arg(v) for v in q] for q in npos])
     cr = m.ffi.new(f"busr_real[{max(n, 1)}][3]", [[m.arg(v) for v in q] for q in nref])
+    message = data.draw(st.sampled_from([0, 1]))
+    max_age, age_rate = data.draw(values(b, 10.0)), data.draw(values(b, 10.0))
+    age = data.draw(vec(b, n, 10.0))
+    valid = [data.draw(st.sampled_from([0, 1, 2])) for _ in range(n)]
+    cv = m.ffi.new(f"int32_t[{max(n, 1)}]", valid)
     out = m.out(3)
     with quiet(b):
         m.lib.busr_desired_velocity(
-            m.arr(k1), m.arg(alpha), n, m.arr(weights, n), m.arr(pos), m.arr(ref), m.arr(ref_vel), cn, cr, out
+            m.arr(k1), m.arg(alpha), n, m.arr(weights, n), m.arr(pos), m.arr(ref), m.arr(ref_vel), cn, cr,
+            message, m.arg(max_age), m.arg(age_rate), m.arr(age, n), cv, out,
+        )  # fmt: skip
+        py = consensus.desired_velocity(
+            b, k1, alpha, n, weights, pos, ref, ref_vel, npos, nref, message, max_age, age_rate, age, valid
         )
-        py = consensus.desired_velocity(b, k1, alpha, n, weights, pos, ref, ref_vel, npos, nref)
+        used = m.lib.busr_fresh_count(m.arg(max_age), n, m.arr(age, n), cv)
     m.check_all(py, out, "desired_velocity")
+    assert used == consensus.fresh_count(b, max_age, n, age, valid)
 
 
 @pytest.mark.parametrize("numeric", NUMERICS)
@@ -451,6 +461,11 @@ def controller_setups(draw: st.DrawFn, b: Backend) -> tuple:
     if draw(st.booleans()):  # complete graph with random weights: two neighbours each
         w = [[0.0 if i == j else draw(st.floats(0.1, 2.0)) for j in range(3)] for i in range(3)]
         data["graph"] = {"adjacency": w, "leader": [1.0, 1.0, 1.0]}
+    if draw(st.booleans()):  # the link model's parameters: method, age limit, age discount
+        method = draw(st.sampled_from(["position", "error"]))
+        data["comms"] = {"method": method, "max_age": draw(st.floats(0.01, 5.0))}
+        if draw(st.booleans()):
+            data["comms"]["age_discount"] = draw(st.floats(0.05, 10.0))
     cfg = parse_config(data, "random")
     robot = draw(st.integers(0, cfg.n - 1))
     controller = draw(st.sampled_from(["adrc", "pid"]))
@@ -508,6 +523,8 @@ def test_step(numeric: str, data: st.DataObject) -> None:
         leader_pos=three(pos),
         leader_vel=three(vel),
         neighbour_pos=[three(pos) for _ in range(n)],
+        neighbour_age=[data.draw(values(b) if wild_inputs else moderate(b, 4.0)) for _ in range(n)],
+        neighbour_valid=[data.draw(st.sampled_from([0, 1, 2] if wild_inputs else [0, 1])) for _ in range(n)],
     )
     c = CController(m.build, 1)
     pack(c.params, 0, p)

@@ -51,6 +51,8 @@ def typed_inputs(b, pos=POS, yaw=0.0, vel=VEL, leader=LEADER, leader_vel=LEADER_
         leader_pos=[f(x) for x in leader],
         leader_vel=[f(x) for x in leader_vel],
         neighbour_pos=[[f(x) for x in neighbour]],
+        neighbour_age=[f(0.0)],
+        neighbour_valid=[1],
     )
 
 
