@@ -35,7 +35,9 @@ def test_parameters_and_inputs_travel_as_raw_bits_in_struct_order(numeric: str, 
     n_at = sum(4 if not x.real else width for x in lay.params.scalars[: paths.index("n_neighbours")])
     assert struct.unpack_from("<I", raw, n_at)[0] == len(p.neighbour_weight) == 1
     bits = lay.inputs.unpack_bits(lay.inputs.pack(inp))
-    assert bits[0] == b.bits(inp.pos[0]) and bits[-1] == 0 and bits[-4] == b.bits(inp.neighbour_pos[0][2])
+    # ... neighbour_pos[2][3], neighbour_age[2], neighbour_valid[2]: slot 1 unused (zero)
+    assert bits[0] == b.bits(inp.pos[0]) and bits[-8] == b.bits(inp.neighbour_pos[0][2])
+    assert bits[-4:] == (b.bits(inp.neighbour_age[0]), 0, 1, 0)
     assert lay.state.unpack_bits(lay.state.pack(initial_state(b))) == (0,) * len(lay.state.scalars)
 
 

@@ -192,6 +192,39 @@ def _hand_consensus(k1, alpha, pos, ref, ref_vel, npos, nref, weights):
     return out
 
 
+def _ideal_links(b, n):
+    """eq. 23's message arguments for ideal links: positions, 3 s age limit, no discount, every
+    message received now."""
+    return 0, b.const(3.0), b.const(0.0), [b.const(0.0)] * n, [1] * n
+
+
+@pytest.mark.parametrize("name", BACKENDS)
+def test_desired_velocity_over_fresh_messages_and_broadcast_errors(name):
+    """A stale or missing message drops out; with MESSAGE_ERROR the message is e_j, so the term
+    is (p - ref) - e_j; age_rate discounts a weight to a_ij / (1 + age_rate age)."""
+    b = make_backend(name)
+    c = b.const
+    pos, ref, ref_vel, npos, nref, weights = _consensus_case()
+    k1 = (2.0, 0.5, 4.0)
+    vec = lambda xs: [c(x) for x in xs]  # noqa: E731
+    args = (vec(k1), c(1.0), 2, vec(weights), vec(pos), vec(ref), vec(ref_vel), [vec(q) for q in npos],
+            [vec(q) for q in nref])  # fmt: skip
+    # slot 1 too old, slot 0 never received: only the leader term
+    alone = consensus.desired_velocity(b, *args, 0, c(1.0), c(0.0), [c(0.0), c(1.5)], [0, 1])
+    assert bits(b, alone) == exact(b, [ref_vel[a] - k1[a] * (pos[a] - ref[a]) for a in range(3)])
+    assert consensus.fresh_count(b, c(1.0), 2, [c(0.0), c(1.5)], [0, 1]) == 0
+    assert consensus.fresh_count(b, c(1.5), 2, [c(0.0), c(1.5)], [1, 1]) == 2
+    # the error method: messages read as e_j = npos - nref give eq. 23's own terms
+    errors = [[c(p - r) for p, r in zip(q, qr, strict=True)] for q, qr in zip(npos, nref, strict=True)]
+    err_args = (*args[:7], errors, args[8])
+    got = consensus.desired_velocity(b, *err_args, 1, c(3.0), c(0.0), [c(0.5)] * 2, [1, 1])
+    assert bits(b, got) == exact(b, _hand_consensus(k1, 1.0, pos, ref, ref_vel, npos, nref, weights))
+    # age 1 s with age_rate 1: half the weights
+    half = consensus.desired_velocity(b, *args, 0, c(3.0), c(1.0), [c(1.0)] * 2, [1, 1])
+    halved = [w / 2 for w in weights]
+    assert bits(b, half) == exact(b, _hand_consensus(k1, 1.0, pos, ref, ref_vel, npos, nref, halved))
+
+
 @pytest.mark.parametrize("name", BACKENDS)
 def test_desired_velocity_with_two_neighbours_dyadic_exact(name):
     b = make_backend(name)
@@ -213,6 +246,7 @@ def test_desired_velocity_with_two_neighbours_dyadic_exact(name):
         [c(x) for x in ref_vel],
         [[c(x) for x in q] for q in npos],
         [[c(x) for x in q] for q in nref],
+        *_ideal_links(b, len(weights)),
     )
     assert bits(b, got) == exact(b, hand)
 
@@ -235,6 +269,7 @@ def test_desired_velocity_no_neighbours_and_no_leader(name):
         [c(x) for x in ref_vel],
         [],
         [],
+        *_ideal_links(b, 0),
     )
     assert bits(b, got) == exact(b, [ref_vel[a] - 2.0 * (pos[a] - ref[a]) for a in range(3)])
     # alpha = 0: only the neighbours
@@ -249,6 +284,7 @@ def test_desired_velocity_no_neighbours_and_no_leader(name):
         [c(x) for x in ref_vel],
         [[c(x) for x in q] for q in npos],
         [[c(x) for x in q] for q in nref],
+        *_ideal_links(b, len(weights)),
     )
     assert bits(b, got) == exact(b, _hand_consensus(k1, 0.0, pos, ref, ref_vel, npos, nref, weights))
 
@@ -258,7 +294,9 @@ def test_desired_velocity_at_formation_is_reference_velocity():
     b = make_backend("f64")
     ref = [0.3, -1.7, 2.2]
     nref = [[-1.1, 0.4, 2.2]]
-    got = consensus.desired_velocity(b, [2.0] * 3, 1.0, 1, [1.0], ref, ref, [0.1, 0.1, -0.05], nref, nref)
+    ideal = _ideal_links(b, 1)
+    vel = [0.1, 0.1, -0.05]
+    got = consensus.desired_velocity(b, [2.0] * 3, 1.0, 1, [1.0], ref, ref, vel, nref, nref, *ideal)
     assert got == [0.1, 0.1, -0.05]
 
 
@@ -268,7 +306,8 @@ def test_desired_velocity_realistic_f64():
     # section 4.2 at t = 0, robot 1 (hears robot 3), RG = inertial (yaw 0): worked by hand
     pos, ref, ref_vel = [1.0, 0.0, 1.0], [2.0, 0.0, 0.0], [0.1, 0.1, -0.05]
     npos, nref = [[3.5, -3.5, -1.0]], [[-1.0, -r3, 0.0]]
-    got = consensus.desired_velocity(b, [2.0] * 3, 1.0, 1, [1.0], pos, ref, ref_vel, npos, nref)
+    ideal = _ideal_links(b, 1)
+    got = consensus.desired_velocity(b, [2.0] * 3, 1.0, 1, [1.0], pos, ref, ref_vel, npos, nref, *ideal)
     # x: 0.1 + 2 (-(1 - 2) - ((1 - 3.5) - (2 + 1)))            = 13.1
     # y: 0.1 + 2 (-(0 - 0) - ((0 + 3.5) - (0 + sqrt 3)))         = -6.9 + 2 sqrt 3
     # z: -0.05 + 2 (-(1 - 0) - ((1 + 1) - (0 - 0)))             = -6.05

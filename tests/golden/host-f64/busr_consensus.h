@@ -21,7 +21,8 @@ void busr_desired_velocity(const busr_real k1[3], busr_real alpha, int32_t n,
         const busr_real weights[BUSR_MAX_NEIGHBOURS], const busr_real pos[3], const busr_real ref[3],
         const busr_real ref_vel[3], busr_real neighbour_msg[BUSR_MAX_NEIGHBOURS][3],
         busr_real neighbour_ref[BUSR_MAX_NEIGHBOURS][3], int32_t message, busr_real max_age,
-        const busr_real age[BUSR_MAX_NEIGHBOURS], const int32_t valid[BUSR_MAX_NEIGHBOURS], busr_real out[3]);
+        busr_real age_rate, const busr_real age[BUSR_MAX_NEIGHBOURS],
+        const int32_t valid[BUSR_MAX_NEIGHBOURS], busr_real out[3]);
 
 /* How many of the n neighbours heard eq. 23 uses (their last message is fresh). */
 int32_t busr_fresh_count(busr_real max_age, int32_t n, const busr_real age[BUSR_MAX_NEIGHBOURS],

@@ -148,7 +148,7 @@ void busr_step(const busr_params *p, busr_state *s, const busr_inputs *inp, busr
         if (is_adrc) {
             busr_real vd_2[3];
             busr_desired_velocity(p->k1, p->alpha, p->n_neighbours, p->neighbour_weight, pos_rg, ref_rg,
-                    ref_vel_rg, npos_rg, nref_rg, p->message, p->max_age, inp->neighbour_age,
+                    ref_vel_rg, npos_rg, nref_rg, p->message, p->max_age, p->age_rate, inp->neighbour_age,
                     inp->neighbour_valid, vd_2);
             if (p->alloc.limited) {
                 vd[0] = busr_clamp(vd_2[0], busr_neg(p->v_max), p->v_max);

@@ -56,6 +56,7 @@ typedef struct {
     busr_real neighbour_vertex[BUSR_MAX_NEIGHBOURS][2];  /* their vertices (eq. 21) */
     int32_t message;  /* BUSR_MESSAGE_POSITION or BUSR_MESSAGE_ERROR: what neighbours broadcast */
     busr_real max_age;  /* a message older than this (s) drops out of eq. 23 */
+    busr_real age_rate;  /* eq. 23 weight a_ij / (1 + age_rate age), 1/s (0: no discount) */
     busr_real k1[3];  /* eq. 23 outer-loop gains (surge, sway, heave) */
     busr_real td_speed[3];  /* eq. 25 speed factor */
     busr_real l1[3];  /* eq. 26, 2 omega */
