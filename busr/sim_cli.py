@@ -195,6 +195,8 @@ def report_dict(r: SimResult, m: Metrics, numeric: str) -> dict:
         "steps": int(len(r.t)),
     }
     d.update(m.to_dict())
+    if r.config.comms is not None and r.neighbours_used is not None:  # [comms]: absent keeps the report
+        d["neighbours_used_mean"] = [float(x) for x in r.neighbours_used.mean(axis=0)]
     return d
 
 
@@ -245,4 +247,9 @@ def format_report(r: SimResult, m: Metrics, numeric: str) -> str:
         ]
     if m.fault_steps:
         lines.append(f"Faults: {m.fault_steps} robot-steps gave the safe output (zero thrust)")
+    if cfg.comms is not None and r.neighbours_used is not None:
+        heard = [len(row) for row in cfg.hears]
+        used = r.neighbours_used.mean(axis=0)
+        each = [f"robot {i + 1} {u:.2f} of {k}" for i, (u, k) in enumerate(zip(used, heard, strict=True))]
+        lines += ["", f"Links ({cfg.comms.method} messages): neighbours used on average " + ", ".join(each)]
     return "\n".join(lines)
