@@ -284,35 +284,36 @@ def _dense(hears: tuple[tuple[tuple[int, float], ...], ...], n: int) -> np.ndarr
 def _graph(graph: _Section, n: int) -> tuple[tuple[tuple[int, float], ...], ...]:
     """``adjacency`` (n x n weights) or ``edges`` ([i, j] or [i, j, w], robots numbered from 1:
     robot i hears robot j with weight w, default 1): per robot, (j, a_ij) for every a_ij > 0."""
+    at = graph.path
     if graph.has("edges") or not graph.has("adjacency"):
         if graph.has("adjacency"):
-            raise ConfigError("graph.edges: give either graph.adjacency or graph.edges, not both")
-        return _edges(graph.raw("edges"), n)
+            raise ConfigError(f"{at}.edges: give either {at}.adjacency or {at}.edges, not both")
+        return _edges(graph.raw("edges"), n, at)
     adj_raw = graph.raw("adjacency")
     if (
         not isinstance(adj_raw, list)
         or len(adj_raw) != n
         or any(not isinstance(row, list) or len(row) != n for row in adj_raw)
     ):
-        raise ConfigError(f"graph.adjacency: expected {n} rows of {n} weights (one per robot)")
+        raise ConfigError(f"{at}.adjacency: expected {n} rows of {n} weights (one per robot)")
     for i, row in enumerate(adj_raw):
         for j, w in enumerate(row):
             if not _is_number(w) or w < 0:
                 raise ConfigError(
-                    f"graph.adjacency: the weight with which robot {i + 1} hears robot {j + 1} must be a "
+                    f"{at}.adjacency: the weight with which robot {i + 1} hears robot {j + 1} must be a "
                     f"finite number >= 0, got {_show(w)}"
                 )
     if any(adj_raw[i][i] != 0 for i in range(n)):
-        raise ConfigError("graph.adjacency: a robot cannot hear itself (diagonal must be 0)")
+        raise ConfigError(f"{at}.adjacency: a robot cannot hear itself (diagonal must be 0)")
     return tuple(tuple((j, float(w)) for j, w in enumerate(row) if w > 0) for row in adj_raw)
 
 
-def _edges(raw: Any, n: int) -> tuple[tuple[tuple[int, float], ...], ...]:
+def _edges(raw: Any, n: int, at: str = "graph") -> tuple[tuple[tuple[int, float], ...], ...]:
     if not isinstance(raw, list):
-        raise ConfigError("graph.edges: expected a list of [i, j] or [i, j, weight] (robot i hears robot j)")
+        raise ConfigError(f"{at}.edges: expected a list of [i, j] or [i, j, weight] (robot i hears robot j)")
     rows: list[dict[int, float]] = [{} for _ in range(n)]
     for k, e in enumerate(raw):
-        where = f"graph.edges[{k}]"
+        where = f"{at}.edges[{k}]"
         if not isinstance(e, list) or len(e) not in (2, 3):
             raise ConfigError(f"{where}: expected [i, j] or [i, j, weight], got {_show(e)}")
         i, j = e[0], e[1]

@@ -221,3 +221,13 @@ def test_delay_margins() -> None:
     expected = (math.pi / 2 - math.atan(math.sqrt(3) / 5)) / (2 * math.sqrt(7))
     assert full_delay_margin(ring, [1, 1, 1], 2.0) == pytest.approx(expected)
     assert neighbour_delay_margin(ring, [1, 1, 1], 2.0) == math.inf  # own term undelayed: rho(M^-1 A) < 1
+
+
+def test_a_bad_schedule_graph_names_its_entry() -> None:
+    toml = "[comms]\n[[comms.schedule]]\nstart = 5.0\nedges = [[1, 1]]\n"
+    with pytest.raises(ConfigError, match=r"^comms.schedule\[0\].edges\[0\]: robot 1 cannot hear itself"):
+        parse_config(_cfg("straight", toml))
+    entry = "[[comms.schedule]]\nstart = {}\nedges = [[1, 3], [2, 1], [3, 2]]\n"
+    toml = "[comms]\n" + entry.format(5.0) + entry.format(4.0)
+    with pytest.raises(ConfigError, match=r"^comms.schedule\[1\].start: graphs must start in increasing"):
+        parse_config(_cfg("straight", toml))
