@@ -56,16 +56,17 @@ def desired_velocity(
     """
     is_error = b.ieq(message, MESSAGE_ERROR)
     one = constants(b).one
-    weight = b.map_slots(n, lambda j: b.mul(weights[j], b.div(one, b.add(one, b.mul(age_rate, age[j])))))
     out = []
     for a in range(3):
 
         def neighbour_term(j: int, acc: Value, a: int = a) -> Value:
+            # the weight discounted by the message's age (a_ij / 1 = a_ij when age_rate = 0)
+            w = b.mul(weights[j], b.div(one, b.add(one, b.mul(age_rate, age[j]))))
             q = neighbour_msg[j][a]
             rel_pos = b.sub(b.sub(pos[a], q), b.sub(ref[a], neighbour_ref[j][a]))
             rel_err = b.sub(b.sub(pos[a], ref[a]), q)
             rel = b.select(is_error, rel_err, rel_pos)
-            return b.select(fresh(b, max_age, age[j], valid[j]), b.sub(acc, b.mul(weight[j], rel)), acc)
+            return b.select(fresh(b, max_age, age[j], valid[j]), b.sub(acc, b.mul(w, rel)), acc)
 
         acc = b.fori(n, neighbour_term, b.neg(b.mul(alpha, b.sub(pos[a], ref[a]))))
         out.append(b.add(ref_vel[a], b.mul(k1[a], acc)))

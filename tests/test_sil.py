@@ -105,7 +105,7 @@ def test_cli_json_counts(tmp_path: Path, capsys) -> None:
     assert report["steps"] == 100 and report["mismatches"] == 0
     assert report["values_compared"] == 100 * 3 * 40
     assert [r["controller"] for r in report["runs"]] == ["adrc", "pid"]
-    assert "compared 100 steps (300 robot-steps), 10800 values: 0 differed" in capsys.readouterr().out
+    assert "compared 100 steps (300 robot-steps), 12000 values: 0 differed" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize(
