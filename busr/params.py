@@ -17,9 +17,10 @@ from typing import Any
 
 import numpy as np
 
+from busr import comms as comms_model
 from busr import config_checks, consensus, frames
 from busr.allocation import AllocationParams
-from busr.controller import CONTROLLERS, RobotParams
+from busr.controller import CONTROLLERS, MESSAGE_POSITION, MESSAGES, RobotParams
 from busr.errors import ConfigError
 from busr.faults import InputFault, parse_faults
 from busr.numeric import Backend, Value
@@ -92,6 +93,7 @@ class Config:
     robots: tuple[RobotConfig, ...]
     source: str = ""
     faults: tuple[InputFault, ...] = ()  # injected input faults ([[faults]], busr.faults)
+    comms: comms_model.Comms | None = None  # the link model ([comms]); None: ideal links
 
     @property
     def n(self) -> int:
@@ -215,6 +217,11 @@ class _Section:
     def section(self, key: str, required: bool = True) -> _Section:
         return _Section(self.raw(key, ... if required else {}), self._name(key))
 
+    @staticmethod
+    def section_of(data: Any, path: str) -> _Section:
+        """A table found inside this one (an element of an array of tables)."""
+        return _Section(data, path)
+
     def done(self) -> None:
         unknown = sorted(set(self.data) - self.used)
         if unknown:
@@ -277,35 +284,36 @@ def _dense(hears: tuple[tuple[tuple[int, float], ...], ...], n: int) -> np.ndarr
 def _graph(graph: _Section, n: int) -> tuple[tuple[tuple[int, float], ...], ...]:
     """``adjacency`` (n x n weights) or ``edges`` ([i, j] or [i, j, w], robots numbered from 1:
     robot i hears robot j with weight w, default 1): per robot, (j, a_ij) for every a_ij > 0."""
+    at = graph.path
     if graph.has("edges") or not graph.has("adjacency"):
         if graph.has("adjacency"):
-            raise ConfigError("graph.edges: give either graph.adjacency or graph.edges, not both")
-        return _edges(graph.raw("edges"), n)
+            raise ConfigError(f"{at}.edges: give either {at}.adjacency or {at}.edges, not both")
+        return _edges(graph.raw("edges"), n, at)
     adj_raw = graph.raw("adjacency")
     if (
         not isinstance(adj_raw, list)
         or len(adj_raw) != n
         or any(not isinstance(row, list) or len(row) != n for row in adj_raw)
     ):
-        raise ConfigError(f"graph.adjacency: expected {n} rows of {n} weights (one per robot)")
+        raise ConfigError(f"{at}.adjacency: expected {n} rows of {n} weights (one per robot)")
     for i, row in enumerate(adj_raw):
         for j, w in enumerate(row):
             if not _is_number(w) or w < 0:
                 raise ConfigError(
-                    f"graph.adjacency: the weight with which robot {i + 1} hears robot {j + 1} must be a "
+                    f"{at}.adjacency: the weight with which robot {i + 1} hears robot {j + 1} must be a "
                     f"finite number >= 0, got {_show(w)}"
                 )
     if any(adj_raw[i][i] != 0 for i in range(n)):
-        raise ConfigError("graph.adjacency: a robot cannot hear itself (diagonal must be 0)")
+        raise ConfigError(f"{at}.adjacency: a robot cannot hear itself (diagonal must be 0)")
     return tuple(tuple((j, float(w)) for j, w in enumerate(row) if w > 0) for row in adj_raw)
 
 
-def _edges(raw: Any, n: int) -> tuple[tuple[tuple[int, float], ...], ...]:
+def _edges(raw: Any, n: int, at: str = "graph") -> tuple[tuple[tuple[int, float], ...], ...]:
     if not isinstance(raw, list):
-        raise ConfigError("graph.edges: expected a list of [i, j] or [i, j, weight] (robot i hears robot j)")
+        raise ConfigError(f"{at}.edges: expected a list of [i, j] or [i, j, weight] (robot i hears robot j)")
     rows: list[dict[int, float]] = [{} for _ in range(n)]
     for k, e in enumerate(raw):
-        where = f"graph.edges[{k}]"
+        where = f"{at}.edges[{k}]"
         if not isinstance(e, list) or len(e) not in (2, 3):
             raise ConfigError(f"{where}: expected [i, j] or [i, j, weight], got {_show(e)}")
         i, j = e[0], e[1]
@@ -378,6 +386,10 @@ def parse_config(data: dict[str, Any], source: str = "") -> Config:
         raise ConfigError(f"graph: robot {lost[0] + 1} has no path to the leader (-(L + Q) is not Hurwitz)")
     if n <= HURWITZ_CHECK_MAX and consensus.hurwitz_margin(_dense(hears, n), leader) <= 0:
         raise ConfigError("graph: -(L + Q) is not Hurwitz")
+
+    comms = None
+    if top.has("comms"):
+        comms, hears = comms_model.parse_comms(top.section("comms"), n, hears, step, duration, _graph)
 
     trajectory = _trajectory(top.section("trajectory"))
 
@@ -453,6 +465,7 @@ def parse_config(data: dict[str, Any], source: str = "") -> Config:
         robots=tuple(robots),
         source=source,
         faults=faults,
+        comms=comms,
     )
     config_checks.check(cfg)
     return cfg
@@ -513,6 +526,8 @@ PARAM_SOURCES = {
     "cot_chi_max": "allocation.chi_max_deg",
     "f_x_min": "allocation.f_x_min",
     "servo_step_max": "allocation.servo_rate_deg_s",
+    "max_age": "comms.max_age",
+    "age_rate": "comms.age_discount",
 }
 
 
@@ -617,6 +632,9 @@ def _robot_params(cfg: Config, b: Backend, i: int, controller: str, actuators: s
         n_neighbours=len(nb),
         neighbour_weight=tuple(c(w) for _, w in cfg.hears[i]),
         neighbour_vertex=tuple(vertex(j) for j in nb),
+        message=MESSAGES[cfg.comms.method] if cfg.comms else MESSAGE_POSITION,
+        max_age=c(cfg.comms.max_age if cfg.comms else comms_model.DEFAULT_MAX_AGE),
+        age_rate=c(1.0 / cfg.comms.age_discount if cfg.comms and cfg.comms.age_discount else 0.0),
         k1=vec(ad["k1"]),
         td_speed=vec(ad["td_speed"]),
         l1=vec(2.0 * w for w in ad["bandwidth"]),

@@ -143,6 +143,8 @@ class CLanes:
         for j in range(k_slots):
             for a in range(3):
                 nb[:, j, a] = inp.neighbour_pos[j][a]
+            arr["neighbour_age"][:, j] = inp.neighbour_age[j]
+            arr["neighbour_valid"][:, j] = inp.neighbour_valid[j]
 
     def step(self, call: str) -> None:
         lib = self.build.lib
@@ -281,6 +283,8 @@ def run_fleet(
             if t.steps >= runs[r].steps:
                 ended.append(fr)
         thrust, servo = bb.to_float(c.outputs["thrust"]), bb.to_float(c.outputs["servo"])
+        if world.links.wants_errors:
+            world.broadcast(k, bb.to_float(c.outputs["error"]))
         diverged = world.step(k, thruster_forces(thrust, servo))
         for fr, err in diverged.items():
             if raise_divergence:

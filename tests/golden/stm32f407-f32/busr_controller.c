@@ -75,15 +75,19 @@ int busr_inputs_valid(const busr_params *p, const busr_inputs *inp)
     for (int32_t j = 0; j < p->n_neighbours; ++j) {
         const int ok_8 = ok_7 & busr_within(inp->neighbour_pos[j][0], p->pos_limit);
         const int ok_9 = ok_8 & busr_within(inp->neighbour_pos[j][1], p->pos_limit);
-        ok_7 = ok_9 & busr_within(inp->neighbour_pos[j][2], p->pos_limit);
+        const int ok_10 = ok_9 & busr_within(inp->neighbour_pos[j][2], p->pos_limit);
+        const int ok_11 = ok_10
+                & (busr_ge(inp->neighbour_age[j], BUSR_K_ZERO) & busr_eq(busr_sub(inp->neighbour_age[j],
+                inp->neighbour_age[j]), BUSR_K_ZERO));
+        ok_7 = ok_11 & ((inp->neighbour_valid[j] == 0) | (inp->neighbour_valid[j] == 1));
     }
-    const int ok_10 = ok_7 & busr_within(inp->vel[0], p->vel_limit);
-    const int ok_11 = ok_10 & busr_within(inp->vel[1], p->vel_limit);
-    const int ok_12 = ok_11 & busr_within(inp->vel[2], p->vel_limit);
-    const int ok_13 = ok_12 & busr_within(inp->leader_vel[0], p->vel_limit);
-    const int ok_14 = ok_13 & busr_within(inp->leader_vel[1], p->vel_limit);
-    const int ok_15 = ok_14 & busr_within(inp->leader_vel[2], p->vel_limit);
-    return ok_15;
+    const int ok_12 = ok_7 & busr_within(inp->vel[0], p->vel_limit);
+    const int ok_13 = ok_12 & busr_within(inp->vel[1], p->vel_limit);
+    const int ok_14 = ok_13 & busr_within(inp->vel[2], p->vel_limit);
+    const int ok_15 = ok_14 & busr_within(inp->leader_vel[0], p->vel_limit);
+    const int ok_16 = ok_15 & busr_within(inp->leader_vel[1], p->vel_limit);
+    const int ok_17 = ok_16 & busr_within(inp->leader_vel[2], p->vel_limit);
+    return ok_17;
 }
 
 /* Zero thrust, neutral servos. */
@@ -106,7 +110,11 @@ void busr_safe_outputs(int32_t fault, busr_outputs *out)
     out->achieved[0] = BUSR_K_ZERO;
     out->achieved[1] = BUSR_K_ZERO;
     out->achieved[2] = BUSR_K_ZERO;
+    out->error[0] = BUSR_K_ZERO;
+    out->error[1] = BUSR_K_ZERO;
+    out->error[2] = BUSR_K_ZERO;
     out->saturation = 0;
+    out->neighbours_used = 0;
     out->fault = fault;
 }
 
@@ -148,7 +156,8 @@ void busr_step(const busr_params *p, busr_state *s, const busr_inputs *inp, busr
         if (is_adrc) {
             busr_real vd_2[3];
             busr_desired_velocity(p->k1, p->alpha, p->n_neighbours, p->neighbour_weight, pos_rg, ref_rg,
-                    ref_vel_rg, npos_rg, nref_rg, vd_2);
+                    ref_vel_rg, npos_rg, nref_rg, p->message, p->max_age, p->age_rate, inp->neighbour_age,
+                    inp->neighbour_valid, vd_2);
             if (p->alloc.limited) {
                 vd[0] = busr_clamp(vd_2[0], busr_neg(p->v_max), p->v_max);
                 vd[1] = busr_clamp(vd_2[1], busr_neg(p->v_max), p->v_max);
@@ -246,6 +255,11 @@ void busr_step(const busr_params *p, busr_state *s, const busr_inputs *inp, busr
             z2[1] = s->leso_z2[1];
             z2[2] = s->leso_z2[2];
         }
+        const busr_real error_0 = busr_sub(inp->pos[0], ref[0]);
+        const busr_real error_1 = busr_sub(inp->pos[1], ref[1]);
+        const busr_real error_2 = busr_sub(inp->pos[2], ref[2]);
+        const int32_t used = busr_fresh_count(p->max_age, p->n_neighbours, inp->neighbour_age,
+                inp->neighbour_valid);
         const int32_t t1 = (al.saturation == 0) ? 0 : 1;
         const busr_real acc = busr_sub(vd[0], vd[0]);
         const busr_real acc_2 = busr_add(acc, busr_sub(vd[1], vd[1]));
@@ -264,23 +278,26 @@ void busr_step(const busr_params *p, busr_state *s, const busr_inputs *inp, busr
         const busr_real acc_15 = busr_add(acc_14, busr_sub(al.achieved[0], al.achieved[0]));
         const busr_real acc_16 = busr_add(acc_15, busr_sub(al.achieved[1], al.achieved[1]));
         const busr_real acc_17 = busr_add(acc_16, busr_sub(al.achieved[2], al.achieved[2]));
-        const busr_real acc_18 = busr_add(acc_17, busr_sub(td_x1[0], td_x1[0]));
-        const busr_real acc_19 = busr_add(acc_18, busr_sub(td_x1[1], td_x1[1]));
-        const busr_real acc_20 = busr_add(acc_19, busr_sub(td_x1[2], td_x1[2]));
-        const busr_real acc_21 = busr_add(acc_20, busr_sub(z1[0], z1[0]));
-        const busr_real acc_22 = busr_add(acc_21, busr_sub(z1[1], z1[1]));
-        const busr_real acc_23 = busr_add(acc_22, busr_sub(z1[2], z1[2]));
-        const busr_real acc_24 = busr_add(acc_23, busr_sub(z2[0], z2[0]));
-        const busr_real acc_25 = busr_add(acc_24, busr_sub(z2[1], z2[1]));
-        const busr_real acc_26 = busr_add(acc_25, busr_sub(z2[2], z2[2]));
-        const busr_real acc_27 = busr_add(acc_26, busr_sub(integral[0], integral[0]));
-        const busr_real acc_28 = busr_add(acc_27, busr_sub(integral[1], integral[1]));
-        const busr_real acc_29 = busr_add(acc_28, busr_sub(integral[2], integral[2]));
-        const busr_real acc_30 = busr_add(acc_29, busr_sub(al.servo[0], al.servo[0]));
-        const busr_real acc_31 = busr_add(acc_30, busr_sub(al.servo[1], al.servo[1]));
-        const busr_real acc_32 = busr_add(acc_31, busr_sub(al.servo[2], al.servo[2]));
-        const busr_real acc_33 = busr_add(acc_32, busr_sub(al.servo[3], al.servo[3]));
-        if (busr_eq(acc_33, BUSR_K_ZERO)) {
+        const busr_real acc_18 = busr_add(acc_17, busr_sub(error_0, error_0));
+        const busr_real acc_19 = busr_add(acc_18, busr_sub(error_1, error_1));
+        const busr_real acc_20 = busr_add(acc_19, busr_sub(error_2, error_2));
+        const busr_real acc_21 = busr_add(acc_20, busr_sub(td_x1[0], td_x1[0]));
+        const busr_real acc_22 = busr_add(acc_21, busr_sub(td_x1[1], td_x1[1]));
+        const busr_real acc_23 = busr_add(acc_22, busr_sub(td_x1[2], td_x1[2]));
+        const busr_real acc_24 = busr_add(acc_23, busr_sub(z1[0], z1[0]));
+        const busr_real acc_25 = busr_add(acc_24, busr_sub(z1[1], z1[1]));
+        const busr_real acc_26 = busr_add(acc_25, busr_sub(z1[2], z1[2]));
+        const busr_real acc_27 = busr_add(acc_26, busr_sub(z2[0], z2[0]));
+        const busr_real acc_28 = busr_add(acc_27, busr_sub(z2[1], z2[1]));
+        const busr_real acc_29 = busr_add(acc_28, busr_sub(z2[2], z2[2]));
+        const busr_real acc_30 = busr_add(acc_29, busr_sub(integral[0], integral[0]));
+        const busr_real acc_31 = busr_add(acc_30, busr_sub(integral[1], integral[1]));
+        const busr_real acc_32 = busr_add(acc_31, busr_sub(integral[2], integral[2]));
+        const busr_real acc_33 = busr_add(acc_32, busr_sub(al.servo[0], al.servo[0]));
+        const busr_real acc_34 = busr_add(acc_33, busr_sub(al.servo[1], al.servo[1]));
+        const busr_real acc_35 = busr_add(acc_34, busr_sub(al.servo[2], al.servo[2]));
+        const busr_real acc_36 = busr_add(acc_35, busr_sub(al.servo[3], al.servo[3]));
+        if (busr_eq(acc_36, BUSR_K_ZERO)) {
             out->vel_desired[0] = vd[0];
             out->vel_desired[1] = vd[1];
             out->vel_desired[2] = vd[2];
@@ -298,7 +315,11 @@ void busr_step(const busr_params *p, busr_state *s, const busr_inputs *inp, busr
             out->achieved[0] = al.achieved[0];
             out->achieved[1] = al.achieved[1];
             out->achieved[2] = al.achieved[2];
+            out->error[0] = error_0;
+            out->error[1] = error_1;
+            out->error[2] = error_2;
             out->saturation = al.saturation;
+            out->neighbours_used = used;
             out->fault = 0;
             s->td_x1[0] = td_x1[0];
             s->td_x1[1] = td_x1[1];
