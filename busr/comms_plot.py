@@ -30,7 +30,9 @@ def _grid(cells: list[dict[str, Any]], method: str, key: str, lat: list, loss: l
 
 
 def heatmaps(result: dict[str, Any], out: Path) -> list[Path]:
-    """Write ``comms_<scenario>.png`` (and .pdf) into ``out``; returns the files."""
+    """Write ``comms_<scenario>.png`` (and .pdf) into ``out`` (created if missing; its parent was
+    checked up front); returns the files."""
+    out.mkdir(exist_ok=True)
     plt = _plt()
     from matplotlib.colors import LogNorm
 

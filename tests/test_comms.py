@@ -231,3 +231,18 @@ def test_a_bad_schedule_graph_names_its_entry() -> None:
     toml = "[comms]\n" + entry.format(5.0) + entry.format(4.0)
     with pytest.raises(ConfigError, match=r"^comms.schedule\[1\].start: graphs must start in increasing"):
         parse_config(_cfg("straight", toml))
+
+
+def test_the_sweep_writes_its_json_and_figures_into_a_new_folder(tmp_path) -> None:
+    """`busr comms sweep --json F --plot DIR`: DIR is created (its parent exists), one heat map
+    per scenario as PNG and PDF, the JSON has the cell's metrics."""
+    import json
+
+    out, plots = tmp_path / "sweep.json", tmp_path / "figures"
+    argv = ["comms", "sweep", "--scenarios", "straight", "--latencies", "0.5", "--losses", "0.2",
+            "--methods", "error", "--json", str(out), "--plot", str(plots), "-q"]  # fmt: skip
+    assert main(argv) == 0
+    assert sorted(p.name for p in plots.iterdir()) == ["comms_straight.pdf", "comms_straight.png"]
+    data = json.loads(out.read_text())
+    assert set(data["scenarios"]) == {"straight"}
+    assert main([*argv[:-3], "--plot", str(tmp_path / "no" / "such"), "-q"]) == 2
