@@ -6,11 +6,12 @@ import argparse
 import math
 from pathlib import Path
 
-from busr.cli_checks import check_float, json_on_stdout, output_dir, output_file, write_json
+from busr.cli_checks import check_float, check_int, json_on_stdout, output_dir, output_file, write_json
 from busr.cliutil import log, progress
 from busr.comms_sweep import LATENCIES, LOSSES, METHODS, SCENARIOS, T0, margins, sweep
 from busr.errors import ConfigError
 from busr.scenario_files import load_scenario, shipped_scenarios
+from busr.sim_cli import resolve_backend
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -25,7 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "position), error (a neighbour broadcasts its error against its reference, stamped), "
         "discounted (error, weights a_ij T / (T + age), T = 1 s).",
     )
-    floats = lambda text: [float(x) for x in text.split(",") if x.strip()]  # noqa: E731
+    floats = _numbers
     s.add_argument("--scenarios", default=",".join(SCENARIOS), help="shipped scenarios, comma-separated")
     s.add_argument("--latencies", type=floats, default=list(LATENCIES), help="s, comma-separated")
     s.add_argument("--losses", type=floats, default=list(LOSSES), help="lost shares, comma-separated")
@@ -53,6 +54,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     m.set_defaults(handler=run_margin)
 
 
+def _numbers(text: str) -> list[float]:
+    """A comma-separated list of numbers (argparse type)."""
+    try:
+        return [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"give comma-separated numbers, got {text!r}") from None
+
+
 def _check(args: argparse.Namespace) -> tuple[list[str], list[str]]:
     output_file(args.json, "json", stdout=True)
     output_dir(args.plot, "plot")
@@ -71,14 +80,23 @@ def _check(args: argparse.Namespace) -> tuple[list[str], list[str]]:
             raise ConfigError(f"losses: must be in [0, 1), got {x!r}")
     check_float(args.period, "period", positive=True)
     check_float(args.max_age, "max-age", positive=True)
-    if args.burst_length is not None and args.burst_length < 1:
+    if args.burst_length is not None and not (math.isfinite(args.burst_length) and args.burst_length >= 1):
         raise ConfigError(f"burst-length: must be >= 1, got {args.burst_length!r}")
+    if not math.isfinite(args.jitter) or args.jitter < 0:
+        raise ConfigError(f"jitter: must be >= 0, got {args.jitter!r}")
+    check_int(args.seed, "seed", 0)
+    if not math.isfinite(args.t0) or args.t0 < 0:
+        raise ConfigError(f"t0: must be >= 0, got {args.t0!r}")
+    resolve_backend(args.numeric)
     return names, methods
 
 
 def run_sweep(args: argparse.Namespace) -> int:
     names, methods = _check(args)
     scenarios = {n: load_scenario(n) for n in names}
+    for n, c in scenarios.items():
+        if args.t0 > c.duration - c.step:  # the last sample is at duration - step
+            raise ConfigError(f"t0: {args.t0:g} s leaves nothing of {n} ({c.duration:g} s) to measure")
     comms = {"period": args.period, "jitter": args.jitter, "burst_length": args.burst_length,
              "max_age": args.max_age, "seed": args.seed}  # fmt: skip
     runs = len(scenarios) * (1 + len(methods) * len(args.latencies) * len(args.losses))

@@ -188,6 +188,24 @@ def bad_float(
     return st.one_of(*out)
 
 
+def bad_list(every: tuple[str, ...] | list[str]) -> st.SearchStrategy[str]:
+    """A comma-separated selection with an unknown name in it, or with no name at all."""
+    names = [x.strip() for x in ",".join(every).split(",")]
+
+    def bad(s: str) -> bool:
+        picked = [x.strip() for x in s.split(",") if x.strip()]
+        return not picked or any(x not in names for x in picked)
+
+    return st.one_of(
+        TEXT.filter(bad), st.sampled_from(every).map(lambda x: x + ",nosuch"), st.just(",")
+    )
+
+
+def bad_numbers(bad: st.SearchStrategy[str]) -> st.SearchStrategy[str]:
+    """A comma-separated list of numbers with one bad entry (or none at all)."""
+    return st.one_of(bad.filter(lambda s: "," not in s).map(lambda x: "0.5," + x), st.just(""), st.just(","))
+
+
 def bad_choice(choices: tuple[str, ...]) -> st.SearchStrategy[str]:
     return TEXT.filter(lambda s: s not in choices)
 
@@ -816,6 +834,25 @@ COMMANDS: dict[str, Command] = {
             "--json": lambda: bad_output_file(stdout=True),
             "--failures": lambda: bad_output_dir(),
             "--scheduler": lambda: TEXT.filter(lambda s: not SCHEDULER.match(s)),
+        },
+    ),
+    "comms sweep": Command(
+        ["comms", "sweep", "--scenarios", "straight", "--latencies", "0", "--losses", "0", "--methods",
+         "error", "--t0", "59.9"],  # fmt: skip
+        {
+            "--scenarios": lambda: bad_list(shipped_scenarios()),
+            "--methods": lambda: bad_list(("position", "error", "discounted")),
+            "--latencies": lambda: bad_numbers(bad_float(lo=0.0)),
+            "--losses": lambda: bad_numbers(st.one_of(bad_float(lo=0.0, hi=1.0), st.just("1"))),
+            "--period": lambda: bad_float(positive=True),
+            "--jitter": lambda: bad_float(lo=0.0),
+            "--burst-length": lambda: bad_float(lo=1.0),
+            "--max-age": lambda: bad_float(positive=True),
+            "--seed": lambda: bad_int(0),
+            "--numeric": lambda: bad_numeric(),
+            "--t0": lambda: st.one_of(bad_float(lo=0.0), st.sampled_from(["59.99", "60", "1e6"])),
+            "--json": lambda: bad_output_file(stdout=True),
+            "--plot": lambda: bad_output_dir(),
         },
     ),
     "pil": Command(
