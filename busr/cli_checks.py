@@ -59,14 +59,16 @@ def check_int(value: int | None, option: str, lo: int, hi: int | None = None) ->
         raise ConfigError(f"{option}: must be {span}, got {value}")
 
 
-def check_float(value: float | None, option: str, *, positive: bool = False) -> None:
-    """A finite number (``> 0`` if ``positive``), or nothing given."""
+def check_float(value: float | None, option: str, *, positive: bool = False, lo: float | None = None) -> None:
+    """A finite number (``> 0`` if ``positive``, ``>= lo`` if given), or nothing given."""
     if value is None:
         return
     if not math.isfinite(value):
         raise ConfigError(f"{option}: must be a finite number, got {value}")
     if positive and value <= 0:
         raise ConfigError(f"{option}: must be > 0, got {value:g}")
+    if lo is not None and value < lo:
+        raise ConfigError(f"{option}: must be >= {lo:g}, got {value:g}")
 
 
 # ---------------------------------------------------------------------------------------- paths

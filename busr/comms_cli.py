@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import math
 from pathlib import Path
 
 from busr.cli_checks import check_float, check_int, json_on_stdout, output_dir, output_file, write_json
@@ -73,20 +72,16 @@ def _check(args: argparse.Namespace) -> tuple[list[str], list[str]]:
     if not names or not methods or not args.latencies or not args.losses:
         raise ConfigError("scenarios: give at least one scenario, method, latency and loss")
     for x in args.latencies:
-        if not math.isfinite(x) or x < 0:
-            raise ConfigError(f"latencies: must be >= 0, got {x!r}")
+        check_float(x, "latencies", lo=0.0)
     for x in args.losses:
         if not 0 <= x < 1:
             raise ConfigError(f"losses: must be in [0, 1), got {x!r}")
     check_float(args.period, "period", positive=True)
     check_float(args.max_age, "max-age", positive=True)
-    if args.burst_length is not None and not (math.isfinite(args.burst_length) and args.burst_length >= 1):
-        raise ConfigError(f"burst-length: must be >= 1, got {args.burst_length!r}")
-    if not math.isfinite(args.jitter) or args.jitter < 0:
-        raise ConfigError(f"jitter: must be >= 0, got {args.jitter!r}")
+    check_float(args.burst_length, "burst-length", lo=1.0)
+    check_float(args.jitter, "jitter", lo=0.0)
     check_int(args.seed, "seed", 0)
-    if not math.isfinite(args.t0) or args.t0 < 0:
-        raise ConfigError(f"t0: must be >= 0, got {args.t0!r}")
+    check_float(args.t0, "t0", lo=0.0)
     resolve_backend(args.numeric)
     return names, methods
 

@@ -138,20 +138,13 @@ def inputs_valid(b: Backend, p: RobotParams, inp: RobotInputs) -> bool:
         for v in inp.neighbour_pos[j]:
             ok = b.land(ok, b.is_finite_within(v, p.pos_limit))
         age, valid = inp.neighbour_age[j], inp.neighbour_valid[j]
-        ok = b.land(ok, b.land(b.ge(age, c.zero), _is_finite(b, age)))
+        ok = b.land(ok, b.land(b.ge(age, c.zero), _all_finite(b, [age])))
         return b.land(ok, b.lor(b.ieq(valid, 0), b.ieq(valid, 1)))
 
     ok = b.fori(p.n_neighbours, neighbour_ok, ok)
     for v in (*inp.vel, *inp.leader_vel):
         ok = b.land(ok, b.is_finite_within(v, p.vel_limit))
     return ok
-
-
-def _is_finite(b: Backend, v: Value) -> bool:
-    """``v - v == 0``: true exactly for a finite float, and for every fixed-point value."""
-    if b.kind == "fixed":
-        return True
-    return b.eq(b.sub(v, v), constants(b).zero)
 
 
 def _all_finite(b: Backend, values: list[Value]) -> bool:
@@ -161,10 +154,10 @@ def _all_finite(b: Backend, values: list[Value]) -> bool:
     true by construction, so the fixed-point C has none."""
     if b.kind == "fixed":
         return True
-    acc = b.sub(values[0], values[0])
+    zero_if_finite = b.sub(values[0], values[0])
     for v in values[1:]:
-        acc = b.add(acc, b.sub(v, v))
-    return b.eq(acc, constants(b).zero)
+        zero_if_finite = b.add(zero_if_finite, b.sub(v, v))
+    return b.eq(zero_if_finite, constants(b).zero)
 
 
 @block

@@ -87,8 +87,7 @@ def _word(dtype: np.dtype) -> type:
 def _any_differs(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> bool:
     """Whether a compared bit of some struct a[i] differs from b[i]: the raw words XORed under
     the field mask, one pass over the arrays instead of one per field."""
-    w = _word(a.dtype)
-    x = np.bitwise_xor(a.view(w), b.view(w))
+    x = np.bitwise_xor(a.view(mask.dtype), b.view(mask.dtype))
     return bool(np.bitwise_and(x.reshape(len(a), -1), mask, out=x.reshape(len(a), -1)).any())
 
 

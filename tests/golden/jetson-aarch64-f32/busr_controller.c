@@ -76,9 +76,9 @@ int busr_inputs_valid(const busr_params *p, const busr_inputs *inp)
         const int ok_8 = ok_7 & busr_within(inp->neighbour_pos[j][0], p->pos_limit);
         const int ok_9 = ok_8 & busr_within(inp->neighbour_pos[j][1], p->pos_limit);
         const int ok_10 = ok_9 & busr_within(inp->neighbour_pos[j][2], p->pos_limit);
+        const busr_real zero_if_finite = busr_sub(inp->neighbour_age[j], inp->neighbour_age[j]);
         const int ok_11 = ok_10
-                & (busr_ge(inp->neighbour_age[j], BUSR_K_ZERO) & busr_eq(busr_sub(inp->neighbour_age[j],
-                inp->neighbour_age[j]), BUSR_K_ZERO));
+                & (busr_ge(inp->neighbour_age[j], BUSR_K_ZERO) & busr_eq(zero_if_finite, BUSR_K_ZERO));
         ok_7 = ok_11 & ((inp->neighbour_valid[j] == 0) | (inp->neighbour_valid[j] == 1));
     }
     const int ok_12 = ok_7 & busr_within(inp->vel[0], p->vel_limit);
@@ -261,43 +261,46 @@ void busr_step(const busr_params *p, busr_state *s, const busr_inputs *inp, busr
         const int32_t used = busr_fresh_count(p->max_age, p->n_neighbours, inp->neighbour_age,
                 inp->neighbour_valid);
         const int32_t t1 = (al.saturation == 0) ? 0 : 1;
-        const busr_real acc = busr_sub(vd[0], vd[0]);
-        const busr_real acc_2 = busr_add(acc, busr_sub(vd[1], vd[1]));
-        const busr_real acc_3 = busr_add(acc_2, busr_sub(vd[2], vd[2]));
-        const busr_real acc_4 = busr_add(acc_3, busr_sub(tau[0], tau[0]));
-        const busr_real acc_5 = busr_add(acc_4, busr_sub(tau[1], tau[1]));
-        const busr_real acc_6 = busr_add(acc_5, busr_sub(tau[2], tau[2]));
-        const busr_real acc_7 = busr_add(acc_6, busr_sub(al.thrust[0], al.thrust[0]));
-        const busr_real acc_8 = busr_add(acc_7, busr_sub(al.thrust[1], al.thrust[1]));
-        const busr_real acc_9 = busr_add(acc_8, busr_sub(al.thrust[2], al.thrust[2]));
-        const busr_real acc_10 = busr_add(acc_9, busr_sub(al.thrust[3], al.thrust[3]));
-        const busr_real acc_11 = busr_add(acc_10, busr_sub(al.servo[0], al.servo[0]));
-        const busr_real acc_12 = busr_add(acc_11, busr_sub(al.servo[1], al.servo[1]));
-        const busr_real acc_13 = busr_add(acc_12, busr_sub(al.servo[2], al.servo[2]));
-        const busr_real acc_14 = busr_add(acc_13, busr_sub(al.servo[3], al.servo[3]));
-        const busr_real acc_15 = busr_add(acc_14, busr_sub(al.achieved[0], al.achieved[0]));
-        const busr_real acc_16 = busr_add(acc_15, busr_sub(al.achieved[1], al.achieved[1]));
-        const busr_real acc_17 = busr_add(acc_16, busr_sub(al.achieved[2], al.achieved[2]));
-        const busr_real acc_18 = busr_add(acc_17, busr_sub(error_0, error_0));
-        const busr_real acc_19 = busr_add(acc_18, busr_sub(error_1, error_1));
-        const busr_real acc_20 = busr_add(acc_19, busr_sub(error_2, error_2));
-        const busr_real acc_21 = busr_add(acc_20, busr_sub(td_x1[0], td_x1[0]));
-        const busr_real acc_22 = busr_add(acc_21, busr_sub(td_x1[1], td_x1[1]));
-        const busr_real acc_23 = busr_add(acc_22, busr_sub(td_x1[2], td_x1[2]));
-        const busr_real acc_24 = busr_add(acc_23, busr_sub(z1[0], z1[0]));
-        const busr_real acc_25 = busr_add(acc_24, busr_sub(z1[1], z1[1]));
-        const busr_real acc_26 = busr_add(acc_25, busr_sub(z1[2], z1[2]));
-        const busr_real acc_27 = busr_add(acc_26, busr_sub(z2[0], z2[0]));
-        const busr_real acc_28 = busr_add(acc_27, busr_sub(z2[1], z2[1]));
-        const busr_real acc_29 = busr_add(acc_28, busr_sub(z2[2], z2[2]));
-        const busr_real acc_30 = busr_add(acc_29, busr_sub(integral[0], integral[0]));
-        const busr_real acc_31 = busr_add(acc_30, busr_sub(integral[1], integral[1]));
-        const busr_real acc_32 = busr_add(acc_31, busr_sub(integral[2], integral[2]));
-        const busr_real acc_33 = busr_add(acc_32, busr_sub(al.servo[0], al.servo[0]));
-        const busr_real acc_34 = busr_add(acc_33, busr_sub(al.servo[1], al.servo[1]));
-        const busr_real acc_35 = busr_add(acc_34, busr_sub(al.servo[2], al.servo[2]));
-        const busr_real acc_36 = busr_add(acc_35, busr_sub(al.servo[3], al.servo[3]));
-        if (busr_eq(acc_36, BUSR_K_ZERO)) {
+        const busr_real zero_if_finite = busr_sub(vd[0], vd[0]);
+        const busr_real zero_if_finite_2 = busr_add(zero_if_finite, busr_sub(vd[1], vd[1]));
+        const busr_real zero_if_finite_3 = busr_add(zero_if_finite_2, busr_sub(vd[2], vd[2]));
+        const busr_real zero_if_finite_4 = busr_add(zero_if_finite_3, busr_sub(tau[0], tau[0]));
+        const busr_real zero_if_finite_5 = busr_add(zero_if_finite_4, busr_sub(tau[1], tau[1]));
+        const busr_real zero_if_finite_6 = busr_add(zero_if_finite_5, busr_sub(tau[2], tau[2]));
+        const busr_real zero_if_finite_7 = busr_add(zero_if_finite_6, busr_sub(al.thrust[0], al.thrust[0]));
+        const busr_real zero_if_finite_8 = busr_add(zero_if_finite_7, busr_sub(al.thrust[1], al.thrust[1]));
+        const busr_real zero_if_finite_9 = busr_add(zero_if_finite_8, busr_sub(al.thrust[2], al.thrust[2]));
+        const busr_real zero_if_finite_10 = busr_add(zero_if_finite_9, busr_sub(al.thrust[3], al.thrust[3]));
+        const busr_real zero_if_finite_11 = busr_add(zero_if_finite_10, busr_sub(al.servo[0], al.servo[0]));
+        const busr_real zero_if_finite_12 = busr_add(zero_if_finite_11, busr_sub(al.servo[1], al.servo[1]));
+        const busr_real zero_if_finite_13 = busr_add(zero_if_finite_12, busr_sub(al.servo[2], al.servo[2]));
+        const busr_real zero_if_finite_14 = busr_add(zero_if_finite_13, busr_sub(al.servo[3], al.servo[3]));
+        const busr_real zero_if_finite_15 = busr_add(zero_if_finite_14, busr_sub(al.achieved[0],
+                al.achieved[0]));
+        const busr_real zero_if_finite_16 = busr_add(zero_if_finite_15, busr_sub(al.achieved[1],
+                al.achieved[1]));
+        const busr_real zero_if_finite_17 = busr_add(zero_if_finite_16, busr_sub(al.achieved[2],
+                al.achieved[2]));
+        const busr_real zero_if_finite_18 = busr_add(zero_if_finite_17, busr_sub(error_0, error_0));
+        const busr_real zero_if_finite_19 = busr_add(zero_if_finite_18, busr_sub(error_1, error_1));
+        const busr_real zero_if_finite_20 = busr_add(zero_if_finite_19, busr_sub(error_2, error_2));
+        const busr_real zero_if_finite_21 = busr_add(zero_if_finite_20, busr_sub(td_x1[0], td_x1[0]));
+        const busr_real zero_if_finite_22 = busr_add(zero_if_finite_21, busr_sub(td_x1[1], td_x1[1]));
+        const busr_real zero_if_finite_23 = busr_add(zero_if_finite_22, busr_sub(td_x1[2], td_x1[2]));
+        const busr_real zero_if_finite_24 = busr_add(zero_if_finite_23, busr_sub(z1[0], z1[0]));
+        const busr_real zero_if_finite_25 = busr_add(zero_if_finite_24, busr_sub(z1[1], z1[1]));
+        const busr_real zero_if_finite_26 = busr_add(zero_if_finite_25, busr_sub(z1[2], z1[2]));
+        const busr_real zero_if_finite_27 = busr_add(zero_if_finite_26, busr_sub(z2[0], z2[0]));
+        const busr_real zero_if_finite_28 = busr_add(zero_if_finite_27, busr_sub(z2[1], z2[1]));
+        const busr_real zero_if_finite_29 = busr_add(zero_if_finite_28, busr_sub(z2[2], z2[2]));
+        const busr_real zero_if_finite_30 = busr_add(zero_if_finite_29, busr_sub(integral[0], integral[0]));
+        const busr_real zero_if_finite_31 = busr_add(zero_if_finite_30, busr_sub(integral[1], integral[1]));
+        const busr_real zero_if_finite_32 = busr_add(zero_if_finite_31, busr_sub(integral[2], integral[2]));
+        const busr_real zero_if_finite_33 = busr_add(zero_if_finite_32, busr_sub(al.servo[0], al.servo[0]));
+        const busr_real zero_if_finite_34 = busr_add(zero_if_finite_33, busr_sub(al.servo[1], al.servo[1]));
+        const busr_real zero_if_finite_35 = busr_add(zero_if_finite_34, busr_sub(al.servo[2], al.servo[2]));
+        const busr_real zero_if_finite_36 = busr_add(zero_if_finite_35, busr_sub(al.servo[3], al.servo[3]));
+        if (busr_eq(zero_if_finite_36, BUSR_K_ZERO)) {
             out->vel_desired[0] = vd[0];
             out->vel_desired[1] = vd[1];
             out->vel_desired[2] = vd[2];
