@@ -1,6 +1,6 @@
 """Closed-loop SIL robot-steps compared per second on one core: the batch path against the scalar path.
 
-    python benchmarks/sil_speed.py [--json FILE] [--robots 3 256 4096]
+    python benchmarks/sil_speed.py [--json FILE] [--robots 3 256 4096] [--repeat 3]
 
 For each numeric (f64, f32, fixed) and robot count, a ring formation (``busr.swarm``) runs closed
 loop against the generated C (one ``busr_step_batch`` call per step) with every output and state
@@ -9,7 +9,9 @@ robot in one batch step) and the scalar path (``sil.runner.closed_loop``: the re
 robot by robot).  Rates count the stepping loop only (parameters, builds and the first state are
 set up before the clock starts).  Prints the rates and the batch/scalar ratios; the JSON has
 ``sil_robot_steps_per_s`` (numeric -> robots -> rate, batch path), ``scalar_robot_steps_per_s``
-and ``batch_over_scalar_4096`` (numeric -> ratio).
+and ``batch_over_scalar_4096`` (numeric -> ratio).  Each rate is the best of ``--repeat``
+measurements, the two paths taking turns, so a burst of load on a shared machine slows one
+measurement rather than the ratio.
 """
 
 from __future__ import annotations
@@ -52,14 +54,19 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--json", metavar="FILE")
     p.add_argument("--robots", type=int, nargs="+", default=[3, 256, 4096])
+    p.add_argument("--repeat", type=int, default=3, help="measurements per rate, the best kept (default 3)")
     args = p.parse_args(argv)
+    if args.repeat < 1 or min(args.robots) < 1:
+        p.error("--repeat and --robots must be at least 1")
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})  # one core
     batch: dict[str, dict[str, float]] = {}
     scalar: dict[str, dict[str, float]] = {}
     for numeric in NUMERICS:
         for n in args.robots:
-            b, s = rate(numeric, n, "batch"), rate(numeric, n, "scalar")
+            b = s = 0.0
+            for _ in range(args.repeat):
+                b, s = max(b, rate(numeric, n, "batch")), max(s, rate(numeric, n, "scalar"))
             batch.setdefault(numeric, {})[str(n)] = round(b)
             scalar.setdefault(numeric, {})[str(n)] = round(s)
             print(

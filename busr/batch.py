@@ -12,7 +12,7 @@ Choices and loops (``busr.numeric.Backend``):
 
 - ``cond(p, then, other)``: a scalar ``p`` runs one side.  A per-lane ``p`` runs only ``then``
   when every active lane takes it (only ``other`` when none does), else both sides, each with
-  its lanes as the *active* mask, merged leaf by leaf with ``np.where`` (pytrees: lists,
+  its lanes as the *active* mask, merged leaf by leaf with ``where`` (pytrees: lists,
   tuples, the struct-model dataclasses).
 - ``fori(n, body, carry)``: runs to the largest count, keeping ``where(j < n, new, carry)``.
 - ``map_slots(n, fn)``: every slot up to the largest count (unused slots hold padding).
@@ -50,6 +50,28 @@ def _every(p: Any) -> bool:
     return bool(_all(p, axis=None)) if getattr(p, "ndim", 0) else bool(p)
 
 
+def where(p: np.ndarray, a: Any, b: Any) -> Any:
+    """``np.where(p, a, b)`` for a bool mask ``p``, bit for bit.  Two arrays of one machine type
+    (float32/64 seen as int32/64, or int64) take ``b + (a - b) p`` in wrapping integer
+    arithmetic, three ufunc loops that beat ``np.where`` on a mixed mask; anything else
+    (scalars, mixed types, bools) goes to ``np.where``."""
+    if (
+        isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and a.dtype == b.dtype and a.ndim and b.ndim
+        and p.dtype == np.bool_
+    ):  # fmt: skip
+        view = _AS_INT.get(a.dtype)
+        if view is not None:
+            ai, bi = a.view(view), b.view(view)
+            d = np.subtract(ai, bi)
+            np.multiply(d, p, out=d)
+            np.add(d, bi, out=d)
+            return d.view(a.dtype)
+    return np.where(p, a, b)
+
+
+_AS_INT = {np.dtype(np.float32): np.int32, np.dtype(np.float64): np.int64, np.dtype(np.int64): np.int64}
+
+
 def merge(p: Any, a: Any, b: Any) -> Any:
     """``where(p, a, b)`` leaf by leaf over a pytree (lists, tuples, struct-model dataclasses)."""
     if a is b:
@@ -60,7 +82,7 @@ def merge(p: Any, a: Any, b: Any) -> Any:
         )
     if isinstance(a, list | tuple):
         return type(a)(merge(p, x, y) for x, y in zip(a, b, strict=True))
-    return np.where(p, a, b)
+    return where(p, a, b)
 
 
 class Batch(Backend):
@@ -142,7 +164,7 @@ class Batch(Backend):
             return a
         if not _some(p):
             return b
-        return np.where(p, a, b)
+        return where(p, a, b)
 
     # truth values and small integers
     land = staticmethod(np.logical_and)
@@ -237,12 +259,13 @@ class BatchFloat(Batch):
         return np.multiply(a, np.asarray(k).astype(self.dtype))
 
     def round_to_int(self, a: Value) -> Any:
-        m = np.add(np.abs(a), self._half).astype(np.int64)
-        return np.where(np.less(a, 0), -m, m)
+        # (|a| + 1/2) truncated, with a's sign: a + copysign(1/2, a) is exactly +-(|a| + 1/2)
+        # (round to nearest is symmetric), and the int conversion truncates toward zero
+        return np.add(a, np.copysign(self._half, a)).astype(np.int64)
 
     def from_input(self, x: Any) -> Value:
         with np.errstate(over="ignore"):
-            return np.asarray(x, dtype=np.float64).astype(self.dtype)
+            return np.asarray(x, dtype=np.float64).astype(self.dtype, copy=False)
 
     def to_float(self, v: Value) -> Any:
         return np.asarray(v, dtype=np.float64)
@@ -342,11 +365,13 @@ class BatchFixed(Batch):
         a = np.asarray(a, dtype=np.int64)
         b = np.asarray(b, dtype=np.int64)
         zero = b == 0
+        some_zero = _some(zero)
         n = a * self.one
-        d = np.where(zero, 1, b)
-        q = np.abs(n) // np.abs(d)  # C99 division truncates toward zero
-        q = np.where((n >= 0) == (d > 0), q, -q)
-        if _some(zero):
+        d = np.where(zero, 1, b) if some_zero else b
+        q = np.floor_divide(np.abs(n), np.abs(d))  # C99 division truncates toward zero
+        sign = np.right_shift(np.bitwise_xor(n, d), 63)  # -1 where the signs differ (0 counts as +)
+        q = np.subtract(np.bitwise_xor(q, sign), sign)
+        if some_zero:
             self._clipped(zero & (a != 0), 2)
             q = np.where(zero, np.where(a > 0, INT32_MAX, np.where(a < 0, INT32_MIN, 0)), q)
         return self._sat(q)
@@ -359,12 +384,18 @@ class BatchFixed(Batch):
 
     def round_to_int(self, a: Value) -> Any:
         m = np.right_shift(np.abs(a) + self.half, self.frac_bits)
-        return np.where(np.less(a, 0), -m, m)
+        sign = np.right_shift(a, 63)  # 0, or -1 for a < 0: (m ^ -1) - (-1) = -m
+        return np.subtract(np.bitwise_xor(m, sign), sign)
 
     def from_input(self, x: Any) -> Value:
         """As ``Fixed.from_input``: round to nearest, saturate, NaN -> INT32_MAX."""
         x = np.asarray(x, dtype=np.float64)
         with np.errstate(all="ignore"):
+            r = np.multiply(x, float(self.one), out=np.empty_like(x))
+            np.add(r, 0.5, out=r)
+            np.floor(r, out=r)
+            if r.size and _min(r, axis=None) >= INT32_MIN and _max(r, axis=None) <= INT32_MAX:
+                return r.astype(np.int64)  # every value in range (a NaN fails both tests)
             scaled = x * self.one
             r = np.floor(scaled + 0.5)
             inside = (scaled >= -(2.0**31)) & (scaled < 2.0**31)

@@ -43,6 +43,7 @@ class Links:
         self.nbr = np.full((self.lanes, self.k_slots), -1, dtype=np.int64)
         for lane, row in enumerate(nbrs):
             self.nbr[lane, : len(row)] = row
+        self._slots()
         self.active = any(c.comms is not None for c in self.cfgs)
         self.wants_errors = any(c.comms is not None and c.comms.method == "error" for c in self.cfgs)
         if not self.active:
@@ -62,13 +63,21 @@ class Links:
         cat = [np.concatenate(col) for col in zip(*parts, strict=True)]
         self.recv, self.slot, self.send, self.sent, self.uses_error, self.h = cat
 
+    def _slots(self) -> None:
+        """What every step's ideal messages need of ``nbr``: used slots, their senders."""
+        self._used = self.nbr >= 0
+        self._all_used = bool(self._used.all())
+        self._sender = np.where(self._used, self.nbr, 0)
+        self._valid = self._used.astype(np.int64)
+
     def receive(self, k: int, pos: np.ndarray) -> Received:
-        """Step k: record the positions (L, 3) broadcast at t_k, return every slot's last message."""
-        used = self.nbr >= 0
-        payload = pos[np.where(used, self.nbr, 0)]
-        payload[~used] = 0.0
+        """Step k: record the positions (L, 3) broadcast at t_k, return every slot's last message
+        (fresh arrays: fault injection may edit them)."""
+        payload = pos[self._sender]
+        if not self._all_used:
+            payload[~self._used] = 0.0
         age = np.zeros(self.nbr.shape)
-        valid = used.astype(np.int64)
+        valid = self._valid.copy()
         if self.active and len(self.slot):
             self.pos_hist[k] = pos
             s = self.sent[:, k]
@@ -94,6 +103,7 @@ class Links:
         self.cfgs = [self.cfgs[r] for r in keep]
         self.lanes = len(lanes)
         self.nbr = np.where(self.nbr[lanes] >= 0, remap[np.maximum(self.nbr[lanes], 0)], -1)
+        self._slots()
         if not self.active:
             return
         self.pos_hist = self.pos_hist[:, lanes]

@@ -41,13 +41,13 @@ class Plant:
         a1: Sequence[float],
         a2: Sequence[float],
         b: Sequence[float],
-        disturbance: Callable[[float], np.ndarray],
+        disturbance: Callable[[float], np.ndarray | None],
         limits: StateLimits | None = None,
     ) -> None:
         self.a1 = np.asarray(a1, dtype=float)  # (4,) per axis u, v, w, r
         self.a2 = np.asarray(a2, dtype=float)
         self.b = np.asarray(b, dtype=float)
-        self.disturbance = disturbance  # t -> (n, 4) forces Omega_f (N, N m)
+        self.disturbance = disturbance  # t -> (n, 4) forces Omega_f (N, N m), or None for none
         self.limits = limits
         self._yaw_trig = _CosSin()
         # per-axis coefficients as (4, 1) columns, or (4, n) rows when each robot has its own
@@ -71,7 +71,9 @@ class Plant:
         dx[3] = xt[7]
         vel = xt[4:8]
         a1, a2, b = self._rows
-        dx[4:8] = a1 * vel + a2 * vel * vel + b * (tau_t + self.disturbance(t).T)  # eq. 19
+        current = self.disturbance(t)  # None: no current anywhere (the forces stand alone)
+        forcing = tau_t if current is None else tau_t + current.T
+        dx[4:8] = a1 * vel + a2 * vel * vel + b * forcing  # eq. 19
         return dx
 
     def rk4(

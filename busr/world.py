@@ -88,7 +88,10 @@ class _Disturbances:
                 (np.array(cols[1]), np.array(cols[2]), *(np.array(c, dtype=float) for c in cols[3:]))
             )
 
-    def __call__(self, t: float | np.ndarray) -> np.ndarray:
+    def __call__(self, t: float | np.ndarray) -> np.ndarray | None:
+        """(L, 4) forces at t, or None where no lane has a current (nothing to add)."""
+        if not self.ranks:
+            return None
         out = np.zeros((self.lanes, 4))
         for lane, axis, amp, period, phase, offset in self.ranks:
             tl = t[lane] if isinstance(t, np.ndarray) else t
@@ -115,7 +118,7 @@ class World:
         self.lanes = int(self.start[-1])
         self.run_of = np.repeat(np.arange(len(self.cfgs)), counts)
         self.limits = limits
-        self.x = np.concatenate([_initial(c) for c in self.cfgs])
+        self.xt = np.ascontiguousarray(np.concatenate([_initial(c) for c in self.cfgs]).T)
         self.links = Links(self.cfgs)
         self.k_slots = self.links.k_slots
         steps = {c.step for c in self.cfgs}
@@ -131,6 +134,12 @@ class World:
         self.pos_limit = np.repeat([c.pos_limit for c in self.cfgs], counts)[:, None]
         self.vel_limit = np.repeat([c.vel_limit for c in self.cfgs], counts)[:, None]
         self._faults = [by_step(c.faults) for c in self.cfgs]
+
+    @property
+    def x(self) -> np.ndarray:
+        """(L, 8) state of every lane: a view of ``xt``, the (8, L) state the plant steps (every
+        state variable one contiguous row)."""
+        return self.xt.T
 
     def time(self, k: int) -> float | np.ndarray:
         """t_k of every run (a float when they share the step)."""
@@ -205,9 +214,8 @@ class World:
         diverged (run index -> the error a single run would raise)."""
         forces_t = np.zeros((4, self.lanes))
         forces_t[0:3] = tau.T
-        nxt_t = self.plant.rk4(np.ascontiguousarray(self.x.T), forces_t, self.time(k), self.h)
-        nxt = np.ascontiguousarray(nxt_t.T)
-        self.x = nxt
+        nxt_t = self.plant.rk4(self.xt, forces_t, self.time(k), self.h)
+        self.xt = nxt_t
         bad = ~np.logical_and.reduce(np.isfinite(nxt_t), axis=0)
         if self.limits:
             with np.errstate(invalid="ignore"):
@@ -221,7 +229,7 @@ class World:
             s, e = self.start[r], self.start[r + 1]
             limits = StateLimits(c.pos_limit, c.vel_limit) if self.limits else None
             try:
-                check_state(nxt[s:e], k + 1, k * c.step + c.step, limits)
+                check_state(nxt_t[:, s:e].T, k + 1, k * c.step + c.step, limits)
             except DivergenceError as err:
                 out[int(r)] = err
         return out
@@ -239,7 +247,7 @@ class World:
         self.start = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
         self.lanes = int(self.start[-1])
         self.run_of = np.repeat(np.arange(len(cfgs)), counts)
-        self.x = self.x[lanes]
+        self.xt = np.ascontiguousarray(self.xt[:, lanes])
         self.links.keep(lanes, keep)
         if isinstance(self.h, np.ndarray):
             self.h = self.h[lanes]

@@ -19,7 +19,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from busr.batch import BatchFixed, make_batch
-from busr.controller import RobotOutputs, RobotState, initial_state, step
+from busr.controller import RobotInputs, RobotOutputs, RobotState, initial_state, step
 from busr.errors import DivergenceError
 from busr.lanes import stack, take
 from busr.numeric import make_backend
@@ -28,10 +28,9 @@ from busr.world import World, thruster_forces
 from sil import layout as structs
 from sil.build import Build
 from sil.compare import Mismatch, StructComparator, bit_rows, first_mismatch
+from sil.lane_io import StructColumns
 from sil.layout import Layout, pack
 from sil.runner import OUTPUT_FIELDS, STATE_FIELDS, RunResult, check_call
-
-INPUT_REALS = ("pos", "vel", "leader_pos", "leader_vel")
 
 
 @dataclass(frozen=True)
@@ -71,32 +70,16 @@ class _Tally:
     saturations: int = 0
 
 
-def _field_mask(dtype: np.dtype, names: Sequence[str]) -> np.ndarray:
-    """One struct as machine words: all ones under the compared fields, zero under padding."""
-    mask = np.zeros(dtype.itemsize, dtype=np.uint8)
-    for name in names:
-        sub, offset = dtype.fields[name][:2]
-        mask[offset : offset + sub.itemsize] = 0xFF
-    return mask.view(_word(dtype))
-
-
-def _word(dtype: np.dtype) -> type:
-    return next(w for w in (np.uint64, np.uint32, np.uint16, np.uint8) if dtype.itemsize % w().itemsize == 0)
-
-
-def _any_differs(a: np.ndarray, b: np.ndarray, mask: np.ndarray) -> bool:
-    """Whether a compared bit of some struct a[i] differs from b[i]: the raw words XORed under
-    the field mask, one pass over the arrays instead of one per field."""
-    x = np.bitwise_xor(a.view(mask.dtype), b.view(mask.dtype))
-    return bool(np.bitwise_and(x.reshape(len(a), -1), mask, out=x.reshape(len(a), -1)).any())
-
-
 class CLanes:
-    """The C build's structs of every lane, in numpy arrays (``sil.layout``)."""
+    """The C build's structs of every lane, in numpy arrays (``sil.layout``); the reference's
+    columns go in and are compared through ``sil.lane_io``."""
 
-    def __init__(self, build: Build, params: Sequence) -> None:
+    def __init__(self, build: Build, params: Sequence, k_slots: int) -> None:
         self.build = build
         self.layout = Layout(build.ffi, build.max_neighbours)
+        self._inputs_io = StructColumns(self.layout, "busr_inputs", structs.INPUTS, slots=k_slots)
+        self._outputs_io = StructColumns(self.layout, "busr_outputs", structs.OUTPUTS)
+        self._state_io = StructColumns(self.layout, "busr_state", structs.STATE)
         n = len(params)
         self.params = self.layout.array("busr_params", n)
         for i, p in enumerate(params):
@@ -106,8 +89,6 @@ class CLanes:
         self.outputs = self.layout.array("busr_outputs", n)
         self.py_outputs = self.layout.array("busr_outputs", n)  # the reference's, laid out as the C's
         self.py_state = self.layout.array("busr_state", n)
-        self._output_mask = _field_mask(self.outputs.dtype, OUTPUT_FIELDS)
-        self._state_mask = _field_mask(self.state.dtype, STATE_FIELDS)
         self._pointers()
         for i in range(n):
             build.lib.busr_initial_state(self._s + i)
@@ -129,21 +110,10 @@ class CLanes:
         self.py_state = np.ascontiguousarray(self.py_state[lanes])
         self._pointers()
 
-    def put_inputs(self, inp, k_slots: int) -> None:
-        """The typed batch inputs into the C structs (raw values: assignment casts the int64
-        lanes of fixed point to int32 exactly, they are in range; scalars broadcast)."""
-        arr = self.inputs
-        for name in INPUT_REALS:
-            col = arr[name]
-            for a, v in enumerate(getattr(inp, name)):
-                col[:, a] = v
-        arr["yaw"] = inp.yaw
-        nb = arr["neighbour_pos"]
-        for j in range(k_slots):
-            for a in range(3):
-                nb[:, j, a] = inp.neighbour_pos[j][a]
-            arr["neighbour_age"][:, j] = inp.neighbour_age[j]
-            arr["neighbour_valid"][:, j] = inp.neighbour_valid[j]
+    def put_inputs(self, inp: RobotInputs) -> None:
+        """The typed batch inputs into the C structs, raw values (the int64 lanes of fixed point
+        keep their low 32 bits: they are in range; scalars go to every lane)."""
+        self._inputs_io.scatter(self.inputs, inp)
 
     def step(self, call: str) -> None:
         lib = self.build.lib
@@ -154,7 +124,8 @@ class CLanes:
                 lib.busr_step(self._p + i, self._s + i, self._i + i, self._o + i)
 
     def put_reference(self, out: RobotOutputs, state: RobotState) -> None:
-        """The reference's outputs and next state into structs laid out as the C's (raw values)."""
+        """The reference's outputs and next state into structs laid out as the C's (raw values),
+        for the rows of a mismatch report."""
         for arr, obj in ((self.py_outputs, out), (self.py_state, state)):
             for f in fields(obj):
                 v = getattr(obj, f.name)
@@ -165,29 +136,12 @@ class CLanes:
                 else:
                     col[:] = v
 
-    def differences(self) -> np.ndarray:
-        """(lanes,) how many output and state scalars differ between C and reference, as raw bits."""
-        if not any(
-            _any_differs(c_arr, py_arr, mask)
-            for c_arr, py_arr, mask in (
-                (self.outputs, self.py_outputs, self._output_mask),
-                (self.state, self.py_state, self._state_mask),
-            )
-        ):
-            return np.zeros(self.n, dtype=np.int64)
-        return self._count_differences()
-
-    def _count_differences(self) -> np.ndarray:
-        lay = self.layout
+    def differences(self, out: RobotOutputs, state: RobotState) -> np.ndarray:
+        """(lanes,) how many output and state scalars of the reference's ``out`` and ``state``
+        differ from the C's, as raw bits."""
         per_lane = np.zeros(self.n, dtype=np.int64)
-        for cname, c_arr, py_arr, names in (
-            ("busr_outputs", self.outputs, self.py_outputs, OUTPUT_FIELDS),
-            ("busr_state", self.state, self.py_state, STATE_FIELDS),
-        ):
-            cb, pb = lay.bits_view(cname, c_arr), lay.bits_view(cname, py_arr)
-            for name in names:
-                d = cb[name] != pb[name]
-                per_lane += d.reshape(self.n, -1).sum(axis=1) if d.ndim > 1 else d
+        self._outputs_io.compare(self.outputs, out, per_lane)
+        self._state_io.compare(self.state, state, per_lane)
         return per_lane
 
     def rows(self, reference: bool = False) -> tuple[np.ndarray, np.ndarray]:
@@ -233,7 +187,7 @@ def run_fleet(
     bb = make_batch(b, world.lanes)
     params = stack(bb, scalar_params)
     state = initial_state(bb)
-    c = CLanes(build, scalar_params)
+    c = CLanes(build, scalar_params, world.k_slots)
     cmp_out = StructComparator(b, structs.OUTPUTS, "outputs", build.max_neighbours)
     cmp_state = StructComparator(b, structs.STATE, "state", build.max_neighbours)
     n_values = len(cmp_out.names) + len(cmp_state.names)
@@ -249,12 +203,11 @@ def run_fleet(
         if perturb is not None:
             perturb(k, world, m)
         inp = world.batch_inputs(bb, m)
-        c.put_inputs(inp, world.k_slots)
+        c.put_inputs(inp)
         with bb.quiet():
             out, state = step(bb, params, state, inp)
         c.step(call)
-        c.put_reference(out, state)
-        per_lane = c.differences()
+        per_lane = c.differences(out, state)
         starts = world.start[:-1]
         per_run = np.add.reduceat(per_lane, starts)
         faults = np.add.reduceat(c.outputs["fault"] != 0, starts)
@@ -270,6 +223,7 @@ def run_fleet(
             if per_run[fr]:
                 t.mismatches += int(per_run[fr])
                 if t.first is None:
+                    c.put_reference(out, state)
                     (c_out, c_state), (py_out, py_state) = c.rows(), c.rows(reference=True)
                     compared = ((cmp_out, c_out[s:e], py_out[s:e]), (cmp_state, c_state[s:e], py_state[s:e]))
                     run = runs[r]

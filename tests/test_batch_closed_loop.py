@@ -9,16 +9,20 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from busr.batch import make_batch
 from busr.cli import main
+from busr.controller import initial_state, safe_outputs, step
+from busr.lanes import stack
 from busr.numeric import Fixed, make_backend
 from busr.params import parse_config, robot_params
 from busr.plant import thruster_force
 from busr.scenario_files import EXAMPLES, load_scenario, shipped_scenarios
 from busr.simulate import simulate
 from busr.swarm import ring_config, ring_data
-from busr.world import thruster_forces
+from busr.world import World, thruster_forces
 from sil.build import build_numeric
 from sil.fleet import CLanes, FleetRun, run_fleet
+from sil.layout import uint_dtype
 from sil.runner import run_sil
 
 FIELDS = (
@@ -154,12 +158,15 @@ def test_ring_config_parses_edges_like_an_adjacency() -> None:
 
 @pytest.mark.parametrize("numeric", ["f64", "f32", "fixed"])
 def test_the_fleet_comparison_finds_one_flipped_bit_in_any_field_and_lane(numeric: str) -> None:
-    """The whole-struct word comparison counts exactly the scalars that differ, per lane, for a
-    single bit anywhere in any compared field (lowest and highest bit of its last scalar)."""
+    """The C comparison of the reference's columns with the structs counts exactly the scalars
+    that differ, per lane, for a single bit anywhere in any compared field (lowest and highest
+    bit of its last scalar); the reference's uniform values (scalars) reach every lane."""
     cfg = load_scenario("straight")
     b = make_backend(numeric)
-    c = CLanes(build_numeric(numeric), [robot_params(cfg, b, i, "adrc", "limited") for i in range(cfg.n)])
-    assert not c.differences().any()
+    bb = make_batch(b, cfg.n)
+    c = CLanes(build_numeric(numeric), [robot_params(cfg, b, i, "adrc", "limited") for i in range(cfg.n)], 2)
+    zeros = safe_outputs(bb, 0), initial_state(bb)  # what the zeroed C structs hold
+    assert not c.differences(*zeros).any()
     last = cfg.n - 1
     for arr in (c.outputs, c.state):
         for name in arr.dtype.names:
@@ -168,7 +175,39 @@ def test_the_fleet_comparison_finds_one_flipped_bit_in_any_field_and_lane(numeri
             for bit in (0, 8 * raw.shape[2] - 1):
                 raw[last, -1, bit // 8] ^= np.uint8(1 << (bit % 8))
                 arr[name] = col.reshape(arr[name].shape)
-                assert c.differences().tolist() == [0] * last + [1], (name, bit)
+                assert c.differences(*zeros).tolist() == [0] * last + [1], (name, bit)
                 raw[last, -1, bit // 8] ^= np.uint8(1 << (bit % 8))
                 arr[name] = col.reshape(arr[name].shape)
-                assert not c.differences().any()
+                assert not c.differences(*zeros).any()
+
+
+@pytest.mark.parametrize("numeric", ["f64", "f32", "fixed"])
+def test_the_fleet_writes_every_input_lane_and_compares_per_lane_values(numeric: str) -> None:
+    """Inputs go into the C structs raw (every scalar, per lane, strided or not); per-lane
+    reference values compare equal to the structs they were written from, and one flipped bit
+    in one lane's reference value is one difference in that lane."""
+    cfg = load_scenario("straight")
+    b = make_backend(numeric)
+    bb = make_batch(b, cfg.n)
+    world = World([cfg], limits=False)
+    c = CLanes(build_numeric(numeric), [robot_params(cfg, b, i, "adrc", "limited") for i in range(cfg.n)],
+               world.k_slots)  # fmt: skip
+    m = world.measurements(0)
+    m.pos = m.pos + np.arange(cfg.n)[:, None] * 0.125  # distinct lanes
+    inp = world.batch_inputs(bb, m)
+    c.put_inputs(inp)
+    assert np.array_equal(c.inputs["pos"].view(uint_dtype(b) if b.kind != "fixed" else np.uint32),
+                          np.stack([np.asarray(bb.bits(v)) for v in inp.pos], axis=1).astype(
+                              np.uint64 if b.bits_width == 64 else np.uint32))  # fmt: skip
+    for j in range(world.k_slots):
+        assert c.inputs["neighbour_valid"][:, j].tolist() == np.asarray(inp.neighbour_valid[j]).tolist()
+    with bb.quiet():
+        out, state = step(bb, stack(bb, [robot_params(cfg, b, i, "adrc", "limited") for i in range(cfg.n)]),
+                          initial_state(bb), inp)  # fmt: skip
+    c.put_reference(out, state)
+    c.outputs[:], c.state[:] = c.py_outputs, c.py_state
+    assert not c.differences(out, state).any()
+    bits = np.asarray(bb.bits(out.thrust[2])).copy()
+    bits[1] ^= 1
+    out.thrust[2] = bb.from_bits(bits)
+    assert c.differences(out, state).tolist() == [0, 1] + [0] * (cfg.n - 2)

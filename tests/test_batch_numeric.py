@@ -114,7 +114,9 @@ UNARY = ("neg", "abs", "sqrt")
 
 
 @pytest.mark.parametrize("numeric", NUMERICS)
-@pytest.mark.parametrize("op", BINARY + UNARY + ("clamp", "mul_int", "round_to_int", "select", "from_input"))
+@pytest.mark.parametrize(
+    "op", BINARY + UNARY + ("clamp", "mul_int", "round_to_int", "select", "from_input", "from_input_in_range")
+)
 def test_every_op_gives_the_scalar_bits_lane_by_lane(numeric: str, op: str) -> None:
     rng = np.random.default_rng(abs(hash((numeric, op))) % 2**32)
     b = make_backend(numeric)
@@ -147,8 +149,15 @@ def test_every_op_gives_the_scalar_bits_lane_by_lane(numeric: str, op: str) -> N
             p = rng.random(LANES) < 0.5
             want = [b.select(bool(c), q, r) for c, q, r in zip(p, x, y, strict=True)]
             got = bb.select(p, X, Y)
-        else:  # from_input: the float64 measurement conversion
+        elif op == "from_input":  # the float64 measurement conversion
             meas = [float(v) for v in _values(F64(), rng, LANES)]
+            want = [b.from_input(v) for v in meas]
+            got = bb.from_input(np.array(meas))
+        else:  # from_input of finite values inside the format (fixed point: its fast path), ties included
+            top = b.max_real if isinstance(b, Fixed) else 1e30
+            lsb = b.lsb if isinstance(b, Fixed) else 2.0**-30
+            meas = [float(v) for v in rng.uniform(-top, top, LANES)]
+            meas[:6] = [top, -top, 0.5 * lsb, -0.5 * lsb, 2.5 * lsb, -0.0]
             want = [b.from_input(v) for v in meas]
             got = bb.from_input(np.array(meas))
     got = np.broadcast_to(got, (len(want),))
@@ -391,3 +400,40 @@ def test_a_recording_of_the_batch_backend_sees_every_op_once_per_step() -> None:
     one = Count()
     step(Recorder(make_backend("f32"), one), params[0], initial_state(b), lane(inputs, 0, bb))
     assert counted.n >= one.n > 300
+
+
+@pytest.mark.parametrize("frac", [8, 19, 28])
+def test_fixed_division_is_the_truncated_saturating_quotient_of_every_format(frac: int) -> None:
+    """The batch divide gives the scalar bits and saturation count for quotients near every
+    edge: exact multiples, a hair under an integer, one off either side, the int32 limits,
+    huge and tiny divisors, zero divisors, every sign combination."""
+    b = Fixed(frac)
+    rng = np.random.default_rng(frac)
+    a = [int(v) for v in rng.integers(INT32_MIN, INT32_MAX, 3000, endpoint=True)]
+    d = [int(v) for v in rng.integers(INT32_MIN, INT32_MAX, 3000, endpoint=True)]
+    for q in (1, 3, 2**12 + 1, 2**31 - 2, 2**31 - 1, 2**31, 2**31 + 1, 2**31 + 2, 2**33):
+        for x in (1, 3, 1000, 2**20 + 7, INT32_MAX, *a[:20]):  # divisors that put a 2**frac / d near q
+            d0 = abs(x << frac) // q
+            for dd in (d0 - 1, d0, d0 + 1):
+                if 1 <= dd <= INT32_MAX:
+                    for sa, sd in ((1, 1), (-1, 1), (1, -1), (-1, -1)):
+                        a.append(sa * abs(x))
+                        d.append(sd * dd)
+    for k in (2**31 - 1, 2**31 - 3, 2**31 + 1, 2**30 + 1, 2**25 + 3):  # a 2**frac = k d - 1: n / d a hair
+        d_inv = pow(k, -1, 2**frac)  # under k (a float quotient of such an n rounds up to k)
+        if frac >= 20 and d_inv > 1 and (k * d_inv - 1) >> frac <= INT32_MAX:
+            for sa, sd in ((1, 1), (-1, 1), (1, -1), (-1, -1)):
+                a.append(sa * ((k * d_inv - 1) >> frac))
+                d.append(sd * d_inv)
+    for j in range(31):  # exact quotients
+        a += a[:5]
+        d += [2**j] * 5
+    a += [INT32_MAX, INT32_MIN, INT32_MIN, 0, 5, -5, 1, -1]
+    d += [1, -1, 1, 0, 0, 0, INT32_MAX, INT32_MIN]
+    bb = make_batch(b, len(a))
+    with np.errstate(all="ignore"):
+        got = bb.div(np.array(a, dtype=np.int64), np.array(d, dtype=np.int64))
+    want = [b.div(x, y) for x, y in zip(a, d, strict=True)]
+    bad = [i for i, w in enumerate(want) if int(got[i]) != w]
+    assert not bad, f"q{frac}: {a[bad[0]]} / {d[bad[0]]}: scalar {want[bad[0]]}, batch {int(got[bad[0]])}"
+    assert bb.saturations == b.saturations
