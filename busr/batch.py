@@ -12,7 +12,7 @@ Choices and loops (``busr.numeric.Backend``):
 
 - ``cond(p, then, other)``: a scalar ``p`` runs one side.  A per-lane ``p`` runs only ``then``
   when every active lane takes it (only ``other`` when none does), else both sides, each with
-  its lanes as the *active* mask, merged leaf by leaf with ``where`` (pytrees: lists,
+  its lanes as the *active* mask, merged leaf by leaf with ``np.where`` (pytrees: lists,
   tuples, the struct-model dataclasses).
 - ``fori(n, body, carry)``: runs to the largest count, keeping ``where(j < n, new, carry)``.
 - ``map_slots(n, fn)``: every slot up to the largest count (unused slots hold padding).
@@ -36,40 +36,25 @@ import numpy as np
 
 from busr.numeric import F32, F64, INT32_MAX, INT32_MIN, Backend, Fixed, Value
 
-_any = np.logical_or.reduce  # the ufunc reductions themselves: ndarray.any/max add a Python layer
-_all = np.logical_and.reduce
-_max = np.maximum.reduce
+_max = np.maximum.reduce  # the ufunc reductions themselves: ndarray.max/min add a Python layer
 _min = np.minimum.reduce
+_count = np.count_nonzero  # one C pass, faster on truth values than any/all
 
 
 def _some(p: Any) -> bool:
-    return bool(_any(p, axis=None)) if getattr(p, "ndim", 0) else bool(p)
+    return _count(p) > 0 if getattr(p, "ndim", 0) else bool(p)
 
 
 def _every(p: Any) -> bool:
-    return bool(_all(p, axis=None)) if getattr(p, "ndim", 0) else bool(p)
+    return _count(p) == p.size if getattr(p, "ndim", 0) else bool(p)
 
 
-def where(p: np.ndarray, a: Any, b: Any) -> Any:
-    """``np.where(p, a, b)`` for a bool mask ``p``, bit for bit.  Two arrays of one machine type
-    (float32/64 seen as int32/64, or int64) take ``b + (a - b) p`` in wrapping integer
-    arithmetic, three ufunc loops that beat ``np.where`` on a mixed mask; anything else
-    (scalars, mixed types, bools) goes to ``np.where``."""
-    if (
-        isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and a.dtype == b.dtype and a.ndim and b.ndim
-        and p.dtype == np.bool_
-    ):  # fmt: skip
-        view = _AS_INT.get(a.dtype)
-        if view is not None:
-            ai, bi = a.view(view), b.view(view)
-            d = np.subtract(ai, bi)
-            np.multiply(d, p, out=d)
-            np.add(d, bi, out=d)
-            return d.view(a.dtype)
-    return np.where(p, a, b)
-
-
-_AS_INT = {np.dtype(np.float32): np.int32, np.dtype(np.float64): np.int64, np.dtype(np.int64): np.int64}
+def _how_many(p: Any) -> tuple[bool, bool]:
+    """(some, every) element of p true, counted once."""
+    if not getattr(p, "ndim", 0):
+        return bool(p), bool(p)
+    n = _count(p)
+    return n > 0, n == p.size
 
 
 def merge(p: Any, a: Any, b: Any) -> Any:
@@ -82,7 +67,7 @@ def merge(p: Any, a: Any, b: Any) -> Any:
         )
     if isinstance(a, list | tuple):
         return type(a)(merge(p, x, y) for x, y in zip(a, b, strict=True))
-    return where(p, a, b)
+    return np.where(p, a, b)
 
 
 class Batch(Backend):
@@ -115,9 +100,9 @@ class Batch(Backend):
         """(some active lane has p, every active lane has p)."""
         act = self.active
         if act is None:
-            return _some(p), _every(p)
-        pa = p & act
-        return _some(pa), _every(pa == act)
+            return _how_many(p)
+        n = _count(p & act)  # p's active lanes, a subset of the active ones
+        return n > 0, n == _count(act)
 
     def cond(self, p: Any, then: Callable[[], Any], other: Callable[[], Any]) -> Any:
         if not isinstance(p, np.ndarray) or p.ndim == 0:
@@ -160,11 +145,12 @@ class Batch(Backend):
     def select(self, p: Any, a: Any, b: Any) -> Any:
         if not isinstance(p, np.ndarray):
             return a if p else b
-        if _every(p):  # uniform choices are common (np.where on a mixed mask mispredicts)
+        some, every = _how_many(p)
+        if every:  # uniform choices are common (np.where on a mixed mask mispredicts)
             return a
-        if not _some(p):
+        if not some:
             return b
-        return where(p, a, b)
+        return np.where(p, a, b)
 
     # truth values and small integers
     land = staticmethod(np.logical_and)

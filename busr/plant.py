@@ -65,28 +65,39 @@ class Plant:
         c, s = self._yaw_trig(xt[3])
         u, v = xt[4], xt[5]
         dx = np.empty_like(xt)
-        dx[0] = c * u - s * v  # eq. 3-4, eta' = J(theta) v
-        dx[1] = s * u + c * v
-        dx[2] = xt[6]
-        dx[3] = xt[7]
-        vel = xt[4:8]
+        np.subtract(np.multiply(c, u, out=dx[0]), s * v, out=dx[0])  # eq. 3-4, eta' = J(theta) v
+        np.add(np.multiply(s, u, out=dx[1]), c * v, out=dx[1])
+        dx[2:4] = xt[6:8]
+        vel, out = xt[4:8], dx[4:8]
         a1, a2, b = self._rows
         current = self.disturbance(t)  # None: no current anywhere (the forces stand alone)
         forcing = tau_t if current is None else tau_t + current.T
-        dx[4:8] = a1 * vel + a2 * vel * vel + b * forcing  # eq. 19
+        # eq. 19, (a1 v + (a2 v) v) + b forcing, each product into a buffer of its own
+        np.multiply(a1, vel, out=out)
+        term = np.multiply(a2, vel)
+        np.add(out, np.multiply(term, vel, out=term), out=out)
+        np.add(out, np.multiply(b, forcing, out=term), out=out)
         return dx
 
     def rk4(
         self, xt: np.ndarray, tau_t: np.ndarray, t: float | np.ndarray, h: float | np.ndarray
     ) -> np.ndarray:
         """One classical RK4 step of the (8, n) state with the (4, n) forces held (``rates``);
-        ``h`` and ``t`` may be per robot (n,)."""
+        ``h`` and ``t`` may be per robot (n,).  The textbook expression, evaluated in its order
+        with one stage buffer: xt + (h/6) (((k1 + 2 k2) + 2 k3) + k4), stages at xt + (h/2) k."""
         with np.errstate(all="ignore"):  # overflow is reported by the caller, as a divergence
+            half = 0.5 * h
             k1 = self.rates(xt, tau_t, t)
-            k2 = self.rates(xt + 0.5 * h * k1, tau_t, t + 0.5 * h)
-            k3 = self.rates(xt + 0.5 * h * k2, tau_t, t + 0.5 * h)
-            k4 = self.rates(xt + h * k3, tau_t, t + h)
-            return xt + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            stage = np.add(xt, np.multiply(k1, half))
+            k2 = self.rates(stage, tau_t, t + half)
+            np.add(xt, np.multiply(k2, half, out=stage), out=stage)
+            k3 = self.rates(stage, tau_t, t + half)
+            np.add(xt, np.multiply(k3, h, out=stage), out=stage)
+            k4 = self.rates(stage, tau_t, t + h)
+            acc = np.add(k1, np.multiply(k2, 2.0, out=stage), out=stage)
+            np.add(acc, np.multiply(k3, 2.0, out=k3), out=acc)
+            np.add(acc, k4, out=acc)
+            return np.add(xt, np.multiply(acc, h / 6.0, out=acc), out=acc)
 
     def step(self, x: np.ndarray, tau: np.ndarray, t: float, h: float) -> np.ndarray:
         """One classical RK4 step of length h with tau held; DivergenceError if the new state is

@@ -30,19 +30,22 @@ SQRT2 = math.sqrt(2.0)
 
 
 def thruster_forces(thrust: np.ndarray, servo: np.ndarray) -> np.ndarray:
-    """(n, 3) body forces of (n, 4) thrusts and servo angles: ``busr.plant.thruster_force``
-    robot by robot (numpy's float64 cos and sin are libm's, checked by the tests)."""
-    thrust_t, servo_t = np.ascontiguousarray(thrust.T), np.ascontiguousarray(servo.T)
+    """(n, 3) body forces of (n, 4) thrusts and servo angles (any real dtype, taken exactly as
+    float64): ``busr.plant.thruster_force`` robot by robot (numpy's float64 cos and sin are
+    libm's, checked by the tests)."""
+    thrust_t = np.ascontiguousarray(thrust.T, dtype=np.float64)
+    servo_t = np.ascontiguousarray(servo.T, dtype=np.float64)
     cos, sin = np.cos(servo_t), np.sin(servo_t)
-    fu = np.zeros(thrust.shape[0])
-    fv = np.zeros(thrust.shape[0])
-    fw = np.zeros(thrust.shape[0])
+    out = np.zeros((3, thrust.shape[0]))  # rows fu, fv, fw, summed from 0.0 as the scalar code
+    fu, fv, fw = out
     for i in range(4):
         fx = thrust_t[i] * cos[i]
-        fu = fu + SURGE_SIGN[i] * fx
-        fv = fv + SWAY_SIGN[i] * fx
-        fw = fw + thrust_t[i] * sin[i]
-    return np.stack([fu / SQRT2, fv / SQRT2, fw], axis=1)
+        fu += SURGE_SIGN[i] * fx
+        fv += SWAY_SIGN[i] * fx
+        fw += thrust_t[i] * sin[i]
+    fu /= SQRT2
+    fv /= SQRT2
+    return out.T  # (n, 3), each force a contiguous row underneath
 
 
 def wrap_angles(a: np.ndarray) -> np.ndarray:

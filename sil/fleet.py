@@ -235,7 +235,9 @@ def run_fleet(
                     continue
             if t.steps >= runs[r].steps:
                 ended.append(fr)
-        thrust, servo = bb.to_float(c.outputs["thrust"]), bb.to_float(c.outputs["servo"])
+        thrust, servo = c.outputs["thrust"], c.outputs["servo"]
+        if isinstance(bb, BatchFixed):  # raw int32: the values; floats widen exactly where they are used
+            thrust, servo = bb.to_float(thrust), bb.to_float(servo)
         if world.links.wants_errors:
             world.broadcast(k, bb.to_float(c.outputs["error"]))
         diverged = world.step(k, thruster_forces(thrust, servo))
