@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from busr.allocation import SURGE_SIGN, SWAY_SIGN
+from busr.bits_memo import BitsMemo
 from busr.errors import DivergenceError
 
 STATE_NAMES = ("position x", "position y", "position z", "yaw", "velocity u", "velocity v", "velocity w",
@@ -49,7 +50,7 @@ class Plant:
         self.b = np.asarray(b, dtype=float)
         self.disturbance = disturbance  # t -> (n, 4) forces Omega_f (N, N m), or None for none
         self.limits = limits
-        self._yaw_trig = _CosSin()
+        self._yaw_trig = BitsMemo(_cos_sin)  # RK4 stages and robots that do not turn: same yaw
         # per-axis coefficients as (4, 1) columns, or (4, n) rows when each robot has its own
         self._rows = tuple(
             np.ascontiguousarray(c.T) if c.ndim == 2 else c[:, None] for c in (self.a1, self.a2, self.b)
@@ -107,20 +108,8 @@ class Plant:
         return nxt
 
 
-class _CosSin:
-    """``(np.cos(a), np.sin(a))``, kept for the next call with the same bits: the RK4 stages and
-    the steps of robots that do not turn see the same yaw, and libm is the costly part."""
-
-    def __init__(self) -> None:
-        self._key: np.ndarray | None = None
-        self._value: tuple[np.ndarray, np.ndarray] = (np.zeros(0), np.zeros(0))
-
-    def __call__(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        bits = a.view(np.uint64)
-        if self._key is None or self._key.shape != bits.shape or not np.array_equal(self._key, bits):
-            self._key = bits.copy()
-            self._value = (np.cos(a), np.sin(a))
-        return self._value
+def _cos_sin(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return np.cos(a), np.sin(a)
 
 
 def check_state(x: np.ndarray, k: int, t: float, limits: StateLimits | None = None) -> None:

@@ -18,6 +18,7 @@ import numpy as np
 
 from busr.allocation import SURGE_SIGN, SWAY_SIGN
 from busr.batch import Batch
+from busr.bits_memo import BitsMemo
 from busr.controller import RobotInputs
 from busr.errors import DivergenceError
 from busr.faults import apply_to_arrays, by_step
@@ -58,7 +59,8 @@ def wrap_angles(a: np.ndarray) -> np.ndarray:
 @dataclass
 class Measurements:
     """One step's float64 measurements and messages of every lane (what a robot's sensors and
-    radio give it); fault injection edits these before they are typed."""
+    radio give it).  Some are views of the world's state or broadcasts of one leader's, so
+    read-only: fault injection edits copies before they are typed."""
 
     pos: np.ndarray  # (L, 3)
     yaw: np.ndarray  # (L,)
@@ -137,6 +139,7 @@ class World:
         self.pos_limit = np.repeat([c.pos_limit for c in self.cfgs], counts)[:, None]
         self.vel_limit = np.repeat([c.vel_limit for c in self.cfgs], counts)[:, None]
         self._faults = [by_step(c.faults) for c in self.cfgs]
+        self._wrap = BitsMemo(wrap_angles)
 
     @property
     def x(self) -> np.ndarray:
@@ -158,17 +161,19 @@ class World:
         x = self.x
         got = self.links.receive(k, x[:, 0:3])
         nb = got.payload
-        m = Measurements(
-            x[:, 0:3], x[:, 3], x[:, 4:7], lp[self.run_of], lv[self.run_of], nb, got.age, got.valid
-        )
+        if len(self.cfgs) == 1:  # one leader for every lane: read-only broadcast views
+            lp_l, lv_l = np.broadcast_to(lp[0], (self.lanes, 3)), np.broadcast_to(lv[0], (self.lanes, 3))
+        else:
+            lp_l, lv_l = lp[self.run_of], lv[self.run_of]
+        m = Measurements(x[:, 0:3], x[:, 3], x[:, 4:7], lp_l, lv_l, nb, got.age, got.valid)
         faulty = [(r, f[k]) for r, f in enumerate(self._faults) if k in f]
         if faulty:
             arrays = {
                 "pos": m.pos.copy(),
                 "yaw": m.yaw.copy(),
                 "vel": m.vel.copy(),
-                "leader_pos": m.leader_pos,
-                "leader_vel": m.leader_vel,
+                "leader_pos": m.leader_pos.copy(),
+                "leader_vel": m.leader_vel.copy(),
                 "neighbour_pos": nb,
                 "neighbour_age": got.age,
                 "neighbour_valid": got.valid,
@@ -184,7 +189,7 @@ class World:
         a contiguous row."""
         uniform = len(self.cfgs) == 1 and not self.cfgs[0].faults  # one leader: scalars of the batch
         k = self.k_slots
-        rows = [m.pos.T, wrap_angles(m.yaw)[None], m.vel.T]
+        rows = [m.pos.T, self._wrap(m.yaw)[None], m.vel.T]
         if not uniform:
             rows += [m.leader_pos.T, m.leader_vel.T]
         rows += [m.neighbour_pos.reshape(self.lanes, 3 * k).T, m.neighbour_age.T]

@@ -24,7 +24,7 @@ from busr.errors import DivergenceError
 from busr.lanes import stack, take
 from busr.numeric import make_backend
 from busr.params import Config, robot_params
-from busr.world import World, thruster_forces
+from busr.world import Measurements, World, thruster_forces
 from sil import layout as structs
 from sil.build import Build
 from sil.compare import Mismatch, StructComparator, bit_rows, first_mismatch
@@ -201,6 +201,7 @@ def run_fleet(
             bb.tick = k
         m = world.measurements(k)
         if perturb is not None:
+            m = Measurements(**{f.name: np.array(getattr(m, f.name)) for f in fields(m)})  # its own copy
             perturb(k, world, m)
         inp = world.batch_inputs(bb, m)
         c.put_inputs(inp)
