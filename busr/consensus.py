@@ -56,21 +56,24 @@ def desired_velocity(
     """
     is_error = b.ieq(message, MESSAGE_ERROR)
     one = constants(b).one
-    out = []
-    for a in range(3):
+    own_error = [b.sub(pos[a], ref[a]) for a in range(3)]
 
-        def neighbour_term(j: int, acc: Value, a: int = a) -> Value:
-            # the weight discounted by the message's age (a_ij / 1 = a_ij when age_rate = 0)
-            w = b.mul(weights[j], b.div(one, b.add(one, b.mul(age_rate, age[j]))))
+    def neighbour_terms(j: int, acc: list[Value]) -> list[Value]:
+        # per neighbour, for the three axes: its weight discounted by its message's age
+        # (a_ij / 1 = a_ij when age_rate = 0) and whether the message counts
+        w = b.mul(weights[j], b.div(one, b.add(one, b.mul(age_rate, age[j]))))
+        counts = fresh(b, max_age, age[j], valid[j])
+        terms = []
+        for a in range(3):
             q = neighbour_msg[j][a]
             rel_pos = b.sub(b.sub(pos[a], q), b.sub(ref[a], neighbour_ref[j][a]))
-            rel_err = b.sub(b.sub(pos[a], ref[a]), q)
+            rel_err = b.sub(own_error[a], q)
             rel = b.select(is_error, rel_err, rel_pos)
-            return b.select(fresh(b, max_age, age[j], valid[j]), b.sub(acc, b.mul(w, rel)), acc)
+            terms.append(b.select(counts, b.sub(acc[a], b.mul(w, rel)), acc[a]))
+        return terms
 
-        acc = b.fori(n, neighbour_term, b.neg(b.mul(alpha, b.sub(pos[a], ref[a]))))
-        out.append(b.add(ref_vel[a], b.mul(k1[a], acc)))
-    return out
+    acc = b.fori(n, neighbour_terms, [b.neg(b.mul(alpha, own_error[a])) for a in range(3)])
+    return [b.add(ref_vel[a], b.mul(k1[a], acc[a])) for a in range(3)]
 
 
 @block

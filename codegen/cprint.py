@@ -421,6 +421,8 @@ class _FunctionPrinter:
         for k, s in enumerate(live):
             if id(s) in merged:
                 continue
+            if not isinstance(s, Assign):
+                written = set()  # a result's assignments are consecutive: the hazard is within one run
             if (
                 isinstance(s, Declare)
                 and s.var.struct is None

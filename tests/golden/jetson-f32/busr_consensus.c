@@ -43,44 +43,39 @@ void busr_desired_velocity(const busr_real k1[3], busr_real alpha, int32_t n,
         const int32_t valid[BUSR_MAX_NEIGHBOURS], busr_real out[3])
 {
     const int is_error = message == BUSR_MESSAGE_ERROR;
-    busr_real acc = busr_neg(busr_mul(alpha, busr_sub(pos[0], ref[0])));
+    const busr_real own_error_0 = busr_sub(pos[0], ref[0]);
+    const busr_real own_error_1 = busr_sub(pos[1], ref[1]);
+    const busr_real own_error_2 = busr_sub(pos[2], ref[2]);
+    busr_real acc[3];
+    acc[0] = busr_neg(busr_mul(alpha, own_error_0));
+    acc[1] = busr_neg(busr_mul(alpha, own_error_1));
+    acc[2] = busr_neg(busr_mul(alpha, own_error_2));
     for (int32_t j = 0; j < n; ++j) {
         const busr_real w = busr_mul(weights[j], busr_div(BUSR_K_ONE,
                 busr_add(BUSR_K_ONE, busr_mul(age_rate, age[j]))));
+        const int counts = (valid[j] == 1) & busr_le(age[j], max_age);
         const busr_real rel_pos = busr_sub(busr_sub(pos[0], neighbour_msg[j][0]), busr_sub(ref[0],
                 neighbour_ref[j][0]));
-        const busr_real rel_err = busr_sub(busr_sub(pos[0], ref[0]), neighbour_msg[j][0]);
+        const busr_real rel_err = busr_sub(own_error_0, neighbour_msg[j][0]);
         const busr_real rel = is_error ? rel_err : rel_pos;
-        acc = ((valid[j] == 1) & busr_le(age[j], max_age)) ? busr_sub(acc, busr_mul(w, rel)) : acc;
-    }
-    const busr_real out_0 = busr_add(ref_vel[0], busr_mul(k1[0], acc));
-    busr_real acc_2 = busr_neg(busr_mul(alpha, busr_sub(pos[1], ref[1])));
-    for (int32_t j_2 = 0; j_2 < n; ++j_2) {
-        const busr_real w_2 = busr_mul(weights[j_2], busr_div(BUSR_K_ONE,
-                busr_add(BUSR_K_ONE, busr_mul(age_rate, age[j_2]))));
-        const busr_real rel_pos_2 = busr_sub(busr_sub(pos[1], neighbour_msg[j_2][1]), busr_sub(ref[1],
-                neighbour_ref[j_2][1]));
-        const busr_real rel_err_2 = busr_sub(busr_sub(pos[1], ref[1]), neighbour_msg[j_2][1]);
+        const busr_real terms_0 = counts ? busr_sub(acc[0], busr_mul(w, rel)) : acc[0];
+        const busr_real rel_pos_2 = busr_sub(busr_sub(pos[1], neighbour_msg[j][1]), busr_sub(ref[1],
+                neighbour_ref[j][1]));
+        const busr_real rel_err_2 = busr_sub(own_error_1, neighbour_msg[j][1]);
         const busr_real rel_2 = is_error ? rel_err_2 : rel_pos_2;
-        acc_2 = ((valid[j_2] == 1)
-                & busr_le(age[j_2], max_age)) ? busr_sub(acc_2, busr_mul(w_2, rel_2)) : acc_2;
-    }
-    const busr_real out_1 = busr_add(ref_vel[1], busr_mul(k1[1], acc_2));
-    busr_real acc_3 = busr_neg(busr_mul(alpha, busr_sub(pos[2], ref[2])));
-    for (int32_t j_3 = 0; j_3 < n; ++j_3) {
-        const busr_real w_3 = busr_mul(weights[j_3], busr_div(BUSR_K_ONE,
-                busr_add(BUSR_K_ONE, busr_mul(age_rate, age[j_3]))));
-        const busr_real rel_pos_3 = busr_sub(busr_sub(pos[2], neighbour_msg[j_3][2]), busr_sub(ref[2],
-                neighbour_ref[j_3][2]));
-        const busr_real rel_err_3 = busr_sub(busr_sub(pos[2], ref[2]), neighbour_msg[j_3][2]);
+        const busr_real terms_1 = counts ? busr_sub(acc[1], busr_mul(w, rel_2)) : acc[1];
+        const busr_real rel_pos_3 = busr_sub(busr_sub(pos[2], neighbour_msg[j][2]), busr_sub(ref[2],
+                neighbour_ref[j][2]));
+        const busr_real rel_err_3 = busr_sub(own_error_2, neighbour_msg[j][2]);
         const busr_real rel_3 = is_error ? rel_err_3 : rel_pos_3;
-        acc_3 = ((valid[j_3] == 1)
-                & busr_le(age[j_3], max_age)) ? busr_sub(acc_3, busr_mul(w_3, rel_3)) : acc_3;
+        const busr_real terms_2 = counts ? busr_sub(acc[2], busr_mul(w, rel_3)) : acc[2];
+        acc[0] = terms_0;
+        acc[1] = terms_1;
+        acc[2] = terms_2;
     }
-    const busr_real out_2 = busr_add(ref_vel[2], busr_mul(k1[2], acc_3));
-    out[0] = out_0;
-    out[1] = out_1;
-    out[2] = out_2;
+    out[0] = busr_add(ref_vel[0], busr_mul(k1[0], acc[0]));
+    out[1] = busr_add(ref_vel[1], busr_mul(k1[1], acc[1]));
+    out[2] = busr_add(ref_vel[2], busr_mul(k1[2], acc[2]));
 }
 
 /* How many of the n neighbours heard eq. 23 uses (their last message is fresh). */
