@@ -24,6 +24,10 @@ class Target:
     compiler: str
     arch_flags: tuple[str, ...]
     apt_packages: tuple[str, ...]
+    predicts_branches: bool = True
+    """An out-of-order core with a branch predictor (x86, Cortex-A): a data-dependent branch
+    mispredicts half the time, so kernels take masks instead; the in-order Cortex-M4 pays no
+    misprediction and runs the fewer instructions of a branch."""
 
     @property
     def flags(self) -> tuple[str, ...]:
@@ -68,6 +72,7 @@ TARGETS: dict[str, Target] = {
         "arm-none-eabi-gcc",
         ("-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard"),
         ("gcc-arm-none-eabi", "libnewlib-arm-none-eabi"),
+        predicts_branches=False,
     ),
 }
 

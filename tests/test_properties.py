@@ -197,6 +197,25 @@ def test_unary_ops(numeric: str, data: st.DataObject) -> None:
         assert bool(b.is_finite_within(x, hi)) == bool(m.lib.busr_within(m.arg(x), m.arg(hi)))
 
 
+@pytest.mark.parametrize("numeric", ["q8", "q19", "q28"])
+def test_the_host_fixed_sqrt_is_the_floor_square_root_at_every_digit_edge(numeric: str) -> None:
+    """The host's branch-free digit loop (the Cortex-M4's is the branching one, run by PIL) on
+    the raw values whose a 2^F lies just under, on and just over a perfect square, for roots of
+    every bit length, the format's ends and random values."""
+    m = impl(numeric)
+    frac = m.b.frac_bits
+    raws = {1, 2, 3, 4, 5, INT32_MAX, INT32_MAX - 1, 0, -1, INT32_MIN}
+    for bits in range(1, 32 + (31 - frac) // 2 + 1):
+        for r in (2**bits - 1, 2**bits, 2**bits + 1, 3 * 2 ** (bits - 1)):
+            for off in (-1, 0, 1):
+                raw = (r * r >> frac) + off
+                if INT32_MIN <= raw <= INT32_MAX:
+                    raws.add(raw)
+    raws |= {int(v) for v in np.random.default_rng(frac).integers(1, INT32_MAX, 5000)}
+    bad = [a for a in sorted(raws) if m.lib.busr_sqrt(a) != (math.isqrt(a << frac) if a > 0 else 0)]
+    assert not bad, f"{numeric}: busr_sqrt({bad[0]}) = {m.lib.busr_sqrt(bad[0])}"
+
+
 @pytest.mark.parametrize("numeric", OP_NUMERICS)
 @EXAMPLES
 @given(data=st.data())

@@ -88,13 +88,13 @@ static inline busr_real busr_sqrt(busr_real a)
     while (bit > n) {
         bit >>= 2;
     }
+    /* Each digit without a branch: a predicting core would mispredict about every other
+       digit; the mask is all ones when the digit is 1. */
     while (bit != 0) {
-        if (n >= root + bit) {
-            n -= root + bit;
-            root = (root >> 1) + bit;
-        } else {
-            root >>= 1;
-        }
+        const uint64_t trial = root + bit;
+        const uint64_t digit = (uint64_t)0 - (uint64_t)(n >= trial);
+        n -= trial & digit;
+        root = (root >> 1) + (bit & digit);
         bit >>= 2;
     }
     return (busr_real)root;

@@ -88,6 +88,8 @@ static inline busr_real busr_sqrt(busr_real a)
     while (bit > n) {
         bit >>= 2;
     }
+    /* Each digit by a branch: this in-order core has no predictor to miss, and the branch
+       takes fewer instructions than masks. */
     while (bit != 0) {
         if (n >= root + bit) {
             n -= root + bit;
