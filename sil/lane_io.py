@@ -8,9 +8,10 @@ call of the helper ``sil/c/lane_io.c`` writes every column into the struct array
 one pass per column in C instead of one strided numpy assignment per scalar and field.
 
 A column's values must already have their field's type: float32 or float64 for a real field
-of that type, bool, int32 or int64 for an int32 field (fixed-point reals and integers, whose
-low 32 bits are the field's).  Python numbers are converted to the field's type, as a numpy
-assignment would; an array of another type is a ``TypeError`` (a type leak in the reference).
+of that type, bool, int32 or int64 for an int32 field (fixed-point reals and integers: written,
+their low 32 bits; compared, the value itself, so one beyond int32 differs).  Python numbers
+are converted to the field's type, as a numpy assignment would; an array of another type is a
+``TypeError`` (a type leak in the reference).
 """
 
 from __future__ import annotations

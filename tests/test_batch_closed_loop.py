@@ -211,3 +211,5 @@ def test_the_fleet_writes_every_input_lane_and_compares_per_lane_values(numeric:
     bits[1] ^= 1
     out.thrust[2] = bb.from_bits(bits)
     assert c.differences(out, state).tolist() == [0, 1] + [0] * (cfg.n - 2)
+    beyond = np.asarray(out.fault, dtype=np.int64) + 2**32  # the same low 32 bits, not an int32
+    assert c.differences(replace(out, fault=beyond), state).tolist() == [1, 2] + [1] * (cfg.n - 2)

@@ -2,7 +2,8 @@
  * SIL lane glue (see lane_io.h).  A value becomes the raw bits of its field's type: F32 and
  * F64 columns are copied bit for bit into fields of the same type; integer columns (bool,
  * int32, int64) keep their low 32 bits in an int32 field (two's complement, as numpy's
- * cast).  The Python side (sil.lane_io) only pairs kinds this way.  The lanes go in blocks
+ * cast); compared, an int64 value must be the field's value itself (one beyond int32 differs
+ * from every field).  The Python side (sil.lane_io) only pairs kinds this way.  The lanes go in blocks
  * small enough for their structs to stay in the L1 cache while every column passes over them,
  * each column one loop with its kind decided outside the loop.
  */
@@ -34,6 +35,14 @@ static uint64_t wide_at(const unsigned char *src, ptrdiff_t stride, size_t lane)
     uint64_t wide = 0;
     memcpy(&wide, src + (ptrdiff_t)lane * stride, sizeof wide);
     return wide;
+}
+
+/* The bits in which an int64 column's value differs from the int32 field's, sign-extended. */
+static uint64_t int64_xor(const unsigned char *field, const unsigned char *src, ptrdiff_t stride, size_t lane)
+{
+    int32_t narrow = 0;
+    memcpy(&narrow, field, sizeof narrow);
+    return wide_at(src, stride, lane) ^ (uint64_t)(int64_t)narrow;
 }
 
 /* One column into 32-bit fields; `kind` is a constant in each call below, so each loop is
@@ -128,7 +137,11 @@ static int64_t compare_block(size_t first, size_t lanes, const unsigned char *st
             total += compare_words(lanes, field, size, src, c->stride, SIL_BOOL, per_lane);
             break;
         case SIL_I64:
-            total += compare_words(lanes, field, size, src, c->stride, SIL_I64, per_lane);
+            for (lane = 0; lane < lanes; ++lane, field += size) {
+                const int differs = int64_xor(field, src, c->stride, lane) != 0;
+                per_lane[lane] += differs;
+                total += differs;
+            }
             break;
         default: /* SIL_I32, SIL_F32 */
             total += compare_words(lanes, field, size, src, c->stride, SIL_I32, per_lane);
@@ -175,7 +188,9 @@ static int any_differs(size_t first, size_t lanes, const unsigned char *structs,
             differs |= xor_words(lanes, field, size, src, c->stride, SIL_BOOL);
             break;
         case SIL_I64:
-            differs |= xor_words(lanes, field, size, src, c->stride, SIL_I64);
+            for (lane = 0; lane < lanes; ++lane, field += size) {
+                differs |= int64_xor(field, src, c->stride, lane);
+            }
             break;
         default: /* SIL_I32, SIL_F32 */
             differs |= xor_words(lanes, field, size, src, c->stride, SIL_I32);
