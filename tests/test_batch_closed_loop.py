@@ -213,3 +213,6 @@ def test_the_fleet_writes_every_input_lane_and_compares_per_lane_values(numeric:
     assert c.differences(out, state).tolist() == [0, 1] + [0] * (cfg.n - 2)
     beyond = np.asarray(out.fault, dtype=np.int64) + 2**32  # the same low 32 bits, not an int32
     assert c.differences(replace(out, fault=beyond), state).tolist() == [1, 2] + [1] * (cfg.n - 2)
+    if numeric == "f32":  # a float64 lane array where the build has float: a type leak, refused
+        with pytest.raises(TypeError, match="busr_outputs.tau.0. is float32, the value is float64"):
+            c.differences(replace(out, tau=[np.zeros(cfg.n)] * 3), state)
