@@ -126,15 +126,8 @@ class CLanes:
     def put_reference(self, out: RobotOutputs, state: RobotState) -> None:
         """The reference's outputs and next state into structs laid out as the C's (raw values),
         for the rows of a mismatch report."""
-        for arr, obj in ((self.py_outputs, out), (self.py_state, state)):
-            for f in fields(obj):
-                v = getattr(obj, f.name)
-                col = arr[f.name]
-                if isinstance(v, list):
-                    for a, x in enumerate(v):
-                        col[:, a] = x
-                else:
-                    col[:] = v
+        self._outputs_io.scatter(self.py_outputs, out)
+        self._state_io.scatter(self.py_state, state)
 
     def differences(self, out: RobotOutputs, state: RobotState) -> np.ndarray:
         """(lanes,) how many output and state scalars of the reference's ``out`` and ``state``

@@ -65,11 +65,11 @@ class StructColumns:
         self.scalars: list[Scalar] = [
             x for x in scalars(s, layout.max_neighbours) if not _in_unused_slot(x, s, slots)
         ]
-        self.field_dtypes = [self._field(x)[1] for x in self.scalars]
-        ffi = self.mod.ffi
-        self._columns = ffi.new("sil_column[]", max(1, len(self.scalars)))
-        for k, x in enumerate(self.scalars):
-            self._columns[k].offset = self._field(x)[0]
+        placed = [self._field(x) for x in self.scalars]
+        self.field_dtypes = [dt for _, dt in placed]
+        self._columns = self.mod.ffi.new("sil_column[]", max(1, len(self.scalars)))
+        for k, (offset, _) in enumerate(placed):
+            self._columns[k].offset = offset
 
     def _field(self, x: Scalar) -> tuple[int, np.dtype]:
         """Byte offset and element type of scalar ``x`` in the struct."""

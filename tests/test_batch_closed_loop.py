@@ -190,20 +190,19 @@ def test_the_fleet_writes_every_input_lane_and_compares_per_lane_values(numeric:
     b = make_backend(numeric)
     bb = make_batch(b, cfg.n)
     world = World([cfg], limits=False)
-    c = CLanes(build_numeric(numeric), [robot_params(cfg, b, i, "adrc", "limited") for i in range(cfg.n)],
-               world.k_slots)  # fmt: skip
+    params = [robot_params(cfg, b, i, "adrc", "limited") for i in range(cfg.n)]
+    c = CLanes(build_numeric(numeric), params, world.k_slots)
     m = world.measurements(0)
     m.pos = m.pos + np.arange(cfg.n)[:, None] * 0.125  # distinct lanes
     inp = world.batch_inputs(bb, m)
     c.put_inputs(inp)
-    assert np.array_equal(c.inputs["pos"].view(uint_dtype(b) if b.kind != "fixed" else np.uint32),
-                          np.stack([np.asarray(bb.bits(v)) for v in inp.pos], axis=1).astype(
-                              np.uint64 if b.bits_width == 64 else np.uint32))  # fmt: skip
+    raw = uint_dtype(b)
+    want = np.stack([bb.bits(v) for v in inp.pos], axis=1).astype(raw)
+    assert np.array_equal(c.inputs["pos"].view(raw), want)
     for j in range(world.k_slots):
         assert c.inputs["neighbour_valid"][:, j].tolist() == np.asarray(inp.neighbour_valid[j]).tolist()
     with bb.quiet():
-        out, state = step(bb, stack(bb, [robot_params(cfg, b, i, "adrc", "limited") for i in range(cfg.n)]),
-                          initial_state(bb), inp)  # fmt: skip
+        out, state = step(bb, stack(bb, params), initial_state(bb), inp)
     c.put_reference(out, state)
     c.outputs[:], c.state[:] = c.py_outputs, c.py_state
     assert not c.differences(out, state).any()
