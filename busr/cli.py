@@ -20,7 +20,7 @@ from busr.cli_checks import OneLineParser
 from busr.cliutil import HelpFormatter, add_verbosity, setup_logging
 from busr.errors import EXIT_CONFIG, EXIT_DIVERGED, ConfigError, DivergenceError, one_line
 
-# modules that add subcommands: each defines register(subparsers) -> None
+# modules that add subcommands, in --help order: each defines register(subparsers) -> None
 COMMAND_MODULES = (
     "busr.sim_cli",
     "busr.comms_cli",
@@ -31,6 +31,21 @@ COMMAND_MODULES = (
     "bus.cli",
     "busr.completion_cli",
 )
+# the module that registers each top-level command: a run imports only its own command's module
+# (numpy, python-can, jinja2 and cffi load only for the commands that use them)
+COMMAND_MODULE = {
+    "sim": "busr.sim_cli",
+    "comms": "busr.comms_cli",
+    "codegen": "codegen.cli",
+    "sil": "sil.cli",
+    "campaign": "campaign.cli",
+    "firmware": "pil.cli",
+    "pil": "pil.cli",
+    "bus": "bus.cli",
+    "keys": "bus.cli",
+    "protocol": "bus.cli",
+    "completion": "busr.completion_cli",
+}
 
 
 def _subparsers(p: argparse.ArgumentParser) -> list[argparse.ArgumentParser]:
@@ -52,7 +67,19 @@ def _finish(p: argparse.ArgumentParser) -> None:
             add_verbosity(sp)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def command_of(argv: list[str]) -> str | None:
+    """The top-level command argv names (its first word that is not an option), if it is one;
+    None for the top-level help, which lists every command."""
+    for a in argv:
+        if a in ("-h", "--help"):
+            return None
+        if not a.startswith("-"):
+            return a if a in COMMAND_MODULE else None
+    return None
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The whole parser, or with ``command`` only that command's branch (the others unimported)."""
     parser = OneLineParser(
         prog="busr",
         description="VS-C-POV-ADRC formation control: simulate, generate C, prove equivalence, "
@@ -62,7 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"busr {__version__}")
     add_verbosity(parser, top=True)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for name in COMMAND_MODULES:
+    for name in (COMMAND_MODULE[command],) if command else COMMAND_MODULES:
         try:
             module = importlib.import_module(name)
         except ModuleNotFoundError as e:
@@ -75,7 +102,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    words = sys.argv[1:] if argv is None else argv
+    completing = "_ARGCOMPLETE" in os.environ  # tab completion offers every command
+    parser = build_parser(None if completing else command_of(words))
     try:
         import argcomplete
     except ModuleNotFoundError:  # completion is optional at run time

@@ -164,6 +164,20 @@ def test_console_script_fails_in_under_a_second_on_a_missing_json_folder() -> No
     assert cpu < 1.0, f"{cpu:.2f} s of CPU"
 
 
+def test_a_command_loads_only_its_own_libraries() -> None:
+    """``busr sim`` builds only its own parser: python-can, jinja2, cffi and Dask stay unloaded
+    (they are what made every start-up slow)."""
+    probe = (
+        "import sys\n"
+        "from busr.cli import main\n"
+        "code = main(['sim', 'straight', '--json', '/nonexistent/x.json'])\n"
+        "heavy = sorted({m.split('.')[0] for m in sys.modules} & {'can', 'jinja2', 'cffi', 'dask'})\n"
+        "print(code, ','.join(heavy) or '-')\n"
+    )
+    r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
+    assert r.stdout.split() == ["2", "-"], r.stdout + r.stderr
+
+
 @pytest.mark.parametrize(
     "argv",
     [
