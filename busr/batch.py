@@ -57,6 +57,12 @@ def _how_many(p: Any) -> tuple[bool, bool]:
     return n > 0, n == p.size
 
 
+def _negated_where(sign: Any, v: Any) -> Any:
+    """int64 ``v`` where ``sign`` is 0, ``-v`` where it is -1 (two's complement: (v ^ -1) + 1),
+    without a select."""
+    return np.subtract(np.bitwise_xor(v, sign), sign)
+
+
 def merge(p: Any, a: Any, b: Any) -> Any:
     """``where(p, a, b)`` leaf by leaf over a pytree (lists, tuples, struct-model dataclasses)."""
     if a is b:
@@ -355,8 +361,7 @@ class BatchFixed(Batch):
         n = a * self.one
         d = np.where(zero, 1, b) if some_zero else b
         q = np.floor_divide(np.abs(n), np.abs(d))  # C99 division truncates toward zero
-        sign = np.right_shift(np.bitwise_xor(n, d), 63)  # -1 where the signs differ (0 counts as +)
-        q = np.subtract(np.bitwise_xor(q, sign), sign)
+        q = _negated_where(np.right_shift(np.bitwise_xor(n, d), 63), q)  # the signs differ (0 counts as +)
         if some_zero:
             self._clipped(zero & (a != 0), 2)
             q = np.where(zero, np.where(a > 0, INT32_MAX, np.where(a < 0, INT32_MIN, 0)), q)
@@ -370,20 +375,16 @@ class BatchFixed(Batch):
 
     def round_to_int(self, a: Value) -> Any:
         m = np.right_shift(np.abs(a) + self.half, self.frac_bits)
-        sign = np.right_shift(a, 63)  # 0, or -1 for a < 0: (m ^ -1) - (-1) = -m
-        return np.subtract(np.bitwise_xor(m, sign), sign)
+        return _negated_where(np.right_shift(a, 63), m)  # a < 0
 
     def from_input(self, x: Any) -> Value:
         """As ``Fixed.from_input``: round to nearest, saturate, NaN -> INT32_MAX."""
         x = np.asarray(x, dtype=np.float64)
         with np.errstate(all="ignore"):
-            r = np.multiply(x, float(self.one), out=np.empty_like(x))
-            np.add(r, 0.5, out=r)
-            np.floor(r, out=r)
-            if r.size and _min(r, axis=None) >= INT32_MIN and _max(r, axis=None) <= INT32_MAX:
-                return r.astype(np.int64)  # every value in range (a NaN fails both tests)
             scaled = x * self.one
             r = np.floor(scaled + 0.5)
+            if r.size and _min(r, axis=None) >= INT32_MIN and _max(r, axis=None) <= INT32_MAX:
+                return r.astype(np.int64)  # every value in range (a NaN fails both tests)
             inside = (scaled >= -(2.0**31)) & (scaled < 2.0**31)
             r = np.where(inside, np.clip(r, INT32_MIN, INT32_MAX), np.where(x > 0, INT32_MAX, INT32_MIN))
             r = np.where(np.isnan(x), INT32_MAX, r)

@@ -20,19 +20,9 @@ from busr.cli_checks import OneLineParser
 from busr.cliutil import HelpFormatter, add_verbosity, setup_logging
 from busr.errors import EXIT_CONFIG, EXIT_DIVERGED, ConfigError, DivergenceError, one_line
 
-# modules that add subcommands, in --help order: each defines register(subparsers) -> None
-COMMAND_MODULES = (
-    "busr.sim_cli",
-    "busr.comms_cli",
-    "codegen.cli",
-    "sil.cli",
-    "campaign.cli",
-    "pil.cli",
-    "bus.cli",
-    "busr.completion_cli",
-)
-# the module that registers each top-level command: a run imports only its own command's module
-# (numpy, python-can, jinja2 and cffi load only for the commands that use them)
+# the module that registers each top-level command, in --help order: each module defines
+# register(subparsers) -> None.  A run imports only its own command's module (numpy,
+# python-can, jinja2 and cffi load only for the commands that use them).
 COMMAND_MODULE = {
     "sim": "busr.sim_cli",
     "comms": "busr.comms_cli",
@@ -46,6 +36,7 @@ COMMAND_MODULE = {
     "protocol": "bus.cli",
     "completion": "busr.completion_cli",
 }
+COMMAND_MODULES = tuple(dict.fromkeys(COMMAND_MODULE.values()))  # every one, once
 
 
 def _subparsers(p: argparse.ArgumentParser) -> list[argparse.ArgumentParser]:

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from busr import __version__
-from busr.cli import _subparsers, build_parser, main
+from busr.cli import COMMAND_MODULE, _subparsers, build_parser, main
 from busr.cliutil import HelpFormatter, plural
 
 
@@ -38,6 +38,18 @@ def test_python_m_busr_runs_the_command() -> None:
     assert r.stdout.startswith("usage: busr")
     for command in ("sim", "codegen", "sil", "pil", "bus", "protocol", "completion"):
         assert command in r.stdout
+
+
+def _commands(p: argparse.ArgumentParser) -> list[str]:
+    return [n for a in p._actions if isinstance(a, argparse._SubParsersAction) for n in a.choices]
+
+
+def test_each_command_is_mapped_to_the_module_that_registers_it() -> None:
+    """A run builds only its command's branch: the map names every command, and each command's
+    module registers exactly the commands mapped to it (in the --help order of the whole parser)."""
+    assert _commands(build_parser()) == list(COMMAND_MODULE)
+    for command, module in COMMAND_MODULE.items():
+        assert _commands(build_parser(command)) == [c for c, m in COMMAND_MODULE.items() if m == module]
 
 
 def test_every_default_is_shown_in_help() -> None:
