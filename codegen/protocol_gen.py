@@ -17,7 +17,7 @@ from pathlib import Path
 
 import jinja2
 
-from busr.protocol import e2e, secoc, serial, spec
+from busr.protocol import e2e, receiver, secoc, serial, spec
 from busr.protocol.receiver import N_RESULTS, RESULT_NAMES
 from codegen.templating import environment
 
@@ -116,6 +116,7 @@ def context() -> dict:
         "mac_bytes": secoc.MAC_BYTES,
         "default_window": secoc.DEFAULT_WINDOW,
         "reset_span": secoc.RESET_SPAN,
+        "rx": receiver,
     }
 
 

@@ -126,8 +126,11 @@ def test_authenticated_pairs_are_applied_and_plain_pairs_never():
     assert n.output()[0] == pytest.approx([1.0, 2.0, 0.5, 3.8], abs=spec.THRUST_SCALE / 2)
     for _ in range(3):
         n.send(n.step()[:2])  # thrust and servo without the AUTH_CMD frame
-    assert n.state.applied == 1 and n.state.unauth >= 2  # superseded without authentication
-    assert n.sec_status()["rej_noauth"] >= 2
+    assert n.state.applied == 1 and n.state.unauth == 1  # the oldest waiting step made room
+    n.send([], dt=6 * H)
+    n.poll(n.now)  # the two others aged out
+    assert n.state.applied == 1 and n.state.unauth == 3 and not any(n.state.slot_valid)
+    assert n.sec_status()["rej_noauth"] == 3
 
 
 def test_a_recorded_pair_replayed_after_a_timeout_or_a_reset_never_applies():
@@ -155,7 +158,8 @@ def test_forged_frames_are_rejected():
         spec.AUTH, {"fresh_hi": 0, "mac": int.from_bytes(os.urandom(6), "little")}, ROBOT, td[1] & 0xF
     ).data
     assert n.send([(ti, td), s, (ai, forged_mac)]) == [ACCEPTED, ACCEPTED, REJ_MAC]
-    assert n.state.applied == 0 and n.state.pend_auth == 2  # the pair waits for its true MAC
+    assert n.state.applied == 0 and n.state.slot_tried == [1, 0]  # the pair waits for its true MAC
+    assert n.send([frames[2]]) == [ACCEPTED] and n.state.applied == 1  # and the true MAC applies it
     bent = bytearray(flip(td, 20))  # a flipped thrust bit with a recomputed CRC (a deliberate forgery)
     bent[0] = frame_crc(ti, bent)
     n2 = Node()

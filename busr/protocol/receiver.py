@@ -89,6 +89,15 @@ N_RESULTS = len(RESULT_NAMES)
 
 U32 = 0xFFFFFFFF
 
+# Authenticated mode: candidate slots (docs/protocol.md, "Threat model").  A slot holds the frames
+# of one step counter: up to CANDIDATES thrust and CANDIDATES servo frames; SLOTS steps at once.
+SLOTS = 2
+CANDIDATES = 2
+MAC_PER_AUTH = CANDIDATES * CANDIDATES  # an AUTH_CMD tries at most every thrust x servo pair
+MAC_PER_SLOT = 2 * MAC_PER_AUTH  # CMACs one step may cost in all (a forged AUTH_CMD, then the true)
+MAC_PER_PERIOD = 8  # CMACs per control period, whatever arrives (the MCU loop's worst case)
+SLOT_BYTES = 2 * CANDIDATES * DLC  # per slot: thrust candidates, then servo candidates
+
 
 @dataclass(frozen=True)
 class RxConfig:
@@ -142,11 +151,19 @@ class RxState:
     session: int = 0  # authenticated mode: a nonce is set
     nonce: int = 0
     fv_last: int = 0  # freshness counter of the last accepted authenticated message
-    pend_auth: int = 0  # a complete pair waits for its AUTH_CMD (2: after a bad one)
-    pend_servo: list[int] = field(default_factory=lambda: [0] * 4)
-    pend_data: bytes = bytes(16)  # the waiting pair's thrust and servo frames (the MAC's payload)
-    unauth: int = 0  # pairs superseded without their AUTH_CMD
+    unauth: int = 0  # complete steps dropped without any AUTH_CMD for them
     sec_counter: int = 0
+    # authenticated mode: steps waiting for their AUTH_CMD (candidate slots)
+    slot_valid: list[int] = field(default_factory=lambda: [0] * SLOTS)
+    slot_counter: list[int] = field(default_factory=lambda: [0] * SLOTS)
+    slot_nthr: list[int] = field(default_factory=lambda: [0] * SLOTS)  # thrust candidates held
+    slot_nsrv: list[int] = field(default_factory=lambda: [0] * SLOTS)  # servo candidates held
+    slot_tried: list[int] = field(default_factory=lambda: [0] * SLOTS)  # an AUTH_CMD reached it
+    slot_macs: list[int] = field(default_factory=lambda: [0] * SLOTS)  # CMACs spent on the slot
+    slot_thr_us: list[int] = field(default_factory=lambda: [0] * (SLOTS * CANDIDATES))  # arrival
+    slot_data: bytes = bytes(SLOTS * SLOT_BYTES)  # the candidates' frames (the MAC's payload)
+    mac_budget: int = MAC_PER_PERIOD  # CMACs left in this control period
+    mac_epoch_us: int = 0  # start of that period
 
 
 def _inc(x: int) -> int:
@@ -163,10 +180,65 @@ def _in_range(msg: Message, u: int) -> bool:
     return all(s.raw_min <= raw_field(s, u) <= s.raw_max for s in msg.values if s.checked)
 
 
-def _drop_unauthenticated(st: RxState) -> None:
-    if st.pend_auth == 1:  # 2: a bad AUTH_CMD came (counted as MAC)
-        st.unauth = _inc(st.unauth)
-    st.pend_auth = 0
+def _age(now_us: int, t_us: int) -> int:
+    return (now_us - t_us) & U32
+
+
+def _cand(st: RxState, s: int, k: int) -> bytes:
+    """Candidate k of slot s: thrust frames k = 0..CANDIDATES-1, then servo frames."""
+    o = s * SLOT_BYTES + k * DLC
+    return st.slot_data[o : o + DLC]
+
+
+def _set_cand(st: RxState, s: int, k: int, data: bytes) -> None:
+    o = s * SLOT_BYTES + k * DLC
+    st.slot_data = st.slot_data[:o] + bytes(data) + st.slot_data[o + DLC :]
+
+
+def _free_slot(st: RxState, s: int, applied: bool) -> None:
+    """Empty slot s; a step dropped without being applied is counted (no servo frame: dropped;
+    complete but no AUTH_CMD ever came: unauthenticated)."""
+    if not applied:
+        if st.slot_nsrv[s] == 0:
+            st.dropped = _inc(st.dropped)
+            st.fault |= FAULT_DROPPED
+        elif not st.slot_tried[s]:
+            st.unauth = _inc(st.unauth)
+    st.slot_valid[s] = st.slot_counter[s] = st.slot_nthr[s] = st.slot_nsrv[s] = 0
+    st.slot_tried[s] = st.slot_macs[s] = 0
+    for k in range(CANDIDATES):
+        st.slot_thr_us[s * CANDIDATES + k] = 0
+    st.slot_data = st.slot_data[: s * SLOT_BYTES] + bytes(SLOT_BYTES) + st.slot_data[(s + 1) * SLOT_BYTES :]
+
+
+def _clear_slots(st: RxState) -> None:
+    for s in range(SLOTS):
+        if st.slot_valid[s]:
+            _free_slot(st, s, False)
+
+
+def _slot_live(st: RxState, cfg: RxConfig, now_us: int, s: int) -> bool:
+    """Slot s holds a thrust candidate younger than the timeout."""
+    return any(
+        _age(now_us, st.slot_thr_us[s * CANDIDATES + k]) < cfg.timeout_us for k in range(st.slot_nthr[s])
+    )
+
+
+def _purge(st: RxState, cfg: RxConfig, now_us: int) -> None:
+    """Free the slots no AUTH_CMD can apply any more: too old, or no longer ahead of the sequence."""
+    for s in range(SLOTS):
+        if not st.slot_valid[s]:
+            continue
+        d = counter_delta(st.slot_counter[s], st.last_counter)
+        if not _slot_live(st, cfg, now_us, s) or (st.synced and not 1 <= d <= cfg.max_delta):
+            _free_slot(st, s, False)
+
+
+def _find_slot(st: RxState, counter: int) -> int:
+    for s in range(SLOTS):
+        if st.slot_valid[s] and st.slot_counter[s] == counter:
+            return s
+    return -1
 
 
 def check_timeout(st: RxState, cfg: RxConfig, now_us: int) -> None:
@@ -177,6 +249,8 @@ def check_timeout(st: RxState, cfg: RxConfig, now_us: int) -> None:
             st.pend_valid = 0
         st.fault |= FAULT_TIMEOUT
         st.timeouts = _inc(st.timeouts)
+    if cfg.auth:
+        _purge(st, cfg, now_us)
 
 
 def rx_session(st: RxState, nonce: int) -> None:
@@ -184,7 +258,7 @@ def rx_session(st: RxState, nonce: int) -> None:
     st.session = 1
     st.nonce = nonce & U32
     st.fv_last = 0
-    st.pend_auth = 0
+    _clear_slots(st)
 
 
 def _fresh(st: RxState, low: int, bits: int, window: int) -> int | None:
@@ -261,7 +335,7 @@ def rx_frame(st: RxState, cfg: RxConfig, now_us: int, can_id: int, data: bytes) 
             st.wd_state = WD_WAITING
             st.synced = 0
             st.pend_valid = 0
-            _drop_unauthenticated(st)
+            _clear_slots(st)
         return _result(st, ACCEPTED)
     if msg is AUTH:
         return _on_auth(st, cfg, now_us, can_id, u, counter)
@@ -273,8 +347,8 @@ def rx_frame(st: RxState, cfg: RxConfig, now_us: int, can_id: int, data: bytes) 
         st.session = 0  # the firmware draws the next nonce
         st.fv_last = 0
         st.pend_valid = 0
-        st.pend_auth = 0
         st.synced = 0
+        _clear_slots(st)
         return _result(st, ACCEPTED)
     if msg is THRUST:
         if st.synced:
@@ -283,27 +357,23 @@ def rx_frame(st: RxState, cfg: RxConfig, now_us: int, can_id: int, data: bytes) 
                 return _result(st, REJ_REPEATED)
             if d > cfg.max_delta:
                 return _result(st, REJ_STALE)
+        if cfg.auth:
+            return _result(st, _auth_thrust(st, now_us, counter, bytes(data)))
         if st.pend_valid:
             st.dropped = _inc(st.dropped)
             st.fault |= FAULT_DROPPED
-        _drop_unauthenticated(st)
         st.pend_valid = 1
         st.pend_counter = counter
         st.pend_us = now_us
         st.pend_thrust = _values(THRUST, u)
-        st.pend_data = bytes(data) + st.pend_data[8:]
-        if not cfg.auth:  # authenticated: only an applied step moves the sequence on (_on_auth)
-            st.last_counter = counter
-            st.synced = 1
+        st.last_counter = counter
+        st.synced = 1
         return _result(st, ACCEPTED)
     # SERVO
+    if cfg.auth:
+        return _result(st, _auth_servo(st, counter, bytes(data)))
     if st.pend_valid and counter == st.pend_counter and ((now_us - st.pend_us) & U32) < cfg.timeout_us:
         st.pend_valid = 0
-        if cfg.auth:  # the step's AUTH_CMD applies it
-            st.pend_servo = _values(SERVO, u)
-            st.pend_data = st.pend_data[:8] + bytes(data)
-            st.pend_auth = 1
-            return _result(st, ACCEPTED)
         _apply(st, now_us, st.pend_thrust, _values(SERVO, u))
         return _result(st, ACCEPTED)
     if not st.pend_valid and st.synced and counter == st.last_counter:
@@ -319,21 +389,83 @@ def _apply(st: RxState, now_us: int, thrust: list[int], servo: list[int]) -> Non
     st.applied = _inc(st.applied)
 
 
+def _auth_thrust(st: RxState, now_us: int, counter: int, data: bytes) -> int:
+    """A thrust frame (its sequence checked) joins the slot of its counter, or opens one."""
+    s = _find_slot(st, counter)
+    if s >= 0:
+        n = st.slot_nthr[s]
+        if any(_cand(st, s, k) == data for k in range(n)):
+            return REJ_REPEATED
+        if n == CANDIDATES:
+            return REJ_PAIR  # no room: more thrust frames of one step than an honest host sends
+    else:
+        s = next((i for i in range(SLOTS) if not st.slot_valid[i]), -1)
+        if s < 0:  # every slot busy: the one opened first goes
+            ages = [_age(now_us, st.slot_thr_us[i * CANDIDATES]) for i in range(SLOTS)]
+            s = ages.index(max(ages))
+            _free_slot(st, s, False)
+        st.slot_valid[s] = 1
+        st.slot_counter[s] = counter
+        n = 0
+    _set_cand(st, s, n, data)
+    st.slot_thr_us[s * CANDIDATES + n] = now_us
+    st.slot_nthr[s] = n + 1
+    return ACCEPTED
+
+
+def _auth_servo(st: RxState, counter: int, data: bytes) -> int:
+    """A servo frame joins the slot of its counter (opened by a thrust frame younger than the
+    timeout: older slots are purged)."""
+    s = _find_slot(st, counter)
+    if s < 0:
+        return REJ_REPEATED if st.synced and counter == st.last_counter else REJ_PAIR
+    n = st.slot_nsrv[s]
+    if any(_cand(st, s, CANDIDATES + k) == data for k in range(n)):
+        return REJ_REPEATED
+    if n == CANDIDATES:
+        return REJ_PAIR
+    _set_cand(st, s, CANDIDATES + n, data)
+    st.slot_nsrv[s] = n + 1
+    return ACCEPTED
+
+
 def _on_auth(st: RxState, cfg: RxConfig, now_us: int, can_id: int, u: int, counter: int) -> int:
-    if not (st.pend_auth and counter == st.pend_counter and ((now_us - st.pend_us) & U32) < cfg.timeout_us):
+    """AUTH_CMD: tries the candidate pairs of its step, thrust-major in arrival order, within the
+    CMAC caps; the first that verifies is applied."""
+    s = _find_slot(st, counter)
+    if s < 0 or st.slot_nsrv[s] == 0:
         return _result(st, REJ_PAIR)
     fv = _fresh(st, counter | raw_field(AUTH.signal("fresh_hi"), u) << 4, 8, cfg.window)
     if fv is None:
         return _result(st, REJ_FRESH)
-    if not _mac_ok(cfg, st, can_id, fv, st.pend_data, raw_field(AUTH.signal("mac"), u)):
-        st.pend_auth = 2  # the pair keeps waiting for its true AUTH_CMD
-        return _result(st, REJ_MAC)
-    st.pend_auth = 0
-    st.fv_last = fv
-    st.last_counter = counter
-    st.synced = 1
-    _apply(st, now_us, st.pend_thrust, st.pend_servo)
-    return _result(st, ACCEPTED)
+    st.slot_tried[s] = 1
+    if _age(now_us, st.mac_epoch_us) >= CONTROL_PERIOD_US:
+        st.mac_epoch_us = now_us
+        st.mac_budget = MAC_PER_PERIOD
+    mac = raw_field(AUTH.signal("mac"), u)
+    for i in range(st.slot_nthr[s]):
+        if _age(now_us, st.slot_thr_us[s * CANDIDATES + i]) >= cfg.timeout_us:
+            continue
+        for j in range(st.slot_nsrv[s]):
+            if st.slot_macs[s] >= MAC_PER_SLOT or st.mac_budget == 0:
+                return _result(st, REJ_MAC)  # the step's CMAC budget is spent
+            st.slot_macs[s] += 1
+            st.mac_budget -= 1
+            t, v = _cand(st, s, i), _cand(st, s, CANDIDATES + j)
+            if _mac_ok(cfg, st, can_id, fv, t + v, mac):
+                _free_slot(st, s, True)
+                st.fv_last = fv
+                st.last_counter = counter
+                st.synced = 1
+                _apply(
+                    st,
+                    now_us,
+                    _values(THRUST, int.from_bytes(t, "little")),
+                    _values(SERVO, int.from_bytes(v, "little")),
+                )
+                _purge(st, cfg, now_us)
+                return _result(st, ACCEPTED)
+    return _result(st, REJ_MAC)
 
 
 def rx_poll(st: RxState, cfg: RxConfig, now_us: int) -> int:
