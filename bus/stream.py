@@ -23,12 +23,14 @@ import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import can
 import numpy as np
 
 from bus.can_bus import BusOptions, command_frames, frame, open_bus
 from bus.realtime import Pacer
+from bus.resync import Resync
 from bus.serial_port import SerialOptions
 from busr.controller import RobotOutputs
 from busr.metrics import Metrics, compute_metrics
@@ -57,6 +59,14 @@ from busr.simulate import SimResult, simulate
 Tamper = Callable[[int, list[can.Message]], list[can.Message]]
 """(step, the step's command frames) -> the frames actually sent (tests inject faults with it)."""
 
+
+class Participant(Protocol):
+    """Another sender on the bus with a handle of its own (e.g. ``bus.attack.BusAttacker``): it is
+    given the bus after every frame the host sends, reads what reached it and sends at once."""
+
+    def react(self) -> None: ...
+
+
 RECEIVERS = ("c", "python")
 
 
@@ -82,6 +92,7 @@ class StreamCounts:
     pairs_sent: int = 0
     pairs_applied: int = 0  # summed over the nodes
     new_sessions: int = 0  # nonces the host adopted after the start (MCU resets)
+    resyncs: int = 0  # AUTH_SYNCs the host sent by itself mid-stream (bus.resync)
 
     @property
     def accepted(self) -> int:
@@ -121,8 +132,10 @@ class BusActuators:
         pacer: Pacer | None = None,
         keys: Keys | None = None,
         node_keys: Keys | None = None,
+        participant: Participant | None = None,
     ) -> None:
         self.pacer = pacer
+        self.participant = participant
         self.clock = StepClock(cfg.step, pacer is not None)
         if cfg.n > MAX_ROBOT:
             raise ConfigError(f"robots: {cfg.n} robots, one bus carries at most {MAX_ROBOT}")
@@ -158,11 +171,13 @@ class BusActuators:
         self.status_every = max(1, STATUS_PERIOD_US // self.period_us)
         extra = {"preserve_timestamps": True} if opts.virtual else {}
         self.counts = StreamCounts()
+        self.resync: dict[int, Resync] = {}
+        self._now_s = 0.0
         self.host = open_bus(opts, **extra)
         self.nodes: list[Node] = []
         try:
             for rc in self.rx_cfgs:
-                ids = frozenset(m.can_id(rc.robot) for m in (THRUST, SERVO, AUTH))
+                ids = frozenset(m.can_id(rc.robot) for m in (THRUST, SERVO, AUTH, SYNC))
                 self.nodes.append(Node(rc.robot, open_bus(opts, **extra), self._boot(rc), ids))
             if self.sessions:
                 self.handshake()
@@ -209,12 +224,19 @@ class BusActuators:
                     f"for robot {node.robot} in {self.key_source} is not the one built into its firmware"
                 )
         self.counts.new_sessions = 0
+        self.resync = {node.robot: Resync(0.0) for node in self.nodes}
 
     def apply(self, k: int, t: float, outputs: list[RobotOutputs]) -> tuple[np.ndarray, np.ndarray]:
         now_us = k * self.period_us
+        self._now_s = now_us / 1e6  # the host's clock: the step schedule
         tf = self.to_float
         frames: list[can.Message] = []
         for node, out in zip(self.nodes, outputs, strict=True):
+            r = self.resync.get(node.robot)
+            if r is not None and r.due(self._now_s):  # the robot applies nothing: resynchronise it
+                frames.append(frame(SYNC.can_id(node.robot), self.sessions[node.robot].sync()))
+                r.synced(self._now_s)
+                self.counts.resyncs += 1
             thrust = [tf(v) for v in out.thrust]
             servo = [tf(v) for v in out.servo]
             s = self.sessions.get(node.robot)
@@ -232,6 +254,8 @@ class BusActuators:
         for m in frames:
             m.timestamp, m.is_rx = stamp, False
             self._send(self.host, m)
+            if self.participant is not None:
+                self.participant.react()
         if self.pacer is not None:
             self.pacer.sent(k)
         self.counts.commands_sent += len(frames)
@@ -292,6 +316,9 @@ class BusActuators:
             values = codec.decode(m, data)
             if m is STATUS:
                 self.counts.status[rid] = values
+                if rid in self.resync:
+                    rej_mac = int(self.counts.sec_status.get(rid, {}).get("rej_mac", 0))
+                    self.resync[rid].on_status(self._now_s, values, rej_mac)
                 continue
             self.counts.sec_status[rid] = values
             s = self.sessions.get(rid)
@@ -386,11 +413,14 @@ def run_stream(
     on_open: Callable[[], None] | None = None,
     keys: Keys | None = None,
     node_keys: Keys | None = None,
+    participant: Participant | None = None,
 ) -> StreamReport:
     """Run the scenario closed loop through the bus or serial port (and, with ``compare``, once
     without it); ``pacer`` paces the steps in real time.  ``on_open`` is called once the bus or
     port is open, before the first step (what can fail before the run has failed by then).
-    ``keys``: authenticated commands (``node_keys``: those of the simulated nodes, default the same)."""
+    ``keys``: authenticated commands (``node_keys``: those of the simulated nodes, default the same).
+    ``participant``: another sender on the bus (an attacker in tests), given the bus after every
+    frame the host sends."""
     t0 = time.perf_counter()
     b = backend()
     serial = isinstance(opts, list)
@@ -405,7 +435,7 @@ def run_stream(
     else:
         path = BusActuators(
             cfg, opts, receiver, timeout_periods, max_delta, log, tamper, to_float=b.to_float, pacer=pacer,
-            keys=keys, node_keys=node_keys,
+            keys=keys, node_keys=node_keys, participant=participant,
         )  # fmt: skip
     try:
         if on_open is not None:

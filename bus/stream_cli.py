@@ -200,7 +200,12 @@ def stream_report_dict(report: StreamReport, args: argparse.Namespace) -> dict:
         "receiver": args.receiver,
         "authenticated": bool(getattr(args, "auth", None)),
         "steps": int(len(report.result.t)),
-        "pairs": {"sent": c.pairs_sent, "applied": c.pairs_applied, "new_sessions": c.new_sessions},
+        "pairs": {
+            "sent": c.pairs_sent,
+            "applied": c.pairs_applied,
+            "new_sessions": c.new_sessions,
+            "resyncs": c.resyncs,
+        },
         "realtime": report.pacing is not None,
         "period_us": pacing.get("period_us", CONTROL_PERIOD_US),
         "speed": pacing.get("speed"),
@@ -276,7 +281,8 @@ def format_stream_report(report: StreamReport, args: argparse.Namespace, opts) -
         f"receiver {args.receiver}, {'authenticated (AES-128-CMAC)' if args.auth else 'plain E2E'}",
         "",
         f"Pairs: {c.pairs_sent} sent, {c.pairs_applied} applied by the nodes"
-        + (f" ({c.new_sessions} new sessions after MCU resets)" if c.new_sessions else ""),
+        + (f" ({c.new_sessions} new sessions after MCU resets)" if c.new_sessions else "")
+        + (f", {c.resyncs} resynchronisations (AUTH_SYNC) by the host" if c.resyncs else ""),
         f"Frames: {c.commands_sent} command frames sent, {c.accepted} accepted, {c.rejected} rejected "
         f"({rej}) by {node}; {c.ignored} seen by a node but addressed to another robot",
         f"Encoder: {c.clipped} commanded values clipped to the bus range "

@@ -5,6 +5,7 @@ resynchronisation) with C and Python in lockstep."""
 from __future__ import annotations
 
 import os
+import random
 
 import pytest
 from hypothesis import given, settings
@@ -303,3 +304,76 @@ def test_c_and_python_take_the_same_decisions_in_authenticated_mode(ops, window)
         last = frames or last
         n.send(frames, dt)
         n.output()
+
+
+def _candidate(rng: random.Random, msg: spec.Message, counter: int) -> tuple[int, bytes]:
+    """A keyless frame of msg with a valid CRC and random in-range values."""
+    raw = {s.name: rng.randint(s.raw_min, s.raw_max) for s in msg.values}
+    data = bytearray(codec.pack(msg, {"counter": counter & 0xF, **raw}))
+    data[0] = frame_crc(msg.can_id(ROBOT), data)
+    return msg.can_id(ROBOT), bytes(data)
+
+
+def test_c_and_python_agree_on_over_100k_seeded_calls_with_candidates_and_injections():
+    """Seeded random traffic (honest steps interleaved with injected thrust/servo candidates, forged
+    AUTH_CMDs, duplicates, replays of any earlier frame, STOP/RESET/SYNC, reboots, time jumps
+    including the 32-bit wrap, polls, status frames): C and Python equal after every call."""
+    rng = random.Random(1919)
+    n = Node()
+    history: list[tuple[int, bytes]] = []
+    calls = 0
+    while calls < 100_000:
+        kind = rng.random()
+        frames = n.step(
+            *([rng.uniform(0, 3.8) for _ in range(4)], [rng.uniform(-0.5, 0.5) for _ in range(4)])
+        )
+        c = frames[0][1][1] & 0xF
+        if kind < 0.45:  # an honest step, with injections anywhere in it
+            for _ in range(rng.choice((0, 0, 1, 1, 2, 3))):
+                msg = rng.choice((spec.THRUST, spec.SERVO, spec.THRUST, spec.SERVO, spec.AUTH))
+                cc = (c + rng.choice((0, 0, 1, 2, 3, rng.randrange(16)))) & 0xF
+                if msg is spec.AUTH:
+                    hi = (frames[2][1][1] >> 4) if rng.random() < 0.7 else rng.randrange(16)
+                    f = codec.encode(spec.AUTH, {"fresh_hi": hi, "mac": rng.getrandbits(48)}, ROBOT, cc)
+                    inj = (spec.AUTH.can_id(ROBOT), f.data)
+                else:
+                    inj = _candidate(rng, msg, cc)
+                frames.insert(rng.randrange(len(frames) + 1), inj)
+            if rng.random() < 0.1:
+                frames.insert(rng.randrange(len(frames) + 1), rng.choice(frames))  # a duplicate
+            if rng.random() < 0.1:
+                del frames[rng.randrange(len(frames))]  # a lost frame
+        elif kind < 0.55 and history:
+            frames = [rng.choice(history) for _ in range(rng.randint(1, 4))]  # replays
+        elif kind < 0.6:
+            frames = [estop(rng.choice((spec.ESTOP_STOP, spec.ESTOP_RESET)), counter=rng.randrange(16))]
+        elif kind < 0.64:
+            frames = [(spec.ESTOP.can_id(ROBOT), n.host.reset())]
+        elif kind < 0.66:
+            frames = [(spec.SYNC.can_id(ROBOT), n.host.sync())]
+        elif kind < 0.67:
+            n.boot(rng.getrandbits(32))
+            frames = []
+        elif kind < 0.7:
+            n.host.fv += rng.choice((1, 2, 5, 50, 120, 300))
+            frames = frames[: rng.randint(0, 3)]
+        elif kind < 0.8:
+            frames = frames[:2]  # a step whose AUTH_CMD is lost
+        else:
+            frames = []
+        dt = rng.choice((0, H, H, H, H, 2 * H, 3 * H, 5 * H, 13 * H, rng.getrandbits(32)))
+        n.now = (n.now + dt) & 0xFFFFFFFF
+        for i, (can_id, data) in enumerate(frames):
+            n.frame((n.now + i * rng.choice((0, 0, 1, 500))) & 0xFFFFFFFF, can_id, data)
+            calls += 1
+        history += frames
+        del history[:-200]
+        if rng.random() < 0.3:
+            n.poll(n.now)
+            calls += 1
+        if rng.random() < 0.1:
+            n.status()
+            n.sec_status()
+            calls += 2
+        n.output()
+    assert calls >= 100_000

@@ -13,12 +13,13 @@ import time
 import can
 import pytest
 
+from bus.attack import BusAttacker, DelayAttack
 from bus.can_bus import BusOptions, read_log
-from bus.stream import BusActuators, rng_nonce, run_stream
+from bus.stream import BusActuators, max_mse_deviation, rng_nonce, run_stream
 from busr.cli import main
 from busr.numeric import make_backend
 from busr.params import ConfigError
-from busr.protocol import spec
+from busr.protocol import codec, spec
 from busr.protocol.keys import load_keys
 from busr.protocol.receiver import REJ_MAC, REJ_NOAUTH, RxConfig
 from busr.scenario_files import load_scenario
@@ -78,7 +79,12 @@ def test_authenticated_stream_applies_every_pair_and_tracks_as_the_plain_one(tmp
     text = capsys.readouterr().out
     assert "authenticated (AES-128-CMAC)" in text and "9000 sent, 9000 applied" in text
     a = runs["auth"]
-    assert a["authenticated"] and a["pairs"] == {"sent": 9000, "applied": 9000, "new_sessions": 0}
+    assert a["authenticated"] and a["pairs"] == {
+        "sent": 9000,
+        "applied": 9000,
+        "new_sessions": 0,
+        "resyncs": 0,
+    }
     assert a["frames"]["commands_sent"] == 3 * 9000 and a["frames"]["rejected"] == 0
     assert all(s["rej_mac"] == 0 and s["rej_noauth"] == 0 for s in a["sec_status"].values())
     for row, ref in zip(a["metrics"]["mse"], runs["plain"]["metrics"]["mse"], strict=True):
@@ -241,3 +247,117 @@ def test_estop_on_a_live_node_unauthenticated_stop_stops_unauthenticated_reset_i
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "robot 1 refused the authentication handshake" in err[0]
     assert main(["bus", "monitor", "--count", "1", "--duration", "0.3", *bus]) == 0
+
+
+@pytest.mark.parametrize("delay", [5, 25, 250])
+def test_the_delay_attack_on_the_bus_changes_nothing_in_the_closed_loop(keyfile, delay):
+    """A keyless attacker on the virtual bus (bus/attack.py) injects a plain THRUST_CMD after every
+    SERVO_CMD and replays every step ``delay`` steps late: every true pair is applied, no replay,
+    and the tracking is that of the clean run."""
+    keys = load_keys(str(keyfile))
+    cfg = short_straight(8.0)  # 400 steps
+
+    def run(attacker_on: bool):
+        channel = f"auth-attack-{delay}-{int(attacker_on)}"
+        bus = can.Bus(interface="virtual", channel=channel)
+        attack = DelayAttack([1, 2, 3], delay)
+        try:
+            rep = run_stream(
+                cfg, lambda: make_backend("f64"), "adrc", "limited", BusOptions("virtual", channel),
+                keys=keys, compare=False, participant=BusAttacker(bus, attack) if attacker_on else None,
+            )  # fmt: skip
+        finally:
+            bus.shutdown()
+        return rep, attack
+
+    clean, _ = run(False)
+    rep, attack = run(True)
+    steps = cfg.steps
+    assert attack.injected == 3 * steps and attack.replayed == 3 * (steps - delay)
+    assert rep.counts.pairs_sent == rep.counts.pairs_applied == 3 * steps  # every true pair, no replay
+    assert rep.counts.rejected >= 3 * (steps - delay)  # the replayed frames were all refused
+    assert max_mse_deviation(rep.metrics, clean.metrics) <= 0.01
+    assert rep.metrics.mse == clean.metrics.mse  # in fact the same commands at the same steps
+
+
+def _applied_per_step(cfg, channel: str, keys, tamper_for) -> tuple[list[int], BusActuators]:
+    """Run the loop; the pairs robot 1 had applied before each step (``tamper_for(path)`` builds
+    the tamper hook once the path exists)."""
+    path = BusActuators(cfg, BusOptions("virtual", channel), keys=keys)
+    applied: list[int] = []
+    hook = tamper_for(path)
+
+    def tamper(k, frames):
+        applied.append(path.nodes[0].rx.state.applied)
+        return hook(k, frames)
+
+    path.tamper = tamper
+    try:
+        simulate(cfg, make_backend("f64"), "adrc", "limited", actuator_path=path)
+        path.finish(cfg.steps * cfg.step)
+    finally:
+        path.close()
+    return applied, path
+
+
+def _first_gain(applied: list[int], after: int) -> int:
+    """The first step after ``after`` at whose start robot 1 had applied a new pair."""
+    return next(k for k in range(after + 1, len(applied)) if applied[k] > applied[k - 1]) - 1
+
+
+def test_one_forged_sec_status_mid_stream_does_not_lock_a_robot_out(keyfile):
+    keys = load_keys(str(keyfile))
+    cfg = short_straight(6.0)  # 300 steps
+    forged_at = 150
+    attacker = can.Bus(interface="virtual", channel="auth-forge")
+    forged = codec.encode(
+        spec.SEC_STATUS, {"flags": spec.SEC_AUTH, "nonce": 0x5EC0FFEE, "rej_mac": 0, "rej_noauth": 0}, 1, 0
+    ).data
+
+    def hook_for(path):
+        def hook(k, frames):
+            if k == forged_at:  # the host reads it at the end of this step
+                attacker.send(
+                    can.Message(arbitration_id=spec.SEC_STATUS.can_id(1), data=forged, is_extended_id=False)
+                )
+            return frames
+
+        return hook
+
+    try:
+        applied, path = _applied_per_step(cfg, "auth-forge", keys, hook_for)
+    finally:
+        attacker.shutdown()
+    back = _first_gain(applied, forged_at + 1)
+    assert (back - forged_at) * cfg.step <= 1.0, f"robot 1 applies again {back - forged_at} steps after"
+    lost = applied[forged_at + 1] + (cfg.steps - 1 - forged_at) - path.nodes[0].rx.state.applied
+    assert lost <= back - forged_at + 1  # every pair after the recovery applied
+    assert path.counts.resyncs == 1
+    print(
+        f"forged SEC_STATUS at step {forged_at}: applies again at step {back} "
+        f"({(back - forged_at) * 20} ms), lost {lost}"
+    )
+
+
+def test_a_10_s_outage_mid_stream_does_not_lock_a_robot_out(keyfile):
+    keys = load_keys(str(keyfile))
+    cfg = short_straight(14.0)  # 700 steps
+    cut, back_at = 100, 600  # 10 s without a frame in either direction
+
+    def hook_for(path):
+        def hook(k, frames):
+            if cut <= k < back_at:
+                while path.host.recv(timeout=0.0) is not None:  # the nodes' status frames are lost too
+                    pass
+                return []
+            return frames
+
+        return hook
+
+    applied, path = _applied_per_step(cfg, "auth-outage", keys, hook_for)
+    assert applied[back_at] == applied[cut + 1]  # nothing got through
+    back = _first_gain(applied, back_at)
+    assert (back - back_at) * cfg.step <= 1.0, f"robot 1 applies again {back - back_at} steps after"
+    rest = cfg.steps - 1 - back
+    assert path.nodes[0].rx.state.applied - applied[back + 1] >= rest - 1
+    print(f"10 s outage: applies again at step {back} ({(back - back_at) * 20} ms after the link returned)")

@@ -380,6 +380,13 @@ typedef enum {
     BUSR_RX_NOAUTH = 10
 } busr_rx_result_t;
 #define BUSR_RX_N_RESULTS 11u
+/* authenticated mode: steps waiting at once, thrust and servo candidates of each, CMAC caps */
+#define BUSR_RX_SLOTS 2u
+#define BUSR_RX_CANDIDATES 2u
+#define BUSR_RX_SLOT_BYTES 32u
+#define BUSR_RX_MAC_PER_AUTH 4u
+#define BUSR_RX_MAC_PER_SLOT 8u
+#define BUSR_RX_MAC_PER_PERIOD 8u
 
 typedef struct {
     uint8_t robot;       /* this node's robot id, 1..BUSR_MAX_ROBOT */
@@ -411,11 +418,19 @@ typedef struct {
     uint8_t session;         /* authenticated mode: a nonce is set */
     uint32_t nonce;
     uint32_t fv_last;        /* freshness counter of the last accepted authenticated message */
-    uint8_t pend_auth;       /* a complete pair waits for its AUTH_CMD (2: after a bad one) */
-    int32_t pend_servo[4];
-    uint8_t pend_data[2u * BUSR_DLC]; /* the waiting pair's thrust and servo frames */
-    uint32_t unauth;         /* pairs superseded without their AUTH_CMD */
+    uint32_t unauth;         /* complete steps dropped without any AUTH_CMD for them */
     uint8_t sec_counter;
+    /* authenticated mode: steps waiting for their AUTH_CMD (candidate slots) */
+    uint8_t slot_valid[BUSR_RX_SLOTS];
+    uint8_t slot_counter[BUSR_RX_SLOTS];
+    uint8_t slot_nthr[BUSR_RX_SLOTS];  /* thrust candidates held */
+    uint8_t slot_nsrv[BUSR_RX_SLOTS];  /* servo candidates held */
+    uint8_t slot_tried[BUSR_RX_SLOTS]; /* an AUTH_CMD reached the slot */
+    uint8_t slot_macs[BUSR_RX_SLOTS];  /* CMACs spent on the slot */
+    uint32_t slot_thr_us[BUSR_RX_SLOTS * BUSR_RX_CANDIDATES]; /* arrival of each thrust candidate */
+    uint8_t slot_data[BUSR_RX_SLOTS * BUSR_RX_SLOT_BYTES];    /* the candidates' frames */
+    uint8_t mac_budget;      /* CMACs left in this control period */
+    uint32_t mac_epoch_us;   /* start of that period */
 } busr_rx_state_t;
 
 void busr_rx_init(busr_rx_state_t *st);

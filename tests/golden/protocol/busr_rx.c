@@ -18,12 +18,100 @@ static uint32_t sat8(uint32_t x)
     return x < 255u ? x : 255u;
 }
 
-static void drop_unauthenticated(busr_rx_state_t *st)
+static uint32_t age(uint32_t now_us, uint32_t t_us)
 {
-    if (st->pend_auth == 1u) { /* 2: a bad AUTH_CMD came (counted as MAC) */
-        st->unauth = inc_sat(st->unauth);
+    return (uint32_t)(now_us - t_us);
+}
+
+static uint8_t *cand(busr_rx_state_t *st, unsigned s, unsigned k)
+{
+    return &st->slot_data[s * BUSR_RX_SLOT_BYTES + k * BUSR_DLC];
+}
+
+static int same_frame(const uint8_t *a, const uint8_t *b)
+{
+    unsigned i;
+    for (i = 0u; i < BUSR_DLC; i++) {
+        if (a[i] != b[i]) {
+            return 0;
+        }
     }
-    st->pend_auth = 0u;
+    return 1;
+}
+
+/* Empty slot s; a step dropped without being applied is counted (no servo frame: dropped;
+ * complete but no AUTH_CMD ever came: unauthenticated). */
+static void free_slot(busr_rx_state_t *st, unsigned s, int applied)
+{
+    unsigned k;
+    if (!applied) {
+        if (st->slot_nsrv[s] == 0u) {
+            st->dropped = inc_sat(st->dropped);
+            st->fault |= BUSR_FAULT_DROPPED;
+        } else if (st->slot_tried[s] == 0u) {
+            st->unauth = inc_sat(st->unauth);
+        }
+    }
+    st->slot_valid[s] = 0u;
+    st->slot_counter[s] = 0u;
+    st->slot_nthr[s] = 0u;
+    st->slot_nsrv[s] = 0u;
+    st->slot_tried[s] = 0u;
+    st->slot_macs[s] = 0u;
+    for (k = 0u; k < BUSR_RX_CANDIDATES; k++) {
+        st->slot_thr_us[s * BUSR_RX_CANDIDATES + k] = 0u;
+    }
+    for (k = 0u; k < BUSR_RX_SLOT_BYTES; k++) {
+        st->slot_data[s * BUSR_RX_SLOT_BYTES + k] = 0u;
+    }
+}
+
+static void clear_slots(busr_rx_state_t *st)
+{
+    unsigned s;
+    for (s = 0u; s < BUSR_RX_SLOTS; s++) {
+        if (st->slot_valid[s] != 0u) {
+            free_slot(st, s, 0);
+        }
+    }
+}
+
+/* Slot s holds a thrust candidate younger than the timeout. */
+static int slot_live(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us, unsigned s)
+{
+    unsigned k;
+    for (k = 0u; k < st->slot_nthr[s]; k++) {
+        if (age(now_us, st->slot_thr_us[s * BUSR_RX_CANDIDATES + k]) < cfg->timeout_us) {
+            return 1;
+        }
+    }
+    return 0;
+}
+
+/* Free the slots no AUTH_CMD can apply any more: too old, or no longer ahead of the sequence. */
+static void purge(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us)
+{
+    unsigned s;
+    for (s = 0u; s < BUSR_RX_SLOTS; s++) {
+        uint32_t delta = (uint32_t)(st->slot_counter[s] - st->last_counter) & (BUSR_COUNTER_MODULO - 1u);
+        if (st->slot_valid[s] == 0u) {
+            continue;
+        }
+        if (!slot_live(st, cfg, now_us, s) || (st->synced != 0u && (delta == 0u || delta > cfg->max_delta))) {
+            free_slot(st, s, 0);
+        }
+    }
+}
+
+static int find_slot(const busr_rx_state_t *st, uint32_t counter)
+{
+    unsigned s;
+    for (s = 0u; s < BUSR_RX_SLOTS; s++) {
+        if (st->slot_valid[s] != 0u && st->slot_counter[s] == counter) {
+            return (int)s;
+        }
+    }
+    return -1;
 }
 
 static void check_timeout(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us)
@@ -36,6 +124,9 @@ static void check_timeout(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint
         }
         st->fault |= BUSR_FAULT_TIMEOUT;
         st->timeouts = inc_sat(st->timeouts);
+    }
+    if (cfg->key != NULL) {
+        purge(st, cfg, now_us);
     }
 }
 
@@ -76,15 +167,24 @@ void busr_rx_init(busr_rx_state_t *st)
     st->session = 0u;
     st->nonce = 0u;
     st->fv_last = 0u;
-    st->pend_auth = 0u;
-    for (i = 0u; i < 4u; i++) {
-        st->pend_servo[i] = 0;
-    }
-    for (i = 0u; i < 2u * BUSR_DLC; i++) {
-        st->pend_data[i] = 0u;
-    }
     st->unauth = 0u;
     st->sec_counter = 0u;
+    for (i = 0u; i < BUSR_RX_SLOTS; i++) {
+        st->slot_valid[i] = 0u;
+        st->slot_counter[i] = 0u;
+        st->slot_nthr[i] = 0u;
+        st->slot_nsrv[i] = 0u;
+        st->slot_tried[i] = 0u;
+        st->slot_macs[i] = 0u;
+    }
+    for (i = 0u; i < BUSR_RX_SLOTS * BUSR_RX_CANDIDATES; i++) {
+        st->slot_thr_us[i] = 0u;
+    }
+    for (i = 0u; i < BUSR_RX_SLOTS * BUSR_RX_SLOT_BYTES; i++) {
+        st->slot_data[i] = 0u;
+    }
+    st->mac_budget = BUSR_RX_MAC_PER_PERIOD;
+    st->mac_epoch_us = 0u;
 }
 
 void busr_rx_session(busr_rx_state_t *st, uint32_t nonce)
@@ -92,7 +192,7 @@ void busr_rx_session(busr_rx_state_t *st, uint32_t nonce)
     st->session = 1u;
     st->nonce = nonce;
     st->fv_last = 0u;
-    st->pend_auth = 0u;
+    clear_slots(st);
 }
 
 /* The full freshness counter of a message carrying its low `bits` bits (the smallest counter
@@ -159,43 +259,147 @@ static busr_rx_result_t on_estop(busr_rx_state_t *st, const busr_rx_config_t *cf
         st->wd_state = BUSR_WD_WAITING;
         st->synced = 0u;
         st->pend_valid = 0u;
-        drop_unauthenticated(st);
+        clear_slots(st);
     }
     return result(st, BUSR_RX_ACCEPTED);
 }
 
-/* AUTH_CMD: applies the waiting pair of the same counter if fresh and authentic. */
+/* AUTH_CMD: tries the candidate pairs of its step, thrust-major in arrival order, within the CMAC
+ * caps; the first that verifies is applied. */
 static busr_rx_result_t on_auth(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
                                 uint32_t can_id, const uint8_t data[BUSR_DLC])
 {
     busr_auth_cmd_raw_t raw;
     uint32_t fv;
-    unsigned i;
+    unsigned i, j, k;
+    int found;
     busr_auth_cmd_unpack(data, &raw);
-    if (st->pend_auth == 0u || raw.counter != st->pend_counter
-        || (uint32_t)(now_us - st->pend_us) >= cfg->timeout_us) {
+    found = find_slot(st, raw.counter);
+    if (found < 0 || st->slot_nsrv[found] == 0u) {
         return result(st, BUSR_RX_PAIR);
     }
     fv = fresh(st, raw.counter | (raw.fresh_hi << 4), BUSR_FRESH_BITS, cfg->window);
     if (fv == 0u) {
         return result(st, BUSR_RX_FRESH);
     }
-    if (!mac_ok(st, cfg, can_id, fv, st->pend_data, 2u * BUSR_DLC, &data[2])) {
-        st->pend_auth = 2u; /* the pair keeps waiting for its true AUTH_CMD */
-        return result(st, BUSR_RX_MAC);
+    k = (unsigned)found;
+    st->slot_tried[k] = 1u;
+    if (age(now_us, st->mac_epoch_us) >= BUSR_CONTROL_PERIOD_US) {
+        st->mac_epoch_us = now_us;
+        st->mac_budget = BUSR_RX_MAC_PER_PERIOD;
     }
-    st->pend_auth = 0u;
-    st->fv_last = fv;
-    st->last_counter = (uint8_t)raw.counter;
-    st->synced = 1u;
-    for (i = 0u; i < 4u; i++) {
-        st->thrust[i] = st->pend_thrust[i];
-        st->servo[i] = st->pend_servo[i];
+    for (i = 0u; i < st->slot_nthr[k]; i++) {
+        if (age(now_us, st->slot_thr_us[k * BUSR_RX_CANDIDATES + i]) >= cfg->timeout_us) {
+            continue;
+        }
+        for (j = 0u; j < st->slot_nsrv[k]; j++) {
+            uint8_t payload[2u * BUSR_DLC];
+            unsigned b;
+            if (st->slot_macs[k] >= BUSR_RX_MAC_PER_SLOT || st->mac_budget == 0u) {
+                return result(st, BUSR_RX_MAC); /* the step's CMAC budget is spent */
+            }
+            st->slot_macs[k]++;
+            st->mac_budget--;
+            for (b = 0u; b < BUSR_DLC; b++) {
+                payload[b] = cand(st, k, i)[b];
+                payload[BUSR_DLC + b] = cand(st, k, BUSR_RX_CANDIDATES + j)[b];
+            }
+            if (mac_ok(st, cfg, can_id, fv, payload, 2u * BUSR_DLC, &data[2])) {
+                busr_thrust_cmd_raw_t t;
+                busr_servo_cmd_raw_t v;
+                busr_thrust_cmd_unpack(payload, &t);
+                busr_servo_cmd_unpack(&payload[BUSR_DLC], &v);
+                st->thrust[0] = (int32_t)t.thrust_1;
+                st->thrust[1] = (int32_t)t.thrust_2;
+                st->thrust[2] = (int32_t)t.thrust_3;
+                st->thrust[3] = (int32_t)t.thrust_4;
+                st->servo[0] = v.servo_1;
+                st->servo[1] = v.servo_2;
+                st->servo[2] = v.servo_3;
+                st->servo[3] = v.servo_4;
+                free_slot(st, k, 1);
+                st->fv_last = fv;
+                st->last_counter = (uint8_t)raw.counter;
+                st->synced = 1u;
+                st->wd_state = BUSR_WD_ACTIVE;
+                st->last_valid_us = now_us;
+                st->applied = inc_sat(st->applied);
+                purge(st, cfg, now_us);
+                return result(st, BUSR_RX_ACCEPTED);
+            }
+        }
     }
-    st->wd_state = BUSR_WD_ACTIVE;
-    st->last_valid_us = now_us;
-    st->applied = inc_sat(st->applied);
-    return result(st, BUSR_RX_ACCEPTED);
+    return result(st, BUSR_RX_MAC);
+}
+
+/* A thrust frame (its sequence checked) joins the slot of its counter, or opens one. */
+static busr_rx_result_t auth_thrust(busr_rx_state_t *st, uint32_t now_us, uint32_t counter,
+                                    const uint8_t data[BUSR_DLC])
+{
+    int found = find_slot(st, counter);
+    unsigned s, k, n;
+    if (found >= 0) {
+        s = (unsigned)found;
+        n = st->slot_nthr[s];
+        for (k = 0u; k < n; k++) {
+            if (same_frame(cand(st, s, k), data)) {
+                return BUSR_RX_REPEATED;
+            }
+        }
+        if (n == BUSR_RX_CANDIDATES) {
+            return BUSR_RX_PAIR; /* no room: more thrust frames of one step than an honest host sends */
+        }
+    } else {
+        for (s = 0u; s < BUSR_RX_SLOTS && st->slot_valid[s] != 0u; s++) {
+        }
+        if (s == BUSR_RX_SLOTS) { /* every slot busy: the one opened first goes */
+            uint32_t oldest = 0u;
+            s = 0u;
+            for (k = 0u; k < BUSR_RX_SLOTS; k++) {
+                uint32_t a = age(now_us, st->slot_thr_us[k * BUSR_RX_CANDIDATES]);
+                if (k == 0u || a > oldest) {
+                    oldest = a;
+                    s = k;
+                }
+            }
+            free_slot(st, s, 0);
+        }
+        st->slot_valid[s] = 1u;
+        st->slot_counter[s] = (uint8_t)counter;
+        n = 0u;
+    }
+    for (k = 0u; k < BUSR_DLC; k++) {
+        cand(st, s, n)[k] = data[k];
+    }
+    st->slot_thr_us[s * BUSR_RX_CANDIDATES + n] = now_us;
+    st->slot_nthr[s] = (uint8_t)(n + 1u);
+    return BUSR_RX_ACCEPTED;
+}
+
+/* A servo frame joins the slot of its counter (opened by a thrust frame younger than the timeout:
+ * older slots are purged). */
+static busr_rx_result_t auth_servo(busr_rx_state_t *st, uint32_t counter, const uint8_t data[BUSR_DLC])
+{
+    int found = find_slot(st, counter);
+    unsigned s, k, n;
+    if (found < 0) {
+        return st->synced != 0u && counter == st->last_counter ? BUSR_RX_REPEATED : BUSR_RX_PAIR;
+    }
+    s = (unsigned)found;
+    n = st->slot_nsrv[s];
+    for (k = 0u; k < n; k++) {
+        if (same_frame(cand(st, s, BUSR_RX_CANDIDATES + k), data)) {
+            return BUSR_RX_REPEATED;
+        }
+    }
+    if (n == BUSR_RX_CANDIDATES) {
+        return BUSR_RX_PAIR;
+    }
+    for (k = 0u; k < BUSR_DLC; k++) {
+        cand(st, s, BUSR_RX_CANDIDATES + n)[k] = data[k];
+    }
+    st->slot_nsrv[s] = (uint8_t)(n + 1u);
+    return BUSR_RX_ACCEPTED;
 }
 
 /* AUTH_SYNC: a valid MAC over the current nonce ends the session (the firmware draws the next). */
@@ -211,8 +415,8 @@ static busr_rx_result_t on_sync(busr_rx_state_t *st, const busr_rx_config_t *cfg
     st->session = 0u;
     st->fv_last = 0u;
     st->pend_valid = 0u;
-    st->pend_auth = 0u;
     st->synced = 0u;
+    clear_slots(st);
     return result(st, BUSR_RX_ACCEPTED);
 }
 
@@ -220,7 +424,6 @@ static busr_rx_result_t on_thrust(busr_rx_state_t *st, const busr_rx_config_t *c
                                   const uint8_t data[BUSR_DLC])
 {
     busr_thrust_cmd_raw_t raw;
-    unsigned i;
     busr_thrust_cmd_unpack(data, &raw);
     if (st->synced != 0u) {
         uint32_t delta = (raw.counter - st->last_counter) & (BUSR_COUNTER_MODULO - 1u);
@@ -231,13 +434,12 @@ static busr_rx_result_t on_thrust(busr_rx_state_t *st, const busr_rx_config_t *c
             return result(st, BUSR_RX_STALE);
         }
     }
+    if (cfg->key != NULL) {
+        return result(st, auth_thrust(st, now_us, raw.counter, data));
+    }
     if (st->pend_valid != 0u) {
         st->dropped = inc_sat(st->dropped);
         st->fault |= BUSR_FAULT_DROPPED;
-    }
-    drop_unauthenticated(st);
-    for (i = 0u; i < BUSR_DLC; i++) {
-        st->pend_data[i] = data[i];
     }
     st->pend_valid = 1u;
     st->pend_counter = (uint8_t)raw.counter;
@@ -246,10 +448,8 @@ static busr_rx_result_t on_thrust(busr_rx_state_t *st, const busr_rx_config_t *c
     st->pend_thrust[1] = (int32_t)raw.thrust_2;
     st->pend_thrust[2] = (int32_t)raw.thrust_3;
     st->pend_thrust[3] = (int32_t)raw.thrust_4;
-    if (cfg->key == NULL) { /* authenticated: only an applied step moves the sequence on (on_auth) */
-        st->last_counter = (uint8_t)raw.counter;
-        st->synced = 1u;
-    }
+    st->last_counter = (uint8_t)raw.counter;
+    st->synced = 1u;
     return result(st, BUSR_RX_ACCEPTED);
 }
 
@@ -259,21 +459,16 @@ static busr_rx_result_t on_servo(busr_rx_state_t *st, const busr_rx_config_t *cf
     busr_servo_cmd_raw_t raw;
     unsigned i;
     busr_servo_cmd_unpack(data, &raw);
+    if (cfg->key != NULL) { /* the step's AUTH_CMD applies it */
+        return result(st, auth_servo(st, raw.counter, data));
+    }
     if (st->pend_valid != 0u && raw.counter == st->pend_counter
         && (uint32_t)(now_us - st->pend_us) < cfg->timeout_us) {
-        int32_t *servo = cfg->key != NULL ? st->pend_servo : st->servo;
-        servo[0] = raw.servo_1;
-        servo[1] = raw.servo_2;
-        servo[2] = raw.servo_3;
-        servo[3] = raw.servo_4;
+        st->servo[0] = raw.servo_1;
+        st->servo[1] = raw.servo_2;
+        st->servo[2] = raw.servo_3;
+        st->servo[3] = raw.servo_4;
         st->pend_valid = 0u;
-        if (cfg->key != NULL) { /* the step's AUTH_CMD applies it */
-            for (i = 0u; i < BUSR_DLC; i++) {
-                st->pend_data[BUSR_DLC + i] = data[i];
-            }
-            st->pend_auth = 1u;
-            return result(st, BUSR_RX_ACCEPTED);
-        }
         for (i = 0u; i < 4u; i++) {
             st->thrust[i] = st->pend_thrust[i];
         }
