@@ -1,64 +1,97 @@
-"""The host's start-up handshake with a live authenticated node: wait for its SEC_STATUS, send an
-AUTH_SYNC over the announced nonce, and adopt the nonce the node draws next.  A node that does not
-take the SYNC holds another key: a one-line ConfigError, before any command goes out."""
+"""The host's start-up handshake with a live authenticated node: wait for its first believed status
+report (busr.protocol.report: SEC_MAC verifies with the robot's key), send an AUTH_SYNC over the
+announced nonce, and adopt the nonce of the next believed report.  No report verifies: the key is
+not the robot's (a one-line ConfigError, before any command goes out; a forged SEC_STATUS cannot
+hide it).  A robot whose nonce is WEAK_NONCE is refused unless ``allow_weak``."""
 
 from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import dataclass
 
 import can
 
 from bus.can_bus import frame
 from busr.params import ConfigError
-from busr.protocol import codec
+from busr.protocol.report import Report, ReportCheck
 from busr.protocol.secoc import HostSession
-from busr.protocol.spec import SEC_NO_SESSION, SEC_STATUS, SYNC
+from busr.protocol.spec import SEC_WEAK_NONCE, SYNC
 
 
-def _next_nonce(bus: can.BusABC, robot: int, deadline: float, not_this: int | None = None) -> int | None:
-    """The nonce of the robot's next SEC_STATUS with a session (other than ``not_this``)."""
+@dataclass
+class LiveSession:
+    """A resynchronised session with a live robot and the check of its status reports."""
+
+    session: HostSession
+    check: ReportCheck
+
+
+def next_report(
+    bus: can.BusABC, check: ReportCheck, deadline: float, not_nonce: int | None = None
+) -> Report | None:
+    """The robot's next believed report with a session (and a nonce other than ``not_nonce``)."""
     while (left := deadline - time.monotonic()) > 0:
         msg = bus.recv(timeout=min(left, 0.05))
-        if msg is None or msg.arbitration_id != SEC_STATUS.can_id(robot) or len(msg.data) != 8:
+        if msg is None or msg.is_extended_id:
             continue
-        data = bytes(msg.data)
-        if not codec.crc_ok(SEC_STATUS, robot, data):
-            continue
-        v = codec.decode(SEC_STATUS, data)
-        if not int(v["flags"]) & SEC_NO_SESSION and int(v["nonce"]) != not_this:
-            return int(v["nonce"])
+        r = check.feed(msg.arbitration_id, bytes(msg.data))
+        if r is not None and r.nonce is not None and r.nonce != not_nonce:
+            return r
     return None
 
 
-def live_session(bus: can.BusABC, key: bytes, robot: int, source: str, timeout: float = 1.0) -> HostSession:
-    """A resynchronised session with robot ``robot`` on ``bus`` (its SEC_STATUS comes every 100 ms)."""
+def live_session(
+    bus: can.BusABC, key: bytes, robot: int, source: str, timeout: float = 1.0, allow_weak: bool = False
+) -> LiveSession:
+    """A resynchronised session with robot ``robot`` on ``bus`` (its report comes every 100 ms)."""
     s = HostSession(key, robot)
-    nonce = _next_nonce(bus, robot, time.monotonic() + timeout)
-    if nonce is None:
+    check = ReportCheck(key, robot)
+    first = next_report(bus, check, time.monotonic() + timeout)
+    if first is None:
+        if check.refused:
+            raise ConfigError(
+                f"auth: no status report of robot {robot} verifies with the key for robot {robot} in "
+                f"{source}: it is not the one built into its firmware"
+            )
         raise ConfigError(
-            f"auth: no SEC_STATUS from robot {robot} within {timeout:g} s (is it on, authenticated firmware?)"
+            f"auth: no status report from robot {robot} within {timeout:g} s "
+            "(is it on, authenticated firmware?)"
         )
-    s.adopt(nonce)
+    if first.flags & SEC_WEAK_NONCE and not allow_weak:
+        raise ConfigError(
+            f"auth: robot {robot} reports WEAK_NONCE (its nonce did not come from a working RNG, so recorded "
+            "traffic may verify again after a reset); refused (--allow-weak-nonce: on a bench only)"
+        )
+    assert first.nonce is not None
+    s.adopt(first.nonce)
     bus.send(frame(SYNC.can_id(robot), s.sync()))
-    fresh = _next_nonce(bus, robot, time.monotonic() + timeout, not_this=nonce)
-    if fresh is None:
+    check.synced(first.nonce)
+    fresh = next_report(bus, check, time.monotonic() + timeout, not_nonce=first.nonce)
+    if fresh is None or fresh.nonce is None:
         raise ConfigError(
-            f"auth: robot {robot} refused the authentication handshake (AUTH_SYNC): the key for robot "
-            f"{robot} in {source} is not the one built into its firmware"
+            f"auth: robot {robot} did not take the AUTH_SYNC within {timeout:g} s (no new nonce)"
         )
-    s.adopt(fresh)
-    return s
+    s.adopt(fresh.nonce)
+    return LiveSession(s, check)
 
 
-def auth_argument(p: argparse.ArgumentParser, what: str = "every command pair") -> None:
-    """The --auth option of a command that sends commands."""
+def auth_argument(p: argparse.ArgumentParser, what: str = "every command pair", live: bool = True) -> None:
+    """The --auth option of a command that sends commands (and, to a live robot, --allow-weak-nonce)."""
     p.add_argument(
         "--auth",
         metavar="KEYS",
         help=f"authenticate {what} (AES-128-CMAC, docs/protocol.md) with the robot keys of this key "
         'file (busr keys new) or of env:NAME (NAME="1=HEX,2=HEX"); the robots\' firmware must hold '
-        "the same keys: a robot that refuses the start-up handshake is an error",
+        "the same keys: a robot whose status report does not verify with its key is an error",
+    )
+    if not live:
+        return
+    p.add_argument(
+        "--allow-weak-nonce",
+        action="store_true",
+        help="with --auth: accept a robot that reports WEAK_NONCE (no working RNG: its nonces may "
+        "repeat after a reset, so recorded traffic may verify again); for a bench only",
     )
 
 

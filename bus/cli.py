@@ -250,7 +250,13 @@ def run_send(args: argparse.Namespace) -> int:
     keys = auth_keys(args)
     pacer = Pacer(CONTROL_PERIOD_US * 1e-6)
     with opened_link(args) as link:
-        session = live_session(link, keys.for_robot(robot), robot, keys.source) if keys else None
+        session = (
+            live_session(
+                link, keys.for_robot(robot), robot, keys.source, allow_weak=args.allow_weak_nonce
+            ).session
+            if keys
+            else None
+        )
         for k in range(args.repeat):
             pacer.wait(k)
             c = session.counter_of_next() if session else (counter + k) % 16
@@ -282,8 +288,10 @@ def run_estop(args: argparse.Namespace) -> int:
     m = estop_frame(robot, ESTOP_RESET if args.reset else ESTOP_STOP, counter)
     with opened_link(args) as link:
         if keys:
-            session = live_session(link, keys.for_robot(robot), robot, keys.source)
-            m = frame(ESTOP.can_id(robot), session.reset())
+            live = live_session(
+                link, keys.for_robot(robot), robot, keys.source, allow_weak=args.allow_weak_nonce
+            )
+            m = frame(ESTOP.can_id(robot), live.session.reset())
         link.send(m)
     m.timestamp, m.is_rx = time.time(), False
     print(describe(m))

@@ -57,6 +57,12 @@ class Resync:
             return False
         return self.rising or now_s - self.last_active_s >= self.stale_s
 
+    def new_session(self, now_s: float) -> None:
+        """The host adopted a new nonce (an MCU reset or a SYNC taken): the rejects that came
+        before are explained, and the robot gets ``stale_s`` to apply the new session's pairs."""
+        self.last_active_s = now_s
+        self.rising = False
+
     def synced(self, now_s: float) -> None:
         """A SYNC was sent at ``now_s``."""
         self.last_sync_s = now_s

@@ -39,13 +39,13 @@ from busr.params import Config, ConfigError
 from busr.protocol import codec
 from busr.protocol.keys import Keys
 from busr.protocol.receiver import ACCEPTED, IGNORED, RESULT_NAMES, Receiver, RxConfig
+from busr.protocol.report import ReportCheck
 from busr.protocol.secoc import HostSession
 from busr.protocol.spec import (
     AUTH,
     DEFAULT_MAX_DELTA,
     DEFAULT_TIMEOUT_PERIODS,
     MAX_ROBOT,
-    SEC_NO_SESSION,
     SEC_STATUS,
     SERVO,
     STATUS,
@@ -91,7 +91,8 @@ class StreamCounts:
     sec_status: dict[int, dict] = field(default_factory=dict)  # robot -> last decoded SEC_STATUS
     pairs_sent: int = 0
     pairs_applied: int = 0  # summed over the nodes
-    new_sessions: int = 0  # nonces the host adopted after the start (MCU resets)
+    new_sessions: int = 0  # nonces the host adopted after the start (MCU resets, resyncs)
+    reports_refused: int = 0  # authenticated status reports that did not verify, replayed, retired
     resyncs: int = 0  # AUTH_SYNCs the host sent by itself mid-stream (bus.resync)
 
     @property
@@ -159,6 +160,7 @@ class BusActuators:
         except ValueError as e:
             raise ConfigError(str(e)) from None
         self.sessions = {r: HostSession(keys.for_robot(r), r) for r in robots} if keys else {}
+        self.checks = {r: ReportCheck(keys.for_robot(r), r) for r in robots} if keys else {}
         self.key_source = keys.source if keys else ""
         self._retired = [0] * len(RESULT_NAMES)  # counts of receivers replaced by reset_node
         self._retired_applied = 0
@@ -211,9 +213,15 @@ class BusActuators:
         for node in self.nodes:
             s = self.sessions[node.robot]
             if s.nonce is None:
+                if self.checks[node.robot].refused:
+                    raise ConfigError(
+                        f"auth: no status report of robot {node.robot} verifies with its key in "
+                        f"{self.key_source}: the key is not the one built into its firmware"
+                    )
                 raise ConfigError(f"auth: robot {node.robot} sent no SEC_STATUS: no authenticated node there")
             old[node.robot] = s.nonce
             self._send(self.host, _host_frame(SYNC.can_id(node.robot), s.sync(), stamp))
+            self.checks[node.robot].synced(s.nonce)
             self._drain(node, 0, 1)
         self._send_status(stamp, sec_only=True)
         self._drain_host()
@@ -234,7 +242,9 @@ class BusActuators:
         for node, out in zip(self.nodes, outputs, strict=True):
             r = self.resync.get(node.robot)
             if r is not None and r.due(self._now_s):  # the robot applies nothing: resynchronise it
-                frames.append(frame(SYNC.can_id(node.robot), self.sessions[node.robot].sync()))
+                s = self.sessions[node.robot]
+                frames.append(frame(SYNC.can_id(node.robot), s.sync()))
+                self.checks[node.robot].synced(s.nonce or 0)
                 r.synced(self._now_s)
                 self.counts.resyncs += 1
             thrust = [tf(v) for v in out.thrust]
@@ -272,11 +282,14 @@ class BusActuators:
         return thrust, servo
 
     def _send_status(self, stamp: float, sec_only: bool = False) -> None:
+        """Every node's status: STATUS, and authenticated the whole report (SEC_STATUS, SEC_TICK,
+        SEC_MAC); ``sec_only``: plain nodes send nothing."""
         for node in self.nodes:
-            if not sec_only:
-                self._send(node.bus, _status_frame(node, stamp))
             if node.rx.cfg.auth:
-                self._send(node.bus, _status_frame(node, stamp, SEC_STATUS))
+                for can_id, data in node.rx.report():
+                    self._send(node.bus, _node_frame(can_id, data, stamp))
+            elif not sec_only:
+                self._send(node.bus, _status_frame(node, stamp))
 
     def _send(self, bus: can.BusABC, m: can.Message) -> None:
         """Send and log (every sender of the loop is in this process, so this logs all traffic)."""
@@ -305,25 +318,40 @@ class BusActuators:
     def _drain_host(self) -> None:
         while (msg := self.host.recv(timeout=0.0)) is not None:
             found = message_for_id(msg.arbitration_id)
-            if msg.is_extended_id or found is None or found[0] not in (STATUS, SEC_STATUS) or found[1] < 1:
+            if msg.is_extended_id or found is None or found[1] < 1:
                 continue
             m, rid = found
             data = bytes(msg.data)
+            if rid in self.checks:
+                self._on_report_frame(rid, msg.arbitration_id, data)
+                continue
+            if m not in (STATUS, SEC_STATUS):  # a plain robot's status
+                continue
             self.counts.status_received += 1
             if not codec.crc_ok(m, rid, data):
                 self.counts.status_crc_errors += 1
                 continue
-            values = codec.decode(m, data)
-            if m is STATUS:
-                self.counts.status[rid] = values
-                if rid in self.resync:
-                    rej_mac = int(self.counts.sec_status.get(rid, {}).get("rej_mac", 0))
-                    self.resync[rid].on_status(self._now_s, values, rej_mac)
-                continue
-            self.counts.sec_status[rid] = values
-            s = self.sessions.get(rid)
-            if s is not None and not int(values["flags"]) & SEC_NO_SESSION:
-                self.counts.new_sessions += int(s.adopt(int(values["nonce"])))
+            (self.counts.status if m is STATUS else self.counts.sec_status)[rid] = codec.decode(m, data)
+
+    def _on_report_frame(self, rid: int, can_id: int, data: bytes) -> None:
+        """A frame of an authenticated robot's status report; only a believed report counts."""
+        check = self.checks[rid]
+        if can_id in (STATUS.can_id(rid), SEC_STATUS.can_id(rid)):
+            self.counts.status_received += 1
+        refused = check.refused
+        report = check.feed(can_id, data)
+        self.counts.reports_refused += check.refused - refused
+        if report is None:
+            return
+        self.counts.status[rid] = report.status
+        self.counts.sec_status[rid] = report.sec
+        r = self.resync.get(rid)
+        if r is not None:
+            r.on_status(self._now_s, report.status, int(report.sec["rej_mac"]))
+        if report.nonce is not None and self.sessions[rid].adopt(report.nonce):
+            self.counts.new_sessions += 1
+            if r is not None:
+                r.new_session(self._now_s)
 
     def finish(self, t: float) -> StreamCounts:
         """A last status frame from every node, then the totals."""
@@ -368,6 +396,11 @@ def _status_frame(node: Node, stamp: float, msg=STATUS) -> can.Message:
         timestamp=stamp,
         is_rx=True,
     )
+
+
+def _node_frame(can_id: int, data: bytes, stamp: float) -> can.Message:
+    """A frame a node sends; the host receives it."""
+    return can.Message(arbitration_id=can_id, data=data, is_extended_id=False, timestamp=stamp, is_rx=True)
 
 
 def _host_frame(can_id: int, data: bytes, stamp: float) -> can.Message:

@@ -81,7 +81,7 @@ def register(bsub: argparse._SubParsersAction, link_arguments) -> None:
         help="with --realtime: X times real time (an emulated target whose clock runs fast)",
     )
     p.add_argument("--log", metavar="FILE", help="write the traffic as a python-can log (.blf, .asc)")
-    auth_argument(p)
+    auth_argument(p, live=False)  # the stream's nodes are simulated
     p.add_argument("--json", metavar="FILE", help="write the frame counts and metrics as JSON (- for stdout)")
     p.add_argument("--force", action="store_true", help="run even if the run is longer than 10^7 robot-steps")
     p.add_argument(

@@ -9,7 +9,7 @@ from collections.abc import Mapping
 from dataclasses import fields
 
 from busr.protocol.codec import Encoded
-from busr.protocol.receiver import RxConfig, RxState
+from busr.protocol.receiver import RxConfig, RxState, status_report
 from busr.protocol.spec import DLC, MAC, SERVO, THRUST, VALUE, Message
 from sil import protocol_build
 
@@ -84,6 +84,20 @@ class CReceiver:
 
     def session(self, nonce: int) -> None:
         self.lib.busr_rx_session(self._st, nonce & 0xFFFFFFFF)
+
+    def sec_tick(self) -> bytes:
+        out = self.ffi.new("uint8_t[8]")
+        self.lib.busr_rx_sec_tick(self._st, self._cfg, out)
+        return bytes(out)
+
+    def sec_mac(self, status: bytes, sec_status: bytes, sec_tick: bytes) -> bytes:
+        out = self.ffi.new("uint8_t[8]")
+        self.lib.busr_rx_sec_mac(self._st, self._cfg, bytes(status), bytes(sec_status), bytes(sec_tick), out)
+        return bytes(out)
+
+    def report(self, extra_flags: int = 0) -> list[tuple[int, bytes]]:
+        """The status report of every 100 ms (busr.protocol.receiver.status_report)."""
+        return status_report(self, extra_flags)
 
     @property
     def state(self) -> RxState:

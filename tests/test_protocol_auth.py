@@ -23,6 +23,7 @@ from busr.protocol.receiver import (
     REJ_NOAUTH,
     RxConfig,
 )
+from busr.protocol.report import Report, ReportCheck
 from sil.protocol_c import c_aes128, c_auth_sign, c_cmac, c_key
 
 H = spec.CONTROL_PERIOD_US
@@ -377,3 +378,62 @@ def test_c_and_python_agree_on_over_100k_seeded_calls_with_candidates_and_inject
             calls += 2
         n.output()
     assert calls >= 100_000
+
+
+# ------------------------------------------------------------------------ the authenticated status report
+
+
+def _report(n: Node) -> list[tuple[int, bytes]]:
+    frames = n.py.report()
+    assert n.c.report() == frames
+    n._same()
+    return frames
+
+
+def _feed(check: ReportCheck, frames) -> Report | None:
+    out = None
+    for can_id, data in frames:
+        out = check.feed(can_id, data) or out
+    return out
+
+
+def test_the_host_believes_only_reports_that_verify_are_newer_and_not_retired():
+    n = Node()
+    check = ReportCheck(KEY, ROBOT)
+    n.send(n.step())
+    first = _report(n)
+    r = _feed(check, first)
+    assert r is not None and r.nonce == n.state.nonce and r.tick == n.state.tick == 1
+    assert int(r.status["wd_state"]) == spec.WD_ACTIVE and r.sec["flags"] == spec.SEC_AUTH
+    assert _feed(ReportCheck(OTHER, ROBOT), first) is None  # another key: nothing verifies
+    forged = [(i, d) for i, d in first]
+    sec = codec.decode(spec.SEC_STATUS, forged[1][1])
+    forged[1] = (forged[1][0], codec.encode(spec.SEC_STATUS, {**sec, "nonce": 1}, ROBOT, 0).data)
+    assert _feed(check, forged) is None  # a forged SEC_STATUS with a valid CRC
+    n.send([], dt=10 * H)
+    n.poll(n.now)  # the firmware polls every period: the tick follows the clock
+    later = _report(n)
+    assert _feed(check, later).tick == 11
+    assert _feed(check, first) is None  # a recorded report: its tick goes back
+    assert check.refused == 2
+    old_nonce = n.state.nonce
+    check.synced(old_nonce)
+    assert n.send([(spec.SYNC.can_id(ROBOT), n.host.sync())]) == [ACCEPTED]
+    n.boot()
+    assert _feed(check, _report(n)).nonce not in (None, old_nonce)
+    assert old_nonce in check.retired
+    assert _feed(check, later) is None and check.refused == 3  # the retired session's reports
+
+
+def test_c_and_python_make_the_same_status_reports():
+    n = Node()
+    rng = random.Random(7)
+    for k in range(300):
+        frames = n.step()
+        if rng.random() < 0.3:
+            frames = frames[: rng.randint(0, 2)]
+        n.send(frames, dt=rng.choice((H, 2 * H, 7 * H, rng.getrandbits(32))))
+        if k % 5 == 0:
+            r = _feed(ReportCheck(KEY, ROBOT), _report(n))
+            assert r is not None and r.tick == n.state.tick
+            assert int(codec.decode(spec.SEC_TICK, n.py.sec_tick())["applied"]) == n.state.applied & 0xFF

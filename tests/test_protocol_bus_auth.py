@@ -166,7 +166,7 @@ def test_an_mcu_reset_during_a_run_ends_the_old_session_and_the_host_follows(tmp
 def test_a_wrong_key_is_a_one_line_error_at_start_up(tmp_path, keyfile, capsys):
     other = tmp_path / "other.keys"
     assert main(["keys", "new", "--robot", "1", "2", "3", "--out", str(other)]) == 0
-    with pytest.raises(ConfigError, match=r"^auth: robot 1 refused the authentication handshake"):
+    with pytest.raises(ConfigError, match=r"^auth: no status report of robot 1 verifies with its key"):
         run_stream(
             short_straight(0.2),
             lambda: make_backend("f64"),
@@ -183,7 +183,8 @@ class LiveNode:
     """A firmware-like node on a virtual bus: receiver, status and SEC_STATUS every 100 ms, a new
     nonce from the RNG whenever the session ended."""
 
-    def __init__(self, channel: str, cfg: RxConfig) -> None:
+    def __init__(self, channel: str, cfg: RxConfig, flags: int = 0) -> None:
+        self.flags = flags  # SEC_STATUS flags from the firmware (WEAK_NONCE)
         self.rx = CReceiver(cfg)
         self.rx.session(rng_nonce())
         self.bus = can.Bus(interface="virtual", channel=channel)
@@ -204,13 +205,9 @@ class LiveNode:
                 self.rx.session(rng_nonce())
             if time.monotonic() >= next_status:
                 next_status = time.monotonic() + 0.1
-                self.bus.send(
-                    can.Message(
-                        arbitration_id=spec.SEC_STATUS.can_id(self.rx.cfg.robot),
-                        data=self.rx.sec_status(),
-                        is_extended_id=False,
-                    )
-                )
+                self.rx.poll(self._now())
+                for can_id, data in self.rx.report(self.flags):
+                    self.bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
 
     def __enter__(self) -> LiveNode:
         self.thread.start()
@@ -245,7 +242,7 @@ def test_estop_on_a_live_node_unauthenticated_stop_stops_unauthenticated_reset_i
         capsys.readouterr()
         assert main([*send, "--auth", str(other), *bus]) == 2
         err = capsys.readouterr().err.strip().splitlines()
-        assert len(err) == 1 and "robot 1 refused the authentication handshake" in err[0]
+        assert len(err) == 1 and "no status report of robot 1 verifies with the key for robot 1" in err[0]
     assert main(["bus", "monitor", "--count", "1", "--duration", "0.3", *bus]) == 0
 
 
@@ -306,20 +303,28 @@ def _first_gain(applied: list[int], after: int) -> int:
 
 
 def test_one_forged_sec_status_mid_stream_does_not_lock_a_robot_out(keyfile):
+    """A forged status report (STATUS, SEC_STATUS with another nonce, SEC_TICK, SEC_MAC without the
+    key) mid-stream: the host believes none of it, keeps its nonce, and robot 1 loses no pair."""
     keys = load_keys(str(keyfile))
     cfg = short_straight(6.0)  # 300 steps
     forged_at = 150
     attacker = can.Bus(interface="virtual", channel="auth-forge")
-    forged = codec.encode(
-        spec.SEC_STATUS, {"flags": spec.SEC_AUTH, "nonce": 0x5EC0FFEE, "rej_mac": 0, "rej_noauth": 0}, 1, 0
-    ).data
+    forged = [
+        codec.encode(spec.STATUS, {"wd_state": spec.WD_ACTIVE, **dict.fromkeys(
+            ("fault", "rej_length", "rej_crc", "rej_counter", "rej_range", "rej_pair"), 0)}, 1, 0),
+        codec.encode(spec.SEC_STATUS, {"flags": spec.SEC_AUTH, "nonce": 0x5EC0FFEE,
+                                       "rej_mac": 0, "rej_noauth": 0}, 1, 0),
+        codec.encode(spec.SEC_TICK, {"tick": 10**6, "rej_fresh": 0, "applied": 0}, 1, 0),
+        codec.encode(spec.SEC_MAC, {"mac": 0x123456789ABC}, 1, 0),
+    ]  # fmt: skip
 
     def hook_for(path):
         def hook(k, frames):
             if k == forged_at:  # the host reads it at the end of this step
-                attacker.send(
-                    can.Message(arbitration_id=spec.SEC_STATUS.can_id(1), data=forged, is_extended_id=False)
-                )
+                for m, f in zip(
+                    (spec.STATUS, spec.SEC_STATUS, spec.SEC_TICK, spec.SEC_MAC), forged, strict=True
+                ):
+                    attacker.send(can.Message(arbitration_id=m.can_id(1), data=f.data, is_extended_id=False))
             return frames
 
         return hook
@@ -328,15 +333,10 @@ def test_one_forged_sec_status_mid_stream_does_not_lock_a_robot_out(keyfile):
         applied, path = _applied_per_step(cfg, "auth-forge", keys, hook_for)
     finally:
         attacker.shutdown()
-    back = _first_gain(applied, forged_at + 1)
-    assert (back - forged_at) * cfg.step <= 1.0, f"robot 1 applies again {back - forged_at} steps after"
-    lost = applied[forged_at + 1] + (cfg.steps - 1 - forged_at) - path.nodes[0].rx.state.applied
-    assert lost <= back - forged_at + 1  # every pair after the recovery applied
-    assert path.counts.resyncs == 1
-    print(
-        f"forged SEC_STATUS at step {forged_at}: applies again at step {back} "
-        f"({(back - forged_at) * 20} ms), lost {lost}"
-    )
+    assert path.counts.reports_refused == 1 and path.counts.resyncs == 0
+    assert path.sessions[1].nonce == path.nodes[0].rx.state.nonce != 0x5EC0FFEE
+    assert path.counts.pairs_applied == path.counts.pairs_sent == 3 * cfg.steps  # not one pair lost
+    assert all(b == a + 1 for a, b in zip(applied[1:], applied[2:], strict=False))  # one per step
 
 
 def test_a_10_s_outage_mid_stream_does_not_lock_a_robot_out(keyfile):
@@ -361,3 +361,18 @@ def test_a_10_s_outage_mid_stream_does_not_lock_a_robot_out(keyfile):
     rest = cfg.steps - 1 - back
     assert path.nodes[0].rx.state.applied - applied[back + 1] >= rest - 1
     print(f"10 s outage: applies again at step {back} ({(back - back_at) * 20} ms after the link returned)")
+
+
+def test_a_robot_reporting_weak_nonce_is_refused_unless_allowed(keyfile, capsys):
+    keys = load_keys(str(keyfile))
+    bus = ["--interface", "virtual", "--channel", "auth-weak"]
+    send = ["bus", "send", "--robot", "1", "--thrust", "1", "1", "1", "1", "--servo", "0", "0", "0", "0"]
+    with LiveNode("auth-weak", RxConfig(1, key=keys[1]), flags=spec.SEC_WEAK_NONCE) as node:
+        capsys.readouterr()
+        assert main([*send, "--auth", str(keyfile), *bus]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "robot 1 reports WEAK_NONCE" in err[0] and "--allow-weak-nonce" in err[0]
+        assert node.rx.state.applied == 0
+        assert main([*send, "--auth", str(keyfile), "--allow-weak-nonce", *bus]) == 0
+        time.sleep(0.1)
+        assert node.rx.state.applied == 1

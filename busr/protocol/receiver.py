@@ -58,8 +58,10 @@ from busr.protocol.spec import (
     FAULT_TIMEOUT,
     MAX_ROBOT,
     SEC_AUTH,
+    SEC_MAC,
     SEC_NO_SESSION,
     SEC_STATUS,
+    SEC_TICK,
     SERVO,
     STATUS,
     SYNC,
@@ -164,6 +166,8 @@ class RxState:
     slot_data: bytes = bytes(SLOTS * SLOT_BYTES)  # the candidates' frames (the MAC's payload)
     mac_budget: int = MAC_PER_PERIOD  # CMACs left in this control period
     mac_epoch_us: int = 0  # start of that period
+    tick: int = 0  # 50 Hz ticks since power-up (the freshness of the status report; wraps)
+    tick_us: int = 0  # time of the last tick
 
 
 def _inc(x: int) -> int:
@@ -241,7 +245,14 @@ def _find_slot(st: RxState, counter: int) -> int:
     return -1
 
 
+def _advance_tick(st: RxState, now_us: int) -> None:
+    n = _age(now_us, st.tick_us) // CONTROL_PERIOD_US
+    st.tick = (st.tick + n) & U32
+    st.tick_us = (st.tick_us + n * CONTROL_PERIOD_US) & U32
+
+
 def check_timeout(st: RxState, cfg: RxConfig, now_us: int) -> None:
+    _advance_tick(st, now_us)
     if st.wd_state == WD_ACTIVE and ((now_us - st.last_valid_us) & U32) >= cfg.timeout_us:
         st.wd_state = WD_EXPIRED
         st.synced = 0
@@ -534,6 +545,29 @@ def rx_sec_status(st: RxState, cfg: RxConfig, extra_flags: int = 0) -> bytes:
     return bytes(data)
 
 
+def rx_sec_tick(st: RxState, cfg: RxConfig) -> bytes:
+    """The SEC_TICK frame of the report whose SEC_STATUS was just made: the tick, FRESH rejects,
+    pairs applied (modulo 256)."""
+    raw = {
+        "counter": (st.sec_counter - 1) & 0xF,
+        "tick": st.tick,
+        "rej_fresh": _sat8(st.count[REJ_FRESH]),
+        "applied": st.applied & 0xFF,
+    }
+    data = bytearray(pack(SEC_TICK, raw))
+    data[0] = frame_crc(SEC_TICK.can_id(cfg.robot), data)
+    return bytes(data)
+
+
+def rx_sec_mac(st: RxState, cfg: RxConfig, status: bytes, sec_status: bytes, sec_tick: bytes) -> bytes:
+    """The SEC_MAC frame authenticating the report (STATUS, SEC_STATUS, SEC_TICK just made)."""
+    assert cfg.key is not None
+    nonce = st.nonce if st.session else 0
+    return secoc.sec_mac_frame(
+        cfg.key, cfg.robot, nonce, st.tick, (st.sec_counter - 1) & 0xF, status + sec_status + sec_tick
+    )
+
+
 class Receiver:
     """A receiver node: state + config, with the functions above as methods."""
 
@@ -558,3 +592,26 @@ class Receiver:
 
     def session(self, nonce: int) -> None:
         rx_session(self.state, nonce)
+
+    def sec_tick(self) -> bytes:
+        return rx_sec_tick(self.state, self.cfg)
+
+    def sec_mac(self, status: bytes, sec_status: bytes, sec_tick: bytes) -> bytes:
+        return rx_sec_mac(self.state, self.cfg, status, sec_status, sec_tick)
+
+    def report(self, extra_flags: int = 0) -> list[tuple[int, bytes]]:
+        """The status report of every 100 ms: STATUS, and authenticated SEC_STATUS, SEC_TICK, SEC_MAC."""
+        return status_report(self, extra_flags)
+
+
+def status_report(rx, extra_flags: int = 0) -> list[tuple[int, bytes]]:
+    """A receiver's (``Receiver`` or ``CReceiver``) status report as (CAN id, data) frames."""
+    robot = rx.cfg.robot
+    status = rx.status()
+    out = [(STATUS.can_id(robot), status)]
+    if rx.cfg.auth:
+        sec = rx.sec_status(extra_flags)
+        tick = rx.sec_tick()
+        out += [(SEC_STATUS.can_id(robot), sec), (SEC_TICK.can_id(robot), tick)]
+        out.append((SEC_MAC.can_id(robot), rx.sec_mac(status, sec, tick)))
+    return out

@@ -21,7 +21,7 @@ from cryptography.hazmat.primitives import cmac
 from cryptography.hazmat.primitives.ciphers import algorithms
 
 from busr.protocol.codec import encode
-from busr.protocol.spec import AUTH, ESTOP, ESTOP_RESET, FRESH_BITS, MAC_BITS, SYNC
+from busr.protocol.spec import AUTH, ESTOP, ESTOP_RESET, FRESH_BITS, MAC_BITS, SEC_MAC, SYNC
 
 KEY_BYTES = 16
 MAC_BYTES = MAC_BITS // 8
@@ -77,6 +77,12 @@ def reset_frame(key: bytes, robot: int, nonce: int, fv: int) -> bytes:
     return encode(ESTOP, {"action": ESTOP_RESET, "mac": mac}, robot, fv & 0xF).data
 
 
+def sec_mac_frame(key: bytes, robot: int, nonce: int, tick: int, counter: int, report: bytes) -> bytes:
+    """The MCU's SEC_MAC frame over a status report (its STATUS, SEC_STATUS and SEC_TICK frames)."""
+    mac = mac48(key, SEC_MAC.can_id(robot), nonce, tick, report)
+    return encode(SEC_MAC, {"mac": mac}, robot, counter).data
+
+
 def sync_frame(key: bytes, robot: int, nonce: int) -> bytes:
     """An AUTH_SYNC ending the session of ``nonce``."""
     return encode(SYNC, {"mac": mac48(key, SYNC.can_id(robot), nonce, 0, b"")}, robot, 0).data
@@ -93,15 +99,20 @@ class HostSession:
         self.robot = robot
         self.nonce: int | None = None
         self.fv = 0  # freshness counter of the last message sent under this nonce
+        self._fv_of: dict[int, int] = {}  # the counters of nonces left
 
     def __repr__(self) -> str:  # never show the key
         return f"HostSession(robot={self.robot}, nonce={self.nonce}, fv={self.fv})"
 
     def adopt(self, nonce: int) -> bool:
-        """Take the nonce of a SEC_STATUS frame; a new one restarts the counter.  True if new."""
+        """Take the nonce of a believed status report (busr.protocol.report); a nonce not seen
+        before restarts the counter, one seen before resumes its own.  True if it changed."""
         if nonce == self.nonce:
             return False
-        self.nonce, self.fv = nonce & U32, 0
+        if self.nonce is not None:
+            self._fv_of[self.nonce] = self.fv
+        self.nonce = nonce & U32
+        self.fv = self._fv_of.get(self.nonce, 0)
         return True
 
     def _next(self) -> int:

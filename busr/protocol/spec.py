@@ -379,7 +379,51 @@ SEC_STATUS = Message(
     comment="MCU security status: session nonce, authentication flags, MAC reject counters.",
 )
 
-MESSAGES: tuple[Message, ...] = (ESTOP, THRUST, SERVO, AUTH, SYNC, STATUS, SEC_STATUS)
+SEC_TICK = Message(
+    "SEC_TICK",
+    "sec_tick",
+    0x720,
+    "sec_tick",
+    "MCU",
+    (
+        *_e2e("alive counter = that of the SEC_STATUS of the same report"),
+        Signal("tick", 16, 32, COUNT, comment="the receiver's 50 Hz tick count since power-up (wraps)"),
+        Signal(
+            "rej_fresh",
+            48,
+            8,
+            COUNT,
+            unit="frames",
+            comment="frames rejected: freshness not above the last accepted, beyond the window, no session",
+        ),
+        Signal(
+            "applied", 56, 8, COUNT, unit="pairs", comment="command pairs applied since power-up, modulo 256"
+        ),
+    ),
+    cycle_us=STATUS_PERIOD_US,
+    comment="Authenticated mode: the MCU's tick (the freshness of its status report) and freshness rejects.",
+)
+SEC_MAC = Message(
+    "SEC_MAC",
+    "sec_mac",
+    0x730,
+    "sec_mac",
+    "MCU",
+    (
+        *_e2e("alive counter = that of the SEC_STATUS of the same report"),
+        Signal(
+            "mac",
+            16,
+            MAC_BITS,
+            MAC,
+            comment="CMAC(key, data id, nonce, tick, the report's STATUS, SEC_STATUS and SEC_TICK frames)",
+        ),
+    ),
+    cycle_us=STATUS_PERIOD_US,
+    comment="Authenticated mode: MAC of the status report (STATUS, SEC_STATUS, SEC_TICK just sent).",
+)
+
+MESSAGES: tuple[Message, ...] = (ESTOP, THRUST, SERVO, AUTH, SYNC, STATUS, SEC_STATUS, SEC_TICK, SEC_MAC)
 BY_ROLE = {m.role: m for m in MESSAGES}
 
 
