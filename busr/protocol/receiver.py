@@ -22,17 +22,25 @@ The watchdog: ACTIVE while pairs arrive; no pair for ``timeout_us`` -> EXPIRED, 
 sequence is re-synchronised (the next thrust frame is accepted with any counter).
 
 Authenticated mode (``RxConfig.key`` set; ``busr.protocol.secoc``): a pair is applied only by the
-step's AUTH_CMD frame (same counter, younger than the timeout): its freshness counter, rebuilt from
-the 8 bits it carries, must be 1..window above the last accepted one in this session (else FRESH),
-and its MAC over both frames must match (else MAC; the pair keeps waiting).  A pair superseded
-before any AUTH_CMD came counts as unauthenticated; a watchdog expiry does not drop the halves of
-a step still waiting (each must come within the timeout of its thrust frame).  STOP is obeyed as
-before; a RESET needs its MAC (none: NOAUTH, wrong: MAC) and a fresh counter (its 4-bit counter,
-up to 15 ahead).
-AUTH_SYNC with a valid MAC over the current nonce ends the session: no command verifies until the
-firmware gives the next nonce (``rx_session``), and the counter restarts.  Without a session
-(after boot, until the RNG answered) nothing verifies (FRESH).  In plain mode AUTH_CMD and
-AUTH_SYNC frames are ignored and the MAC field of a RESET is not looked at.
+step's AUTH_CMD, and nothing unauthenticated displaces a step waiting for it.  Candidate slots:
+up to SLOTS steps wait at once (one per alive counter), each with up to CANDIDATES thrust and
+CANDIDATES servo frames of its counter (exact duplicates REPEATED, more PAIR); a thrust frame
+(sequence-checked as above against the last applied step) joins its counter's slot or opens one
+(both busy: the slot opened first goes).  The AUTH_CMD of counter c tries slot c's pairs, thrust
+candidates in arrival order, for each the servo candidates in arrival order, skipping thrust frames
+older than the timeout, within MAC_PER_AUTH / MAC_PER_SLOT / MAC_PER_PERIOD CMACs; the first pair
+that verifies is applied.  Its freshness counter, rebuilt from the 8 bits it carries, must be
+1..window above the last accepted one in this session (else FRESH); no pair verifies: MAC (the slot
+keeps waiting).  After an applied step, slots no longer 1..max_delta ahead are emptied, and on
+every call slots without a thrust candidate younger than the timeout; a complete step emptied
+without any AUTH_CMD counts as unauthenticated, one without a servo frame as dropped.  STOP is
+obeyed as before; a RESET needs its MAC (none: NOAUTH, wrong: MAC) and a fresh counter (its 4-bit
+counter, up to 15 ahead).  AUTH_SYNC with a valid MAC over the current nonce ends the session: no
+command verifies until the firmware gives the next nonce (``rx_session``), and the counter
+restarts.  Without a session (after boot, until the RNG answered) nothing verifies (FRESH).  In
+plain mode AUTH_CMD and AUTH_SYNC frames are ignored and the MAC field of a RESET is not looked at.
+The status report (``status_report``): STATUS, SEC_STATUS, SEC_TICK (the 50 Hz tick counted from
+``now_us``, FRESH rejects, pairs applied) and SEC_MAC over the three (``busr.protocol.report``).
 """
 
 from __future__ import annotations

@@ -100,8 +100,14 @@ static void send_status(void)
     send_both(&f);
 #ifdef BUSR_AUTH
     can_frame_t s = {busr_sec_status_can_id(BUSR_ROBOT_ID), 0u, BUSR_DLC, {0}};
+    can_frame_t t = {busr_sec_tick_can_id(BUSR_ROBOT_ID), 0u, BUSR_DLC, {0}};
+    can_frame_t m = {busr_sec_mac_can_id(BUSR_ROBOT_ID), 0u, BUSR_DLC, {0}};
     busr_rx_sec_status(&rx, &rx_cfg, sec_flags, s.data);
+    busr_rx_sec_tick(&rx, &rx_cfg, t.data);
+    busr_rx_sec_mac(&rx, &rx_cfg, f.data, s.data, t.data, m.data); /* the host believes only this */
     send_both(&s);
+    send_both(&t);
+    send_both(&m);
 #endif
 }
 

@@ -205,11 +205,11 @@ int busr_mac_equal(const uint8_t *a, const uint8_t *b, size_t n)
 void busr_secoc_mac(const busr_cmac_key_t *k, uint32_t data_id, uint32_t nonce, uint32_t counter,
                     const uint8_t *payload, size_t n, uint8_t mac[BUSR_MAC_BYTES])
 {
-    uint8_t msg[10u + 2u * BUSR_DLC];
+    uint8_t msg[10u + 3u * BUSR_DLC];
     uint8_t full[16];
     size_t i;
-    if (n > 2u * BUSR_DLC) {
-        n = 2u * BUSR_DLC; /* no payload of the protocol is longer */
+    if (n > 3u * BUSR_DLC) {
+        n = 3u * BUSR_DLC; /* no payload of the protocol is longer (a status report: 3 frames) */
     }
     msg[0] = (uint8_t)(data_id & 0xFFu);
     msg[1] = (uint8_t)((data_id >> 8) & 0xFFu);

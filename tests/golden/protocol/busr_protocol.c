@@ -634,3 +634,119 @@ int busr_sec_status_in_range(const uint8_t data[BUSR_DLC])
     busr_sec_status_unpack(data, &raw);
     return ok;
 }
+
+/* ---- SEC_TICK ---- */
+
+uint32_t busr_sec_tick_can_id(uint8_t robot)
+{
+    return BUSR_SEC_TICK_BASE_ID + (uint32_t)robot;
+}
+
+void busr_sec_tick_pack(const busr_sec_tick_raw_t *raw, uint8_t data[BUSR_DLC])
+{
+    uint64_t u = 0u;
+    u |= (uint64_t)((uint32_t)raw->crc & 0xFFu) << 0;
+    u |= (uint64_t)((uint32_t)raw->counter & 0xFu) << 8;
+    u |= (uint64_t)((uint32_t)raw->tick & 0xFFFFFFFFu) << 16;
+    u |= (uint64_t)((uint32_t)raw->rej_fresh & 0xFFu) << 48;
+    u |= (uint64_t)((uint32_t)raw->applied & 0xFFu) << 56;
+    store_u64(u, data);
+}
+
+void busr_sec_tick_unpack(const uint8_t data[BUSR_DLC], busr_sec_tick_raw_t *raw)
+{
+    uint64_t u = busr_frame_u64(data);
+    raw->crc = field_u(u, 0u, 0xFFu);
+    raw->counter = field_u(u, 8u, 0xFu);
+    raw->tick = field_u(u, 16u, 0xFFFFFFFFu);
+    raw->rej_fresh = field_u(u, 48u, 0xFFu);
+    raw->applied = field_u(u, 56u, 0xFFu);
+}
+
+uint32_t busr_sec_tick_encode(const busr_sec_tick_t *msg, uint8_t robot, uint8_t counter, uint8_t data[BUSR_DLC])
+{
+    busr_sec_tick_raw_t raw;
+    uint32_t clipped = 0u;
+    raw.crc = 0u;
+    raw.counter = counter & 0xFu;
+    raw.tick = clamp_u(msg->tick, BUSR_SEC_TICK_TICK_RAW_MIN, BUSR_SEC_TICK_TICK_RAW_MAX, 0x1u, &clipped);
+    raw.rej_fresh = clamp_u(msg->rej_fresh, BUSR_SEC_TICK_REJ_FRESH_RAW_MIN, BUSR_SEC_TICK_REJ_FRESH_RAW_MAX, 0x2u, &clipped);
+    raw.applied = clamp_u(msg->applied, BUSR_SEC_TICK_APPLIED_RAW_MIN, BUSR_SEC_TICK_APPLIED_RAW_MAX, 0x4u, &clipped);
+    busr_sec_tick_pack(&raw, data);
+    data[0] = busr_e2e_crc(busr_sec_tick_can_id(robot), data);
+    return clipped;
+}
+
+void busr_sec_tick_decode(const uint8_t data[BUSR_DLC], busr_sec_tick_t *msg)
+{
+    busr_sec_tick_raw_t raw;
+    busr_sec_tick_unpack(data, &raw);
+    msg->tick = raw.tick;
+    msg->rej_fresh = raw.rej_fresh;
+    msg->applied = raw.applied;
+}
+
+int busr_sec_tick_in_range(const uint8_t data[BUSR_DLC])
+{
+    busr_sec_tick_raw_t raw;
+    int ok = 1;
+    if ((busr_frame_u64(data) & UINT64_C(0x000000000000F000)) != 0u) {
+        ok = 0;
+    }
+    busr_sec_tick_unpack(data, &raw);
+    return ok;
+}
+
+/* ---- SEC_MAC ---- */
+
+uint32_t busr_sec_mac_can_id(uint8_t robot)
+{
+    return BUSR_SEC_MAC_BASE_ID + (uint32_t)robot;
+}
+
+void busr_sec_mac_pack(const busr_sec_mac_raw_t *raw, uint8_t data[BUSR_DLC])
+{
+    uint64_t u = 0u;
+    u |= (uint64_t)((uint32_t)raw->crc & 0xFFu) << 0;
+    u |= (uint64_t)((uint32_t)raw->counter & 0xFu) << 8;
+    u |= (raw->mac & 0xFFFFFFFFFFFFu) << 16;
+    store_u64(u, data);
+}
+
+void busr_sec_mac_unpack(const uint8_t data[BUSR_DLC], busr_sec_mac_raw_t *raw)
+{
+    uint64_t u = busr_frame_u64(data);
+    raw->crc = field_u(u, 0u, 0xFFu);
+    raw->counter = field_u(u, 8u, 0xFu);
+    raw->mac = (u >> 16u) & 0xFFFFFFFFFFFFu;
+}
+
+uint32_t busr_sec_mac_encode(const busr_sec_mac_t *msg, uint8_t robot, uint8_t counter, uint8_t data[BUSR_DLC])
+{
+    busr_sec_mac_raw_t raw;
+    uint32_t clipped = 0u;
+    raw.crc = 0u;
+    raw.counter = counter & 0xFu;
+    raw.mac = clamp_u64(msg->mac, BUSR_SEC_MAC_MAC_RAW_MAX, 0x1u, &clipped);
+    busr_sec_mac_pack(&raw, data);
+    data[0] = busr_e2e_crc(busr_sec_mac_can_id(robot), data);
+    return clipped;
+}
+
+void busr_sec_mac_decode(const uint8_t data[BUSR_DLC], busr_sec_mac_t *msg)
+{
+    busr_sec_mac_raw_t raw;
+    busr_sec_mac_unpack(data, &raw);
+    msg->mac = raw.mac;
+}
+
+int busr_sec_mac_in_range(const uint8_t data[BUSR_DLC])
+{
+    busr_sec_mac_raw_t raw;
+    int ok = 1;
+    if ((busr_frame_u64(data) & UINT64_C(0x000000000000F000)) != 0u) {
+        ok = 0;
+    }
+    busr_sec_mac_unpack(data, &raw);
+    return ok;
+}

@@ -336,6 +336,70 @@ void busr_sec_status_decode(const uint8_t data[BUSR_DLC], busr_sec_status_t *msg
 /* 1 if every range-checked value is in range and reserved bits are zero. */
 int busr_sec_status_in_range(const uint8_t data[BUSR_DLC]);
 
+/* ---- SEC_TICK: base id 0x720u. Authenticated mode: the MCU's tick (the freshness of its status report) and freshness rejects. */
+#define BUSR_SEC_TICK_BASE_ID 0x720u
+#define BUSR_SEC_TICK_N_VALUES 3u
+#define BUSR_SEC_TICK_TICK_RAW_MIN 0u
+#define BUSR_SEC_TICK_TICK_RAW_MAX 4294967295u /* 0..4.29497e+09 */
+#define BUSR_SEC_TICK_REJ_FRESH_RAW_MIN 0u
+#define BUSR_SEC_TICK_REJ_FRESH_RAW_MAX 255u /* 0..255 frames */
+#define BUSR_SEC_TICK_APPLIED_RAW_MIN 0u
+#define BUSR_SEC_TICK_APPLIED_RAW_MAX 255u /* 0..255 pairs */
+
+/* raw field values, every signal */
+typedef struct {
+    uint32_t crc; /* bits 0..7 */
+    uint32_t counter; /* bits 8..11 */
+    uint32_t tick; /* bits 16..47 */
+    uint32_t rej_fresh; /* bits 48..55 */
+    uint32_t applied; /* bits 56..63 */
+} busr_sec_tick_raw_t;
+
+/* user values: physical units for quantities, integers otherwise */
+typedef struct {
+    uint32_t tick;
+    uint32_t rej_fresh;
+    uint32_t applied;
+} busr_sec_tick_t;
+
+uint32_t busr_sec_tick_can_id(uint8_t robot);
+void busr_sec_tick_pack(const busr_sec_tick_raw_t *raw, uint8_t data[BUSR_DLC]);
+void busr_sec_tick_unpack(const uint8_t data[BUSR_DLC], busr_sec_tick_raw_t *raw);
+/* Quantise, pack and protect; returns the clip mask (bit i: value i saturated to its range). */
+uint32_t busr_sec_tick_encode(const busr_sec_tick_t *msg, uint8_t robot, uint8_t counter, uint8_t data[BUSR_DLC]);
+/* Values of a frame (no checks: the receiver checks). */
+void busr_sec_tick_decode(const uint8_t data[BUSR_DLC], busr_sec_tick_t *msg);
+/* 1 if every range-checked value is in range and reserved bits are zero. */
+int busr_sec_tick_in_range(const uint8_t data[BUSR_DLC]);
+
+/* ---- SEC_MAC: base id 0x730u. Authenticated mode: MAC of the status report (STATUS, SEC_STATUS, SEC_TICK just sent). */
+#define BUSR_SEC_MAC_BASE_ID 0x730u
+#define BUSR_SEC_MAC_N_VALUES 1u
+#define BUSR_SEC_MAC_MAC_RAW_MIN 0u
+#define BUSR_SEC_MAC_MAC_RAW_MAX 281474976710655u /* 0..2.81475e+14 */
+
+/* raw field values, every signal */
+typedef struct {
+    uint32_t crc; /* bits 0..7 */
+    uint32_t counter; /* bits 8..11 */
+    uint64_t mac; /* bits 16..63 */
+} busr_sec_mac_raw_t;
+
+/* user values: physical units for quantities, integers otherwise */
+typedef struct {
+    uint64_t mac;
+} busr_sec_mac_t;
+
+uint32_t busr_sec_mac_can_id(uint8_t robot);
+void busr_sec_mac_pack(const busr_sec_mac_raw_t *raw, uint8_t data[BUSR_DLC]);
+void busr_sec_mac_unpack(const uint8_t data[BUSR_DLC], busr_sec_mac_raw_t *raw);
+/* Quantise, pack and protect; returns the clip mask (bit i: value i saturated to its range). */
+uint32_t busr_sec_mac_encode(const busr_sec_mac_t *msg, uint8_t robot, uint8_t counter, uint8_t data[BUSR_DLC]);
+/* Values of a frame (no checks: the receiver checks). */
+void busr_sec_mac_decode(const uint8_t data[BUSR_DLC], busr_sec_mac_t *msg);
+/* 1 if every range-checked value is in range and reserved bits are zero. */
+int busr_sec_mac_in_range(const uint8_t data[BUSR_DLC]);
+
 /* ---- AES-128-CMAC (NIST SP 800-38B), authenticated mode (busr_cmac.c) ---- */
 #define BUSR_KEY_BYTES 16u
 #define BUSR_MAC_BYTES 6u /* the CMAC truncated to its first bytes */
@@ -431,6 +495,8 @@ typedef struct {
     uint8_t slot_data[BUSR_RX_SLOTS * BUSR_RX_SLOT_BYTES];    /* the candidates' frames */
     uint8_t mac_budget;      /* CMACs left in this control period */
     uint32_t mac_epoch_us;   /* start of that period */
+    uint32_t tick;           /* 50 Hz ticks since power-up (the status report's freshness; wraps) */
+    uint32_t tick_us;        /* time of the last tick */
 } busr_rx_state_t;
 
 void busr_rx_init(busr_rx_state_t *st);
@@ -439,6 +505,11 @@ void busr_rx_session(busr_rx_state_t *st, uint32_t nonce);
 /* The SEC_STATUS frame (id busr_sec_status_can_id(cfg->robot)); extra_flags e.g. BUSR_SEC_WEAK_NONCE. */
 void busr_rx_sec_status(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint8_t extra_flags,
                         uint8_t data[BUSR_DLC]);
+/* The SEC_TICK frame of the report whose SEC_STATUS was just made (authenticated mode). */
+void busr_rx_sec_tick(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint8_t data[BUSR_DLC]);
+/* The SEC_MAC frame authenticating the report: its STATUS, SEC_STATUS and SEC_TICK frames. */
+void busr_rx_sec_mac(const busr_rx_state_t *st, const busr_rx_config_t *cfg, const uint8_t status[BUSR_DLC],
+                     const uint8_t sec_status[BUSR_DLC], const uint8_t sec_tick[BUSR_DLC], uint8_t data[BUSR_DLC]);
 /* Process one frame received at now_us (wrapping microsecond clock). */
 busr_rx_result_t busr_rx_frame(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
                                uint32_t can_id, const uint8_t *data, size_t len);

@@ -114,8 +114,16 @@ static int find_slot(const busr_rx_state_t *st, uint32_t counter)
     return -1;
 }
 
+static void advance_tick(busr_rx_state_t *st, uint32_t now_us)
+{
+    uint32_t n = age(now_us, st->tick_us) / BUSR_CONTROL_PERIOD_US;
+    st->tick += n;
+    st->tick_us += n * BUSR_CONTROL_PERIOD_US;
+}
+
 static void check_timeout(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us)
 {
+    advance_tick(st, now_us);
     if (st->wd_state == BUSR_WD_ACTIVE && (uint32_t)(now_us - st->last_valid_us) >= cfg->timeout_us) {
         st->wd_state = BUSR_WD_EXPIRED;
         st->synced = 0u;
@@ -185,6 +193,8 @@ void busr_rx_init(busr_rx_state_t *st)
     }
     st->mac_budget = BUSR_RX_MAC_PER_PERIOD;
     st->mac_epoch_us = 0u;
+    st->tick = 0u;
+    st->tick_us = 0u;
 }
 
 void busr_rx_session(busr_rx_state_t *st, uint32_t nonce)
@@ -576,4 +586,32 @@ void busr_rx_sec_status(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint8_
     busr_sec_status_pack(&raw, data);
     data[0] = busr_e2e_crc(busr_sec_status_can_id(cfg->robot), data);
     st->sec_counter = (uint8_t)((st->sec_counter + 1u) & 0xFu);
+}
+
+void busr_rx_sec_tick(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint8_t data[BUSR_DLC])
+{
+    busr_sec_tick_raw_t raw;
+    raw.crc = 0u;
+    raw.counter = (uint8_t)((st->sec_counter - 1u) & 0xFu);
+    raw.tick = st->tick;
+    raw.rej_fresh = sat8(st->count[BUSR_RX_FRESH]);
+    raw.applied = st->applied & 0xFFu;
+    busr_sec_tick_pack(&raw, data);
+    data[0] = busr_e2e_crc(busr_sec_tick_can_id(cfg->robot), data);
+}
+
+void busr_rx_sec_mac(const busr_rx_state_t *st, const busr_rx_config_t *cfg, const uint8_t status[BUSR_DLC],
+                     const uint8_t sec_status[BUSR_DLC], const uint8_t sec_tick[BUSR_DLC], uint8_t data[BUSR_DLC])
+{
+    uint8_t report[3u * BUSR_DLC];
+    uint32_t id = busr_sec_mac_can_id(cfg->robot);
+    unsigned i;
+    for (i = 0u; i < BUSR_DLC; i++) {
+        report[i] = status[i];
+        report[BUSR_DLC + i] = sec_status[i];
+        report[2u * BUSR_DLC + i] = sec_tick[i];
+    }
+    data[1] = (uint8_t)((st->sec_counter - 1u) & 0xFu);
+    busr_secoc_mac(cfg->key, id, st->session != 0u ? st->nonce : 0u, st->tick, report, sizeof report, &data[2]);
+    data[0] = busr_e2e_crc(id, data);
 }
