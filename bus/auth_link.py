@@ -25,6 +25,7 @@ class LiveSession:
 
     session: HostSession
     check: ReportCheck
+    report: Report  # the believed report that brought the session's nonce
 
 
 def next_report(
@@ -73,7 +74,7 @@ def live_session(
             f"auth: robot {robot} did not take the AUTH_SYNC within {timeout:g} s (no new nonce)"
         )
     s.adopt(fresh.nonce)
-    return LiveSession(s, check)
+    return LiveSession(s, check, fresh)
 
 
 def auth_argument(p: argparse.ArgumentParser, what: str = "every command pair", live: bool = True) -> None:

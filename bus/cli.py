@@ -7,6 +7,7 @@ the protocol's COBS + CRC-16 framing, ``bus.serial_port``)."""
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -238,8 +239,10 @@ def _check_range(kind: str, values: list[float], sig) -> None:
 def run_send(args: argparse.Namespace) -> int:
     from bus.auth_link import live_session
     from bus.can_bus import command_frames, describe, frame
+    from bus.confirm import confirm
+    from bus.confirm import describe as said
     from bus.realtime import Pacer
-    from busr.protocol.spec import AUTH
+    from busr.protocol.spec import AUTH, WD_ACTIVE
 
     robot = _robot(args.robot)
     counter = _counter(args.counter)
@@ -250,13 +253,12 @@ def run_send(args: argparse.Namespace) -> int:
     keys = auth_keys(args)
     pacer = Pacer(CONTROL_PERIOD_US * 1e-6)
     with opened_link(args) as link:
-        session = (
-            live_session(
-                link, keys.for_robot(robot), robot, keys.source, allow_weak=args.allow_weak_nonce
-            ).session
+        live = (
+            live_session(link, keys.for_robot(robot), robot, keys.source, allow_weak=args.allow_weak_nonce)
             if keys
             else None
         )
+        session = live.session if live else None
         for k in range(args.repeat):
             pacer.wait(k)
             c = session.counter_of_next() if session else (counter + k) % 16
@@ -269,13 +271,25 @@ def run_send(args: argparse.Namespace) -> int:
             pacer.sent(k)
             for m in msgs:
                 print(describe(m), flush=True)
+        if live:  # a believed report counts more applied pairs than before
+            before = live.report.applied
+            ok, heard = confirm(link, robot, lambda h: h.report.applied != before, live.check)
+        else:
+            ok, heard = confirm(link, robot, lambda h: int(h.status["wd_state"]) == WD_ACTIVE)
+    if not ok:
+        why = f"its status: {said(heard)}" if heard else "no status from it"
+        print(f"busr: robot {robot} did not apply the pair within 1 s ({why})", file=sys.stderr)
+        return 1
+    print(f"robot {robot}: pair applied (confirmed by its {'authenticated ' if live else ''}status)")
     return 0
 
 
 def run_estop(args: argparse.Namespace) -> int:
     from bus.auth_link import live_session
     from bus.can_bus import describe, estop_frame, frame
-    from busr.protocol.spec import ESTOP
+    from bus.confirm import confirm
+    from bus.confirm import describe as said
+    from busr.protocol.spec import ESTOP, FAULT_ESTOP
 
     robot = _robot(args.robot, broadcast=True)
     if args.counter is None:
@@ -286,15 +300,30 @@ def run_estop(args: argparse.Namespace) -> int:
     if keys and robot == 0:
         raise ConfigError("robot: a RESET of every robot (0) cannot be authenticated (one key per robot)")
     m = estop_frame(robot, ESTOP_RESET if args.reset else ESTOP_STOP, counter)
+    check = None
     with opened_link(args) as link:
         if keys:
-            live = live_session(
-                link, keys.for_robot(robot), robot, keys.source, allow_weak=args.allow_weak_nonce
-            )
+            weak = args.allow_weak_nonce
+            live = live_session(link, keys.for_robot(robot), robot, keys.source, allow_weak=weak)
             m = frame(ESTOP.can_id(robot), live.session.reset())
+            check = live.check
         link.send(m)
-    m.timestamp, m.is_rx = time.time(), False
-    print(describe(m))
+        m.timestamp, m.is_rx = time.time(), False
+        print(describe(m), flush=True)
+        if args.reset:  # a RESET is sent once (a second copy would be refused as a replay)
+            ok, heard = confirm(link, robot, lambda h: not int(h.status["fault"]) & FAULT_ESTOP, check)
+        else:  # a STOP is re-sent until every robot heard from says latched
+            ok, heard = confirm(
+                link, robot, lambda h: bool(int(h.status["fault"]) & FAULT_ESTOP), resend=lambda: link.send(m)
+            )
+    who = "every robot" if robot == 0 else f"robot {robot}"
+    if not ok:
+        why = f"status: {said(heard)}" if heard else "no status heard"
+        what = "released its e-stop" if args.reset else "latched the STOP"
+        print(f"busr: {who} not confirmed to have {what} within 1 s ({why})", file=sys.stderr)
+        return 1
+    robots = ", ".join(f"robot {r}" for r in sorted(heard))
+    print(f"{robots}: {'released' if args.reset else 'stopped'} (confirmed by the status)")
     return 0
 
 

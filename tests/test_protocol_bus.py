@@ -12,6 +12,7 @@ import can
 import numpy as np
 import pytest
 from can.interfaces import virtual
+from test_protocol_bus_auth import LiveNode
 
 from bus.can_bus import BusOptions
 from bus.stream import run_stream
@@ -121,17 +122,28 @@ def test_faults_injected_on_the_bus_are_rejected_counted_and_silence_zeroes_the_
     assert force[20] == force[19]  # the corrupted frame changed nothing: step 19's pair held
 
 
+def _commands(node: can.BusABC, robot: int, timeout: float = 0.5) -> list[can.Message]:
+    """The command frames (thrust, servo, e-stop) for ``robot`` that reached a bus handle."""
+    ids = {m.can_id(robot) for m in (spec.THRUST, spec.SERVO, spec.ESTOP)}
+    out, end = [], time.monotonic() + timeout  # a live node keeps sending its status: read for a while
+    while (m := node.recv(max(0.0, end - time.monotonic()))) is not None:
+        if m.arbitration_id in ids:
+            out.append(m)
+    return out
+
+
 def test_send_estop_and_monitor_on_a_virtual_bus(capsys):
+    """send and estop go out, the node acts, and the commands confirm it from its status."""
     args = ["--interface", "virtual", "--channel", "busr-cli"]
     rx = CReceiver(RxConfig(2))
-    with can.Bus(interface="virtual", channel="busr-cli") as node:
+    with can.Bus(interface="virtual", channel="busr-cli") as node, LiveNode("busr-cli", RxConfig(2)) as live:
         result: list[int] = []
         monitor = threading.Thread(
-            target=lambda: result.append(main(["bus", "monitor", "--count", "3", "--duration", "10", *args]))
+            target=lambda: result.append(main(["bus", "monitor", "--count", "20", "--duration", "10", *args]))
         )
         monitor.start()
         deadline = time.monotonic() + 5
-        while len(virtual.channels.get("busr-cli", ())) < 2 and time.monotonic() < deadline:
+        while len(virtual.channels.get("busr-cli", ())) < 3 and time.monotonic() < deadline:
             time.sleep(0.01)  # until the monitor listens (virtual channels deliver to open buses only)
         assert (
             main(
@@ -156,17 +168,34 @@ def test_send_estop_and_monitor_on_a_virtual_bus(capsys):
             == 0
         )
         assert main(["bus", "estop", "--robot", "2", *args]) == 0
+        assert live.rx.state.applied == 1 and live.rx.state.estop == 1
         monitor.join(timeout=15)
-        decisions = [rx.frame(0, m.arbitration_id, bytes(m.data)) for m in iter(lambda: node.recv(0.5), None)]
-        assert decisions == [ACCEPTED] * 3
+        decisions = [rx.frame(0, m.arbitration_id, bytes(m.data)) for m in _commands(node, 2)]
+        assert len(decisions) >= 3 and set(decisions) == {ACCEPTED}  # a STOP is re-sent until confirmed
         assert rx.poll(0) == 0 and rx.state.estop == 1  # stopped
         assert main(["bus", "estop", "--robot", "2", "--reset", *args]) == 0
-        assert rx.frame(0, *(lambda m: (m.arbitration_id, bytes(m.data)))(node.recv(1.0))) == ACCEPTED
-        assert rx.state.estop == 0
+        (reset,) = _commands(node, 2)  # a RESET goes out once
+        assert rx.frame(0, reset.arbitration_id, bytes(reset.data)) == ACCEPTED
+        assert rx.state.estop == 0 and live.rx.state.estop == 0
     assert result == [0]
     text = capsys.readouterr().out
     assert "THRUST_CMD robot 2" in text and "thrust_2=2.0000 N" in text and "servo_2=-0.1000 rad" in text
-    assert "ESTOP robot 2" in text and "action=STOP" in text and "3 frames, 0 with a bad CRC" in text
+    assert "ESTOP robot 2" in text and "action=STOP" in text and "20 frames, 0 with a bad CRC" in text
+    assert "robot 2: pair applied (confirmed by its status)" in text and "robot 2: stopped" in text
+
+
+def test_send_and_estop_exit_1_when_no_node_acts(capsys):
+    args = ["--interface", "virtual", "--channel", "busr-nobody"]
+    send = ["bus", "send", "--robot", "2", "--thrust", "1", "1", "1", "1", "--servo", "0", "0", "0", "0"]
+    assert main([*send, *args]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["busr: robot 2 did not apply the pair within 1 s (no status from it)"]
+    with LiveNode("busr-nobody", RxConfig(2)) as live:
+        assert main(["bus", "estop", "--robot", "2", *args]) == 0
+        assert main(["bus", "estop", "--robot", "2", "--reset", "--counter", "0", *args]) == 1  # not newer
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "robot 2 not confirmed to have released its e-stop" in err[0]
+        assert "e-stop latched" in err[0] and live.rx.state.count[REJ_REPEATED] == 1
 
 
 @pytest.mark.parametrize("suffix", [".blf", ".asc"])
@@ -241,10 +270,11 @@ def test_without_interface_options_python_cans_own_configuration_is_used(monkeyp
     monkeypatch.setenv("CAN_INTERFACE", "virtual")
     monkeypatch.setenv("CAN_CHANNEL", "busr-env")
     rx = CReceiver(RxConfig(3))
-    with can.Bus(interface="virtual", channel="busr-env") as node:
+    with can.Bus(interface="virtual", channel="busr-env") as node, LiveNode("busr-env", RxConfig(3)) as live:
         assert main(["bus", "estop", "--robot", "0"]) == 0  # broadcast stop
-        m = node.recv(1.0)
+        m = _commands(node, 0)[0]
         assert rx.frame(0, m.arbitration_id, bytes(m.data)) == ACCEPTED and rx.state.estop == 1
+        assert live.rx.state.estop == 1
     assert "ESTOP robot all" in capsys.readouterr().out
 
 
@@ -253,18 +283,20 @@ def test_estop_reset_defaults_to_the_counter_after_the_default_stop_and_counter_
     RESET must be 1..max_delta newer than the latching STOP); ``--counter`` overrides both."""
     args = ["--interface", "virtual", "--channel", "busr-estop-counter"]
     nodes = (Receiver(RxConfig(4)), CReceiver(RxConfig(4)))
-    with can.Bus(interface="virtual", channel="busr-estop-counter") as node:
+    with (
+        can.Bus(interface="virtual", channel="busr-estop-counter") as node,
+        LiveNode("busr-estop-counter", RxConfig(4)),
+    ):
 
-        def cli(*extra: str) -> list[int]:
-            assert main(["bus", "estop", "--robot", "4", *extra, *args]) == 0
-            m = node.recv(1.0)
-            assert m is not None
+        def cli(*extra: str, code: int = 0) -> list[int]:
+            assert main(["bus", "estop", "--robot", "4", *extra, *args]) == code  # 1: the node did not act
+            m = _commands(node, 4)[0]
             results = [rx.frame(0, m.arbitration_id, bytes(m.data)) for rx in nodes]
             assert nodes[0].state == nodes[1].state
             return [m.data[1] & 0xF, *results]
 
         assert cli() == [0, ACCEPTED, ACCEPTED]  # STOP, counter 0
-        assert cli("--reset", "--counter", "0") == [0, REJ_REPEATED, REJ_REPEATED]  # not newer
+        assert cli("--reset", "--counter", "0", code=1) == [0, REJ_REPEATED, REJ_REPEATED]  # not newer
         assert nodes[0].state.estop == 1
         assert cli("--reset") == [1, ACCEPTED, ACCEPTED]  # default RESET: released
         assert nodes[0].state.estop == 0

@@ -180,13 +180,15 @@ def test_a_wrong_key_is_a_one_line_error_at_start_up(tmp_path, keyfile, capsys):
 
 
 class LiveNode:
-    """A firmware-like node on a virtual bus: receiver, status and SEC_STATUS every 100 ms, a new
-    nonce from the RNG whenever the session ended."""
+    """A firmware-like node on a virtual bus: receiver, its status report every 100 ms (STATUS; and
+    SEC_STATUS, SEC_TICK, SEC_MAC authenticated), a new nonce from the RNG whenever the session
+    ended."""
 
     def __init__(self, channel: str, cfg: RxConfig, flags: int = 0) -> None:
         self.flags = flags  # SEC_STATUS flags from the firmware (WEAK_NONCE)
         self.rx = CReceiver(cfg)
-        self.rx.session(rng_nonce())
+        if cfg.auth:
+            self.rx.session(rng_nonce())
         self.bus = can.Bus(interface="virtual", channel=channel)
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self._run, daemon=True)
@@ -201,7 +203,7 @@ class LiveNode:
             msg = self.bus.recv(timeout=0.01)
             if msg is not None:
                 self.rx.frame(self._now(), msg.arbitration_id, bytes(msg.data))
-            if not self.rx.state.session:
+            if self.rx.cfg.auth and not self.rx.state.session:
                 self.rx.session(rng_nonce())
             if time.monotonic() >= next_status:
                 next_status = time.monotonic() + 0.1
@@ -227,11 +229,11 @@ def test_estop_on_a_live_node_unauthenticated_stop_stops_unauthenticated_reset_i
         assert main([*send, "--repeat", "3", "--auth", str(keyfile), *bus]) == 0
         time.sleep(0.1)
         assert node.rx.state.applied == 3
-        assert main([*send, *bus]) == 0  # plain: never applied
+        assert main([*send, *bus]) == 1  # plain: never applied, and its status says so
         assert main(["bus", "estop", "--robot", "1", *bus]) == 0  # an unauthenticated STOP
         time.sleep(0.1)
         assert node.rx.state.estop == 1 and node.rx.state.applied == 3
-        assert main(["bus", "estop", "--robot", "1", "--reset", *bus]) == 0  # unauthenticated RESET
+        assert main(["bus", "estop", "--robot", "1", "--reset", *bus]) == 1  # unauthenticated RESET: refused
         time.sleep(0.1)
         assert node.rx.state.estop == 1 and node.rx.state.count[REJ_NOAUTH] == 1
         assert main(["bus", "estop", "--robot", "1", "--reset", "--auth", str(keyfile), *bus]) == 0

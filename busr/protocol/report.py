@@ -28,6 +28,7 @@ class Report:
     sec: dict
     tick: int
     nonce: int | None  # None: the MCU has no session (NO_SESSION)
+    applied: int = 0  # command pairs applied since power-up, modulo 256 (SEC_TICK)
 
     @property
     def flags(self) -> int:
@@ -68,7 +69,8 @@ class ReportCheck:
             return None
         status, sec, tick_frame = got
         s = codec.decode(SEC_STATUS, sec)
-        tick = int(codec.decode(SEC_TICK, tick_frame)["tick"])
+        tick_values = codec.decode(SEC_TICK, tick_frame)
+        tick = int(tick_values["tick"])
         nonce = int(s["nonce"])
         mac = codec.decode(SEC_MAC, data)["mac"]
         if secoc.mac48(self.key, SEC_MAC.can_id(self.robot), nonce, tick, status + sec + tick_frame) != mac:
@@ -84,7 +86,9 @@ class ReportCheck:
                 self.retire(self.syncing)
                 self.syncing = None
         self.believed += 1
-        return Report(codec.decode(STATUS, status), s, tick, nonce if session else None)
+        return Report(
+            codec.decode(STATUS, status), s, tick, nonce if session else None, int(tick_values["applied"])
+        )
 
     def synced(self, nonce: int) -> None:
         """An AUTH_SYNC over ``nonce`` was sent: once a report shows another nonce, it is retired."""
