@@ -111,8 +111,8 @@ def bus_load(seconds: float = 2.0) -> dict:
                 "bits_per_robot_per_s": per_robot,
                 "share_of_bus_per_robot": per_robot / BITRATE,
             }
-        status = [frame_bits(m.can_id(1), bytes(8)) for m in (spec.STATUS, spec.SEC_STATUS)]
-        out["mcu_status_bits_per_robot_per_s"] = status[0] * 10 + status[1] * 10  # both at 10 Hz
+        report = (spec.STATUS, spec.SEC_STATUS, spec.SEC_TICK, spec.SEC_MAC)  # the status report, 10 Hz
+        out["mcu_status_bits_per_robot_per_s"] = sum(10 * frame_bits(m.can_id(1), bytes(8)) for m in report)
         out["worst_case_frame_bits"] = 135  # 8 data bytes, every stuff bit possible
     return out
 
@@ -164,6 +164,13 @@ def measure(plain: bool, steps: int, tmp: Path) -> dict:
     try:
         stream, d = SocketStream(port, 30.0), Deframer()
         seen = _statuses(stream, d, 0.5)
+        end = time.monotonic() + 10.0  # a loaded machine boots QEMU slowly: wait for the first report
+        while (
+            key is not None
+            and not any(i == spec.SEC_STATUS.can_id(ROBOT) for i, _ in seen)
+            and time.monotonic() < end
+        ):
+            seen += _statuses(stream, d, 0.1)
         host = None
         if key is not None:
             host = secoc.HostSession(key, ROBOT)
@@ -244,7 +251,10 @@ def main() -> int:
             f"{100 * m['share_of_bus_per_robot']:.2f} % of the bus"
         )
     s = load["mcu_status_bits_per_robot_per_s"]
-    print(f"  + the MCU's STATUS and SEC_STATUS at 10 Hz: {s} bit/s = {100 * s / BITRATE:.2f} %")
+    print(
+        f"  + the MCU's status report (STATUS, SEC_STATUS, SEC_TICK, SEC_MAC) at 10 Hz: {s} bit/s = "
+        f"{100 * s / BITRATE:.2f} %"
+    )
     if args.json:
         Path(args.json).write_text(json.dumps({"steps": rows, "bus_load": load}, indent=2) + "\n")
     return 0

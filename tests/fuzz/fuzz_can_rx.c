@@ -75,7 +75,9 @@ static void sign(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_
 {
     uint32_t fv = st->fv_last + 1u + ahead;
     if (id == busr_auth_cmd_can_id(cfg->robot)) {
-        busr_auth_cmd_sign(cfg->key, cfg->robot, st->nonce, fv, st->pend_data, &st->pend_data[BUSR_DLC], frame);
+        /* the first thrust and servo candidates of a waiting step (slot 0 if used, else slot 1) */
+        const uint8_t *slot = &st->slot_data[(st->slot_valid[0] != 0u ? 0u : 1u) * BUSR_RX_SLOT_BYTES];
+        busr_auth_cmd_sign(cfg->key, cfg->robot, st->nonce, fv, slot, &slot[BUSR_RX_CANDIDATES * BUSR_DLC], frame);
     } else if (id == busr_auth_sync_can_id(cfg->robot)) {
         busr_auth_sync_t m = {0u};
         (void)busr_auth_sync_encode(&m, cfg->robot, 0u, frame);
@@ -165,7 +167,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *in, size_t n)
                 check(st.fv_last >= fv_last); /* never back within a session */
             }
         } else {
-            check(st.session == 0u && st.pend_auth == 0u);
+            check(st.session == 0u && st.slot_valid[0] == 0u && st.slot_valid[1] == 0u); /* plain: no slots */
         }
         if (!(is_estop && r == BUSR_RX_ACCEPTED && action == BUSR_ESTOP_STOP)) {
             check(st.stop_counter == old_stop_counter);
