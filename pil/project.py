@@ -110,7 +110,8 @@ def _stm32_images() -> tuple[ImageSpec, ...]:
 
 
 STM32_BOARD = (
-    "vectors.c", "rcc.c", "usart.c", "bxcan.c", "pwm.c", "systick.c", "watchdog.c", "rng.c", "startup.s",
+    "vectors.c", "rcc.c", "usart.c", "bxcan.c", "pwm.c", "systick.c", "watchdog.c", "rng.c", "bootlog.c",
+    "startup.s",
 )  # fmt: skip
 
 
@@ -175,10 +176,12 @@ def make_project(
         assert board is not None
         if boards.BOARDS[board].define:
             defines.append(boards.BOARDS[board].define)
+        common += [Unit("fw", "common/can_rx_path.c")]
         common += [Unit("fw", f"stm32f407/{s}") for s in STM32_BOARD]
         images = _stm32_images()
         board_dir = "stm32f407"
         extra = [
+            "common/can_rx_path.h",
             "stm32f407/board.h",
             "stm32f407/stm32f407_regs.h",
             "stm32f407/onboard.h",

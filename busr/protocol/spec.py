@@ -196,11 +196,13 @@ FAULT_ESTOP = 1  # the e-stop latch is set: thrust zero until a RESET
 FAULT_TIMEOUT = 2  # the watchdog expired at least once since power-up or the last RESET
 FAULT_REJECTED = 4  # a frame was rejected since the previous status frame
 FAULT_DROPPED = 8  # a thrust frame was dropped unpaired since the previous status frame
+FAULT_RX_OVERFLOW = 16  # the firmware lost a received frame (full ring, FIFO or UART overrun)
 FAULT_NAMES = {
     FAULT_ESTOP: "ESTOP",
     FAULT_TIMEOUT: "TIMEOUT",
     FAULT_REJECTED: "REJECTED",
     FAULT_DROPPED: "DROPPED",
+    FAULT_RX_OVERFLOW: "RX_OVERFLOW",
 }
 
 ESTOP = Message(
@@ -301,7 +303,13 @@ STATUS = Message(
             choices={WD_WAITING: "WAITING", WD_ACTIVE: "ACTIVE", WD_EXPIRED: "EXPIRED"},
             comment="command watchdog: waiting for a first pair, active, or expired (thrust zero)",
         ),
-        Signal("fault", 16, 8, COUNT, comment="bit 0 ESTOP latched, 1 TIMEOUT seen, 2 REJECTED, 3 DROPPED"),
+        Signal(
+            "fault",
+            16,
+            8,
+            COUNT,
+            comment="bit 0 ESTOP latched, 1 TIMEOUT seen, 2 REJECTED, 3 DROPPED, 4 RX_OVERFLOW (frame lost)",
+        ),
         Signal(
             "rej_length", 24, 8, COUNT, unit="frames", comment="frames rejected: wrong length (saturates)"
         ),

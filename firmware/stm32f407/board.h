@@ -7,6 +7,7 @@
 #include <stdint.h>
 
 #include "busr_protocol.h" /* the control period */
+#include "can_rx_path.h"
 #include "stm32f407_regs.h"
 
 /* ---- the board: every pin, the crystal (one header per board, boards/) ---- */
@@ -45,10 +46,11 @@ typedef struct {
     uint8_t len;      /* 0..8 */
     uint8_t data[8];
 } can_frame_t;
-int bxcan_init(uint32_t pclk1_hz, uint32_t bitrate);  /* 0, or -1 if the peripheral never acked */
-int bxcan_send(const can_frame_t *f);                 /* 0, or -1 if no mailbox is free */
-int bxcan_receive(can_frame_t *f);                    /* 1 if a frame was taken from the ring */
-uint32_t bxcan_dropped(void);
+/* 0, or -1 if the peripheral never acked.  rx_path: the receive path the FIFO interrupts feed
+ * (its robot sets the filters; NULL: receive nothing); a valid STOP enters the safe state
+ * (SAFE_ESTOP) inside the e-stop FIFO's interrupt. */
+int bxcan_init(uint32_t pclk1_hz, uint32_t bitrate, can_rx_path_t *rx_path);
+int bxcan_send(const can_frame_t *f); /* 0, or -1 if no mailbox is free */
 
 /* ---- PWM (pwm.c): TIM3 CH1..4 = thrusters 1..4, TIM4 CH1..4 = servos 1..4 ---- */
 #define PWM_PERIOD_US BUSR_CONTROL_PERIOD_US /* one pulse per control step */
@@ -82,6 +84,9 @@ void safe_state_clear(void);
 /* ---- RNG (rng.c): 0 and a value that passed the checks, or -1 (no RNG: QEMU, a failed one) ---- */
 int rng_read(uint32_t *out);
 void rng_weak_seed(uint8_t out[16]); /* boot-to-boot variation when the RNG cannot serve */
+
+/* ---- boot counter (bootlog.c): this boot's number, kept across power cycles in flash ---- */
+int bootlog_next(uint32_t *count); /* 0 and the count (1, 2, ...), or -1 if the flash did not keep it */
 
 /* ---- semihosting (semihost.c, only with -DBUSR_SEMIHOSTING: faults on a real board) ---- */
 void semihost_exit(int code);

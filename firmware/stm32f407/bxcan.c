@@ -1,19 +1,23 @@
 /* bxCAN1 on BOARD_PIN_CAN1_RX / _TX (PB8 / PB9 on the ZGT6), classic CAN 2.0 (RM0090 32).  Bit timing for 42 MHz APB1:
- * prescaler 42 MHz / (bitrate * 14 tq), 1 + 11 + 2 tq, sample point 85.7 %.  One filter bank
- * in mask mode accepts every frame into FIFO 0; the protocol receiver does the filtering.
- * FIFO 0 pending interrupt -> a ring buffer drained by the control loop. */
+ * prescaler 42 MHz / (bitrate * 14 tq), 1 + 11 + 2 tq, sample point 85.7 %.
+ *
+ * Receive (can_rx_path.h): two filter banks in 16-bit identifier-list mode pass only the node's
+ * command ids (FIFO 0) and its e-stop ids, own and broadcast (FIFO 1); everything else on the bus
+ * is dropped by the hardware.  FIFO 1 has its own interrupt, above FIFO 0's and USART1's: a valid
+ * STOP drives the outputs to the safe state inside it (safe_state_enter) and waits in the path's STOP slot
+ * for the receiver; FIFO 0 frames go into the path's ring.  Each interrupt empties its 3-deep FIFO
+ * (RM0090 32.7.5) and counts an overrun (FOVRx) as a lost frame.  Without a path (the PIL image)
+ * no filter is active and nothing is received. */
 #include "board.h"
 
 #define TQ_PER_BIT 14u
 #define TS1 11u
 #define TS2 2u
 #define SPINS 200000u
-#define RX_RING 16u /* power of two */
+#define PRIO_ESTOP 1u /* above USART1 (2) and the command FIFO (3) */
+#define PRIO_CMD 3u
 
-static can_frame_t rx_ring[RX_RING];
-static volatile uint32_t rx_head;
-static volatile uint32_t rx_tail;
-static volatile uint32_t rx_dropped;
+static can_rx_path_t *path;
 
 static int wait_msr(uint32_t mask, uint32_t value)
 {
@@ -25,7 +29,26 @@ static int wait_msr(uint32_t mask, uint32_t value)
     return -1;
 }
 
-int bxcan_init(uint32_t pclk1_hz, uint32_t bitrate)
+/* the banks of can_rx_filter_banks into the filter registers (RM0090 32.7.4, 32.9.5) */
+static void set_filters(uint8_t robot)
+{
+    can_rx_bank_t banks[CAN_RX_BANKS];
+    can_rx_filter_banks(robot, banks);
+    CAN_FMR |= CAN_FMR_FINIT;
+    for (unsigned i = 0; i < CAN_RX_BANKS; i++) {
+        uint32_t bit = 1u << i;
+        CAN_FA1R &= ~bit;
+        CAN_FS1R = banks[i].scale32 ? (CAN_FS1R | bit) : (CAN_FS1R & ~bit);
+        CAN_FM1R = banks[i].list_mode ? (CAN_FM1R | bit) : (CAN_FM1R & ~bit);
+        CAN_FFA1R = banks[i].fifo ? (CAN_FFA1R | bit) : (CAN_FFA1R & ~bit);
+        CAN_FR1(i) = banks[i].fr1;
+        CAN_FR2(i) = banks[i].fr2;
+        CAN_FA1R |= bit;
+    }
+    CAN_FMR &= ~CAN_FMR_FINIT;
+}
+
+int bxcan_init(uint32_t pclk1_hz, uint32_t bitrate, can_rx_path_t *rx_path)
 {
     RCC_APB1ENR |= RCC_APB1ENR_CAN1EN;
     gpio_set_af(BOARD_PIN_CAN1_RX, 1);
@@ -40,24 +63,19 @@ int bxcan_init(uint32_t pclk1_hz, uint32_t bitrate)
     CAN_BTR = ((brp - 1u) & 0x3FFu) | ((TS1 - 1u) << CAN_BTR_TS1_POS) | ((TS2 - 1u) << CAN_BTR_TS2_POS) |
               (0u << CAN_BTR_SJW_POS);
 
-    /* filter bank 0: 32-bit mask mode, mask 0 (accept all), FIFO 0 (RM0090 32.7.4) */
-    CAN_FMR |= CAN_FMR_FINIT;
-    CAN_FA1R &= ~1u;
-    CAN_FS1R |= 1u;
-    CAN_FM1R &= ~1u;
-    CAN_FFA1R &= ~1u;
-    CAN_FR1(0) = 0;
-    CAN_FR2(0) = 0;
-    CAN_FA1R |= 1u;
-    CAN_FMR &= ~CAN_FMR_FINIT;
-
-    rx_head = rx_tail = 0;
-    CAN_IER = CAN_IER_FMPIE0;
+    path = rx_path;
+    if (path != NULL) {
+        set_filters(path->robot);
+        CAN_IER = CAN_IER_FMPIE0 | CAN_IER_FOVIE0 | CAN_IER_FMPIE1 | CAN_IER_FOVIE1;
+    }
     CAN_MCR &= ~CAN_MCR_INRQ;
     if (wait_msr(CAN_MSR_INAK, 0) != 0) {
         return -1;
     }
-    nvic_enable(IRQ_CAN1_RX0, 3u);
+    if (path != NULL) {
+        nvic_enable(IRQ_CAN1_RX1, PRIO_ESTOP);
+        nvic_enable(IRQ_CAN1_RX0, PRIO_CMD);
+    }
     return 0;
 }
 
@@ -93,42 +111,55 @@ int bxcan_send(const can_frame_t *f)
     return 0;
 }
 
-void CAN1_RX0_IRQHandler(void)
+/* The output mailbox of a FIFO: 1 and a standard data frame (id, length, bytes), or 0 for an
+ * extended or remote frame (the list filters pass neither; kept as a guard). */
+static int read_mailbox(uint32_t rir, uint32_t rdtr, uint32_t rdlr, uint32_t rdhr, uint32_t *id, uint8_t data[8],
+                        size_t *len)
 {
-    while (CAN_RF0R & CAN_RF0R_FMP0_MASK) {
-        uint32_t rir = CAN_RI0R;
-        uint32_t head = rx_head;
-        if (head - rx_tail < RX_RING && !(rir & CAN_IR_RTR)) {
-            can_frame_t *f = &rx_ring[head & (RX_RING - 1u)];
-            f->extended = (rir & CAN_IR_IDE) ? 1u : 0u;
-            f->id = f->extended ? (rir >> CAN_IR_EXID_POS) : (rir >> CAN_IR_STID_POS);
-            f->len = (uint8_t)(CAN_RDT0R & 0xFu);
-            if (f->len > 8u) {
-                f->len = 8u;
-            }
-            store_le32(CAN_RDL0R, &f->data[0]);
-            store_le32(CAN_RDH0R, &f->data[4]);
-            rx_head = head + 1u;
-        } else {
-            rx_dropped++;
-        }
-        CAN_RF0R |= CAN_RF0R_RFOM0; /* release the FIFO output mailbox */
-    }
-    if (CAN_RF0R & CAN_RF0R_FOVR0) {
-        rx_dropped++;
-        CAN_RF0R = CAN_RF0R_FOVR0; /* rc_w1 */
-    }
-}
-
-int bxcan_receive(can_frame_t *f)
-{
-    uint32_t tail = rx_tail;
-    if (tail == rx_head) {
+    if (rir & (CAN_IR_IDE | CAN_IR_RTR)) {
         return 0;
     }
-    *f = rx_ring[tail & (RX_RING - 1u)];
-    rx_tail = tail + 1u;
+    *id = rir >> CAN_IR_STID_POS;
+    *len = rdtr & 0xFu;
+    if (*len > 8u) {
+        *len = 8u;
+    }
+    store_le32(rdlr, &data[0]);
+    store_le32(rdhr, &data[4]);
     return 1;
 }
 
-uint32_t bxcan_dropped(void) { return rx_dropped; }
+void CAN1_RX0_IRQHandler(void)
+{
+    while (CAN_RF0R & CAN_RF0R_FMP0_MASK) {
+        uint32_t id;
+        uint8_t data[8];
+        size_t len;
+        if (read_mailbox(CAN_RI0R, CAN_RDT0R, CAN_RDL0R, CAN_RDH0R, &id, data, &len)) {
+            (void)can_rx_isr_command(path, id, data, len);
+        }
+        CAN_RF0R = CAN_RF0R_RFOM0; /* release the output mailbox (FOVR0 is rc_w1: left alone) */
+    }
+    if (CAN_RF0R & CAN_RF0R_FOVR0) {
+        can_rx_fifo_overrun(path);
+        CAN_RF0R = CAN_RF0R_FOVR0;
+    }
+}
+
+void CAN1_RX1_IRQHandler(void)
+{
+    while (CAN_RF1R & CAN_RF1R_FMP1_MASK) {
+        uint32_t id;
+        uint8_t data[8];
+        size_t len;
+        int got = read_mailbox(CAN_RI1R, CAN_RDT1R, CAN_RDL1R, CAN_RDH1R, &id, data, &len);
+        CAN_RF1R = CAN_RF1R_RFOM1;
+        if (got && can_rx_isr_estop(path, id, data, len)) {
+            safe_state_enter(SAFE_ESTOP); /* the safe state now, not at the next loop period */
+        }
+    }
+    if (CAN_RF1R & CAN_RF1R_FOVR1) {
+        can_rx_fifo_overrun(path);
+        CAN_RF1R = CAN_RF1R_FOVR1;
+    }
+}

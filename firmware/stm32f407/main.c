@@ -14,10 +14,23 @@
  * Both: the status heartbeat every 100 ms on both links, and the independent watchdog refreshed
  * only after a complete loop.
  *
+ * CAN receive path (can_rx_path.h, bxcan.c): the hardware filters pass only this robot's command
+ * ids and its e-stop ids; a valid STOP drives the outputs safe inside the e-stop FIFO's interrupt
+ * and reaches the receiver at the start of the next loop period, before any queued frame; the
+ * command ring holds everything the bus can carry in a period.  A frame lost to a full ring, a
+ * hardware FIFO overrun or a USART1 overrun sets STATUS fault bit RX_OVERFLOW.
+ *
  * Authenticated mode (-DBUSR_AUTH, the default of busr firmware build): the robot's key
  * (busr_key.c, generated from its key file) is built in; a pair is applied only with its valid
- * AUTH_CMD, a RESET needs its MAC, and the session nonce comes from the RNG (rng.c) at boot and
- * after every accepted AUTH_SYNC; SEC_STATUS goes out with the status heartbeat. */
+ * AUTH_CMD, a RESET needs its MAC; SEC_STATUS goes out with the status heartbeat.  The session
+ * nonce, at boot and after every accepted AUTH_SYNC, is the first 4 bytes of
+ * CMAC(key, boot count || session count || RNG word || 0): the boot count from the flash log
+ * (bootlog.c) never repeats, the session count never repeats within a boot, the RNG (rng.c) makes
+ * the nonce unpredictable.  If the RNG fails, SEC_STATUS says WEAK_NONCE and no session starts
+ * (authenticated commands are refused: NO_SESSION; the RNG is tried again every status period),
+ * unless built with -DBUSR_BENCH_WEAK_NONCE (busr firmware build --bench-weak-nonce, for
+ * emulators and benches only): then the RNG word is replaced by the boot-to-boot variation of
+ * rng_weak_seed in the last word, and the nonce is as unique as the boot count is kept. */
 #include "board.h"
 #include "busr_protocol.h"
 #ifdef BUSR_ONBOARD
@@ -36,7 +49,9 @@
 #ifdef BUSR_AUTH
 extern const uint8_t busr_robot_key[BUSR_KEY_BYTES]; /* busr_key.c, generated from the key file */
 static busr_cmac_key_t key;
-static uint8_t sec_flags; /* BUSR_SEC_WEAK_NONCE once a nonce did not come from the RNG */
+static uint8_t sec_flags; /* BUSR_SEC_WEAK_NONCE while the RNG fails */
+static uint32_t boot_count; /* from the flash log; 0 if it could not be kept */
+static uint32_t sessions;   /* nonces drawn in this boot */
 #define RX_KEY (&key)
 #else
 #define RX_KEY NULL
@@ -45,6 +60,8 @@ static const busr_rx_config_t rx_cfg = {BUSR_ROBOT_ID, BUSR_DEFAULT_TIMEOUT_US, 
                                         BUSR_DEFAULT_WINDOW};
 static busr_rx_state_t rx;
 static busr_serial_deframer_t ser;
+static can_rx_path_t can_path; /* filters, STOP slot and command ring of CAN1 */
+static uint32_t usart_lost;    /* usart1_dropped() at the previous status frame */
 
 /* Around every received frame: the instruction counter (benchmarks/auth_cost.py) counts between. */
 __attribute__((noinline)) void rx_mark_begin(void) { __asm volatile("" ::: "memory"); }
@@ -58,19 +75,41 @@ static void handle_frame(uint32_t now_us, uint32_t id, const uint8_t *data, size
 }
 
 #ifdef BUSR_AUTH
-/* A session nonce: the RNG, or (no RNG) the boot-to-boot variation mixed with the key. */
+static void put_le32(uint8_t *d, uint32_t w)
+{
+    for (unsigned i = 0; i < 4u; i++) {
+        d[i] = (uint8_t)(w >> (8u * i));
+    }
+}
+
+/* A session nonce (see the header); none while the RNG fails, unless a bench build. */
 static void new_session(void)
 {
-    uint32_t nonce;
-    if (rng_read(&nonce) != 0) {
-        uint8_t seed[16];
-        uint8_t mac[16];
-        rng_weak_seed(seed);
-        busr_cmac(&key, seed, sizeof seed, mac);
-        nonce = (uint32_t)mac[0] | ((uint32_t)mac[1] << 8) | ((uint32_t)mac[2] << 16) | ((uint32_t)mac[3] << 24);
+    uint32_t word = 0u;
+    uint32_t variation = 0u;
+    if (rng_read(&word) != 0) {
         sec_flags |= BUSR_SEC_WEAK_NONCE;
+#ifndef BUSR_BENCH_WEAK_NONCE
+        return; /* no session: a predictable nonce would let recorded traffic replay */
+#else
+        uint8_t seed[16];
+        rng_weak_seed(seed);
+        for (unsigned i = 0; i < 16u; i++) {
+            variation ^= (uint32_t)seed[i] << (8u * (i % 4u));
+        }
+#endif
+    } else {
+        sec_flags &= (uint8_t)~BUSR_SEC_WEAK_NONCE;
     }
-    busr_rx_session(&rx, nonce);
+    uint8_t msg[16];
+    uint8_t mac[16];
+    put_le32(&msg[0], boot_count);
+    put_le32(&msg[4], ++sessions);
+    put_le32(&msg[8], word);
+    put_le32(&msg[12], variation);
+    busr_cmac(&key, msg, sizeof msg, mac);
+    busr_rx_session(&rx, (uint32_t)mac[0] | ((uint32_t)mac[1] << 8) | ((uint32_t)mac[2] << 16) |
+                             ((uint32_t)mac[3] << 24));
 }
 #endif
 
@@ -97,6 +136,16 @@ static void send_status(void)
     st.fault = (st.fault & ~(uint32_t)BUSR_FAULT_TIMEOUT) | (wd == BUSR_WD_EXPIRED ? BUSR_FAULT_TIMEOUT : 0u);
     (void)busr_status_encode(&st, BUSR_ROBOT_ID, (uint8_t)raw.counter, f.data);
 #endif
+    uint32_t lost = usart1_dropped();
+    if (can_rx_overflowed(&can_path) || lost != usart_lost) { /* frames lost since the last status */
+        busr_status_t st;
+        busr_status_raw_t raw;
+        busr_status_decode(f.data, &st);
+        busr_status_unpack(f.data, &raw);
+        st.fault |= BUSR_FAULT_RX_OVERFLOW;
+        (void)busr_status_encode(&st, BUSR_ROBOT_ID, (uint8_t)raw.counter, f.data);
+        usart_lost = lost;
+    }
     send_both(&f);
 #ifdef BUSR_AUTH
     can_frame_t s = {busr_sec_status_can_id(BUSR_ROBOT_ID), 0u, BUSR_DLC, {0}};
@@ -115,8 +164,12 @@ static void apply_outputs(int live)
     int32_t thrust[4];
     int32_t servo[4];
     busr_rx_output(&rx, thrust, servo);
-    pwm_apply_codes(thrust, servo);
-    safe_state_clear();
+    irq_disable(); /* a STOP the interrupt took meanwhile keeps the safe state */
+    if (!can_path.stop_pending) {
+        pwm_apply_codes(thrust, servo);
+        safe_state_clear();
+    }
+    irq_enable();
 }
 #endif
 
@@ -126,8 +179,14 @@ int main(void)
     clocks_init(&clk);
     pwm_init(clk.tim_apb1_hz);
     safe_state_enter(iwdg_caused_reset() ? SAFE_FAULT : SAFE_BOOT);
+#ifdef BUSR_AUTH
+    if (bootlog_next(&boot_count) != 0) { /* before the watchdog: an erase may take seconds */
+        boot_count = 0u;
+    }
+#endif
     usart1_init(clk.pclk2_hz, BUSR_SERIAL_BAUD);
-    int can_ok = bxcan_init(clk.pclk1_hz, BUSR_CAN_BITRATE) == 0;
+    can_rx_path_init(&can_path, BUSR_ROBOT_ID);
+    int can_ok = bxcan_init(clk.pclk1_hz, BUSR_CAN_BITRATE, &can_path) == 0;
     busr_rx_init(&rx);
     busr_serial_init(&ser);
 #ifdef BUSR_AUTH
@@ -140,7 +199,7 @@ int main(void)
     iwdg_start(IWDG_TIMEOUT_MS);
     irq_enable();
 #ifdef BUSR_AUTH
-    new_session(); /* after the SysTick runs: its phase feeds the RNG-less fallback */
+    new_session(); /* after the SysTick runs: its phase feeds the bench build's RNG-less variation */
 #endif
 
     uint32_t last = systick_ticks();
@@ -152,6 +211,13 @@ int main(void)
         }
         last = now;
         uint32_t now_us = now * US_PER_TICK;
+        can_rx_frame_t f;
+        irq_disable();
+        int stop = can_rx_take_stop(&can_path, &f);
+        irq_enable();
+        if (stop) { /* the STOP first: latched before any queued frame */
+            handle_frame(now_us, f.id, f.data, f.len);
+        }
         for (int byte = usart1_read(); byte >= 0; byte = usart1_read()) {
             if (busr_serial_feed(&ser, (uint8_t)byte) == BUSR_SER_FRAME) {
                 handle_frame(now_us, ser.can_id, ser.data, ser.len);
@@ -160,20 +226,18 @@ int main(void)
             onboard_feed((uint8_t)byte, now);
 #endif
         }
-        can_frame_t f;
-        while (can_ok && bxcan_receive(&f)) {
-            if (!f.extended) {
-                handle_frame(now_us, f.id, f.data, f.len);
-            }
+        while (can_ok && can_rx_pop(&can_path, &f)) {
+            handle_frame(now_us, f.id, f.data, f.len);
         }
 #ifdef BUSR_ONBOARD
         (void)busr_rx_poll(&rx, &rx_cfg, now_us); /* command pairs are counted, not applied */
-        onboard_tick(now, rx.estop);
+        onboard_tick(now, rx.estop || can_path.stop_pending);
 #else
         apply_outputs(busr_rx_poll(&rx, &rx_cfg, now_us));
 #endif
 #ifdef BUSR_AUTH
-        if (rx.session == 0u) { /* an AUTH_SYNC ended the session */
+        /* an AUTH_SYNC ended the session, or the RNG failed: try again (a failing RNG once a status period) */
+        if (rx.session == 0u && (!(sec_flags & BUSR_SEC_WEAK_NONCE) || now % STATUS_TICKS == 0u)) {
             new_session();
         }
 #endif

@@ -23,7 +23,7 @@ int main(void)
     pwm_init(clk.tim_apb1_hz);
     safe_state_enter(SAFE_BOOT);
     usart1_init(clk.pclk2_hz, BUSR_SERIAL_BAUD);
-    (void)bxcan_init(clk.pclk1_hz, BUSR_CAN_BITRATE);
+    (void)bxcan_init(clk.pclk1_hz, BUSR_CAN_BITRATE, NULL); /* transmit only */
     irq_enable();
     const pil_transport_t t = {uart_read, uart_write, 0, "stm32f407", 0};
     int code = pil_serve(&t);

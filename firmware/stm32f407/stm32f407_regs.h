@@ -24,6 +24,20 @@
 #define FLASH_ACR_PRFTEN (1u << 8)
 #define FLASH_ACR_ICEN (1u << 9)
 #define FLASH_ACR_DCEN (1u << 10)
+#define FLASH_ACR_DCRST (1u << 12)
+#define FLASH_KEYR REG32(FLASH_R_BASE + 0x04u)
+#define FLASH_SR REG32(FLASH_R_BASE + 0x0Cu)
+#define FLASH_CR REG32(FLASH_R_BASE + 0x10u)
+#define FLASH_KEY1 0x45670123u /* 3.6.1: unlock sequence of FLASH_CR */
+#define FLASH_KEY2 0xCDEF89ABu
+#define FLASH_SR_ERRORS 0xF2u  /* OPERR, WRPERR, PGAERR, PGPERR, PGSERR (rc_w1) */
+#define FLASH_SR_BSY (1u << 16)
+#define FLASH_CR_PG (1u << 0)
+#define FLASH_CR_SER (1u << 1)
+#define FLASH_CR_SNB_POS 3u
+#define FLASH_CR_PSIZE_X32 (2u << 8) /* 32-bit parallelism: 2.7..3.6 V */
+#define FLASH_CR_STRT (1u << 16)
+#define FLASH_CR_LOCK (1u << 31)
 
 /* ---- PWR (RM0090 5.4) ---------------------------------------------------------------- */
 #define PWR_BASE 0x40007000u
@@ -157,6 +171,7 @@
 #define CAN_MSR REG32(CAN1_BASE + 0x004u)
 #define CAN_TSR REG32(CAN1_BASE + 0x008u)
 #define CAN_RF0R REG32(CAN1_BASE + 0x00Cu)
+#define CAN_RF1R REG32(CAN1_BASE + 0x010u)
 #define CAN_IER REG32(CAN1_BASE + 0x014u)
 #define CAN_ESR REG32(CAN1_BASE + 0x018u)
 #define CAN_BTR REG32(CAN1_BASE + 0x01Cu)
@@ -168,6 +183,10 @@
 #define CAN_RDT0R REG32(CAN1_BASE + 0x1B4u)
 #define CAN_RDL0R REG32(CAN1_BASE + 0x1B8u)
 #define CAN_RDH0R REG32(CAN1_BASE + 0x1BCu)
+#define CAN_RI1R REG32(CAN1_BASE + 0x1C0u)
+#define CAN_RDT1R REG32(CAN1_BASE + 0x1C4u)
+#define CAN_RDL1R REG32(CAN1_BASE + 0x1C8u)
+#define CAN_RDH1R REG32(CAN1_BASE + 0x1CCu)
 #define CAN_FMR REG32(CAN1_BASE + 0x200u)
 #define CAN_FM1R REG32(CAN1_BASE + 0x204u)
 #define CAN_FS1R REG32(CAN1_BASE + 0x20Cu)
@@ -185,8 +204,14 @@
 #define CAN_TSR_CODE_POS 24u
 #define CAN_RF0R_FMP0_MASK 3u
 #define CAN_IER_FMPIE0 (1u << 1)
+#define CAN_IER_FOVIE0 (1u << 3)
+#define CAN_IER_FMPIE1 (1u << 4)
+#define CAN_IER_FOVIE1 (1u << 6)
 #define CAN_RF0R_FOVR0 (1u << 4)
 #define CAN_RF0R_RFOM0 (1u << 5)
+#define CAN_RF1R_FMP1_MASK 3u
+#define CAN_RF1R_FOVR1 (1u << 4)
+#define CAN_RF1R_RFOM1 (1u << 5)
 #define CAN_TIR_TXRQ (1u << 0)
 #define CAN_IR_RTR (1u << 1)
 #define CAN_IR_IDE (1u << 2)
@@ -217,6 +242,7 @@
 
 /* IRQ numbers (RM0090 12.2, table 61) */
 #define IRQ_CAN1_RX0 20u
+#define IRQ_CAN1_RX1 21u
 #define IRQ_USART1 37u
 
 #endif

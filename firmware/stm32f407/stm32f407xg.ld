@@ -1,4 +1,5 @@
-/* STM32F407xG (the ZGT6 and the VG) and the F405RG of the emulation: 1 MiB flash, 128 KiB SRAM
+/* STM32F407xG (the ZGT6 and the VG) and the F405RG of the emulation: 1 MiB flash (the last two
+ * 128 KiB sectors are the boot counter's log, never code), 128 KiB SRAM
  * (SRAM1 112 KiB + SRAM2 16 KiB, contiguous) and 64 KiB core-coupled memory (RM0090 2.3).  The
  * stack sits at the top of SRAM (QEMU's netduinoplus2 maps no CCM); .ccmram is available for
  * data the DMA never touches. */
@@ -6,7 +7,7 @@ ENTRY(Reset_Handler)
 
 MEMORY
 {
-  FLASH (rx)  : ORIGIN = 0x08000000, LENGTH = 1024K
+  FLASH (rx)  : ORIGIN = 0x08000000, LENGTH = 768K  /* sectors 0..9; 10 and 11: the boot log (bootlog.c) */
   SRAM  (rwx) : ORIGIN = 0x20000000, LENGTH = 128K
   CCM   (rw)  : ORIGIN = 0x10000000, LENGTH = 64K
 }

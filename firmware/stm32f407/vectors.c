@@ -8,6 +8,7 @@ extern uint32_t _estack;
 void Reset_Handler(void);
 void USART1_IRQHandler(void);
 void CAN1_RX0_IRQHandler(void);
+void CAN1_RX1_IRQHandler(void);
 void SysTick_Handler(void);
 
 #define N_IRQ 82u
@@ -50,7 +51,7 @@ __attribute__((section(".isr_vector"), used)) static const vector_t vector_table
     /* IRQ  0 */ D, D, D, D, D, D,
     /* IRQ  6 */ D, D, D, D, D, D,
     /* IRQ 12 */ D, D, D, D, D, D,
-    /* IRQ 18 */ D, D, CAN1_RX0_IRQHandler, D, D, D,
+    /* IRQ 18 */ D, D, CAN1_RX0_IRQHandler, CAN1_RX1_IRQHandler, D, D,
     /* IRQ 24 */ D, D, D, D, D, D,
     /* IRQ 30 */ D, D, D, D, D, D,
     /* IRQ 36 */ D, USART1_IRQHandler, D, D, D, D,
