@@ -35,6 +35,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 from target_cost import _PC, monitor_logging, symbols  # noqa: E402
 
 from bus.can_bus import BusOptions  # noqa: E402
+from bus.can_timing import WORST_FRAME_BITS, frame_bits  # noqa: E402
 from bus.stream import run_stream  # noqa: E402
 from busr.numeric import make_backend  # noqa: E402
 from busr.protocol import codec, secoc, spec  # noqa: E402
@@ -52,36 +53,6 @@ VERIFY_MIN = 10_000  # instructions: a frame above ran the AES-CMAC (plain frame
 
 
 # ------------------------------------------------------------------------------------ bus load
-
-
-def can_crc15(bits: list[int]) -> int:
-    crc = 0
-    for b in bits:
-        top = ((crc >> 14) & 1) ^ b
-        crc = (crc << 1) & 0x7FFF
-        if top:
-            crc ^= 0x4599
-    return crc
-
-
-def frame_bits(can_id: int, data: bytes) -> int:
-    """Bits a classic CAN 2.0A data frame takes on the wire, with its real stuff bits and the
-    3-bit intermission."""
-    bits = [0]  # SOF
-    bits += [(can_id >> (10 - i)) & 1 for i in range(11)] + [0, 0, 0]  # id, RTR, IDE, r0
-    bits += [(len(data) >> (3 - i)) & 1 for i in range(4)]
-    for byte in data:
-        bits += [(byte >> (7 - i)) & 1 for i in range(8)]
-    crc = can_crc15(bits)
-    bits += [(crc >> (14 - i)) & 1 for i in range(15)]
-    stuffed, run, last = 0, 0, None
-    for b in bits:  # a stuff bit after five equal bits; it counts in the next run
-        run = run + 1 if b == last else 1
-        last = b
-        if run == 5:
-            stuffed += 1
-            last, run = 1 - b, 1
-    return len(bits) + stuffed + 1 + 2 + 7 + 3  # CRC delimiter, ACK slot + delimiter, EOF, IFS
 
 
 def bus_load(seconds: float = 2.0) -> dict:
@@ -113,7 +84,7 @@ def bus_load(seconds: float = 2.0) -> dict:
             }
         status = [frame_bits(m.can_id(1), bytes(8)) for m in (spec.STATUS, spec.SEC_STATUS)]
         out["mcu_status_bits_per_robot_per_s"] = status[0] * 10 + status[1] * 10  # both at 10 Hz
-        out["worst_case_frame_bits"] = 135  # 8 data bytes, every stuff bit possible
+        out["worst_case_frame_bits"] = WORST_FRAME_BITS
     return out
 
 
@@ -152,7 +123,7 @@ def _statuses(stream: SocketStream, d: Deframer, seconds: float) -> list[tuple[i
 
 def measure(plain: bool, steps: int, tmp: Path) -> dict:
     name = "plain" if plain else "authenticated"
-    fw = build_firmware("stm32f407", "f32", tmp / name, plain=plain)
+    fw = build_firmware("stm32f407", "f32", tmp / name, plain=plain, bench_weak_nonce=not plain)  # no RNG
     key = None if plain else load_keys(fw.key_file).for_robot(ROBOT)
     log, sock = tmp / f"exec-{name}.log", tmp / f"monitor-{name}.sock"
     port = free_port()

@@ -15,7 +15,9 @@ What goes into each image is ``pil.project``'s description, shared with ``busr f
 The deployment images authenticate commands (``-DBUSR_AUTH``): the robot's key goes into
 ``gen/busr_key.c`` from its key file (``key_file``), or, without one, from a fresh key file
 ``robot-N.keys`` written into the output folder (mode 0600) for the host to use; ``plain`` builds
-the E2E-only images for bench work.  The PIL image never holds a key.
+the E2E-only images for bench work.  The PIL image never holds a key.  ``bench_weak_nonce``
+(``-DBUSR_BENCH_WEAK_NONCE``, emulators and benches only) lets an authenticated node start sessions
+without a working RNG (by default it reports WEAK_NONCE and refuses authenticated commands).
 """
 
 from __future__ import annotations
@@ -80,6 +82,7 @@ class FirmwareBuild:
     config_robots: list[int] = field(default_factory=list)  # robots whose parameters are built in
     authenticated: bool = False  # the deployment images require authenticated commands
     key_file: str = ""  # where the built-in key came from (the key itself is not in the report)
+    bench_weak_nonce: bool = False  # sessions without a working RNG (emulators, benches)
 
     def image(self, name: str) -> Path:
         return Path(self.images[name].path)
@@ -92,6 +95,8 @@ class FirmwareBuild:
         lines = [f"busr firmware: {self.target}{board} {self.numeric} -> {self.out}"]
         if self.authenticated:
             lines.append(f"  robot {self.robot_id}, authenticated commands, key from {self.key_file}")
+            if self.bench_weak_nonce:
+                lines.append("  bench build: sessions start without a working RNG (emulators only)")
         else:
             lines.append(f"  robot {self.robot_id}, plain E2E commands (no authentication: bench work only)")
         for name, im in self.images.items():
@@ -121,6 +126,7 @@ def build_firmware(
     robot_id: int | None = None,
     key_file: Path | None = None,
     plain: bool = False,
+    bench_weak_nonce: bool = False,
     perturb: dict[str, int] | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> FirmwareBuild:
@@ -132,6 +138,8 @@ def build_firmware(
     linked image."""
     if plain and key_file is not None:
         raise ConfigError("key: --plain builds without authentication, give no key file")
+    if plain and bench_weak_nonce:
+        raise ConfigError("bench-weak-nonce: a --plain build has no session nonce")
     proj = make_project(
         target,
         numeric,
@@ -186,9 +194,9 @@ def build_firmware(
     images: dict[str, Image] = {}
     for spec in proj.images:
         if key_source and spec.name != "pil":  # the deployment images check every command's MAC
-            spec = replace(
-                spec, units=(*spec.units, Unit("gen", "busr_key.c")), defines=(*spec.defines, "BUSR_AUTH")
-            )
+            auth = ("BUSR_AUTH", "BUSR_BENCH_WEAK_NONCE") if bench_weak_nonce else ("BUSR_AUTH",)
+            units = (*spec.units, Unit("gen", "busr_key.c"))
+            spec = replace(spec, units=units, defines=(*spec.defines, *auth))
         objects = [
             compile_unit(u, obj / spec.name, spec.defines) for u in spec.units
         ] + common  # as CMake links
@@ -218,6 +226,7 @@ def build_firmware(
         list(proj.config_robots),
         bool(key_source),
         key_source,
+        bool(key_source) and bench_weak_nonce,
     )
     (out / "build.json").write_text(json.dumps(result.to_dict(), indent=2) + "\n", encoding="utf-8")
     return result

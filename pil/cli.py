@@ -54,6 +54,13 @@ def register(subparsers: Any) -> None:
     auth.add_argument(
         "--plain", action="store_true", help="no authentication, E2E only (bench work; not for deployment)"
     )
+    b.add_argument(
+        "--bench-weak-nonce",
+        action="store_true",
+        help="for emulators and benches only (QEMU models no RNG): start authenticated sessions even when "
+        "the RNG fails, with a nonce from the boot counter and boot-to-boot timing that can repeat across "
+        "power cycles; by default such a node reports WEAK_NONCE and refuses authenticated commands",
+    )
     b.set_defaults(handler=build_main)
 
     e = fw_sub.add_parser(
@@ -171,7 +178,7 @@ def build_main(args: argparse.Namespace) -> int:
         try:
             fw = _build(
                 args.target, args.numeric, Path(args.out), config, board=args.board, robot_id=args.robot,
-                key_file=key_file, plain=args.plain,
+                key_file=key_file, plain=args.plain, bench_weak_nonce=args.bench_weak_nonce,
             )  # fmt: skip
         except (ToolchainMissingError, BuildError) as e:
             return _environment_error(e)

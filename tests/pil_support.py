@@ -24,17 +24,23 @@ def need_toolchain(target: str) -> None:
 
 
 def firmware(
-    target: str, numeric: str, root: Path, extra: tuple[str, ...] = (), plain: bool = False
+    target: str,
+    numeric: str,
+    root: Path,
+    extra: tuple[str, ...] = (),
+    plain: bool = False,
+    bench: bool = False,
 ) -> FirmwareBuild:
     """The firmware of (target, numeric) for the straight scenario, built once per session; the
-    deployment images authenticated (a key file in the build folder) unless ``plain``."""
+    deployment images authenticated (a key file in the build folder) unless ``plain``; ``bench``:
+    sessions without a working RNG (``--bench-weak-nonce``: QEMU models no RNG)."""
     need_toolchain(target)
-    key = (target, numeric, extra, plain)
+    key = (target, numeric, extra, plain, bench)
     if key not in _builds:
-        out = root / "-".join(
-            (target, numeric, *(e.strip("-") for e in extra), *(("plain",) if plain else ()))
-        )
+        tags = (*(("plain",) if plain else ()), *(("bench",) if bench else ()))
+        out = root / "-".join((target, numeric, *(e.strip("-") for e in extra), *tags))
         _builds[key] = build_firmware(
-            target, numeric, out, scenario_path("straight"), extra_cflags=extra, plain=plain
-        )
+            target, numeric, out, scenario_path("straight"), extra_cflags=extra, plain=plain,
+            bench_weak_nonce=bench,
+        )  # fmt: skip
     return _builds[key]

@@ -90,8 +90,8 @@ def booted(fw, tmp_path: Path, name: str):
 
 
 def test_node_verifies_authenticated_pairs_over_serial_and_its_watchdog_expires(tmp_path: Path) -> None:
-    fw = firmware("stm32f407", "f32", tmp_path)
-    assert fw.authenticated and fw.robot_id == ROBOT
+    fw = firmware("stm32f407", "f32", tmp_path, bench=True)  # QEMU models no RNG: the bench build
+    assert fw.authenticated and fw.bench_weak_nonce and fw.robot_id == ROBOT
     key = load_keys(fw.key_file).for_robot(ROBOT)
     other = bytes(b ^ 0x5A for b in key)
     with booted(fw, tmp_path, "first") as node:
