@@ -34,6 +34,7 @@
 #define BUSR_FAULT_TIMEOUT 2u
 #define BUSR_FAULT_REJECTED 4u
 #define BUSR_FAULT_DROPPED 8u
+#define BUSR_FAULT_RX_OVERFLOW 16u /* set by the firmware's receive path */
 
 /* The frame as a little-endian 64-bit integer (signal = (u >> start) & mask). */
 uint64_t busr_frame_u64(const uint8_t data[BUSR_DLC]);
