@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -121,3 +122,28 @@ def test_deployment_images_authenticate_by_default_and_plain_is_explicit(tmp_pat
     assert plain.images["fw"].flash < fw.images["fw"].flash
     with pytest.raises(ConfigError, match="^key: "):
         build_firmware("stm32f407", "f32", tmp_path / "both", key_file=keys, plain=True)
+
+
+def _defined(fw, image: str) -> set[str]:
+    nm = toolchain.require(fw.target).size.replace("-size", "-nm")
+    out = subprocess.run(
+        [nm, "--defined-only", str(fw.image(image))], capture_output=True, text=True, check=True
+    )
+    return {line.split()[-1] for line in out.stdout.splitlines() if line.strip()}
+
+
+def test_bench_weak_nonce_is_an_explicit_build_option(root: Path, tmp_path: Path, capsys) -> None:
+    default = firmware("stm32f407", "f32", root)
+    bench = firmware("stm32f407", "f32", root, bench=True)
+    assert not default.bench_weak_nonce and bench.bench_weak_nonce and bench.authenticated
+    assert "bench build" in bench.report() and "bench build" not in default.report()
+    assert json.loads((Path(bench.out) / "build.json").read_text())["bench_weak_nonce"] is True
+    # only the bench build links the RNG-less variation into the command node; both keep the boot count
+    assert "rng_weak_seed" in _defined(bench, "fw") and "rng_weak_seed" not in _defined(default, "fw")
+    assert "bootlog_next" in _defined(default, "fw") and "can_rx_isr_estop" in _defined(default, "fw")
+    with pytest.raises(ConfigError, match="^bench-weak-nonce: "):
+        build_firmware("stm32f407", "f32", tmp_path / "x", plain=True, bench_weak_nonce=True)
+    with pytest.raises(SystemExit):
+        _parse(["firmware", "build", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "--bench-weak-nonce" in text and "for emulators and benches only" in text
