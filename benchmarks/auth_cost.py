@@ -134,11 +134,17 @@ def measure(plain: bool, steps: int, tmp: Path) -> dict:
     )  # fmt: skip
     try:
         stream, d = SocketStream(port, 30.0), Deframer()
+        sec_id = spec.SEC_STATUS.can_id(ROBOT)
         seen = _statuses(stream, d, 0.5)
+        end = time.monotonic() + 30.0  # a slow start (-singlestep on a loaded host): wait for a SEC_STATUS
+        while key is not None and not any(i == sec_id for i, _ in seen) and time.monotonic() < end:
+            seen += _statuses(stream, d, 0.2)
         host = None
         if key is not None:
             host = secoc.HostSession(key, ROBOT)
-            sec = [codec.decode(spec.SEC_STATUS, x) for i, x in seen if i == spec.SEC_STATUS.can_id(ROBOT)]
+            sec = [codec.decode(spec.SEC_STATUS, x) for i, x in seen if i == sec_id]
+            if not sec:
+                raise RuntimeError("the authenticated node sent no SEC_STATUS within 30 s")
             host.adopt(int(sec[-1]["nonce"]))
         with monitor_logging(sock):
             for k in range(1, steps + 1):
