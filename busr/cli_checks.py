@@ -130,10 +130,12 @@ def output_file(
 
 
 @_os_errors_named
-def output_dir(path: str | None, option: str) -> None:
+def output_dir(path: str | None, option: str, *, parents: bool = False) -> None:
     """A folder the command writes into: an existing folder one can write in, or a new one (the
     command creates it) inside an existing, writable folder.  Missing parents are an error, not
-    created: a mistyped path costs a second, not a tree of folders somewhere."""
+    created: a mistyped path costs a second, not a tree of folders somewhere.  ``parents``: the
+    command creates missing parents too (build folders such as ``build/f32``); the nearest
+    existing ancestor must then be a writable folder."""
     if path is None:
         return
     if not path.strip() or path == STDOUT:
@@ -147,6 +149,9 @@ def output_dir(path: str | None, option: str) -> None:
         _writable_folder(p, option, "give another folder")
         return
     parent = p.absolute().parent
+    if parents:
+        while not parent.exists() and parent != parent.parent:
+            parent = parent.parent
     if parent.exists() and not parent.is_dir():
         raise ConfigError(f"{option}: {parent} is a file, so {p} cannot be created; give another folder")
     _writable_folder(parent, option, "give another folder")

@@ -12,23 +12,32 @@ Output folder: ``gen/`` (generated controller + busr_config + protocol + PIL glu
              ``busr-jetson`` (static Linux program: ``--pil`` or the deployment links).
 What goes into each image is ``pil.project``'s description, shared with ``busr firmware export``.
 
-The deployment images authenticate commands (``-DBUSR_AUTH``): the robot's key goes into
-``gen/busr_key.c`` from its key file (``key_file``), or, without one, from a fresh key file
-``robot-N.keys`` written into the output folder (mode 0600) for the host to use; ``plain`` builds
-the E2E-only images for bench work.  The PIL image never holds a key.
+The deployment images authenticate commands (``-DBUSR_AUTH``): the robot's key comes from its key
+file (``key_file``), or, without one, from the key file ``robot-N.keys`` beside the output folder
+(in its parent; created with mode 0600 for the host to use when it does not exist yet), never
+inside it; ``plain`` builds the E2E-only images for bench work.  The PIL image never holds a key.
+Every file that holds the key is written mode 0600 and never readable by others on the way: the
+key's C file and object are made in a private (0700) folder and removed after the link, and the
+images that link them (``.elf``, ``.bin``, ``.hex``) are linked there, made 0600 (``busr-jetson``:
+0700, runnable by its owner) and only then moved into the output folder.  The stm32f407 images get
+``.bin`` (the flash content from 0x08000000) and ``.hex`` beside their ``.elf``, as an exported
+project's build does.
 """
 
 from __future__ import annotations
 
 import json
+import os
+import shutil
 import subprocess
+import tempfile
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 from busr.params import ConfigError
 from busr.protocol.keys import load_keys, new_keys
-from pil.project import FIRMWARE_DIR, MAX_ROBOTS, Unit, make_project
+from pil.project import FIRMWARE_DIR, MAX_ROBOTS, Project, Unit, make_project
 from pil.size_report import (
     EXCEPTION_FRAME,
     FLASH_BYTES,
@@ -41,7 +50,7 @@ from pil.size_report import (
     report_lines,
     stm32_image,
 )
-from pil.toolchain import require
+from pil.toolchain import Tools, require
 
 ANALYSIS_FLAGS = ("-fstack-usage", "-fcallgraph-info=su", "-ffunction-sections", "-fdata-sections", "-g")
 STM32_LINK = ("-nostartfiles", "--specs=nano.specs", "-Wl,--gc-sections", "-Wl,--fatal-warnings")
@@ -149,19 +158,64 @@ def build_firmware(
         d.mkdir(parents=True, exist_ok=True)
     for name, text in proj.generated.items():
         (gen / name).write_bytes(text.encode("utf-8"))
+    _remove_stale_key_files(out)
     key_source = ""
+    secret: Path | None = None  # the private folder of the key's C file, object and images
     if not plain and (proj.mcu or key_file is not None):  # a Jetson signs only with a given key
         if key_file is None:
-            key_file = out / f"robot-{proj.robot_id}.keys"
+            key_file = default_key_file(out, proj.robot_id)
             if not key_file.exists():
                 new_keys(key_file, [proj.robot_id])
         keys = load_keys(str(key_file))
-        (gen / "busr_key.c").write_text(
-            _key_source(keys.for_robot(proj.robot_id), proj.robot_id), encoding="utf-8"
-        )
-        (gen / "busr_key.c").chmod(0o600)
+        secret = Path(tempfile.mkdtemp(prefix=".busr-key-", dir=out))  # mode 0700
+        _write_private(secret / KEY_SOURCE, _key_source(keys.for_robot(proj.robot_id), proj.robot_id))
         key_source = str(key_file)
-    roots = {"gen": gen, "fw": FIRMWARE_DIR}
+    try:
+        return _compile_and_link(
+            target, proj, out, tools, secret, key_source, extra_cflags, max_robots, progress
+        )
+    finally:
+        if secret is not None:
+            shutil.rmtree(secret, ignore_errors=True)
+
+
+KEY_SOURCE = "busr_key.c"
+
+
+def default_key_file(out: Path, robot: int) -> Path:
+    """Where a build without ``--key`` keeps robot ``robot``'s key: beside the build folder, so
+    that copying or sharing the folder never carries the key, and builds of one robot in one place
+    (``build/f32``, ``build/fixed``) share it."""
+    return out.resolve().parent / f"robot-{robot}.keys"
+
+
+def _write_private(path: Path, text: str) -> None:
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w", encoding="utf-8") as f:
+        f.write(text)
+
+
+def _remove_stale_key_files(out: Path) -> None:
+    """Key copies an earlier build (of an older busr) left in the folder: its key C file and objects."""
+    for stale in (out / "gen" / KEY_SOURCE, *(out / "obj").glob("*/busr_key.*")):
+        stale.unlink(missing_ok=True)
+
+
+def _compile_and_link(
+    target: str,
+    proj: Project,
+    out: Path,
+    tools: Tools,
+    secret: Path | None,
+    key_source: str,
+    extra_cflags: tuple[str, ...],
+    max_robots: int,
+    progress: Callable[[str], None] | None,
+) -> FirmwareBuild:
+    """Compile and link every image of ``proj`` into ``out``; the keyed ones (when ``secret``, the
+    private folder holding the key's C file, is given) through ``secret``."""
+    gen, obj = out / "gen", out / "obj"
+    roots = {"gen": gen, "fw": FIRMWARE_DIR, "secret": secret or out}
 
     def src(u: Unit) -> Path:
         return roots[u.root] / u.path
@@ -185,21 +239,34 @@ def build_firmware(
     common = [compile_unit(u, obj) for u in proj.common]
     images: dict[str, Image] = {}
     for spec in proj.images:
-        if key_source and spec.name != "pil":  # the deployment images check every command's MAC
-            spec = replace(
-                spec, units=(*spec.units, Unit("gen", "busr_key.c")), defines=(*spec.defines, "BUSR_AUTH")
-            )
+        keyed = secret is not None and spec.name != "pil"  # the deployment images check every MAC
+        if keyed:
+            spec = replace(spec, defines=(*spec.defines, "BUSR_AUTH"))
         objects = [
             compile_unit(u, obj / spec.name, spec.defines) for u in spec.units
         ] + common  # as CMake links
+        if keyed:
+            assert secret is not None
+            objects.append(compile_unit(Unit("secret", KEY_SOURCE), secret / spec.name, spec.defines))
         exe = out / spec.file
+        made = (secret if keyed else out) / spec.file  # a keyed image is linked in the private folder
         if proj.mcu:
             assert proj.linker_script is not None
             link = [*proj.tgt.arch_flags, "-T", str(FIRMWARE_DIR / proj.linker_script), *STM32_LINK]
             link.append(f"-Wl,-Map={exe.with_suffix('.map')}")
         else:
             link = [*proj.tgt.arch_flags, *LINUX_LINK]
-        run([tools.cc, *link, *map(str, objects), "-lm", "-o", str(exe)])
+        run([tools.cc, *link, *map(str, objects), "-lm", "-o", str(made)])
+        outputs = [made]
+        if proj.mcu:  # the raw flash image and Intel hex, as the exported project's build writes
+            objcopy = _objcopy(tools.size)
+            for fmt, suffix in (("binary", ".bin"), ("ihex", ".hex")):
+                _run([objcopy, "-O", fmt, str(made), str(made.with_suffix(suffix))])
+                outputs.append(made.with_suffix(suffix))
+        if keyed:
+            for f in outputs:  # in the 0700 folder, then moved: never readable by others
+                f.chmod(0o600 if proj.mcu else 0o700)  # a Linux program stays runnable by its owner
+                os.replace(f, out / f.name)
         sections = parse_sections(_run([tools.size, "-A", str(exe)]))
         ci = call_graph_files(objects)
         images[spec.name] = stm32_image(exe, sections, ci) if proj.mcu else linux_image(exe, sections, ci)
@@ -221,6 +288,11 @@ def build_firmware(
     )
     (out / "build.json").write_text(json.dumps(result.to_dict(), indent=2) + "\n", encoding="utf-8")
     return result
+
+
+def _objcopy(size: str) -> str:
+    """The toolchain's objcopy, beside its size tool."""
+    return size.removesuffix("size") + "objcopy"
 
 
 def _key_source(key: bytes, robot: int) -> str:

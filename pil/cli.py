@@ -36,12 +36,16 @@ def register(subparsers: Any) -> None:
         description=(
             "Generate the controller and protocol C for the target, cross-compile the firmware with "
             "the numeric contract's flags and -Wall -Wextra -Werror, and print the size report "
-            "(flash, RAM) and the deepest stack (-fstack-usage call graph)."
+            "(flash, RAM) and the deepest stack (-fstack-usage call graph).  stm32f407: .elf, .bin "
+            "and .hex of each image.  The deployment images hold the robot's key: every output "
+            "file that holds it (the images' .elf, .bin, .hex) is written mode 0600 (busr-jetson "
+            "0700: owner only), and the key's C source and object are not kept.  No key file is "
+            "written into --out."
         ),
     )
     _common(b)
     _board(b)
-    b.add_argument("--out", required=True, metavar="DIR", help="build folder (created)")
+    b.add_argument("--out", required=True, metavar="DIR", help="build folder (created, with its parents)")
     b.add_argument("--json", metavar="FILE", help="write the report as JSON (- for stdout)")
     b.add_argument("--robot", type=int, default=1, help="robot id of the deployment images (default 1)")
     auth = b.add_mutually_exclusive_group()
@@ -49,7 +53,8 @@ def register(subparsers: Any) -> None:
         "--key",
         metavar="FILE",
         help="key file (busr keys new) holding the robot's key, built into the deployment images, "
-        "which then accept authenticated commands only; default: a new key file robot-N.keys in --out",
+        "which then accept authenticated commands only (those images are written mode 0600); "
+        "default: robot-N.keys beside --out (in its parent folder), created mode 0600 if missing",
     )
     auth.add_argument(
         "--plain", action="store_true", help="no authentication, E2E only (bench work; not for deployment)"
@@ -137,7 +142,7 @@ def _environment_error(e: Exception) -> int:
 def _check_build(args: argparse.Namespace) -> Config | None:
     """Target, numeric, config and output paths, before any tool is looked for."""
     resolve(args.target, args.numeric)
-    output_dir(args.out, "out")
+    output_dir(args.out, "out", parents=True)
     output_file(args.json, "json", stdout=True)
     output_file(getattr(args, "junit", None), "junit")
     input_file(args.config, "config")
@@ -187,7 +192,7 @@ def export_main(args: argparse.Namespace) -> int:
     resolve(args.target, args.numeric)
     _check_board(args)
     input_file(args.config, "config")
-    output_dir(args.out, "out")
+    output_dir(args.out, "out", parents=True)
     cfg = load_config(args.config)
     check_int(args.robot, "robot", 1, cfg.n)
     ex = export_project(

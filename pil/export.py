@@ -53,13 +53,24 @@ class Export:
     toolchain_file: str
     images: tuple[str, ...]  # the files the build links: busr-pil.elf, ...
 
+    def build_command(self) -> str:
+        """The shell line that builds the folder with CMake, from wherever the export was run.
+
+        The toolchain file is given relative to the project folder: CMake looks for a relative
+        ``CMAKE_TOOLCHAIN_FILE`` in the build folder first, then in the source folder, so the line
+        works from any directory (a path relative to the caller's directory does not)."""
+        src = shlex.quote(str(self.out))
+        build = shlex.quote(str(self.out / "build"))
+        return (
+            f"cmake -S {src} -B {build} -DCMAKE_TOOLCHAIN_FILE={self.toolchain_file} && cmake --build {build}"
+        )
+
     def summary(self) -> str:
         return (
             f"busr firmware export: {self.target} {self.numeric}, robot {self.robot} -> {self.out} "
             f"({len(self.files)} files)\n"
-            f"  build: cmake -S {self.out} -B {self.out}/build "
-            f"-DCMAKE_TOOLCHAIN_FILE={self.out}/{self.toolchain_file} && cmake --build {self.out}/build\n"
-            f"  images: {', '.join(self.images)} (see {self.out}/README.md)"
+            f"  build: {self.build_command()}\n"
+            f"  images: {', '.join(self.images)} (see {self.out / 'README.md'})"
         )
 
 

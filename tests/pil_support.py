@@ -27,7 +27,7 @@ def firmware(
     target: str, numeric: str, root: Path, extra: tuple[str, ...] = (), plain: bool = False
 ) -> FirmwareBuild:
     """The firmware of (target, numeric) for the straight scenario, built once per session; the
-    deployment images authenticated (a key file in the build folder) unless ``plain``."""
+    deployment images authenticated (a key file beside the build folder) unless ``plain``."""
     need_toolchain(target)
     key = (target, numeric, extra, plain)
     if key not in _builds:

@@ -273,8 +273,10 @@ def bad_output_file(draw: st.DrawFn, stdout: bool = False, suffix: str = ".json"
 
 
 @st.composite
-def bad_output_dir(draw: st.DrawFn) -> str:
-    kind = draw(st.sampled_from(["a file", "under a file", "missing parent", "too long", "empty"]))
+def bad_output_dir(draw: st.DrawFn, parents: bool = False) -> str:
+    """``parents``: the command creates missing parents, so a missing parent is no mistake."""
+    kinds = ["a file", "under a file", *([] if parents else ["missing parent"]), "too long", "empty"]
+    kind = draw(st.sampled_from(kinds))
     event(f"output folder: {kind}")
     name = draw(NAME.filter(lambda s: s.strip(" .") != ""))
     return {
@@ -864,7 +866,7 @@ COMMANDS: dict[str, Command] = {
             "--scenario": lambda: TEXT.filter(lambda s: s not in shipped_scenarios()),
             "--controller": lambda: bad_choice(("adrc", "pid")),
             "--steps": lambda: bad_int(1),
-            "--out": lambda: bad_output_dir(),
+            "--out": lambda: bad_output_dir(parents=True),
             "--json": lambda: bad_output_file(stdout=True),
             "--junit": lambda: bad_output_file(suffix=".xml"),
             "--config": lambda: bad_config_file(),
@@ -878,7 +880,7 @@ COMMANDS: dict[str, Command] = {
             "--numeric": _targets_numerics("stm32f407"),
             "--config": lambda: bad_config_file(),
             "--board": lambda: bad_choice(tuple(BOARDS)),
-            "--out": lambda: bad_output_dir(),
+            "--out": lambda: bad_output_dir(parents=True),
             "--json": lambda: bad_output_file(stdout=True),
             "--key": lambda: bad_keys(),
         },
@@ -906,7 +908,7 @@ COMMANDS: dict[str, Command] = {
             "--config": lambda: bad_config_file(),
             "--robot": lambda: bad_int(1, 3),
             "--board": lambda: bad_choice(tuple(BOARDS)),
-            "--out": lambda: bad_output_dir(),
+            "--out": lambda: bad_output_dir(parents=True),
         },
         required=("--target", "--numeric", "--config", "--robot", "--out"),
     ),

@@ -111,11 +111,11 @@ def test_deployment_images_authenticate_by_default_and_plain_is_explicit(tmp_pat
     fw = build_firmware("stm32f407", "f32", tmp_path / "auth", robot_id=3, key_file=keys)
     assert fw.authenticated and fw.robot_id == 3 and fw.key_file == str(keys)
     key = load_keys(str(keys))[3]
-    assert ", ".join(f"0x{b:02X}u" for b in key) in (Path(fw.out) / "gen" / "busr_key.c").read_text()
+    assert key in fw.image("fw").read_bytes()  # built in (its C source is not kept: test_firmware_key_files)
     assert key.hex() not in fw.report() and key.hex() not in (Path(fw.out) / "build.json").read_text()
     assert "busr_secoc_mac" in " ".join(fw.images["fw"].stack_path)  # the MAC check is on the deepest path
     default = build_firmware("stm32f407", "f32", tmp_path / "default")
-    assert default.authenticated and Path(default.key_file) == tmp_path / "default" / "robot-1.keys"
+    assert default.authenticated and Path(default.key_file) == tmp_path / "robot-1.keys"
     plain = build_firmware("stm32f407", "f32", tmp_path / "plain", plain=True)
     assert not plain.authenticated and "plain E2E" in plain.report()
     assert plain.images["fw"].flash < fw.images["fw"].flash
