@@ -212,6 +212,14 @@ def opened_link(args: argparse.Namespace) -> Iterator:
         yield link
 
 
+def _link_name(args: argparse.Namespace) -> str:
+    """The link of the command line in words: the serial port(s) or the python-can bus."""
+    if args.serial:
+        return ", ".join(args.serial)
+    given = [f"{n} {getattr(args, n)}" for n in ("interface", "channel", "bitrate") if getattr(args, n)]
+    return ", ".join(given) or "the bus of python-can's configuration"
+
+
 def _robot(r: int, broadcast: bool = False) -> int:
     lo = 0 if broadcast else 1
     if not lo <= r <= MAX_ROBOT:
@@ -322,6 +330,7 @@ def run_monitor(args: argparse.Namespace) -> int:
     else:
         end = time.monotonic() + args.duration if args.duration else None
         with opened_link(args) as link:
+            log.info(f"monitor: listening on {_link_name(args)}; Ctrl-C stops")
             while end is None or time.monotonic() < end:
                 msg = link.recv(timeout=0.1 if end is None else max(0.0, min(0.1, end - time.monotonic())))
                 if msg is not None and show(msg):
