@@ -82,6 +82,35 @@ def register(subparsers: Any) -> None:
     )
     e.set_defaults(handler=export_main)
 
+    r = fw_sub.add_parser(
+        "run",
+        help="run the command-node firmware on QEMU as a node on a pseudo-terminal",
+        description=(
+            "Build the command-node image busr-fw.elf as busr firmware build does (or take --elf), start "
+            "it on qemu-system-arm -M netduinoplus2 with USART1 on a new pseudo-terminal, print the "
+            "device (node on /dev/pts/N: use --serial /dev/pts/N) and run until Ctrl-C or --duration: "
+            "a node to try busr bus send / estop / stream / monitor --serial against.  Exits 3 when "
+            "QEMU or the toolchain is missing or QEMU stops by itself."
+        ),
+    )
+    where = r.add_mutually_exclusive_group(required=True)
+    where.add_argument("--qemu", action="store_true", help="on QEMU's netduinoplus2 (STM32F405, Cortex-M4F)")
+    r.add_argument("--numeric", default="f32", help="f32, fixed or qF")
+    r.add_argument("--config", metavar="FILE", help="scenario TOML: sets the neighbour slots")
+    _board(r)
+    r.add_argument("--robot", type=int, default=1, help="the node's robot id")
+    keyed = r.add_mutually_exclusive_group()
+    keyed.add_argument(
+        "--key", "--auth", metavar="FILE", dest="key",
+        help="key file holding the robot's key (busr keys new): an authenticated node; the host passes "
+        "the same file as --auth",
+    )  # fmt: skip
+    keyed.add_argument("--plain", action="store_true", help="no authentication, E2E only (bench work)")
+    r.add_argument("--out", metavar="DIR", help="keep the build here (default: a temporary folder)")
+    r.add_argument("--elf", metavar="FILE", help="run this busr-fw.elf (built before) instead of building")
+    r.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
+    r.set_defaults(handler=run_main, target="stm32f407")
+
     p = subparsers.add_parser(
         "pil",
         help="run the firmware on the emulated target against the Python reference, bit for bit",
@@ -200,6 +229,15 @@ def export_main(args: argparse.Namespace) -> int:
     )
     print(ex.summary())
     return 0
+
+
+def run_main(args: argparse.Namespace) -> int:
+    from pil.node_run import run_main as run
+
+    try:
+        return run(args)
+    except (ToolchainMissingError, BuildError, RuntimeError, OSError) as e:
+        return _environment_error(e)
 
 
 def _elf_build(args: argparse.Namespace, b_name: str, out: Path) -> FirmwareBuild:
