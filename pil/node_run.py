@@ -35,12 +35,12 @@ def check(args: argparse.Namespace) -> None:
     if args.elf:
         from pil.elf import check_image
 
+        input_file(args.elf, "elf")
+        check_image(Path(args.elf), TARGET)
         if args.key or args.plain or args.out or args.config:
             raise ConfigError(
                 "elf: an image given with --elf is run as it is (no --key, --plain, --out, --config)"
             )
-        input_file(args.elf, "elf")
-        check_image(Path(args.elf), TARGET)
     elif not (args.key or args.plain):
         raise ConfigError(
             f"key: give --key FILE with robot {args.robot}'s key (busr keys new --robot {args.robot} --out "

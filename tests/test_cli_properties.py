@@ -912,6 +912,19 @@ COMMANDS: dict[str, Command] = {
         },
         required=("--target", "--numeric", "--config", "--robot", "--out"),
     ),
+    "firmware run": Command(
+        ["firmware", "run", "--qemu", "--plain", "--robot", "1", "--duration", "1"],
+        {
+            "--numeric": _targets_numerics("stm32f407"),
+            "--config": lambda: bad_config_file(),
+            "--board": lambda: bad_choice(tuple(BOARDS)),
+            "--robot": lambda: bad_int(1, 15),
+            "--out": lambda: bad_output_dir(parents=True),
+            "--elf": lambda: bad_elf_file(),
+            "--duration": lambda: bad_float(positive=True),
+        },
+        required=("--qemu",),
+    ),
     "bus stream": Command(
         ["bus", "stream", "straight", *CAN, "--receiver", "python", "--no-compare"],
         {
