@@ -85,9 +85,31 @@ def read_elf(path: Path) -> ElfInfo:
     )
 
 
+def check_node_image(path: Path) -> ElfInfo:
+    """``path`` is the STM32F407 command node (``busr-fw.elf``: its receiver state ``rx``, which
+    ``busr firmware run`` reads through QEMU's monitor, and no PIL server), or a ConfigError."""
+    info = _check_machine(path, "stm32f407")
+    if info.symbols is not None and "pil_serve" in info.symbols:
+        raise ConfigError(f"elf: {path} is a PIL image (pil_serve): give the command node busr-fw.elf")
+    if info.symbols is None or "rx" not in info.symbols:
+        raise ConfigError(f"elf: {path} has no receiver state (no symbol rx): give busr-fw.elf, not stripped")
+    return info
+
+
 def check_image(path: Path, target: str) -> ElfInfo:
     """``path`` is an image the target's emulator can run as a PIL server, or a ConfigError
     saying what it is instead."""
+    info = _check_machine(path, target)
+    if info.symbols is not None and "pil_serve" not in info.symbols:
+        raise ConfigError(
+            f"elf: {path} has no PIL server (no pil_serve): give the PIL image "
+            f"({'busr-pil.elf' if target == 'stm32f407' else 'busr-jetson'}), not a deployment image"
+        )
+    return info
+
+
+def _check_machine(path: Path, target: str) -> ElfInfo:
+    """``path`` is an ELF image for the target's processor, loaded where the target runs it."""
     info = read_elf(path)
     want = MACHINE[target]
     if (info.machine, info.bits) != want:
@@ -99,9 +121,4 @@ def check_image(path: Path, target: str) -> ElfInfo:
         )
     if target != "stm32f407" and any(STM32_FLASH[0] <= a < STM32_FLASH[1] for a in info.load_addresses):
         raise ConfigError(f"elf: {path} is a bare-metal image at 0x08000000, not a Linux program")
-    if info.symbols is not None and "pil_serve" not in info.symbols:
-        raise ConfigError(
-            f"elf: {path} has no PIL server (no pil_serve): give the PIL image "
-            f"({'busr-pil.elf' if target == 'stm32f407' else 'busr-jetson'}), not a deployment image"
-        )
     return info

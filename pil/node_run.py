@@ -33,10 +33,10 @@ def check(args: argparse.Namespace) -> None:
     input_file(args.key, "key")
     output_dir(args.out, "out", parents=True)
     if args.elf:
-        from pil.elf import check_image
+        from pil.elf import check_node_image
 
         input_file(args.elf, "elf")
-        check_image(Path(args.elf), TARGET)
+        check_node_image(Path(args.elf))
         if args.key or args.plain or args.out or args.config:
             raise ConfigError(
                 "elf: an image given with --elf is run as it is (no --key, --plain, --out, --config)"

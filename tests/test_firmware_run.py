@@ -72,6 +72,13 @@ def test_the_node_runs_on_qemu_takes_a_pair_and_stops_on_ctrl_c(tmp_path: Path) 
     while Path(f"/proc/{qemu[0]}").exists():  # QEMU went with it
         assert time.monotonic() < end, "QEMU still runs"
         time.sleep(0.05)
+    # the image built before runs again with --elf; the PIL image of the same build is refused
+    again = busr(
+        "firmware", "run", "--qemu", "--elf", f"{out_dir}/busr-fw.elf", "--duration", "2", timeout=180
+    )
+    assert again.returncode == 0 and again.stdout.startswith("node on /dev/"), again.stderr
+    pil = busr("firmware", "run", "--qemu", "--elf", f"{out_dir}/busr-pil.elf")
+    assert pil.returncode == 2 and "is a PIL image" in pil.stderr and pil.stderr.count("\n") == 1, pil.stderr
 
 
 def test_a_node_without_key_or_plain_is_a_one_line_error() -> None:
