@@ -16,7 +16,7 @@ from busr.ranges import check_fixed_limits
 from busr.scenario_files import load_scenario, scenario_path, shipped_scenarios
 from codegen.targets import resolve
 from pil.boards import BOARDS, DEFAULT_BOARD
-from pil.build import MAX_ROBOTS, BuildError, FirmwareBuild, build_firmware
+from pil.build import MAX_ROBOTS, BuildError, FirmwareBuild, build_firmware, default_key_file
 from pil.link import LinkError
 from pil.runner import run_pil
 from pil.toolchain import FIRMWARE_TARGETS, ToolchainMissingError
@@ -201,6 +201,8 @@ def build_main(args: argparse.Namespace) -> int:
     key_file = Path(args.key) if args.key else None
     if key_file is not None:
         input_file(args.key, "key")
+    new_key = default_key_file(Path(args.out), args.robot)
+    new_key = None if key_file or args.plain or new_key.exists() else new_key
     with json_on_stdout(args.json) as stdout:
         try:
             fw = _build(
@@ -210,6 +212,8 @@ def build_main(args: argparse.Namespace) -> int:
         except (ToolchainMissingError, BuildError) as e:
             return _environment_error(e)
         print(fw.report())
+        if new_key is not None and fw.authenticated:
+            log.info(f"new key file {new_key} (mode 0600, beside --out): give it to the host as --auth")
         if args.json:
             write_json(args.json, fw.to_dict(), stdout=stdout)
     return 0
