@@ -16,7 +16,7 @@ from busr.ranges import check_fixed_limits
 from busr.scenario_files import load_scenario, scenario_path, shipped_scenarios
 from codegen.targets import resolve
 from pil.boards import BOARDS, DEFAULT_BOARD
-from pil.build import MAX_ROBOTS, BuildError, FirmwareBuild, build_firmware
+from pil.build import MAX_ROBOTS, BuildError, FirmwareBuild, build_firmware, default_key_file
 from pil.link import LinkError
 from pil.runner import run_pil
 from pil.toolchain import FIRMWARE_TARGETS, ToolchainMissingError
@@ -36,12 +36,16 @@ def register(subparsers: Any) -> None:
         description=(
             "Generate the controller and protocol C for the target, cross-compile the firmware with "
             "the numeric contract's flags and -Wall -Wextra -Werror, and print the size report "
-            "(flash, RAM) and the deepest stack (-fstack-usage call graph)."
+            "(flash, RAM) and the deepest stack (-fstack-usage call graph).  stm32f407: .elf, .bin "
+            "and .hex of each image.  The deployment images hold the robot's key: every output "
+            "file that holds it (the images' .elf, .bin, .hex) is written mode 0600 (busr-jetson "
+            "0700: owner only), and the key's C source and object are not kept.  No key file is "
+            "written into --out."
         ),
     )
     _common(b)
     _board(b)
-    b.add_argument("--out", required=True, metavar="DIR", help="build folder (created)")
+    b.add_argument("--out", required=True, metavar="DIR", help="build folder (created, with its parents)")
     b.add_argument("--json", metavar="FILE", help="write the report as JSON (- for stdout)")
     b.add_argument("--robot", type=int, default=1, help="robot id of the deployment images (default 1)")
     auth = b.add_mutually_exclusive_group()
@@ -49,7 +53,8 @@ def register(subparsers: Any) -> None:
         "--key",
         metavar="FILE",
         help="key file (busr keys new) holding the robot's key, built into the deployment images, "
-        "which then accept authenticated commands only; default: a new key file robot-N.keys in --out",
+        "which then accept authenticated commands only (those images are written mode 0600); "
+        "default: robot-N.keys beside --out (in its parent folder), created mode 0600 if missing",
     )
     auth.add_argument(
         "--plain", action="store_true", help="no authentication, E2E only (bench work; not for deployment)"
@@ -83,6 +88,35 @@ def register(subparsers: Any) -> None:
         "--out", required=True, metavar="DIR", help="project folder (new, empty or an earlier export)"
     )
     e.set_defaults(handler=export_main)
+
+    r = fw_sub.add_parser(
+        "run",
+        help="run the command-node firmware on QEMU as a node on a pseudo-terminal",
+        description=(
+            "Build the command-node image busr-fw.elf as busr firmware build does (or take --elf), start "
+            "it on qemu-system-arm -M netduinoplus2 with USART1 on a new pseudo-terminal, print the "
+            "device (node on /dev/pts/N: use --serial /dev/pts/N) and run until Ctrl-C or --duration: "
+            "a node to try busr bus send / estop / stream / monitor --serial against.  Exits 3 when "
+            "QEMU or the toolchain is missing or QEMU stops by itself."
+        ),
+    )
+    where = r.add_mutually_exclusive_group(required=True)
+    where.add_argument("--qemu", action="store_true", help="on QEMU's netduinoplus2 (STM32F405, Cortex-M4F)")
+    r.add_argument("--numeric", default="f32", help="f32, fixed or qF")
+    r.add_argument("--config", metavar="FILE", help="scenario TOML: sets the neighbour slots")
+    _board(r)
+    r.add_argument("--robot", type=int, default=1, help="the node's robot id")
+    keyed = r.add_mutually_exclusive_group()
+    keyed.add_argument(
+        "--key", "--auth", metavar="FILE", dest="key",
+        help="key file holding the robot's key (busr keys new): an authenticated node; the host passes "
+        "the same file as --auth",
+    )  # fmt: skip
+    keyed.add_argument("--plain", action="store_true", help="no authentication, E2E only (bench work)")
+    r.add_argument("--out", metavar="DIR", help="keep the build here (default: a temporary folder)")
+    r.add_argument("--elf", metavar="FILE", help="run this busr-fw.elf (built before) instead of building")
+    r.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")
+    r.set_defaults(handler=run_main, target="stm32f407")
 
     p = subparsers.add_parser(
         "pil",
@@ -144,7 +178,7 @@ def _environment_error(e: Exception) -> int:
 def _check_build(args: argparse.Namespace) -> Config | None:
     """Target, numeric, config and output paths, before any tool is looked for."""
     resolve(args.target, args.numeric)
-    output_dir(args.out, "out")
+    output_dir(args.out, "out", parents=True)
     output_file(args.json, "json", stdout=True)
     output_file(getattr(args, "junit", None), "junit")
     input_file(args.config, "config")
@@ -174,6 +208,8 @@ def build_main(args: argparse.Namespace) -> int:
     key_file = Path(args.key) if args.key else None
     if key_file is not None:
         input_file(args.key, "key")
+    new_key = default_key_file(Path(args.out), args.robot)
+    new_key = None if key_file or args.plain or new_key.exists() else new_key
     with json_on_stdout(args.json) as stdout:
         try:
             fw = _build(
@@ -183,6 +219,8 @@ def build_main(args: argparse.Namespace) -> int:
         except (ToolchainMissingError, BuildError) as e:
             return _environment_error(e)
         print(fw.report())
+        if new_key is not None and fw.authenticated:
+            log.info(f"new key file {new_key} (mode 0600, beside --out): give it to the host as --auth")
         if args.json:
             write_json(args.json, fw.to_dict(), stdout=stdout)
     return 0
@@ -194,7 +232,7 @@ def export_main(args: argparse.Namespace) -> int:
     resolve(args.target, args.numeric)
     _check_board(args)
     input_file(args.config, "config")
-    output_dir(args.out, "out")
+    output_dir(args.out, "out", parents=True)
     cfg = load_config(args.config)
     check_int(args.robot, "robot", 1, cfg.n)
     ex = export_project(
@@ -202,6 +240,15 @@ def export_main(args: argparse.Namespace) -> int:
     )
     print(ex.summary())
     return 0
+
+
+def run_main(args: argparse.Namespace) -> int:
+    from pil.node_run import run_main as run
+
+    try:
+        return run(args)
+    except (ToolchainMissingError, BuildError, RuntimeError, OSError) as e:
+        return _environment_error(e)
 
 
 def _elf_build(args: argparse.Namespace, b_name: str, out: Path) -> FirmwareBuild:

@@ -32,7 +32,7 @@ def firmware(
     bench: bool = False,
 ) -> FirmwareBuild:
     """The firmware of (target, numeric) for the straight scenario, built once per session; the
-    deployment images authenticated (a key file in the build folder) unless ``plain``; ``bench``:
+    deployment images authenticated (a key file beside the build folder) unless ``plain``; ``bench``:
     sessions without a working RNG (``--bench-weak-nonce``: QEMU models no RNG)."""
     need_toolchain(target)
     key = (target, numeric, extra, plain, bench)
