@@ -91,18 +91,6 @@ def two_shells(monitor_line: str, send_line: str, prefix: list[str]) -> None:
     assert not any("Traceback" in line for line in err), err
 
 
-def test_monitor_in_one_process_sees_the_send_of_another_on_udp_multicast() -> None:
-    """On the machine as it is: its default route carries the multicast group."""
-    monitor, send = documented_pair()
-    opens = "import can; can.Bus(interface='udp_multicast', channel='239.74.163.2').shutdown()"
-    probe = subprocess.run([sys.executable, "-c", opens], capture_output=True, text=True)
-    if probe.returncode != 0:
-        pytest.skip(
-            f"no multicast route on this machine (the README's loopback lines give one): {probe.stderr}"
-        )
-    two_shells(monitor, send, [])
-
-
 @pytest.fixture
 def namespace() -> Iterator[list[str]]:
     """A network namespace of its own (nothing but a loopback device, down): the prefix that runs
