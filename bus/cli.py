@@ -35,6 +35,7 @@ from busr.protocol.spec import (
 
 # ``bus estop`` defaults: a RESET is released only with a counter 1..max_delta after the latching
 # STOP's (mod 16), so the default RESET follows the default STOP.
+MAX_BITRATE = 1_000_000  # bit/s: CAN's highest nominal rate (ISO 11898)
 STOP_DEFAULT_COUNTER = 0
 RESET_DEFAULT_COUNTER = STOP_DEFAULT_COUNTER + 1
 
@@ -168,14 +169,13 @@ def link_options(args: argparse.Namespace, many: bool = False):
     """The python-can BusOptions, or with --serial the SerialOptions of the port (``many``: the
     list of lines, ``R=PORT`` allowed)."""
     from bus.can_bus import BusOptions
-    from bus.serial_port import parse_line
+    from bus.serial_port import check_baud, parse_line
 
     if args.serial:
         given = [f"--{n}" for n in ("interface", "channel", "bitrate") if getattr(args, n) is not None]
         if given:
             raise ConfigError(f"serial: --serial and {', '.join(given)} exclude each other (serial or CAN)")
-        if args.baud <= 0:
-            raise ConfigError(f"baud: must be > 0, got {args.baud}")
+        check_baud(args.baud)
         lines = [parse_line(text, args.baud) for text in args.serial]
         for line in lines:
             for r in line.robots or ():
@@ -192,8 +192,8 @@ def link_options(args: argparse.Namespace, many: bool = False):
         return lines
     if args.baud != SERIAL_BAUD:
         raise ConfigError("baud: only with --serial")
-    if args.bitrate is not None and args.bitrate <= 0:
-        raise ConfigError(f"bitrate: must be > 0, got {args.bitrate}")
+    if args.bitrate is not None and not 0 < args.bitrate <= MAX_BITRATE:
+        raise ConfigError(f"bitrate: must be in 1..{MAX_BITRATE} bit/s (CAN's nominal), got {args.bitrate}")
     for name in ("interface", "channel"):
         value = getattr(args, name)
         if value is not None and not value.strip():
@@ -371,12 +371,11 @@ def run_keys_new(args: argparse.Namespace) -> int:
 
 def run_node(args: argparse.Namespace) -> int:
     from bus.serial_node import PtyPort, SerialNode
-    from bus.serial_port import SerialLink, SerialOptions
+    from bus.serial_port import SerialLink, SerialOptions, check_baud
 
     robots = [_robot(r) for r in (args.robot or [1])]
     check_float(args.duration, "duration", positive=True)
-    if args.baud <= 0:
-        raise ConfigError(f"baud: must be > 0, got {args.baud}")
+    check_baud(args.baud)
     if args.pty:
         link = PtyPort()
         port, name = link, link.name

@@ -21,6 +21,15 @@ from busr.params import ConfigError
 from busr.protocol.serial import SER_COBS, SER_CRC, SER_FRAME, SER_LENGTH, Deframer, frame_packet
 from busr.protocol.spec import SERIAL_BAUD
 
+MAX_BAUD = 12_000_000  # the fastest USB serial bridges (FTDI FT232H); termios takes no more than int32
+
+
+def check_baud(baud: int) -> int:
+    """``baud`` if in 1..MAX_BAUD, else a one-line ``ConfigError``."""
+    if not 0 < baud <= MAX_BAUD:
+        raise ConfigError(f"baud: must be in 1..{MAX_BAUD}, got {baud}")
+    return baud
+
 
 @dataclass(frozen=True)
 class SerialOptions:
@@ -50,11 +59,10 @@ class SerialLink:
     def __init__(self, opts: SerialOptions) -> None:
         import serial
 
-        if opts.baud <= 0:
-            raise ConfigError(f"baud: must be > 0, got {opts.baud}")
+        check_baud(opts.baud)
         try:
             self.port = serial.serial_for_url(opts.port, baudrate=opts.baud, timeout=0, write_timeout=5.0)
-        except (serial.SerialException, ValueError, OSError) as e:
+        except (serial.SerialException, ValueError, OverflowError, OSError) as e:
             raise ConfigError(f"serial: cannot open {opts.port}: {e}") from None
         self.opts = opts
         self.deframer = Deframer()

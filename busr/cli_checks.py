@@ -26,6 +26,16 @@ from busr.errors import EXIT_CONFIG, ConfigError, DivergenceError, one_line
 STDOUT = "-"
 
 
+def comma_list(text: str, what: str = "") -> list[str]:
+    """The stripped entries of a comma-separated list; ``ValueError`` (``ConfigError`` when
+    ``what`` names the option) on an empty entry such as ``0.5,`` or ``a,,b``."""
+    items = [x.strip() for x in text.split(",")]
+    if text.strip() and not all(items):
+        msg = f"an empty entry in {text!r}; give comma-separated values without empty ones"
+        raise ConfigError(f"{what}: {msg}") if what else ValueError(msg)
+    return [x for x in items if x]
+
+
 class OneLineParser(argparse.ArgumentParser):
     """argparse with errors on one line (``busr sim: error: argument --steps: ...``), exit 2, and
     no empty values: ``--config ""`` is refused instead of read as "no config" (no option of

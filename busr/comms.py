@@ -111,7 +111,10 @@ def union_graph(phases: Sequence[Phase], where: Callable[[int], str]) -> Hears:
 
 def send_steps(period: float, phase: float, h: float, steps: int) -> np.ndarray:
     """Control steps at which a robot broadcasts: the first step at or after each phase + m period."""
-    m = np.arange(int(math.floor((steps * h - phase) / period)) + 2)
+    span = (steps * h - phase) / period  # a phase beyond the run: no message
+    if not span >= -1.0:
+        return np.zeros(0, dtype=np.int64)
+    m = np.arange(int(math.floor(span)) + 2)
     k = np.ceil((phase + m * period) / h - TIME_TOL).astype(np.int64)
     return np.unique(k[(k >= 0) & (k < steps)])
 
@@ -158,10 +161,12 @@ def link_deliveries(comms: Comms, i: int, j: int, h: float, steps: int) -> np.nd
     rng = np.random.default_rng([comms.seed, i, j])
     lost = _lost(rng, len(s), comms.loss, comms.burst_length)
     delay = comms.latency + (rng.uniform(0.0, comms.jitter, len(s)) if comms.jitter > 0 else 0.0)
-    d = np.ceil((s * h + delay) / h - TIME_TOL).astype(np.int64)
+    arrive = np.ceil((s * h + delay) / h - TIME_TOL)  # float: a latency beyond the run stays finite
+    late = ~(arrive < steps)
+    d = np.where(late, steps, arrive).astype(np.int64)
     if comms.method == "error":
         d = np.maximum(d, s + 1)
-    ok = ~lost & _up(comms, i, j, s * h) & _up(comms, i, j, d * h) & (d < steps)
+    ok = ~lost & ~late & _up(comms, i, j, s * h) & _up(comms, i, j, d * h) & (d < steps)
     best = np.full(steps, -1, dtype=np.int64)
     np.maximum.at(best, d[ok], s[ok])
     return np.maximum.accumulate(best)

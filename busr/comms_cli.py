@@ -5,8 +5,17 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from busr.cli_checks import check_float, check_int, json_on_stdout, output_dir, output_file, write_json
+from busr.cli_checks import (
+    check_float,
+    check_int,
+    comma_list,
+    json_on_stdout,
+    output_dir,
+    output_file,
+    write_json,
+)
 from busr.cliutil import log, progress
+from busr.comms import TIME_TOL
 from busr.comms_sweep import LATENCIES, LOSSES, METHODS, SCENARIOS, T0, margins, sweep
 from busr.errors import ConfigError
 from busr.scenario_files import load_scenario, shipped_scenarios
@@ -54,9 +63,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _numbers(text: str) -> list[float]:
-    """A comma-separated list of numbers (argparse type)."""
+    """A comma-separated list of numbers (argparse type); an empty entry is refused."""
     try:
-        return [float(x) for x in text.split(",") if x.strip()]
+        items = comma_list(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    try:
+        return [float(x) for x in items]
     except ValueError:
         raise argparse.ArgumentTypeError(f"give comma-separated numbers, got {text!r}") from None
 
@@ -64,8 +77,8 @@ def _numbers(text: str) -> list[float]:
 def _check(args: argparse.Namespace) -> tuple[list[str], list[str]]:
     output_file(args.json, "json", stdout=True)
     output_dir(args.plot, "plot")
-    names = [x.strip() for x in args.scenarios.split(",") if x.strip()]
-    methods = [x.strip() for x in args.methods.split(",") if x.strip()]
+    names = comma_list(args.scenarios, "scenarios")
+    methods = comma_list(args.methods, "methods")
     for x in methods:
         if x not in METHODS:
             raise ConfigError(f"methods: unknown method {x!r}; use {', '.join(METHODS)}")
@@ -90,6 +103,11 @@ def run_sweep(args: argparse.Namespace) -> int:
     names, methods = _check(args)
     scenarios = {n: load_scenario(n) for n in names}
     for n, c in scenarios.items():
+        if args.period < c.step - TIME_TOL:
+            raise ConfigError(
+                f"period: {args.period:g} s is faster than the control step {c.step:g} s of {n}; a robot "
+                "broadcasts at most once a step (use a period >= simulation.step)"
+            )
         if args.t0 > c.duration - c.step:  # the last sample is at duration - step
             raise ConfigError(f"t0: {args.t0:g} s leaves nothing of {n} ({c.duration:g} s) to measure")
     comms = {"period": args.period, "jitter": args.jitter, "burst_length": args.burst_length,

@@ -10,7 +10,7 @@ from typing import Any
 from busr.cli_checks import check_int, json_on_stdout, output_dir, output_file, write_json
 from busr.cliutil import log, plural, progress
 from busr.params import ConfigError
-from campaign.distributed import DEFAULT_CHUNK
+from campaign.distributed import DEFAULT_CHUNK, check_scheduler
 
 _SCHEDULER = re.compile(r"^(tcp|tls|inproc|ucx)://[^\s:]+(:\d+)?$")
 
@@ -61,6 +61,8 @@ def main(args: argparse.Namespace) -> int:
     check_int(args.seed, "seed", 0, 2**63 - 1)
     if args.scheduler is not None and not _SCHEDULER.match(args.scheduler):
         raise ConfigError(f"scheduler: expected tcp://HOST:PORT, got {args.scheduler!r}")
+    if args.scheduler is not None:
+        check_scheduler(args.scheduler)
     output_file(args.json, "json", stdout=True)
     output_dir(args.failures, "failures")
     if args.coverage:

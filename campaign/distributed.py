@@ -9,6 +9,7 @@ reports the runs done.  Workers build the C they need or take it from the conten
 
 from __future__ import annotations
 
+import socket
 import time
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -16,10 +17,50 @@ from typing import Any
 from campaign.engine import combine, run_chunk
 
 DEFAULT_CHUNK = 50  # runs per task: the runs of one numeric in a task step together
+CONNECT_TIMEOUT = 5.0  # s: a scheduler that does not answer a TCP connect by then is refused
+DASK_PORT = 8786  # the scheduler's default port
+
+
+def check_scheduler(address: str, timeout: float = CONNECT_TIMEOUT) -> None:
+    """Refuse, in at most ``timeout`` seconds, a ``tcp://HOST[:PORT]`` scheduler that nothing
+    listens at (one-line ``ConfigError``), instead of Dask's 30 s of retries and a traceback.
+    Other protocols (tls, inproc, ucx) are left to Dask."""
+    from busr.params import ConfigError
+
+    scheme, _, rest = address.partition("://")
+    if scheme != "tcp":
+        return
+    host, _, port_text = rest.rpartition(":") if ":" in rest else (rest, "", str(DASK_PORT))
+    port = int(port_text)
+    if not 0 < port < 65536:
+        raise ConfigError(f"scheduler: port {port} of {address} is outside 1..65535")
+    try:
+        socket.create_connection((host, port), timeout=timeout).close()
+    except OSError as e:
+        why = "no answer" if isinstance(e, TimeoutError) else (e.strerror or str(e))
+        raise ConfigError(
+            f"scheduler: cannot reach {address} within {timeout:g} s ({why}); start one (dask scheduler) "
+            "or leave --scheduler out for a LocalCluster"
+        ) from None
 
 
 def chunks(runs: int, size: int) -> list[list[int]]:
     return [list(range(s, min(runs, s + size))) for s in range(0, runs, size)]
+
+
+def connect(client_class: Callable[..., Any], address: str) -> Any:
+    """A ``distributed.Client`` of the scheduler at ``address``: something that listens there but
+    does not speak Dask's protocol (or answers too late) is a one-line ``ConfigError``."""
+    from busr.params import ConfigError
+
+    check_scheduler(address)
+    try:
+        return client_class(address, timeout=f"{CONNECT_TIMEOUT:g}s")
+    except Exception as e:  # noqa: BLE001 - whatever the far end sent, the address is the fault
+        raise ConfigError(
+            f"scheduler: {address} answered but not as a Dask scheduler ({type(e).__name__}); check the "
+            "address and port"
+        ) from None
 
 
 def run_campaign(
@@ -42,7 +83,7 @@ def run_campaign(
     t0 = time.perf_counter()
     cluster = None
     if scheduler:
-        client = Client(scheduler, timeout="30s")
+        client = connect(Client, scheduler)
     else:
         cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                dashboard_address=None, silence_logs=40)  # fmt: skip

@@ -76,7 +76,7 @@ def _row(r: RunResult) -> str:
 
 
 def _selection(value: str, every: tuple[str, ...] | list[str], option: str) -> list[str]:
-    chosen = expand(value, every)
+    chosen = expand(value, every, option)
     if not chosen:
         raise ConfigError(f"{option}: nothing selected; give {', '.join(every)} or all")
     return chosen

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from itertools import product
 from pathlib import Path
 
+from busr.cli_checks import comma_list
 from busr.numeric import make_backend
 from busr.params import Config, ConfigError, load_config
 from busr.scenario_files import load_scenario, shipped_scenarios
@@ -49,9 +50,10 @@ def job_config(job: Job) -> Config:
     return load_config(Path(job.scenario)) if job.is_file else load_scenario(job.scenario)
 
 
-def expand(choice: str, every: Sequence[str]) -> list[str]:
-    """``all`` -> every choice, else the comma-separated list given."""
-    return list(every) if choice == "all" else [c.strip() for c in choice.split(",") if c.strip()]
+def expand(choice: str, every: Sequence[str], option: str = "") -> list[str]:
+    """``all`` -> every choice, else the comma-separated list given (an empty entry is an error
+    naming ``option``)."""
+    return list(every) if choice == "all" else comma_list(choice, option)
 
 
 def make_jobs(

@@ -69,6 +69,13 @@ def _key(text: object, robot: int, where: str) -> bytes:
     return k
 
 
+def _add(keys: Keys, robot: int, hex_key: object, where: str) -> None:
+    """One robot's key; a robot named twice (``1`` and ``01``) is refused, not overwritten."""
+    if robot in keys:
+        raise ConfigError(f"auth: {where}: robot {robot} is given twice (keep one key per robot)")
+    keys[robot] = _key(hex_key, robot, where)
+
+
 def load_keys(source: str) -> Keys:
     """The keys of a key file path or of ``env:NAME``; one-line ConfigErrors otherwise."""
     keys = Keys()
@@ -79,8 +86,7 @@ def load_keys(source: str) -> Keys:
             raise ConfigError(f"auth: environment variable {name} is not set")
         for item in text.replace(",", " ").split():
             robot_text, _, hex_key = item.partition("=")
-            r = _robot(robot_text, name)
-            keys[r] = _key(hex_key, r, name)
+            _add(keys, _robot(robot_text, name), hex_key, name)
     else:
         p = Path(source)
         if not p.is_file():
@@ -91,9 +97,13 @@ def load_keys(source: str) -> Keys:
             table = tomllib.loads(p.read_text(encoding="utf-8")).get("keys", {})
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as e:
             raise ConfigError(f"auth: {p} is not a key file: {e}") from None
+        if not isinstance(table, dict):
+            raise ConfigError(
+                f"auth: {p} is not a key file: [keys] must be a table of robot = \"hex key\", "
+                f"got {type(table).__name__}"
+            )
         for robot_text, hex_key in table.items():
-            r = _robot(robot_text, str(p))
-            keys[r] = _key(hex_key, r, str(p))
+            _add(keys, _robot(robot_text, str(p)), hex_key, str(p))
     if not keys:
         raise ConfigError(f"auth: no keys in {source}")
     keys.source = source
