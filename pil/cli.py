@@ -241,8 +241,9 @@ def pil_main(args: argparse.Namespace) -> int:
     if cfg.n > MAX_ROBOTS:
         raise ConfigError(f"robots: the firmware holds {MAX_ROBOTS} robots, the scenario has {cfg.n}")
     if args.elf:
-        from pil.elf import check_image
+        from pil.elf import check_image, check_regular
 
+        check_regular(Path(args.elf))  # before anything opens it: a device or a pipe
         input_file(args.elf, "elf")
         check_image(Path(args.elf), args.target)
     log.info(describe_run(args, cfg))

@@ -6,6 +6,7 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass
 from pathlib import Path
+from typing import BinaryIO
 
 from busr.params import ConfigError
 
@@ -31,55 +32,102 @@ class ElfInfo:
         return NAMES.get((self.machine, self.bits), f"machine {self.machine}, {self.bits}-bit")
 
 
-def read_elf(path: Path) -> ElfInfo:
-    """The header, load segments and symbol names of an ELF file (ConfigError if it is none)."""
+MAX_ELF_BYTES = 64 << 20  # the PIL images are tens of KiB; with debug info a few MiB
+
+
+def check_regular(path: Path) -> int:
+    """The size of ``path`` if it is a regular file of at most ``MAX_ELF_BYTES`` (checked with
+    ``stat``, before anything opens it: a FIFO would block, ``/dev/zero`` never ends)."""
+    import os
+    import stat
+
     try:
-        data = path.read_bytes()
+        st = os.stat(path)
     except OSError as e:
         raise ConfigError(f"elf: cannot read {path} ({e.strerror})") from None
-    if data[:4] != b"\x7fELF" or len(data) < 52 or data[4] not in (1, 2) or data[5] != 1:
-        raise ConfigError(f"elf: {path} is not a little-endian ELF file")
-    wide = data[4] == 2
+    if stat.S_ISDIR(st.st_mode):
+        raise ConfigError(f"elf: {path} is a folder; give a file")
+    if not stat.S_ISREG(st.st_mode):
+        raise ConfigError(f"elf: {path} is not a regular file (a device or a pipe); give an ELF image")
+    if st.st_size > MAX_ELF_BYTES:
+        raise ConfigError(
+            f"elf: {path} is {st.st_size / 2**20:.0f} MiB, more than any firmware image "
+            f"(limit {MAX_ELF_BYTES >> 20} MiB); give the PIL image"
+        )
+    return st.st_size
+
+
+class _Reader:
+    """Reads only the byte ranges the headers point to, each checked against the file size."""
+
+    def __init__(self, f: BinaryIO, size: int) -> None:
+        self.f, self.size = f, size
+
+    def read(self, offset: int, length: int) -> bytes:
+        if offset < 0 or length < 0 or offset + length > self.size:
+            raise struct.error("outside the file")
+        self.f.seek(offset)
+        data = self.f.read(length)
+        if len(data) != length:
+            raise struct.error("short read")
+        return data
+
+
+def read_elf(path: Path) -> ElfInfo:
+    """The header, load segments and symbol names of an ELF file (ConfigError if it is none);
+    reads the header, the two header tables and the symbol and string tables, nothing else."""
+    size = check_regular(path)
     try:
-        if wide:
-            (machine,) = struct.unpack_from("<H", data, 18)
-            phoff, shoff = struct.unpack_from("<QQ", data, 32)
-            phentsize, phnum, shentsize, shnum = struct.unpack_from("<HHHH", data, 54)
-        else:
-            (machine,) = struct.unpack_from("<H", data, 18)
-            phoff, shoff = struct.unpack_from("<II", data, 28)
-            phentsize, phnum, shentsize, shnum = struct.unpack_from("<HHHH", data, 42)
-        loads = []
-        for i in range(phnum):
-            off = phoff + i * phentsize
-            if wide:
-                p_type, _, _, _, p_paddr = struct.unpack_from("<IIQQQ", data, off)
-            else:
-                p_type, _, _, p_paddr = struct.unpack_from("<IIII", data, off)
-            if p_type == PT_LOAD:
-                loads.append(p_paddr)
-        sections = []
-        for i in range(shnum):
-            off = shoff + i * shentsize
-            if wide:
-                _, sh_type, _, _, sh_offset, sh_size, sh_link = struct.unpack_from("<IIQQQQI", data, off)
-            else:
-                _, sh_type, _, _, sh_offset, sh_size, sh_link = struct.unpack_from("<IIIIIII", data, off)
-            sections.append((sh_type, sh_offset, sh_size, sh_link))
-        symbols: set[str] | None = None
-        for sh_type, sh_offset, sh_size, sh_link in sections:
-            if sh_type != SHT_SYMTAB:
-                continue
-            _, str_off, str_size, _ = sections[sh_link]
-            strtab = data[str_off : str_off + str_size]
-            size = 24 if wide else 16
-            symbols = set()
-            for k in range(sh_offset, sh_offset + sh_size, size):
-                (name,) = struct.unpack_from("<I", data, k)
-                end = strtab.find(b"\0", name)
-                symbols.add(strtab[name:end].decode("ascii", "replace"))
+        with path.open("rb") as f:
+            return _parse(_Reader(f, size), path)
+    except OSError as e:
+        raise ConfigError(f"elf: cannot read {path} ({e.strerror})") from None
     except (struct.error, IndexError):
         raise ConfigError(f"elf: {path} is a truncated or damaged ELF file") from None
+
+
+def _parse(r: _Reader, path: Path) -> ElfInfo:
+    head = r.f.read(64)
+    if head[:4] != b"\x7fELF" or len(head) < 52 or head[4] not in (1, 2) or head[5] != 1:
+        raise ConfigError(f"elf: {path} is not a little-endian ELF file")
+    wide = head[4] == 2
+    (machine,) = struct.unpack_from("<H", head, 18)
+    if wide:
+        phoff, shoff = struct.unpack_from("<QQ", head, 32)
+        phentsize, phnum, shentsize, shnum = struct.unpack_from("<HHHH", head, 54)
+    else:
+        phoff, shoff = struct.unpack_from("<II", head, 28)
+        phentsize, phnum, shentsize, shnum = struct.unpack_from("<HHHH", head, 42)
+    ph = r.read(phoff, phentsize * phnum)
+    loads = []
+    for i in range(phnum):
+        if wide:
+            p_type, _, _, _, p_paddr = struct.unpack_from("<IIQQQ", ph, i * phentsize)
+        else:
+            p_type, _, _, p_paddr = struct.unpack_from("<IIII", ph, i * phentsize)
+        if p_type == PT_LOAD:
+            loads.append(p_paddr)
+    sh = r.read(shoff, shentsize * shnum)
+    sections = []
+    for i in range(shnum):
+        if wide:
+            _, sh_type, _, _, sh_offset, sh_size, sh_link = struct.unpack_from("<IIQQQQI", sh, i * shentsize)
+        else:
+            _, sh_type, _, _, sh_offset, sh_size, sh_link = struct.unpack_from("<IIIIIII", sh, i * shentsize)
+        sections.append((sh_type, sh_offset, sh_size, sh_link))
+    symbols: set[str] | None = None
+    for sh_type, sh_offset, sh_size, sh_link in sections:
+        if sh_type != SHT_SYMTAB:
+            continue
+        _, str_off, str_size, _ = sections[sh_link]
+        strtab = r.read(str_off, str_size)
+        table = r.read(sh_offset, sh_size)
+        size = 24 if wide else 16
+        symbols = set()
+        for k in range(0, len(table) - size + 1, size):
+            (name,) = struct.unpack_from("<I", table, k)
+            end = strtab.find(b"\0", name)
+            symbols.add(strtab[name:end].decode("ascii", "replace"))
     return ElfInfo(
         machine, 64 if wide else 32, tuple(loads), frozenset(symbols) if symbols is not None else None
     )
