@@ -17,6 +17,7 @@ from busr.cli_checks import (
 from busr.cliutil import log, progress
 from busr.comms import TIME_TOL
 from busr.comms_sweep import LATENCIES, LOSSES, METHODS, SCENARIOS, T0, margins, sweep
+from busr.delay_margin import check_scan_size
 from busr.errors import ConfigError
 from busr.scenario_files import load_scenario, shipped_scenarios
 from busr.sim_cli import resolve_backend
@@ -103,6 +104,7 @@ def run_sweep(args: argparse.Namespace) -> int:
     names, methods = _check(args)
     scenarios = {n: load_scenario(n) for n in names}
     for n, c in scenarios.items():
+        check_scan_size(c.n, n)  # the margins of every scenario head the report
         if args.period < c.step - TIME_TOL:
             raise ConfigError(
                 f"period: {args.period:g} s is faster than the control step {c.step:g} s of {n}; a robot "
@@ -159,8 +161,10 @@ def _s(v: float | None) -> str:
 
 
 def run_margin(args: argparse.Namespace) -> int:
-    for name in args.scenario:
-        cfg = load_scenario(name)
+    cfgs = {name: load_scenario(name) for name in args.scenario}
+    for cfg in cfgs.values():
+        check_scan_size(cfg.n, cfg.name)  # before the first is printed
+    for name, cfg in cfgs.items():
         mg = margins(cfg)
         print(
             f"{name}: k1 = {cfg.adrc['k1'][0]:g}; every term delayed: tau < {_s(mg['full_delay'])}; "

@@ -19,7 +19,7 @@ import numpy as np
 from busr.batch import BatchFixed, make_batch
 from busr.comms import Comms, Phase
 from busr.controller import initial_state, step
-from busr.delay_margin import full_delay_margin, neighbour_delay_margin
+from busr.delay_margin import check_scan_size, full_delay_margin, neighbour_delay_margin
 from busr.errors import DivergenceError
 from busr.lanes import reals, stack, take
 from busr.metrics import formation_errors, formation_pairs
@@ -127,6 +127,7 @@ def cell_metrics(cfg: Config, pos: np.ndarray, ref: np.ndarray, t0: float = T0) 
 def margins(cfg: Config) -> dict[str, float | None]:
     """The delay margins of ``busr.delay_margin`` for the scenario's graph and surge k1 (None: no
     finite margin)."""
+    check_scan_size(cfg.n, cfg.name)
     k1 = cfg.adrc["k1"][0]
     lag = 1.0 / cfg.adrc["td_speed"][0]
     alpha = np.asarray(cfg.leader)

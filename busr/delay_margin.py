@@ -24,12 +24,25 @@ import math
 import numpy as np
 
 from busr.consensus import laplacian
+from busr.errors import ConfigError
+
+SCAN_POINTS = 40000  # frequencies of the neighbour-delay scan, geometric over 1e-4..w_max rad/s
+MAX_SCAN_ROBOTS = 16  # robots: the scan costs SCAN_POINTS n x n eigenvalue problems (16: about a minute)
 
 
 def full_delay_margin(adjacency: np.ndarray, alpha: np.ndarray, k1: float) -> float:
     """s: the largest tau for which v = -k1 (L + Q) e(t - tau) stays stable."""
     lam = np.linalg.eigvals(laplacian(adjacency) + np.diag(np.asarray(alpha, dtype=float)))
     return float(min((math.pi / 2 - abs(np.angle(x))) / (k1 * abs(x)) for x in lam))
+
+
+def check_scan_size(n: int, name: str = "the graph") -> None:
+    """Refuse (one-line ``ConfigError``) a neighbour-delay scan of more than MAX_SCAN_ROBOTS."""
+    if n > MAX_SCAN_ROBOTS:
+        raise ConfigError(
+            f"margin: {name} has {n} robots; the neighbour-delay margin solves {SCAN_POINTS:,} eigenvalue problems "
+            f"of n x n (n^3 each), limited to {MAX_SCAN_ROBOTS} robots (about a minute)"
+        )
 
 
 def neighbour_delay_margin(
@@ -45,15 +58,15 @@ def neighbour_delay_margin(
     a = np.asarray(adjacency, dtype=float)
     m = np.diag(a.sum(axis=1) + np.asarray(alpha, dtype=float))
     n = a.shape[0]
-    ws = np.geomspace(1e-4, w_max, 40000)
-    mods, nus = [], []
-    for w in ws:
+    check_scan_size(n)
+    ws = np.geomspace(1e-4, w_max, SCAN_POINTS)
+    parts = []
+    for w in np.array_split(ws, max(1, len(ws) * n * n // 2_000_000)):  # batched LAPACK, bounded memory
         d = 1j * w * (1.0 + 1j * w * lag) / k1
-        nu = np.linalg.eigvals(np.linalg.solve(d * np.eye(n) + m, a))
-        order = np.argsort(-np.abs(nu))
-        nus.append(nu[order])
-        mods.append(np.abs(nu[order]))
-    mod, nu = np.array(mods) - 1.0, np.array(nus)
+        parts.append(np.linalg.eigvals(np.linalg.solve(d[:, None, None] * np.eye(n) + m, a)))
+    nu = np.concatenate(parts)
+    nu = np.take_along_axis(nu, np.argsort(-np.abs(nu), axis=1, kind="stable"), axis=1)
+    mod = np.abs(nu) - 1.0
     best = math.inf
     for r in range(n):
         for k in np.nonzero(np.sign(mod[:-1, r]) != np.sign(mod[1:, r]))[0]:
