@@ -10,6 +10,7 @@ reports the runs done.  Workers build the C they need or take it from the conten
 from __future__ import annotations
 
 import socket
+import threading
 import time
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -54,13 +55,23 @@ def connect(client_class: Callable[..., Any], address: str) -> Any:
     from busr.params import ConfigError
 
     check_scheduler(address)
-    try:
-        return client_class(address, timeout=f"{CONNECT_TIMEOUT:g}s")
-    except Exception as e:  # noqa: BLE001 - whatever the far end sent, the address is the fault
-        raise ConfigError(
-            f"scheduler: {address} answered but not as a Dask scheduler ({type(e).__name__}); check the "
-            "address and port"
-        ) from None
+    done: dict[str, Any] = {}
+
+    def start() -> None:  # Dask's handshake read has no timeout of its own: a silent peer hangs it
+        try:
+            done["client"] = client_class(address, timeout=f"{CONNECT_TIMEOUT:g}s")
+        except Exception as e:  # noqa: BLE001 - whatever the far end sent, the address is the fault
+            done["error"] = e
+
+    t = threading.Thread(target=start, daemon=True, name="busr-dask-connect")
+    t.start()
+    t.join(2 * CONNECT_TIMEOUT)
+    if "client" in done:
+        return done["client"]
+    why = type(done["error"]).__name__ if "error" in done else f"no handshake in {2 * CONNECT_TIMEOUT:g} s"
+    raise ConfigError(
+        f"scheduler: {address} answered but not as a Dask scheduler ({why}); check the address and port"
+    )
 
 
 def run_campaign(

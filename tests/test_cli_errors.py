@@ -265,3 +265,29 @@ def test_blf_with_valid_magic_and_garbage_is_not_zero_frames(tmp_path, capsys) -
     p.write_bytes(good)
     assert main(["bus", "monitor", "--log", str(p)]) == 0
     assert capsys.readouterr().out.splitlines()[-1].startswith("4 frames, ")
+
+
+def test_a_scheduler_address_that_is_no_dask_scheduler_is_one_line_exit_2(tmp_path, capsys) -> None:
+    """Something listens but does not speak Dask (HTTP replies, then a silent peer that Dask's own
+    handshake would wait for forever): refused in seconds."""
+    import socket
+    import threading
+
+    server = socket.create_server(("127.0.0.1", 0))
+    port = server.getsockname()[1]
+
+    def answer() -> None:
+        for _ in range(2):  # the reachability probe, then Dask's own connect
+            conn, _ = server.accept()
+            with conn:
+                conn.sendall(b"HTTP/1.1 400 Bad Request\r\nContent-Length: 0\r\n\r\n" * 4)
+
+    threading.Thread(target=answer, daemon=True).start()
+    t0 = time.perf_counter()
+    try:
+        code = main(["campaign", "--runs", "1", "--no-coverage", "--scheduler", f"tcp://127.0.0.1:{port}"])
+    finally:
+        server.close()
+    assert code == 2
+    assert f"scheduler: tcp://127.0.0.1:{port} answered but not as a Dask scheduler" in one_error_line(capsys)
+    assert time.perf_counter() - t0 < 20.0

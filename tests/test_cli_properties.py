@@ -22,6 +22,7 @@ import os
 import re
 import shutil
 import tempfile
+import time
 import tomllib
 from collections import Counter
 from collections.abc import Callable, Iterator
@@ -189,7 +190,7 @@ def bad_float(
 
 
 def bad_list(every: tuple[str, ...] | list[str]) -> st.SearchStrategy[str]:
-    """A comma-separated selection with an unknown name in it, or with no name at all."""
+    """A comma-separated selection with an unknown name in it, an empty entry, or no name at all."""
     names = [x.strip() for x in ",".join(every).split(",")]
 
     def bad(s: str) -> bool:
@@ -197,13 +198,20 @@ def bad_list(every: tuple[str, ...] | list[str]) -> st.SearchStrategy[str]:
         return not picked or any(x not in names for x in picked)
 
     return st.one_of(
-        TEXT.filter(bad), st.sampled_from(every).map(lambda x: x + ",nosuch"), st.just(",")
+        TEXT.filter(bad),
+        st.sampled_from(every).map(lambda x: x + ",nosuch"),
+        st.just(","),
+        st.sampled_from(every).map(lambda x: x + ","),  # an empty entry
+        st.sampled_from(every).map(lambda x: f"{x},,{x}"),
     )
 
 
 def bad_numbers(bad: st.SearchStrategy[str]) -> st.SearchStrategy[str]:
-    """A comma-separated list of numbers with one bad entry (or none at all)."""
-    return st.one_of(bad.filter(lambda s: "," not in s).map(lambda x: "0.5," + x), st.just(""), st.just(","))
+    """A comma-separated list of numbers with one bad entry, an empty entry, or none at all."""
+    empty = st.sampled_from(["0.5,", "0.5,,1", ",0.5", "0.5, ,1"])  # an empty entry
+    return st.one_of(
+        bad.filter(lambda s: "," not in s).map(lambda x: "0.5," + x), st.just(""), st.just(","), empty
+    )
 
 
 def bad_choice(choices: tuple[str, ...]) -> st.SearchStrategy[str]:
@@ -244,11 +252,12 @@ def bad_selection(every: tuple[str, ...] | list[str], valid: Callable[[str], boo
     def bad(s: str) -> bool:
         if s == "all":
             return False
-        items = [c.strip() for c in s.split(",") if c.strip()]
-        return not items or not all(valid(i) for i in items)
+        items = [c.strip() for c in s.split(",")]
+        return not all(items) or not all(valid(i) for i in items)
 
     mixed = st.lists(st.one_of(st.sampled_from(list(every)), TEXT), min_size=1, max_size=3).map(",".join)
-    return st.one_of(TEXT, mixed, st.just(","), st.just(" ")).filter(bad)
+    empty = st.sampled_from(list(every)).map(lambda x: x + ",")  # an empty entry
+    return st.one_of(TEXT, mixed, st.just(","), st.just(" "), empty).filter(bad)
 
 
 # ---------------------------------------------------------------------------------------- paths
@@ -1221,3 +1230,132 @@ def test_bad_top_level_and_ranges_arguments(data: st.DataObject) -> None:
 
 def _subcommands() -> list[str]:
     return [a for a in build_parser()._actions if a.choices and isinstance(a.choices, dict)][0].choices  # type: ignore[return-value]
+
+
+# ---------------------------------------------------------------------------------------- found cases
+
+KEY = "00112233445566778899aabbccddeeff"
+HUGE_BAUD = "12345678901234"
+SEND = ["bus", "send", "--robot", "1", "--thrust", "1", "1", "1", "1", "--servo", "0", "0", "0", "0"]
+PIL = ["pil", "--target", "jetson", "--numeric", "f64", "--elf"]
+SWEEP = ["comms", "sweep", "--scenarios", "straight", "--losses", "0", "--methods", "error", "--t0", "59.9"]
+
+
+def _file(name: str, data: bytes, mode: int = 0o600) -> str:
+    Path(name).write_bytes(data)
+    Path(name).chmod(mode)
+    return name
+
+
+def _twice() -> str:
+    """A key file naming robot 1 twice (``1`` and ``01``)."""
+    return _file("d.keys", f'[keys]\n1 = "{KEY}"\n01 = "{KEY}"\n'.encode())
+
+
+def _sparse_elf() -> str:
+    """A 3 GiB sparse file that starts like an ELF header (no disk space taken)."""
+    with open("sparse.elf", "wb") as f:
+        f.write(b"\x7fELF\x01\x01\x01")
+        f.truncate(3 << 30)
+    return "sparse.elf"
+
+
+def _elf_beyond() -> str:
+    """A 56-byte 32-bit ELF header whose program headers start at 2 GiB."""
+    head = b"\x7fELF\x01\x01\x01" + bytes(21) + (2**31).to_bytes(4, "little") + bytes(24)
+    return _file("h.elf", head)
+
+
+def _fifo_elf() -> str:
+    os.mkfifo("pipe.elf")
+    return "pipe.elf"
+
+
+# Bad inputs found by hand or by earlier runs of the generated cases, checked on every run:
+# (id, the command line (a callable makes its files in the workspace first), text the error names)
+FOUND_CASES: list[tuple[str, Callable[[], list[str]], str]] = [
+    ("keys-a-list", lambda: [*SEND, *CAN, "--auth", _file("l.keys", f'keys = ["{KEY}"]\n'.encode())],
+     "must be a table"),
+    ("keys-robot-twice", lambda: ["bus", "estop", "--robot", "1", "--reset", *CAN, "--auth",
+     _twice()], "robot 1 is given twice"),
+    ("keys-env-robot-twice", lambda: [*SEND, *CAN, "--auth", "env:BUSR_TWICE_KEYS"],
+     "robot 1 is given twice"),
+    ("firmware-key-robot-twice", lambda: ["firmware", "build", "--target", "stm32f407", "--numeric", "f32",
+     "--out", "fw", "--robot", "1", "--key", _twice()],
+     "robot 1 is given twice"),
+    ("campaign-scheduler-nothing-listens", lambda: ["campaign", "--runs", "1", "--max-steps", "2",
+     "--no-coverage", "--scheduler", "tcp://127.0.0.1:1"], "cannot reach tcp://127.0.0.1:1"),
+    ("campaign-scheduler-port", lambda: ["campaign", "--runs", "1", "--no-coverage", "--scheduler",
+     "tcp://127.0.0.1:99999"], "outside 1..65535"),
+    ("sweep-period-1e-9", lambda: [*SWEEP, "--latencies", "0", "--period", "1e-9"],
+     "faster than the control step"),
+    ("sweep-latencies-trailing-comma", lambda: [*SWEEP, "--latencies=0.5,"], "an empty entry"),
+    ("sweep-latencies-empty-middle", lambda: [*SWEEP, "--latencies", "0.5,,1"], "an empty entry"),
+    ("sweep-losses-empty", lambda: [*SWEEP, "--latencies", "0", "--losses=0,"], "an empty entry"),
+    ("sweep-methods-empty", lambda: [*SWEEP, "--latencies", "0", "--methods", "error,,position"],
+     "an empty entry"),
+    ("sweep-scenarios-empty", lambda: [*SWEEP, "--latencies", "0", "--scenarios", ",straight"],
+     "an empty entry"),
+    ("sweep-swarm1000", lambda: [*SWEEP[:2], "--scenarios", "swarm1000", "--latencies", "0", "--losses", "0"],
+     "limited to 16 robots"),
+    ("sil-scenario-empty", lambda: ["sil", "--scenario", "straight,", "--steps", "2"], "an empty entry"),
+    ("sil-numeric-empty", lambda: ["sil", "--numeric", "f64,,f32", "--steps", "2"], "an empty entry"),
+    ("margin-swarm1000", lambda: ["comms", "margin", "swarm1000"], "swarm1000 has 1000 robots"),
+    ("pil-elf-dev-zero", lambda: [*PIL, "/dev/zero"], "not a regular file"),
+    ("pil-elf-pipe", lambda: [*PIL, _fifo_elf()], "not a regular file"),
+    ("pil-elf-sparse-3GiB", lambda: [*PIL, _sparse_elf()], "3072 MiB, more than any firmware image"),
+    ("pil-elf-headers-beyond-the-file", lambda: [*PIL, _elf_beyond()], "truncated or damaged"),
+    *[(f"baud-{' '.join(cmd[:2])}", (lambda cmd=cmd: [*cmd, "--baud", HUGE_BAUD]), "baud: must be in 1..")
+      for cmd in (["bus", "node", "--pty", "--duration", "0.01"],
+                  [*SEND, "--serial", "/dev/nosuch-busr"],
+                  ["bus", "estop", "--robot", "1", "--serial", "/dev/nosuch-busr"],
+                  ["bus", "monitor", "--serial", "/dev/nosuch-busr", "--duration", "0.01"],
+                  ["bus", "stream", "straight", "--serial", "/dev/nosuch-busr", "--no-compare"])],
+    ("bitrate-huge", lambda: ["bus", "monitor", *CAN, "--bitrate", HUGE_BAUD, "--duration", "0.01"],
+     "bitrate: must be in 1.."),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("argv", "named"), [c[1:] for c in FOUND_CASES], ids=[c[0] for c in FOUND_CASES])
+def test_found_bad_input(argv: Callable[[], list[str]], named: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Each case once found: one line naming the fault, exit 2, and at once (no work started)."""
+    monkeypatch.setenv("BUSR_TWICE_KEYS", f"1={KEY},01={KEY}")
+    with workspace():
+        line = argv()
+        t0 = time.perf_counter()
+        r = run_cli(line)
+    CASES["found cases"] += 1
+    assert_one_line_error(r, 2, line)
+    assert named in r.err, (line, r.err)
+    assert time.perf_counter() - t0 < 30.0, line  # refused, not run (the scheduler: one 5 s connect)
+
+
+def _delay_scenario(key: str) -> str:
+    """straight_delay, 6 s, with ``[comms] key = 1e300`` (a message never arrives)."""
+    text = scenario_path("straight_delay").read_text(encoding="utf-8")
+    text = text.replace("duration = 60.0", "duration = 6.0", 1)
+    if key == "latency":
+        text = re.sub(r"(?m)^latency = 1\.0", "latency = 1e300", text, count=1)
+    else:
+        text = text.replace("[comms]\n", f"[comms]\n{key} = 1e300\n", 1)
+    Path("far.toml").write_text(text, encoding="utf-8")
+    return "far.toml"
+
+
+# Inputs that once crashed and have an answer: (id, command line, text the answer holds)
+FOUND_ANSWERS: list[tuple[str, Callable[[], list[str]], str]] = [
+    ("sweep-latency-1e300", lambda: [*SWEEP, "--methods", "position", "--latencies", "1e300"], "1e+300"),
+    *[(f"comms-{key}-1e300", (lambda key=key: ["sim", "--config", _delay_scenario(key)]),
+       "robot 1 0.00 of 1, robot 2 0.00 of 1, robot 3 0.00 of 1") for key in ("latency", "jitter", "phase")],
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("argv", "holds"), [c[1:] for c in FOUND_ANSWERS], ids=[c[0] for c in FOUND_ANSWERS])
+def test_found_input_with_an_answer(argv: Callable[[], list[str]], holds: str) -> None:
+    """A latency, jitter or phase beyond the run is a link that never delivers: exit 0, no error."""
+    with workspace():
+        line = argv()
+        r = run_cli(line)
+    CASES["found answers"] += 1
+    assert r.code == 0 and "Traceback" not in r.err and "error" not in r.err, (line, r.err[-2000:])
+    assert holds in r.out, (line, r.out)
