@@ -23,12 +23,14 @@ import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import can
 import numpy as np
 
 from bus.can_bus import BusOptions, command_frames, frame, open_bus
 from bus.realtime import Pacer
+from bus.resync import Resync
 from bus.serial_port import SerialOptions
 from busr.controller import RobotOutputs
 from busr.metrics import Metrics, compute_metrics
@@ -37,13 +39,13 @@ from busr.params import Config, ConfigError
 from busr.protocol import codec
 from busr.protocol.keys import Keys
 from busr.protocol.receiver import ACCEPTED, IGNORED, RESULT_NAMES, Receiver, RxConfig
+from busr.protocol.report import ReportCheck
 from busr.protocol.secoc import HostSession
 from busr.protocol.spec import (
     AUTH,
     DEFAULT_MAX_DELTA,
     DEFAULT_TIMEOUT_PERIODS,
     MAX_ROBOT,
-    SEC_NO_SESSION,
     SEC_STATUS,
     SERVO,
     STATUS,
@@ -56,6 +58,14 @@ from busr.simulate import SimResult, simulate
 
 Tamper = Callable[[int, list[can.Message]], list[can.Message]]
 """(step, the step's command frames) -> the frames actually sent (tests inject faults with it)."""
+
+
+class Participant(Protocol):
+    """Another sender on the bus with a handle of its own (e.g. ``bus.attack.BusAttacker``): it is
+    given the bus after every frame the host sends, reads what reached it and sends at once."""
+
+    def react(self) -> None: ...
+
 
 RECEIVERS = ("c", "python")
 
@@ -81,7 +91,9 @@ class StreamCounts:
     sec_status: dict[int, dict] = field(default_factory=dict)  # robot -> last decoded SEC_STATUS
     pairs_sent: int = 0
     pairs_applied: int = 0  # summed over the nodes
-    new_sessions: int = 0  # nonces the host adopted after the start (MCU resets)
+    new_sessions: int = 0  # nonces the host adopted after the start (MCU resets, resyncs)
+    reports_refused: int = 0  # authenticated status reports that did not verify, replayed, retired
+    resyncs: int = 0  # AUTH_SYNCs the host sent by itself mid-stream (bus.resync)
 
     @property
     def accepted(self) -> int:
@@ -121,8 +133,10 @@ class BusActuators:
         pacer: Pacer | None = None,
         keys: Keys | None = None,
         node_keys: Keys | None = None,
+        participant: Participant | None = None,
     ) -> None:
         self.pacer = pacer
+        self.participant = participant
         self.clock = StepClock(cfg.step, pacer is not None)
         if cfg.n > MAX_ROBOT:
             raise ConfigError(f"robots: {cfg.n} robots, one bus carries at most {MAX_ROBOT}")
@@ -146,6 +160,7 @@ class BusActuators:
         except ValueError as e:
             raise ConfigError(str(e)) from None
         self.sessions = {r: HostSession(keys.for_robot(r), r) for r in robots} if keys else {}
+        self.checks = {r: ReportCheck(keys.for_robot(r), r) for r in robots} if keys else {}
         self.key_source = keys.source if keys else ""
         self._retired = [0] * len(RESULT_NAMES)  # counts of receivers replaced by reset_node
         self._retired_applied = 0
@@ -158,11 +173,13 @@ class BusActuators:
         self.status_every = max(1, STATUS_PERIOD_US // self.period_us)
         extra = {"preserve_timestamps": True} if opts.virtual else {}
         self.counts = StreamCounts()
+        self.resync: dict[int, Resync] = {}
+        self._now_s = 0.0
         self.host = open_bus(opts, **extra)
         self.nodes: list[Node] = []
         try:
             for rc in self.rx_cfgs:
-                ids = frozenset(m.can_id(rc.robot) for m in (THRUST, SERVO, AUTH))
+                ids = frozenset(m.can_id(rc.robot) for m in (THRUST, SERVO, AUTH, SYNC))
                 self.nodes.append(Node(rc.robot, open_bus(opts, **extra), self._boot(rc), ids))
             if self.sessions:
                 self.handshake()
@@ -196,9 +213,15 @@ class BusActuators:
         for node in self.nodes:
             s = self.sessions[node.robot]
             if s.nonce is None:
+                if self.checks[node.robot].refused:
+                    raise ConfigError(
+                        f"auth: no status report of robot {node.robot} verifies with its key in "
+                        f"{self.key_source}: the key is not the one built into its firmware"
+                    )
                 raise ConfigError(f"auth: robot {node.robot} sent no SEC_STATUS: no authenticated node there")
             old[node.robot] = s.nonce
             self._send(self.host, _host_frame(SYNC.can_id(node.robot), s.sync(), stamp))
+            self.checks[node.robot].synced(s.nonce)
             self._drain(node, 0, 1)
         self._send_status(stamp, sec_only=True)
         self._drain_host()
@@ -209,12 +232,21 @@ class BusActuators:
                     f"for robot {node.robot} in {self.key_source} is not the one built into its firmware"
                 )
         self.counts.new_sessions = 0
+        self.resync = {node.robot: Resync(0.0) for node in self.nodes}
 
     def apply(self, k: int, t: float, outputs: list[RobotOutputs]) -> tuple[np.ndarray, np.ndarray]:
         now_us = k * self.period_us
+        self._now_s = now_us / 1e6  # the host's clock: the step schedule
         tf = self.to_float
         frames: list[can.Message] = []
         for node, out in zip(self.nodes, outputs, strict=True):
+            r = self.resync.get(node.robot)
+            if r is not None and r.due(self._now_s):  # the robot applies nothing: resynchronise it
+                s = self.sessions[node.robot]
+                frames.append(frame(SYNC.can_id(node.robot), s.sync()))
+                self.checks[node.robot].synced(s.nonce or 0)
+                r.synced(self._now_s)
+                self.counts.resyncs += 1
             thrust = [tf(v) for v in out.thrust]
             servo = [tf(v) for v in out.servo]
             s = self.sessions.get(node.robot)
@@ -232,6 +264,8 @@ class BusActuators:
         for m in frames:
             m.timestamp, m.is_rx = stamp, False
             self._send(self.host, m)
+            if self.participant is not None:
+                self.participant.react()
         if self.pacer is not None:
             self.pacer.sent(k)
         self.counts.commands_sent += len(frames)
@@ -248,11 +282,14 @@ class BusActuators:
         return thrust, servo
 
     def _send_status(self, stamp: float, sec_only: bool = False) -> None:
+        """Every node's status: STATUS, and authenticated the whole report (SEC_STATUS, SEC_TICK,
+        SEC_MAC); ``sec_only``: plain nodes send nothing."""
         for node in self.nodes:
-            if not sec_only:
-                self._send(node.bus, _status_frame(node, stamp))
             if node.rx.cfg.auth:
-                self._send(node.bus, _status_frame(node, stamp, SEC_STATUS))
+                for can_id, data in node.rx.report():
+                    self._send(node.bus, _node_frame(can_id, data, stamp))
+            elif not sec_only:
+                self._send(node.bus, _status_frame(node, stamp))
 
     def _send(self, bus: can.BusABC, m: can.Message) -> None:
         """Send and log (every sender of the loop is in this process, so this logs all traffic)."""
@@ -281,22 +318,40 @@ class BusActuators:
     def _drain_host(self) -> None:
         while (msg := self.host.recv(timeout=0.0)) is not None:
             found = message_for_id(msg.arbitration_id)
-            if msg.is_extended_id or found is None or found[0] not in (STATUS, SEC_STATUS) or found[1] < 1:
+            if msg.is_extended_id or found is None or found[1] < 1:
                 continue
             m, rid = found
             data = bytes(msg.data)
+            if rid in self.checks:
+                self._on_report_frame(rid, msg.arbitration_id, data)
+                continue
+            if m not in (STATUS, SEC_STATUS):  # a plain robot's status
+                continue
             self.counts.status_received += 1
             if not codec.crc_ok(m, rid, data):
                 self.counts.status_crc_errors += 1
                 continue
-            values = codec.decode(m, data)
-            if m is STATUS:
-                self.counts.status[rid] = values
-                continue
-            self.counts.sec_status[rid] = values
-            s = self.sessions.get(rid)
-            if s is not None and not int(values["flags"]) & SEC_NO_SESSION:
-                self.counts.new_sessions += int(s.adopt(int(values["nonce"])))
+            (self.counts.status if m is STATUS else self.counts.sec_status)[rid] = codec.decode(m, data)
+
+    def _on_report_frame(self, rid: int, can_id: int, data: bytes) -> None:
+        """A frame of an authenticated robot's status report; only a believed report counts."""
+        check = self.checks[rid]
+        if can_id in (STATUS.can_id(rid), SEC_STATUS.can_id(rid)):
+            self.counts.status_received += 1
+        refused = check.refused
+        report = check.feed(can_id, data)
+        self.counts.reports_refused += check.refused - refused
+        if report is None:
+            return
+        self.counts.status[rid] = report.status
+        self.counts.sec_status[rid] = report.sec
+        r = self.resync.get(rid)
+        if r is not None:
+            r.on_status(self._now_s, report.status, int(report.sec["rej_mac"]))
+        if report.nonce is not None and self.sessions[rid].adopt(report.nonce):
+            self.counts.new_sessions += 1
+            if r is not None:
+                r.new_session(self._now_s)
 
     def finish(self, t: float) -> StreamCounts:
         """A last status frame from every node, then the totals."""
@@ -343,6 +398,11 @@ def _status_frame(node: Node, stamp: float, msg=STATUS) -> can.Message:
     )
 
 
+def _node_frame(can_id: int, data: bytes, stamp: float) -> can.Message:
+    """A frame a node sends; the host receives it."""
+    return can.Message(arbitration_id=can_id, data=data, is_extended_id=False, timestamp=stamp, is_rx=True)
+
+
 def _host_frame(can_id: int, data: bytes, stamp: float) -> can.Message:
     """A frame the host sends."""
     m = frame(can_id, data, stamp)
@@ -386,11 +446,14 @@ def run_stream(
     on_open: Callable[[], None] | None = None,
     keys: Keys | None = None,
     node_keys: Keys | None = None,
+    participant: Participant | None = None,
 ) -> StreamReport:
     """Run the scenario closed loop through the bus or serial port (and, with ``compare``, once
     without it); ``pacer`` paces the steps in real time.  ``on_open`` is called once the bus or
     port is open, before the first step (what can fail before the run has failed by then).
-    ``keys``: authenticated commands (``node_keys``: those of the simulated nodes, default the same)."""
+    ``keys``: authenticated commands (``node_keys``: those of the simulated nodes, default the same).
+    ``participant``: another sender on the bus (an attacker in tests), given the bus after every
+    frame the host sends."""
     t0 = time.perf_counter()
     b = backend()
     serial = isinstance(opts, list)
@@ -405,7 +468,7 @@ def run_stream(
     else:
         path = BusActuators(
             cfg, opts, receiver, timeout_periods, max_delta, log, tamper, to_float=b.to_float, pacer=pacer,
-            keys=keys, node_keys=node_keys,
+            keys=keys, node_keys=node_keys, participant=participant,
         )  # fmt: skip
     try:
         if on_open is not None:

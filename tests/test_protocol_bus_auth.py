@@ -13,12 +13,13 @@ import time
 import can
 import pytest
 
+from bus.attack import BusAttacker, DelayAttack
 from bus.can_bus import BusOptions, read_log
-from bus.stream import BusActuators, rng_nonce, run_stream
+from bus.stream import BusActuators, max_mse_deviation, rng_nonce, run_stream
 from busr.cli import main
 from busr.numeric import make_backend
 from busr.params import ConfigError
-from busr.protocol import spec
+from busr.protocol import codec, spec
 from busr.protocol.keys import load_keys
 from busr.protocol.receiver import REJ_MAC, REJ_NOAUTH, RxConfig
 from busr.scenario_files import load_scenario
@@ -78,7 +79,12 @@ def test_authenticated_stream_applies_every_pair_and_tracks_as_the_plain_one(tmp
     text = capsys.readouterr().out
     assert "authenticated (AES-128-CMAC)" in text and "9000 sent, 9000 applied" in text
     a = runs["auth"]
-    assert a["authenticated"] and a["pairs"] == {"sent": 9000, "applied": 9000, "new_sessions": 0}
+    assert a["authenticated"] and a["pairs"] == {
+        "sent": 9000,
+        "applied": 9000,
+        "new_sessions": 0,
+        "resyncs": 0,
+    }
     assert a["frames"]["commands_sent"] == 3 * 9000 and a["frames"]["rejected"] == 0
     assert all(s["rej_mac"] == 0 and s["rej_noauth"] == 0 for s in a["sec_status"].values())
     for row, ref in zip(a["metrics"]["mse"], runs["plain"]["metrics"]["mse"], strict=True):
@@ -160,7 +166,7 @@ def test_an_mcu_reset_during_a_run_ends_the_old_session_and_the_host_follows(tmp
 def test_a_wrong_key_is_a_one_line_error_at_start_up(tmp_path, keyfile, capsys):
     other = tmp_path / "other.keys"
     assert main(["keys", "new", "--robot", "1", "2", "3", "--out", str(other)]) == 0
-    with pytest.raises(ConfigError, match=r"^auth: robot 1 refused the authentication handshake"):
+    with pytest.raises(ConfigError, match=r"^auth: no status report of robot 1 verifies with its key"):
         run_stream(
             short_straight(0.2),
             lambda: make_backend("f64"),
@@ -177,7 +183,8 @@ class LiveNode:
     """A firmware-like node on a virtual bus: receiver, status and SEC_STATUS every 100 ms, a new
     nonce from the RNG whenever the session ended."""
 
-    def __init__(self, channel: str, cfg: RxConfig) -> None:
+    def __init__(self, channel: str, cfg: RxConfig, flags: int = 0) -> None:
+        self.flags = flags  # SEC_STATUS flags from the firmware (WEAK_NONCE)
         self.rx = CReceiver(cfg)
         self.rx.session(rng_nonce())
         self.bus = can.Bus(interface="virtual", channel=channel)
@@ -198,13 +205,9 @@ class LiveNode:
                 self.rx.session(rng_nonce())
             if time.monotonic() >= next_status:
                 next_status = time.monotonic() + 0.1
-                self.bus.send(
-                    can.Message(
-                        arbitration_id=spec.SEC_STATUS.can_id(self.rx.cfg.robot),
-                        data=self.rx.sec_status(),
-                        is_extended_id=False,
-                    )
-                )
+                self.rx.poll(self._now())
+                for can_id, data in self.rx.report(self.flags):
+                    self.bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
 
     def __enter__(self) -> LiveNode:
         self.thread.start()
@@ -239,5 +242,137 @@ def test_estop_on_a_live_node_unauthenticated_stop_stops_unauthenticated_reset_i
         capsys.readouterr()
         assert main([*send, "--auth", str(other), *bus]) == 2
         err = capsys.readouterr().err.strip().splitlines()
-        assert len(err) == 1 and "robot 1 refused the authentication handshake" in err[0]
+        assert len(err) == 1 and "no status report of robot 1 verifies with the key for robot 1" in err[0]
     assert main(["bus", "monitor", "--count", "1", "--duration", "0.3", *bus]) == 0
+
+
+@pytest.mark.parametrize("delay", [5, 25, 250])
+def test_the_delay_attack_on_the_bus_changes_nothing_in_the_closed_loop(keyfile, delay):
+    """A keyless attacker on the virtual bus (bus/attack.py) injects a plain THRUST_CMD after every
+    SERVO_CMD and replays every step ``delay`` steps late: every true pair is applied, no replay,
+    and the tracking is that of the clean run."""
+    keys = load_keys(str(keyfile))
+    cfg = short_straight(8.0)  # 400 steps
+
+    def run(attacker_on: bool):
+        channel = f"auth-attack-{delay}-{int(attacker_on)}"
+        bus = can.Bus(interface="virtual", channel=channel)
+        attack = DelayAttack([1, 2, 3], delay)
+        try:
+            rep = run_stream(
+                cfg, lambda: make_backend("f64"), "adrc", "limited", BusOptions("virtual", channel),
+                keys=keys, compare=False, participant=BusAttacker(bus, attack) if attacker_on else None,
+            )  # fmt: skip
+        finally:
+            bus.shutdown()
+        return rep, attack
+
+    clean, _ = run(False)
+    rep, attack = run(True)
+    steps = cfg.steps
+    assert attack.injected == 3 * steps and attack.replayed == 3 * (steps - delay)
+    assert rep.counts.pairs_sent == rep.counts.pairs_applied == 3 * steps  # every true pair, no replay
+    assert rep.counts.rejected >= 3 * (steps - delay)  # the replayed frames were all refused
+    assert max_mse_deviation(rep.metrics, clean.metrics) <= 0.01
+    assert rep.metrics.mse == clean.metrics.mse  # in fact the same commands at the same steps
+
+
+def _applied_per_step(cfg, channel: str, keys, tamper_for) -> tuple[list[int], BusActuators]:
+    """Run the loop; the pairs robot 1 had applied before each step (``tamper_for(path)`` builds
+    the tamper hook once the path exists)."""
+    path = BusActuators(cfg, BusOptions("virtual", channel), keys=keys)
+    applied: list[int] = []
+    hook = tamper_for(path)
+
+    def tamper(k, frames):
+        applied.append(path.nodes[0].rx.state.applied)
+        return hook(k, frames)
+
+    path.tamper = tamper
+    try:
+        simulate(cfg, make_backend("f64"), "adrc", "limited", actuator_path=path)
+        path.finish(cfg.steps * cfg.step)
+    finally:
+        path.close()
+    return applied, path
+
+
+def _first_gain(applied: list[int], after: int) -> int:
+    """The first step after ``after`` at whose start robot 1 had applied a new pair."""
+    return next(k for k in range(after + 1, len(applied)) if applied[k] > applied[k - 1]) - 1
+
+
+def test_one_forged_sec_status_mid_stream_does_not_lock_a_robot_out(keyfile):
+    """A forged status report (STATUS, SEC_STATUS with another nonce, SEC_TICK, SEC_MAC without the
+    key) mid-stream: the host believes none of it, keeps its nonce, and robot 1 loses no pair."""
+    keys = load_keys(str(keyfile))
+    cfg = short_straight(6.0)  # 300 steps
+    forged_at = 150
+    attacker = can.Bus(interface="virtual", channel="auth-forge")
+    forged = [
+        codec.encode(spec.STATUS, {"wd_state": spec.WD_ACTIVE, **dict.fromkeys(
+            ("fault", "rej_length", "rej_crc", "rej_counter", "rej_range", "rej_pair"), 0)}, 1, 0),
+        codec.encode(spec.SEC_STATUS, {"flags": spec.SEC_AUTH, "nonce": 0x5EC0FFEE,
+                                       "rej_mac": 0, "rej_noauth": 0}, 1, 0),
+        codec.encode(spec.SEC_TICK, {"tick": 10**6, "rej_fresh": 0, "applied": 0}, 1, 0),
+        codec.encode(spec.SEC_MAC, {"mac": 0x123456789ABC}, 1, 0),
+    ]  # fmt: skip
+
+    def hook_for(path):
+        def hook(k, frames):
+            if k == forged_at:  # the host reads it at the end of this step
+                for m, f in zip(
+                    (spec.STATUS, spec.SEC_STATUS, spec.SEC_TICK, spec.SEC_MAC), forged, strict=True
+                ):
+                    attacker.send(can.Message(arbitration_id=m.can_id(1), data=f.data, is_extended_id=False))
+            return frames
+
+        return hook
+
+    try:
+        applied, path = _applied_per_step(cfg, "auth-forge", keys, hook_for)
+    finally:
+        attacker.shutdown()
+    assert path.counts.reports_refused == 1 and path.counts.resyncs == 0
+    assert path.sessions[1].nonce == path.nodes[0].rx.state.nonce != 0x5EC0FFEE
+    assert path.counts.pairs_applied == path.counts.pairs_sent == 3 * cfg.steps  # not one pair lost
+    assert all(b == a + 1 for a, b in zip(applied[1:], applied[2:], strict=False))  # one per step
+
+
+def test_a_10_s_outage_mid_stream_does_not_lock_a_robot_out(keyfile):
+    keys = load_keys(str(keyfile))
+    cfg = short_straight(14.0)  # 700 steps
+    cut, back_at = 100, 600  # 10 s without a frame in either direction
+
+    def hook_for(path):
+        def hook(k, frames):
+            if cut <= k < back_at:
+                while path.host.recv(timeout=0.0) is not None:  # the nodes' status frames are lost too
+                    pass
+                return []
+            return frames
+
+        return hook
+
+    applied, path = _applied_per_step(cfg, "auth-outage", keys, hook_for)
+    assert applied[back_at] == applied[cut + 1]  # nothing got through
+    back = _first_gain(applied, back_at)
+    assert (back - back_at) * cfg.step <= 1.0, f"robot 1 applies again {back - back_at} steps after"
+    rest = cfg.steps - 1 - back
+    assert path.nodes[0].rx.state.applied - applied[back + 1] >= rest - 1
+    print(f"10 s outage: applies again at step {back} ({(back - back_at) * 20} ms after the link returned)")
+
+
+def test_a_robot_reporting_weak_nonce_is_refused_unless_allowed(keyfile, capsys):
+    keys = load_keys(str(keyfile))
+    bus = ["--interface", "virtual", "--channel", "auth-weak"]
+    send = ["bus", "send", "--robot", "1", "--thrust", "1", "1", "1", "1", "--servo", "0", "0", "0", "0"]
+    with LiveNode("auth-weak", RxConfig(1, key=keys[1]), flags=spec.SEC_WEAK_NONCE) as node:
+        capsys.readouterr()
+        assert main([*send, "--auth", str(keyfile), *bus]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "robot 1 reports WEAK_NONCE" in err[0] and "--allow-weak-nonce" in err[0]
+        assert node.rx.state.applied == 0
+        assert main([*send, "--auth", str(keyfile), "--allow-weak-nonce", *bus]) == 0
+        time.sleep(0.1)
+        assert node.rx.state.applied == 1
