@@ -40,8 +40,8 @@ def check_scan_size(n: int, name: str = "the graph") -> None:
     """Refuse (one-line ``ConfigError``) a neighbour-delay scan of more than MAX_SCAN_ROBOTS."""
     if n > MAX_SCAN_ROBOTS:
         raise ConfigError(
-            f"margin: {name} has {n} robots; the neighbour-delay margin solves {SCAN_POINTS:,} eigenvalue problems "
-            f"of n x n (n^3 each), limited to {MAX_SCAN_ROBOTS} robots (about a minute)"
+            f"margin: {name} has {n} robots; the neighbour-delay margin solves {SCAN_POINTS:,} eigenvalue "
+            f"problems of n x n (n^3 each), limited to {MAX_SCAN_ROBOTS} robots (about a minute)"
         )
 
 

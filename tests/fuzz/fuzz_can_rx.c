@@ -75,7 +75,10 @@ static void sign(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_
 {
     uint32_t fv = st->fv_last + 1u + ahead;
     if (id == busr_auth_cmd_can_id(cfg->robot)) {
-        busr_auth_cmd_sign(cfg->key, cfg->robot, st->nonce, fv, st->pend_data, &st->pend_data[BUSR_DLC], frame);
+        /* the first candidate pair of the step's slot (or of slot 0): what the host sent */
+        unsigned k = (st->slot_valid[1] != 0u && st->slot_counter[1] == (fv & 0xFu)) ? 1u : 0u;
+        const uint8_t *slot = &st->slot_data[k * BUSR_RX_SLOT_BYTES];
+        busr_auth_cmd_sign(cfg->key, cfg->robot, st->nonce, fv, slot, &slot[BUSR_RX_CANDIDATES * BUSR_DLC], frame);
     } else if (id == busr_auth_sync_can_id(cfg->robot)) {
         busr_auth_sync_t m = {0u};
         (void)busr_auth_sync_encode(&m, cfg->robot, 0u, frame);
@@ -165,7 +168,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *in, size_t n)
                 check(st.fv_last >= fv_last); /* never back within a session */
             }
         } else {
-            check(st.session == 0u && st.pend_auth == 0u);
+            check(st.session == 0u && st.slot_valid[0] == 0u && st.slot_valid[1] == 0u);
         }
         if (!(is_estop && r == BUSR_RX_ACCEPTED && action == BUSR_ESTOP_STOP)) {
             check(st.stop_counter == old_stop_counter);
