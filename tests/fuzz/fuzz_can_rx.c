@@ -75,8 +75,9 @@ static void sign(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_
 {
     uint32_t fv = st->fv_last + 1u + ahead;
     if (id == busr_auth_cmd_can_id(cfg->robot)) {
-        /* the first thrust and servo candidates of a waiting step (slot 0 if used, else slot 1) */
-        const uint8_t *slot = &st->slot_data[(st->slot_valid[0] != 0u ? 0u : 1u) * BUSR_RX_SLOT_BYTES];
+        /* the first candidate pair of the step's slot (or of slot 0): what the host sent */
+        unsigned k = (st->slot_valid[1] != 0u && st->slot_counter[1] == (fv & 0xFu)) ? 1u : 0u;
+        const uint8_t *slot = &st->slot_data[k * BUSR_RX_SLOT_BYTES];
         busr_auth_cmd_sign(cfg->key, cfg->robot, st->nonce, fv, slot, &slot[BUSR_RX_CANDIDATES * BUSR_DLC], frame);
     } else if (id == busr_auth_sync_can_id(cfg->robot)) {
         busr_auth_sync_t m = {0u};
@@ -167,7 +168,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *in, size_t n)
                 check(st.fv_last >= fv_last); /* never back within a session */
             }
         } else {
-            check(st.session == 0u && st.slot_valid[0] == 0u && st.slot_valid[1] == 0u); /* plain: no slots */
+            check(st.session == 0u && st.slot_valid[0] == 0u && st.slot_valid[1] == 0u);
         }
         if (!(is_estop && r == BUSR_RX_ACCEPTED && action == BUSR_ESTOP_STOP)) {
             check(st.stop_counter == old_stop_counter);
