@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
@@ -27,6 +28,16 @@ class HelpFormatter(argparse.HelpFormatter):
             shown = " ".join(map(str, default)) if isinstance(default, list | tuple) else "%(default)s"
             return f"{text} (default: {shown})" if text else f"default: {shown}"
         return text
+
+
+class Default(str):
+    """An option's default value, told apart from the same value given on the command line
+    (``default=Default("all")``; argparse keeps a default of an option without ``type`` as is), so
+    a command says "the default" only when it was one."""
+
+
+def is_default(value: object) -> bool:
+    return isinstance(value, Default)
 
 
 def add_verbosity(p: argparse.ArgumentParser, top: bool = False) -> None:
@@ -73,15 +84,63 @@ def quiet() -> bool:
     return log.level > logging.INFO
 
 
+PROGRESS_EVERY_S = 30.0  # a progress line this often when stderr is no terminal
+
+
+class ProgressLines:
+    """The bar's stand-in when stderr is no terminal (a CI log, a pipe, ``2> file``): one line
+    ``DESC: N of TOTAL UNITs (P %), T s, about R s to go`` on the ``busr`` logger every
+    ``every`` seconds, so a long run in a log is never silent."""
+
+    def __init__(self, total: int | None, desc: str, unit: str, every: float | None = None) -> None:
+        self.total, self.desc, self.unit = total, desc.removeprefix("busr "), unit  # the logger says busr
+        self.every = PROGRESS_EVERY_S if every is None else every
+        self.n = 0
+        self.start = self.last = time.monotonic()
+
+    def update(self, n: int = 1) -> None:
+        self.n += n
+        now = time.monotonic()
+        if now - self.last >= self.every:
+            self.last = now
+            log.info(self.line(now - self.start))
+
+    def line(self, elapsed: float) -> str:
+        done = f"{self.n:,}" + (f" of {self.total:,}" if self.total else "") + f" {self.unit}s"
+        if not self.total or not self.n:
+            return f"{self.desc}: {done}, {elapsed:.0f} s"
+        rest = elapsed * (self.total - self.n) / self.n
+        share = f"{100 * self.n / self.total:.0f} %"
+        return f"{self.desc}: {done} ({share}), {elapsed:.0f} s, about {rest:.0f} s to go"
+
+    def clear(self) -> None:
+        pass
+
+
 @contextmanager
 def progress(total: int | None, desc: str, unit: str = "step", **kw: Any) -> Iterator[Any]:
-    """A tqdm bar on stderr that appears only when the work takes over a second, stays off with
-    -q and when stderr is not a terminal (tqdm's ``disable=None``)."""
+    """A tqdm bar on stderr that appears only when the work takes over a second; with -q
+    nothing; when stderr is not a terminal, a progress line every 30 s instead (ProgressLines)."""
+    if quiet():
+        from tqdm import tqdm
+
+        with tqdm(total=total, disable=True) as bar:
+            yield bar
+        return
+    if not _stderr_is_terminal():
+        yield ProgressLines(total, desc, unit)
+        return
     from tqdm import tqdm
 
-    disable = True if quiet() else None
-    with tqdm(total=total, desc=desc, unit=unit, delay=1.0, leave=False, disable=disable, **kw) as bar:
+    with tqdm(total=total, desc=desc, unit=unit, delay=1.0, leave=False, **kw) as bar:
         yield bar
+
+
+def _stderr_is_terminal() -> bool:
+    try:
+        return sys.stderr.isatty()
+    except (AttributeError, ValueError):
+        return False
 
 
 def plural(n: int, noun: str, nouns: str | None = None) -> str:

@@ -95,7 +95,7 @@ def run_sweep(args: argparse.Namespace) -> int:
     comms = {"period": args.period, "jitter": args.jitter, "burst_length": args.burst_length,
              "max_age": args.max_age, "seed": args.seed}  # fmt: skip
     runs = len(scenarios) * (1 + len(methods) * len(args.latencies) * len(args.losses))
-    log.info("busr comms sweep: %d runs (%s)", runs, ", ".join(names))
+    log.info("comms sweep: %d runs (%s)", runs, ", ".join(names))
     with json_on_stdout(args.json) as stdout:
         steps = max(c.steps for c in scenarios.values())
         with progress(steps, "sweep") as bar:

@@ -113,40 +113,84 @@ def _too_narrow(
     )
 
 
-def range_table(progress: Callable[[int, int], None] | None = None) -> str:
-    """Markdown table of the range analysis over the shipped scenarios (for docs/numerics.md)."""
-    from busr.scenario_files import load_scenario, shipped_scenarios
+RUNS = tuple((c, a) for c in ("adrc", "pid") for a in ("ideal", "limited"))
+_steps_done = None  # the worker processes' shared step counter (multiprocessing.Value)
+
+
+def _init_worker(counter) -> None:
+    global _steps_done
+    _steps_done = counter
+
+
+def _count_step(k: int, n: int) -> None:
+    if _steps_done is not None and (k % 50 == 0 or k == n):
+        with _steps_done.get_lock():
+            _steps_done.value += 50 if k % 50 == 0 else k % 50
+
+
+def _row(name: str, controller: str, actuators: str) -> str:
+    from busr.scenario_files import load_scenario
+
+    peaks = scenario_ranges(load_scenario(name), controller, actuators, _count_step)
+    block, peak = next(iter(peaks.items()))
+    bits = integer_bits_needed(peak)
+    return f"| {name} | {controller} | {actuators} | {peak:.1f} | {block} | {bits} | q{31 - bits} |"
+
+
+def range_table(
+    progress: Callable[[int], None] | None = None, workers: int | None = None, status_every: float = 5.0
+) -> str:
+    """Markdown table of the range analysis over the shipped scenarios (for docs/numerics.md):
+    one recorded float64 run per (scenario, controller, actuators), in ``workers`` processes
+    (default: one per core, at most 4); ``progress(steps)`` is told every ``status_every`` s how
+    many steps all runs have done."""
+    import multiprocessing
+    import os
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    from busr.scenario_files import shipped_scenarios
 
     rows = [
         "| scenario | controller | actuators | peak abs value | in | integer bits (2x margin) | widest Q |",
         "|---|---|---|---|---|---|---|",
     ]
-    for name in shipped_scenarios():
-        cfg = load_scenario(name)
-        for controller in ("adrc", "pid"):
-            for actuators in ("ideal", "limited"):
-                peaks = scenario_ranges(cfg, controller, actuators, progress)
-                block, peak = next(iter(peaks.items()))
-                bits = integer_bits_needed(peak)
-                rows.append(
-                    f"| {name} | {controller} | {actuators} | {peak:.1f} | {block} | {bits} | q{31 - bits} |"
-                )
+    jobs = [(name, c, a) for name in shipped_scenarios() for c, a in RUNS]
+    workers = workers or min(4, os.cpu_count() or 1)
+    counter = multiprocessing.get_context().Value("q", 0)
+    with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker, initargs=(counter,)) as pool:
+        futures = [pool.submit(_row, *job) for job in jobs]
+        pending = set(futures)
+        while pending:
+            _, pending = wait(pending, timeout=status_every, return_when=FIRST_COMPLETED)
+            if progress is not None:
+                progress(counter.value)
+        rows += [f.result() for f in futures]
     return "\n".join(rows)
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m busr.ranges``: print the table (no options), with a progress bar over the runs."""
+    """``python -m busr.ranges``: print the table (no options), with progress on stderr (a bar on a
+    terminal, a line every 30 s otherwise)."""
+    import os
+
     from busr.cli_checks import OneLineParser
-    from busr.cliutil import progress
+    from busr.cliutil import log, progress, setup_logging
     from busr.scenario_files import load_scenario, shipped_scenarios
 
     OneLineParser(
         prog="python -m busr.ranges",
         description="Print the fixed-point range table of docs/numerics.md (the shipped scenarios, float64).",
     ).parse_args(argv)
-    total = 4 * sum(load_scenario(name).steps for name in shipped_scenarios())
+    setup_logging(0, 0)
+    names = shipped_scenarios()
+    total = len(RUNS) * sum(load_scenario(name).steps for name in names)
+    workers = min(4, os.cpu_count() or 1)
+    log.info(
+        f"range analysis: {len(RUNS) * len(names)} float64 runs ({', '.join(names)}; adrc and pid; ideal "
+        f"and limited) recording the peak of every op, in {workers} processes"
+    )
     with progress(total, "range analysis") as bar:
-        table = range_table(lambda k, n: bar.update(1))
+        table = range_table(lambda done: bar.update(done - bar.n), workers)
     print(table)
     return 0
 

@@ -10,7 +10,7 @@ from typing import Any
 
 from busr.budget import check_run_size
 from busr.cli_checks import check_int, input_file, json_on_stdout, output_dir, output_file, write_json
-from busr.cliutil import log, plural, progress
+from busr.cliutil import Default, is_default, log, plural, progress
 from busr.params import Config, ConfigError, load_config
 from busr.ranges import check_fixed_limits
 from busr.scenario_files import load_scenario, scenario_path, shipped_scenarios
@@ -90,7 +90,7 @@ def register(subparsers: Any) -> None:
     _common(p)
     p.add_argument(
         "--scenario",
-        default=DEFAULT_SCENARIO,
+        default=Default(DEFAULT_SCENARIO),
         help=f"shipped scenario ({', '.join(shipped_scenarios())})",
     )
     p.add_argument("--controller", choices=("adrc", "pid"), help="default: the scenario's")
@@ -220,7 +220,7 @@ def describe_run(args: argparse.Namespace, cfg: Config) -> str:
     if args.config:
         scenario = f"scenario {cfg.name} (from {args.config})"
     else:
-        default = " (the default; --scenario to choose)" if args.scenario == DEFAULT_SCENARIO else ""
+        default = " (the default; --scenario to choose)" if is_default(args.scenario) else ""
         scenario = f"scenario {cfg.name}{default}"
     controller = args.controller or f"{cfg.controller} (the scenario's)"
     actuators = args.actuators or f"{cfg.actuators} (the scenario's)"

@@ -8,7 +8,7 @@ from typing import Any
 
 from busr.budget import check_run_size
 from busr.cli_checks import check_int, input_file, json_on_stdout, output_file, write_json
-from busr.cliutil import log, plural, progress
+from busr.cliutil import Default, is_default, log, plural, progress
 from busr.numeric import make_backend
 from busr.params import ConfigError
 from busr.ranges import check_fixed_limits
@@ -39,12 +39,14 @@ def register(subparsers: Any) -> None:
         ),
     )
     p.add_argument(
-        "--scenario", default="all", help=f"shipped scenario ({', '.join(shipped_scenarios())}) or all"
+        "--scenario",
+        default=Default("all"),
+        help=f"shipped scenario ({', '.join(shipped_scenarios())}) or all",
     )
     p.add_argument("--config", metavar="FILE", help="a scenario TOML file instead of --scenario")
-    p.add_argument("--numeric", default="all", help="f64, f32, fixed, qF or all (= f64, f32, fixed)")
-    p.add_argument("--controller", default="all", help="adrc, pid or all")
-    p.add_argument("--actuators", default="all", help="ideal, limited or all")
+    p.add_argument("--numeric", default=Default("all"), help="f64, f32, fixed, qF or all (= f64, f32, fixed)")
+    p.add_argument("--controller", default=Default("all"), help="adrc, pid or all")
+    p.add_argument("--actuators", default=Default("all"), help="ideal, limited or all")
     p.add_argument(
         "--call",
         choices=CALL_MODES,
@@ -138,7 +140,7 @@ def describe_matrix(args: argparse.Namespace, jobs: list[Job]) -> str:
     def axis(label: str, value: str, chosen: list[str]) -> str:
         names = list(dict.fromkeys(chosen))
         return f"{label if len(names) > 1 else label.rstrip('s')} {', '.join(names)}" + (
-            " (all: the default)" if value == "all" else ""
+            " (all: the default)" if is_default(value) else ""
         )
 
     scen = [args.config] if args.config else [j.scenario for j in jobs]

@@ -188,6 +188,7 @@ def run_fleet(
     live = list(range(len(runs)))  # fleet run index -> runs index
     tally = [_Tally() for _ in runs]
     t0 = time.perf_counter()
+    last = t0
     k = 0
     while live:
         if isinstance(bb, BatchFixed):
@@ -243,10 +244,14 @@ def run_fleet(
                 ended.append(fr)
         if progress is not None:
             progress(len(live))
+        now = time.perf_counter()
+        lanes = np.diff(world.start)  # each run's share of the step: its robots
+        share = (now - last) / max(1, int(lanes.sum()))
+        for fr, r in enumerate(live):
+            tally[r].seconds += share * int(lanes[fr])
+        last = now
         if ended:
-            now = time.perf_counter() - t0
             for fr in ended:
-                tally[live[fr]].seconds = now
                 if isinstance(bb, BatchFixed):
                     s, e = world.start[fr], world.start[fr + 1]
                     tally[live[fr]].saturations = int(bb.lane_saturations[s:e].sum())

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import multiprocessing
 import os
 import time
@@ -18,6 +19,8 @@ from codegen.generator import DEFAULT_MAX_NEIGHBOURS
 from sil.build import build_numeric
 from sil.fleet import FleetRun, run_fleet
 from sil.runner import RunResult
+
+log = logging.getLogger(__name__)
 
 ALL_NUMERICS = ("f64", "f32", "fixed")
 ALL_CONTROLLERS = ("adrc", "pid")
@@ -140,11 +143,18 @@ def run_jobs(
     steps all runs have done (a run that stops at a mismatch counts as done)."""
     t0 = time.perf_counter()
     for nm in dict.fromkeys(j.numeric for j in jobs):
+        tb = time.perf_counter()
         build_numeric(nm)
+        log.info(f"host C build {nm}: ready in {time.perf_counter() - tb:.1f} s (compiled once, then cached)")
     for j in jobs:  # config errors surface before any work starts
         job_config(j)
     parts = groups(jobs)
     workers = min(workers or min(2, os.cpu_count() or 1), max(1, len(parts)))
+    log.info(
+        f"{len(parts)} fleet{'s' if len(parts) != 1 else ''} (one per numeric: every robot of its runs "
+        f"stepped together) in {workers} worker process{'es' if workers != 1 else ''}: "
+        + "; ".join(f"{jobs[g[0]].numeric} {len(g)} runs" for g in parts)
+    )
     results: list[RunResult | None] = [None] * len(jobs)
     skipped = 0  # steps of runs that stopped early
 

@@ -113,3 +113,61 @@ def test_counted_nouns() -> None:
     assert plural(2, "run") == "2 runs"
     assert plural(0, "mismatch") == "0 mismatches"
     assert plural(1, "mismatch") == "1 mismatch"
+
+
+def test_progress_is_a_line_every_interval_when_stderr_is_no_terminal(monkeypatch, capsys) -> None:
+    """A CI log or ``2> file`` gets progress lines (not silence, not a bar's carriage returns)."""
+    import busr.cliutil as cu
+
+    cu.setup_logging(0, 0)
+    monkeypatch.setattr(cu, "PROGRESS_EVERY_S", 0.0)  # every update
+    with cu.progress(200, "busr sil") as bar:
+        assert isinstance(bar, cu.ProgressLines)
+        bar.update(50)
+        bar.update(50)
+    err = capsys.readouterr().err.splitlines()
+    assert err[0].startswith("busr: sil: 50 of 200 steps (25 %), 0 s, about 0 s to go")
+    assert err[1].startswith("busr: sil: 100 of 200 steps (50 %)")
+    cu.setup_logging(0, 1)  # -q: nothing
+    with cu.progress(200, "busr sil") as bar:
+        bar.update(100)
+    assert capsys.readouterr().err == ""
+
+
+def test_a_choice_is_called_the_default_only_when_it_was_not_given() -> None:
+    from busr.scenario_files import load_scenario
+    from pil.cli import describe_run
+    from sil.cli import describe_matrix
+    from sil.matrix import make_jobs
+
+    cfg = load_scenario("straight")
+    pil = ["pil", "--target", "stm32f407", "--numeric", "f32"]
+    given = describe_run(build_parser().parse_args([*pil, "--scenario", "straight"]), cfg)
+    assert given.startswith("scenario straight, ")
+    assert describe_run(build_parser().parse_args(pil), cfg).startswith(
+        "scenario straight (the default; --scenario to choose), "
+    )
+    for argv, said in ((["sil", "--scenario", "all"], 3), (["sil"], 4)):
+        args = build_parser().parse_args([*argv, "--steps", "1"])
+        jobs = make_jobs(["straight"], ["f64"], ["adrc"], ["ideal"], max_steps=1)
+        assert describe_matrix(args, jobs).count("(all: the default)") == said, argv
+
+
+def test_log_lines_carry_one_busr_prefix(monkeypatch, capsys) -> None:
+    import busr.comms_cli
+    from busr.cliutil import ProgressLines, setup_logging
+
+    class Stop(Exception):
+        pass
+
+    def stop(*a, **k):
+        raise Stop
+
+    monkeypatch.setattr(busr.comms_cli, "sweep", stop)
+    with pytest.raises(Stop):
+        main(["comms", "sweep", "--scenarios", "straight", "--latencies", "0.5", "--losses", "0"])
+    assert capsys.readouterr().err.splitlines()[0] == "busr: comms sweep: 4 runs (straight)"
+
+    setup_logging(0, 0)
+    ProgressLines(2, "busr sil", "step", every=0.0).update(1)
+    assert capsys.readouterr().err.startswith("busr: sil: 1 of 2 steps")

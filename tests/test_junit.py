@@ -43,6 +43,21 @@ def test_sil_writes_one_passing_case_per_run(tmp_path: Path) -> None:
 
 
 @pytest.mark.usefixtures("host_compiler")
+def test_sil_cases_share_their_fleets_time(tmp_path: Path) -> None:
+    """A fleet steps its runs together: each case gets its share of the fleet's time (the runs end
+    together here, so equal shares), and the cases add up to no more than the run's wall time."""
+    out, js = tmp_path / "sil.xml", tmp_path / "sil.json"
+    args = ["sil", "--scenario", "straight", "--numeric", "f32", "--steps", "60", "--jobs", "1"]
+    assert main([*args, "--junit", str(out), "--json", str(js)]) == 0
+    wall = json.loads(js.read_text())["wall_seconds"]
+    times = [c.time for c in _cases(out)]
+    suite = next(iter(JUnitXml.fromfile(str(out))))
+    assert len(times) == 4 and all(t > 0 for t in times)
+    assert sum(times) <= wall and abs(suite.time - sum(times)) < 0.01
+    assert max(times) - min(times) <= 0.002 + 0.01 * max(times)  # 3 robots each, 60 steps each
+
+
+@pytest.mark.usefixtures("host_compiler")
 def test_sil_mismatch_is_the_failure_message(monkeypatch, tmp_path: Path) -> None:
     bad = build_numeric("f32", perturb={"inv_sqrt2": -1})
     monkeypatch.setattr(sil.runner, "build_numeric", lambda numeric, **_: bad)
