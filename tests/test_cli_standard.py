@@ -157,14 +157,14 @@ def test_log_lines_carry_one_busr_prefix(monkeypatch, capsys) -> None:
     import busr.comms_cli
     from busr.cliutil import ProgressLines, setup_logging
 
-    class Stop(Exception):
+    class StopError(Exception):
         pass
 
     def stop(*a, **k):
-        raise Stop
+        raise StopError
 
     monkeypatch.setattr(busr.comms_cli, "sweep", stop)
-    with pytest.raises(Stop):
+    with pytest.raises(StopError):
         main(["comms", "sweep", "--scenarios", "straight", "--latencies", "0.5", "--losses", "0"])
     assert capsys.readouterr().err.splitlines()[0] == "busr: comms sweep: 4 runs (straight)"
 
