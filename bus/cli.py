@@ -16,6 +16,7 @@ from bus import stream_cli
 from bus.auth_link import auth_argument, auth_keys
 from busr.cli_checks import (
     check_float,
+    check_int,
     input_dir,
     output_dir,
     output_file,
@@ -25,6 +26,7 @@ from busr.params import ConfigError
 from busr.protocol.spec import (
     CONTROL_PERIOD_US,
     DEFAULT_MAX_DELTA,
+    DEFAULT_TIMEOUT_PERIODS,
     ESTOP_RESET,
     ESTOP_STOP,
     MAX_ROBOT,
@@ -112,6 +114,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--receiver", choices=("c", "python"), default="c", help="the generated C or the Python one"
+    )
+    p.add_argument(
+        "--timeout-periods",
+        type=int,
+        default=DEFAULT_TIMEOUT_PERIODS,
+        help=f"watchdog timeout in control periods (default {DEFAULT_TIMEOUT_PERIODS}, the firmware's); "
+        "more tolerates a host that pauses",
     )
     p.add_argument("--duration", type=float, help="stop after S seconds (default: until Ctrl-C)")
     p.set_defaults(handler=run_node)
@@ -375,6 +384,7 @@ def run_node(args: argparse.Namespace) -> int:
 
     robots = [_robot(r) for r in (args.robot or [1])]
     check_float(args.duration, "duration", positive=True)
+    check_int(args.timeout_periods, "timeout_periods", 1, 1000)
     if args.baud <= 0:
         raise ConfigError(f"baud: must be > 0, got {args.baud}")
     if args.pty:
@@ -384,7 +394,7 @@ def run_node(args: argparse.Namespace) -> int:
     else:
         link = SerialLink(SerialOptions(args.serial, args.baud))
         port, name = link.port, args.serial
-    node = SerialNode(port, robots, args.receiver)
+    node = SerialNode(port, robots, args.receiver, args.timeout_periods)
     log.info(f"node: robots {', '.join(map(str, robots))} on {name}; Ctrl-C stops")
     try:
         node.run(args.duration)

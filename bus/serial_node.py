@@ -21,7 +21,7 @@ from bus.serial_stream import _make_deframer
 from bus.stream import _make_receiver
 from busr.protocol.receiver import ACCEPTED, IGNORED, RESULT_NAMES, RxConfig
 from busr.protocol.serial import SER_FRAME, frame_packet
-from busr.protocol.spec import CONTROL_PERIOD_US, STATUS, STATUS_PERIOD_US
+from busr.protocol.spec import CONTROL_PERIOD_US, DEFAULT_TIMEOUT_PERIODS, STATUS, STATUS_PERIOD_US
 
 
 class PtyPort:
@@ -47,9 +47,16 @@ class PtyPort:
 
 
 class SerialNode:
-    def __init__(self, port, robots: Sequence[int] = (1,), receiver: str = "c") -> None:
+    def __init__(
+        self,
+        port,
+        robots: Sequence[int] = (1,),
+        receiver: str = "c",
+        timeout_periods: int = DEFAULT_TIMEOUT_PERIODS,
+    ) -> None:
         self.port = port
-        self.nodes = {r: _make_receiver(receiver, RxConfig(r)) for r in robots}
+        timeout_us = timeout_periods * CONTROL_PERIOD_US
+        self.nodes = {r: _make_receiver(receiver, RxConfig(r, timeout_us)) for r in robots}
         self.line = _make_deframer(receiver)
         self.t0 = time.monotonic()
         self.status_sent = 0

@@ -26,7 +26,7 @@ from bus.stream import RECEIVERS, StepClock, StreamCounts, Tamper, _make_receive
 from busr.controller import RobotOutputs
 from busr.params import Config, ConfigError
 from busr.protocol import codec
-from busr.protocol.receiver import RESULT_NAMES, RxConfig
+from busr.protocol.receiver import RxConfig
 from busr.protocol.serial import SER_FRAME, Deframer, frame_packet
 from busr.protocol.spec import (
     DEFAULT_MAX_DELTA,
@@ -36,6 +36,7 @@ from busr.protocol.spec import (
     FAULT_NAMES,
     FAULT_REJECTED,
     MAX_ROBOT,
+    SEC_STATUS,
     STATUS,
     STATUS_PERIOD_US,
     WD_ACTIVE,
@@ -45,6 +46,8 @@ from busr.protocol.spec import (
 )
 
 REJECT_FIELDS = ("rej_length", "rej_crc", "rej_counter", "rej_range", "rej_pair")
+SEC_REJECT_FIELDS = ("rej_mac", "rej_noauth")  # SEC_STATUS, from an authenticated node
+COUNTER_MAX = 255  # the status frames' reject counters saturate here
 SETTLE_PERIODS = 3.5  # status periods listened to after the last step (the watchdog expires in 1)
 SETTLE_MAX_S = 5.0  # ... or longer, until every node that was live says its watchdog expired
 WD_NAMES = STATUS.signal("wd_state").choices
@@ -70,6 +73,15 @@ class DeviceStatus:
     flags_during: int = 0  # OR of their fault flags
     last_during: dict | None = None
     after: dict | None = None  # the last one after the stream stopped
+    sec_first: dict | None = None  # SEC_STATUS of an authenticated node: the first one heard
+    sec_last_during: dict | None = None  # ... and the last while streaming
+
+    def add_sec(self, values: dict, phase: str) -> None:
+        self.frames += 1
+        if self.sec_first is None:
+            self.sec_first = values
+        if phase == DURING:
+            self.sec_last_during = values
 
     def add(self, values: dict, phase: str) -> None:
         self.frames += 1
@@ -88,9 +100,19 @@ class DeviceStatus:
 
     @property
     def rejects_during(self) -> dict[str, int]:
-        if self.first is None or self.last_during is None:
-            return dict.fromkeys(REJECT_FIELDS, 0)
-        return {f: int(self.last_during[f]) - int(self.first[f]) for f in REJECT_FIELDS}
+        """Frames the node rejected while streaming, by counter (a SEC_STATUS's too, if it sent one)."""
+        out = dict.fromkeys(REJECT_FIELDS, 0)
+        if self.first is not None and self.last_during is not None:
+            out = {f: int(self.last_during[f]) - int(self.first[f]) for f in REJECT_FIELDS}
+        if self.sec_first is not None and self.sec_last_during is not None:
+            out |= {f: int(self.sec_last_during[f]) - int(self.sec_first[f]) for f in SEC_REJECT_FIELDS}
+        return out
+
+    @property
+    def saturated(self) -> list[str]:
+        """Reject counters at their ceiling while streaming: their growth is a lower bound."""
+        last = (self.last_during or {}) | (self.sec_last_during or {})
+        return [f for f in (*REJECT_FIELDS, *SEC_REJECT_FIELDS) if int(last.get(f, 0)) >= COUNTER_MAX]
 
     @property
     def accepted_everything(self) -> bool:
@@ -118,6 +140,7 @@ class DeviceStatus:
             "expired_during_stream": self.expired_during,
             "flags_during_stream": flags(self.flags_during),
             "rejects_during_stream": self.rejects_during,
+            "saturated_counters": self.saturated,
             "first": self.first,
             "last_during_stream": self.last_during,
             "after_stream": self.after,
@@ -164,6 +187,11 @@ class SerialActuators:
         self.counts = StreamCounts()
         self.devices: dict[int, DeviceStatus] = {}
         self.lines: list[SerialLink] = []
+        self.carried = [any(o.carries(r) for o in lines) for r in range(1, cfg.n + 1)]
+        for r in range(1, cfg.n + 1):
+            port = next((o.port for o in lines if o.carries(r)), None)
+            if port is not None:
+                self.counts.robot(r).line = port
         try:
             for opts in lines:
                 self.lines.append(SerialLink(opts))
@@ -178,6 +206,9 @@ class SerialActuators:
         for robot, out in enumerate(outputs, start=1):
             msgs, clipped = command_frames(robot, [tf(v) for v in out.thrust], [tf(v) for v in out.servo], k)
             self.counts.clipped += bin(clipped).count("1")
+            if self.carried[robot - 1]:
+                self.counts.pairs_sent += 1
+                self.counts.robot(robot).pairs_sent += 1
             frames += msgs
         if self.tamper is not None:
             frames = self.tamper(k, frames)
@@ -185,21 +216,25 @@ class SerialActuators:
             self.pacer.wait(k)
         stamp = self.clock.stamp(k)
         robots = [(message_for_id(m.arbitration_id) or (None, 0))[1] for m in frames]
+        on_line = [False] * len(frames)
         for link in self.lines:
-            for m, robot in zip(frames, robots, strict=True):
+            for i, (m, robot) in enumerate(zip(frames, robots, strict=True)):
                 if link.opts.carries(robot):
                     link.send(m)
+                    on_line[i] = True
         if self.pacer is not None:
             self.pacer.sent(k)
-        for m in frames:
+        for m, sent in zip(frames, on_line, strict=True):
             m.timestamp, m.is_rx = stamp, False
             if self.log is not None:
                 self.log.on_message_received(m)
             for byte in frame_packet(m.arbitration_id, bytes(m.data)):
                 if self.line.feed(byte) == SER_FRAME:
-                    for rx in self.nodes:
-                        rx.frame(now_us, self.line.can_id, self.line.data)
-        self.counts.commands_sent += len(frames)
+                    for r, rx in enumerate(self.nodes, start=1):
+                        result = rx.frame(now_us, self.line.can_id, self.line.data)
+                        if sent:  # the counts are of what went on a line
+                            self.counts.tally(r, self.line.can_id, result)
+        self.counts.commands_sent += sum(on_line)
         thrust = np.zeros((len(self.nodes), 4))
         servo = np.zeros((len(self.nodes), 4))
         for i, rx in enumerate(self.nodes):
@@ -216,19 +251,21 @@ class SerialActuators:
 
     def _read_line(self, link: SerialLink, phase: str, timeout: float) -> None:
         for msg in link.receive(timeout):
-            rid = msg.arbitration_id - STATUS.base_id
-            if not 1 <= rid <= MAX_ROBOT or len(msg.data) != DLC:
+            m, rid = message_for_id(msg.arbitration_id) or (None, 0)
+            if m not in (STATUS, SEC_STATUS) or not 1 <= rid <= MAX_ROBOT or len(msg.data) != DLC:
                 continue
             if self.log is not None:
                 self.log.on_message_received(msg)
             dev = self.devices.setdefault(rid, DeviceStatus(port=link.opts.port))
             self.counts.status_received += 1
             data = bytes(msg.data)
-            if codec.crc_ok(STATUS, rid, data):
-                dev.add(codec.decode(STATUS, data), phase)
-            else:
+            if not codec.crc_ok(m, rid, data):
                 dev.crc_errors += 1
                 self.counts.status_crc_errors += 1
+            elif m is STATUS:
+                dev.add(codec.decode(STATUS, data), phase)
+            else:
+                dev.add_sec(codec.decode(SEC_STATUS, data), phase)
 
     def finish(self, t: float) -> StreamCounts:
         """Listen for the devices' status frames a moment after the last step; the totals."""
@@ -240,11 +277,10 @@ class SerialActuators:
             if now >= start + self.settle_s and self._settled():
                 break
             self._read(AFTER, timeout=0.01)
-        results = [0] * len(RESULT_NAMES)
-        for rx in self.nodes:
-            for i, n in enumerate(rx.state.count):
-                results[i] += n
-        self.counts.results = results
+        for r, rx in enumerate(self.nodes, start=1):
+            if self.carried[r - 1]:
+                self.counts.robot(r).pairs_applied = rx.state.applied
+        self.counts.pairs_applied = sum(rc.pairs_applied for rc in self.counts.robots.values())
         return self.counts
 
     def _settled(self) -> bool:

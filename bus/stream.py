@@ -70,18 +70,43 @@ class Node:
     own_ids: frozenset[int]
 
 
+COMMANDS = (THRUST, SERVO, AUTH)  # the frames of a step's pair (AUTH_CMD only when authenticated)
+
+
+@dataclass
+class RobotCounts:
+    """One robot's pairs and command frames: what the host sent, what its node did with them."""
+
+    line: str | None = None  # serial: the port carrying the robot's frames (None: no line)
+    pairs_sent: int = 0
+    pairs_applied: int = 0
+    accepted: int = 0  # its command frames its node accepted
+    rejected: dict[str, int] = field(default_factory=dict)  # ... and rejected, by reason
+
+
 @dataclass
 class StreamCounts:
-    commands_sent: int = 0  # command frames the host put on the bus
+    """Every count means one thing on CAN and serial.  A pair is one robot's thrust and servo frame
+    of one step (and its AUTH_CMD when authenticated); ``pairs_applied`` are the pairs the nodes
+    applied (serial: the line's local model; the device's own word is in its status frames).
+    ``commands_sent`` counts command frames (THRUST, SERVO, AUTH_CMD) the host put on the bus or a
+    line; ``results[ACCEPTED]`` and the rejects count those frames at their own robot's node, so
+    accepted + rejected = commands_sent when nothing is lost; ``results[IGNORED]`` counts frames a
+    node saw that were addressed to another robot.  Control frames (AUTH_SYNC) are counted apart
+    in ``control``, status frames in ``status_received``."""
+
+    commands_sent: int = 0  # command frames the host put on the bus (or on a line)
     status_received: int = 0  # status frames the host received from the nodes
     status_crc_errors: int = 0
     clipped: int = 0  # commands saturated to the signal range by the host encoder
-    results: list[int] = field(default_factory=lambda: [0] * len(RESULT_NAMES))  # summed over nodes
+    results: list[int] = field(default_factory=lambda: [0] * len(RESULT_NAMES))  # see above
     status: dict[int, dict] = field(default_factory=dict)  # robot -> last decoded status
     sec_status: dict[int, dict] = field(default_factory=dict)  # robot -> last decoded SEC_STATUS
     pairs_sent: int = 0
     pairs_applied: int = 0  # summed over the nodes
     new_sessions: int = 0  # nonces the host adopted after the start (MCU resets)
+    robots: dict[int, RobotCounts] = field(default_factory=dict)
+    control: dict[str, list[int]] = field(default_factory=dict)  # message name -> results at its node
 
     @property
     def accepted(self) -> int:
@@ -97,6 +122,25 @@ class StreamCounts:
 
     def rejected_by_reason(self) -> dict[str, int]:
         return {RESULT_NAMES[i]: n for i, n in enumerate(self.results) if i > IGNORED and n}
+
+    def robot(self, r: int) -> RobotCounts:
+        return self.robots.setdefault(r, RobotCounts())
+
+    def tally(self, robot: int, can_id: int, result: int) -> None:
+        """Count the result of one frame at robot ``robot``'s node."""
+        found = message_for_id(can_id)
+        if result == IGNORED or found is None or found[1] != robot:
+            self.results[IGNORED] += int(result == IGNORED)
+            return
+        if found[0] not in COMMANDS:
+            self.control.setdefault(found[0].name, [0] * len(RESULT_NAMES))[result] += 1
+            return
+        self.results[result] += 1
+        rc = self.robot(robot)
+        if result == ACCEPTED:
+            rc.accepted += 1
+        else:
+            rc.rejected[RESULT_NAMES[result]] = rc.rejected.get(RESULT_NAMES[result], 0) + 1
 
 
 def rng_nonce() -> int:
@@ -147,8 +191,7 @@ class BusActuators:
             raise ConfigError(str(e)) from None
         self.sessions = {r: HostSession(keys.for_robot(r), r) for r in robots} if keys else {}
         self.key_source = keys.source if keys else ""
-        self._retired = [0] * len(RESULT_NAMES)  # counts of receivers replaced by reset_node
-        self._retired_applied = 0
+        self._retired_applied_of: dict[int, int] = {}  # pairs applied by receivers replaced by reset_node
         self.receiver = receiver
         self.opts = opts
         self.to_float = to_float  # the backend's exact conversion of controller values
@@ -180,9 +223,7 @@ class BusActuators:
     def reset_node(self, robot: int) -> None:
         """A simulated MCU reset of one node: a fresh receiver and a new nonce."""
         node = self.nodes[robot - 1]
-        for i, n in enumerate(node.rx.state.count):
-            self._retired[i] += n
-        self._retired_applied += node.rx.state.applied
+        self._retired_applied_of[robot] = self._retired_applied_of.get(robot, 0) + node.rx.state.applied
         node.rx = self._boot(self.rx_cfgs[robot - 1])
 
     def handshake(self) -> None:
@@ -223,6 +264,7 @@ class BusActuators:
                 msgs.append(frame(AUTH.can_id(node.robot), s.auth(msgs[0].data, msgs[1].data)))
             self.counts.clipped += bin(clipped).count("1")
             self.counts.pairs_sent += 1
+            self.counts.robot(node.robot).pairs_sent += 1
             frames += msgs
         if self.tamper is not None:
             frames = self.tamper(k, frames)
@@ -234,7 +276,7 @@ class BusActuators:
             self._send(self.host, m)
         if self.pacer is not None:
             self.pacer.sent(k)
-        self.counts.commands_sent += len(frames)
+        self.counts.commands_sent += sum(1 for m in frames if _is_command(m.arbitration_id))
         thrust = np.zeros((len(self.nodes), 4))
         servo = np.zeros((len(self.nodes), 4))
         for i, node in enumerate(self.nodes):
@@ -272,7 +314,9 @@ class BusActuators:
                 break
             if msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame:
                 continue
-            node.rx.frame(now_us, msg.arbitration_id, bytes(msg.data))
+            self.counts.tally(
+                node.robot, msg.arbitration_id, node.rx.frame(now_us, msg.arbitration_id, bytes(msg.data))
+            )
             if msg.arbitration_id in node.own_ids or msg.arbitration_id == SYNC.can_id(node.robot):
                 got += 1
         if node.rx.cfg.auth and not node.rx.state.session:  # the firmware draws the next nonce
@@ -306,18 +350,22 @@ class BusActuators:
             if len(self.counts.status) == len(self.nodes) or self.opts.virtual:
                 break
             time.sleep(0.01)
-        results = list(self._retired)
         for node in self.nodes:
-            for i, n in enumerate(node.rx.state.count):
-                results[i] += n
-        self.counts.results = results
-        self.counts.pairs_applied = self._retired_applied + sum(n.rx.state.applied for n in self.nodes)
+            self.counts.robot(node.robot).pairs_applied = (
+                self._retired_applied_of.get(node.robot, 0) + node.rx.state.applied
+            )
+        self.counts.pairs_applied = sum(rc.pairs_applied for rc in self.counts.robots.values())
         return self.counts
 
     def close(self) -> None:
         for node in self.nodes:
             node.bus.shutdown()
         self.host.shutdown()
+
+
+def _is_command(can_id: int) -> bool:
+    found = message_for_id(can_id)
+    return found is not None and found[0] in COMMANDS
 
 
 class StepClock:

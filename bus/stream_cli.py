@@ -120,11 +120,16 @@ def run_stream_cmd(args: argparse.Namespace) -> int:
         for r in range(1, cfg.n + 1):
             keys.for_robot(r)  # every robot's key before the run
     with json_on_stdout(args.json) as stdout:
-        _stream(args, cfg, controller, opts, stdout, keys)
-    return 0
+        report = _stream(args, cfg, controller, opts, stdout, keys)
+    from bus.stream_verdict import problems
+
+    found = problems(report)
+    for line in found:
+        log.error(f"bus stream: {line}")
+    return 1 if found else 0
 
 
-def _stream(args: argparse.Namespace, cfg, controller: str, opts, stdout, keys=None) -> None:
+def _stream(args: argparse.Namespace, cfg, controller: str, opts, stdout, keys=None) -> StreamReport:
     from bus.can_bus import open_logger
     from bus.stream import run_stream
     from busr.sim_cli import resolve_backend
@@ -163,6 +168,7 @@ def _stream(args: argparse.Namespace, cfg, controller: str, opts, stdout, keys=N
         write_json(args.json, stream_report_dict(report, args), stdout=stdout)
     if args.log:
         log.info(f"log written to {args.log}")
+    return report
 
 
 def check_bus_timing(cfg, timeout_periods: int) -> None:
@@ -190,6 +196,9 @@ def _where(opts) -> str:
 
 def stream_report_dict(report: StreamReport, args: argparse.Namespace) -> dict:
     """The JSON report of ``bus stream``."""
+    from bus.stream_verdict import problems
+    from busr.protocol.receiver import ACCEPTED, IGNORED
+
     c = report.counts
     pacing = report.pacing or {}
     return {
@@ -200,7 +209,23 @@ def stream_report_dict(report: StreamReport, args: argparse.Namespace) -> dict:
         "receiver": args.receiver,
         "authenticated": bool(getattr(args, "auth", None)),
         "steps": int(len(report.result.t)),
-        "pairs": {"sent": c.pairs_sent, "applied": c.pairs_applied, "new_sessions": c.new_sessions},
+        "pairs": {
+            "sent": c.pairs_sent,
+            "applied": c.pairs_applied,
+            "new_sessions": c.new_sessions,
+            "by_robot": {
+                str(r): {
+                    "line": rc.line,
+                    "sent": rc.pairs_sent,
+                    "applied": rc.pairs_applied,
+                    "frames_accepted": rc.accepted,
+                    "frames_rejected": rc.rejected,
+                }
+                for r, rc in sorted(c.robots.items())
+            },
+        },
+        "delivered": not problems(report),
+        "problems": problems(report),
         "realtime": report.pacing is not None,
         "period_us": pacing.get("period_us", CONTROL_PERIOD_US),
         "speed": pacing.get("speed"),
@@ -212,6 +237,10 @@ def stream_report_dict(report: StreamReport, args: argparse.Namespace) -> dict:
             "rejected": c.rejected,
             "rejected_by_reason": c.rejected_by_reason(),
             "ignored": c.ignored,
+            "control": {
+                name: {"accepted": r[ACCEPTED], "rejected": sum(r) - r[ACCEPTED] - r[IGNORED]}
+                for name, r in c.control.items()
+            },
             "clipped": c.clipped,
             "status_received": c.status_received,
             "status_crc_errors": c.status_crc_errors,
@@ -236,7 +265,7 @@ def _flags(v: int) -> str:
     return "|".join(n for b, n in FAULT_NAMES.items() if int(v) & b) or "-"
 
 
-def _device_lines(link: dict) -> list[str]:
+def _device_lines(link: dict, counts) -> list[str]:
     lines = []
     for line in link["lines"]:
         fe = line["framing_errors"]
@@ -250,13 +279,34 @@ def _device_lines(link: dict) -> list[str]:
     for robot, d in link["devices"].items():
         rej = d["rejects_during_stream"]
         after = d["watchdog_after_stream"] or "no status frame after the stream"
-        verdict = "every pair accepted" if d["accepted_everything"] else "NOT every pair accepted"
+        rc = counts.robots.get(int(robot))
+        if rc is None or not rc.pairs_sent:
+            verdict = "no pairs were sent to it"
+        elif d["accepted_everything"]:
+            verdict = "every pair accepted"
+        else:
+            verdict = "NOT every pair accepted (see below)"
         lines.append(
             f"  device robot {robot}: {d['status_frames']} status frames ({d['crc_errors']} bad CRC); "
             f"while streaming {d['active_during_stream']} of {d['during_stream']} ACTIVE, "
             f"{d['expired_during_stream']} EXPIRED, flags {'|'.join(d['flags_during_stream']) or '-'}, "
             f"new rejects length {rej['rej_length']} crc {rej['rej_crc']} counter {rej['rej_counter']} "
             f"range {rej['rej_range']} pair {rej['rej_pair']}: {verdict}; after the stream: watchdog {after}"
+        )
+    return lines
+
+
+def _robot_lines(c, n: int, serial: bool) -> list[str]:
+    lines = []
+    for robot in range(1, n + 1):
+        rc = c.robots.get(robot)
+        if rc is None or not rc.pairs_sent:
+            lines.append(f"  robot {robot}: no line carries its frames (the local model alone drives it)")
+            continue
+        rej = ", ".join(f"{k} {v}" for k, v in rc.rejected.items()) or "none"
+        lines.append(
+            f"  robot {robot}{' on ' + rc.line if rc.line else ''}: {rc.pairs_sent} pairs sent, "
+            f"{rc.pairs_applied} applied; command frames {rc.accepted} accepted, rejected {rej}"
         )
     return lines
 
@@ -269,22 +319,28 @@ def format_stream_report(report: StreamReport, args: argparse.Namespace, opts) -
     serial = isinstance(opts, list)
     rej = ", ".join(f"{k} {v}" for k, v in c.rejected_by_reason().items()) or "none"
     node = "the line's local model" if serial else "a node"
+    applied_by = "by the line's local model" if serial else "by the nodes"
     lines = [
         f"{cfg.name} through {'serial' if serial else 'the bus'} ({_where(opts)}): "
         f"{plural(cfg.n, 'robot')}, {plural(len(r.t), 'step')} at h = {cfg.step:g} s, "
         f"controller {r.controller}, numeric {args.numeric}, actuators {r.actuators}, "
         f"receiver {args.receiver}, {'authenticated (AES-128-CMAC)' if args.auth else 'plain E2E'}",
         "",
-        f"Pairs: {c.pairs_sent} sent, {c.pairs_applied} applied by the nodes"
+        f"Pairs: {c.pairs_sent} sent, {c.pairs_applied} applied {applied_by}"
         + (f" ({c.new_sessions} new sessions after MCU resets)" if c.new_sessions else ""),
+        *_robot_lines(c, cfg.n, serial),
         f"Frames: {c.commands_sent} command frames sent, {c.accepted} accepted, {c.rejected} rejected "
-        f"({rej}) by {node}; {c.ignored} seen by a node but addressed to another robot",
+        f"({rej}) by {node}; {c.ignored} seen by a node but addressed to another robot"
+        + "".join(
+            f"; {name} {sum(v)} sent, {v[0]} accepted (counted apart)"
+            for name, v in sorted(c.control.items())
+        ),
         f"Encoder: {c.clipped} commanded values clipped to the bus range "
         f"(thrust 0..{THRUST.values[0].physical(THRUST.values[0].raw_max):g} N, "
         f"servo +-{SERVO.values[0].physical(SERVO.values[0].raw_max):g} rad)",
     ]
     if serial:
-        lines += _device_lines(report.link)
+        lines += _device_lines(report.link, c)
     else:
         lines.append(
             f"Status: {c.status_received} status frames from the MCUs ({c.status_crc_errors} with a bad CRC)"
@@ -330,5 +386,13 @@ def format_stream_report(report: StreamReport, args: argparse.Namespace, opts) -
             "Note: ideal actuators ask for more than the thrusters (and the bus) carry; "
             "use --actuators limited for a run the firmware can follow."
         )
+    from bus.stream_verdict import problems
+
+    found = problems(report)
+    lines.append(
+        "Delivered: every pair sent was applied" + (" and every node confirmed it" if serial else "")
+        if not found
+        else "NOT delivered: " + "; ".join(found)
+    )
     lines.append(f"Wall time {report.elapsed_s:.1f} s")
     return "\n".join(lines)

@@ -3,14 +3,20 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import re
+import signal
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from qemu_node import raise_priority
+from serial_faults import corrupt_servo_frames, short_straight
 
 from bus.serial_node import PtyPort, SerialNode
 from busr.cli import main
@@ -42,6 +48,10 @@ def test_stream_straight_over_serial_every_pair_accepted_and_the_watchdog_expire
     report = json.loads(out.read_text())
     assert report["frames"]["commands_sent"] == 3000 * 3 * 2
     assert report["frames"]["accepted"] == report["frames"]["commands_sent"]  # the line's local model
+    assert report["pairs"]["sent"] == report["pairs"]["applied"] == 3 * 3000 and report["delivered"]
+    for robot in ("1", "2", "3"):
+        r = report["pairs"]["by_robot"][robot]
+        assert (r["line"], r["sent"], r["applied"], r["frames_accepted"]) == (dev, 3000, 3000, 6000)
     link = report["serial"]
     (line,) = link["lines"]
     assert line["port"] == dev and line["robots"] == "all" and line["bytes_sent"] > 18000 * 10
@@ -58,6 +68,79 @@ def test_stream_straight_over_serial_every_pair_accepted_and_the_watchdog_expire
         assert st.applied == 3000
         assert st.count[ACCEPTED] == 6000 and st.count[IGNORED] == 12000
         assert sum(st.count[IGNORED + 1 :]) == 0
+
+
+@contextlib.contextmanager
+def node_process(*robots: int) -> Iterator[tuple[str, list[str]]]:
+    """``busr bus node --pty --robot R ...`` as a user runs it (its own process, at a raised priority
+    where allowed, with a 1 s watchdog: it runs on the host clock, and these tests count pairs, not
+    real time); yields (its device, its output lines once it stopped on Ctrl-C)."""
+    argv = [sys.executable, "-m", "busr", "bus", "node", "--pty", *(f"--robot={r}" for r in robots)]
+    argv.append("--timeout-periods=50")  # 1 s: an unpaced stream on a loaded host may pause
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True, preexec_fn=raise_priority)
+    out: list[str] = []
+    try:
+        first = proc.stdout.readline()
+        assert first.startswith("node on /dev/"), first
+        yield first.split()[2].rstrip(":"), out
+    finally:
+        proc.send_signal(signal.SIGINT)
+        rest, _ = proc.communicate(timeout=30)
+        out += rest.splitlines()
+
+
+def test_serial_stream_counts_pairs_per_robot_and_exits_0_when_the_node_applied_them(tmp_path: Path):
+    out = tmp_path / "stream.json"
+    with node_process(1, 2, 3) as (dev, said):
+        argv = [
+            "bus",
+            "stream",
+            "--config",
+            short_straight(tmp_path, 3.0),
+            "--serial",
+            f"1={dev}",
+            "--json",
+            str(out),
+        ]
+        assert main([*argv, "--no-compare"]) == 0
+    report = json.loads(out.read_text())
+    pairs = report["pairs"]
+    assert (pairs["sent"], pairs["applied"], report["delivered"], report["problems"]) == (150, 150, True, [])
+    assert pairs["by_robot"]["1"] == {
+        "line": dev, "sent": 150, "applied": 150, "frames_accepted": 300, "frames_rejected": {}
+    }  # fmt: skip
+    assert "2" not in pairs["by_robot"]  # no line carries robot 2
+    f = report["frames"]
+    assert (f["commands_sent"], f["accepted"], f["rejected"], f["control"]) == (300, 300, 0, {})
+    assert "robot 1: 300 frames accepted, 150 pairs applied, rejected none" in "\n".join(said)
+
+
+def test_a_node_that_rejects_pairs_makes_the_stream_exit_1_saying_how_many(tmp_path, monkeypatch, capsys):
+    """Robot 1's servo frame of 14 steps has a bit flipped on the line (the serial CRC made anew,
+    so the node's receiver sees it and rejects it on its E2E CRC-8); the local model saw them
+    intact, so only the node's status frames can tell."""
+    corrupt_servo_frames(monkeypatch, robot=1, every=10, count=14)
+    out = tmp_path / "stream.json"
+    with node_process(1) as (dev, said):
+        argv = [
+            "bus",
+            "stream",
+            "--config",
+            short_straight(tmp_path, 3.0),
+            "--serial",
+            f"1={dev}",
+            "--json",
+            str(out),
+        ]
+        assert main([*argv, "--no-compare"]) == 1
+    err = capsys.readouterr().err
+    problem = f"robot 1: its node on {dev} rejected 14 frames (crc 14): up to 14 of its 150 pairs not applied"
+    assert f"busr: bus stream: {problem}" in err.splitlines()
+    report = json.loads(out.read_text())
+    assert report["problems"] == [problem] and not report["delivered"]
+    assert report["pairs"]["by_robot"]["1"]["applied"] == 150  # the local model's
+    assert report["serial"]["devices"]["1"]["rejects_during_stream"]["rej_crc"] == 14
+    assert "robot 1: 286 frames accepted, 136 pairs applied, rejected CRC 14" in "\n".join(said)
 
 
 def test_send_estop_and_monitor_over_serial(node, capsys) -> None:

@@ -24,11 +24,12 @@ import pytest
 import serial
 from pil_support import firmware
 from qemu_node import TIM3_CCR1, TIM4_CCR1, QemuNode, raise_priority
+from serial_faults import corrupt_servo_frames, short_straight
 
 from bus.can_bus import command_frames
 from busr.cli import main
 from busr.protocol import codec, spec
-from busr.protocol.receiver import ACCEPTED, IGNORED
+from busr.protocol.receiver import ACCEPTED, IGNORED, REJ_CRC
 from busr.protocol.serial import SER_FRAME, Deframer, frame_packet
 
 ROBOT = 1  # BUSR_ROBOT_ID of the default build
@@ -82,7 +83,11 @@ def test_streaming_straight_over_serial_to_the_node_on_qemu(fw, tmp_path: Path) 
         )
         assert run.returncode == 0, run.stderr
         report = json.loads(out.read_text())
-        assert report["frames"]["commands_sent"] == 3000 * 3 * 2
+        assert report["frames"]["commands_sent"] == 3000 * 2  # robot 1's: the only robot on a line
+        mine = report["pairs"]["by_robot"][str(ROBOT)]
+        assert (mine["line"], mine["sent"], mine["applied"]) == (q.pty, 3000, 3000)
+        assert report["delivered"] and report["problems"] == []
+        assert "Delivered: every pair sent was applied and every node confirmed it" in run.stdout
         devices = report["serial"]["devices"]
         assert list(devices) == [str(ROBOT)]  # robots 2 and 3 have no node on this line
         node = devices[str(ROBOT)]
@@ -102,6 +107,23 @@ def test_streaming_straight_over_serial_to_the_node_on_qemu(fw, tmp_path: Path) 
         assert st.count[ACCEPTED] == 6000 and st.count[IGNORED] == ignored_before
         assert sum(st.count[i] for i in range(IGNORED + 1, len(st.count))) == 0
         assert st.timeouts == 1  # only the one after the stream
+
+
+def test_a_stream_whose_pairs_the_node_rejects_exits_1_saying_how_many(fw, tmp_path, monkeypatch, capsys):
+    """14 of robot 1's servo frames reach the node with a flipped bit (its E2E CRC-8 fails; the
+    host's local model saw them intact): the node's status frames say so and the stream exits 1."""
+    corrupt_servo_frames(monkeypatch, robot=ROBOT, every=10, count=14)
+    with QemuNode(fw, tmp_path) as q:
+        out = tmp_path / "stream.json"
+        argv = ["bus", "stream", "--config", short_straight(tmp_path, 3.0), "--serial", f"{ROBOT}={q.pty}"]
+        assert main([*argv, "--json", str(out), "--no-compare"]) == 1
+        problem = (
+            f"robot 1: its node on {q.pty} rejected 14 frames (crc 14): up to 14 of its 150 pairs not applied"
+        )
+        assert f"busr: bus stream: {problem}" in capsys.readouterr().err.splitlines()
+        assert json.loads(out.read_text())["problems"] == [problem]
+        st = q.rx_state()  # what the node holds: the 14 pairs not applied
+        assert st.applied == 150 - 14 and st.count[REJ_CRC] == 14
 
 
 def test_an_estop_over_serial_zeroes_the_nodes_outputs_while_commands_go_on(fw, tmp_path: Path) -> None:

@@ -78,8 +78,14 @@ def test_authenticated_stream_applies_every_pair_and_tracks_as_the_plain_one(tmp
     text = capsys.readouterr().out
     assert "authenticated (AES-128-CMAC)" in text and "9000 sent, 9000 applied" in text
     a = runs["auth"]
-    assert a["authenticated"] and a["pairs"] == {"sent": 9000, "applied": 9000, "new_sessions": 0}
-    assert a["frames"]["commands_sent"] == 3 * 9000 and a["frames"]["rejected"] == 0
+    pairs = {k: v for k, v in a["pairs"].items() if k != "by_robot"}
+    assert a["authenticated"] and pairs == {"sent": 9000, "applied": 9000, "new_sessions": 0}
+    assert all((r["sent"], r["applied"]) == (3000, 3000) for r in a["pairs"]["by_robot"].values())
+    # every count of command frames (thrust, servo, AUTH_CMD) means those frames; the handshake's
+    # AUTH_SYNC frames are counted apart
+    frames = a["frames"]
+    assert frames["commands_sent"] == frames["accepted"] == 3 * 9000 and frames["rejected"] == 0
+    assert a["frames"]["control"] == {"AUTH_SYNC": {"accepted": 3, "rejected": 0}} and a["delivered"]
     assert all(s["rej_mac"] == 0 and s["rej_noauth"] == 0 for s in a["sec_status"].values())
     for row, ref in zip(a["metrics"]["mse"], runs["plain"]["metrics"]["mse"], strict=True):
         for mse, ref_mse in zip(row, ref, strict=True):
