@@ -212,3 +212,23 @@ def test_an_export_refuses_a_step_the_firmware_loop_does_not_run(tmp_path: Path,
     (tmp_path / "full" / "mine.txt").write_text("not an export")
     assert busr_main([*args[:-1], str(STRAIGHT), "--robot", "1", "--out", str(tmp_path / "full")]) == 2
     assert "not empty" in capsys.readouterr().err
+
+
+def test_the_readme_gives_the_sizes_the_build_reports(cmake_build: tuple[Path, str]) -> None:
+    """The README's flash / RAM figures of the exported f32 images are this build's size report
+    (KB = 1000 B, one decimal; within 3 %: another compiler release moves them a little)."""
+    build, _ = cmake_build
+    text = " ".join((ROOT / "README.md").read_text().split())
+    m = re.search(
+        r"\(robot 1, f32\): PIL ([\d.]+) KB flash / ([\d.]+) KB RAM, command node ([\d.]+) KB / ([\d.]+) KB, "
+        r"on-board controller ([\d.]+) KB / ([\d.]+) KB, of 1 MiB / 128 KiB, "
+        r"deepest stack at most ([\d.]+) KB",
+        text,
+    )
+    assert m, "the README's export sizes sentence"
+    said = [float(x) * 1000 for x in m.groups()]
+    size = {n: json.loads((build / f"{n}.size.json").read_text()) for n in IMAGES}
+    measured = [size[n][k] for n in IMAGES for k in ("flash", "ram")]
+    measured.append(max(s["stack_with_irqs"] for s in size.values()))
+    for doc, got in zip(said, measured, strict=True):
+        assert abs(doc - got) <= 0.03 * got + 50, (said, measured)
