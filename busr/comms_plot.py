@@ -1,7 +1,8 @@
 """Heat maps of a link-model sweep (``busr.comms_sweep.sweep``): one figure per scenario.
 
 Rows: formation distance error max and mean square tracking error over t >= t0; columns: the
-methods; cells: latency (x) by loss (y), the value printed in each, a diverged run marked.  The
+methods; cells: latency (x, to scale: each cell spans halfway to its neighbours) by loss (y), the
+value printed in each, a diverged run marked.  The
 dashed line is the classical full-delay margin of the consensus loop (``busr.delay_margin``).
 """
 
@@ -29,6 +30,17 @@ def _grid(cells: list[dict[str, Any]], method: str, key: str, lat: list, loss: l
     return g
 
 
+def cell_edges(values: list[float]) -> np.ndarray:
+    """Cell boundaries on a true scale: halfway between neighbouring values, the outer cells as wide
+    on their outer side as on their inner one (never below 0: a latency)."""
+    v = np.asarray(values, dtype=float)
+    if v.size == 1:
+        return np.array([max(0.0, v[0] - 0.5), v[0] + 0.5])
+    mid = 0.5 * (v[1:] + v[:-1])
+    lo, hi = v[0] - (mid[0] - v[0]), v[-1] + (v[-1] - mid[-1])
+    return np.concatenate([[max(0.0, lo) if v[0] >= 0 else lo], mid, [hi]])
+
+
 def heatmaps(result: dict[str, Any], out: Path) -> list[Path]:
     """Write ``comms_<scenario>.png`` (and .pdf) into ``out`` (created if missing; its parent was
     checked up front); returns the files."""
@@ -49,7 +61,8 @@ def heatmaps(result: dict[str, Any], out: Path) -> list[Path]:
             norm = LogNorm(vmin=max(vals.min(), 1e-9), vmax=vals.max())
             for c, (m, g) in enumerate(zip(methods, grids, strict=True)):
                 ax = axes[r][c]
-                im = ax.imshow(g, origin="lower", cmap="viridis", norm=norm, aspect="auto")
+                xe = cell_edges(lat)
+                im = ax.pcolormesh(xe, np.arange(len(loss) + 1) - 0.5, g, cmap="viridis", norm=norm)
                 ax.grid(False)
                 for yi in range(len(loss)):
                     for xi in range(len(lat)):
@@ -57,18 +70,20 @@ def heatmaps(result: dict[str, Any], out: Path) -> list[Path]:
                         fmt = "{:.3f}" if key != "mse_mean" else "{:.0e}"
                         text = fmt.format(v) if np.isfinite(v) else "div."
                         light = np.isfinite(v) and norm(v) < 0.6
-                        ax.text(xi, yi, text, ha="center", va="center", fontsize=6.5,
+                        narrow = xe[xi + 1] - xe[xi] < 0.6 * (xe[-1] - xe[0]) / len(lat)
+                        ax.text(0.5 * (xe[xi] + xe[xi + 1]), yi, text, ha="center", va="center",
+                                fontsize=6.5, rotation=90 if narrow else 0,
                                 color="white" if light else "black")  # fmt: skip
-                ax.set_xticks(range(len(lat)), [f"{x:g}" for x in lat])
+                ax.set_xlim(xe[0], xe[-1])
+                ax.set_xticks(lat, [f"{x:g}" for x in lat], fontsize=7)
                 ax.set_yticks(range(len(loss)), [f"{int(round(100 * x))}" for x in loss])
                 margin = sc["margins"].get("full_delay")
                 if margin is not None and lat[0] <= margin <= lat[-1]:
-                    xm = np.interp(margin, lat, range(len(lat)))
-                    ax.axvline(xm, color="tab:red", ls="--", lw=1)
+                    ax.axvline(margin, color="tab:red", ls="--", lw=1)
                 if r == 0:
                     ax.set_title(f"method: {m}")
                 if r == len(ROWS) - 1:
-                    ax.set_xlabel("latency (s)")
+                    ax.set_xlabel("latency (s), to scale")
                 if c == 0:
                     ax.set_ylabel("loss (%)")
             fig.colorbar(im, ax=list(axes[r]), label=label, shrink=0.9)
