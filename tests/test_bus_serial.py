@@ -30,7 +30,7 @@ pytestmark = pytest.mark.usefixtures("host_compiler")
 def node() -> Iterator[tuple[SerialNode, str]]:
     """Nodes for robots 1..3 on one end of a pty pair; yields (node, the host's device)."""
     port = PtyPort()
-    n = SerialNode(port, robots=(1, 2, 3))
+    n = SerialNode(port, robots=(1, 2, 3), timeout_periods=50)  # 1 s: these tests count, not time
     thread = threading.Thread(target=n.run, daemon=True)
     thread.start()
     try:
