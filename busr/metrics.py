@@ -21,6 +21,8 @@ class Metrics:
     tracking_error_stats: list[dict[str, float]]  # per robot: Euclidean error min/max/median
     formation_error_stats: dict[str, float]  # min/max/median of the pairwise error
     metrics_start: float
+    settling_time: float = 0.0  # s: from here on the run has converged (``settling_time``)
+    transient_in_metrics: bool = False  # settling_time > metrics_start: the metrics include the transient
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -58,12 +60,37 @@ def formation_errors(
     return np.stack(cols, axis=1)
 
 
+SETTLE_FACTOR = 2.0  # the band: this many times the error's envelope over the run's last quarter ...
+SETTLE_FLOOR = 0.01  # m: ... and never narrower than this
+SETTLE_TAIL = 0.25  # share of the run that gives the envelope
+
+
+def settled_from(t: np.ndarray, e: np.ndarray) -> float:
+    """The first time from which ``e`` (>= 0) stays within its band: SETTLE_FACTOR times its peak
+    over the last SETTLE_TAIL of the run, at least SETTLE_FLOOR (0.0 if it never leaves it)."""
+    band = max(SETTLE_FACTOR * float(np.max(e[int((1 - SETTLE_TAIL) * len(e)) :])), SETTLE_FLOOR)
+    out = np.flatnonzero(e > band)
+    if out.size == 0:
+        return float(t[0])
+    return float(t[min(out[-1] + 1, len(t) - 1)])
+
+
+def settling_time(r: SimResult, pairs: list[tuple[int, int]]) -> float:
+    """When the run has converged: the later of the settling times of the worst robot's Euclidean
+    tracking error and of the worst pair's formation distance error (``settled_from``)."""
+    track = np.max(np.linalg.norm(r.pos - r.ref, axis=2), axis=1)
+    form = np.max(formation_errors(r.pos, r.ref, pairs), axis=1) if pairs else np.zeros_like(track)
+    return max(settled_from(r.t, track), settled_from(r.t, form))
+
+
 def compute_metrics(r: SimResult) -> Metrics:
     t0 = r.config.metrics_start
     sel = r.t >= t0 - 1e-9
     err = r.pos[sel] - r.ref[sel]
     mse = np.mean(err**2, axis=0)  # (n, 3)
-    fe = formation_errors(r.pos[sel], r.ref[sel], formation_pairs(r.config.n, r.config.hears))
+    pairs = formation_pairs(r.config.n, r.config.hears)
+    fe = formation_errors(r.pos[sel], r.ref[sel], pairs)
+    settle = settling_time(r, pairs)
     euclid = np.linalg.norm(err, axis=2)  # (N, n)
     unalloc = np.linalg.norm(r.tau - r.achieved, axis=2) if r.actuators == "limited" else np.zeros(1)
     return Metrics(
@@ -76,4 +103,6 @@ def compute_metrics(r: SimResult) -> Metrics:
         tracking_error_stats=[_stats(euclid[:, i]) for i in range(euclid.shape[1])],
         formation_error_stats=_stats(fe),
         metrics_start=t0,
+        settling_time=settle,
+        transient_in_metrics=settle > t0 + 1e-9,
     )

@@ -45,6 +45,7 @@ CONTROLLER_STYLES = {
     "pid": {"color": "#d1495b", "lw": 0.9, "ls": "--"},
 }
 AXES = ("X_I", "Y_I", "Z_I")
+AXIS_TEX = ("$X_I$", "$Y_I$", "$Z_I$")  # typeset, as every axis label
 PLANES = ((0, 1, "(a) $X_I O Y_I$"), (1, 2, "(b) $Y_I O Z_I$"), (0, 2, "(c) $X_I O Z_I$"))
 TAUS = (r"$\tau_u$", r"$\tau_v$", r"$\tau_w$")
 Window = tuple[float, float] | None
@@ -172,27 +173,38 @@ def _moving_axes(runs: dict[str, SimResult]) -> list[int]:
 
 
 def _tracking_error(runs: dict[str, SimResult], window: Window):
+    """One row of panels per inertial axis and controller, each on its own y scale: the PID's
+    decimetre errors would flatten the ADRC's millimetre ones on a shared axis."""
     plt = _plt()
     first = next(iter(runs.values()))
     n, t, ss = first.pos.shape[1], first.t, first.config.metrics_start
     axes = _moving_axes(runs)
+    rows = [(a, c) for a in axes for c in runs]
     fig, axs = plt.subplots(
-        len(axes), n, figsize=(3.4 * n, 2.4 * len(axes)), sharex=True, squeeze=False, layout="constrained"
-    )
-    for row, a in enumerate(axes):
+        len(rows), n, figsize=(3.4 * n, (2.4 if len(runs) == 1 else 1.9) * len(rows) + 0.6), sharex=True,
+        squeeze=False, layout="constrained",
+    )  # fmt: skip
+    for row, (a, c) in enumerate(rows):
+        r = runs[c]
         for i in range(n):
             ax = axs[row, i]
-            curves = _controller_curves(runs, lambda r, i=i, a=a: r.pos[:, i, a] - r.ref[:, i, a])
-            _series(ax, t, curves, ss, window, floor=0.01)
+            style = {**CONTROLLER_STYLES.get(c, {}), "label": label(c)}
+            _series(ax, t, [(r.pos[:, i, a] - r.ref[:, i, a], style)], ss, window, floor=0.002)
             if row == 0:
                 ax.set_title(f"robot {i + 1}")
             if i == 0:
-                ax.set_ylabel(f"error along {AXES[a]} (m)")
-            if row == len(axes) - 1:
-                ax.set_xlabel("t (s)")
-    _legend(fig, axs[0, 0])
+                ax.set_ylabel(f"{AXIS_TEX[a]} error (m)" + (f"\n{c.upper()}" if len(runs) > 1 else ""))
+            if row == len(rows) - 1:
+                ax.set_xlabel("$t$ (s)")
+    handles = [axs[k, 0].get_legend_handles_labels() for k in range(len(runs))]
+    fig.legend(
+        [h for hs, _ in handles for h in hs], [lb for _, ls in handles for lb in ls],
+        loc="outside lower center", ncols=len(runs), frameon=False,
+    )  # fmt: skip
     fig.suptitle(
-        f"{first.config.name}: tracking error per robot and axis (position - virtual-structure reference)\n"
+        f"{first.config.name}: tracking error per robot and axis (position - virtual-structure reference)"
+        + ("; each controller on its own scale" if len(runs) > 1 else "")
+        + "\n"
         + _note(fig, window, ss),
         fontsize=9,
     )
@@ -216,7 +228,7 @@ def _formation_error(runs: dict[str, SimResult], window: Window):
         curves = [(errs[c][:, p], {**CONTROLLER_STYLES.get(c, {}), "label": label(c)}) for c in runs]
         _series(ax, t, curves, ss, window, floor=0.01)
         ax.set_title(f"robots {i + 1} and {j + 1}")
-        ax.set_xlabel("t (s)")
+        ax.set_xlabel("$t$ (s)")
         if p % cols == 0:
             ax.set_ylabel("distance error (m)")
     for p in range(len(pairs), rows * cols):
@@ -252,7 +264,7 @@ def _control_inputs(runs: dict[str, SimResult], window: Window):
             if col == 0:
                 ax.set_ylabel(f"({chr(97 + i)}) robot {i + 1}")
             if i == n - 1:
-                ax.set_xlabel("t (s)")
+                ax.set_xlabel("$t$ (s)")
     _legend(fig, axs[0, 0])
     fig.suptitle(
         f"{first.config.name}: control inputs (force demands of the inner loop)\n" + _note(fig, window, ss),
@@ -277,7 +289,7 @@ def _thrusters(r: SimResult, window: Window):
         _series(axs[0, i], t, thrust, ss, window, floor=0.05)
         _series(axs[1, i], t, servo, ss, window, floor=1.0)
         axs[0, i].set_title(f"robot {i + 1}")
-        axs[1, i].set_xlabel("t (s)")
+        axs[1, i].set_xlabel("$t$ (s)")
     axs[0, 0].set_ylabel("thrust (N)")
     axs[1, 0].set_ylabel("servo angle (deg)")
     handles = [plt.Line2D([], [], color=colors[k], lw=1.2) for k in range(4)]
@@ -366,8 +378,8 @@ def _trajectory_planes(r: SimResult, window: Window):
         for k, idx in enumerate(instants):
             loop = np.vstack([r.pos[idx], r.pos[idx][:1]])
             ax.plot(loop[:, a], loop[:, b], "--", color="0.45", lw=0.8, label="formation" if k == 0 else None)
-        ax.set_xlabel(f"${AXES[a][0]}_I$ (m)")
-        ax.set_ylabel(f"${AXES[b][0]}_I$ (m)")
+        ax.set_xlabel(f"{AXIS_TEX[a]} (m)")
+        ax.set_ylabel(f"{AXIS_TEX[b]} (m)")
         ax.set_title(title if len(planes) > 1 else title[4:] + " (the run is planar)")
         ax.set_aspect("equal", adjustable="box")
     handles, labels = axs[0, 0].get_legend_handles_labels()

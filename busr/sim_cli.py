@@ -11,7 +11,7 @@ import numpy as np
 from busr.budget import check_run_size
 from busr.cli_checks import input_file, json_on_stdout, output_dir, output_file, write_json
 from busr.cliutil import log
-from busr.metrics import ALL_PAIRS_MAX, Metrics, compute_metrics
+from busr.metrics import ALL_PAIRS_MAX, SETTLE_FACTOR, SETTLE_FLOOR, Metrics, compute_metrics
 from busr.numeric import Backend, Fixed, make_backend
 from busr.params import ACTUATOR_MODES, Config, ConfigError, load_config
 from busr.ranges import check_fixed_limits, check_fixed_params, fixed_overflow_error
@@ -200,6 +200,19 @@ def report_dict(r: SimResult, m: Metrics, numeric: str) -> dict:
     return d
 
 
+def transient_note(m: Metrics) -> list[str]:
+    """A line when the run converges only after ``metrics_start`` (``busr.metrics.settling_time``)."""
+    if not m.transient_in_metrics:
+        return []
+    return [
+        f"Note: still converging until t = {m.settling_time:g} s, after metrics_start = "
+        f"{m.metrics_start:g} s, so these metrics include the transient (settled: the worst tracking "
+        f"and formation errors stay within {SETTLE_FACTOR:g} x their envelope over the last quarter of "
+        f"the run, at least {100 * SETTLE_FLOOR:g} cm); metrics_start = {m.settling_time:g} measures the "
+        "settled run"
+    ]
+
+
 def format_report(r: SimResult, m: Metrics, numeric: str) -> str:
     cfg = r.config
     lines = [
@@ -227,6 +240,7 @@ def format_report(r: SimResult, m: Metrics, numeric: str) -> str:
         "",
         f"Formation distance error over t >= {m.metrics_start:g} s{pairs}: "
         f"RMS {m.formation_error_rms:.4f} m, max {m.formation_error_max:.4f} m",
+        *transient_note(m),
         "",
         f"{'Errors over t >= ' + format(m.metrics_start, 'g') + ' s (m)':<34}"
         + "      min       max    median",
