@@ -115,5 +115,5 @@ def test_the_readme_commands_work_on_an_externally_managed_python(tmp_path: Path
     busr_path, python_path, module, prefix, *collected = which.splitlines()
     assert (busr_path, python_path) == (str(venv / "bin" / "busr"), str(venv / "bin" / "python3"))
     assert module == str(repo / "busr" / "__init__.py") and prefix == str(venv)
-    assert re.fullmatch(r"\d+ tests collected in [\d.]+s", collected[-1]), collected[-3:]
+    assert re.fullmatch(r"\d+ tests collected in [\d.]+s( \([\d:]+\))?", collected[-1]), collected[-3:]
     assert int(collected[-1].split()[0]) > 100
