@@ -70,6 +70,25 @@ def test_limited_mode_reports_saturation(capsys, tmp_path: Path) -> None:
     d = json.loads(out_json.read_text())
     assert 0.0 < d["saturated_fraction"] < 1.0
     assert d["unallocated_peak"] > 0.0
+    # under the speed limit the robots converge only after metrics_start, and the report says so
+    assert d["transient_in_metrics"] and 7.0 < d["settling_time"] < 9.0 and d["metrics_start"] == 5.0
+    assert f"Note: still converging until t = {d['settling_time']:g} s, after metrics_start = 5 s" in out
+
+
+def test_settling_time_is_when_the_error_stays_in_its_band() -> None:
+    """Band: 2 x the peak over the run's last quarter, at least 1 cm."""
+    import numpy as np
+
+    from busr.metrics import settled_from
+
+    t = np.arange(100) * 0.1
+    e = np.full(100, 0.004)  # steady 4 mm: the band is the 1 cm floor
+    e[:30] = np.linspace(1.0, 0.02, 30)  # the transient: above 1 cm up to t = 2.9 s
+    e[52] = 0.011  # one late excursion above the band
+    assert settled_from(t, e) == t[53]
+    e[52] = 0.009
+    assert settled_from(t, e) == t[30]
+    assert settled_from(t, np.full(100, 0.5)) == 0.0  # band 1.0 m: never out of it
 
 
 def test_plot_writes_every_figure_as_png_and_pdf(tmp_path: Path, capsys) -> None:
