@@ -968,6 +968,7 @@ COMMANDS: dict[str, Command] = {
             "--duration": lambda: bad_float(positive=True),
             "--baud": lambda: bad_int(1),
             "--receiver": lambda: bad_choice(("c", "python")),
+            "--timeout-periods": lambda: bad_int(1, 1000),
             "--serial": lambda: TEXT,  # with --pty: they exclude each other
         },
         required=("--pty",),
