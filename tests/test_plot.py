@@ -37,28 +37,51 @@ def test_one_figure_per_view_with_a_legend(figures) -> None:
         assert _legend_texts(fig), f"{name} has no legend"
 
 
+def _main_axes(fig) -> list:
+    insets = {c for ax in fig.axes for c in ax.child_axes}
+    return [ax for ax in fig.axes if ax not in insets and ax.get_visible()]
+
+
 @pytest.mark.parametrize("name", ["tracking_error", "formation_error", "control_inputs"])
-def test_both_controllers_are_overlaid(figures, name: str) -> None:
+def test_both_controllers_are_in_the_figure(figures, name: str) -> None:
     assert {"VS-C-POV-ADRC", "VS-POP-PID"} <= _legend_texts(figures[name])
-    insets = {c for ax in figures[name].axes for c in ax.child_axes}
-    main_axes = [ax for ax in figures[name].axes if ax not in insets and ax.get_visible()]
-    assert main_axes and all(len(ax.lines) == 2 for ax in main_axes)
+    main_axes = _main_axes(figures[name])
+    per_panel = 1 if name == "tracking_error" else 2  # tracking: each controller on its own panels
+    assert main_axes and all(len(ax.lines) == per_panel for ax in main_axes)
 
 
-def test_tracking_error_axes_are_scaled_to_the_steady_state(runs, figures) -> None:
+def test_tracking_error_gives_each_controller_its_own_scale(runs, figures) -> None:
+    """Rows: X_I ADRC, X_I PID, Y_I ADRC, ...; the ADRC's centimetre ripple fills its panel, not
+    a flat line on the PID's decimetre scale."""
+    axes = _main_axes(figures["tracking_error"])
+    n = runs["adrc"].pos.shape[1]
+    assert len(axes) == 3 * 2 * n
     steady = runs["adrc"].t >= runs["adrc"].config.metrics_start
-    errs = [r.pos[:, 0, 0] - r.ref[:, 0, 0] for r in runs.values()]  # robot 1, X_I
-    s_lo = min(e[steady].min() for e in errs)
-    s_hi = max(e[steady].max() for e in errs)
-    ax = figures["tracking_error"].axes[0]
-    lo, hi = ax.get_ylim()
-    assert lo <= s_lo and s_hi <= hi
-    assert (s_hi - s_lo) >= 0.5 * (hi - lo)  # the steady state fills the panel
-    assert any(((e[~steady] < lo) | (e[~steady] > hi)).any() for e in errs)  # the transient is off scale
-    (inset,) = ax.child_axes  # ... and at full scale in the inset
-    ilo, ihi = inset.get_ylim()
-    assert all(ilo <= e[~steady].min() and e[~steady].max() <= ihi for e in errs)
-    assert inset.get_xlim()[1] == pytest.approx(runs["adrc"].config.metrics_start, abs=0.05)
+    for row, c in enumerate(("adrc", "pid")):
+        ax = axes[row * n]  # robot 1, X_I
+        assert ax.get_ylabel() == f"$X_I$ error (m)\n{c.upper()}"
+        e = runs[c].pos[:, 0, 0] - runs[c].ref[:, 0, 0]
+        lo, hi = ax.get_ylim()
+        assert lo <= e[steady].min() and e[steady].max() <= hi
+        assert np.ptp(e[steady]) >= 0.5 * (hi - lo)  # the steady state fills the panel
+        assert any((e[~steady] < lo) | (e[~steady] > hi))  # the transient is off scale
+        (inset,) = ax.child_axes  # ... and at full scale in the inset
+        ilo, ihi = inset.get_ylim()
+        assert ilo <= e[~steady].min() and e[~steady].max() <= ihi
+        assert inset.get_xlim()[1] == pytest.approx(runs["adrc"].config.metrics_start, abs=0.05)
+    adrc, pid = (np.diff(axes[row * n].get_ylim())[0] for row in (0, 1))
+    assert adrc < 0.2 * pid  # what a shared axis would have flattened
+
+
+def test_every_axis_label_is_typeset(figures) -> None:
+    """No literal ``X_I`` or ``t``-style names: a subscript or symbol is in math text."""
+    import re
+
+    for name, fig in figures.items():
+        for ax in fig.axes:
+            for text in (ax.get_xlabel(), ax.get_ylabel(), getattr(ax, "get_zlabel", lambda: "")()):
+                plain = re.sub(r"\$[^$]*\$", "", text)
+                assert "_" not in plain and not re.match(r"t \(s\)", text), (name, text)
 
 
 def test_thrusts_and_servo_angles_have_their_own_panels(figures) -> None:
