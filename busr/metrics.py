@@ -72,7 +72,7 @@ def settled_from(t: np.ndarray, e: np.ndarray) -> float:
     out = np.flatnonzero(e > band)
     if out.size == 0:
         return float(t[0])
-    return float(t[min(out[-1] + 1, len(t) - 1)])
+    return round(float(t[min(out[-1] + 1, len(t) - 1)]), 9)
 
 
 def settling_time(r: SimResult, pairs: list[tuple[int, int]]) -> float:
