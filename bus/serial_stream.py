@@ -74,7 +74,8 @@ class DeviceStatus:
     last_during: dict | None = None
     after: dict | None = None  # the last one after the stream stopped
     sec_first: dict | None = None  # SEC_STATUS of an authenticated node: the first one heard
-    sec_last_during: dict | None = None  # ... and the last while streaming
+    sec_last_during: dict | None = None  # ... the last while streaming
+    sec_after: dict | None = None  # ... and the last after the stream stopped
 
     def add_sec(self, values: dict, phase: str) -> None:
         self.frames += 1
@@ -82,6 +83,8 @@ class DeviceStatus:
             self.sec_first = values
         if phase == DURING:
             self.sec_last_during = values
+        elif phase == AFTER:
+            self.sec_after = values
 
     def add(self, values: dict, phase: str) -> None:
         self.frames += 1
@@ -100,18 +103,21 @@ class DeviceStatus:
 
     @property
     def rejects_during(self) -> dict[str, int]:
-        """Frames the node rejected while streaming, by counter (a SEC_STATUS's too, if it sent one)."""
+        """Frames of the stream the node rejected, by counter (a SEC_STATUS's too, if it sent one):
+        the growth from the first status frame to the last one, after the stream if one came (the
+        last frames' rejects are in no status frame sent while streaming)."""
         out = dict.fromkeys(REJECT_FIELDS, 0)
-        if self.first is not None and self.last_during is not None:
-            out = {f: int(self.last_during[f]) - int(self.first[f]) for f in REJECT_FIELDS}
-        if self.sec_first is not None and self.sec_last_during is not None:
-            out |= {f: int(self.sec_last_during[f]) - int(self.sec_first[f]) for f in SEC_REJECT_FIELDS}
+        last, sec_last = self.after or self.last_during, self.sec_after or self.sec_last_during
+        if self.first is not None and last is not None:
+            out = {f: int(last[f]) - int(self.first[f]) for f in REJECT_FIELDS}
+        if self.sec_first is not None and sec_last is not None:
+            out |= {f: int(sec_last[f]) - int(self.sec_first[f]) for f in SEC_REJECT_FIELDS}
         return out
 
     @property
     def saturated(self) -> list[str]:
         """Reject counters at their ceiling while streaming: their growth is a lower bound."""
-        last = (self.last_during or {}) | (self.sec_last_during or {})
+        last = (self.after or self.last_during or {}) | (self.sec_after or self.sec_last_during or {})
         return [f for f in (*REJECT_FIELDS, *SEC_REJECT_FIELDS) if int(last.get(f, 0)) >= COUNTER_MAX]
 
     @property

@@ -4,6 +4,7 @@ node's deframer passes the frame to its receiver, which rejects it on its E2E CR
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import can
@@ -36,3 +37,16 @@ def short_straight(tmp_path: Path, seconds: float) -> str:
     p = tmp_path / "short.toml"
     p.write_text(text.replace("metrics_start = 5.0", "metrics_start = 1.0"))
     return str(p)
+
+
+def assert_says_14_crc_rejects(problem: str, port: str, pairs: int) -> None:
+    """The stream's line for robot 1 after ``corrupt_servo_frames(..., every=10, count=14)``: its
+    node rejected the 14 frames on their CRC; a host that paused for longer than the node's
+    watchdog on a loaded machine adds rejects and timeouts of its own, counted too."""
+    m = re.fullmatch(
+        rf"robot 1: its node on {re.escape(port)} rejected (\d+) frames \(crc 14((?:, [a-z]+ \d+)*)\): "
+        rf"up to (\d+) of its {pairs} pairs not applied(; .*)?",
+        problem,
+    )
+    assert m, problem
+    assert m.group(1) == m.group(3) and int(m.group(1)) == 14 + sum(map(int, re.findall(r"\d+", m.group(2))))

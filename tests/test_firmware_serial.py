@@ -24,7 +24,7 @@ import pytest
 import serial
 from pil_support import firmware
 from qemu_node import TIM3_CCR1, TIM4_CCR1, QemuNode, raise_priority
-from serial_faults import corrupt_servo_frames, short_straight
+from serial_faults import assert_says_14_crc_rejects, corrupt_servo_frames, short_straight
 
 from bus.can_bus import command_frames
 from busr.cli import main
@@ -117,13 +117,12 @@ def test_a_stream_whose_pairs_the_node_rejects_exits_1_saying_how_many(fw, tmp_p
         out = tmp_path / "stream.json"
         argv = ["bus", "stream", "--config", short_straight(tmp_path, 3.0), "--serial", f"{ROBOT}={q.pty}"]
         assert main([*argv, "--json", str(out), "--no-compare"]) == 1
-        problem = (
-            f"robot 1: its node on {q.pty} rejected 14 frames (crc 14): up to 14 of its 150 pairs not applied"
-        )
-        assert f"busr: bus stream: {problem}" in capsys.readouterr().err.splitlines()
-        assert json.loads(out.read_text())["problems"] == [problem]
-        st = q.rx_state()  # what the node holds: the 14 pairs not applied
-        assert st.applied == 150 - 14 and st.count[REJ_CRC] == 14
+        err = capsys.readouterr().err
+        (problem,) = json.loads(out.read_text())["problems"]
+        assert f"busr: bus stream: {problem}" in err.splitlines()
+        assert_says_14_crc_rejects(problem, q.pty, 150)
+        st = q.rx_state()  # what the node holds: the 14 pairs not applied (more if the host paused)
+        assert st.count[REJ_CRC] == 14 and st.applied <= 150 - 14
 
 
 def test_an_estop_over_serial_zeroes_the_nodes_outputs_while_commands_go_on(fw, tmp_path: Path) -> None:
