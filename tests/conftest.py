@@ -3,10 +3,23 @@
 from __future__ import annotations
 
 import os
+import random
+import resource
 import shutil
 from collections.abc import Callable
 
 import pytest
+from hypothesis import settings
+
+SEED_ENV = "BUSR_HYPOTHESIS_SEED"
+"""Unset: every property test draws the same cases each run (hypothesis' derandomized mode, a
+fixed seed per test).  An integer: that seed for every test.  ``random``: a fresh seed each run
+(hypothesis prints it with a failure).  No example database in any mode, so a verdict never
+depends on what earlier runs on this machine found."""
+
+settings.register_profile("busr-fixed", derandomize=True, database=None, print_blob=True)
+settings.register_profile("busr-seeded", derandomize=False, database=None, print_blob=True)
+settings.load_profile("busr-fixed" if os.environ.get(SEED_ENV, "") == "" else "busr-seeded")
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
@@ -16,6 +29,38 @@ def pytest_addoption(parser: pytest.Parser) -> None:
         default=False,
         help="rewrite the golden copies of the generated C (tests/golden) instead of comparing",
     )
+    parser.addoption(
+        "--durations-cpu",
+        type=int,
+        default=None,
+        metavar="N",
+        help="show the N tests with the most CPU seconds (this process and its subprocesses; 0: all)",
+    )
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_configure(config: pytest.Config) -> None:
+    """``$BUSR_HYPOTHESIS_SEED`` becomes hypothesis' ``--hypothesis-seed`` (``random``: one drawn
+    now, shown in the header and with any failure)."""
+    seed = os.environ.get(SEED_ENV, "")
+    if seed == "" or config.getoption("hypothesis_seed", None) is not None:
+        return
+    if seed == "random":
+        seed = str(random.SystemRandom().getrandbits(32))
+    elif not seed.isdigit():
+        raise pytest.UsageError(f"{SEED_ENV}: an integer or 'random', got {seed!r}")
+    config.option.hypothesis_seed = seed
+
+
+def pytest_report_header(config: pytest.Config) -> str:
+    return _hypothesis_mode(config)
+
+
+def _hypothesis_mode(config: pytest.Config) -> str:
+    seed = config.getoption("hypothesis_seed", None)
+    if seed is not None:
+        return f"hypothesis: seed {seed} for every property test (replay: {SEED_ENV}={seed})"
+    return f"hypothesis: derandomized, the same cases every run ({SEED_ENV}=N or =random to vary)"
 
 
 @pytest.fixture
@@ -48,3 +93,34 @@ def require_tool() -> Callable[[str, str], str]:
 def host_compiler(require_tool: Callable[[str, str], str]) -> str:
     """The host C compiler the SIL builds use."""
     return require_tool(os.environ.get("CC", "gcc").split()[0], "gcc libc6-dev")
+
+
+def _cpu_seconds() -> float:
+    """User + system CPU seconds of this process and of its reaped children."""
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+_CPU_KEY = pytest.StashKey[dict[str, float]]()
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None):  # noqa: ARG001
+    start = _cpu_seconds()
+    yield
+    item.config.stash.setdefault(_CPU_KEY, {})[item.nodeid] = _cpu_seconds() - start
+
+
+def pytest_terminal_summary(terminalreporter, config: pytest.Config) -> None:  # noqa: ANN001
+    if terminalreporter.stats.get("failed"):
+        terminalreporter.write_line(_hypothesis_mode(config))
+    count = config.getoption("--durations-cpu")
+    times = config.stash.get(_CPU_KEY, {})
+    if count is None or not times:
+        return
+    ranked = sorted(times.items(), key=lambda kv: kv[1], reverse=True)
+    terminalreporter.write_sep("=", f"slowest {count or len(ranked)} CPU durations (incl. subprocesses)")
+    for nodeid, seconds in ranked[: count or None]:
+        terminalreporter.write_line(f"{seconds:8.2f}s cpu  {nodeid}")
+    terminalreporter.write_line(f"{sum(times.values()):8.2f}s cpu  total over {len(times)} tests")
