@@ -8,12 +8,16 @@ import time
 from pathlib import Path
 
 import pytest
+import realtime_noise
+from realtime_noise import Noise, pacing_problems, skip_unless_real_time
 
+from bus import realtime
 from bus.realtime import Pacer
 from busr.cli import main
 from busr.scenario_files import SCENARIO_DIR
 
 SECONDS = 3.0
+PERIOD_US = 20000
 
 
 def _short(tmp_path: Path, seconds: float = SECONDS) -> str:
@@ -26,25 +30,56 @@ def _short(tmp_path: Path, seconds: float = SECONDS) -> str:
     return str(p)
 
 
+def _paced_stream(tmp_path: Path, seconds: float) -> tuple[dict, Noise, float]:
+    """A ``--realtime`` stream of ``seconds``: its JSON, the machine's wake-up noise right before
+    and during it, and its wall time; skipped when the machine cannot hold 20 ms real time."""
+    out = tmp_path / "rt.json"
+    config = _short(tmp_path, seconds)
+    argv = ["bus", "stream", "--config", config, "--interface", "virtual", "--channel", "rt"]
+    before = realtime_noise.measure()
+    skip_unless_real_time(before, PERIOD_US)
+    with realtime_noise.During() as during:
+        t0 = time.monotonic()
+        assert main([*argv, "--realtime", "--no-compare", "--json", str(out)]) == 0
+        wall = time.monotonic() - t0
+    noise = before + during.noise
+    skip_unless_real_time(noise, PERIOD_US)
+    return json.loads(out.read_text()), noise, wall
+
+
 @pytest.mark.usefixtures("host_compiler")
 def test_a_realtime_stream_takes_the_scenario_time_and_reports_its_jitter(tmp_path: Path, capsys) -> None:
-    out = tmp_path / "rt.json"
-    argv = ["bus", "stream", "--config", _short(tmp_path), "--interface", "virtual", "--channel", "rt"]
-    t0 = time.monotonic()
-    assert main([*argv, "--realtime", "--no-compare", "--json", str(out)]) == 0
-    wall = time.monotonic() - t0
+    d, noise, wall = _paced_stream(tmp_path, SECONDS)
     steps = round(SECONDS / 0.02)
-    assert SECONDS - 0.02 <= wall <= SECONDS * 1.3 + 1.0  # paced, not as fast as possible
-    d = json.loads(out.read_text())
-    assert d["realtime"] is True and d["period_us"] == 20000 and d["steps"] == steps
+    assert wall >= SECONDS - 0.02  # paced, not as fast as possible
+    assert d["realtime"] is True and d["period_us"] == PERIOD_US and d["steps"] == steps
     assert set(d["jitter_us"]) == {"p50", "p99", "max"}
-    j = d["jitter_us"]
-    assert 0 <= j["p50"] <= j["p99"] <= j["max"] < 20000 * steps
-    assert j["p50"] < 5000  # the typical step leaves within a few ms of its release
-    assert d["deadline_misses"] <= steps // 20
+    # as punctual as the machine wakes a process, no deadline missed, no drift (realtime_noise)
+    assert pacing_problems(d, steps, noise) == []
     assert d["frames"]["accepted"] == d["frames"]["commands_sent"] == steps * 6
     text = capsys.readouterr().out
     assert f"Real time: {steps} steps paced every 20 ms" in text and "send-time jitter p50" in text
+
+
+def _a_period_late(self: Pacer, k: int) -> None:
+    _ORIGINAL_WAIT(self, k + 1)  # off by one: sleeps until the next step's release
+
+
+def _relative_sleeps(self: Pacer, k: int) -> None:
+    if self.t0 is None:
+        self.t0 = time.monotonic() - k * self.interval_s
+    time.sleep(self.interval_s)  # a period after the last step's work: the schedule drifts
+
+
+_ORIGINAL_WAIT = Pacer.wait
+
+
+@pytest.mark.usefixtures("host_compiler")
+@pytest.mark.parametrize("broken", [_a_period_late, _relative_sleeps], ids=["a-period-late", "drifting"])
+def test_the_realtime_checks_fail_a_broken_pacer(tmp_path: Path, monkeypatch, broken) -> None:
+    monkeypatch.setattr(Pacer, "wait", broken)
+    d, noise, _ = _paced_stream(tmp_path, 1.5)
+    assert pacing_problems(d, 75, noise), d
 
 
 @pytest.mark.usefixtures("host_compiler")
@@ -56,12 +91,34 @@ def test_unpaced_streams_report_no_pacing(tmp_path: Path) -> None:
     assert d["realtime"] is False and d["deadline_misses"] is None and d["jitter_us"] is None
 
 
-def test_the_pacer_counts_a_step_a_whole_period_late_as_a_miss() -> None:
+class _Clock:
+    """A monotonic clock that moves only when slept on (and 1 us per reading, so busy waits end):
+    the pacer's schedule arithmetic without the machine's load."""
+
+    def __init__(self) -> None:
+        self.now = 1000.0
+
+    def monotonic(self) -> float:
+        self.now += 1e-6
+        return self.now
+
+    def sleep(self, seconds: float) -> None:
+        self.now += seconds
+
+
+@pytest.fixture
+def clock(monkeypatch) -> _Clock:
+    c = _Clock()
+    monkeypatch.setattr(realtime, "time", c)
+    return c
+
+
+def test_the_pacer_counts_a_step_a_whole_period_late_as_a_miss(clock: _Clock) -> None:
     p = Pacer(0.01)
     for k in range(6):
         p.wait(k)
         if k == 3:
-            time.sleep(0.025)  # step 3's frames go out 2.5 periods late
+            clock.sleep(0.025)  # step 3's frames go out 2.5 periods late
         p.sent(k)
     # fixed-rate schedule: step 4 (due 10 ms after step 3) leaves 15 ms late, step 5 catches up
     assert p.deadline_misses == 2
@@ -70,14 +127,25 @@ def test_the_pacer_counts_a_step_a_whole_period_late_as_a_miss() -> None:
     assert p.report()["steps_paced"] == 6
 
 
-def test_the_pacer_runs_at_speed() -> None:
+def test_the_pacer_runs_at_speed(clock: _Clock) -> None:
+    p = Pacer(0.02, speed=4.0)
+    t0 = clock.monotonic()
+    for k in range(21):
+        p.wait(k)
+        p.sent(k)
+        assert abs(p.lateness_us[k]) < 100  # released on the 5 ms schedule
+    assert 0.1 <= clock.monotonic() - t0 < 0.2  # 20 intervals of 5 ms
+    assert p.report()["period_us"] == 5000
+
+
+def test_the_pacer_never_releases_early_on_the_real_clock() -> None:
     p = Pacer(0.02, speed=4.0)
     t0 = time.monotonic()
     for k in range(21):
         p.wait(k)
+        assert time.monotonic() >= p.release(k)
         p.sent(k)
-    assert 0.1 <= time.monotonic() - t0 < 0.2  # 20 intervals of 5 ms
-    assert p.report()["period_us"] == 5000
+    assert time.monotonic() - t0 >= 0.1  # 20 intervals of 5 ms at least, whatever the load
 
 
 @pytest.mark.parametrize(
