@@ -42,6 +42,22 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
+ICOUNT_SHIFT = 3
+"""QEMU's emulated clock for the Cortex-M4F: one instruction per 2**3 = 8 ns (125 MIPS, the order
+of a 168 MHz M4), counted, not measured on the host (``-icount shift=3``)."""
+
+
+def icount(image: str) -> tuple[str, ...]:
+    """The ``-icount`` option of an image.  The PIL image only answers requests: with
+    ``sleep=off`` its clock counts instructions alone (waiting for the next byte takes no
+    emulated time), so what it computes and when, as it sees it, is the same on any host at any
+    load.  The node images (``fw``, ``onboard``) are real-time devices fed at 50 Hz by the host:
+    their emulated clock must be the host's (QEMU's default without ``-icount``); counted
+    instructions would run their 100 ms watchdog and heartbeat several times too fast while they
+    are busy taking bytes."""
+    return ("-icount", f"shift={ICOUNT_SHIFT},sleep=off") if image == "pil" else ()
+
+
 def qemu_command(
     build: FirmwareBuild, port: int, extra: tuple[str, ...] = (), image: str = "pil"
 ) -> list[str]:
@@ -56,6 +72,7 @@ def qemu_command(
             "-serial", "chardev:u1",
             "-chardev", chardev,
             "-semihosting-config", "enable=on,target=native",
+            *icount(image),
             *extra,
             "-kernel", str(build.image(image)),
         ]  # fmt: skip

@@ -10,6 +10,7 @@ from __future__ import annotations
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -64,12 +65,16 @@ class During:
     """``with During() as d: ...``: a sibling process samples the wake-up lateness while the
     block runs; ``d.noise`` afterwards."""
 
+    def __init__(self, preexec_fn: Callable[[], None] | None = None) -> None:
+        self.preexec_fn = preexec_fn  # e.g. the priority of the processes under test
+
     def __enter__(self) -> During:
         self.proc = subprocess.Popen(
             [sys.executable, "-c", _SIBLING.format(interval=PROBE_INTERVAL_S)],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             text=True,
+            preexec_fn=self.preexec_fn,
         )
         return self
 
@@ -84,6 +89,13 @@ def skip_unless_real_time(noise: Noise, period_us: float) -> None:
     whole period late, or one in a hundred came half a period late."""
     if noise.late_us.max() >= period_us or noise.p(99) >= period_us / 2:
         pytest.skip(f"the machine cannot hold {period_us / 1000:g} ms real time now: {noise.describe()}")
+
+
+def skip_if_stalled(noise: Noise, bound_us: float, what: str, seen: str) -> None:
+    """Skip when some wake-up came ``bound_us`` or more late: the machine stalled its processes
+    as long as ``what`` tolerates, so ``seen`` (what the test found) says nothing of the code."""
+    if noise.late_us.max() >= bound_us:
+        pytest.skip(f"the machine stalled processes past {what} ({noise.describe()}); {seen}")
 
 
 def pacing_problems(pacing: dict, steps: int, noise: Noise) -> list[str]:

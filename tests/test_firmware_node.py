@@ -21,7 +21,7 @@ from pil.runner import free_port, qemu_command
 
 ROBOT = 1  # the default robot of busr firmware build
 STEPS = 20
-
+HUNG_S = 60.0  # only a hung emulator keeps its heartbeat from the host this long
 
 
 class Node:
@@ -49,6 +49,17 @@ class Node:
                     assert codec.crc_ok(spec.SEC_STATUS, ROBOT, self.d.data)
                     self.sec.append(codec.decode(spec.SEC_STATUS, self.d.data))
 
+    def beats(self, n: int) -> None:
+        """Listen for the node's next ``n`` status frames: ``n`` x 100 ms of the node's own
+        clock, however long a loaded host takes to deliver them."""
+        want, end = len(self.status) + n, time.monotonic() + HUNG_S
+        while len(self.status) < want:
+            if time.monotonic() > end:
+                raise AssertionError(
+                    f"{want - len(self.status)} of {n} status frames missing after {HUNG_S:g} s"
+                )
+            self.listen(0.02)
+
     def send(self, can_id: int, data: bytes) -> bytes:
         wire = frame_packet(can_id, data)
         self.stream.send(wire)
@@ -67,7 +78,7 @@ class Node:
             seen = len(self.status)
             self.stream.send(step)
             sent += step
-            end = time.monotonic() + 1.0
+            end = time.monotonic() + HUNG_S
             while len(self.status) == seen and time.monotonic() < end:
                 self.listen(0.005)
         return sent
@@ -95,25 +106,25 @@ def test_node_verifies_authenticated_pairs_over_serial_and_its_watchdog_expires(
     key = load_keys(fw.key_file).for_robot(ROBOT)
     other = bytes(b ^ 0x5A for b in key)
     with booted(fw, tmp_path, "first") as node:
-        node.listen(0.6)
-        assert len(node.status) >= 3, "no 10 Hz status heartbeat"
+        node.beats(6)  # 0.6 s of the node's clock
+        assert node.sec, "no SEC_STATUS beside the heartbeat"
         assert node.status[-1]["wd_state"] == spec.WD_WAITING
         first = node.sec[-1]
         assert first["flags"] & spec.SEC_AUTH and not first["flags"] & spec.SEC_NO_SESSION
         host = secoc.HostSession(key, ROBOT)
         host.adopt(first["nonce"])
         node.send(spec.SYNC.can_id(ROBOT), host.sync())  # resynchronise: the MCU draws a new nonce
-        node.listen(0.3)
+        node.beats(3)
         assert node.sec[-1]["nonce"] != first["nonce"] and node.sec[-1]["rej_mac"] == 0
         host.adopt(node.sec[-1]["nonce"])
         before = len(node.status)
         recorded = node.steps(host)  # the right key: every pair verified
-        node.listen(0.15)
+        node.beats(2)
         assert any(s["wd_state"] == spec.WD_ACTIVE for s in node.status[before:]), node.status[before:]
         live = node.status[-1]
         assert live["rej_counter"] == live["rej_pair"] == live["rej_crc"] == 0, live
         assert node.sec[-1]["rej_mac"] == 0 and node.sec[-1]["rej_noauth"] == 0
-        node.listen(0.6)  # commands stop: the watchdog expires
+        node.beats(6)  # commands stop: the watchdog expires
         assert (
             node.status[-1]["wd_state"] == spec.WD_EXPIRED and node.status[-1]["fault"] & spec.FAULT_TIMEOUT
         )
@@ -122,24 +133,24 @@ def test_node_verifies_authenticated_pairs_over_serial_and_its_watchdog_expires(
         wrong.adopt(node.sec[-1]["nonce"])
         wrong.fv = host.fv
         node.steps(wrong)
-        node.listen(0.3)
+        node.beats(3)
         assert node.sec[-1]["rej_mac"] == STEPS and node.status[-1]["wd_state"] == spec.WD_EXPIRED
 
         stop = codec.encode(spec.ESTOP, {"action": spec.ESTOP_STOP}, ROBOT, 0).data  # no MAC: obeyed
         node.send(spec.ESTOP.can_id(ROBOT), stop)
         plain_reset = codec.encode(spec.ESTOP, {"action": spec.ESTOP_RESET}, ROBOT, 1).data
         node.send(spec.ESTOP.can_id(ROBOT), plain_reset)  # no MAC: refused
-        node.listen(0.3)
+        node.beats(3)
         assert node.status[-1]["fault"] & spec.FAULT_ESTOP and node.sec[-1]["rej_noauth"] == 1
         node.send(spec.ESTOP.can_id(ROBOT), host.reset())
-        node.listen(0.3)
+        node.beats(3)
         assert not node.status[-1]["fault"] & spec.FAULT_ESTOP
         weak = bool(node.sec[-1]["flags"] & spec.SEC_WEAK_NONCE)
 
     with booted(fw, tmp_path, "second") as node:  # the next boot: a new nonce, the old traffic dead
-        node.listen(0.4)
+        node.beats(4)
         assert node.sec[-1]["nonce"] not in (first["nonce"], host.nonce)
         node.stream.send(recorded)
-        node.listen(0.4)
+        node.beats(4)
         assert node.sec[-1]["rej_mac"] == STEPS and node.status[-1]["wd_state"] == spec.WD_WAITING
     print(f"\nQEMU netduinoplus2: nonce from the {'fallback (no RNG modelled)' if weak else 'hardware RNG'}")

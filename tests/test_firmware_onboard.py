@@ -7,6 +7,8 @@ within the watchdog timeout."""
 from __future__ import annotations
 
 import subprocess
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -34,6 +36,7 @@ from pil.runner import BOOT_TIMEOUT, free_port, qemu_command
 ROBOT = 1  # BUSR_ROBOT_ID of the default build
 STEPS = 40  # valid inputs streamed at 50 Hz
 FAULTY = 3  # then inputs outside the position limit (the controller reports FAULT_INPUT)
+HUNG_S = 60.0  # only a hung emulator takes this long to send what the test waits for
 
 
 THRUST_RAW_MAX = spec.THRUST.signal("thrust_1").raw_max  # the code of 3.8 N: 2000 us
@@ -68,6 +71,37 @@ def _pulses(b, out: controller.RobotOutputs) -> tuple[tuple[int, ...], tuple[int
     return tuple(map(_thrust_us, t)), tuple(map(_servo_us, s))
 
 
+def _until(ob: OnboardLink, done: Callable[[list], bool], what: str) -> list:
+    """What the MCU sends until ``done(frames)`` holds.  The MCU's own 20 ms loop sets the pace
+    (a telemetry frame per tick), so a slow host only makes the wait longer; ``HUNG_S`` of the
+    host's clock ends it only when the emulator stopped answering."""
+    got: list = []
+    end = time.monotonic() + HUNG_S
+    while not done(got):
+        if time.monotonic() > end:
+            raise AssertionError(f"no {what} within {HUNG_S:g} s: {got[-5:]}")
+        got += ob.poll(0.02)
+    return got
+
+
+def _stream(ob: OnboardLink, inputs: list) -> list:
+    """Each input sent once the loop has stepped the one before: paced by the emulated loop's
+    ticks, not by the host's clock (which a loaded host would stretch past the watchdog)."""
+    got: list = []
+    for k, inp in enumerate(inputs):
+        ob.send_inputs(k, inp)
+        got += _until(ob, lambda fs, k=k: any(_stepped(m, k) for m in fs), f"step of inputs {k}")
+    return got
+
+
+def _stepped(m, seq: int) -> bool:
+    return isinstance(m, Telemetry) and m.stepped and m.seq == seq
+
+
+def _telemetry(frames: list) -> list[Telemetry]:
+    return [m for m in frames if isinstance(m, Telemetry)]
+
+
 def _inputs(b, cfg, k: int) -> controller.RobotInputs:
     """Robot 1 of the straight scenario, off its vertex and moving, at step k."""
     t = k * 0.02  # the 50 Hz step
@@ -76,6 +110,16 @@ def _inputs(b, cfg, k: int) -> controller.RobotInputs:
     pos = [1.2 + 0.02 * k + far, -0.4 + 0.01 * k, 0.3 - 0.005 * k]
     nb = [[-1.0 + 0.1 * t, 1.0 + 0.1 * t, -0.05 * t] for _ in cfg.neighbours(0)]
     return make_inputs(b, pos, 0.2 - 0.003 * k, [0.05, -0.02, 0.01], leader, [0.1, 0.1, -0.05], nb)
+
+
+def _timed_out(frames: list) -> bool:
+    """A telemetry frame in the safe state of the timeout, then a status heartbeat."""
+    first = next(
+        (i for i, m in enumerate(frames) if isinstance(m, Telemetry) and m.reason == SAFE_TIMEOUT), None
+    )
+    return first is not None and any(
+        isinstance(m, Packet) and m.can_id == spec.STATUS.can_id(ROBOT) for m in frames[first:]
+    )
 
 
 @pytest.mark.parametrize("numeric", ["f32", "fixed"])
@@ -96,15 +140,13 @@ def test_onboard_controller_matches_the_reference_and_times_out(tmp_path: Path, 
             link.handshake(BOOT_TIMEOUT)
             ob = OnboardLink(link, b, fw.max_neighbours)
             ob.check_hello()
-            before = [m for m in ob.poll(0.2) if isinstance(m, Telemetry)]
-            assert before and all(m.reason == SAFE_BOOT and not m.stepped for m in before)
+            before = _telemetry(_until(ob, lambda fs: len(_telemetry(fs)) >= 3, "boot telemetry"))
+            assert all(m.reason == SAFE_BOOT and not m.stepped for m in before)
             assert before[-1].thrust_us == (1000,) * 4 and before[-1].servo_us == (1500,) * 4
             ob.upload(params)
-            got = []
-            for k, inp in enumerate(inputs):
-                ob.send_inputs(k, inp)
-                got += ob.poll(0.02)
-            got += ob.poll(0.1 + 0.02 * (TIMEOUT_TICKS + 4))
+            got = _stream(ob, inputs)
+            # the inputs stop: until the timeout's telemetry and, after it, a status heartbeat
+            got += _until(ob, _timed_out, "watchdog timeout")
             stream.close()
         finally:
             proc.kill()
@@ -119,7 +161,8 @@ def test_onboard_controller_matches_the_reference_and_times_out(tmp_path: Path, 
     first = next(i for i, m in enumerate(tlm) if m.stepped)
     tlm = tlm[first:]
     # one frame per loop pass (TCP loses none); a tick the emulator's host took away is skipped,
-    # not stepped, so the replay below sees every step
+    # not stepped, so the replay below sees every step; every input was stepped (see _stream)
+    assert {m.seq for m in tlm if m.stepped} == set(range(STEPS + FAULTY))
     assert all(a.tick < c.tick for a, c in zip(tlm, tlm[1:], strict=False))
     assert tlm[0].flags & 2, "the first step after the parameters starts from the initial state"
 
@@ -137,7 +180,7 @@ def test_onboard_controller_matches_the_reference_and_times_out(tmp_path: Path, 
         assert (m.thrust_us, m.servo_us) == _pulses(b, out), f"tick {m.tick} inputs {m.seq}"
         assert m.reason == (SAFE_CONTROLLER if out.fault else SAFE_NONE)
         stepped += 1
-    assert stepped >= STEPS // 2  # a loaded host can take ticks away from the emulator
+    assert stepped >= STEPS + FAULTY
     assert any(m.reason == SAFE_NONE and max(m.thrust_us) > 1000 for m in tlm), "no thrust driven"
     assert {m.seq for m in tlm if m.reason == SAFE_CONTROLLER} >= {STEPS + FAULTY - 1}
 
@@ -171,18 +214,15 @@ def test_onboard_controller_runs_on_its_built_in_parameters(tmp_path: Path) -> N
             link.handshake(BOOT_TIMEOUT)
             ob = OnboardLink(link, b, fw.max_neighbours)
             ob.check_hello()
-            got = [m for m in ob.poll(0.2) if isinstance(m, Telemetry)]
-            assert got and all(m.reason == SAFE_BOOT and not m.stepped for m in got)  # no inputs yet
-            for k, inp in enumerate(inputs):
-                ob.send_inputs(k, inp)
-                got += ob.poll(0.02)
-            got += ob.poll(0.1)
+            got = _telemetry(_until(ob, lambda fs: len(_telemetry(fs)) >= 3, "boot telemetry"))
+            assert all(m.reason == SAFE_BOOT and not m.stepped for m in got)  # no inputs yet
+            got += _stream(ob, inputs)
             stream.close()
         finally:
             proc.kill()
             proc.wait()
     tlm = [m for m in got if isinstance(m, Telemetry) and m.stepped]
-    assert len(tlm) >= STEPS // 4, "the image did not step without a parameter upload"
+    assert {m.seq for m in tlm} == set(range(len(inputs))), "the image did not step without an upload"
     assert tlm[0].flags & 2
     lay = ob.lay
     s = controller.initial_state(b)

@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 import pytest
+import realtime_noise
 import serial
 from pil_support import firmware
 from qemu_node import TIM3_CCR1, TIM4_CCR1, QemuNode, raise_priority
@@ -33,6 +34,8 @@ from busr.protocol.serial import SER_FRAME, Deframer, frame_packet
 
 ROBOT = 1  # BUSR_ROBOT_ID of the default build
 THRUST_US_MIN, SERVO_US_NEUTRAL = 1000, 1500
+TICK_US = spec.CONTROL_PERIOD_US  # the node's loop: a stall this long can cost it a pair
+HUNG_S = 60.0  # only a hung emulator takes this long to show what the test waits for
 
 
 @pytest.fixture(scope="module")
@@ -42,29 +45,43 @@ def fw(tmp_path_factory):
     return firmware("stm32f407", "f32", tmp_path_factory.mktemp("fw-serial"), plain=True)
 
 
-def _statuses(port: serial.Serial, seconds: float) -> list[tuple[float, dict]]:
+def _statuses(port: serial.Serial, seconds: float, until: int | None = None) -> list[tuple[float, dict]]:
+    """The node's status frames (host arrival time, fields) for ``seconds``, or until ``until``."""
     d, out, end = Deframer(), [], time.monotonic() + seconds
-    while time.monotonic() < end:
+    while time.monotonic() < end and (until is None or len(out) < until):
         for byte in port.read(port.in_waiting or 1):
             if d.feed(byte) == SER_FRAME and d.can_id == spec.STATUS.can_id(ROBOT):
                 out.append((time.monotonic(), codec.decode(spec.STATUS, d.data)))
     return out
 
 
+def _until_words(q: QemuNode, addr: int, want: list[int]) -> list[int]:
+    """The registers at ``addr`` once they read ``want`` (the node's next loop passes set them;
+    a loaded host only delays that); fails after ``HUNG_S``."""
+    end = time.monotonic() + HUNG_S
+    while (got := q.words(addr, len(want))) != want:
+        assert time.monotonic() < end, f"{addr:#x} reads {got}, not {want}, after {HUNG_S:g} s"
+        time.sleep(0.02)
+    return got
+
+
 def _node_speed(pty: str) -> float:
-    """How many times faster than the host's clock the node's loop runs (from its heartbeat)."""
+    """How many times faster than the host's clock the node's loop runs (from its heartbeat;
+    0 without one)."""
     with serial.serial_for_url(pty, baudrate=spec.SERIAL_BAUD, timeout=0.01) as port:
         port.reset_input_buffer()
         beats = _statuses(port, 1.5)
-    assert len(beats) >= 5, "no status heartbeat from the node"
+    if len(beats) < 5:
+        return 0.0  # no heartbeat
     interval = (beats[-1][0] - beats[1][0]) / (len(beats) - 2)
     return spec.STATUS_PERIOD_US * 1e-6 / interval
 
 
 def test_streaming_straight_over_serial_to_the_node_on_qemu(fw, tmp_path: Path) -> None:
-    with QemuNode(fw, tmp_path) as q:
+    # the node's clock is the host's (pil.runner.icount): a host that stalls QEMU past the node's
+    # watchdog makes it expire mid-stream; a sibling process measures such stalls meanwhile
+    with realtime_noise.During(raise_priority) as during, QemuNode(fw, tmp_path) as q:
         speed = _node_speed(q.pty)
-        assert 0.7 < speed < 1.4, speed  # the node's 100 ms heartbeat takes 100 ms
         ignored_before = q.rx_state().count[IGNORED]  # QemuNode's probe frames
         out = tmp_path / "stream.json"
         argv = [
@@ -80,28 +97,39 @@ def test_streaming_straight_over_serial_to_the_node_on_qemu(fw, tmp_path: Path) 
         run = subprocess.run(  # as a user runs it, at the node's priority (see qemu_node)
             [sys.executable, "-m", "busr", *argv], capture_output=True, text=True, preexec_fn=raise_priority
         )
-        assert run.returncode == 0, run.stderr
-        report = json.loads(out.read_text())
-        assert report["frames"]["commands_sent"] == 3000 * 3 * 2
-        devices = report["serial"]["devices"]
-        assert list(devices) == [str(ROBOT)]  # robots 2 and 3 have no node on this line
-        node = devices[str(ROBOT)]
-        # the node's own status frames: every pair accepted, then the watchdog
-        assert node["accepted_everything"], node
-        assert node["active_during_stream"] >= 10  # 100 ms heartbeats over the seconds of the stream
-        assert node["active_during_stream"] + node["waiting_during_stream"] == node["during_stream"]
-        assert node["expired_during_stream"] == 0 and node["flags_during_stream"] == []
-        assert not any(node["rejects_during_stream"].values())
-        assert node["watchdog_after_stream"] == "EXPIRED"
-        assert node["after_stream"]["fault"] & spec.FAULT_TIMEOUT
-        (line,) = report["serial"]["lines"]
-        assert line["robots"] == [ROBOT] and line["framing_errors"] == {"cobs": 0, "length": 0, "crc": 0}
-        # what the node holds in RAM: every pair of robot 1 applied (only its frames are on its line)
         st = q.rx_state()
-        assert st.applied == 3000
-        assert st.count[ACCEPTED] == 6000 and st.count[IGNORED] == ignored_before
-        assert sum(st.count[i] for i in range(IGNORED + 1, len(st.count))) == 0
-        assert st.timeouts == 1  # only the one after the stream
+    node = json.loads(out.read_text())["serial"]["devices"][str(ROBOT)] if out.exists() else {}
+    if not (0.7 < speed < 1.4 and run.returncode == 0 and node.get("accepted_everything")):
+        realtime_noise.skip_if_stalled(
+            during.noise,
+            TICK_US,
+            "the node's 20 ms loop",
+            f"the node ran at {speed:.2f} x real time, the stream exited {run.returncode}, "
+            f"{node.get('expired_during_stream')} watchdog expiries, "
+            f"rejects {node.get('rejects_during_stream')}",
+        )
+    assert 0.7 < speed < 1.4, speed  # the node's 100 ms heartbeat takes 100 ms
+    assert run.returncode == 0, run.stderr
+    report = json.loads(out.read_text())
+    assert report["frames"]["commands_sent"] == 3000 * 3 * 2
+    devices = report["serial"]["devices"]
+    assert list(devices) == [str(ROBOT)]  # robots 2 and 3 have no node on this line
+    node = devices[str(ROBOT)]
+    # the node's own status frames: every pair accepted, then the watchdog
+    assert node["accepted_everything"], node
+    assert node["active_during_stream"] >= 10  # 100 ms heartbeats over the seconds of the stream
+    assert node["active_during_stream"] + node["waiting_during_stream"] == node["during_stream"]
+    assert node["expired_during_stream"] == 0 and node["flags_during_stream"] == []
+    assert not any(node["rejects_during_stream"].values())
+    assert node["watchdog_after_stream"] == "EXPIRED"
+    assert node["after_stream"]["fault"] & spec.FAULT_TIMEOUT
+    (line,) = report["serial"]["lines"]
+    assert line["robots"] == [ROBOT] and line["framing_errors"] == {"cobs": 0, "length": 0, "crc": 0}
+    # what the node holds in RAM: every pair of robot 1 applied (only its frames are on its line)
+    assert st.applied == 3000
+    assert st.count[ACCEPTED] == 6000 and st.count[IGNORED] == ignored_before
+    assert sum(st.count[i] for i in range(IGNORED + 1, len(st.count))) == 0
+    assert st.timeouts == 1  # only the one after the stream
 
 
 def test_an_estop_over_serial_zeroes_the_nodes_outputs_while_commands_go_on(fw, tmp_path: Path) -> None:
@@ -121,18 +149,18 @@ def test_an_estop_over_serial_zeroes_the_nodes_outputs_while_commands_go_on(fw, 
         sender = threading.Thread(target=commands, daemon=True)
         sender.start()
         try:
-            time.sleep(0.2)
-            thrust, servo = q.words(TIM3_CCR1, 4), q.words(TIM4_CCR1, 4)
-            assert thrust == [THRUST_US_MIN + 526] * 4, thrust  # 2 N of 3.8 N over 1000 us
-            assert servo == [SERVO_US_NEUTRAL + 64] * 4, servo  # 0.1 rad at 636 us/rad
+            thrust = _until_words(q, TIM3_CCR1, [THRUST_US_MIN + 526] * 4)  # 2 N of 3.8 N over 1000 us
+            servo = q.words(TIM4_CCR1, 4)
+            assert servo == [SERVO_US_NEUTRAL + 64] * 4, (thrust, servo)  # 0.1 rad at 636 us/rad
             assert main(["bus", "estop", "--robot", str(ROBOT), "--serial", q.pty]) == 0
-            time.sleep(0.3)
-            assert q.words(TIM3_CCR1, 4) == [THRUST_US_MIN] * 4  # zero thrust
-            assert q.words(TIM4_CCR1, 4) == [SERVO_US_NEUTRAL] * 4  # neutral servos
-            assert q.rx_state().estop == 1
+            _until_words(q, TIM3_CCR1, [THRUST_US_MIN] * 4)  # zero thrust
+            assert q.rx_state().estop == 1  # by the e-stop, not by a gap in the commands
             with serial.serial_for_url(q.pty, baudrate=spec.SERIAL_BAUD, timeout=0.01) as port:
-                beats = _statuses(port, 0.3)
-            assert beats and all(s["fault"] & spec.FAULT_ESTOP for _, s in beats)
+                port.reset_input_buffer()
+                beats = _statuses(port, HUNG_S, until=3)  # 3 heartbeats of the node, commands going on
+            assert len(beats) == 3 and all(s["fault"] & spec.FAULT_ESTOP for _, s in beats)
+            assert q.words(TIM3_CCR1, 4) == [THRUST_US_MIN] * 4  # still zero thrust
+            assert q.words(TIM4_CCR1, 4) == [SERVO_US_NEUTRAL] * 4  # neutral servos
         finally:
             stop.set()
             sender.join(5)
