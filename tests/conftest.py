@@ -102,21 +102,36 @@ def _cpu_seconds() -> float:
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
-_CPU_KEY = pytest.StashKey[dict[str, float]]()
+_CPU_TIMES: dict[str, float] = {}  # nodeid: CPU seconds of setup, call and teardown
+_PHASE_START = pytest.StashKey[float]()
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):  # noqa: ARG001
+    """Each phase's report carries its CPU seconds (``cpu_s``; xdist sends it to the controller)."""
+    outcome = yield
+    now = _cpu_seconds()
+    outcome.get_result().cpu_s = now - item.stash.get(_PHASE_START, now)
+    item.stash[_PHASE_START] = now
 
 
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None):  # noqa: ARG001
-    start = _cpu_seconds()
+    item.stash[_PHASE_START] = _cpu_seconds()
     yield
-    item.config.stash.setdefault(_CPU_KEY, {})[item.nodeid] = _cpu_seconds() - start
+
+
+def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    cpu = getattr(report, "cpu_s", None)
+    if cpu is not None:
+        _CPU_TIMES[report.nodeid] = _CPU_TIMES.get(report.nodeid, 0.0) + cpu
 
 
 def pytest_terminal_summary(terminalreporter, config: pytest.Config) -> None:  # noqa: ANN001
     if terminalreporter.stats.get("failed"):
         terminalreporter.write_line(_hypothesis_mode(config))
     count = config.getoption("--durations-cpu")
-    times = config.stash.get(_CPU_KEY, {})
+    times = _CPU_TIMES
     if count is None or not times:
         return
     ranked = sorted(times.items(), key=lambda kv: kv[1], reverse=True)
