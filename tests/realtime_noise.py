@@ -1,12 +1,15 @@
 """The machine's scheduling noise at this moment: how late a sleeping process wakes after its
-deadline.  No pacer releases steps more punctually than the machine wakes a process, so the
-realtime tests hold the pacer to bounds derived from this measurement (taken in this process
-right before the run and, during it, by a sibling process that only sleeps and wakes) instead of
-to fixed numbers that only an idle machine meets; when the machine cannot hold the control period
-at that moment (a wake-up a whole period late) they skip and say so."""
+deadline, and how long a thread that has work waits for a CPU.  No pacer releases steps more
+punctually than the machine wakes a process and lets it run, so the realtime tests hold the pacer
+to bounds derived from these measurements (wake-ups sampled in this process right before the run
+and, during it, by a sibling process that only sleeps and wakes; the run's own wait for a CPU from
+the kernel's ``/proc/thread-self/schedstat``) instead of to fixed numbers that only an idle machine
+meets; when the machine cannot hold the control period at that moment (a wake-up a whole period
+late, or the run kept from the CPU a quarter of its time) they skip and say so."""
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 import time
@@ -84,6 +87,25 @@ class During:
         self.noise = Noise(np.asarray(samples if samples else [0.0]))
 
 
+def runqueue_wait_s() -> float:
+    """Seconds this thread has spent runnable but waiting for a CPU (0 where the kernel does not
+    report it)."""
+    try:
+        with open("/proc/thread-self/schedstat") as f:
+            return int(f.read().split()[1]) * 1e-9
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
+def skip_if_starved(waited_s: float, run_s: float) -> None:
+    """Skip when the run waited for a CPU a quarter of its scheduled time or more."""
+    if waited_s >= run_s / 4:
+        pytest.skip(
+            f"the machine cannot hold real time now: the run waited {waited_s:.2f} s for a CPU "
+            f"in its {run_s:g} s"
+        )
+
+
 def skip_unless_real_time(noise: Noise, period_us: float) -> None:
     """Skip when this machine does not hold ``period_us`` real time now: some wake-up came a
     whole period late, or one in a hundred came half a period late."""
@@ -98,10 +120,11 @@ def skip_if_stalled(noise: Noise, bound_us: float, what: str, seen: str) -> None
         pytest.skip(f"the machine stalled processes past {what} ({noise.describe()}); {seen}")
 
 
-def pacing_problems(pacing: dict, steps: int, noise: Noise) -> list[str]:
+def pacing_problems(pacing: dict, steps: int, noise: Noise, waited_s: float = 0.0) -> list[str]:
     """What a paced run's report (``Pacer.report()`` or the stream JSON's fields) shows wrong,
-    given the machine's noise during it (empty: the pacer held the schedule as well as the
-    machine allowed)."""
+    given the machine's noise during it and how long the run waited for a CPU (empty: the pacer
+    held the schedule as well as the machine allowed)."""
+    waited_us = waited_s * 1e6
     period = pacing["period_us"]
     j = pacing["jitter_us"]
     problems = []
@@ -111,14 +134,15 @@ def pacing_problems(pacing: dict, steps: int, noise: Noise) -> list[str]:
     if not 0 <= j["p50"] <= j["p99"] <= j["max"]:
         problems.append(f"jitter percentiles out of order: {j}")
     # the typical step leaves as soon after its release as the machine wakes a process
-    p50_bound = noise.p(90) + SEND_ALLOWANCE_US
+    p50_bound = noise.p(90) + SEND_ALLOWANCE_US + 2 * waited_us / steps
     if j["p50"] > p50_bound:
         problems.append(f"p50 {j['p50']:.0f} us late > {p50_bound:.0f} us (machine: {noise.describe()})")
     # no wake-up came a whole period late (else skipped), so no step should miss its deadline
-    # except for the frames' own work: allow one step in twenty
-    if pacing["deadline_misses"] > steps // 20:
-        problems.append(f"{pacing['deadline_misses']} of {steps} steps missed their deadline")
-    # fixed-rate schedule: the last step is not later than the worst wake-up plus a period
-    if j["max"] >= noise.late_us.max() + period + SEND_ALLOWANCE_US:
+    # except for the frames' own work (one step in twenty) and the periods the run waited for a CPU
+    allowed = steps // 20 + math.ceil(waited_us / period)
+    if pacing["deadline_misses"] > allowed:
+        problems.append(f"{pacing['deadline_misses']} of {steps} steps missed their deadline (> {allowed})")
+    # fixed-rate schedule: no step later than the worst wake-up, a period and the CPU waits
+    if j["max"] >= noise.late_us.max() + period + SEND_ALLOWANCE_US + waited_us:
         problems.append(f"max {j['max']:.0f} us late: the schedule drifted (machine: {noise.describe()})")
     return problems

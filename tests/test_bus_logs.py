@@ -10,6 +10,7 @@ from pathlib import Path
 import can
 import cantools
 import pytest
+import realtime_noise
 
 from bus.can_bus import config_sources
 from busr.cli import main
@@ -37,7 +38,10 @@ def test_logs_carry_absolute_times_and_directions(tmp_path: Path, suffix: str, r
     log = tmp_path / f"t{suffix}"
     argv = ["bus", "stream", "--config", _short(tmp_path), "--interface", "virtual", "--channel", "log"]
     before = time.time()
-    assert main([*argv, "--log", str(log), "--no-compare", *(["--realtime"] if realtime else [])]) == 0
+    with realtime_noise.During() as during:  # a paced run's stamps are when the frames left
+        w0 = realtime_noise.runqueue_wait_s()
+        assert main([*argv, "--log", str(log), "--no-compare", *(["--realtime"] if realtime else [])]) == 0
+        waited = realtime_noise.runqueue_wait_s() - w0
     reader = (
         can.ASCReader(str(log), relative_timestamp=False) if suffix == ".asc" else can.BLFReader(str(log))
     )
@@ -45,7 +49,11 @@ def test_logs_carry_absolute_times_and_directions(tmp_path: Path, suffix: str, r
     assert len(msgs) == 25 * 6 + 3 * 6  # commands, then the status frames every 100 ms and the last
     assert before - 1 <= msgs[0].timestamp <= time.time() + 1  # today, not 1970
     span = msgs[-1].timestamp - msgs[0].timestamp
-    assert span == pytest.approx(0.5, abs=0.1)  # 25 steps of 20 ms: the schedule, paced or not
+    # 25 steps of 20 ms: the schedule, paced or not; a paced step leaves late by at most the
+    # machine's worst wake-up while it ran and the time the run waited for a CPU (the pacer
+    # catches up: the lateness does not add up); see realtime_noise
+    late = during.noise.late_us.max() * 1e-6 + waited + 0.02 if realtime else 0.0
+    assert 0.4 <= span <= 0.6 + late, (span, waited, during.noise.describe())
     for m in msgs:
         assert m.is_rx == (m.arbitration_id not in COMMANDS), hex(m.arbitration_id)
     assert sum(not m.is_rx for m in msgs) == 25 * 6

@@ -30,32 +30,34 @@ def _short(tmp_path: Path, seconds: float = SECONDS) -> str:
     return str(p)
 
 
-def _paced_stream(tmp_path: Path, seconds: float) -> tuple[dict, Noise, float]:
+def _paced_stream(tmp_path: Path, seconds: float) -> tuple[dict, Noise, float, float]:
     """A ``--realtime`` stream of ``seconds``: its JSON, the machine's wake-up noise right before
-    and during it, and its wall time; skipped when the machine cannot hold 20 ms real time."""
+    and during it, its wall time and how long it waited for a CPU; skipped when the machine
+    cannot hold 20 ms real time."""
     out = tmp_path / "rt.json"
     config = _short(tmp_path, seconds)
     argv = ["bus", "stream", "--config", config, "--interface", "virtual", "--channel", "rt"]
     before = realtime_noise.measure()
     skip_unless_real_time(before, PERIOD_US)
     with realtime_noise.During() as during:
-        t0 = time.monotonic()
+        t0, w0 = time.monotonic(), realtime_noise.runqueue_wait_s()
         assert main([*argv, "--realtime", "--no-compare", "--json", str(out)]) == 0
-        wall = time.monotonic() - t0
+        wall, waited = time.monotonic() - t0, realtime_noise.runqueue_wait_s() - w0
     noise = before + during.noise
     skip_unless_real_time(noise, PERIOD_US)
-    return json.loads(out.read_text()), noise, wall
+    realtime_noise.skip_if_starved(waited, seconds)
+    return json.loads(out.read_text()), noise, wall, waited
 
 
 @pytest.mark.usefixtures("host_compiler")
 def test_a_realtime_stream_takes_the_scenario_time_and_reports_its_jitter(tmp_path: Path, capsys) -> None:
-    d, noise, wall = _paced_stream(tmp_path, SECONDS)
+    d, noise, wall, waited = _paced_stream(tmp_path, SECONDS)
     steps = round(SECONDS / 0.02)
     assert wall >= SECONDS - 0.02  # paced, not as fast as possible
     assert d["realtime"] is True and d["period_us"] == PERIOD_US and d["steps"] == steps
     assert set(d["jitter_us"]) == {"p50", "p99", "max"}
     # as punctual as the machine wakes a process, no deadline missed, no drift (realtime_noise)
-    assert pacing_problems(d, steps, noise) == []
+    assert pacing_problems(d, steps, noise, waited) == []
     assert d["frames"]["accepted"] == d["frames"]["commands_sent"] == steps * 6
     text = capsys.readouterr().out
     assert f"Real time: {steps} steps paced every 20 ms" in text and "send-time jitter p50" in text
@@ -78,8 +80,8 @@ _ORIGINAL_WAIT = Pacer.wait
 @pytest.mark.parametrize("broken", [_a_period_late, _relative_sleeps], ids=["a-period-late", "drifting"])
 def test_the_realtime_checks_fail_a_broken_pacer(tmp_path: Path, monkeypatch, broken) -> None:
     monkeypatch.setattr(Pacer, "wait", broken)
-    d, noise, _ = _paced_stream(tmp_path, 1.5)
-    assert pacing_problems(d, 75, noise), d
+    d, noise, _, waited = _paced_stream(tmp_path, 1.5)
+    assert pacing_problems(d, 75, noise, waited), d
 
 
 @pytest.mark.usefixtures("host_compiler")
