@@ -7,6 +7,7 @@ import json
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import realtime_noise
 from realtime_noise import Noise, pacing_problems, skip_unless_real_time
@@ -69,8 +70,8 @@ def _a_period_late(self: Pacer, k: int) -> None:
 
 def _relative_sleeps(self: Pacer, k: int) -> None:
     if self.t0 is None:
-        self.t0 = time.monotonic() - k * self.interval_s
-    time.sleep(self.interval_s)  # a period after the last step's work: the schedule drifts
+        self.t0 = realtime.time.monotonic() - k * self.interval_s
+    realtime.time.sleep(self.interval_s)  # a period after the last step's work: the schedule drifts
 
 
 _ORIGINAL_WAIT = Pacer.wait
@@ -157,3 +158,20 @@ def test_the_pacer_never_releases_early_on_the_real_clock() -> None:
 def test_bad_pacing_options(extra, field, capsys) -> None:
     assert main(["bus", "stream", "straight", "--interface", "virtual", *extra]) == 2
     assert capsys.readouterr().err.startswith(f"busr: error: {field}:")
+
+
+@pytest.mark.parametrize(
+    "broken", [None, _a_period_late, _relative_sleeps], ids=["correct", "a-period-late", "drifting"]
+)
+def test_the_realtime_checks_on_a_fake_clock(clock: _Clock, monkeypatch, broken) -> None:
+    """The verdict of the realtime checks without the machine: 150 steps of 1 ms of work each on
+    a quiet machine (wake-ups 0.1 ms late): the pacer passes, a broken one does not."""
+    if broken is not None:
+        monkeypatch.setattr(Pacer, "wait", broken)
+    p = Pacer(0.02)
+    for k in range(150):
+        clock.sleep(0.001)  # the step's frames
+        p.wait(k)
+        p.sent(k)
+    problems = pacing_problems(p.report(), 150, Noise(np.full(100, 100.0)))
+    assert (problems == []) == (broken is None), problems
