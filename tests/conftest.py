@@ -52,6 +52,47 @@ def pytest_configure(config: pytest.Config) -> None:
     config.option.hypothesis_seed = seed
 
 
+SLOW_MODULES = {
+    # QEMU boots, cross builds, CMake projects, libFuzzer, full 60 s scenarios per fixture
+    "test_pil_runs.py",
+    "test_firmware_build.py",
+    "test_firmware_export.py",
+    "test_firmware_jetson_auth.py",
+    "test_firmware_node.py",
+    "test_firmware_onboard.py",
+    "test_firmware_serial.py",
+    "test_protocol_fuzz.py",
+    "test_codegen_portability.py",
+    "test_plot.py",
+    "test_reference_scenarios.py",
+}
+SLOW_TESTS = {
+    # 20 s or more of CPU each on an idle machine (full scenarios, real streams, clusters)
+    "test_comms.py::test_comms_with_its_defaults_is_bit_identical_to_ideal_links",
+    "test_comms.py::test_the_naive_method_lags_by_the_delay_and_the_compensated_one_holds_the_formation",
+    "test_comms.py::test_bursty_loss_with_half_a_second_latency",
+    "test_comms.py::test_robot_3_deaf_for_10_s_recovers_within_10_s",
+    "test_cli_sim.py::test_json_has_the_documented_fields",
+    "test_cli_sim.py::test_straight_beats_table3",
+    "test_cli_sim.py::test_report_prints_tables",
+    "test_cli_sim.py::test_limited_mode_reports_saturation",
+    "test_cli_sim.py::test_plot_writes_every_figure_as_png_and_pdf",
+    "test_protocol_bus_auth.py::test_authenticated_stream_applies_every_pair_and_tracks_as_the_plain_one",
+    "test_bus_serial.py::test_stream_straight_over_serial_every_pair_accepted_and_the_watchdog_expires_after",
+    "test_campaign.py::test_a_wrong_build_fails_the_campaign_with_a_replayable_and_shrunk_scenario",
+    "test_campaign.py::test_a_small_campaign_on_a_two_worker_local_cluster",
+}
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """``slow`` on the tests above (``-m "not slow"``: the quick tier, README)."""
+    for item in items:
+        module = item.nodeid.split("/")[-1].split("::")[0]
+        name = item.nodeid.split("/")[-1].split("[")[0]
+        if module in SLOW_MODULES or name in SLOW_TESTS:
+            item.add_marker(pytest.mark.slow)
+
+
 def pytest_report_header(config: pytest.Config) -> str:
     return _hypothesis_mode(config)
 
