@@ -8,6 +8,7 @@ import tomllib
 
 import numpy as np
 import pytest
+from shipped_runs import shipped_run
 
 from busr.cli import main
 from busr.comms import Comms, Phase, link_deliveries, send_steps
@@ -96,10 +97,9 @@ def _cfg(name: str, comms_toml: str) -> dict:
 
 
 def test_comms_with_its_defaults_is_bit_identical_to_ideal_links() -> None:
-    ideal = load_scenario("straight")
     cfg = parse_config(_cfg("straight", "[comms]\n"))
     for numeric in ("f64", "fixed"):
-        a, b = simulate(ideal, make_backend(numeric)), simulate(cfg, make_backend(numeric))
+        a, b = shipped_run("straight", numeric), simulate(cfg, make_backend(numeric))
         for field in ("pos", "thrust", "servo", "vel_desired"):
             assert np.array_equal(getattr(a, field), getattr(b, field))
         assert (a.neighbours_used == 1).all()
@@ -109,8 +109,8 @@ def test_batched_runs_give_the_bits_of_single_runs() -> None:
     st = load_scenario("straight")
     cfgs = [st, with_comms(st, latency=0.5, loss=0.3, burst_length=5.0, method="error", seed=1)]
     pos = run_many(cfgs)
-    for cfg, p in zip(cfgs, pos, strict=True):
-        assert np.array_equal(p, simulate(cfg, make_backend("f64")).pos)
+    assert np.array_equal(pos[0], shipped_run("straight").pos)
+    assert np.array_equal(pos[1], simulate(cfgs[1], make_backend("f64")).pos)
 
 
 def test_the_naive_method_lags_by_the_delay_and_the_compensated_one_holds_the_formation() -> None:

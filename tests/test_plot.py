@@ -8,17 +8,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from shipped_runs import shipped_run
 
-from busr.numeric import F64
 from busr.plot import DPI, FIGURES, make_figures, write_figures
-from busr.scenario_files import load_scenario
-from busr.simulate import SimResult, simulate
+from busr.simulate import SimResult
 
 
 @pytest.fixture(scope="module")
 def runs() -> dict[str, SimResult]:
-    cfg = load_scenario("straight")
-    return {c: simulate(cfg, F64(), c, "ideal") for c in ("adrc", "pid")}
+    return {c: shipped_run("straight", "f64", c, "ideal") for c in ("adrc", "pid")}
 
 
 @pytest.fixture(scope="module")

@@ -7,12 +7,10 @@ import math
 
 import numpy as np
 import pytest
+from shipped_runs import shipped_run
 
 from busr.metrics import compute_metrics
-from busr.numeric import make_backend
 from busr.plant import thruster_force
-from busr.scenario_files import load_scenario
-from busr.simulate import simulate
 
 # Table 3 (straight line, VS-C-POV-ADRC), rows robot 1..3, columns X, Y, Z.  The paper prints
 # "(m)" but these are mean squares: m^2 (docs/equations.md).
@@ -23,9 +21,7 @@ BODY_LENGTH = 0.3  # m: "tracking errors are less than the body length" (section
 
 
 def _run(name, numeric="f64", controller=None, actuators=None):
-    cfg = load_scenario(name)
-    b = make_backend(numeric)
-    r = simulate(cfg, b, controller, actuators)
+    r = shipped_run(name, numeric, controller, actuators)  # shared with the other tests of the runs
     return r, compute_metrics(r)
 
 
