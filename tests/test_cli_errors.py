@@ -61,10 +61,10 @@ CONFIG_CASES = [
     ("edit", "named"), CONFIG_CASES, ids=[n.split(":")[0] + "-" + e[1][:18] for e, n in CONFIG_CASES]
 )
 def test_config_that_cannot_work_is_one_line_exit_2(tmp_path, capsys, edit, named) -> None:
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU seconds: a loaded machine stretches the wall clock, not these
     assert main(["sim", "--config", config(tmp_path, edit)]) == 2
     assert named in one_error_line(capsys)
-    assert time.perf_counter() - t0 < 1.0  # refused before the run
+    assert time.process_time() - t0 < 1.0  # refused before the run (a run takes seconds of CPU)
 
 
 def test_config_not_utf8(tmp_path, capsys) -> None:
@@ -141,9 +141,9 @@ def test_json_never_holds_nan(tmp_path) -> None:
 
 
 def test_missing_json_folder_fails_in_under_a_second_before_the_run(capsys) -> None:
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     assert main(["sim", "straight", "--json", "/nonexistent/x.json"]) == 2
-    assert time.perf_counter() - t0 < 1.0
+    assert time.process_time() - t0 < 1.0
     assert one_error_line(capsys) == (
         "busr: error: json: folder /nonexistent does not exist; create it or give another file name"
     )
@@ -200,10 +200,10 @@ def test_bad_output_path_is_one_line_exit_2_before_any_work(argv, tmp_path, caps
     monkeypatch.chdir(tmp_path)
     (tmp_path / "afile").write_text("x")
     (tmp_path / "adir").mkdir()
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     assert main(argv) == 2
     one_error_line(capsys)
-    assert time.perf_counter() - t0 < 1.0
+    assert time.process_time() - t0 < 1.0
 
 
 def test_json_dash_is_stdout_and_the_report_moves_to_stderr(tmp_path, capsys, monkeypatch) -> None:

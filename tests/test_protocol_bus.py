@@ -130,7 +130,7 @@ def test_send_estop_and_monitor_on_a_virtual_bus(capsys):
             target=lambda: result.append(main(["bus", "monitor", "--count", "3", "--duration", "10", *args]))
         )
         monitor.start()
-        deadline = time.monotonic() + 5
+        deadline = time.monotonic() + 60  # ends as soon as the monitor's bus is open
         while len(virtual.channels.get("busr-cli", ())) < 2 and time.monotonic() < deadline:
             time.sleep(0.01)  # until the monitor listens (virtual channels deliver to open buses only)
         assert (

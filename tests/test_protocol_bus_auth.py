@@ -216,24 +216,30 @@ class LiveNode:
         self.bus.shutdown()
 
 
+def _eventually(done, what: str, seconds: float = 30.0) -> None:
+    """Until the node's thread has handled the frames (a loaded host only delays it)."""
+    end = time.monotonic() + seconds
+    while not done():
+        assert time.monotonic() < end, f"not {what} within {seconds:g} s"
+        time.sleep(0.01)
+
+
 def test_estop_on_a_live_node_unauthenticated_stop_stops_unauthenticated_reset_is_refused(keyfile, capsys):
     keys = load_keys(str(keyfile))
     bus = ["--interface", "virtual", "--channel", "auth-live"]
     send = ["bus", "send", "--robot", "1", "--thrust", "1", "1", "1", "1", "--servo", "0", "0", "0", "0"]
     with LiveNode("auth-live", RxConfig(1, key=keys[1])) as node:
         assert main([*send, "--repeat", "3", "--auth", str(keyfile), *bus]) == 0
-        time.sleep(0.1)
-        assert node.rx.state.applied == 3
+        _eventually(lambda: node.rx.state.applied == 3, "3 pairs applied")
         assert main([*send, *bus]) == 0  # plain: never applied
         assert main(["bus", "estop", "--robot", "1", *bus]) == 0  # an unauthenticated STOP
-        time.sleep(0.1)
-        assert node.rx.state.estop == 1 and node.rx.state.applied == 3
+        _eventually(lambda: node.rx.state.estop == 1, "the STOP obeyed")
+        assert node.rx.state.applied == 3
         assert main(["bus", "estop", "--robot", "1", "--reset", *bus]) == 0  # unauthenticated RESET
-        time.sleep(0.1)
-        assert node.rx.state.estop == 1 and node.rx.state.count[REJ_NOAUTH] == 1
+        _eventually(lambda: node.rx.state.count[REJ_NOAUTH] == 1, "the RESET refused")
+        assert node.rx.state.estop == 1
         assert main(["bus", "estop", "--robot", "1", "--reset", "--auth", str(keyfile), *bus]) == 0
-        time.sleep(0.1)
-        assert node.rx.state.estop == 0
+        _eventually(lambda: node.rx.state.estop == 0, "the authenticated RESET obeyed")
         other = keyfile.parent / "other.keys"
         assert main(["keys", "new", "--robot", "1", "--out", str(other)]) == 0
         capsys.readouterr()
