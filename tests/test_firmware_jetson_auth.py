@@ -45,7 +45,7 @@ class SerialMcu(threading.Thread):
         self.rx.session(int.from_bytes(os.urandom(4), "little"))
         self.results: list[tuple[int, int]] = []
         self.stop = threading.Event()
-        self.t0 = time.monotonic()
+        self.received = 0  # bytes: the MCU's clock (below)
 
     def run(self) -> None:
         d = Deframer()
@@ -58,8 +58,12 @@ class SerialMcu(threading.Thread):
                 chunk = b""
             except OSError:
                 return
-            now = int((time.monotonic() - self.t0) * 1e6) & 0xFFFFFFFF
             for b in chunk:
+                # the MCU's clock: the line time of the bytes it has received (10 bits each at
+                # the protocol's baud rate), so a loaded host that delays the Jetson's writes
+                # does not age a pair between its frames
+                self.received += 1
+                now = self.received * 10_000_000 // spec.SERIAL_BAUD & 0xFFFFFFFF
                 if d.feed(b) == SER_FRAME:
                     self.results.append((d.can_id, self.rx.frame(now, d.can_id, d.data)))
             if not self.rx.state.session:
