@@ -11,6 +11,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+import realtime_noise
 
 from bus.serial_node import PtyPort, SerialNode
 from busr.cli import main
@@ -38,8 +39,23 @@ def node() -> Iterator[tuple[SerialNode, str]]:
 def test_stream_straight_over_serial_every_pair_accepted_and_the_watchdog_expires_after(node, tmp_path: Path):
     n, dev = node
     out = tmp_path / "stream.json"
-    assert main(["bus", "stream", "straight", "--serial", dev, "--json", str(out), "--no-compare"]) == 0
-    report = json.loads(out.read_text())
+    # the nodes keep the host's clock: a host that stalls their thread past a 20 ms loop tick can
+    # expire their watchdog mid-stream; a sibling process measures such stalls meanwhile
+    with realtime_noise.During() as during:
+        code = main(["bus", "stream", "straight", "--serial", dev, "--json", str(out), "--no-compare"])
+    report = json.loads(out.read_text()) if out.exists() else {}
+    devices = report.get("serial", {}).get("devices", {})
+    if code != 0 or not all(d["accepted_everything"] for d in devices.values()):
+        realtime_noise.skip_if_stalled(
+            during.noise,
+            spec.CONTROL_PERIOD_US,
+            "the nodes' 20 ms loop",
+            f"the stream exited {code}; "
+            + "; ".join(
+                f"robot {r}: {d['expired_during_stream']} watchdog expiries" for r, d in devices.items()
+            ),
+        )
+    assert code == 0
     assert report["frames"]["commands_sent"] == 3000 * 3 * 2
     assert report["frames"]["accepted"] == report["frames"]["commands_sent"]  # the line's local model
     link = report["serial"]
@@ -60,13 +76,21 @@ def test_stream_straight_over_serial_every_pair_accepted_and_the_watchdog_expire
         assert sum(st.count[IGNORED + 1 :]) == 0
 
 
+def _eventually(done, seconds: float = 30.0) -> None:
+    """Until the node's thread has handled what was sent (a loaded host only delays it)."""
+    end = time.monotonic() + seconds
+    while not done():
+        assert time.monotonic() < end, f"the node did not get there within {seconds:g} s"
+        time.sleep(0.005)
+
+
 def test_send_estop_and_monitor_over_serial(node, capsys) -> None:
     n, dev = node
     pair = ["--thrust", "1.5", "2", "0.5", "3.8", "--servo", "0.1", "-0.2", "0.3", "-0.5"]
     assert main(["bus", "send", "--robot", "2", *pair, "--repeat", "3", "--serial", dev]) == 0
     text = capsys.readouterr().out
     assert text.count("THRUST_CMD robot 2") == 3 and "thrust_2=2.0000 N" in text
-    time.sleep(0.05)
+    _eventually(lambda: n.nodes[2].state.applied == 3)
     thrust, servo = n.output(2)
     assert thrust == pytest.approx([1.5, 2.0, 0.5, 3.8], abs=5e-4) and servo[1] == pytest.approx(
         -0.2, abs=2e-4
@@ -74,10 +98,11 @@ def test_send_estop_and_monitor_over_serial(node, capsys) -> None:
     assert n.nodes[2].state.applied == 3
 
     assert main(["bus", "estop", "--robot", "2", "--serial", dev]) == 0
-    time.sleep(0.05)
+    _eventually(lambda: n.nodes[2].state.estop == 1)
     assert n.nodes[2].state.estop == 1 and n.output(2) == ([0.0] * 4, [0.0] * 4)  # outputs zeroed
+    accepted = n.nodes[2].state.count[ACCEPTED]
     assert main(["bus", "send", "--robot", "2", *pair, "--counter", "3", "--serial", dev]) == 0
-    time.sleep(0.05)
+    _eventually(lambda: n.nodes[2].state.count[ACCEPTED] == accepted + 2)  # the node has the pair
     assert n.output(2)[0] == [0.0] * 4  # latched: a new pair does not restart the thrusters
 
     capsys.readouterr()
