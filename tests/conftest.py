@@ -3,10 +3,23 @@
 from __future__ import annotations
 
 import os
+import random
+import resource
 import shutil
 from collections.abc import Callable
 
 import pytest
+from hypothesis import settings
+
+SEED_ENV = "BUSR_HYPOTHESIS_SEED"
+"""Unset: every property test draws the same cases each run (hypothesis' derandomized mode, a
+fixed seed per test).  An integer: that seed for every test.  ``random``: a fresh seed each run
+(hypothesis prints it with a failure).  No example database in any mode, so a verdict never
+depends on what earlier runs on this machine found."""
+
+settings.register_profile("busr-fixed", derandomize=True, database=None, print_blob=True)
+settings.register_profile("busr-seeded", derandomize=False, database=None, print_blob=True)
+settings.load_profile("busr-fixed" if os.environ.get(SEED_ENV, "") == "" else "busr-seeded")
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
@@ -16,6 +29,79 @@ def pytest_addoption(parser: pytest.Parser) -> None:
         default=False,
         help="rewrite the golden copies of the generated C (tests/golden) instead of comparing",
     )
+    parser.addoption(
+        "--durations-cpu",
+        type=int,
+        default=None,
+        metavar="N",
+        help="show the N tests with the most CPU seconds (this process and its subprocesses; 0: all)",
+    )
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_configure(config: pytest.Config) -> None:
+    """``$BUSR_HYPOTHESIS_SEED`` becomes hypothesis' ``--hypothesis-seed`` (``random``: one drawn
+    now, shown in the header and with any failure)."""
+    seed = os.environ.get(SEED_ENV, "")
+    if seed == "" or config.getoption("hypothesis_seed", None) is not None:
+        return
+    if seed == "random":
+        seed = str(random.SystemRandom().getrandbits(32))
+    elif not seed.isdigit():
+        raise pytest.UsageError(f"{SEED_ENV}: an integer or 'random', got {seed!r}")
+    config.option.hypothesis_seed = seed
+
+
+SLOW_MODULES = {
+    # QEMU boots, cross builds, CMake projects, libFuzzer, full 60 s scenarios per fixture
+    "test_pil_runs.py",
+    "test_firmware_build.py",
+    "test_firmware_export.py",
+    "test_firmware_jetson_auth.py",
+    "test_firmware_node.py",
+    "test_firmware_onboard.py",
+    "test_firmware_serial.py",
+    "test_protocol_fuzz.py",
+    "test_codegen_portability.py",
+    "test_plot.py",
+    "test_reference_scenarios.py",
+}
+SLOW_TESTS = {
+    # 20 s or more of CPU each on an idle machine (full scenarios, real streams, clusters)
+    "test_comms.py::test_comms_with_its_defaults_is_bit_identical_to_ideal_links",
+    "test_comms.py::test_the_naive_method_lags_by_the_delay_and_the_compensated_one_holds_the_formation",
+    "test_comms.py::test_bursty_loss_with_half_a_second_latency",
+    "test_comms.py::test_robot_3_deaf_for_10_s_recovers_within_10_s",
+    "test_cli_sim.py::test_json_has_the_documented_fields",
+    "test_cli_sim.py::test_straight_beats_table3",
+    "test_cli_sim.py::test_report_prints_tables",
+    "test_cli_sim.py::test_limited_mode_reports_saturation",
+    "test_cli_sim.py::test_plot_writes_every_figure_as_png_and_pdf",
+    "test_protocol_bus_auth.py::test_authenticated_stream_applies_every_pair_and_tracks_as_the_plain_one",
+    "test_bus_serial.py::test_stream_straight_over_serial_every_pair_accepted_and_the_watchdog_expires_after",
+    "test_campaign.py::test_a_wrong_build_fails_the_campaign_with_a_replayable_and_shrunk_scenario",
+    "test_campaign.py::test_a_small_campaign_on_a_two_worker_local_cluster",
+}
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """``slow`` on the tests above (``-m "not slow"``: the quick tier, README)."""
+    for item in items:
+        module = item.nodeid.split("/")[-1].split("::")[0]
+        name = item.nodeid.split("/")[-1].split("[")[0]
+        if module in SLOW_MODULES or name in SLOW_TESTS:
+            item.add_marker(pytest.mark.slow)
+
+
+def pytest_report_header(config: pytest.Config) -> str:
+    return _hypothesis_mode(config)
+
+
+def _hypothesis_mode(config: pytest.Config) -> str:
+    seed = config.getoption("hypothesis_seed", None)
+    if seed is not None:
+        return f"hypothesis: seed {seed} for every property test (replay: {SEED_ENV}={seed})"
+    return f"hypothesis: derandomized, the same cases every run ({SEED_ENV}=N or =random to vary)"
 
 
 @pytest.fixture
@@ -48,3 +134,49 @@ def require_tool() -> Callable[[str, str], str]:
 def host_compiler(require_tool: Callable[[str, str], str]) -> str:
     """The host C compiler the SIL builds use."""
     return require_tool(os.environ.get("CC", "gcc").split()[0], "gcc libc6-dev")
+
+
+def _cpu_seconds() -> float:
+    """User + system CPU seconds of this process and of its reaped children."""
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+_CPU_TIMES: dict[str, float] = {}  # nodeid: CPU seconds of setup, call and teardown
+_PHASE_START = pytest.StashKey[float]()
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):  # noqa: ARG001
+    """Each phase's report carries its CPU seconds (``cpu_s``; xdist sends it to the controller)."""
+    outcome = yield
+    now = _cpu_seconds()
+    outcome.get_result().cpu_s = now - item.stash.get(_PHASE_START, now)
+    item.stash[_PHASE_START] = now
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None):  # noqa: ARG001
+    item.stash[_PHASE_START] = _cpu_seconds()
+    yield
+
+
+def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    cpu = getattr(report, "cpu_s", None)
+    if cpu is not None:
+        _CPU_TIMES[report.nodeid] = _CPU_TIMES.get(report.nodeid, 0.0) + cpu
+
+
+def pytest_terminal_summary(terminalreporter, config: pytest.Config) -> None:  # noqa: ANN001
+    if terminalreporter.stats.get("failed"):
+        terminalreporter.write_line(_hypothesis_mode(config))
+    count = config.getoption("--durations-cpu")
+    times = _CPU_TIMES
+    if count is None or not times:
+        return
+    ranked = sorted(times.items(), key=lambda kv: kv[1], reverse=True)
+    terminalreporter.write_sep("=", f"slowest {count or len(ranked)} CPU durations (incl. subprocesses)")
+    for nodeid, seconds in ranked[: count or None]:
+        terminalreporter.write_line(f"{seconds:8.2f}s cpu  {nodeid}")
+    terminalreporter.write_line(f"{sum(times.values()):8.2f}s cpu  total over {len(times)} tests")
