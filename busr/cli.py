@@ -27,6 +27,7 @@ COMMAND_MODULE = {
     "sim": "busr.sim_cli",
     "comms": "busr.comms_cli",
     "codegen": "codegen.cli",
+    "prove": "codegen.prove_cli",
     "sil": "sil.cli",
     "campaign": "campaign.cli",
     "firmware": "pil.cli",
