@@ -54,8 +54,12 @@ def frama_c() -> str:
     return path
 
 
-def eva_command(machdep: str, sources: list[str], harness: str, special_floats: bool) -> list[str]:
-    """The EVA command line, run in the output folder (sources relative to it)."""
+def eva_command(
+    machdep: str, sources: list[str], harness: str, special_floats: bool, main: str = "main"
+) -> list[str]:
+    """The EVA command line, run in the output folder (sources relative to it).  With
+    ``special_floats`` infinities and NaN are values (``-warn-special-float none``: the harness
+    feeds them in) instead of alarms."""
     cmd = [
         "frama-c",
         "-machdep",
@@ -68,6 +72,8 @@ def eva_command(machdep: str, sources: list[str], harness: str, special_floats: 
         str(PRECISION),
         "-eva-print-callstacks",
     ]
+    if main != "main":
+        cmd += ["-main", main]
     if special_floats:
         cmd += ["-warn-special-float", "none"]
     return cmd
@@ -75,14 +81,20 @@ def eva_command(machdep: str, sources: list[str], harness: str, special_floats: 
 
 def script(commands: list[tuple[str, list[str]]]) -> str:
     """A POSIX shell script that reruns each command, its log beside it."""
-    lines = ["#!/bin/sh", "# Rerun the analyses of busr prove by hand: sh prove.sh", 'cd "$(dirname "$0")"', "set -e"]
+    lines = [
+        "#!/bin/sh",
+        "# Rerun the analyses of busr prove by hand: sh prove.sh",
+        'cd "$(dirname "$0")"',
+        "set -e",
+    ]
     for log, cmd in commands:
         lines.append(f"{shlex.join(cmd)} > {shlex.quote(log)} 2>&1")
     return "\n".join(lines) + "\n"
 
 
-def parse_log(text: str) -> tuple[list[Alarm], bool]:
-    """The alarms of an EVA log, and whether ``main`` terminated (the analysis reached its end)."""
+def parse_log(text: str, main: str = "main") -> tuple[list[Alarm], bool]:
+    """The alarms of an EVA log, and whether its entry point terminated (the analysis reached its
+    end: a path cut short by a sure alarm, or an analysis that stopped, proves nothing)."""
     alarms: list[Alarm] = []
     lines = text.splitlines()
     for i, line in enumerate(lines):
@@ -101,6 +113,6 @@ def parse_log(text: str) -> tuple[list[Alarm], bool]:
             if not msg:
                 msg = follow.strip()
         alarms.append(Alarm(m.group("file").rsplit("/", 1)[-1], int(m.group("line")), msg, via))
-    end = text.find("Values at end of function main:")
+    end = text.find(f"Values at end of function {main}:")
     terminated = end >= 0 and "NON TERMINATING" not in text[end : end + 200]
     return alarms, terminated

@@ -117,12 +117,19 @@ def controller_harness(b: Backend, params, param_name: str, max_neighbours: int)
     for s in state:
         rhs = f"{interval}(-STATE_BOUND, STATE_BOUND)" if s.field.ctype == REAL else "any_int()"
         lines.append(f"    s->{s.path} = {rhs};")
-    lines += ["}", "", "/* The state is inside the invariant again, the outputs finite. */",
-              "static void check(const busr_state *s, const busr_outputs *out)", "{"]
+    lines += [
+        "}",
+        "",
+        "/* The state is inside the invariant again, the outputs finite. */",
+        "static void check(const busr_state *s, const busr_outputs *out)",
+        "{",
+    ]
     for s in state:
         if s.field.ctype == REAL:
-            lines.append(f"    /*@ assert invariant: \\is_finite(s->{s.path}) && "
-                         f"-STATE_BOUND <= s->{s.path} <= STATE_BOUND; */")
+            lines.append(
+                f"    /*@ assert invariant: \\is_finite(s->{s.path}) && "
+                f"-STATE_BOUND <= s->{s.path} <= STATE_BOUND; */"
+            )
     for s in outputs:
         if s.field.ctype == REAL:
             lines.append(f"    /*@ assert finite_output: \\is_finite(out->{s.path}); */")
@@ -134,10 +141,11 @@ def controller_harness(b: Backend, params, param_name: str, max_neighbours: int)
         if kind == "flag":
             cases.append((f"{s.path} below 0", {s.path: "Frama_C_interval(INT32_MIN, -1)"}))
             cases.append((f"{s.path} above 1", {s.path: "Frama_C_interval(2, INT32_MAX)"}))
-        elif kind == "age":
-            cases.append((f"{s.path} NaN or infinite", {s.path: "nonfinite()"}))
-            cases.append((f"{s.path} below 0", {s.path: f"{interval}(-{maxv}, -0x1p-1074)"
-                          if b.bits_width == 64 else f"{interval}(-{maxv}, -0x1p-149f)"}))
+        elif kind == "age":  # each non-finite value apart: EVA joins +inf and -inf into [-inf, inf]
+            tiny = "-0x1p-1074" if b.bits_width == 64 else "-0x1p-149f"
+            cases.append((f"{s.path} NaN", {s.path: "(busr_real)NAN"}))
+            cases.append((f"{s.path} +inf", {s.path: "(busr_real)INFINITY"}))
+            cases.append((f"{s.path} below 0", {s.path: f"below({tiny})"}))
         else:
             lim = getattr(params, kind)
             up = _above(b, lim)
@@ -160,21 +168,17 @@ def controller_harness(b: Backend, params, param_name: str, max_neighbours: int)
         f"    return Frama_C_interval(0, 1) ? -(busr_real)INFINITY : {interval}(-{maxv}, hi);",
         "}",
         "",
-        "/* NaN, +inf or -inf. */",
-        "static busr_real nonfinite(void)",
-        "{",
-        "    switch (Frama_C_interval(0, 2)) {",
-        "    case 0: return (busr_real)NAN;",
-        "    case 1: return (busr_real)INFINITY;",
-        "    default: return -(busr_real)INFINITY;",
-        "    }",
-        "}",
-        "",
     ]
     for k, (what, override) in enumerate(cases):
-        lines += [f"/* case {k}: {what} */", f"static void case_{k}(void)", "{",
-                  "    busr_state s;", "    busr_inputs in;", "    busr_outputs out;",
-                  "    invariant_state(&s);"]
+        lines += [
+            f"/* case {k}: {what} */",
+            f"static void case_{k}(void)",
+            "{",
+            "    busr_state s;",
+            "    busr_inputs in;",
+            "    busr_outputs out;",
+            "    invariant_state(&s);",
+        ]
         for s in inputs:
             if s.path in override:
                 rhs = override[s.path]
@@ -184,8 +188,13 @@ def controller_harness(b: Backend, params, param_name: str, max_neighbours: int)
                 rhs = "any_real()" if s.field.ctype == REAL else "any_int()"
             lines.append(f"    in.{s.path} = {rhs};")
         lines += [f"    busr_step(&{param_name}, &s, &in, &out);", "    check(&s, &out);", "}", ""]
-    lines += ["int main(void)", "{"]
-    lines += [f"    case_{k}();" for k in range(len(cases))]
+    lines += [
+        "/* The classes with an input the check refuses (case_0, every input accepted, is an entry",
+        "   of its own: it runs with EVA's default alarms on every non-finite float). */",
+        "int main(void)",
+        "{",
+    ]
+    lines += [f"    case_{k}();" for k in range(1, len(cases))]
     lines += ["    return 0;", "}"]
     return "\n".join(lines) + "\n"
 

@@ -86,8 +86,7 @@ class Proof:
                     "terminated": r.terminated,
                     "seconds": round(r.seconds, 2),
                     "alarm_list": [
-                        {"file": a.file, "line": a.line, "message": a.message, "via": a.via}
-                        for a in r.alarms
+                        {"file": a.file, "line": a.line, "message": a.message, "via": a.via} for a in r.alarms
                     ],
                 }
                 for r in self.robots
@@ -114,24 +113,48 @@ def prove_controller(
     sources = [s for s in code.sources if s != "busr_batch.c"]
     machdep = MACHDEP[tgt.name]
     mn = code.manifest["inputs"]["max_neighbours"]
-    runs: list[tuple[int, str, list[str]]] = []
+    runs: list[tuple[int, str, str, list[str]]] = []  # robot, entry, log, command
     for i in chosen:
         params = robot_params(cfg, b, i, ctrl, act)
         harness = f"harness_robot{i + 1}.c"
         (out / harness).write_text(controller_harness(b, params, f"busr_config_robot{i + 1}", mn))
-        runs.append((i + 1, f"eva_robot{i + 1}.log", eva_command(machdep, sources, harness, b.kind != "fixed")))
-    (out / "prove.sh").write_text(script([(log, cmd) for _, log, cmd in runs]))
+        if b.kind == "fixed":
+            runs.append(
+                (i + 1, "main", f"eva_robot{i + 1}.log", eva_command(machdep, sources, harness, False))
+            )
+        else:  # accepted inputs: every non-finite float an alarm; refused ones: NaN and inf are inputs
+            runs.append(
+                (
+                    i + 1,
+                    "case_0",
+                    f"eva_robot{i + 1}_accepted.log",
+                    eva_command(machdep, sources, harness, False, "case_0"),
+                )
+            )
+            runs.append(
+                (i + 1, "main", f"eva_robot{i + 1}_refused.log", eva_command(machdep, sources, harness, True))
+            )
+    (out / "prove.sh").write_text(script([(log, cmd) for _, _, log, cmd in runs]))
     proof = Proof(tgt.name, b.name, machdep, Path(config).name, [*sources, *code.headers])
-    for robot, log, cmd in runs:
+    by_robot: dict[int, RobotProof] = {}
+    for robot, entry, log, cmd in runs:
         t0 = time.perf_counter()
         done = subprocess.run(
-            [exe, *cmd[1:]], cwd=out, env={**os.environ, "PWD": str(out.resolve())}, capture_output=True, text=True
+            [exe, *cmd[1:]],
+            cwd=out,
+            env={**os.environ, "PWD": str(out.resolve())},
+            capture_output=True,
+            text=True,
         )
         seconds = time.perf_counter() - t0
         text = done.stdout + done.stderr
         (out / log).write_text(text)
-        alarms, terminated = parse_log(text)
+        alarms, terminated = parse_log(text, entry)
         if done.returncode != 0:
             alarms.append(Alarm(log, 0, f"frama-c exited with code {done.returncode}", ""))
-        proof.robots.append(RobotProof(robot, alarms, terminated, seconds))
+        r = by_robot.setdefault(robot, RobotProof(robot, [], True, 0.0))
+        r.alarms += alarms
+        r.terminated = r.terminated and terminated
+        r.seconds += seconds
+    proof.robots = list(by_robot.values())
     return proof

@@ -32,7 +32,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--robot", metavar="N|all", default="all", help="the robots whose parameters are proven")
     p.add_argument("--controller", choices=("adrc", "pid"), help="default: the scenario's")
     p.add_argument(
-        "--actuators", choices=("ideal", "limited"), help="default: limited on jetson/stm32f407, the scenario's on host"
+        "--actuators",
+        choices=("ideal", "limited"),
+        help="default: limited on jetson/stm32f407, the scenario's on host",
     )
     p.add_argument("--templates", metavar="DIR", help="templates found here replace the built-in ones")
     p.add_argument(
