@@ -67,9 +67,19 @@ static inline int busr_gt(busr_real a, busr_real b) { return a > b; }
 static inline int busr_ge(busr_real a, busr_real b) { return a >= b; }
 static inline int busr_eq(busr_real a, busr_real b) { return a == b; }
 
-/* min/max exactly as Backend.min/max: ties and NaN give the second operand. */
-static inline busr_real busr_min(busr_real a, busr_real b) { return busr_lt(a, b) ? a : b; }
-static inline busr_real busr_max(busr_real a, busr_real b) { return busr_gt(a, b) ? a : b; }
+/* The comparisons again as operators, for the generated code: the same results as the functions
+   above (which cffi declares), and a static analyser (Frama-C EVA) sees each guard as a condition
+   on the compared values and bounds them by it. */
+#define busr_lt(a, b) ((a) < (b))
+#define busr_le(a, b) ((a) <= (b))
+#define busr_gt(a, b) ((a) > (b))
+#define busr_ge(a, b) ((a) >= (b))
+#define busr_eq(a, b) ((a) == (b))
+
+/* min/max exactly as Backend.min/max: ties and NaN give the second operand.  The comparison is
+   written out (not busr_lt/busr_gt) so a static analyser bounds the result by it. */
+static inline busr_real busr_min(busr_real a, busr_real b) { return a < b ? a : b; }
+static inline busr_real busr_max(busr_real a, busr_real b) { return a > b ? a : b; }
 static inline busr_real busr_clamp(busr_real a, busr_real lo, busr_real hi)
 {
     return busr_min(busr_max(a, lo), hi);

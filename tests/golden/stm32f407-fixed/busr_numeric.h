@@ -69,10 +69,15 @@ static inline busr_real busr_mul(busr_real a, busr_real b)
 /* (a 2^F) / b: |a 2^F| <= 2^50, C99 division truncates toward zero. */
 static inline busr_real busr_div(busr_real a, busr_real b)
 {
-    if (b == 0) {
-        return a == 0 ? 0 : (a > 0 ? INT32_MAX : INT32_MIN);
+    /* b > 0 and b < 0 apart: the divisor of each division is an interval without 0, which a
+       static analyser (Frama-C EVA) sees; int32 minus {0} is not an interval. */
+    if (b > 0) {
+        return busr_sat((int64_t)a * BUSR_FIXED_ONE / b);
     }
-    return busr_sat((int64_t)a * BUSR_FIXED_ONE / b);
+    if (b < 0) {
+        return busr_sat((int64_t)a * BUSR_FIXED_ONE / b);
+    }
+    return a == 0 ? 0 : (a > 0 ? INT32_MAX : INT32_MIN);
 }
 
 /* floor(sqrt(a 2^F)) by the digit-by-digit method; a <= 0 gives 0. */
@@ -116,9 +121,19 @@ static inline int busr_gt(busr_real a, busr_real b) { return a > b; }
 static inline int busr_ge(busr_real a, busr_real b) { return a >= b; }
 static inline int busr_eq(busr_real a, busr_real b) { return a == b; }
 
-/* min/max exactly as Backend.min/max: ties and NaN give the second operand. */
-static inline busr_real busr_min(busr_real a, busr_real b) { return busr_lt(a, b) ? a : b; }
-static inline busr_real busr_max(busr_real a, busr_real b) { return busr_gt(a, b) ? a : b; }
+/* The comparisons again as operators, for the generated code: the same results as the functions
+   above (which cffi declares), and a static analyser (Frama-C EVA) sees each guard as a condition
+   on the compared values and bounds them by it. */
+#define busr_lt(a, b) ((a) < (b))
+#define busr_le(a, b) ((a) <= (b))
+#define busr_gt(a, b) ((a) > (b))
+#define busr_ge(a, b) ((a) >= (b))
+#define busr_eq(a, b) ((a) == (b))
+
+/* min/max exactly as Backend.min/max: ties and NaN give the second operand.  The comparison is
+   written out (not busr_lt/busr_gt) so a static analyser bounds the result by it. */
+static inline busr_real busr_min(busr_real a, busr_real b) { return a < b ? a : b; }
+static inline busr_real busr_max(busr_real a, busr_real b) { return a > b ? a : b; }
 static inline busr_real busr_clamp(busr_real a, busr_real lo, busr_real hi)
 {
     return busr_min(busr_max(a, lo), hi);
