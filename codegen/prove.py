@@ -16,10 +16,12 @@ from pathlib import Path
 from typing import Any
 
 from busr.params import load_config, robot_params
+from codegen import protocol_gen
 from codegen.config_c import parse_robots
 from codegen.eva import MACHDEP, Alarm, eva_command, frama_c, parse_log, script
 from codegen.generator import GeneratedCode
 from codegen.harness import STATE_BOUND, controller_harness
+from codegen.protocol_harness import protocol_harness
 from codegen.targets import resolve
 
 
@@ -29,6 +31,10 @@ class RobotProof:
     alarms: list[Alarm]
     terminated: bool
     seconds: float
+    label: str = ""
+
+    def __post_init__(self) -> None:
+        self.label = self.label or f"robot {self.robot}"
 
     @property
     def rte_alarms(self) -> list[Alarm]:
@@ -51,6 +57,7 @@ class Proof:
     config: str
     files: list[str]
     robots: list[RobotProof] = field(default_factory=list)
+    overridden: list[str] = field(default_factory=list)  # templates from --templates
 
     @property
     def alarms(self) -> int:
@@ -81,6 +88,7 @@ class Proof:
             "robots": [
                 {
                     "robot": r.robot,
+                    "part": r.label,
                     "alarms": len(r.rte_alarms),
                     "invariant": r.invariant,
                     "terminated": r.terminated,
@@ -136,7 +144,36 @@ def prove_controller(
             )
     (out / "prove.sh").write_text(script([(log, cmd) for _, _, log, cmd in runs]))
     proof = Proof(tgt.name, b.name, machdep, Path(config).name, [*sources, *code.headers])
-    by_robot: dict[int, RobotProof] = {}
+    proof.robots = _run(exe, out, runs)
+    return proof
+
+
+def prove_protocol(out: Path, template_dir: str | None = None) -> Proof:
+    """The protocol C (receiver, codec, serial deframer, AES-128/CMAC) with its harness in ``out``."""
+    exe = frama_c()
+    rendered = protocol_gen.render(Path(template_dir) if template_dir else None)
+    out.mkdir(parents=True, exist_ok=True)
+    for name, text in rendered.files.items():
+        (out / name).write_text(text)
+    harness = "harness_protocol.c"
+    (out / harness).write_text(protocol_harness(rendered.files["busr_protocol.h"]))
+    sources = sorted(n for n in rendered.files if n.endswith(".c"))
+    machdep = MACHDEP["stm32f407"]
+    runs = [
+        (1, "main", "eva_protocol.log", eva_command(machdep, sources, harness, False)),
+        (1, "encoders", "eva_encoders.log", eva_command(machdep, sources, harness, True, "encoders")),
+    ]
+    (out / "prove.sh").write_text(script([(log, cmd) for _, _, log, cmd in runs]))
+    proof = Proof("protocol", "-", machdep, "-", [*sources, "busr_protocol.h"])
+    proof.robots = _run(exe, out, runs)
+    proof.robots[0].label = "receiver (plain, authenticated), codec, deframer, CMAC"
+    proof.overridden = rendered.overridden
+    return proof
+
+
+def _run(exe: str, out: Path, runs: list[tuple[int, str, str, list[str]]]) -> list[RobotProof]:
+    """Run each (unit, entry, log, command) in ``out``; the units' alarms, verdicts and times."""
+    by_unit: dict[int, RobotProof] = {}
     for robot, entry, log, cmd in runs:
         t0 = time.perf_counter()
         done = subprocess.run(
@@ -152,9 +189,8 @@ def prove_controller(
         alarms, terminated = parse_log(text, entry)
         if done.returncode != 0:
             alarms.append(Alarm(log, 0, f"frama-c exited with code {done.returncode}", ""))
-        r = by_robot.setdefault(robot, RobotProof(robot, [], True, 0.0))
+        r = by_unit.setdefault(robot, RobotProof(robot, [], True, 0.0))
         r.alarms += alarms
         r.terminated = r.terminated and terminated
         r.seconds += seconds
-    proof.robots = list(by_robot.values())
-    return proof
+    return list(by_unit.values())

@@ -10,9 +10,10 @@ from typing import Any
 
 from busr.cli_checks import input_dir, input_file, json_on_stdout, output_dir, output_file, write_json
 from busr.cliutil import log
+from busr.errors import ConfigError
 from busr.scenario_files import scenario_path
 from codegen.cli import generate_checked
-from codegen.prove import Proof, prove_controller
+from codegen.prove import Proof, prove_controller, prove_protocol
 from codegen.targets import TARGETS, resolve
 
 
@@ -26,8 +27,13 @@ def register(subparsers: Any) -> None:
             "on any alarm or an invariant not proven, 2 on a usage error or without frama-c."
         ),
     )
-    p.add_argument("--target", required=True, choices=sorted(TARGETS), help="as busr codegen")
-    p.add_argument("--numeric", required=True, help="as busr codegen")
+    p.add_argument("--target", choices=sorted(TARGETS), help="as busr codegen (not with --protocol)")
+    p.add_argument("--numeric", help="as busr codegen (not with --protocol)")
+    p.add_argument(
+        "--protocol",
+        action="store_true",
+        help="prove the protocol C instead: receiver (plain and authenticated), codec, serial deframer, CMAC",
+    )
     p.add_argument("--config", metavar="FILE", help="scenario TOML (default: the shipped straight)")
     p.add_argument("--robot", metavar="N|all", default="all", help="the robots whose parameters are proven")
     p.add_argument("--controller", choices=("adrc", "pid"), help="default: the scenario's")
@@ -48,6 +54,10 @@ def register(subparsers: Any) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    if args.protocol:
+        return _protocol(args)
+    if args.target is None or args.numeric is None:
+        raise ConfigError("target: give --target T --numeric N (or --protocol)")
     resolve(args.target, args.numeric)
     if args.config is None:
         args.config = str(scenario_path("straight"))
@@ -86,9 +96,35 @@ def main(args: argparse.Namespace) -> int:
     return 0 if proof.alarms == 0 and proof.invariant else 1
 
 
+def _protocol(args: argparse.Namespace) -> int:
+    for name in ("target", "numeric", "config", "controller", "actuators"):
+        if getattr(args, name) is not None:
+            raise ConfigError(f"{name}: --protocol proves the protocol C, which has no --{name}")
+    input_dir(args.templates, "templates")
+    out = Path(args.out or "busr-prove-protocol")
+    if args.out is None:
+        log.warning(f"prove: writing to {out}")
+    output_dir(str(out), "out")
+    output_file(args.json, "json", stdout=True)
+    with json_on_stdout(args.json) as stdout:
+        from codegen.eva import frama_c
+
+        frama_c()
+        proof = prove_protocol(out, args.templates)
+        for name in proof.overridden:
+            log.warning(f"prove: template {name} from {args.templates} (overrides the built-in one)")
+        report(proof, out)
+        data = proof.to_json()
+        write_json(str(out / "results.json"), data, "out")
+        if args.json is not None:
+            write_json(args.json, data, "json", stdout)
+    return 0 if proof.alarms == 0 and proof.invariant else 1
+
+
 def report(proof: Proof, out: Path) -> None:
     """The table of files and alarms, each robot's verdict, each alarm with its line."""
-    print(f"busr prove: {proof.target} {proof.numeric} ({proof.config}), EVA machdep {proof.machdep}")
+    what = "protocol C" if proof.target == "protocol" else f"{proof.target} {proof.numeric} ({proof.config})"
+    print(f"busr prove: {what}, EVA machdep {proof.machdep}")
     files = proof.file_alarms()
     width = max(len(f) for f in files)
     print(f"  {'file':<{width}}  alarms")
@@ -97,7 +133,7 @@ def report(proof: Proof, out: Path) -> None:
     for r in proof.robots:
         verdict = "proven" if r.invariant else "NOT proven"
         print(
-            f"  robot {r.robot}: {len(r.rte_alarms)} alarms, invariant {verdict} "
+            f"  {r.label}: {len(r.rte_alarms)} alarms, invariant {verdict} "
             f"({r.seconds:.1f} s{'' if r.terminated else ', analysis did not reach the end'})"
         )
         for a in r.alarms:

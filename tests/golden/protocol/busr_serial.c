@@ -56,13 +56,16 @@ static int cobs_decode_in_place(uint8_t *buf, size_t n, size_t *out_len)
             return 0;
         }
         for (k = 1u; k < code; k++) {
-            if (buf[i + k] == 0u) {
+            /* j < n (code <= n - i) and o < j (the output never overtakes the input): both said
+               as tests, so a static analyser sees every index inside buf[0..n) */
+            const size_t j = i + k;
+            if (j >= n || o >= j || buf[j] == 0u) {
                 return 0;
             }
-            buf[o++] = buf[i + k];
+            buf[o++] = buf[j];
         }
         i += code;
-        if (i < n && code < 0xFFu) {
+        if (i < n && code < 0xFFu && o < i) {
             buf[o++] = 0u;
         }
     }
@@ -77,7 +80,7 @@ busr_ser_result_t busr_frame_rx_feed(busr_frame_rx_t *rx, uint8_t byte, size_t *
     uint8_t over;
     if (byte != 0u) {
         if (rx->overflow == 0u) {
-            if (rx->n == rx->cap) {
+            if (rx->n >= rx->cap) { /* n never exceeds cap: >= lets an analyser see it */
                 rx->overflow = 1u;
             } else {
                 rx->buf[rx->n++] = byte;
@@ -158,7 +161,8 @@ busr_ser_result_t busr_serial_feed(busr_serial_deframer_t *d, uint8_t byte)
     size_t len = 0u;
     size_t i;
     busr_ser_result_t r = busr_frame_rx_feed(&d->rx, byte, &len);
-    if (r == BUSR_SER_FRAME) {
+    /* a frame's len is 2..BUSR_DLC + 2 by the length limits; said again for a static analyser */
+    if (r == BUSR_SER_FRAME && len >= 2u && len - 2u <= BUSR_DLC) {
         d->can_id = (uint32_t)d->buf[0] | ((uint32_t)d->buf[1] << 8);
         d->len = (uint8_t)(len - 2u);
         for (i = 0u; i < d->len; i++) {
