@@ -72,52 +72,60 @@ def test_fixed_point_every_robot_proven(frama_c: str, tmp_path: Path) -> None:
     assert "frama-c -machdep x86_32" in (tmp_path / "p" / "prove.sh").read_text()
 
 
-def _broken_templates(tmp_path: Path, old: str, new: str) -> Path:
+def _broken_templates(tmp_path: Path, template: str, old: str, new: str) -> Path:
     folder = tmp_path / "templates"
     folder.mkdir()
-    text = (TEMPLATE_DIR / "busr_numeric.h.j2").read_text()
+    text = (TEMPLATE_DIR / template).read_text()
     assert old in text
-    (folder / "busr_numeric.h.j2").write_text(text.replace(old, new, 1))
+    (folder / template).write_text(text.replace(old, new, 1))
     return folder
 
 
+SERVO_FIELD = "{{ f.ctype }} {{ f.name }}{{ f.dims | dims(max_neighbours if numbers else none) }};"
+
 BREAKAGES = {
+    # template, its text, the broken text, the file and line text the alarm must name, its kind
     "add that no longer saturates": (
+        "busr_numeric.h.j2",
         "static inline busr_real busr_add(busr_real a, busr_real b) { return busr_sat((int64_t)a + b); }",
         "static inline busr_real busr_add(busr_real a, busr_real b) { return a + b; }",
-        "busr_real busr_add(busr_real a, busr_real b)",
+        ("busr_numeric.h", "busr_real busr_add(busr_real a, busr_real b)"),
         "signed overflow",
     ),
     "divide without its guard": (
+        "busr_numeric.h.j2",
         "    if (b > 0) {\n        return busr_sat((int64_t)a * BUSR_FIXED_ONE / b);\n    }\n",
         "    return busr_sat((int64_t)a * BUSR_FIXED_ONE / b);\n",
-        "return busr_sat((int64_t)a * BUSR_FIXED_ONE / b);",
+        ("busr_numeric.h", "return busr_sat((int64_t)a * BUSR_FIXED_ONE / b);"),
         "division by zero",
     ),
-    "sqrt of a value it does not check": (
-        "    if (a <= 0) {\n        return 0;\n    }\n    n = (uint64_t)a * (uint64_t)BUSR_FIXED_ONE;",
-        "    n = (uint64_t)a * (uint64_t)BUSR_FIXED_ONE;",
-        "n = (uint64_t)a * (uint64_t)BUSR_FIXED_ONE;",
-        "overflow",
+    "state array one slot short": (
+        "_macros.j2",
+        SERVO_FIELD,
+        SERVO_FIELD.replace(
+            "{{ f.dims | dims(max_neighbours if numbers else none) }}",
+            '{% if s.name == "busr_state" and f.name == "servo" %}[3]'
+            "{% else %}{{ f.dims | dims(max_neighbours if numbers else none) }}{% endif %}",
+        ),
+        ("busr_controller.c", "s->servo[3] = "),
+        "out of bounds",
     ),
 }
 
 
 @pytest.mark.parametrize("breakage", sorted(BREAKAGES))
 def test_a_broken_op_fails_the_proof_naming_its_line(frama_c: str, tmp_path: Path, breakage: str) -> None:
-    old, new, line_text, kind = BREAKAGES[breakage]
-    templates = _broken_templates(tmp_path, old, new)
+    template, old, new, (file, line_text), kind = BREAKAGES[breakage]
+    templates = _broken_templates(tmp_path, template, old, new)
     done = prove(tmp_path / "p", "--templates", str(templates))
     assert done.returncode == 1, done.stdout + done.stderr
-    header = (tmp_path / "p" / "busr_numeric.h").read_text().splitlines()
-    line = next(i for i, t in enumerate(header, 1) if line_text in t)
-    if "{" in line_text:  # a one-line function: the alarm is on that line
-        pass
-    assert f"busr_numeric.h:{line}" in done.stdout, done.stdout
+    lines = (tmp_path / "p" / file).read_text().splitlines()
+    named = [f"{file}:{i}" for i, t in enumerate(lines, 1) if line_text in t]
+    assert any(n in done.stdout for n in named), (named, done.stdout)
     assert kind in done.stdout
     data = json.loads((tmp_path / "p.json").read_text())
     assert data["alarms"] >= 1 and data["invariant"] is False
-    assert data["files"]["busr_numeric.h"] >= 1
+    assert data["files"][file] >= 1
 
 
 def test_without_frama_c_says_what_to_install(tmp_path: Path) -> None:
@@ -171,3 +179,56 @@ def test_parse_log_counts_alarms_and_needs_the_end() -> None:
     assert alarms[0].message.startswith("signed overflow")
     _, ended = parse_log(log.replace("__retres ∈ {0}", "NON TERMINATING FUNCTION"))
     assert not ended
+
+
+def test_protocol_every_frame_proven(frama_c: str, tmp_path: Path) -> None:
+    """The protocol C: the receiver from any state in its invariant for any frame (plain and
+    authenticated), every codec function, the deframer for any byte sequence, CMAC: 0 alarms."""
+    out = tmp_path / "p"
+    done = busr("prove", "--protocol", "--out", str(out), "--json", str(tmp_path / "p.json"))
+    assert done.returncode == 0, done.stdout + done.stderr
+    data = json.loads((tmp_path / "p.json").read_text())
+    assert data["alarms"] == 0 and data["invariant"] is True
+    assert set(data["files"]) == {
+        "busr_cmac.c",
+        "busr_protocol.c",
+        "busr_rx.c",
+        "busr_serial.c",
+        "busr_protocol.h",
+    }
+    harness = (out / "harness_protocol.c").read_text()
+    assert "receiver(NULL);" in harness and "receiver(&key);" in harness
+    assert "rx_invariant: st->slot_nthr[i] <= BUSR_RX_CANDIDATES" in harness
+
+
+def test_float_build_residue_is_the_documented_one(frama_c: str, tmp_path: Path) -> None:
+    """stm32f407 f32, robot 1: what docs/proof.md lists as left, nothing more and nothing less
+    (the min / max ratio of hypot and atan2; the TD and LESO states' box); the refused-input
+    classes prove completely.  When the plan of docs/proof.md lands, this test changes with it."""
+    out = tmp_path / "p"
+    done = prove(out, numeric="f32")
+    assert done.returncode == 1
+    data = json.loads((tmp_path / "p.json").read_text())
+    alarms = data["robots"][0]["alarm_list"]
+    code = sorted((a["file"], a["line"], a["via"]) for a in alarms if not a["file"].startswith("harness"))
+    assert code == [
+        ("busr_numeric.h", _line(out, "busr_add(busr_real a, busr_real b)"), "busr_trig.c:105"),
+        ("busr_numeric.h", _line(out, "busr_mul(busr_real a, busr_real b)"), "busr_trig.c:71"),
+        ("busr_numeric.h", _line(out, "busr_div(busr_real a, busr_real b)"), "busr_trig.c:70"),
+    ]
+    harness = (out / "harness_robot1.c").read_text().splitlines()
+    unproven = sorted(
+        {
+            harness[a["line"] - 1].split("(s->")[1].split("[")[0]
+            for a in alarms
+            if a["file"].startswith("harness")
+        }
+    )
+    assert unproven == ["leso_z1", "leso_z2", "td_x1"]
+    refused = (out / "eva_robot1_refused.log").read_text()
+    assert "0 alarms generated" in refused and "0 unknown" in refused
+
+
+def _line(out: Path, text: str) -> int:
+    lines = (out / "busr_numeric.h").read_text().splitlines()
+    return next(i for i, t in enumerate(lines, 1) if text in t)
