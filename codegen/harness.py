@@ -204,8 +204,8 @@ def _accepted(b: Backend, s: Scalar, params, interval: str, maxv: str) -> str:  
     kind = INPUT_CHECK[s.field.name]
     if kind == "flag":
         return "Frama_C_interval(0, 1)"
-    if kind == "age":
-        return f"{interval}({c_literal(b, b.const(0.0))}, {maxv})"
+    if kind == "age":  # from -0: the check accepts both zeros, and EVA tells them apart
+        return f"{interval}(-{c_literal(b, b.const(0.0))}, {maxv})"
     lim = c_literal(b, getattr(params, kind))
     return f"{interval}(-{lim}, {lim})"
 
