@@ -51,6 +51,11 @@ def messages(header: str) -> list[str]:
     return re.findall(r"^void busr_(\w+)_decode\(", header, re.M)
 
 
+def checksums(header: str) -> list[str]:
+    """The byte checksums the header declares (``uint16_t f(const uint8_t *data, size_t len)``)."""
+    return re.findall(r"^uint16_t (busr_\w+)\(const uint8_t \*data, size_t len\);", header, re.M)
+
+
 def protocol_harness(header: str) -> str:
     state = struct_fields(header, "busr_rx_state_t")
     names = {f.name for f in state}
@@ -181,7 +186,7 @@ def protocol_harness(header: str) -> str:
         "    }",
         "    any_bytes(payload, sizeof payload);",
         "    (void)busr_serial_frame(any_u32(), payload, (size_t)Frama_C_interval(0, 255), wire);",
-        "    (void)busr_crc16_ccitt(payload, (size_t)Frama_C_interval(0, BUSR_DLC));",
+        *[f"    (void){f}(payload, (size_t)Frama_C_interval(0, BUSR_DLC));" for f in checksums(header)],
         "}",
         "",
         f"/* AES-128 and CMAC: any key, any message of 0..{CMAC_MAX_LEN} bytes; SecOC MAC, signature. */",
