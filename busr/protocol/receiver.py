@@ -22,17 +22,25 @@ The watchdog: ACTIVE while pairs arrive; no pair for ``timeout_us`` -> EXPIRED, 
 sequence is re-synchronised (the next thrust frame is accepted with any counter).
 
 Authenticated mode (``RxConfig.key`` set; ``busr.protocol.secoc``): a pair is applied only by the
-step's AUTH_CMD frame (same counter, younger than the timeout): its freshness counter, rebuilt from
-the 8 bits it carries, must be 1..window above the last accepted one in this session (else FRESH),
-and its MAC over both frames must match (else MAC; the pair keeps waiting).  A pair superseded
-before any AUTH_CMD came counts as unauthenticated; a watchdog expiry does not drop the halves of
-a step still waiting (each must come within the timeout of its thrust frame).  STOP is obeyed as
-before; a RESET needs its MAC (none: NOAUTH, wrong: MAC) and a fresh counter (its 4-bit counter,
-up to 15 ahead).
-AUTH_SYNC with a valid MAC over the current nonce ends the session: no command verifies until the
-firmware gives the next nonce (``rx_session``), and the counter restarts.  Without a session
-(after boot, until the RNG answered) nothing verifies (FRESH).  In plain mode AUTH_CMD and
-AUTH_SYNC frames are ignored and the MAC field of a RESET is not looked at.
+step's AUTH_CMD, and nothing unauthenticated displaces a step waiting for it.  Candidate slots:
+up to SLOTS steps wait at once (one per alive counter), each with up to CANDIDATES thrust and
+CANDIDATES servo frames of its counter (exact duplicates REPEATED, more PAIR); a thrust frame
+(sequence-checked as above against the last applied step) joins its counter's slot or opens one
+(both busy: the slot opened first goes).  The AUTH_CMD of counter c tries slot c's pairs, thrust
+candidates in arrival order, for each the servo candidates in arrival order, skipping thrust frames
+older than the timeout, within MAC_PER_AUTH / MAC_PER_SLOT / MAC_PER_PERIOD CMACs; the first pair
+that verifies is applied.  Its freshness counter, rebuilt from the 8 bits it carries, must be
+1..window above the last accepted one in this session (else FRESH); no pair verifies: MAC (the slot
+keeps waiting).  After an applied step, slots no longer 1..max_delta ahead are emptied, and on
+every call slots without a thrust candidate younger than the timeout; a complete step emptied
+without any AUTH_CMD counts as unauthenticated, one without a servo frame as dropped.  STOP is
+obeyed as before; a RESET needs its MAC (none: NOAUTH, wrong: MAC) and a fresh counter (its 4-bit
+counter, up to 15 ahead).  AUTH_SYNC with a valid MAC over the current nonce ends the session: no
+command verifies until the firmware gives the next nonce (``rx_session``), and the counter
+restarts.  Without a session (after boot, until the RNG answered) nothing verifies (FRESH).  In
+plain mode AUTH_CMD and AUTH_SYNC frames are ignored and the MAC field of a RESET is not looked at.
+The status report (``status_report``): STATUS, SEC_STATUS, SEC_TICK (the 50 Hz tick counted from
+``now_us``, FRESH rejects, pairs applied) and SEC_MAC over the three (``busr.protocol.report``).
 """
 
 from __future__ import annotations
@@ -58,8 +66,10 @@ from busr.protocol.spec import (
     FAULT_TIMEOUT,
     MAX_ROBOT,
     SEC_AUTH,
+    SEC_MAC,
     SEC_NO_SESSION,
     SEC_STATUS,
+    SEC_TICK,
     SERVO,
     STATUS,
     SYNC,
@@ -164,6 +174,8 @@ class RxState:
     slot_data: bytes = bytes(SLOTS * SLOT_BYTES)  # the candidates' frames (the MAC's payload)
     mac_budget: int = MAC_PER_PERIOD  # CMACs left in this control period
     mac_epoch_us: int = 0  # start of that period
+    tick: int = 0  # 50 Hz ticks since power-up (the freshness of the status report; wraps)
+    tick_us: int = 0  # time of the last tick
 
 
 def _inc(x: int) -> int:
@@ -241,7 +253,14 @@ def _find_slot(st: RxState, counter: int) -> int:
     return -1
 
 
+def _advance_tick(st: RxState, now_us: int) -> None:
+    n = _age(now_us, st.tick_us) // CONTROL_PERIOD_US
+    st.tick = (st.tick + n) & U32
+    st.tick_us = (st.tick_us + n * CONTROL_PERIOD_US) & U32
+
+
 def check_timeout(st: RxState, cfg: RxConfig, now_us: int) -> None:
+    _advance_tick(st, now_us)
     if st.wd_state == WD_ACTIVE and ((now_us - st.last_valid_us) & U32) >= cfg.timeout_us:
         st.wd_state = WD_EXPIRED
         st.synced = 0
@@ -534,6 +553,29 @@ def rx_sec_status(st: RxState, cfg: RxConfig, extra_flags: int = 0) -> bytes:
     return bytes(data)
 
 
+def rx_sec_tick(st: RxState, cfg: RxConfig) -> bytes:
+    """The SEC_TICK frame of the report whose SEC_STATUS was just made: the tick, FRESH rejects,
+    pairs applied (modulo 256)."""
+    raw = {
+        "counter": (st.sec_counter - 1) & 0xF,
+        "tick": st.tick,
+        "rej_fresh": _sat8(st.count[REJ_FRESH]),
+        "applied": st.applied & 0xFF,
+    }
+    data = bytearray(pack(SEC_TICK, raw))
+    data[0] = frame_crc(SEC_TICK.can_id(cfg.robot), data)
+    return bytes(data)
+
+
+def rx_sec_mac(st: RxState, cfg: RxConfig, status: bytes, sec_status: bytes, sec_tick: bytes) -> bytes:
+    """The SEC_MAC frame authenticating the report (STATUS, SEC_STATUS, SEC_TICK just made)."""
+    assert cfg.key is not None
+    nonce = st.nonce if st.session else 0
+    return secoc.sec_mac_frame(
+        cfg.key, cfg.robot, nonce, st.tick, (st.sec_counter - 1) & 0xF, status + sec_status + sec_tick
+    )
+
+
 class Receiver:
     """A receiver node: state + config, with the functions above as methods."""
 
@@ -558,3 +600,26 @@ class Receiver:
 
     def session(self, nonce: int) -> None:
         rx_session(self.state, nonce)
+
+    def sec_tick(self) -> bytes:
+        return rx_sec_tick(self.state, self.cfg)
+
+    def sec_mac(self, status: bytes, sec_status: bytes, sec_tick: bytes) -> bytes:
+        return rx_sec_mac(self.state, self.cfg, status, sec_status, sec_tick)
+
+    def report(self, extra_flags: int = 0) -> list[tuple[int, bytes]]:
+        """The status report of every 100 ms: STATUS, and authenticated SEC_STATUS, SEC_TICK, SEC_MAC."""
+        return status_report(self, extra_flags)
+
+
+def status_report(rx, extra_flags: int = 0) -> list[tuple[int, bytes]]:
+    """A receiver's (``Receiver`` or ``CReceiver``) status report as (CAN id, data) frames."""
+    robot = rx.cfg.robot
+    status = rx.status()
+    out = [(STATUS.can_id(robot), status)]
+    if rx.cfg.auth:
+        sec = rx.sec_status(extra_flags)
+        tick = rx.sec_tick()
+        out += [(SEC_STATUS.can_id(robot), sec), (SEC_TICK.can_id(robot), tick)]
+        out.append((SEC_MAC.can_id(robot), rx.sec_mac(status, sec, tick)))
+    return out
