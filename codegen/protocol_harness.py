@@ -56,7 +56,17 @@ def checksums(header: str) -> list[str]:
     return re.findall(r"^uint16_t (busr_\w+)\(const uint8_t \*data, size_t len\);", header, re.M)
 
 
+RX_CALLED = ("init", "session", "sec_status", "sec_tick", "sec_mac", "frame", "poll", "output", "status")
+"""The receiver functions the harness calls (``busr_rx_init`` is the invariant's base case)."""
+
+
 def protocol_harness(header: str) -> str:
+    declared = re.findall(r"^\w+ busr_rx_(\w+)\(", header, re.M)
+    new = sorted(set(declared) - set(RX_CALLED))
+    if new:
+        raise ValueError(
+            f"busr_rx_{new[0]}: a receiver function the harness does not call (codegen.protocol_harness)"
+        )
     state = struct_fields(header, "busr_rx_state_t")
     names = {f.name for f in state}
     missing = set(INVARIANT) - names
@@ -122,6 +132,12 @@ def protocol_harness(header: str) -> str:
         "    busr_rx_output(&st, thrust, servo);",
         "    busr_rx_status(&st, &cfg, out);",
         "    busr_rx_sec_status(&st, &cfg, (uint8_t)Frama_C_interval(0, 255), out);",
+        "    if (key != NULL) { /* the authenticated report: SEC_TICK, then SEC_MAC over the three */",
+        "        uint8_t tick[BUSR_DLC];",
+        "        uint8_t mac[BUSR_DLC];",
+        "        busr_rx_sec_tick(&st, &cfg, tick);",
+        "        busr_rx_sec_mac(&st, &cfg, out, data, tick, mac);",
+        "    }",
         "    if (Frama_C_nondet(0, 1)) {",
         "        busr_rx_session(&st, any_u32());",
         "    }",
@@ -215,6 +231,9 @@ def protocol_harness(header: str) -> str:
         "int main(void)",
         "{",
         "    static busr_cmac_key_t key;",
+        "    busr_rx_state_t first;",
+        "    busr_rx_init(&first);",
+        "    check_invariant(&first); /* the invariant's base case */",
         "    cmac(&key);",
         "    receiver(NULL);",
         "    receiver(&key);",
