@@ -50,7 +50,7 @@ typedef struct {
  * (its robot sets the filters; NULL: receive nothing); a valid STOP enters the safe state
  * (SAFE_ESTOP) inside the e-stop FIFO's interrupt. */
 int bxcan_init(uint32_t pclk1_hz, uint32_t bitrate, can_rx_path_t *rx_path);
-int bxcan_send(const can_frame_t *f); /* 0, or -1 if no mailbox is free */
+int bxcan_send(const can_frame_t *f); /* 0 (in a mailbox or queued), or -1 if the transmit queue is full */
 
 /* ---- PWM (pwm.c): TIM3 CH1..4 = thrusters 1..4, TIM4 CH1..4 = servos 1..4 ---- */
 #define PWM_PERIOD_US BUSR_CONTROL_PERIOD_US /* one pulse per control step */

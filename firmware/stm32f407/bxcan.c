@@ -7,7 +7,14 @@
  * STOP drives the outputs to the safe state inside it (safe_state_enter) and waits in the path's STOP slot
  * for the receiver; FIFO 0 frames go into the path's ring.  Each interrupt empties its 3-deep FIFO
  * (RM0090 32.7.5) and counts an overrun (FOVRx) as a lost frame.  Without a path (the PIL image)
- * no filter is active and nothing is received. */
+ * no filter is active and nothing is received.
+ *
+ * Transmit: three hardware mailboxes sent in request order (TXFP), behind a software queue of
+ * TX_QUEUE frames that the mailbox-empty interrupt refills them from: the status report is four
+ * frames sent back to back (STATUS, SEC_STATUS, SEC_TICK, SEC_MAC), one more than the mailboxes,
+ * and on a busy bus a mailbox may wait for arbitration for several frame times.  A frame is
+ * refused (bxcan_send returns -1) only when the queue is full, i.e. the bus has not taken a frame
+ * for TX_QUEUE + 3 sends. */
 #include "board.h"
 
 #define TQ_PER_BIT 14u
@@ -16,8 +23,23 @@
 #define SPINS 200000u
 #define PRIO_ESTOP 1u /* above USART1 (2) and the command FIFO (3) */
 #define PRIO_CMD 3u
+#define PRIO_TX 3u
+#define TX_QUEUE 8u /* two status reports of 4 frames beyond the 3 mailboxes */
 
 static can_rx_path_t *path;
+static can_frame_t tx_queue[TX_QUEUE]; /* frames waiting for a mailbox, oldest at tx_head */
+static unsigned tx_head;
+static unsigned tx_count;
+
+/* Interrupt masking that nests: the previous PRIMASK comes back. */
+static inline uint32_t irq_save(void)
+{
+    uint32_t primask;
+    __asm volatile("mrs %0, primask\n\tcpsid i" : "=r"(primask)::"memory");
+    return primask;
+}
+
+static inline void irq_restore(uint32_t primask) { __asm volatile("msr primask, %0" ::"r"(primask) : "memory"); }
 
 static int wait_msr(uint32_t mask, uint32_t value)
 {
@@ -64,6 +86,9 @@ int bxcan_init(uint32_t pclk1_hz, uint32_t bitrate, can_rx_path_t *rx_path)
               (0u << CAN_BTR_SJW_POS);
 
     path = rx_path;
+    tx_head = 0u;
+    tx_count = 0u;
+    CAN_IER = 0u; /* TMEIE only while frames wait (bxcan_send) */
     if (path != NULL) {
         set_filters(path->robot);
         CAN_IER = CAN_IER_FMPIE0 | CAN_IER_FOVIE0 | CAN_IER_FMPIE1 | CAN_IER_FOVIE1;
@@ -76,6 +101,7 @@ int bxcan_init(uint32_t pclk1_hz, uint32_t bitrate, can_rx_path_t *rx_path)
         nvic_enable(IRQ_CAN1_RX1, PRIO_ESTOP);
         nvic_enable(IRQ_CAN1_RX0, PRIO_CMD);
     }
+    nvic_enable(IRQ_CAN1_TX, PRIO_TX);
     return 0;
 }
 
@@ -92,13 +118,10 @@ static void store_le32(uint32_t w, uint8_t *d)
     d[3] = (uint8_t)(w >> 24);
 }
 
-int bxcan_send(const can_frame_t *f)
+/* Loads f into the next empty mailbox; the caller checked that one is empty. */
+static void load_mailbox(const can_frame_t *f)
 {
-    uint32_t tsr = CAN_TSR;
-    if (!(tsr & CAN_TSR_TME_ALL)) { /* no empty mailbox */
-        return -1;
-    }
-    unsigned m = (tsr >> CAN_TSR_CODE_POS) & 3u; /* next empty mailbox */
+    unsigned m = (CAN_TSR >> CAN_TSR_CODE_POS) & 3u; /* next empty mailbox */
     uint32_t tir = f->extended ? ((f->id << CAN_IR_EXID_POS) | CAN_IR_IDE) : (f->id << CAN_IR_STID_POS);
     uint8_t pad[8] = {0};
     for (unsigned i = 0; i < f->len && i < 8u; i++) {
@@ -108,7 +131,42 @@ int bxcan_send(const can_frame_t *f)
     CAN_TDLR(m) = le32(&pad[0]);
     CAN_TDHR(m) = le32(&pad[4]);
     CAN_TIR(m) = tir | CAN_TIR_TXRQ;
-    return 0;
+}
+
+/* Queued frames into the empty mailboxes, in order; the interrupt off once none waits. */
+static void tx_refill(void)
+{
+    while (tx_count > 0u && (CAN_TSR & CAN_TSR_TME_ALL)) {
+        load_mailbox(&tx_queue[tx_head]);
+        tx_head = (tx_head + 1u) % TX_QUEUE;
+        tx_count--;
+    }
+    if (tx_count == 0u) {
+        CAN_IER &= ~CAN_IER_TMEIE;
+    }
+}
+
+int bxcan_send(const can_frame_t *f)
+{
+    int result = 0;
+    uint32_t primask = irq_save();
+    if (tx_count == 0u && (CAN_TSR & CAN_TSR_TME_ALL)) {
+        load_mailbox(f);
+    } else if (tx_count < TX_QUEUE) { /* behind the frames already waiting: request order kept */
+        tx_queue[(tx_head + tx_count) % TX_QUEUE] = *f;
+        tx_count++;
+        CAN_IER |= CAN_IER_TMEIE;
+    } else {
+        result = -1; /* the bus took nothing for TX_QUEUE + 3 frames */
+    }
+    irq_restore(primask);
+    return result;
+}
+
+void CAN1_TX_IRQHandler(void)
+{
+    CAN_TSR = CAN_TSR_RQCP_ALL; /* acknowledge the completed requests (the interrupt's source) */
+    tx_refill();
 }
 
 /* The output mailbox of a FIFO: 1 and a standard data frame (id, length, bytes), or 0 for an

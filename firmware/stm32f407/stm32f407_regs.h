@@ -202,7 +202,9 @@
 #define CAN_MSR_SLAK (1u << 1)
 #define CAN_TSR_TME_ALL (7u << 26) /* TME0..TME2 */
 #define CAN_TSR_CODE_POS 24u
+#define CAN_TSR_RQCP_ALL ((1u << 0) | (1u << 8) | (1u << 16)) /* RQCP0..RQCP2, rc_w1 */
 #define CAN_RF0R_FMP0_MASK 3u
+#define CAN_IER_TMEIE (1u << 0)
 #define CAN_IER_FMPIE0 (1u << 1)
 #define CAN_IER_FOVIE0 (1u << 3)
 #define CAN_IER_FMPIE1 (1u << 4)
@@ -241,6 +243,7 @@
 #define DBGMCU_IWDG_STOP (1u << 12)
 
 /* IRQ numbers (RM0090 12.2, table 61) */
+#define IRQ_CAN1_TX 19u
 #define IRQ_CAN1_RX0 20u
 #define IRQ_CAN1_RX1 21u
 #define IRQ_USART1 37u

@@ -7,6 +7,7 @@
 extern uint32_t _estack;
 void Reset_Handler(void);
 void USART1_IRQHandler(void);
+void CAN1_TX_IRQHandler(void);
 void CAN1_RX0_IRQHandler(void);
 void CAN1_RX1_IRQHandler(void);
 void SysTick_Handler(void);
@@ -51,7 +52,7 @@ __attribute__((section(".isr_vector"), used)) static const vector_t vector_table
     /* IRQ  0 */ D, D, D, D, D, D,
     /* IRQ  6 */ D, D, D, D, D, D,
     /* IRQ 12 */ D, D, D, D, D, D,
-    /* IRQ 18 */ D, D, CAN1_RX0_IRQHandler, CAN1_RX1_IRQHandler, D, D,
+    /* IRQ 18 */ D, CAN1_TX_IRQHandler, CAN1_RX0_IRQHandler, CAN1_RX1_IRQHandler, D, D,
     /* IRQ 24 */ D, D, D, D, D, D,
     /* IRQ 30 */ D, D, D, D, D, D,
     /* IRQ 36 */ D, USART1_IRQHandler, D, D, D, D,
