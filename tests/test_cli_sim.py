@@ -85,9 +85,9 @@ def test_settling_time_is_when_the_error_stays_in_its_band() -> None:
     e = np.full(100, 0.004)  # steady 4 mm: the band is the 1 cm floor
     e[:30] = np.linspace(1.0, 0.02, 30)  # the transient: above 1 cm up to t = 2.9 s
     e[52] = 0.011  # one late excursion above the band
-    assert settled_from(t, e) == t[53]
+    assert settled_from(t, e) == pytest.approx(5.3, abs=1e-12)
     e[52] = 0.009
-    assert settled_from(t, e) == t[30]
+    assert settled_from(t, e) == pytest.approx(3.0, abs=1e-12)
     assert settled_from(t, np.full(100, 0.5)) == 0.0  # band 1.0 m: never out of it
 
 
