@@ -24,7 +24,13 @@ from pil.stack import CallGraph  # in an exported project: tools/pil/stack.py, b
 FLASH_BYTES = 1024 * 1024  # STM32F407xG (ZGT6, VG)
 SRAM_BYTES = 128 * 1024
 EXCEPTION_FRAME = 104  # bytes stacked per exception with the FP context (PM0214 2.3.7)
-STM32_ISRS = ("USART1_IRQHandler", "CAN1_TX_IRQHandler", "CAN1_RX0_IRQHandler", "CAN1_RX1_IRQHandler", "SysTick_Handler")
+STM32_ISRS = (
+    "USART1_IRQHandler",
+    "CAN1_TX_IRQHandler",
+    "CAN1_RX0_IRQHandler",
+    "CAN1_RX1_IRQHandler",
+    "SysTick_Handler",
+)
 
 
 @dataclass
