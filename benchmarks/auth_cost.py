@@ -146,20 +146,32 @@ def measure(plain: bool, steps: int, tmp: Path) -> dict:
             if not sec:
                 raise RuntimeError("the authenticated node sent no SEC_STATUS within 30 s")
             host.adopt(int(sec[-1]["nonce"]))
+        tick_id = spec.SEC_TICK.can_id(ROBOT)
+        end = time.monotonic() + 30.0
+        while host and time.monotonic() < end:  # the node's tick, from its next report, as it arrives
+            got = [x for i, x in _statuses(stream, d, 0.01) if i == tick_id]
+            if got:  # (the node image's emulated clock is the host's)
+                host.clock(int(codec.decode(spec.SEC_TICK, got[-1])["tick"]), time.monotonic())
+                break
         with monitor_logging(sock):
             for k in range(1, steps + 1):
-                c = host.counter_of_next() if host else k % 16
+                now = time.monotonic()
+                c = host.counter_of_next(now) if host else k % 16
                 t = codec.encode(
                     spec.THRUST, {f"thrust_{i + 1}": 1.0 + 0.1 * i for i in range(4)}, ROBOT, c
                 ).data
                 s = codec.encode(spec.SERVO, {f"servo_{i + 1}": 0.05 * i for i in range(4)}, ROBOT, c).data
                 wire = frame_packet(spec.THRUST.can_id(ROBOT), t) + frame_packet(spec.SERVO.can_id(ROBOT), s)
                 if host:
-                    wire += frame_packet(spec.AUTH.can_id(ROBOT), host.auth(t, s))
+                    wire += frame_packet(spec.AUTH.can_id(ROBOT), host.auth(t, s, now))
                 stream.send(wire)
                 end = time.monotonic() + 1.0
-                while not any(i == spec.STATUS.can_id(ROBOT) for i, _ in _statuses(stream, d, 0.01)):
-                    if time.monotonic() > end:
+                while True:
+                    got = _statuses(stream, d, 0.01)
+                    for tick in (int(codec.decode(spec.SEC_TICK, x)["tick"]) for i, x in got if i == tick_id):
+                        if host:
+                            host.clock(tick, time.monotonic())
+                    if any(i == spec.STATUS.can_id(ROBOT) for i, _ in got) or time.monotonic() > end:
                         break
         stream.close()
     finally:

@@ -65,6 +65,7 @@ def live_session(
             "traffic may verify again after a reset); refused (--allow-weak-nonce: on a bench only)"
         )
     assert first.nonce is not None
+    s.clock(first.tick, time.monotonic())
     s.adopt(first.nonce)
     bus.send(frame(SYNC.can_id(robot), s.sync()))
     check.synced(first.nonce)
@@ -73,6 +74,7 @@ def live_session(
         raise ConfigError(
             f"auth: robot {robot} did not take the AUTH_SYNC within {timeout:g} s (no new nonce)"
         )
+    s.clock(fresh.tick, time.monotonic())  # the MCU's tick, which the freshness of commands follows
     s.adopt(fresh.nonce)
     return LiveSession(s, check, fresh)
 

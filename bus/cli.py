@@ -278,10 +278,11 @@ def run_send(args: argparse.Namespace) -> int:
         session = live.session if live else None
         for k in range(args.repeat):
             pacer.wait(k)
-            c = session.counter_of_next() if session else (counter + k) % 16
+            now = time.monotonic()
+            c = session.counter_of_next(now) if session else (counter + k) % 16
             msgs, _ = command_frames(robot, args.thrust, args.servo, c)
             if session:
-                msgs.append(frame(AUTH.can_id(robot), session.auth(msgs[0].data, msgs[1].data)))
+                msgs.append(frame(AUTH.can_id(robot), session.auth(msgs[0].data, msgs[1].data, now)))
             for m in msgs:
                 link.send(m)
                 m.timestamp, m.is_rx = time.time(), False
@@ -322,7 +323,7 @@ def run_estop(args: argparse.Namespace) -> int:
         if keys:
             weak = args.allow_weak_nonce
             live = live_session(link, keys.for_robot(robot), robot, keys.source, allow_weak=weak)
-            m = frame(ESTOP.can_id(robot), live.session.reset())
+            m = frame(ESTOP.can_id(robot), live.session.reset(time.monotonic()))
             check = live.check
         link.send(m)
         m.timestamp, m.is_rx = time.time(), False

@@ -291,9 +291,10 @@ class BusActuators:
             thrust = [tf(v) for v in out.thrust]
             servo = [tf(v) for v in out.servo]
             s = self.sessions.get(node.robot)
-            msgs, clipped = command_frames(node.robot, thrust, servo, s.counter_of_next() if s else k)
+            counter = s.counter_of_next(self._now_s) if s else k
+            msgs, clipped = command_frames(node.robot, thrust, servo, counter)
             if s:
-                msgs.append(frame(AUTH.can_id(node.robot), s.auth(msgs[0].data, msgs[1].data)))
+                msgs.append(frame(AUTH.can_id(node.robot), s.auth(msgs[0].data, msgs[1].data, self._now_s)))
             self.counts.clipped += bin(clipped).count("1")
             self.counts.pairs_sent += 1
             self.counts.robot(node.robot).pairs_sent += 1
@@ -392,6 +393,7 @@ class BusActuators:
         r = self.resync.get(rid)
         if r is not None:
             r.on_status(self._now_s, report.status, int(report.sec["rej_mac"]))
+        self.sessions[rid].clock(report.tick, self._now_s)  # the host's estimate of the MCU's tick
         if report.nonce is not None and self.sessions[rid].adopt(report.nonce):
             self.counts.new_sessions += 1
             if r is not None:

@@ -115,7 +115,8 @@ def context() -> dict:
         "timeout_us": spec.DEFAULT_TIMEOUT_PERIODS * spec.CONTROL_PERIOD_US,
         "mac_bytes": secoc.MAC_BYTES,
         "default_window": secoc.DEFAULT_WINDOW,
-        "reset_span": secoc.RESET_SPAN,
+        "max_window": secoc.MAX_WINDOW,
+        "fresh_early": secoc.EARLY_TICKS,
         "rx": receiver,
     }
 

@@ -124,7 +124,7 @@ def protocol_harness(header: str) -> str:
         "    cfg.timeout_us = any_u32();",
         "    cfg.max_delta = (uint8_t)Frama_C_interval(1, 15);",
         "    cfg.key = key;",
-        "    cfg.window = (uint8_t)Frama_C_interval(1, 255);",
+        "    cfg.window = (uint8_t)Frama_C_interval(1, BUSR_MAX_WINDOW);",
         "    (void)busr_rx_frame(&st, &cfg, now, any_u32(), data, (size_t)Frama_C_interval(0, BUSR_DLC));",
         "    check_invariant(&st);",
         "    (void)busr_rx_poll(&st, &cfg, any_u32());",

@@ -1,7 +1,8 @@
 """busr-jetson's deployment mode, built with a robot key, against a simulated MCU (the generated C
 receiver in authenticated mode) on a pseudo-terminal: the start-up AUTH_SYNC handshake, every
-command pair of a closed-loop run authenticated and applied, and a one-line error when the MCU
-holds another key."""
+command pair of a closed-loop run authenticated and applied (its freshness following the MCU's
+reported tick), and a one-line error when the MCU holds another key (none of its status reports
+verifies)."""
 
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ from busr.cli import main
 from busr.numeric import make_backend
 from busr.protocol import spec
 from busr.protocol.keys import load_keys
-from busr.protocol.receiver import ACCEPTED, RxConfig
+from busr.protocol.receiver import ACCEPTED, RxConfig, status_report
 from busr.protocol.serial import SER_FRAME, Deframer, frame_packet
 from busr.scenario_files import load_scenario, scenario_path
 from pil.build import build_firmware
@@ -32,8 +33,8 @@ ROBOT = 2
 
 
 class SerialMcu(threading.Thread):
-    """The MCU side of a pty: deframes packets into an authenticated receiver, announces its
-    SEC_STATUS every 20 ms, draws a new nonce whenever a SYNC ended the session."""
+    """The MCU side of a pty: deframes packets into an authenticated receiver, sends its
+    authenticated status report every 20 ms, draws a new nonce whenever a SYNC ended the session."""
 
     def __init__(self, key: bytes) -> None:
         super().__init__(daemon=True)
@@ -45,7 +46,8 @@ class SerialMcu(threading.Thread):
         self.rx.session(int.from_bytes(os.urandom(4), "little"))
         self.results: list[tuple[int, int]] = []
         self.stop = threading.Event()
-        self.received = 0  # bytes: the MCU's clock (below)
+        self.received = 0  # bytes and ...
+        self.pairs = 0  # ... AUTH_CMD frames received: the MCU's clock (below)
 
     def run(self) -> None:
         d = Deframer()
@@ -59,18 +61,22 @@ class SerialMcu(threading.Thread):
             except OSError:
                 return
             for b in chunk:
-                # the MCU's clock: the line time of the bytes it has received (10 bits each at
-                # the protocol's baud rate), so a loaded host that delays the Jetson's writes
-                # does not age a pair between its frames
+                # the MCU's clock: one control period per pair received (the Jetson's loop sends
+                # one per period) plus the line time of the bytes it has received (10 bits each
+                # at the protocol's baud rate), so a loaded host that delays the Jetson's writes
+                # neither ages a pair between its frames nor delays its freshness
                 self.received += 1
-                now = self.received * 10_000_000 // spec.SERIAL_BAUD & 0xFFFFFFFF
+                line = self.received * 10_000_000 // spec.SERIAL_BAUD
+                now = (self.pairs * spec.CONTROL_PERIOD_US + line) & 0xFFFFFFFF
                 if d.feed(b) == SER_FRAME:
                     self.results.append((d.can_id, self.rx.frame(now, d.can_id, d.data)))
+                    self.pairs += d.can_id == spec.AUTH.can_id(ROBOT)
             if not self.rx.state.session:
                 self.rx.session(int.from_bytes(os.urandom(4), "little"))
             if time.monotonic() >= next_status:
                 next_status = time.monotonic() + 0.02
-                os.write(self.master, frame_packet(spec.SEC_STATUS.can_id(ROBOT), self.rx.sec_status()))
+                for can_id, data in status_report(self.rx):
+                    os.write(self.master, frame_packet(can_id, data))
             if not chunk:
                 time.sleep(0.001)
 
@@ -130,4 +136,4 @@ def test_jetson_authenticates_every_pair_and_refuses_to_start_with_another_key(t
         wrong.close()
     assert proc.returncode == 2
     lines = err.decode().strip().splitlines()
-    assert len(lines) == 1 and "refused the authentication handshake" in lines[0]
+    assert len(lines) == 1 and "holds another key" in lines[0]  # no report of its verifies

@@ -21,6 +21,7 @@ from pil.runner import free_port, qemu_command
 
 ROBOT = 1  # the default robot of busr firmware build
 STEPS = 20
+BURST = 4  # steps written at once (freshness tick, tick + 1, .., tick + 3)
 HUNG_S = 60.0  # only a hung emulator keeps its heartbeat from the host this long
 
 
@@ -32,6 +33,8 @@ class Node:
         self.d = Deframer()
         self.status: list[dict] = []
         self.sec: list[dict] = []
+        self.tick: list[dict] = []  # SEC_TICK: the node's tick, which the host's freshness follows
+        self.tick_at = 0.0  # when the latest SEC_TICK arrived (the emulated clock is the host's)
 
     def listen(self, seconds: float) -> None:
         end = time.monotonic() + seconds
@@ -48,6 +51,10 @@ class Node:
                 elif self.d.can_id == spec.SEC_STATUS.can_id(ROBOT):
                     assert codec.crc_ok(spec.SEC_STATUS, ROBOT, self.d.data)
                     self.sec.append(codec.decode(spec.SEC_STATUS, self.d.data))
+                elif self.d.can_id == spec.SEC_TICK.can_id(ROBOT):
+                    assert codec.crc_ok(spec.SEC_TICK, ROBOT, self.d.data)
+                    self.tick.append(codec.decode(spec.SEC_TICK, self.d.data))
+                    self.tick_at = time.monotonic()
 
     def beats(self, n: int) -> None:
         """Listen for the node's next ``n`` status frames: ``n`` x 100 ms of the node's own
@@ -60,26 +67,40 @@ class Node:
                 )
             self.listen(0.02)
 
+    def clock(self, host: secoc.HostSession) -> None:
+        """The host's estimate of the node's tick from its latest SEC_TICK (of the latest report)."""
+        end = time.monotonic() + HUNG_S
+        while len(self.tick) < len(self.status) and time.monotonic() < end:
+            self.listen(0.005)
+        host.clock(int(self.tick[-1]["tick"]), self.tick_at)
+
     def send(self, can_id: int, data: bytes) -> bytes:
         wire = frame_packet(can_id, data)
         self.stream.send(wire)
         return wire
 
     def steps(self, host: secoc.HostSession, n: int = STEPS) -> bytes:
-        """n authenticated steps, each written at once, the next after the node's next status
-        frame (no backlog on the emulated UART); returns the bytes sent."""
+        """n authenticated steps, BURST at once after each of the node's status reports (no
+        backlog on the emulated UART, and no pacing that a loaded host could break); returns the
+        bytes sent.  The first of a burst names the node's tick as the host estimates it (the
+        report's plus the periods since it arrived: the node image's emulated clock is the
+        host's), the others the next ticks (up to 3 ahead, which the receiver allows), so the next
+        burst's alive counter is at most max_delta ahead of this one's last."""
         sent = b""
-        for _ in range(n):
-            k = host.counter_of_next()
+        for j in range(n):
+            if j % BURST == 0:
+                self.clock(host)
+            now = time.monotonic()
+            k = host.counter_of_next(now)
             t = codec.encode(spec.THRUST, {f"thrust_{i + 1}": 1.0 for i in range(4)}, ROBOT, k).data
             s = codec.encode(spec.SERVO, {f"servo_{i + 1}": 0.1 for i in range(4)}, ROBOT, k).data
             step = frame_packet(spec.THRUST.can_id(ROBOT), t) + frame_packet(spec.SERVO.can_id(ROBOT), s)
-            step += frame_packet(spec.AUTH.can_id(ROBOT), host.auth(t, s))
+            step += frame_packet(spec.AUTH.can_id(ROBOT), host.auth(t, s, now))
             seen = len(self.status)
             self.stream.send(step)
             sent += step
             end = time.monotonic() + HUNG_S
-            while len(self.status) == seen and time.monotonic() < end:
+            while j % BURST == BURST - 1 and len(self.status) == seen and time.monotonic() < end:
                 self.listen(0.005)
         return sent
 
@@ -122,7 +143,7 @@ def test_node_verifies_authenticated_pairs_over_serial_and_its_watchdog_expires(
         node.beats(2)
         assert any(s["wd_state"] == spec.WD_ACTIVE for s in node.status[before:]), node.status[before:]
         live = node.status[-1]
-        assert live["rej_counter"] == live["rej_pair"] == live["rej_crc"] == 0, live
+        assert live["rej_counter"] == live["rej_pair"] == live["rej_crc"] == 0, (live, node.tick[-1])
         assert node.sec[-1]["rej_mac"] == 0 and node.sec[-1]["rej_noauth"] == 0
         node.beats(6)  # commands stop: the watchdog expires
         assert (
@@ -131,10 +152,12 @@ def test_node_verifies_authenticated_pairs_over_serial_and_its_watchdog_expires(
 
         wrong = secoc.HostSession(other, ROBOT)  # another key: every pair rejected
         wrong.adopt(node.sec[-1]["nonce"])
-        wrong.fv = host.fv
+        applied = node.tick[-1]["applied"]
         node.steps(wrong)
         node.beats(3)
-        assert node.sec[-1]["rej_mac"] == STEPS and node.status[-1]["wd_state"] == spec.WD_EXPIRED
+        assert node.tick[-1]["applied"] == applied and node.status[-1]["wd_state"] == spec.WD_EXPIRED
+        rejected = node.sec[-1]["rej_mac"] + node.status[-1]["rej_pair"]  # a MAC, or no room left
+        assert node.sec[-1]["rej_mac"] > 0 and rejected >= STEPS, (node.sec[-1], node.status[-1])
 
         stop = codec.encode(spec.ESTOP, {"action": spec.ESTOP_STOP}, ROBOT, 0).data  # no MAC: obeyed
         node.send(spec.ESTOP.can_id(ROBOT), stop)
@@ -142,7 +165,8 @@ def test_node_verifies_authenticated_pairs_over_serial_and_its_watchdog_expires(
         node.send(spec.ESTOP.can_id(ROBOT), plain_reset)  # no MAC: refused
         node.beats(3)
         assert node.status[-1]["fault"] & spec.FAULT_ESTOP and node.sec[-1]["rej_noauth"] == 1
-        node.send(spec.ESTOP.can_id(ROBOT), host.reset())
+        node.clock(host)
+        node.send(spec.ESTOP.can_id(ROBOT), host.reset(time.monotonic()))
         node.beats(3)
         assert not node.status[-1]["fault"] & spec.FAULT_ESTOP
         weak = bool(node.sec[-1]["flags"] & spec.SEC_WEAK_NONCE)
@@ -152,5 +176,7 @@ def test_node_verifies_authenticated_pairs_over_serial_and_its_watchdog_expires(
         assert node.sec[-1]["nonce"] not in (first["nonce"], host.nonce)
         node.stream.send(recorded)
         node.beats(4)
-        assert node.sec[-1]["rej_mac"] == STEPS and node.status[-1]["wd_state"] == spec.WD_WAITING
+        refused = node.sec[-1]["rej_mac"] + node.status[-1]["rej_counter"] + node.status[-1]["rej_pair"]
+        assert refused >= STEPS and node.status[-1]["wd_state"] == spec.WD_WAITING  # MAC, FRESH, DELAYED
+        assert node.tick[-1]["applied"] == 0
     print(f"\nQEMU netduinoplus2: nonce from the {'fallback (no RNG modelled)' if weak else 'hardware RNG'}")

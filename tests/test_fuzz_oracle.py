@@ -8,7 +8,8 @@ corpus, one process): the receiver as generated survives ``SURVIVE_RUNS`` execut
 AddressSanitizer and UndefinedBehaviorSanitizer; each mutant of the receiver must abort within
 ``CATCH_RUNS``: a MAC bypass for any MAC whose first byte is 0x5A (every MAC, or only the
 AUTH_CMD's), a MAC compared over 5 of its 6 bytes, the freshness check letting the last value
-through again, the output ignoring the e-stop latch.  The execution counts are printed.
+through again, the freshness check not bounded in time (a step held back 4 periods and replayed
+applies), the output ignoring the e-stop latch.  The execution counts are printed.
 
 Needs clang with libFuzzer (Debian: ``apt-get install clang libclang-rt-14-dev``); under CI=true a
 missing tool fails.
@@ -48,7 +49,16 @@ MUTANTS = {
         "return busr_mac_equal(want, mac, BUSR_MAC_BYTES);",
         "return busr_mac_equal(want, mac, BUSR_MAC_BYTES - 1u);",
     ),
-    "freshness-last-value-again": ("busr_rx.c", "if (c <= st->fv_last) {", "if (c < st->fv_last) {"),
+    "freshness-last-value-again": (
+        "busr_rx.c",
+        "if ((uint32_t)(c - st->fv_last) == 0u || (uint32_t)(c - st->fv_last) >= 0x80000000u) {",
+        "if ((uint32_t)(c - st->fv_last) >= 0x80000000u) {",
+    ),
+    "freshness-unbounded-in-time": (  # the delay attack: a held-back step replayed later applies
+        "busr_rx.c",
+        "if (late > window) {",
+        "if (late > window + 64u) {",
+    ),
     "output-ignores-the-latch": (
         "busr_rx.c",
         "int live = st->wd_state == BUSR_WD_ACTIVE && st->estop == 0u;",
@@ -65,7 +75,7 @@ def _step(deliver: int = 7, seed: int = 0x1234) -> bytes:
 def seeds(corpus: Path) -> None:
     """An honest session (steps, STOP, signed RESET, SYNC, steps in the new session) and an
     attacked one (held-back AUTH_CMD, forged THRUST_CMD and AUTH_CMD, replays, a changed byte,
-    time passing, a whole old step replayed)."""
+    time passing, a whole old step replayed), and a step held back 4 periods and replayed whole."""
     corpus.mkdir(parents=True, exist_ok=True)
     honest = bytes([0x30]) + b"".join(_step(7, 100 + k) for k in range(8))
     honest += bytes([5 | 3 << 3, 6 | 1 << 3]) + b"".join(_step(7, 200 + k) for k in range(4))
@@ -75,8 +85,11 @@ def seeds(corpus: Path) -> None:
     attack += bytes([2, 2, 0, 0x04, 0x11, 0x22, 0x33, 0x44, 0x55, 0x66])  # FORGE an AUTH_CMD
     attack += bytes([1, 0x23, 3, 0x22, 3, 0x80, 4, 0x00, 0x10])  # REPLAY, MUTATE, TIME
     attack += _step(7, 30) + bytes([1, 0x00, 1, 0x10, 1, 0x20])  # an old step replayed whole
+    delayed = bytes([0x30]) + b"".join(_step(7, 40 + k) for k in range(3)) + _step(0, 50)  # held back
+    delayed += bytes([4, 0xE2, 0x04, 1, 0x03, 1, 0x13, 1, 0x23])  # 4 periods later, replayed whole
     (corpus / "honest").write_bytes(honest)
     (corpus / "attack").write_bytes(attack)
+    (corpus / "delayed").write_bytes(delayed)
 
 
 @pytest.fixture(scope="module")

@@ -40,7 +40,7 @@ def test_the_delay_attack_applies_no_replay_and_every_true_step_on_time(delay):
     spent = []
     for k in range(steps):
         frames = n.step(*values(k))
-        n.now += H
+        n.t_us += H
         for i, (can_id, data) in enumerate(frames):
             before = n.state.applied
             r = n.frame(n.now, can_id, data)
@@ -111,7 +111,7 @@ def test_no_single_injected_frame_cancels_or_delays_a_true_step(position):
             can_id = ID[kind.split("/")[0]].can_id(ROBOT)
             if k == 3:
                 frames.insert(position, (can_id, data))
-            n.now += H
+            n.t_us += H
             for can_id_, data_ in frames:
                 before = n.state.applied
                 r = n.frame(n.now, can_id_, data_)

@@ -18,6 +18,7 @@ from busr.protocol.receiver import (
     ACCEPTED,
     IGNORED,
     REJ_CRC,
+    REJ_DELAYED,
     REJ_FRESH,
     REJ_MAC,
     REJ_NOAUTH,
@@ -80,22 +81,52 @@ def test_c_signs_auth_frames_like_python(key, nonce, fv, t, s, robot):
 # ------------------------------------------------------------------------ the receiver, authenticated
 
 
+class TimedHost:
+    """A HostSession whose messages are sent one control period after the node's last call (the
+    host time of ``Node.send``'s default)."""
+
+    def __init__(self, session: secoc.HostSession, node: Node) -> None:
+        self.s, self.node = session, node
+
+    def __getattr__(self, name: str):
+        return getattr(self.s, name)
+
+    def at(self) -> float:
+        return (self.node.t_us + H) / 1e6
+
+    def counter_of_next(self) -> int:
+        return self.s.counter_of_next(self.at())
+
+    def auth(self, t: bytes, s: bytes) -> bytes:
+        return self.s.auth(t, s, self.at())
+
+    def reset(self) -> bytes:
+        return self.s.reset(self.at())
+
+
 class Node(Both):
-    """C and Python receivers in authenticated mode, and a host session speaking to them."""
+    """C and Python receivers in authenticated mode, and a host session speaking to them (its
+    clock anchored to the node's tick, as by a believed status report)."""
 
     def __init__(self, key: bytes = KEY, host_key: bytes | None = None, window: int = secoc.DEFAULT_WINDOW):
         super().__init__(RxConfig(ROBOT, key=key, window=window))
-        self.host = secoc.HostSession(host_key or key, ROBOT)
-        self.now = 0
+        self.host = TimedHost(secoc.HostSession(host_key or key, ROBOT), self)
+        self.t_us = 0  # the host's clock in us (not wrapped); the node's now_us is it modulo 2**32
         self.boot()
+
+    @property
+    def now(self) -> int:
+        return self.t_us & 0xFFFFFFFF
 
     def boot(self, nonce: int | None = None) -> None:
         """Power-up (or the firmware's new session after a SYNC): a nonce from the 'RNG'."""
         nonce = int.from_bytes(os.urandom(4), "little") if nonce is None else nonce
+        self.poll(self.now)  # the tick is up to date
         self.py.session(nonce)
         self.c.session(nonce)
         self._same()
         self.host.adopt(self.sec_status()["nonce"])
+        self.host.clock(self.py.state.tick, self.t_us // H * H / 1e6)
 
     def reset_mcu(self) -> None:
         """An MCU reset: receivers initialised afresh, then a new nonce."""
@@ -117,7 +148,7 @@ class Node(Both):
         return [t, s, a]
 
     def send(self, frames, dt: int = H) -> list[int]:
-        self.now += dt
+        self.t_us += dt
         return [self.frame(self.now, i, d) for i, d in frames]
 
 
@@ -146,8 +177,8 @@ def test_a_recorded_pair_replayed_after_a_timeout_or_a_reset_never_applies():
     for frames in log:
         assert n.send(frames)[2] == REJ_FRESH  # counters at or below the last accepted one
     n.reset_mcu()  # a new nonce
-    for frames in log:
-        assert n.send(frames) == [ACCEPTED, ACCEPTED, REJ_MAC]
+    for frames in log:  # the new session starts at the current tick (and the old nonce's MACs fail)
+        assert n.send(frames) == [ACCEPTED, ACCEPTED, REJ_FRESH]
     assert n.state.applied == 0 and n.poll(n.now) == 0  # counted since the reset
     assert n.send(n.step())[2] == ACCEPTED  # the host follows the new nonce
 
@@ -184,8 +215,8 @@ def test_an_unauthenticated_stop_stops_and_an_unauthenticated_reset_is_refused()
         assert n.send([estop(spec.ESTOP_RESET, counter=c)]) == [REJ_NOAUTH]
     other = secoc.HostSession(OTHER, ROBOT)
     other.adopt(n.host.nonce)
-    other.fv = n.host.fv  # the right freshness, the wrong key
-    assert n.send([(spec.ESTOP.can_id(ROBOT), other.reset())]) == [REJ_MAC]
+    other.clock(n.state.tick, n.t_us // H * H / 1e6)  # the right freshness, the wrong key
+    assert n.send([(spec.ESTOP.can_id(ROBOT), other.reset(n.host.at()))]) == [REJ_MAC]
     reset = (spec.ESTOP.can_id(ROBOT), n.host.reset())
     assert n.send([reset]) == [ACCEPTED] and n.state.estop == 0
     n.send([estop(spec.ESTOP_STOP)])
@@ -208,29 +239,50 @@ def test_a_sync_renews_the_session_and_old_traffic_stays_dead():
     assert n.sec_status()["flags"] & spec.SEC_NO_SESSION and n.state.session == 0
     assert n.send(n.step())[2] == REJ_FRESH  # nothing verifies until the firmware gave a nonce
     n.boot()
-    assert n.host.nonce != nonce and n.host.fv == 0
+    assert n.host.nonce != nonce and n.host.fv is None
     assert n.send([sync]) == [REJ_MAC]  # a replayed SYNC is bound to the old nonce
-    for f in old:
-        assert n.send(f)[2] == REJ_MAC
+    for f in old:  # the new session starts at the current tick (and the old nonce's MACs fail)
+        assert n.send(f)[2] == REJ_FRESH
     assert n.send(n.step())[2] == ACCEPTED
 
 
-def test_the_freshness_window_bounds_a_jump_and_lost_steps_within_it_are_fine():
-    n = Node(window=20)
+@pytest.mark.parametrize("late", [3, 5, 25, 100])
+def test_a_suppressed_step_replayed_late_is_refused_as_delayed(late):
+    """The delay attack: the attacker destroys a step's three frames on the bus (error frames) and
+    replays them ``late`` periods later; the receiver refuses them (DELAYED), in C and Python."""
+    n = Node()
+    assert n.send(n.step())[2] == ACCEPTED
+    held = n.step()  # due one period from now, suppressed: never reaches the node
+    n.send([], dt=H)
+    n.send([], dt=late * H)
+    n.poll(n.now)
+    got = n.send(held, dt=0)
+    assert got[2] == REJ_DELAYED and n.state.applied == 1
+    assert int(codec.decode(spec.SEC_TICK, n.py.sec_tick())["rej_delayed"]) == 1
+    assert n.send(n.step())[2] == ACCEPTED  # the host's next step is on time
+
+
+def test_a_step_one_period_late_is_accepted_and_one_too_early_is_refused():
+    n = Node()
     n.send(n.step())
-    n.host.fv += 15  # 15 steps lost on the way (the watchdog expired meanwhile)
-    assert n.send(n.step(), dt=16 * H)[2] == ACCEPTED
-    n.host.fv += 25
-    assert n.send(n.step(), dt=26 * H)[2] == REJ_FRESH
-    assert n.state.fv_last == 17
+    held = n.step()
+    assert n.send(held, dt=2 * H)[2] == ACCEPTED  # due one period before it arrived
+    assert n.state.applied == 2
+    n = Node()
+    at = n.host.at() + (secoc.EARLY_TICKS + 1) * H / 1e6  # a host clock that runs ahead
+    k = n.host.s.counter_of_next(at)
+    t, s = thrust(k), servo(k)
+    assert n.send([t, s, (spec.AUTH.can_id(ROBOT), n.host.s.auth(t[1], s[1], at))])[2] == REJ_FRESH
+    assert n.state.applied == 0
 
 
 def test_plain_receivers_ignore_the_authentication_frames():
     rx = Both(RxConfig(ROBOT))
     host = secoc.HostSession(KEY, ROBOT)
     host.adopt(1)
+    host.clock(0, 0.0)
     t, s = thrust(1), servo(1)
-    assert rx.frame(0, spec.AUTH.can_id(ROBOT), host.auth(t[1], s[1])) == IGNORED
+    assert rx.frame(0, spec.AUTH.can_id(ROBOT), host.auth(t[1], s[1], 0.0)) == IGNORED
     assert rx.frame(0, spec.SYNC.can_id(ROBOT), host.sync()) == IGNORED
     assert rx.frame(0, *t) == ACCEPTED and rx.frame(0, *s) == ACCEPTED and rx.state.applied == 1
 
@@ -268,7 +320,7 @@ KINDS = (
         min_size=1,
         max_size=40,
     ),
-    window=st.integers(1, 255),
+    window=st.integers(1, secoc.MAX_WINDOW),
 )
 def test_c_and_python_take_the_same_decisions_in_authenticated_mode(ops, window):
     n = Node(window=window)
@@ -293,8 +345,9 @@ def test_c_and_python_take_the_same_decisions_in_authenticated_mode(ops, window)
             frames = [(spec.SYNC.can_id(ROBOT), n.host.sync())]
         elif kind == "boot":
             n.boot(jump)
-        elif kind == "jump":
-            n.host.fv += jump
+        elif kind == "jump":  # a step held back and sent late
+            frames = n.step()
+            dt += (jump % 120) * H
         elif kind == "poll":
             n.poll(n.now)
         elif kind == "status":
@@ -317,8 +370,9 @@ def _candidate(rng: random.Random, msg: spec.Message, counter: int) -> tuple[int
 
 def test_c_and_python_agree_on_over_100k_seeded_calls_with_candidates_and_injections():
     """Seeded random traffic (honest steps interleaved with injected thrust/servo candidates, forged
-    AUTH_CMDs, duplicates, replays of any earlier frame, STOP/RESET/SYNC, reboots, time jumps
-    including the 32-bit wrap, polls, status frames): C and Python equal after every call."""
+    AUTH_CMDs, duplicates, replays of any earlier frame, steps held back 1..300 periods,
+    STOP/RESET/SYNC, reboots, time jumps including the 32-bit wrap, polls, status frames): C and
+    Python equal after every call."""
     rng = random.Random(1919)
     n = Node()
     history: list[tuple[int, bytes]] = []
@@ -356,14 +410,14 @@ def test_c_and_python_agree_on_over_100k_seeded_calls_with_candidates_and_inject
             n.boot(rng.getrandbits(32))
             frames = []
         elif kind < 0.7:
-            n.host.fv += rng.choice((1, 2, 5, 50, 120, 300))
+            n.t_us += rng.choice((1, 2, 3, 5, 50, 120, 300)) * H  # the step was held back
             frames = frames[: rng.randint(0, 3)]
         elif kind < 0.8:
             frames = frames[:2]  # a step whose AUTH_CMD is lost
         else:
             frames = []
         dt = rng.choice((0, H, H, H, H, 2 * H, 3 * H, 5 * H, 13 * H, rng.getrandbits(32)))
-        n.now = (n.now + dt) & 0xFFFFFFFF
+        n.t_us += dt
         for i, (can_id, data) in enumerate(frames):
             n.frame((n.now + i * rng.choice((0, 0, 1, 500))) & 0xFFFFFFFF, can_id, data)
             calls += 1

@@ -21,7 +21,7 @@ from busr.numeric import make_backend
 from busr.params import ConfigError
 from busr.protocol import codec, spec
 from busr.protocol.keys import load_keys
-from busr.protocol.receiver import REJ_MAC, REJ_NOAUTH, RxConfig
+from busr.protocol.receiver import REJ_DELAYED, REJ_FRESH, REJ_MAC, REJ_NOAUTH, RxConfig
 from busr.scenario_files import load_scenario
 from busr.simulate import simulate
 from sil.protocol_c import CReceiver
@@ -142,7 +142,8 @@ def test_a_recorded_log_replayed_into_booted_or_reset_receivers_applies_nothing(
 
     fresh = booted()
     assert _replay(log, fresh) == 0
-    assert all(rx.state.count[REJ_MAC] == 100 + 1 for rx in fresh.values())  # every AUTH_CMD and the SYNC
+    refused = (REJ_MAC, REJ_FRESH, REJ_DELAYED)  # wrong nonce; or not the receiver's time
+    assert all(sum(rx.state.count[r] for r in refused) == 100 + 1 for rx in fresh.values())  # + the SYNC
     assert _replay(log, booted(), reset_at=400) == 0
 
 
@@ -328,7 +329,7 @@ def test_one_forged_sec_status_mid_stream_does_not_lock_a_robot_out(keyfile):
             ("fault", "rej_length", "rej_crc", "rej_counter", "rej_range", "rej_pair"), 0)}, 1, 0),
         codec.encode(spec.SEC_STATUS, {"flags": spec.SEC_AUTH, "nonce": 0x5EC0FFEE,
                                        "rej_mac": 0, "rej_noauth": 0}, 1, 0),
-        codec.encode(spec.SEC_TICK, {"tick": 10**6, "rej_fresh": 0, "applied": 0}, 1, 0),
+        codec.encode(spec.SEC_TICK, {"tick": 10**6, "rej_delayed": 0, "rej_fresh": 0, "applied": 0}, 1, 0),
         codec.encode(spec.SEC_MAC, {"mac": 0x123456789ABC}, 1, 0),
     ]  # fmt: skip
 

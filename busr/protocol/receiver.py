@@ -29,18 +29,27 @@ CANDIDATES servo frames of its counter (exact duplicates REPEATED, more PAIR); a
 (both busy: the slot opened first goes).  The AUTH_CMD of counter c tries slot c's pairs, thrust
 candidates in arrival order, for each the servo candidates in arrival order, skipping thrust frames
 older than the timeout, within MAC_PER_AUTH / MAC_PER_SLOT / MAC_PER_PERIOD CMACs; the first pair
-that verifies is applied.  Its freshness counter, rebuilt from the 8 bits it carries, must be
-1..window above the last accepted one in this session (else FRESH); no pair verifies: MAC (the slot
-keeps waiting).  After an applied step, slots no longer 1..max_delta ahead are emptied, and on
-every call slots without a thrust candidate younger than the timeout; a complete step emptied
+that verifies is applied.  Freshness is bounded in time: the host signs every message with the
+receiver's tick (50 Hz, since power-up) as it estimates it; the receiver rebuilds the value from
+the 8 bits an AUTH_CMD carries (4 for a RESET) as the one nearest its own tick, and refuses it if
+not above the last accepted one in this session (FRESH: a replay), more than ``window`` ticks
+behind the tick (DELAYED: held back and replayed; default 2, 40 ms) or more than EARLY_TICKS ahead
+(FRESH); no pair verifies: MAC (the slot keeps waiting).  The alive counter, bits 0..3 of the
+freshness, so advances with the periods, not the steps: after a host was silent for max_delta
+periods or more its next thrust frame is STALE until the watchdog expired (at most the timeout;
+the sequence check keeps replayed thrust frames out of the slots).  After an applied step, slots
+no longer 1..max_delta ahead are emptied, and on every call slots without a thrust candidate
+younger than the timeout; a complete step emptied
 without any AUTH_CMD counts as unauthenticated, one without a servo frame as dropped.  STOP is
-obeyed as before; a RESET needs its MAC (none: NOAUTH, wrong: MAC) and a fresh counter (its 4-bit
-counter, up to 15 ahead).  AUTH_SYNC with a valid MAC over the current nonce ends the session: no
-command verifies until the firmware gives the next nonce (``rx_session``), and the counter
-restarts.  Without a session (after boot, until the RNG answered) nothing verifies (FRESH).  In
-plain mode AUTH_CMD and AUTH_SYNC frames are ignored and the MAC field of a RESET is not looked at.
+obeyed as before; a RESET needs its MAC (none: NOAUTH, wrong: MAC) and a fresh counter (the same
+rule, its 4-bit counter).  AUTH_SYNC with a valid MAC over the current nonce ends the session: no
+command verifies until the firmware gives the next nonce (``rx_session``), whose freshness starts
+at the tick then (nothing signed for an earlier tick verifies).  Without a session (after boot,
+until the RNG answered) nothing verifies (FRESH).  In plain mode AUTH_CMD and AUTH_SYNC frames are
+ignored and the MAC field of a RESET is not looked at.
 The status report (``status_report``): STATUS, SEC_STATUS, SEC_TICK (the 50 Hz tick counted from
-``now_us``, FRESH rejects, pairs applied) and SEC_MAC over the three (``busr.protocol.report``).
+``now_us``, DELAYED and FRESH rejects, pairs applied) and SEC_MAC over the three
+(``busr.protocol.report``).
 """
 
 from __future__ import annotations
@@ -89,11 +98,12 @@ REJ_STALE = 5
 REJ_RANGE = 6
 REJ_PAIR = 7
 REJ_MAC = 8  # authenticated mode: the MAC does not match
-REJ_FRESH = 9  # authenticated mode: freshness not above the last one, beyond the window, no session
+REJ_FRESH = 9  # authenticated mode: freshness not above the last one, too far ahead, no session
 REJ_NOAUTH = 10  # authenticated mode: a RESET without a MAC
+REJ_DELAYED = 11  # authenticated mode: freshness more than ``window`` ticks behind the receiver's tick
 RESULT_NAMES = (
     *("ACCEPTED", "IGNORED", "LENGTH", "CRC", "REPEATED", "STALE", "RANGE", "PAIR"),
-    *("MAC", "FRESH", "NOAUTH"),
+    *("MAC", "FRESH", "NOAUTH", "DELAYED"),
 )
 N_RESULTS = len(RESULT_NAMES)
 
@@ -117,7 +127,7 @@ class RxConfig:
     timeout_us: int = DEFAULT_TIMEOUT_PERIODS * CONTROL_PERIOD_US
     max_delta: int = DEFAULT_MAX_DELTA
     key: bytes | None = field(default=None, repr=False)  # authenticated mode: the robot's AES-128 key
-    window: int = secoc.DEFAULT_WINDOW  # freshness steps a command may jump ahead
+    window: int = secoc.DEFAULT_WINDOW  # ticks a message's freshness may lie behind the receiver's tick
 
     @property
     def auth(self) -> bool:
@@ -126,8 +136,8 @@ class RxConfig:
     def __post_init__(self) -> None:
         if self.key is not None and len(self.key) != secoc.KEY_BYTES:
             raise ValueError(f"key: {len(self.key)} bytes, expected {secoc.KEY_BYTES}")
-        if not 1 <= self.window < 1 << 8:
-            raise ValueError(f"window: {self.window} outside 1..255")
+        if not 1 <= self.window <= secoc.MAX_WINDOW:
+            raise ValueError(f"window: {self.window} outside 1..{secoc.MAX_WINDOW}")
         if not 1 <= self.robot <= MAX_ROBOT:
             raise ValueError(f"robot: id {self.robot} outside 1..{MAX_ROBOT}")
         if not 1 <= self.timeout_us <= U32:
@@ -273,19 +283,33 @@ def check_timeout(st: RxState, cfg: RxConfig, now_us: int) -> None:
 
 
 def rx_session(st: RxState, nonce: int) -> None:
-    """A new session nonce (the firmware's RNG, at boot and after an accepted AUTH_SYNC)."""
+    """A new session nonce (the firmware's RNG, at boot and after an accepted AUTH_SYNC); the
+    freshness starts at the current tick (a message of this tick verifies)."""
     st.session = 1
     st.nonce = nonce & U32
-    st.fv_last = 0
+    st.fv_last = (st.tick - 1) & U32
     _clear_slots(st)
 
 
-def _fresh(st: RxState, low: int, bits: int, window: int) -> int | None:
-    """The full freshness counter of a message carrying ``low``, or None if it is not fresh."""
+def _signed(x: int) -> int:
+    x &= U32
+    return x - (1 << 32) if x >> 31 else x
+
+
+def _fresh(st: RxState, low: int, bits: int, window: int) -> tuple[int, int]:
+    """(full freshness value, ACCEPTED) of a message carrying its low ``bits`` bits ``low``: the
+    value nearest the receiver's tick ending in them; else (0, REJ_FRESH / REJ_DELAYED)."""
     if not st.session:
-        return None
-    c = secoc.reconstruct(st.fv_last, low, bits)
-    return c if c - st.fv_last <= window and c <= U32 else None
+        return 0, REJ_FRESH
+    c = secoc.nearest(st.tick, low, bits)
+    if _signed(c - st.fv_last) <= 0:
+        return 0, REJ_FRESH  # not above the last accepted: a replay
+    behind = _signed(st.tick - c)
+    if behind > window:
+        return 0, REJ_DELAYED  # sent more than ``window`` ticks ago: held back and replayed
+    if -behind > secoc.EARLY_TICKS:
+        return 0, REJ_FRESH
+    return c, ACCEPTED
 
 
 def _mac_ok(cfg: RxConfig, st: RxState, can_id: int, counter: int, payload: bytes, mac: int) -> bool:
@@ -337,9 +361,9 @@ def rx_frame(st: RxState, cfg: RxConfig, now_us: int, can_id: int, data: bytes) 
                 mac = raw_field(ESTOP.signal("mac"), u)
                 if mac == 0:
                     return _result(st, REJ_NOAUTH)
-                fv = _fresh(st, counter, 4, secoc.RESET_SPAN)
-                if fv is None:
-                    return _result(st, REJ_FRESH)
+                fv, r = _fresh(st, counter, 4, cfg.window)
+                if r != ACCEPTED:
+                    return _result(st, r)
                 if not _mac_ok(cfg, st, can_id, fv, bytes(data[1:2]), mac):
                     return _result(st, REJ_MAC)
                 st.fv_last = fv
@@ -454,9 +478,9 @@ def _on_auth(st: RxState, cfg: RxConfig, now_us: int, can_id: int, u: int, count
     s = _find_slot(st, counter)
     if s < 0 or st.slot_nsrv[s] == 0:
         return _result(st, REJ_PAIR)
-    fv = _fresh(st, counter | raw_field(AUTH.signal("fresh_hi"), u) << 4, 8, cfg.window)
-    if fv is None:
-        return _result(st, REJ_FRESH)
+    fv, r = _fresh(st, counter | raw_field(AUTH.signal("fresh_hi"), u) << 4, 8, cfg.window)
+    if r != ACCEPTED:
+        return _result(st, r)
     st.slot_tried[s] = 1
     if _age(now_us, st.mac_epoch_us) >= CONTROL_PERIOD_US:
         st.mac_epoch_us = now_us
@@ -525,7 +549,9 @@ def rx_status(st: RxState, cfg: RxConfig) -> bytes:
         "fault": st.fault,
         "rej_length": _sat8(st.count[REJ_LENGTH]),
         "rej_crc": _sat8(st.count[REJ_CRC]),
-        "rej_counter": _sat8(st.count[REJ_REPEATED] + st.count[REJ_STALE] + st.count[REJ_FRESH]),
+        "rej_counter": _sat8(
+            st.count[REJ_REPEATED] + st.count[REJ_STALE] + st.count[REJ_FRESH] + st.count[REJ_DELAYED]
+        ),
         "rej_range": _sat8(st.count[REJ_RANGE]),
         "rej_pair": _sat8(st.count[REJ_PAIR]),
     }
@@ -554,10 +580,11 @@ def rx_sec_status(st: RxState, cfg: RxConfig, extra_flags: int = 0) -> bytes:
 
 
 def rx_sec_tick(st: RxState, cfg: RxConfig) -> bytes:
-    """The SEC_TICK frame of the report whose SEC_STATUS was just made: the tick, FRESH rejects,
-    pairs applied (modulo 256)."""
+    """The SEC_TICK frame of the report whose SEC_STATUS was just made: DELAYED rejects (up to
+    15), the tick, FRESH rejects, pairs applied (modulo 256)."""
     raw = {
         "counter": (st.sec_counter - 1) & 0xF,
+        "rej_delayed": min(st.count[REJ_DELAYED], 15),
         "tick": st.tick,
         "rej_fresh": _sat8(st.count[REJ_FRESH]),
         "applied": st.applied & 0xFF,

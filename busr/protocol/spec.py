@@ -395,6 +395,14 @@ SEC_TICK = Message(
     "MCU",
     (
         *_e2e("alive counter = that of the SEC_STATUS of the same report"),
+        Signal(
+            "rej_delayed",
+            12,
+            4,
+            COUNT,
+            unit="frames",
+            comment="frames rejected: freshness more than the window behind the tick (saturates at 15)",
+        ),
         Signal("tick", 16, 32, COUNT, comment="the receiver's 50 Hz tick count since power-up (wraps)"),
         Signal(
             "rej_fresh",
@@ -402,7 +410,7 @@ SEC_TICK = Message(
             8,
             COUNT,
             unit="frames",
-            comment="frames rejected: freshness not above the last accepted, beyond the window, no session",
+            comment="frames rejected: freshness not above the last accepted, too far ahead, no session",
         ),
         Signal(
             "applied", 56, 8, COUNT, unit="pairs", comment="command pairs applied since power-up, modulo 256"

@@ -47,9 +47,15 @@ typedef struct {
     bus_t bus;
     uint8_t robot;
     uint8_t counter;
-    int have_nonce; /* authenticated: the MCU's session */
+    int have_nonce; /* authenticated: the MCU's session, from its latest verified status report */
     uint32_t nonce;
-    uint32_t fv;    /* freshness counter of the last authenticated message sent */
+    int have_fv;    /* a message was sent under this nonce */
+    uint32_t fv;    /* freshness of the last authenticated message sent */
+    uint32_t tick;  /* the MCU's tick in its latest verified report ... */
+    uint32_t since; /* ... and the control steps (pairs sent) since it arrived: the Jetson's clock */
+    uint8_t report[3u * BUSR_DLC]; /* the report's STATUS, SEC_STATUS, SEC_TICK frames so far */
+    unsigned have_report; /* bit i: frame i of the report received */
+    unsigned refused;     /* complete reports whose SEC_MAC did not verify */
 } io_t;
 
 #ifdef BUSR_AUTH
@@ -57,22 +63,74 @@ extern const uint8_t busr_robot_key[BUSR_KEY_BYTES]; /* busr_key.c, generated fr
 static busr_cmac_key_t key;
 #endif
 
-/* Takes the nonce of a SEC_STATUS frame; returns 1 if it is a new session (the counter restarts). */
+#ifdef BUSR_AUTH
+/* Collects the robot's status report (STATUS, SEC_STATUS, SEC_TICK, then SEC_MAC) and believes it
+ * only if SEC_MAC verifies with the key: then takes its tick (the freshness of the next commands
+ * follows it) and its nonce.  Returns 1 if the nonce is a new session's (nothing sent under it yet). */
 static int track_session(io_t *io, uint32_t id, const uint8_t data[BUSR_DLC])
 {
+    const uint32_t ids[3] = {busr_status_can_id(io->robot), busr_sec_status_can_id(io->robot),
+                             busr_sec_tick_can_id(io->robot)};
+    uint8_t want[BUSR_MAC_BYTES];
     busr_sec_status_t st;
-    if (id != busr_sec_status_can_id(io->robot) || data[0] != busr_e2e_crc(id, data)) {
+    busr_sec_tick_t tk;
+    if (data[0] != busr_e2e_crc(id, data)) {
         return 0;
     }
-    busr_sec_status_decode(data, &st);
+    for (unsigned i = 0; i < 3u; i++) {
+        if (id == ids[i]) {
+            memcpy(&io->report[i * BUSR_DLC], data, BUSR_DLC);
+            io->have_report |= 1u << i;
+            return 0;
+        }
+    }
+    if (id != busr_sec_mac_can_id(io->robot)) {
+        return 0;
+    }
+    unsigned complete = io->have_report == 7u;
+    io->have_report = 0u;
+    if (!complete) {
+        return 0;
+    }
+    busr_sec_status_decode(&io->report[BUSR_DLC], &st);
+    busr_sec_tick_decode(&io->report[2u * BUSR_DLC], &tk);
+    busr_secoc_mac(&key, id, st.nonce, tk.tick, io->report, sizeof io->report, want);
+    if (!busr_mac_equal(want, &data[2], BUSR_MAC_BYTES)) {
+        io->refused++;
+        return 0; /* not the robot's: forged or another key */
+    }
+    io->tick = tk.tick;
+    io->since = 0u;
     if ((st.flags & BUSR_SEC_NO_SESSION) != 0u || (io->have_nonce && st.nonce == io->nonce)) {
         return 0;
     }
     io->have_nonce = 1;
     io->nonce = st.nonce;
-    io->fv = 0u;
+    io->have_fv = 0;
     return 1;
 }
+
+/* The freshness of the next message: max(last + 1, the MCU's tick estimated now), the estimate
+ * being the latest verified report's tick plus the control steps since it arrived (one pair is
+ * sent per step of the 50 Hz loop). */
+static uint32_t next_fresh(const io_t *io)
+{
+    uint32_t est = io->tick + io->since;
+    uint32_t nxt = io->fv + 1u;
+    if (!io->have_fv || (uint32_t)(est - nxt) < 0x80000000u) {
+        return est;
+    }
+    return nxt;
+}
+#else
+static int track_session(io_t *io, uint32_t id, const uint8_t data[BUSR_DLC])
+{
+    (void)io;
+    (void)id;
+    (void)data;
+    return 0;
+}
+#endif
 
 #ifdef BUSR_AUTH
 static double seconds(void)
@@ -82,7 +140,7 @@ static double seconds(void)
     return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
 }
 
-/* Waits up to 1 s for the robot's next SEC_STATUS announcing a new session. */
+/* Waits up to 1 s for the robot's next verified status report announcing a new session. */
 static int wait_session(io_t *io)
 {
     double end = seconds() + 1.0;
@@ -143,7 +201,8 @@ static void send_commands(void *ctx, unsigned robot)
     uint8_t data[BUSR_DLC];
     uint8_t servo_data[BUSR_DLC];
 #ifdef BUSR_AUTH
-    io->counter = (uint8_t)((io->fv + 1u) % BUSR_COUNTER_MODULO); /* bits 0..3 of the freshness */
+    uint32_t fv = next_fresh(io);
+    io->counter = (uint8_t)(fv % BUSR_COUNTER_MODULO); /* bits 0..3 of the freshness */
 #endif
     (void)busr_thrust_cmd_encode(&t, io->robot, io->counter, data); /* returns the clip mask */
     bus_send(&io->bus, busr_thrust_cmd_can_id(io->robot), data);
@@ -151,7 +210,9 @@ static void send_commands(void *ctx, unsigned robot)
     bus_send(&io->bus, busr_servo_cmd_can_id(io->robot), servo_data);
 #ifdef BUSR_AUTH
     uint8_t auth[BUSR_DLC];
-    io->fv++;
+    io->fv = fv;
+    io->have_fv = 1;
+    io->since++;
     busr_auth_cmd_sign(&key, io->robot, io->nonce, io->fv, data, servo_data, auth);
     bus_send(&io->bus, busr_auth_cmd_can_id(io->robot), auth);
 #endif
@@ -226,7 +287,13 @@ int main(int argc, char **argv)
         uint8_t sync[BUSR_DLC];
         busr_auth_sync_t m = {0u};
         if (!wait_session(&io)) {
-            fprintf(stderr, "busr-jetson: no SEC_STATUS from robot %ld within 1 s (authenticated firmware?)\n", robot);
+            if (io.refused != 0u) {
+                fprintf(stderr, "busr-jetson: no status report of robot %ld verifies with its key: its firmware "
+                                "holds another key\n", robot);
+            } else {
+                fprintf(stderr, "busr-jetson: no status report from robot %ld within 1 s (authenticated "
+                                "firmware?)\n", robot);
+            }
             return 2;
         }
         old = io.nonce;

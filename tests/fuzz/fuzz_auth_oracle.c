@@ -5,9 +5,11 @@
  * busr_secoc_mac) and remembers each (nonce, freshness value, frames).  The fuzz input is a
  * script; byte 0 sets the robot and max_delta, then each op byte (low 3 bits: the op, the rest
  * its argument) is one of
- *   0 STEP   the host signs the next step; argument bits 0..2 deliver its thrust, servo and
- *            AUTH_CMD frames (a frame not delivered is held back for REPLAY), bits 3..4 skip
- *            freshness values (1 + skip above the last one signed); 2 bytes: the thrust values
+ *   0 STEP   the host signs the next step with the receiver's tick (as its verified report tells
+ *            it) less bits 3..4 of the argument (a host that signed it that many periods before
+ *            sending), and above the last one signed; argument bits 0..2 deliver its thrust, servo
+ *            and AUTH_CMD frames (a frame not delivered is held back for REPLAY); 2 bytes: the
+ *            thrust values
  *   1 REPLAY 1 byte: deliver a frame the host signed earlier, unchanged (record, which frame)
  *   2 FORGE  1 + 8 bytes: a frame of the attacker's (which id, its bytes; a valid E2E CRC)
  *   3 MUTATE 3 bytes: a recorded frame with one byte of 1..7 changed, its CRC made valid again
@@ -22,7 +24,9 @@
  *     only by a SYNC, that the host signed, byte for byte, for that state (a SYNC: its MAC; its
  *     alive counter is covered by nothing and means nothing);
  *   - replay: no signed step is applied twice, and the freshness value never goes back in a session;
- *   - delay: delay_ok() (the receiver's timing rule for an applied step);
+ *   - delay: delay_ok(): a step is applied at most `window` periods after the tick its freshness
+ *     names (a step held back and replayed later is never applied), from a thrust frame younger
+ *     than the watchdog timeout;
  *   - thrust while latched: the output is zero whenever the e-stop latch is set, and an accepted
  *     STOP always latches.
  */
@@ -80,14 +84,15 @@ static void check(int ok)
     }
 }
 
-/* The timing rule of an applied step, adapted here when the receiver's rules change.  Today
- * (docs/protocol.md, threat model): freshness is bounded in order, and a step applies only from a
- * thrust candidate younger than the watchdog timeout, so its thrust frame was delivered less than
- * timeout_us ago.  With freshness bounded in time by the session tick, check here that
- * now - (when the host signed the step) is within the documented tolerance. */
+/* The timing rule of an applied step (docs/protocol.md, threat model): it arrives at most `window`
+ * ticks after the tick its freshness names (the host signs with the receiver's tick), and it
+ * applies only from a thrust candidate younger than the watchdog timeout. */
 static int delay_ok(const world_t *w, const record_t *r)
 {
     unsigned k;
+    if ((int32_t)(w->st.tick - r->fv) > (int32_t)w->cfg.window) {
+        return 0; /* applied DELAYED-late */
+    }
     for (k = 0u; k < SEEN && k < w->nseen; k++) { /* the newest delivery of the step's thrust frame */
         const seen_t *s = &w->seen[(w->nseen - 1u - k) % SEEN];
         if (memcmp(s->frame, r->frame[0], BUSR_DLC) == 0) {
@@ -95,6 +100,15 @@ static int delay_ok(const world_t *w, const record_t *r)
         }
     }
     return 0;
+}
+
+/* The freshness of the host's next message: the receiver's tick now (what its verified status
+ * report and the host's clock tell the host) less `late` periods, and above the last one sent. */
+static uint32_t host_fresh(const world_t *w, uint32_t late)
+{
+    uint32_t tick = w->st.tick + (uint32_t)(w->now - w->st.tick_us) / BUSR_CONTROL_PERIOD_US;
+    uint32_t fv = tick - late;
+    return (int32_t)(fv - w->host_fv) > 0 ? fv : w->host_fv + 1u;
 }
 
 static void pack_thrust(uint32_t counter, uint32_t seed, uint8_t robot, uint8_t out[BUSR_DLC])
@@ -220,9 +234,9 @@ static void deliver(world_t *w, uint32_t id, const uint8_t frame[BUSR_DLC])
         r->applied = 1u;
         w->nonces++;
         busr_rx_session(st, 0x9E3779B9u * w->nonces + 1u); /* the firmware draws a new nonce */
-        w->host_fv = 0u;
+        w->host_fv = st->fv_last; /* nothing sent in the new session */
     } else if (session != 0u && st->nonce == nonce) {
-        check(st->fv_last >= fv_last); /* never back within a session */
+        check((int32_t)(st->fv_last - fv_last) >= 0); /* never back within a session */
     }
     if (id == busr_estop_can_id(w->cfg.robot) && res == BUSR_RX_ACCEPTED && (frame[1] >> 4) == BUSR_ESTOP_STOP) {
         check(st->estop == 1u);
@@ -244,14 +258,16 @@ static record_t *new_record(world_t *w, unsigned kind, uint32_t fv)
 
 static void host_step(world_t *w, uint8_t arg, uint32_t seed)
 {
-    uint32_t fv = w->host_fv + 1u + ((arg >> 3) & 3u);
-    record_t *r = new_record(w, KIND_STEP, fv);
+    uint32_t fv;
+    record_t *r;
     unsigned k;
+    w->now += BUSR_CONTROL_PERIOD_US;
+    fv = host_fresh(w, (arg >> 3) & 3u);
+    r = new_record(w, KIND_STEP, fv);
     w->host_fv = fv;
     pack_thrust(fv & 0xFu, seed, w->cfg.robot, r->frame[0]);
     pack_servo(fv & 0xFu, seed, w->cfg.robot, r->frame[1]);
     busr_auth_cmd_sign(&w->key, w->cfg.robot, w->st.nonce, fv, r->frame[0], r->frame[1], r->frame[2]);
-    w->now += BUSR_CONTROL_PERIOD_US;
     for (k = 0u; k < 3u; k++) {
         if (arg & (1u << k)) {
             deliver(w, frame_id(w, r, k), r->frame[k]);
@@ -261,7 +277,7 @@ static void host_step(world_t *w, uint8_t arg, uint32_t seed)
 
 static void host_reset(world_t *w, uint8_t arg)
 {
-    uint32_t fv = w->host_fv + 1u;
+    uint32_t fv = host_fresh(w, 0u);
     record_t *r = new_record(w, KIND_RESET, fv);
     busr_estop_raw_t e = {0u, 0u, 0u, 0u};
     w->host_fv = fv;
@@ -317,6 +333,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *in, size_t n)
     busr_rx_init(&w.st);
     w.nonces = 1u;
     busr_rx_session(&w.st, 0x9E3779B9u + 1u);
+    w.host_fv = w.st.fv_last;
     while (i < n) {
         uint8_t op = in[i++];
         uint8_t arg = (uint8_t)(op >> 3);

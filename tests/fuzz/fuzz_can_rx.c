@@ -6,8 +6,8 @@
  * dt: time step in units of 16 us; sel: bits 0..2 choose the CAN id (own thrust, servo, e-stop,
  * broadcast e-stop, another robot's frame, status, two raw ids), bit 6 instead the AUTH_CMD (bit
  * 7: AUTH_SYNC), bit 3 asks for a valid CRC (so the counter, range and pairing logic is reached)
- * and, in authenticated mode, a valid MAC for an AUTH_CMD, a RESET or a SYNC (freshness counter
- * fv_last + 1 + dt_lo % 4), bit 4 polls the watchdog, bit 5 makes the status frames.  A node
+ * and, in authenticated mode, a valid MAC for an AUTH_CMD, a RESET or a SYNC (freshness: the
+ * receiver's tick at the frame's time less dt_lo % 4 periods, and above fv_last), bit 4 polls the watchdog, bit 5 makes the status frames.  A node
  * without a session gets a nonce from the record.  Each frame is copied into a buffer of exactly
  * len bytes, so any read past the frame is an ASan finding.  Invariants are checked after every
  * call; a violation aborts.  E-stop rule: an accepted STOP always latches and records its
@@ -70,10 +70,14 @@ static void check_state(const busr_rx_state_t *st)
 }
 
 /* A valid MAC (and CRC) for an authenticated frame, as the host would send it. */
-static void sign(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t id, uint8_t *frame,
-                 uint32_t ahead)
+static void sign(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now, uint32_t id,
+                 uint8_t *frame, uint32_t late)
 {
-    uint32_t fv = st->fv_last + 1u + ahead;
+    uint32_t tick = st->tick + (uint32_t)(now - st->tick_us) / BUSR_CONTROL_PERIOD_US;
+    uint32_t fv = tick - late; /* sent `late` periods ago (beyond the window: DELAYED) */
+    if ((int32_t)(fv - st->fv_last) <= 0) {
+        fv = st->fv_last + 1u; /* the host's rule: above the last one */
+    }
     if (id == busr_auth_cmd_can_id(cfg->robot)) {
         /* the first candidate pair of the step's slot (or of slot 0): what the host sent */
         unsigned k = (st->slot_valid[1] != 0u && st->slot_counter[1] == (fv & 0xFu)) ? 1u : 0u;
@@ -127,7 +131,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *in, size_t n)
         if (cfg.key != NULL && st.session == 0u) {
             busr_rx_session(&st, (uint32_t)rec[0] | ((uint32_t)rec[2] << 8) | ((uint32_t)n << 16));
             nonce = st.nonce;
-            fv_last = 0u;
+            fv_last = st.fv_last;
         }
         if (len > n - i) {
             len = n - i;
@@ -141,7 +145,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *in, size_t n)
         if ((sel & 0x08u) && len == BUSR_DLC) {
             frame[0] = busr_e2e_crc(id, frame);
             if (cfg.key != NULL && st.session != 0u) {
-                sign(&st, &cfg, id, frame, rec[0] % 4u);
+                sign(&st, &cfg, now, id, frame, rec[0] % 4u);
             }
         }
         if (len == BUSR_DLC) {
@@ -158,14 +162,17 @@ int LLVMFuzzerTestOneInput(const uint8_t *in, size_t n)
         if (was_latched != 0u && st.estop == 0u) {
             uint32_t d = (counter - old_stop_counter) & (BUSR_COUNTER_MODULO - 1u);
             check(is_estop && r == BUSR_RX_ACCEPTED && action == BUSR_ESTOP_RESET);
-            check(cfg.key != NULL ? st.fv_last > fv_last : (d >= 1u && d <= cfg.max_delta));
+            check(cfg.key != NULL ? (int32_t)(st.fv_last - fv_last) > 0 : (d >= 1u && d <= cfg.max_delta));
         }
         if (cfg.key != NULL) {
             if (st.applied != applied) {
-                check(id == busr_auth_cmd_can_id(cfg.robot) && r == BUSR_RX_ACCEPTED && st.fv_last > fv_last);
+                check(id == busr_auth_cmd_can_id(cfg.robot) && r == BUSR_RX_ACCEPTED
+                      && (int32_t)(st.fv_last - fv_last) > 0);
+                /* applied within the window of the tick its freshness names */
+                check((int32_t)(st.tick - st.fv_last) <= (int32_t)cfg.window);
             }
             if (st.session != 0u && st.nonce == nonce) {
-                check(st.fv_last >= fv_last); /* never back within a session */
+                check((int32_t)(st.fv_last - fv_last) >= 0); /* never back within a session */
             }
         } else {
             check(st.session == 0u && st.slot_valid[0] == 0u && st.slot_valid[1] == 0u);

@@ -647,6 +647,7 @@ void busr_sec_tick_pack(const busr_sec_tick_raw_t *raw, uint8_t data[BUSR_DLC])
     uint64_t u = 0u;
     u |= (uint64_t)((uint32_t)raw->crc & 0xFFu) << 0;
     u |= (uint64_t)((uint32_t)raw->counter & 0xFu) << 8;
+    u |= (uint64_t)((uint32_t)raw->rej_delayed & 0xFu) << 12;
     u |= (uint64_t)((uint32_t)raw->tick & 0xFFFFFFFFu) << 16;
     u |= (uint64_t)((uint32_t)raw->rej_fresh & 0xFFu) << 48;
     u |= (uint64_t)((uint32_t)raw->applied & 0xFFu) << 56;
@@ -658,6 +659,7 @@ void busr_sec_tick_unpack(const uint8_t data[BUSR_DLC], busr_sec_tick_raw_t *raw
     uint64_t u = busr_frame_u64(data);
     raw->crc = field_u(u, 0u, 0xFFu);
     raw->counter = field_u(u, 8u, 0xFu);
+    raw->rej_delayed = field_u(u, 12u, 0xFu);
     raw->tick = field_u(u, 16u, 0xFFFFFFFFu);
     raw->rej_fresh = field_u(u, 48u, 0xFFu);
     raw->applied = field_u(u, 56u, 0xFFu);
@@ -669,9 +671,10 @@ uint32_t busr_sec_tick_encode(const busr_sec_tick_t *msg, uint8_t robot, uint8_t
     uint32_t clipped = 0u;
     raw.crc = 0u;
     raw.counter = counter & 0xFu;
-    raw.tick = clamp_u(msg->tick, BUSR_SEC_TICK_TICK_RAW_MIN, BUSR_SEC_TICK_TICK_RAW_MAX, 0x1u, &clipped);
-    raw.rej_fresh = clamp_u(msg->rej_fresh, BUSR_SEC_TICK_REJ_FRESH_RAW_MIN, BUSR_SEC_TICK_REJ_FRESH_RAW_MAX, 0x2u, &clipped);
-    raw.applied = clamp_u(msg->applied, BUSR_SEC_TICK_APPLIED_RAW_MIN, BUSR_SEC_TICK_APPLIED_RAW_MAX, 0x4u, &clipped);
+    raw.rej_delayed = clamp_u(msg->rej_delayed, BUSR_SEC_TICK_REJ_DELAYED_RAW_MIN, BUSR_SEC_TICK_REJ_DELAYED_RAW_MAX, 0x1u, &clipped);
+    raw.tick = clamp_u(msg->tick, BUSR_SEC_TICK_TICK_RAW_MIN, BUSR_SEC_TICK_TICK_RAW_MAX, 0x2u, &clipped);
+    raw.rej_fresh = clamp_u(msg->rej_fresh, BUSR_SEC_TICK_REJ_FRESH_RAW_MIN, BUSR_SEC_TICK_REJ_FRESH_RAW_MAX, 0x4u, &clipped);
+    raw.applied = clamp_u(msg->applied, BUSR_SEC_TICK_APPLIED_RAW_MIN, BUSR_SEC_TICK_APPLIED_RAW_MAX, 0x8u, &clipped);
     busr_sec_tick_pack(&raw, data);
     data[0] = busr_e2e_crc(busr_sec_tick_can_id(robot), data);
     return clipped;
@@ -681,6 +684,7 @@ void busr_sec_tick_decode(const uint8_t data[BUSR_DLC], busr_sec_tick_t *msg)
 {
     busr_sec_tick_raw_t raw;
     busr_sec_tick_unpack(data, &raw);
+    msg->rej_delayed = raw.rej_delayed;
     msg->tick = raw.tick;
     msg->rej_fresh = raw.rej_fresh;
     msg->applied = raw.applied;
@@ -690,9 +694,6 @@ int busr_sec_tick_in_range(const uint8_t data[BUSR_DLC])
 {
     busr_sec_tick_raw_t raw;
     int ok = 1;
-    if ((busr_frame_u64(data) & UINT64_C(0x000000000000F000)) != 0u) {
-        ok = 0;
-    }
     busr_sec_tick_unpack(data, &raw);
     return ok;
 }

@@ -339,7 +339,9 @@ int busr_sec_status_in_range(const uint8_t data[BUSR_DLC]);
 
 /* ---- SEC_TICK: base id 0x720u. Authenticated mode: the MCU's tick (the freshness of its status report) and freshness rejects. */
 #define BUSR_SEC_TICK_BASE_ID 0x720u
-#define BUSR_SEC_TICK_N_VALUES 3u
+#define BUSR_SEC_TICK_N_VALUES 4u
+#define BUSR_SEC_TICK_REJ_DELAYED_RAW_MIN 0u
+#define BUSR_SEC_TICK_REJ_DELAYED_RAW_MAX 15u /* 0..15 frames */
 #define BUSR_SEC_TICK_TICK_RAW_MIN 0u
 #define BUSR_SEC_TICK_TICK_RAW_MAX 4294967295u /* 0..4.29497e+09 */
 #define BUSR_SEC_TICK_REJ_FRESH_RAW_MIN 0u
@@ -351,6 +353,7 @@ int busr_sec_status_in_range(const uint8_t data[BUSR_DLC]);
 typedef struct {
     uint32_t crc; /* bits 0..7 */
     uint32_t counter; /* bits 8..11 */
+    uint32_t rej_delayed; /* bits 12..15 */
     uint32_t tick; /* bits 16..47 */
     uint32_t rej_fresh; /* bits 48..55 */
     uint32_t applied; /* bits 56..63 */
@@ -358,6 +361,7 @@ typedef struct {
 
 /* user values: physical units for quantities, integers otherwise */
 typedef struct {
+    uint32_t rej_delayed;
     uint32_t tick;
     uint32_t rej_fresh;
     uint32_t applied;
@@ -405,8 +409,9 @@ int busr_sec_mac_in_range(const uint8_t data[BUSR_DLC]);
 #define BUSR_KEY_BYTES 16u
 #define BUSR_MAC_BYTES 6u /* the CMAC truncated to its first bytes */
 #define BUSR_FRESH_BITS 8u
-#define BUSR_DEFAULT_WINDOW 100u
-#define BUSR_RESET_SPAN 15u
+#define BUSR_DEFAULT_WINDOW 2u
+#define BUSR_MAX_WINDOW 7u
+#define BUSR_FRESH_EARLY 3u
 #define BUSR_SEC_AUTH 1u
 #define BUSR_SEC_NO_SESSION 2u
 #define BUSR_SEC_WEAK_NONCE 4u
@@ -442,9 +447,10 @@ typedef enum {
     BUSR_RX_PAIR = 7,
     BUSR_RX_MAC = 8,
     BUSR_RX_FRESH = 9,
-    BUSR_RX_NOAUTH = 10
+    BUSR_RX_NOAUTH = 10,
+    BUSR_RX_DELAYED = 11
 } busr_rx_result_t;
-#define BUSR_RX_N_RESULTS 11u
+#define BUSR_RX_N_RESULTS 12u
 /* authenticated mode: steps waiting at once, thrust and servo candidates of each, CMAC caps */
 #define BUSR_RX_SLOTS 2u
 #define BUSR_RX_CANDIDATES 2u
@@ -458,7 +464,7 @@ typedef struct {
     uint32_t timeout_us; /* watchdog: no valid command pair for this long zeroes the thrust */
     uint8_t max_delta;   /* largest accepted counter step (1 + lost steps), 1..15 */
     const busr_cmac_key_t *key; /* authenticated mode: the robot's key; NULL: plain E2E mode */
-    uint8_t window;      /* authenticated mode: freshness steps a command may jump ahead, 1..255 */
+    uint8_t window;      /* authenticated mode: ticks a message may arrive after the tick it names, 1..7 */
 } busr_rx_config_t;
 
 typedef struct {

@@ -201,26 +201,37 @@ void busr_rx_session(busr_rx_state_t *st, uint32_t nonce)
 {
     st->session = 1u;
     st->nonce = nonce;
-    st->fv_last = 0u;
+    st->fv_last = st->tick - 1u; /* a message of the current tick verifies, none before */
     clear_slots(st);
 }
 
-/* The full freshness counter of a message carrying its low `bits` bits (the smallest counter
- * above fv_last ending in them); 0 if there is no session or it is more than `window` ahead. */
-static uint32_t fresh(const busr_rx_state_t *st, uint32_t low, unsigned bits, uint32_t window)
+/* The full freshness value of a message carrying its low `bits` bits: the value nearest the
+ * receiver's tick ending in them (-2^(bits-1)+1 .. 2^(bits-1) ahead, modulo 2^32).  *fv gets it and
+ * the result is ACCEPTED; not above fv_last or more than BUSR_FRESH_EARLY ahead (or no session):
+ * FRESH; more than `window` ticks behind: DELAYED. */
+static busr_rx_result_t fresh(const busr_rx_state_t *st, uint32_t low, unsigned bits, uint32_t window,
+                              uint32_t *fv)
 {
     uint32_t span = 1u << bits;
-    uint32_t c = (st->fv_last & ~(span - 1u)) | (low & (span - 1u));
+    uint32_t d = (low - st->tick) & (span - 1u);
+    uint32_t late = d > (span >> 1) ? span - d : 0u;  /* ticks behind the receiver's tick */
+    uint32_t early = d > (span >> 1) ? 0u : d;        /* ticks ahead of it */
+    uint32_t c = st->tick - late + early;
+    *fv = 0u;
     if (st->session == 0u) {
-        return 0u;
+        return BUSR_RX_FRESH;
     }
-    if (c <= st->fv_last) {
-        if (c > UINT32_MAX - span) {
-            return 0u; /* the counter would wrap: the session is used up (a SYNC renews it) */
-        }
-        c += span;
+    if ((uint32_t)(c - st->fv_last) == 0u || (uint32_t)(c - st->fv_last) >= 0x80000000u) {
+        return BUSR_RX_FRESH; /* not above the last accepted: a replay */
     }
-    return c - st->fv_last <= window ? c : 0u;
+    if (late > window) {
+        return BUSR_RX_DELAYED; /* sent more than `window` ticks ago: held back and replayed */
+    }
+    if (early > BUSR_FRESH_EARLY) {
+        return BUSR_RX_FRESH;
+    }
+    *fv = c;
+    return BUSR_RX_ACCEPTED;
 }
 
 static int mac_ok(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t can_id, uint32_t fv,
@@ -248,12 +259,14 @@ static busr_rx_result_t on_estop(busr_rx_state_t *st, const busr_rx_config_t *cf
             return result(st, BUSR_RX_REPEATED); /* nothing to release */
         }
         if (cfg->key != NULL) { /* authenticated: MAC over byte 1, freshness from the counter */
-            uint32_t fv = fresh(st, raw.counter, 4u, BUSR_RESET_SPAN);
+            uint32_t fv;
+            busr_rx_result_t r;
             if (raw.mac == 0u) {
                 return result(st, BUSR_RX_NOAUTH);
             }
-            if (fv == 0u) {
-                return result(st, BUSR_RX_FRESH);
+            r = fresh(st, raw.counter, 4u, cfg->window, &fv);
+            if (r != BUSR_RX_ACCEPTED) {
+                return result(st, r);
             }
             if (!mac_ok(st, cfg, can_id, fv, &data[1], 1u, &data[2])) {
                 return result(st, BUSR_RX_MAC);
@@ -281,6 +294,7 @@ static busr_rx_result_t on_auth(busr_rx_state_t *st, const busr_rx_config_t *cfg
 {
     busr_auth_cmd_raw_t raw;
     uint32_t fv;
+    busr_rx_result_t r;
     unsigned i, j, k;
     int found;
     busr_auth_cmd_unpack(data, &raw);
@@ -288,9 +302,9 @@ static busr_rx_result_t on_auth(busr_rx_state_t *st, const busr_rx_config_t *cfg
     if (found < 0 || st->slot_nsrv[found] == 0u) {
         return result(st, BUSR_RX_PAIR);
     }
-    fv = fresh(st, raw.counter | (raw.fresh_hi << 4), BUSR_FRESH_BITS, cfg->window);
-    if (fv == 0u) {
-        return result(st, BUSR_RX_FRESH);
+    r = fresh(st, raw.counter | (raw.fresh_hi << 4), BUSR_FRESH_BITS, cfg->window, &fv);
+    if (r != BUSR_RX_ACCEPTED) {
+        return result(st, r);
     }
     k = (unsigned)found;
     st->slot_tried[k] = 1u;
@@ -562,8 +576,9 @@ void busr_rx_status(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint8_t da
     raw.fault = st->fault;
     raw.rej_length = sat8(st->count[BUSR_RX_LENGTH]);
     raw.rej_crc = sat8(st->count[BUSR_RX_CRC]);
-    raw.rej_counter = sat8(sat8(sat8(st->count[BUSR_RX_REPEATED]) + sat8(st->count[BUSR_RX_STALE]))
-                           + sat8(st->count[BUSR_RX_FRESH]));
+    raw.rej_counter = sat8(sat8(sat8(sat8(st->count[BUSR_RX_REPEATED]) + sat8(st->count[BUSR_RX_STALE]))
+                                + sat8(st->count[BUSR_RX_FRESH]))
+                           + sat8(st->count[BUSR_RX_DELAYED]));
     raw.rej_range = sat8(st->count[BUSR_RX_RANGE]);
     raw.rej_pair = sat8(st->count[BUSR_RX_PAIR]);
     busr_status_pack(&raw, data);
@@ -593,6 +608,7 @@ void busr_rx_sec_tick(const busr_rx_state_t *st, const busr_rx_config_t *cfg, ui
     busr_sec_tick_raw_t raw;
     raw.crc = 0u;
     raw.counter = (uint8_t)((st->sec_counter - 1u) & 0xFu);
+    raw.rej_delayed = (uint8_t)(st->count[BUSR_RX_DELAYED] < 15u ? st->count[BUSR_RX_DELAYED] : 15u);
     raw.tick = st->tick;
     raw.rej_fresh = sat8(st->count[BUSR_RX_FRESH]);
     raw.applied = st->applied & 0xFFu;
