@@ -121,6 +121,9 @@ def _statuses(stream: SocketStream, d: Deframer, seconds: float) -> list[tuple[i
     return out
 
 
+EARLY_S = secoc.EARLY_TICKS * spec.CONTROL_PERIOD_US * 1e-6
+
+
 def measure(plain: bool, steps: int, tmp: Path) -> dict:
     name = "plain" if plain else "authenticated"
     fw = build_firmware("stm32f407", "f32", tmp / name, plain=plain, bench_weak_nonce=not plain)  # no RNG
@@ -155,7 +158,10 @@ def measure(plain: bool, steps: int, tmp: Path) -> dict:
                 break
         with monitor_logging(sock):
             for k in range(1, steps + 1):
-                now = time.monotonic()
+                # signed for the tick 3 periods ahead (the receiver's early margin): under
+                # -singlestep with the log the node takes tens of ms to reach a frame, and a step
+                # must arrive within the window (2 ticks) of the tick it names
+                now = time.monotonic() + EARLY_S
                 c = host.counter_of_next(now) if host else k % 16
                 t = codec.encode(
                     spec.THRUST, {f"thrust_{i + 1}": 1.0 + 0.1 * i for i in range(4)}, ROBOT, c

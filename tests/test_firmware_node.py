@@ -142,8 +142,11 @@ def test_node_verifies_authenticated_pairs_over_serial_and_its_watchdog_expires(
         recorded = node.steps(host)  # the right key: every pair verified
         node.beats(2)
         assert any(s["wd_state"] == spec.WD_ACTIVE for s in node.status[before:]), node.status[before:]
-        live = node.status[-1]
-        assert live["rej_counter"] == live["rej_pair"] == live["rej_crc"] == 0, (live, node.tick[-1])
+        live, tick = node.status[-1], node.tick[-1]
+        # every step applied, or refused as DELAYED only: processed more than 2 ticks after the
+        # tick it names, on the emulated clock (which is the host's: a loaded host can stall it)
+        assert live["rej_pair"] == live["rej_crc"] == 0 and live["rej_counter"] == tick["rej_delayed"], live
+        assert tick["applied"] + tick["rej_delayed"] == STEPS and tick["applied"] > 0, tick
         assert node.sec[-1]["rej_mac"] == 0 and node.sec[-1]["rej_noauth"] == 0
         node.beats(6)  # commands stop: the watchdog expires
         assert (

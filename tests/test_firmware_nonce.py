@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 from pil_support import firmware
-from test_firmware_node import ROBOT, Node
+from test_firmware_node import ROBOT, Node, booted
 
 from busr.protocol import secoc, spec
 from busr.protocol.keys import load_keys
@@ -50,9 +50,11 @@ def _first_sec(node: Node, timeout: float = 10.0) -> dict:
 
 
 def _record(fw, tmp: Path) -> tuple[bytes, bytes, int]:
-    """On a bench boot: an AUTH_SYNC and then 10 authenticated steps that the node applied."""
+    """On a bench boot: an AUTH_SYNC and then 10 authenticated steps that the node applied.  The
+    boot follows the host's clock (no -icount): under -icount with sleep=off the node's clock runs
+    at its own pace, and a step must arrive within 2 ticks (40 ms) of the tick it names."""
     key = load_keys(fw.key_file).for_robot(ROBOT)
-    with cold_boot(fw, tmp, "record") as node:
+    with booted(fw, tmp, "record") as node:
         first = _first_sec(node)
         host = secoc.HostSession(key, ROBOT)
         host.adopt(first["nonce"])
