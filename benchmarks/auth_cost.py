@@ -4,7 +4,8 @@ load per robot at 50 Hz on 500 kbit/s, counted bit for bit on the frames a strea
 
 Instructions: QEMU with ``-singlestep -d exec,nochain`` logs every instruction executed; logging
 is switched on through its monitor after boot, then steps go to the node over its serial link
-(each written at once, the next after the node's next status frame), and every instruction
+(each written at once, the next after the node's next status frame, authenticated after its
+next two, with the freshness explained above ``measure``), and every instruction
 between the firmware's ``rx_mark_begin`` and ``rx_mark_end`` around ``busr_rx_frame`` (outside
 the caller) is counted: a step is its THRUST_CMD + SERVO_CMD (+ AUTH_CMD) frames.
 
@@ -121,7 +122,11 @@ def _statuses(stream: SocketStream, d: Deframer, seconds: float) -> list[tuple[i
     return out
 
 
-EARLY_S = secoc.EARLY_TICKS * spec.CONTROL_PERIOD_US * 1e-6
+# The freshness of the benchmark's steps.  Under -singlestep with the instruction log the node
+# sends its status report long after it made it (the UART under the log is slow), so a report's
+# tick is far behind on arrival; but the node's emulated clock is the host's (no -icount) and its
+# tick counts from its SysTick start, so the periods since QEMU started bound it from above, less
+# the boot (a few ms, within the receiver's early margin of 3 ticks).  Each step names that bound.
 
 
 def measure(plain: bool, steps: int, tmp: Path) -> dict:
@@ -131,6 +136,7 @@ def measure(plain: bool, steps: int, tmp: Path) -> dict:
     log, sock = tmp / f"exec-{name}.log", tmp / f"monitor-{name}.sock"
     port = free_port()
     extra = ("-singlestep", "-D", str(log), "-monitor", f"unix:{sock},server=on,wait=off")
+    started = time.monotonic()  # the node's emulated clock is the host's, from here
     proc = subprocess.Popen(
         qemu_command(fw, port, extra, image="fw"), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
@@ -149,19 +155,11 @@ def measure(plain: bool, steps: int, tmp: Path) -> dict:
             if not sec:
                 raise RuntimeError("the authenticated node sent no SEC_STATUS within 30 s")
             host.adopt(int(sec[-1]["nonce"]))
-        tick_id = spec.SEC_TICK.can_id(ROBOT)
-        end = time.monotonic() + 30.0
-        while host and time.monotonic() < end:  # the node's tick, from its next report, as it arrives
-            got = [x for i, x in _statuses(stream, d, 0.01) if i == tick_id]
-            if got:  # (the node image's emulated clock is the host's)
-                host.clock(int(codec.decode(spec.SEC_TICK, got[-1])["tick"]), time.monotonic())
-                break
+        if host:  # the node's tick is at most the periods since QEMU started (see EARLY_S)
+            host.clock(0, started)
         with monitor_logging(sock):
             for k in range(1, steps + 1):
-                # signed for the tick 3 periods ahead (the receiver's early margin): under
-                # -singlestep with the log the node takes tens of ms to reach a frame, and a step
-                # must arrive within the window (2 ticks) of the tick it names
-                now = time.monotonic() + EARLY_S
+                now = time.monotonic()
                 c = host.counter_of_next(now) if host else k % 16
                 t = codec.encode(
                     spec.THRUST, {f"thrust_{i + 1}": 1.0 + 0.1 * i for i in range(4)}, ROBOT, c
@@ -172,12 +170,11 @@ def measure(plain: bool, steps: int, tmp: Path) -> dict:
                     wire += frame_packet(spec.AUTH.can_id(ROBOT), host.auth(t, s, now))
                 stream.send(wire)
                 end = time.monotonic() + 1.0
-                while True:
+                heard = 0  # two status frames (200 ms) before the next step: its alive counter, the
+                while True:  # tick's low bits, may then jump any amount (the watchdog expired)
                     got = _statuses(stream, d, 0.01)
-                    for tick in (int(codec.decode(spec.SEC_TICK, x)["tick"]) for i, x in got if i == tick_id):
-                        if host:
-                            host.clock(tick, time.monotonic())
-                    if any(i == spec.STATUS.can_id(ROBOT) for i, _ in got) or time.monotonic() > end:
+                    heard += sum(1 for i, _ in got if i == spec.STATUS.can_id(ROBOT))
+                    if heard >= (2 if host else 1) or time.monotonic() > end:
                         break
         stream.close()
     finally:
