@@ -54,6 +54,7 @@ WD_NAMES = STATUS.signal("wd_state").choices
 
 
 BEFORE, DURING, AFTER = "before", "during", "after"
+BASELINE_PERIODS = 3  # status periods listened to before the first step, until every line spoke
 
 
 @dataclass
@@ -201,9 +202,20 @@ class SerialActuators:
         try:
             for opts in lines:
                 self.lines.append(SerialLink(opts))
+            self._baseline()
         except BaseException:
             self.close()
             raise
+
+    def _baseline(self) -> None:
+        """Hear every line's node once before the first command goes out: the reject counters'
+        growth then counts every frame of the stream (a fast line can bring a node a dozen steps,
+        and their rejects, before the status frame it sends next).  A line that says nothing within
+        ``BASELINE_PERIODS`` status periods starts without one."""
+        end = time.monotonic() + BASELINE_PERIODS * STATUS_PERIOD_US * 1e-6
+        ports = {link.opts.port for link in self.lines}
+        while time.monotonic() < end and {d.port for d in self.devices.values()} < ports:
+            self._read(BEFORE, timeout=0.01)
 
     def apply(self, k: int, t: float, outputs: list[RobotOutputs]) -> tuple[np.ndarray, np.ndarray]:
         now_us = k * self.period_us

@@ -139,18 +139,20 @@ def test_streaming_straight_over_serial_to_the_node_on_qemu(fw, tmp_path: Path) 
 
 def test_a_stream_whose_pairs_the_node_rejects_exits_1_saying_how_many(fw, tmp_path, monkeypatch, capsys):
     """14 of robot 1's servo frames reach the node with a flipped bit (its E2E CRC-8 fails; the
-    host's local model saw them intact): the node's status frames say so and the stream exits 1."""
+    host's local model saw them intact): the node's status frames say so and the stream exits 1.
+    The last corrupted frame is at step 140 of 300: the node's cumulative reject count is in its
+    status frames long before the stream ends, whatever backlog a starved QEMU still holds then."""
     corrupt_servo_frames(monkeypatch, robot=ROBOT, every=10, count=14)
     with QemuNode(fw, tmp_path) as q:
         out = tmp_path / "stream.json"
-        argv = ["bus", "stream", "--config", short_straight(tmp_path, 3.0), "--serial", f"{ROBOT}={q.pty}"]
+        argv = ["bus", "stream", "--config", short_straight(tmp_path, 6.0), "--serial", f"{ROBOT}={q.pty}"]
         assert main([*argv, "--json", str(out), "--no-compare"]) == 1
         err = capsys.readouterr().err
         (problem,) = json.loads(out.read_text())["problems"]
         assert f"busr: bus stream: {problem}" in err.splitlines()
-        assert_says_14_crc_rejects(problem, q.pty, 150)
+        assert_says_14_crc_rejects(problem, q.pty, 300)
         st = q.rx_state()  # what the node holds: the 14 pairs not applied (more if the host paused)
-        assert st.count[REJ_CRC] == 14 and st.applied <= 150 - 14
+        assert st.count[REJ_CRC] == 14 and st.applied <= 300 - 14
 
 
 def test_an_estop_over_serial_zeroes_the_nodes_outputs_while_commands_go_on(fw, tmp_path: Path) -> None:
