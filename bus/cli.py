@@ -256,10 +256,10 @@ def _check_range(kind: str, values: list[float], sig) -> None:
 def run_send(args: argparse.Namespace) -> int:
     from bus.auth_link import live_session
     from bus.can_bus import command_frames, describe, frame
-    from bus.confirm import confirm
+    from bus.confirm import PairApplied, confirm
     from bus.confirm import describe as said
     from bus.realtime import Pacer
-    from busr.protocol.spec import AUTH, WD_ACTIVE
+    from busr.protocol.spec import AUTH
 
     robot = _robot(args.robot)
     counter = _counter(args.counter)
@@ -276,6 +276,9 @@ def run_send(args: argparse.Namespace) -> int:
             else None
         )
         session = live.session if live else None
+        applied = PairApplied()
+        if not live:
+            applied.baseline(link, robot)
         for k in range(args.repeat):
             pacer.wait(k)
             now = time.monotonic()
@@ -293,7 +296,7 @@ def run_send(args: argparse.Namespace) -> int:
             before = live.report.applied
             ok, heard = confirm(link, robot, lambda h: h.report.applied != before, live.check)
         else:
-            ok, heard = confirm(link, robot, lambda h: int(h.status["wd_state"]) == WD_ACTIVE)
+            ok, heard = confirm(link, robot, applied)
     if not ok:
         why = f"its status: {said(heard)}" if heard else "no status from it"
         print(f"busr: robot {robot} did not apply the pair within 1 s ({why})", file=sys.stderr)
