@@ -67,11 +67,12 @@ SLOW_MODULES = {
     "test_reference_scenarios.py",
 }
 SLOW_TESTS = {
-    # 20 s or more of CPU each on an idle machine (full scenarios, real streams, clusters)
+    # 10 s or more of CPU each (full scenarios, real streams, clusters; --durations-cpu)
     "test_comms.py::test_comms_with_its_defaults_is_bit_identical_to_ideal_links",
     "test_comms.py::test_the_naive_method_lags_by_the_delay_and_the_compensated_one_holds_the_formation",
     "test_comms.py::test_bursty_loss_with_half_a_second_latency",
     "test_comms.py::test_robot_3_deaf_for_10_s_recovers_within_10_s",
+    "test_comms.py::test_the_sweep_writes_its_json_and_figures_into_a_new_folder",
     "test_cli_sim.py::test_json_has_the_documented_fields",
     "test_cli_sim.py::test_straight_beats_table3",
     "test_cli_sim.py::test_report_prints_tables",
