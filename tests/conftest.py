@@ -55,6 +55,7 @@ def pytest_configure(config: pytest.Config) -> None:
 SLOW_MODULES = {
     # QEMU boots, cross builds, CMake projects, libFuzzer, full 60 s scenarios per fixture
     "test_pil_runs.py",
+    "test_pil_elf.py",
     "test_firmware_build.py",
     "test_firmware_export.py",
     "test_firmware_jetson_auth.py",
