@@ -13,8 +13,8 @@ from hypothesis import settings
 
 SEED_ENV = "BUSR_HYPOTHESIS_SEED"
 """Unset: every property test draws the same cases each run (hypothesis' derandomized mode, a
-fixed seed per test).  An integer: that seed for every test.  ``random``: a fresh seed each run
-(hypothesis prints it with a failure).  No example database in any mode, so a verdict never
+fixed seed per test).  An integer: that seed for every test.  ``random``: a seed drawn for the
+run, shown in the header and with a failure.  No example database in any mode, so a verdict never
 depends on what earlier runs on this machine found."""
 
 settings.register_profile("busr-fixed", derandomize=True, database=None, print_blob=True)
