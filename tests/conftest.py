@@ -68,7 +68,8 @@ SLOW_MODULES = {
     "test_reference_scenarios.py",
 }
 SLOW_TESTS = {
-    # 10 s or more of CPU each (full scenarios, real streams, clusters; --durations-cpu)
+    # 5 s or more of CPU each, measured with --durations-cpu (full scenarios, real streams,
+    # clusters, whole SIL runs, PIL runs)
     "test_comms.py::test_comms_with_its_defaults_is_bit_identical_to_ideal_links",
     "test_comms.py::test_the_naive_method_lags_by_the_delay_and_the_compensated_one_holds_the_formation",
     "test_comms.py::test_bursty_loss_with_half_a_second_latency",
@@ -83,6 +84,19 @@ SLOW_TESTS = {
     "test_bus_serial.py::test_stream_straight_over_serial_every_pair_accepted_and_the_watchdog_expires_after",
     "test_campaign.py::test_a_wrong_build_fails_the_campaign_with_a_replayable_and_shrunk_scenario",
     "test_campaign.py::test_a_small_campaign_on_a_two_worker_local_cluster",
+    "test_cli_sim.py::test_too_narrow_fixed_format_names_the_fix",
+    "test_codegen_from_reference.py::test_a_changed_block_changes_the_c_and_sil_stays_exact",
+    "test_codegen_from_reference.py::test_the_servo_rate_limit_bounds_every_step",
+    "test_codegen_from_reference.py::test_the_servo_rate_limit_is_bit_exact_in_sil",
+    "test_comms.py::test_batched_runs_give_the_bits_of_single_runs",
+    "test_comms.py::test_delay_margins",
+    "test_comms_sil.py::test_busr_sil_config_with_comms",
+    "test_comms_sil.py::test_delay_loss_and_switching_are_bit_exact",
+    "test_junit.py::test_pil_writes_its_run_as_a_case",
+    "test_properties.py::test_desired_velocity",
+    "test_properties.py::test_step",
+    "test_protocol_bus.py::test_stream_straight_through_the_bus_rejects_nothing_and_tracks_like_the_simulation",
+    "test_sil.py::test_a_whole_scenario_is_bit_exact",
 }
 
 
