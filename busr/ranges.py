@@ -14,6 +14,9 @@ import sys
 from collections import defaultdict
 from collections.abc import Callable
 
+from busr.cli_checks import OneLineParser
+from busr.cliutil import log, setup_logging
+from busr.cliutil import progress as progress_bar
 from busr.numeric import F64, Backend, Fixed
 from busr.params import (
     PARAM_SOURCES,
@@ -25,6 +28,7 @@ from busr.params import (
     typed_values,
 )
 from busr.record import ARITHMETIC, BlockSink, Recorder
+from busr.scenario_files import load_scenario, shipped_scenarios
 
 MARGIN = 2.0  # required headroom: peak * MARGIN must fit the format
 
@@ -129,8 +133,6 @@ def _count_step(k: int, n: int) -> None:
 
 
 def _row(name: str, controller: str, actuators: str) -> str:
-    from busr.scenario_files import load_scenario
-
     peaks = scenario_ranges(load_scenario(name), controller, actuators, _count_step)
     block, peak = next(iter(peaks.items()))
     bits = integer_bits_needed(peak)
@@ -147,8 +149,6 @@ def range_table(
     import multiprocessing
     import os
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-
-    from busr.scenario_files import shipped_scenarios
 
     rows = [
         "| scenario | controller | actuators | peak abs value | in | integer bits (2x margin) | widest Q |",
@@ -173,9 +173,6 @@ def main(argv: list[str] | None = None) -> int:
     terminal, a line every 30 s otherwise)."""
     import os
 
-    from busr.cli_checks import OneLineParser
-    from busr.cliutil import log, progress, setup_logging
-    from busr.scenario_files import load_scenario, shipped_scenarios
 
     OneLineParser(
         prog="python -m busr.ranges",
@@ -189,7 +186,7 @@ def main(argv: list[str] | None = None) -> int:
         f"range analysis: {len(RUNS) * len(names)} float64 runs ({', '.join(names)}; adrc and pid; ideal "
         f"and limited) recording the peak of every op, in {workers} processes"
     )
-    with progress(total, "range analysis") as bar:
+    with progress_bar(total, "range analysis") as bar:
         table = range_table(lambda done: bar.update(done - bar.n), workers)
     print(table)
     return 0

@@ -15,6 +15,7 @@ import time
 from collections.abc import Callable, Mapping
 from typing import Any
 
+from busr.errors import ConfigError
 from campaign.engine import combine, run_chunk
 
 DEFAULT_CHUNK = 50  # runs per task: the runs of one numeric in a task step together
@@ -26,7 +27,6 @@ def check_scheduler(address: str, timeout: float = CONNECT_TIMEOUT) -> None:
     """Refuse, in at most ``timeout`` seconds, a ``tcp://HOST[:PORT]`` scheduler that nothing
     listens at (one-line ``ConfigError``), instead of Dask's 30 s of retries and a traceback.
     Other protocols (tls, inproc, ucx) are left to Dask."""
-    from busr.params import ConfigError
 
     scheme, _, rest = address.partition("://")
     if scheme != "tcp":
@@ -52,7 +52,6 @@ def chunks(runs: int, size: int) -> list[list[int]]:
 def connect(client_class: Callable[..., Any], address: str) -> Any:
     """A ``distributed.Client`` of the scheduler at ``address``: something that listens there but
     does not speak Dask's protocol (or answers too late) is a one-line ``ConfigError``."""
-    from busr.params import ConfigError
 
     check_scheduler(address)
     done: dict[str, Any] = {}

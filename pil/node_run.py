@@ -15,6 +15,8 @@ from busr.cliutil import log, progress
 from busr.params import ConfigError, load_config
 from codegen.targets import resolve
 from pil.build import MAX_ROBOTS, FirmwareBuild, build_firmware
+from pil.elf import check_node_image
+from pil.qemu_node import QemuNode
 from pil.size_report import Image
 
 TARGET = "stm32f407"
@@ -33,7 +35,6 @@ def check(args: argparse.Namespace) -> None:
     input_file(args.key, "key")
     output_dir(args.out, "out", parents=True)
     if args.elf:
-        from pil.elf import check_node_image
 
         input_file(args.elf, "elf")
         check_node_image(Path(args.elf))
@@ -66,7 +67,6 @@ def node_build(args: argparse.Namespace, tmp: Path) -> FirmwareBuild:
 
 
 def run_main(args: argparse.Namespace) -> int:
-    from pil.qemu_node import QemuNode
 
     check(args)
     with tempfile.TemporaryDirectory(prefix="busr-run-") as tmp:

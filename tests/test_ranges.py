@@ -7,16 +7,16 @@ import dataclasses
 import os
 
 import busr.cliutil
-import busr.scenario_files as sf
 from busr import ranges
 from busr.scenario_files import load_scenario, shipped_scenarios
 
 
 def _short(monkeypatch) -> None:
     """Two scenarios cut to 1 s (the workers are forked: they see the same)."""
-    monkeypatch.setattr(sf, "load_scenario", lambda n: dataclasses.replace(load_scenario(n), duration=1.0))
+    short = lambda n: dataclasses.replace(load_scenario(n), duration=1.0)  # noqa: E731
+    monkeypatch.setattr(ranges, "load_scenario", short)
     monkeypatch.setattr(
-        sf,
+        ranges,
         "shipped_scenarios",
         lambda examples=False: shipped_scenarios(examples) if examples else ["straight"],
     )
