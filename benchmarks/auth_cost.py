@@ -38,11 +38,11 @@ from target_cost import _PC, monitor_logging, symbols  # noqa: E402
 from bus.can_bus import BusOptions  # noqa: E402
 from bus.can_timing import WORST_FRAME_BITS, frame_bits  # noqa: E402
 from bus.stream import run_stream  # noqa: E402
-from busr.numeric import make_backend  # noqa: E402
+from busr.numeric.backends import make_backend  # noqa: E402
 from busr.protocol import codec, secoc, spec  # noqa: E402
 from busr.protocol.keys import load_keys, new_keys  # noqa: E402
 from busr.protocol.serial import SER_FRAME, Deframer, frame_packet  # noqa: E402
-from busr.scenario_files import load_scenario  # noqa: E402
+from busr.scenario.files import load_scenario  # noqa: E402
 from pil.build import build_firmware  # noqa: E402
 from pil.link import SocketStream  # noqa: E402
 from pil.runner import free_port, qemu_command  # noqa: E402

@@ -3,7 +3,7 @@
 Measures, in one run, the Python reference (f64, f32, fixed), the C build called once per
 robot through cffi, and the C batch entry point (all robots in one call), for formations of
 3, 100 and 1000 robots on a ring graph (each robot hears both ring neighbours), limited
-actuators, VS-C-POV-ADRC.  Inputs are typed once by busr.sensors.make_inputs and reused, so
+actuators, VS-C-POV-ADRC.  Inputs are typed once by busr.sim.sensors.make_inputs and reused, so
 only the controller step is timed.  Prints a table and the ratios; ``--json FILE`` writes them
 (key ``c_batch_over_python_f64_100`` among others).
 
@@ -23,11 +23,13 @@ from pathlib import Path
 
 import numpy as np
 
-from busr.controller import initial_state, step
-from busr.numeric import make_backend, quiet
-from busr.params import Config, parse_config, robot_params
-from busr.scenario_files import scenario_path
-from busr.sensors import make_inputs
+from busr.control.controller import initial_state, step
+from busr.numeric.backends import make_backend, quiet
+from busr.scenario.files import scenario_path
+from busr.scenario.parse import parse_config
+from busr.scenario.robot_params import robot_params
+from busr.scenario.schema import Config
+from busr.sim.sensors import make_inputs
 from sil.build import build_numeric
 from sil.layout import pack
 from sil.runner import CController

@@ -2,7 +2,7 @@
 
     python benchmarks/sil_speed.py [--json FILE] [--robots 3 256 4096] [--repeat 3]
 
-For each numeric (f64, f32, fixed) and robot count, a ring formation (``busr.swarm``) runs closed
+For each numeric (f64, f32, fixed) and robot count, a ring formation (``busr.scenario.swarm``) runs closed
 loop against the generated C (one ``busr_step_batch`` call per step) with every output and state
 bit compared, twice in the same process: the batch path (``sil.fleet``: the reference steps every
 robot in one batch step) and the scalar path (``sil.runner.closed_loop``: the reference steps
@@ -24,8 +24,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from busr.numeric import make_backend  # noqa: E402
-from busr.swarm import ring_config  # noqa: E402
+from busr.numeric.backends import make_backend  # noqa: E402
+from busr.scenario.swarm import ring_config  # noqa: E402
 from sil.build import build_numeric  # noqa: E402
 from sil.fleet import FleetRun, run_fleet  # noqa: E402
 from sil.runner import CDevice, closed_loop  # noqa: E402

@@ -33,10 +33,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from busr import numeric  # noqa: E402
-from busr.record import Recorder, Sink  # noqa: E402
-from busr.scenario_files import load_scenario, scenario_path  # noqa: E402
-from busr.simulate import simulate  # noqa: E402
+from busr.numeric import backends as numeric  # noqa: E402
+from busr.numeric.record import Recorder, Sink  # noqa: E402
+from busr.scenario.files import load_scenario, scenario_path  # noqa: E402
+from busr.sim.simulate import simulate  # noqa: E402
 from pil.build import build_firmware  # noqa: E402
 from pil.runner import run_pil  # noqa: E402
 from pil.toolchain import ToolchainMissingError  # noqa: E402
@@ -48,7 +48,7 @@ _PC = re.compile(rb"\[[0-9a-f]+/([0-9a-f]+)/")
 
 
 class CountSink(Sink):
-    """Consumer of the recording (``busr.record``): how many backend ops of each kind ran."""
+    """Consumer of the recording (``busr.numeric.record``): how many backend ops of each kind ran."""
 
     def __init__(self) -> None:
         self.counts: Counter = Counter()

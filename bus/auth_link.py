@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import can
 
 from bus.can_bus import frame
-from busr.params import ConfigError
+from busr.errors import ConfigError
 from busr.protocol.report import Report, ReportCheck
 from busr.protocol.secoc import HostSession
 from busr.protocol.spec import SEC_WEAK_NONCE, SYNC

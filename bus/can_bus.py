@@ -21,7 +21,7 @@ from pathlib import Path
 import can
 import can.util
 
-from busr.params import ConfigError
+from busr.errors import ConfigError
 from busr.protocol import codec
 from busr.protocol.spec import (
     ESTOP,

@@ -15,15 +15,9 @@ from pathlib import Path
 
 from bus import stream_cli
 from bus.auth_link import auth_argument, auth_keys
-from busr.cli_checks import (
-    check_float,
-    check_int,
-    input_dir,
-    output_dir,
-    output_file,
-)
-from busr.cliutil import log
-from busr.params import ConfigError
+from busr.cli.checks import check_float, check_int, input_dir, output_dir, output_file
+from busr.cli.util import log
+from busr.errors import ConfigError
 from busr.protocol.spec import (
     CONTROL_PERIOD_US,
     DEFAULT_MAX_DELTA,

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import can
 
-from busr.params import ConfigError
+from busr.errors import ConfigError
 from busr.protocol.serial import SER_COBS, SER_CRC, SER_FRAME, SER_LENGTH, Deframer, frame_packet
 from busr.protocol.spec import SERIAL_BAUD
 

@@ -23,8 +23,8 @@ from bus.can_bus import command_frames
 from bus.realtime import Pacer
 from bus.serial_port import SerialLink, SerialOptions
 from bus.stream import RECEIVERS, StepClock, StreamCounts, Tamper, _make_receiver
-from busr.controller import RobotOutputs
-from busr.params import Config, ConfigError
+from busr.control.controller import RobotOutputs
+from busr.errors import ConfigError
 from busr.protocol import codec
 from busr.protocol.receiver import RxConfig
 from busr.protocol.serial import SER_FRAME, Deframer, frame_packet
@@ -44,6 +44,7 @@ from busr.protocol.spec import (
     WD_WAITING,
     message_for_id,
 )
+from busr.scenario.schema import Config
 
 REJECT_FIELDS = ("rej_length", "rej_crc", "rej_counter", "rej_range", "rej_pair")
 SEC_REJECT_FIELDS = ("rej_mac", "rej_noauth")  # SEC_STATUS, from an authenticated node
@@ -157,7 +158,7 @@ class DeviceStatus:
 
 
 class SerialActuators:
-    """``simulate``'s actuator path over a serial port (see busr.simulate.Actuators)."""
+    """``simulate``'s actuator path over a serial port (see busr.sim.simulate.Actuators)."""
 
     def __init__(
         self,

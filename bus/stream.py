@@ -32,10 +32,9 @@ from bus.can_bus import BusOptions, command_frames, frame, open_bus
 from bus.realtime import Pacer
 from bus.resync import Resync
 from bus.serial_port import SerialOptions
-from busr.controller import RobotOutputs
-from busr.metrics import Metrics, compute_metrics
-from busr.numeric import Backend
-from busr.params import Config, ConfigError
+from busr.control.controller import RobotOutputs
+from busr.errors import ConfigError
+from busr.numeric.backends import Backend
 from busr.protocol import codec
 from busr.protocol.keys import Keys
 from busr.protocol.receiver import ACCEPTED, IGNORED, RESULT_NAMES, Receiver, RxConfig
@@ -54,7 +53,9 @@ from busr.protocol.spec import (
     THRUST,
     message_for_id,
 )
-from busr.simulate import SimResult, simulate
+from busr.scenario.schema import Config
+from busr.sim.metrics import Metrics, compute_metrics
+from busr.sim.simulate import SimResult, simulate
 
 Tamper = Callable[[int, list[can.Message]], list[can.Message]]
 """(step, the step's command frames) -> the frames actually sent (tests inject faults with it)."""
@@ -161,7 +162,7 @@ def rng_nonce() -> int:
 
 
 class BusActuators:
-    """``simulate``'s actuator path through the bus (see busr.simulate.Actuators)."""
+    """``simulate``'s actuator path through the bus (see busr.sim.simulate.Actuators)."""
 
     def __init__(
         self,

@@ -9,9 +9,9 @@ import math
 from bus.auth_link import auth_argument
 from bus.realtime import Pacer
 from bus.stream import StreamReport
-from busr.cli_checks import check_int, json_on_stdout, output_file, write_json
-from busr.cliutil import log, plural, progress
-from busr.params import ACTUATOR_MODES, ConfigError
+from busr.cli.checks import check_int, json_on_stdout, output_file, write_json
+from busr.cli.util import log, plural, progress
+from busr.errors import ConfigError
 from busr.protocol.spec import (
     CONTROL_PERIOD_US,
     DEFAULT_MAX_DELTA,
@@ -22,6 +22,7 @@ from busr.protocol.spec import (
     STATUS,
     THRUST,
 )
+from busr.scenario.schema import ACTUATOR_MODES
 
 AXIS_NAMES = ("X_I", "Y_I", "Z_I")
 WD_NAMES = STATUS.signal("wd_state").choices
@@ -98,7 +99,7 @@ def run_stream_cmd(args: argparse.Namespace) -> int:
     from bus.auth_link import auth_keys
     from bus.can_bus import check_log_package, writable_suffixes
     from bus.cli import link_options
-    from busr.sim_cli import check_before_run, resolve_backend, resolve_scenario
+    from busr.cli.sim import check_before_run, resolve_backend, resolve_scenario
 
     output_file(args.json, "json", stdout=True)
     check_log_package(args.log)
@@ -132,7 +133,7 @@ def run_stream_cmd(args: argparse.Namespace) -> int:
 def _stream(args: argparse.Namespace, cfg, controller: str, opts, stdout, keys=None) -> StreamReport:
     from bus.can_bus import open_logger
     from bus.stream import run_stream
-    from busr.sim_cli import resolve_backend
+    from busr.cli.sim import resolve_backend
 
     pacer = Pacer(cfg.step, args.speed) if args.realtime else None
     writer = open_logger(args.log) if args.log else None

@@ -10,7 +10,7 @@ has not applied up to N of its pairs, and one whose watchdog never went ACTIVE a
 from __future__ import annotations
 
 from bus.stream import StreamReport
-from busr.cliutil import plural
+from busr.cli.util import plural
 from busr.protocol.spec import WD_ACTIVE
 
 

@@ -2,7 +2,7 @@
 
 import sys
 
-from busr.cli import main
+from busr.cli.main import main
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -7,9 +7,9 @@ import re
 from pathlib import Path
 from typing import Any
 
-from busr.cli_checks import check_int, json_on_stdout, output_dir, output_file, write_json
-from busr.cliutil import log, plural, progress
-from busr.params import ConfigError
+from busr.cli.checks import check_int, json_on_stdout, output_dir, output_file, write_json
+from busr.cli.util import log, plural, progress
+from busr.errors import ConfigError
 from campaign.distributed import DEFAULT_CHUNK, check_scheduler
 
 _SCHEDULER = re.compile(r"^(tcp|tls|inproc|ucx)://[^\s:]+(:\d+)?$")

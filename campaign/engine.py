@@ -17,9 +17,11 @@ from collections.abc import Mapping
 from typing import Any
 
 from busr.errors import ConfigError
-from busr.numeric import make_backend
-from busr.params import Config, parse_config, robot_params
-from busr.swarm import to_toml
+from busr.numeric.backends import make_backend
+from busr.scenario.parse import parse_config
+from busr.scenario.robot_params import robot_params
+from busr.scenario.schema import Config
+from busr.scenario.swarm import to_toml
 from campaign.space import MAX_NEIGHBOURS, Draw, draw
 from sil.build import Build, build_numeric
 from sil.cli import _json_values

@@ -15,9 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from busr.frames import vertex_offset
-from busr.numeric import Fixed
-from busr.params import TABLE2_B
+from busr.control.frames import vertex_offset
+from busr.numeric.backends import Fixed
+from busr.scenario.schema import TABLE2_B
 
 MAX_ROBOTS = 32
 MAX_NEIGHBOURS = MAX_ROBOTS - 1  # the campaign's builds hold every robot a robot can hear
@@ -41,7 +41,7 @@ class Draw:
 
 
 COMMS_SHARE = 0.5
-"""Share of the runs whose messages go through a ``[comms]`` link model (busr.comms)."""
+"""Share of the runs whose messages go through a ``[comms]`` link model (busr.scenario.comms)."""
 
 
 def _u(rng: np.random.Generator, lo: float, hi: float) -> float:

@@ -1,9 +1,9 @@
 """The controller's C functions, traced from the reference and grouped by reference module.
 
-``trace_controller`` runs ``busr.controller.initial_state`` and ``busr.controller.step``
+``trace_controller`` runs ``busr.control.controller.initial_state`` and ``busr.control.controller.step``
 through the tracer (``codegen.trace``); every block they reach becomes one C function, printed
 by ``codegen.cprint`` into the C file of the Python module that defines it
-(``busr/trig.py`` -> ``busr_trig.c`` / ``busr_trig.h``).
+(``busr/control/trig.py`` -> ``busr_trig.c`` / ``busr_trig.h``).
 """
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ from __future__ import annotations
 import importlib
 from dataclasses import dataclass, field
 
-from busr import controller
-from busr.numeric import Backend
+from busr.control import controller
+from busr.numeric.backends import Backend
 from codegen.cprint import print_function, prototype, signature
 from codegen.ir import Block, Call, For, Function, If, Op
 from codegen.trace import Tracer

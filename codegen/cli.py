@@ -8,9 +8,9 @@ from typing import Any
 
 import jinja2
 
-from busr.cli_checks import check_int, input_dir, input_file, output_dir
-from busr.cliutil import log
-from busr.params import ConfigError
+from busr.cli.checks import check_int, input_dir, input_file, output_dir
+from busr.cli.util import log
+from busr.errors import ConfigError
 from codegen.generator import generate
 from codegen.targets import TARGETS, resolve
 

@@ -1,6 +1,6 @@
 """``busr_config.h`` / ``busr_config.c``: a scenario's robots as ``const busr_params``.
 
-Each robot's typed parameters (``busr.params.robot_params``, every constant rounded once to the
+Each robot's typed parameters (``busr.scenario.robot_params.robot_params``, every constant rounded once to the
 backend type) are written as a C99 designated initializer of exact literals, field for field
 from the struct model, so a firmware image can run its robot without a parameter upload and
 holds the same bits the reference uses.
@@ -11,9 +11,10 @@ from __future__ import annotations
 from typing import Any
 
 import busr
-from busr.numeric import Backend
-from busr.params import Config, robot_params
-from busr.structs import REAL, describe
+from busr.numeric.backends import Backend
+from busr.numeric.structs import REAL, describe
+from busr.scenario.robot_params import robot_params
+from busr.scenario.schema import Config
 from codegen.literals import c_literal
 
 CONFIG_FILES = ("busr_config.h", "busr_config.c")
@@ -21,7 +22,7 @@ CONFIG_FILES = ("busr_config.h", "busr_config.c")
 
 def parse_robots(spec: str, n: int) -> list[int]:
     """``--robot N`` (1-based) or ``all`` -> 0-based robot indices."""
-    from busr.params import ConfigError
+    from busr.errors import ConfigError
 
     if spec.strip().lower() == "all":
         return list(range(n))

@@ -12,7 +12,7 @@ import textwrap
 from collections.abc import Iterator
 from typing import Any
 
-from busr.structs import MAXN, describe
+from busr.numeric.structs import MAXN, describe
 from codegen.ir import (
     BOOL,
     C_SCALAR,

@@ -14,7 +14,7 @@ import shlex
 import shutil
 from dataclasses import dataclass
 
-from busr.params import ConfigError
+from busr.errors import ConfigError
 
 APT_PACKAGE = "frama-c-base"
 

@@ -20,11 +20,12 @@ from typing import Any
 import jinja2
 
 import busr
-from busr import controller as ctl
-from busr import structs
-from busr.constants import constants
-from busr.numeric import Backend, Fixed, Value
-from busr.params import ConfigError, load_config
+from busr.control import controller as ctl
+from busr.errors import ConfigError
+from busr.numeric import structs
+from busr.numeric.backends import Backend, Fixed, Value
+from busr.numeric.constants import constants
+from busr.scenario.parse import load_config
 from codegen.blocks import ModuleCode, controller_modules
 from codegen.config_c import parse_robots, render_config
 from codegen.cprint import dims_text

@@ -17,9 +17,9 @@ from __future__ import annotations
 import itertools
 from dataclasses import dataclass
 
-from busr import controller as ctl
-from busr.numeric import Backend
-from busr.structs import REAL, Field, describe, resolved_dims
+from busr.control import controller as ctl
+from busr.numeric.backends import Backend
+from busr.numeric.structs import REAL, Field, describe, resolved_dims
 from codegen.literals import c_literal
 
 STATE_BOUND = {"f32": 1.0e6, "f64": 1.0e6}

@@ -30,7 +30,7 @@ class Var:
     kind: str
     t: str = REAL  # REAL / INT / BOOL for scalars and arrays of them; else a struct C name
     dims: tuple[int | str, ...] = ()
-    struct: Any = None  # busr.structs.Struct of a struct variable
+    struct: Any = None  # busr.numeric.structs.Struct of a struct variable
     const: bool = False  # parameter read-only (struct pointers and arrays)
     alias: Var | None = None  # storage shared with another variable (results forwarded)
     alias_path: tuple[Any, ...] = ()  # where in ``alias`` (e.g. slot j of a slot array)

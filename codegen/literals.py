@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from busr.numeric import INT32_MAX, INT32_MIN, Backend, Value
+from busr.numeric.backends import INT32_MAX, INT32_MIN, Backend, Value
 
 
 def hex_float(x: float) -> str:

@@ -15,7 +15,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from busr.params import load_config, robot_params
+from busr.scenario.parse import load_config
+from busr.scenario.robot_params import robot_params
 from codegen import protocol_gen
 from codegen.config_c import parse_robots
 from codegen.eva import MACHDEP, Alarm, eva_command, frama_c, parse_log, script

@@ -8,10 +8,17 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from busr.cli_checks import input_dir, input_file, json_on_stdout, output_dir, output_file, write_json
-from busr.cliutil import log
+from busr.cli.checks import (
+    input_dir,
+    input_file,
+    json_on_stdout,
+    output_dir,
+    output_file,
+    write_json,
+)
+from busr.cli.util import log
 from busr.errors import ConfigError
-from busr.scenario_files import scenario_path
+from busr.scenario.files import scenario_path
 from codegen.cli import generate_checked
 from codegen.prove import Proof, prove_controller, prove_protocol
 from codegen.targets import TARGETS, resolve

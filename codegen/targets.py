@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from busr.numeric import Backend, make_backend
-from busr.params import ConfigError
+from busr.errors import ConfigError
+from busr.numeric.backends import Backend, make_backend
 
 COMMON_FLAGS = ("-std=c99", "-O2", "-ffp-contract=off", "-fno-math-errno")
 """Numeric contract of every build (DESIGN.md): no FMA contraction, no fast-math."""

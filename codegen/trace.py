@@ -1,6 +1,6 @@
 """The tracer: runs the reference blocks on symbolic values and records them as ``codegen.ir``.
 
-``Tracer`` is the C printer's sink of the one recording mechanism (``busr.record``).  The
+``Tracer`` is the C printer's sink of the one recording mechanism (``busr.numeric.record``).  The
 reference runs unchanged on a ``Recorder`` whose inner backend (``Symbolic``) makes an IR node
 for every op.  A ``@block`` call is recorded as a C call and its body traced once into its own
 ``Function``; ``cond`` becomes an ``if``/``else`` whose results meet in merge variables,
@@ -19,11 +19,11 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
-import busr
-from busr.constants import Constants, constants
-from busr.numeric import Backend
-from busr.record import ARITHMETIC, COMPARISONS, CONVERSIONS, Recorder, Sink
-from busr.structs import MAXN, describe, is_cstruct
+import busr.control
+from busr.numeric.backends import Backend
+from busr.numeric.constants import Constants, constants
+from busr.numeric.record import ARITHMETIC, COMPARISONS, CONVERSIONS, Recorder, Sink
+from busr.numeric.structs import MAXN, describe, is_cstruct
 from codegen.ir import (
     BOOL,
     INT,
@@ -45,10 +45,7 @@ from codegen.ir import (
     Var,
 )
 
-_BUSR_DIR = os.path.dirname(busr.__file__)
-_NOT_REFERENCE = {
-    os.path.join(_BUSR_DIR, f) for f in ("numeric.py", "record.py", "constants.py", "structs.py")
-}
+_REFERENCE_DIR = os.path.dirname(busr.control.__file__) + os.sep  # the blocks the C is made of
 _CTYPES = {"real": REAL, "int": INT, "bool": BOOL}
 
 
@@ -572,7 +569,7 @@ class Tracer(Sink):
             fname = frame.f_code.co_filename
             if frame.f_code.co_name.startswith("<"):  # comprehensions and lambdas bind no locals of note
                 return None
-            if fname.startswith(_BUSR_DIR) and fname not in _NOT_REFERENCE:
+            if fname.startswith(_REFERENCE_DIR):
                 return local
             return None
 

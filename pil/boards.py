@@ -8,7 +8,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from busr.params import ConfigError
+from busr.errors import ConfigError
 
 BOARD_DIR = Path(__file__).resolve().parent.parent / "firmware" / "stm32f407" / "boards"
 

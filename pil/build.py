@@ -38,7 +38,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
-from busr.params import ConfigError
+from busr.errors import ConfigError
 from busr.protocol.keys import load_keys, new_keys
 from pil.project import FIRMWARE_DIR, MAX_ROBOTS, Project, Unit, make_project
 from pil.size_report import (

@@ -8,12 +8,21 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-from busr.budget import check_run_size
-from busr.cli_checks import check_int, input_file, json_on_stdout, output_dir, output_file, write_json
-from busr.cliutil import Default, is_default, log, plural, progress
-from busr.params import Config, ConfigError, load_config
-from busr.ranges import check_fixed_limits
-from busr.scenario_files import load_scenario, scenario_path, shipped_scenarios
+from busr.analysis.ranges import check_fixed_limits
+from busr.cli.checks import (
+    check_int,
+    input_file,
+    json_on_stdout,
+    output_dir,
+    output_file,
+    write_json,
+)
+from busr.cli.util import Default, is_default, log, plural, progress
+from busr.errors import ConfigError
+from busr.scenario.files import load_scenario, scenario_path, shipped_scenarios
+from busr.scenario.parse import load_config
+from busr.scenario.schema import Config
+from busr.sim.budget import check_run_size
 from codegen.targets import resolve
 from pil.boards import BOARDS, DEFAULT_BOARD
 from pil.build import MAX_ROBOTS, BuildError, FirmwareBuild, build_firmware, default_key_file

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO
 
-from busr.params import ConfigError
+from busr.errors import ConfigError
 
 EM_ARM = 40
 EM_AARCH64 = 183

@@ -22,8 +22,9 @@ from typing import Any
 import jinja2
 
 import busr
-from busr.params import ConfigError, load_config
+from busr.errors import ConfigError
 from busr.protocol import spec
+from busr.scenario.parse import load_config
 from codegen.targets import WARNING_FLAGS
 from codegen.templating import environment
 from pil import boards

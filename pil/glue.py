@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from busr.numeric import Backend
+from busr.numeric.backends import Backend
 from codegen.templating import environment
 from sil.layout import INT_BYTES, Codec, WireLayout
 

@@ -10,9 +10,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from busr.cli_checks import check_float, input_file, output_dir
-from busr.cliutil import log, progress
-from busr.params import ConfigError, load_config
+from busr.cli.checks import check_float, input_file, output_dir
+from busr.cli.util import log, progress
+from busr.errors import ConfigError
+from busr.scenario.parse import load_config
 from codegen.targets import resolve
 from pil.build import MAX_ROBOTS, FirmwareBuild, build_firmware
 from pil.elf import check_node_image

@@ -13,8 +13,8 @@ import struct
 import time
 from dataclasses import dataclass
 
-from busr.controller import RobotInputs, RobotParams
-from busr.numeric import Backend
+from busr.control.controller import RobotInputs, RobotParams
+from busr.numeric.backends import Backend
 from busr.protocol import spec
 from pil.link import ERRORS, Link, LinkError, encode_frame
 from pil.runner import check_hello

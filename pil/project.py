@@ -13,9 +13,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from busr.numeric import Backend
-from busr.params import ConfigError, load_config
+from busr.errors import ConfigError
+from busr.numeric.backends import Backend
 from busr.protocol import spec
+from busr.scenario.parse import load_config
 from codegen.config_c import CONFIG_FILES
 from codegen.generator import GeneratedCode, generate
 from codegen.protocol_gen import render as render_protocol

@@ -21,10 +21,11 @@ from pathlib import Path
 
 import numpy as np
 
-from busr.controller import RobotInputs, RobotParams
-from busr.numeric import Backend, make_backend
-from busr.params import Config, ConfigError
-from busr.ranges import check_fixed_limits
+from busr.analysis.ranges import check_fixed_limits
+from busr.control.controller import RobotInputs, RobotParams
+from busr.errors import ConfigError
+from busr.numeric.backends import Backend, make_backend
+from busr.scenario.schema import Config
 from pil import glue
 from pil.build import FirmwareBuild, build_firmware
 from pil.link import Link, LinkError, PipeStream, SocketStream

@@ -6,13 +6,13 @@ import argparse
 import math
 from typing import Any
 
-from busr.budget import check_run_size
-from busr.cli_checks import check_int, input_file, json_on_stdout, output_file, write_json
-from busr.cliutil import Default, is_default, log, plural, progress
-from busr.numeric import make_backend
-from busr.params import ConfigError
-from busr.ranges import check_fixed_limits
-from busr.scenario_files import shipped_scenarios
+from busr.analysis.ranges import check_fixed_limits
+from busr.cli.checks import check_int, input_file, json_on_stdout, output_file, write_json
+from busr.cli.util import Default, is_default, log, plural, progress
+from busr.errors import ConfigError
+from busr.numeric.backends import make_backend
+from busr.scenario.files import shipped_scenarios
+from busr.sim.budget import check_run_size
 from sil.matrix import (
     ALL_ACTUATORS,
     ALL_CONTROLLERS,

@@ -7,8 +7,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from busr.controller import RobotOutputs, RobotState, named_fields
-from busr.numeric import Backend
+from busr.control.controller import RobotOutputs, RobotState, named_fields
+from busr.numeric.backends import Backend
 from sil import layout as structs
 from sil.layout import Scalar, real_dtype, scalars, uint_dtype
 

@@ -1,8 +1,8 @@
 """Closed-loop SIL of many runs at once: every robot of every run in one batch step per step.
 
 A fleet is a list of runs of one numeric backend (any scenarios, controllers and actuator
-modes).  Per step k the runs' plants (``busr.world.World``) give every lane's measurements,
-typed once (``World.batch_inputs``); the batch reference (``busr.batch``) steps every lane and
+modes).  Per step k the runs' plants (``busr.sim.world.World``) give every lane's measurements,
+typed once (``World.batch_inputs``); the batch reference (``busr.numeric.batch``) steps every lane and
 the C build steps every lane in one ``busr_step_batch`` call (or one ``busr_step`` per lane,
 ``call="single"``) on the same typed inputs; every output and state scalar of every lane is
 compared as raw bits, counted per run; the C's thrusts and servo angles drive the plants.  A
@@ -18,13 +18,14 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from busr.batch import BatchFixed, make_batch
-from busr.controller import RobotInputs, RobotOutputs, RobotState, initial_state, step
+from busr.control.controller import RobotInputs, RobotOutputs, RobotState, initial_state, step
 from busr.errors import DivergenceError
-from busr.lanes import stack, take
-from busr.numeric import make_backend
-from busr.params import Config, robot_params
-from busr.world import Measurements, World, thruster_forces
+from busr.numeric.backends import make_backend
+from busr.numeric.batch import BatchFixed, make_batch
+from busr.numeric.lanes import stack, take
+from busr.scenario.robot_params import robot_params
+from busr.scenario.schema import Config
+from busr.sim.world import Measurements, World, thruster_forces
 from sil import layout as structs
 from sil.build import Build
 from sil.compare import Mismatch, StructComparator, bit_rows, first_mismatch

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from busr.structs import MAXN, Struct
+from busr.numeric.structs import MAXN, Struct
 from codegen.targets import TARGETS
 from sil.cmodule import cached_module
 from sil.layout import Layout, Scalar, scalars

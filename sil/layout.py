@@ -1,4 +1,4 @@
-"""Layouts of the generated C structs, all derived from the one struct model (``busr.structs``).
+"""Layouts of the generated C structs, all derived from the one struct model (``busr.numeric.structs``).
 
 - numpy views: a structured dtype laid out exactly as the compiler laid out each struct (field
   offsets and sizes from cffi), so a numpy array *is* an array of C structs: SIL fills inputs
@@ -20,9 +20,9 @@ from typing import Any
 
 import numpy as np
 
-from busr.controller import RobotInputs, RobotOutputs, RobotParams, RobotState
-from busr.numeric import Backend
-from busr.structs import MAXN, REAL, Struct, describe, resolved_dims
+from busr.control.controller import RobotInputs, RobotOutputs, RobotParams, RobotState
+from busr.numeric.backends import Backend
+from busr.numeric.structs import MAXN, REAL, Struct, describe, resolved_dims
 
 PARAMS = describe(RobotParams)
 STATE = describe(RobotState)

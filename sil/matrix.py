@@ -12,10 +12,12 @@ from dataclasses import dataclass
 from itertools import product
 from pathlib import Path
 
-from busr.cli_checks import comma_list
-from busr.numeric import make_backend
-from busr.params import Config, ConfigError, load_config
-from busr.scenario_files import load_scenario, shipped_scenarios
+from busr.cli.checks import comma_list
+from busr.errors import ConfigError
+from busr.numeric.backends import make_backend
+from busr.scenario.files import load_scenario, shipped_scenarios
+from busr.scenario.parse import load_config
+from busr.scenario.schema import Config
 from codegen.generator import DEFAULT_MAX_NEIGHBOURS
 from sil.build import build_numeric
 from sil.fleet import FleetRun, run_fleet

@@ -2,9 +2,9 @@
 reference in lockstep on the same typed inputs, every output and state field compared as raw bits.
 
 Per step k (``closed_loop``): the leader reference and every robot's measurements are converted
-once by ``busr.sensors.make_inputs``; the reference steps each robot; the device steps all robots
+once by ``busr.sim.sensors.make_inputs``; the reference steps each robot; the device steps all robots
 from the same typed inputs and its own state; outputs and next states of both are compared bit
-for bit; the device's thrusts and servo angles drive ``busr.plant``.  A ``Device`` is the C build
+for bit; the device's thrusts and servo angles drive ``busr.sim.plant``.  A ``Device`` is the C build
 through cffi (``CDevice``: one batch call, or one call per robot) or the firmware on an emulated
 target (``pil.runner.LinkDevice``).  Nothing here computes a controller equation.
 """
@@ -19,17 +19,19 @@ from typing import Protocol
 
 import numpy as np
 
-from busr.controller import RobotInputs, RobotParams, initial_state, step
-from busr.faults import apply_to_robot, by_step
-from busr.links import Links
-from busr.numeric import Backend, make_backend
-from busr.params import Config, ConfigError, robot_params
-from busr.plant import Plant
-from busr.ranges import check_fixed_limits
-from busr.sensors import make_inputs
-from busr.simulate import disturbance_function, initial_plant_state
-from busr.trajectory import leader_state
-from busr.world import thruster_forces
+from busr.analysis.ranges import check_fixed_limits
+from busr.control.controller import RobotInputs, RobotParams, initial_state, step
+from busr.errors import ConfigError
+from busr.numeric.backends import Backend, make_backend
+from busr.scenario.faults import apply_to_robot, by_step
+from busr.scenario.robot_params import robot_params
+from busr.scenario.schema import Config
+from busr.scenario.trajectory import leader_state
+from busr.sim.links import Links
+from busr.sim.plant import Plant
+from busr.sim.sensors import make_inputs
+from busr.sim.simulate import disturbance_function, initial_plant_state
+from busr.sim.world import thruster_forces
 from sil import layout as structs
 from sil.build import Build, build_numeric
 from sil.compare import Mismatch, StructComparator, bit_rows, first_mismatch

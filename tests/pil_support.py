@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from busr.scenario_files import scenario_path
+from busr.scenario.files import scenario_path
 from pil.build import FirmwareBuild, build_firmware
 from pil.toolchain import ToolchainMissingError, in_ci, missing_tools
 

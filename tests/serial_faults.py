@@ -11,7 +11,7 @@ import can
 
 from bus.serial_port import SerialLink
 from busr.protocol import spec
-from busr.scenario_files import SCENARIO_DIR
+from busr.scenario.files import SCENARIO_DIR
 
 
 def corrupt_servo_frames(monkeypatch, robot: int, every: int, count: int) -> None:

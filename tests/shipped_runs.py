@@ -10,9 +10,9 @@ from functools import cache
 
 import numpy as np
 
-from busr.numeric import make_backend
-from busr.scenario_files import load_scenario
-from busr.simulate import SimResult, simulate
+from busr.numeric.backends import make_backend
+from busr.scenario.files import load_scenario
+from busr.sim.simulate import SimResult, simulate
 
 
 def shipped_run(

@@ -16,13 +16,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from busr.controller import FAULT_INPUT, initial_state, output_values, state_values, step
+from busr.control.controller import FAULT_INPUT, initial_state, output_values, state_values, step
 from busr.errors import ConfigError, DivergenceError
-from busr.numeric import make_backend
-from busr.params import Config, format_advice, parse_config, robot_params
-from busr.plant import Plant, StateLimits
-from busr.scenario_files import scenario_path
-from busr.sensors import make_inputs
+from busr.numeric.backends import make_backend
+from busr.scenario.files import scenario_path
+from busr.scenario.parse import parse_config
+from busr.scenario.robot_params import format_advice, robot_params
+from busr.scenario.schema import Config
+from busr.sim.plant import Plant, StateLimits
+from busr.sim.sensors import make_inputs
 
 BACKENDS = ("f64", "f32", "fixed", "q12")
 

@@ -9,17 +9,18 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from busr.batch import make_batch
-from busr.cli import main
-from busr.controller import initial_state, safe_outputs, step
-from busr.lanes import stack
-from busr.numeric import Fixed, make_backend
-from busr.params import parse_config, robot_params
-from busr.plant import thruster_force
-from busr.scenario_files import EXAMPLES, load_scenario, shipped_scenarios
-from busr.simulate import simulate
-from busr.swarm import ring_config, ring_data
-from busr.world import World, thruster_forces
+from busr.cli.main import main
+from busr.control.controller import initial_state, safe_outputs, step
+from busr.numeric.backends import Fixed, make_backend
+from busr.numeric.batch import make_batch
+from busr.numeric.lanes import stack
+from busr.scenario.files import EXAMPLES, load_scenario, shipped_scenarios
+from busr.scenario.parse import parse_config
+from busr.scenario.robot_params import robot_params
+from busr.scenario.swarm import ring_config, ring_data
+from busr.sim.plant import thruster_force
+from busr.sim.simulate import simulate
+from busr.sim.world import World, thruster_forces
 from sil.build import build_numeric
 from sil.fleet import CLanes, FleetRun, run_fleet
 from sil.layout import uint_dtype
@@ -135,7 +136,7 @@ def test_swarm1000_is_shipped_as_an_example_and_runs(tmp_path) -> None:
 
 
 def test_busr_sim_json_of_a_large_ring_has_the_metrics(tmp_path) -> None:
-    from busr.swarm import to_toml
+    from busr.scenario.swarm import to_toml
 
     path = tmp_path / "ring80.toml"
     path.write_text(to_toml(ring_data(80, duration=6.0)), encoding="utf-8")

@@ -11,14 +11,14 @@ from typing import Any
 import numpy as np
 import pytest
 
-from busr.batch import make_batch
-from busr.controller import initial_state, step
-from busr.lanes import lane, stack
-from busr.numeric import F32, F64, INT32_MAX, INT32_MIN, Backend, Fixed, make_backend
-from busr.params import robot_params
-from busr.record import Recorder, Sink, is_block
-from busr.scenario_files import load_scenario
-from busr.simulate import simulate
+from busr.control.controller import initial_state, step
+from busr.numeric.backends import F32, F64, INT32_MAX, INT32_MIN, Backend, Fixed, make_backend
+from busr.numeric.batch import make_batch
+from busr.numeric.lanes import lane, stack
+from busr.numeric.record import Recorder, Sink, is_block
+from busr.scenario.files import load_scenario
+from busr.scenario.robot_params import robot_params
+from busr.sim.simulate import simulate
 
 NUMERICS = ("f64", "f32", "q19", "q8", "q28")
 LANES = 600
@@ -255,7 +255,7 @@ def _edge_like(b: Backend, v: Any, rng: np.random.Generator) -> Any:
 def _perturbed(b: Backend, tree: Any, rng: np.random.Generator) -> Any:
     from dataclasses import fields, is_dataclass
 
-    from busr.structs import REAL, describe, is_cstruct
+    from busr.numeric.structs import REAL, describe, is_cstruct
 
     if is_cstruct(tree):
         kw = {}
@@ -274,7 +274,7 @@ def _perturbed(b: Backend, tree: Any, rng: np.random.Generator) -> Any:
 
 @pytest.mark.parametrize("numeric", ("f64", "f32", "q19"))
 def test_every_block_gives_the_scalar_bits_on_recorded_and_edge_inputs(numeric: str) -> None:
-    """Every block reached by a run (recorded through busr.record), called with the arguments the
+    """Every block reached by a run (recorded through busr.numeric.record), called with the arguments the
     run gave it and with edge values swapped in, once per lane on the scalar backend and once
     over all lanes on the batch backend."""
     cfg = load_scenario("straight")
@@ -333,7 +333,7 @@ def test_every_block_gives_the_scalar_bits_on_recorded_and_edge_inputs(numeric: 
 
 
 def test_the_recorded_blocks_are_the_reference_blocks() -> None:
-    from busr import adrc, allocation, consensus, controller, frames, pid, trig
+    from busr.control import adrc, allocation, consensus, controller, frames, pid, trig
 
     blocks = {
         n
@@ -347,8 +347,8 @@ def test_the_recorded_blocks_are_the_reference_blocks() -> None:
 @pytest.mark.parametrize("numeric", ("f64", "f32", "fixed"))
 def test_a_batch_step_of_many_robots_equals_their_scalar_steps(numeric: str) -> None:
     """Random states and inputs over every parameter combination, incl. NaN and out-of-range inputs."""
-    from busr.swarm import ring_config
-    from busr.world import World
+    from busr.scenario.swarm import ring_config
+    from busr.sim.world import World
 
     cfg = ring_config(24, duration=6.0)
     b = make_backend(numeric)
@@ -373,10 +373,10 @@ def test_a_batch_step_of_many_robots_equals_their_scalar_steps(numeric: str) -> 
 
 
 def test_a_recording_of_the_batch_backend_sees_every_op_once_per_step() -> None:
-    """busr.record composes with the batch backend: a recorded batch step gives the same bits, and
+    """busr.numeric.record composes with the batch backend: a recorded batch step gives the same bits, and
     the op count of a uniform batch (every lane takes the same branches) is the scalar one."""
-    from busr.swarm import ring_config
-    from busr.world import World
+    from busr.scenario.swarm import ring_config
+    from busr.sim.world import World
 
     class Count(Sink):
         def __init__(self) -> None:

@@ -13,9 +13,9 @@ import pytest
 import realtime_noise
 
 from bus.can_bus import config_sources
-from busr.cli import main
+from busr.cli.main import main
 from busr.protocol import spec
-from busr.scenario_files import SCENARIO_DIR
+from busr.scenario.files import SCENARIO_DIR
 
 COMMANDS = {spec.THRUST.can_id(r) for r in (1, 2, 3)} | {spec.SERVO.can_id(r) for r in (1, 2, 3)}
 

@@ -14,8 +14,8 @@ from realtime_noise import Noise, pacing_problems, skip_unless_real_time
 
 from bus import realtime
 from bus.realtime import Pacer
-from busr.cli import main
-from busr.scenario_files import SCENARIO_DIR
+from busr.cli.main import main
+from busr.scenario.files import SCENARIO_DIR
 
 SECONDS = 3.0
 PERIOD_US = 20000

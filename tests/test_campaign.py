@@ -7,9 +7,9 @@ import shutil
 
 import pytest
 
-from busr.cli import main
+from busr.cli.main import main
 from busr.errors import ConfigError
-from busr.params import load_config
+from busr.scenario.parse import load_config
 from campaign.engine import run_chunk, validate
 from campaign.space import MAX_ROBOTS, REFUSE_EVERY, draw
 from sil.build import build_numeric

@@ -14,8 +14,8 @@ from pathlib import Path
 import can
 import pytest
 
-from busr.cli import main
-from busr.scenario_files import scenario_path
+from busr.cli.main import main
+from busr.scenario.files import scenario_path
 
 STRAIGHT = scenario_path("straight").read_text(encoding="utf-8")
 

@@ -35,13 +35,13 @@ import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from busr import ranges
-from busr.cli import build_parser, main
+from busr.analysis import ranges
+from busr.cli.main import build_parser, main
 from busr.errors import ConfigError
-from busr.numeric import make_backend
-from busr.params import TABLE2_A1, TABLE2_A2, TABLE2_B
+from busr.numeric.backends import make_backend
 from busr.protocol.spec import SERVO, THRUST, Message
-from busr.scenario_files import scenario_path, shipped_scenarios
+from busr.scenario.files import scenario_path, shipped_scenarios
+from busr.scenario.schema import TABLE2_A1, TABLE2_A2, TABLE2_B
 from codegen.targets import resolve
 from pil.boards import BOARDS
 from pil.toolchain import FIRMWARE_TARGETS
@@ -101,7 +101,7 @@ def assert_one_line_error(r: Result, expect: int, argv: list[str]) -> None:
         started = [line for line in lines[:-1] if line.startswith("busr: ") and ": error: " not in line]
         lines = lines[len(started) :] if len(started) == len(lines) - 1 else lines
     assert len(lines) == 1, (argv, lines)
-    assert lines[0].startswith(("busr", "python -m busr.ranges")) and "error" in lines[0], (argv, lines)
+    assert lines[0].startswith(("busr", "python -m busr.cli.ranges")) and "error" in lines[0], (argv, lines)
 
 
 # ---------------------------------------------------------------------------------------- a workspace
@@ -1222,7 +1222,7 @@ def test_bad_config_field(data: st.DataObject) -> None:
 @settings(max_examples=OTHER_EXAMPLES, deadline=None, database=None)
 @given(data=st.data())
 def test_bad_top_level_and_ranges_arguments(data: st.DataObject) -> None:
-    """Unknown commands, no command, and ``python -m busr.ranges`` with anything at all."""
+    """Unknown commands, no command, and ``python -m busr.cli.ranges`` with anything at all."""
     commands = {"sim", "codegen", "sil", "pil", "firmware", "bus", "protocol"} | set(_subcommands())
     kind = data.draw(st.sampled_from(["no command", "unknown command", "ranges"]))
     event(kind)

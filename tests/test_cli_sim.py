@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from busr.cli import main
-from busr.scenario_files import scenario_path
+from busr.cli.main import main
+from busr.scenario.files import scenario_path
 
 # Table 3 of the paper: MSE (m^2) per robot (rows) along X_I, Y_I, Z_I
 TABLE3 = [[0.0009, 0.0006, 0.0001], [0.0006, 0.0001, 0.0009], [0.0001, 0.0009, 0.0006]]
@@ -79,7 +79,7 @@ def test_settling_time_is_when_the_error_stays_in_its_band() -> None:
     """Band: 2 x the peak over the run's last quarter, at least 1 cm."""
     import numpy as np
 
-    from busr.metrics import settled_from
+    from busr.sim.metrics import settled_from
 
     t = np.arange(100) * 0.1
     e = np.full(100, 0.004)  # steady 4 mm: the band is the 1 cm floor
@@ -92,7 +92,7 @@ def test_settling_time_is_when_the_error_stays_in_its_band() -> None:
 
 
 def test_plot_writes_every_figure_as_png_and_pdf(tmp_path: Path, capsys) -> None:
-    from busr.plot import FIGURES
+    from busr.cli.plot import FIGURES
 
     out = tmp_path / "figs"
     assert main(["sim", "straight", "--plot", str(out)]) == 0

@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 from busr import __version__
-from busr.cli import COMMAND_MODULE, _subparsers, build_parser, main
-from busr.cliutil import HelpFormatter, plural
+from busr.cli.main import COMMAND_MODULE, _subparsers, build_parser, main
+from busr.cli.util import HelpFormatter, plural
 
 
 def _every_parser(p: argparse.ArgumentParser, path: tuple[str, ...] = ()):
@@ -135,7 +135,7 @@ def test_progress_is_a_line_every_interval_when_stderr_is_no_terminal(monkeypatc
 
 
 def test_a_choice_is_called_the_default_only_when_it_was_not_given() -> None:
-    from busr.scenario_files import load_scenario
+    from busr.scenario.files import load_scenario
     from pil.cli import describe_run
     from sil.cli import describe_matrix
     from sil.matrix import make_jobs
@@ -155,7 +155,8 @@ def test_a_choice_is_called_the_default_only_when_it_was_not_given() -> None:
 
 def test_log_lines_carry_one_busr_prefix(monkeypatch, capsys) -> None:
     import busr.comms_cli
-    from busr.cliutil import ProgressLines, setup_logging
+
+    from busr.cli.util import ProgressLines, setup_logging
 
     class StopError(Exception):
         pass
@@ -163,7 +164,7 @@ def test_log_lines_carry_one_busr_prefix(monkeypatch, capsys) -> None:
     def stop(*a, **k):
         raise StopError
 
-    monkeypatch.setattr(busr.comms_cli, "sweep", stop)
+    monkeypatch.setattr(busr.cli.comms, "sweep", stop)
     with pytest.raises(StopError):
         main(["comms", "sweep", "--scenarios", "straight", "--latencies", "0.5", "--losses", "0"])
     assert capsys.readouterr().err.splitlines()[0] == "busr: comms sweep: 4 runs (straight)"

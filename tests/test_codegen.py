@@ -11,10 +11,10 @@ from pathlib import Path
 
 import pytest
 
-from busr.cli import main
-from busr.constants import constants
-from busr.numeric import make_backend
-from busr.scenario_files import scenario_path, shipped_scenarios
+from busr.cli.main import main
+from busr.numeric.backends import make_backend
+from busr.numeric.constants import constants
+from busr.scenario.files import scenario_path, shipped_scenarios
 from codegen.generator import MANIFEST, generate
 from codegen.targets import COMMON_FLAGS, PAIRS, TARGETS, WARNING_FLAGS
 

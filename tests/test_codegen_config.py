@@ -1,14 +1,16 @@
 """``busr codegen --config FILE --robot N|all``: each robot's parameters as ``const busr_params``,
-bit for bit the values ``busr.params.robot_params`` gives the reference."""
+bit for bit the values ``busr.scenario.robot_params.robot_params`` gives the reference."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from busr.numeric import make_backend
-from busr.params import ConfigError, load_config, robot_params
-from busr.scenario_files import scenario_path
+from busr.errors import ConfigError
+from busr.numeric.backends import make_backend
+from busr.scenario.files import scenario_path
+from busr.scenario.parse import load_config
+from busr.scenario.robot_params import robot_params
 from codegen.generator import generate
 from codegen.targets import TARGETS
 from sil.cmodule import cached_module

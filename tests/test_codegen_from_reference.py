@@ -17,10 +17,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from busr.numeric import make_backend
-from busr.params import parse_config
-from busr.scenario_files import scenario_path
-from busr.simulate import simulate
+from busr.numeric.backends import make_backend
+from busr.scenario.files import scenario_path
+from busr.scenario.parse import parse_config
+from busr.sim.simulate import simulate
 from codegen.generator import NUMERIC_OPS, TEMPLATE_DIR, generate
 from codegen.targets import TARGETS
 
@@ -151,7 +151,7 @@ def test_the_servo_rate_limit_bounds_every_step() -> None:
 def test_the_servo_rate_limit_is_bit_exact_in_sil(tmp_path: Path) -> None:
     cfg = tmp_path / "rate.toml"
     cfg.write_text(_rate_limited_config(600.0), encoding="utf-8")
-    from busr.cli import main
+    from busr.cli.main import main
 
     report = tmp_path / "sil.json"
     argv = ["sil", "--config", str(cfg), "--numeric", "all", "--controller", "adrc", "--actuators", "limited"]

@@ -10,16 +10,16 @@ import numpy as np
 import pytest
 from shipped_runs import shipped_run
 
-from busr.cli import main
-from busr.comms import Comms, Phase, link_deliveries, send_steps
-from busr.comms_sweep import cell_metrics, reference_track, run_many, with_comms
-from busr.delay_margin import full_delay_margin, neighbour_delay_margin
+from busr.analysis.comms_sweep import cell_metrics, reference_track, run_many, with_comms
+from busr.analysis.delay_margin import full_delay_margin, neighbour_delay_margin
+from busr.cli.main import main
 from busr.errors import ConfigError
-from busr.metrics import formation_errors
-from busr.numeric import make_backend
-from busr.params import parse_config
-from busr.scenario_files import load_scenario, scenario_path, shipped_scenarios
-from busr.simulate import simulate
+from busr.numeric.backends import make_backend
+from busr.scenario.comms import Comms, Phase, link_deliveries, send_steps
+from busr.scenario.files import load_scenario, scenario_path, shipped_scenarios
+from busr.scenario.parse import parse_config
+from busr.sim.metrics import formation_errors
+from busr.sim.simulate import simulate
 
 H, STEPS = 0.02, 30000  # a 600 s link for the statistics
 
@@ -83,7 +83,7 @@ def test_an_outage_and_a_graph_switch_take_the_link_down() -> None:
     two = _comms(schedule=(Phase(0.0, (((1, 1.0),), ((0, 1.0),))), Phase(10.0, ((), ((0, 1.0),)))))
     sent = link_deliveries(two, 0, 1, H, 1000)
     assert sent[499] >= 490 and sent[999] < 500  # after 10 s robot 1 no longer hears robot 2
-    from busr.comms import Outage
+    from busr.scenario.comms import Outage
 
     out = _comms(outages=(Outage(5.0, 8.0, 0, None),))
     sent = link_deliveries(out, 0, 1, H, 1000)

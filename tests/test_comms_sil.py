@@ -6,8 +6,8 @@ import json
 
 import pytest
 
-from busr.cli import main
-from busr.scenario_files import load_scenario, scenario_path
+from busr.cli.main import main
+from busr.scenario.files import load_scenario, scenario_path
 from sil.matrix import ALL_NUMERICS
 from sil.runner import run_sil
 

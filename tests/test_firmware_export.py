@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 from pil_support import need_toolchain
 
-from busr.cli import main as busr_main
-from busr.scenario_files import scenario_path
+from busr.cli.main import main as busr_main
+from busr.scenario.files import scenario_path
 from pil import boards
 from pil.build import build_firmware
 from pil.export import export_project

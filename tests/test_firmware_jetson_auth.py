@@ -15,13 +15,13 @@ from pathlib import Path
 
 from pil_support import need_toolchain
 
-from busr.cli import main
-from busr.numeric import make_backend
+from busr.cli.main import main
+from busr.numeric.backends import make_backend
 from busr.protocol import spec
 from busr.protocol.keys import load_keys
 from busr.protocol.receiver import ACCEPTED, RxConfig, status_report
 from busr.protocol.serial import SER_FRAME, Deframer, frame_packet
-from busr.scenario_files import load_scenario, scenario_path
+from busr.scenario.files import load_scenario, scenario_path
 from pil.build import build_firmware
 from pil.link import Link, PipeStream
 from pil.runner import LinkDevice

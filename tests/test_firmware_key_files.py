@@ -14,9 +14,9 @@ from pathlib import Path
 import pytest
 from pil_support import need_toolchain
 
-from busr.cli import main as busr_main
+from busr.cli.main import main as busr_main
 from busr.protocol.keys import load_keys
-from busr.scenario_files import scenario_path
+from busr.scenario.files import scenario_path
 
 IMAGES = ("busr-pil", "busr-fw", "busr-onboard")
 

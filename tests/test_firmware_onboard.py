@@ -14,12 +14,12 @@ from pathlib import Path
 import pytest
 from pil_support import firmware
 
-from busr import controller
-from busr.numeric import make_backend
-from busr.params import robot_params
+from busr.control import controller
+from busr.numeric.backends import make_backend
 from busr.protocol import codec, spec
-from busr.scenario_files import load_scenario
-from busr.sensors import make_inputs
+from busr.scenario.files import load_scenario
+from busr.scenario.robot_params import robot_params
+from busr.sim.sensors import make_inputs
 from pil.link import Link, SocketStream
 from pil.onboard import (
     SAFE_BOOT,

@@ -17,8 +17,8 @@ from pathlib import Path
 import pytest
 from pil_support import need_toolchain
 
-from busr.cli import main as busr_main
-from busr.scenario_files import scenario_path
+from busr.cli.main import main as busr_main
+from busr.scenario.files import scenario_path
 from pil.export import export_project
 
 STRAIGHT = scenario_path("straight")

@@ -8,11 +8,11 @@ from pathlib import Path
 
 import pytest
 
-from busr.controller import initial_state
-from busr.numeric import make_backend
-from busr.params import robot_params
-from busr.scenario_files import load_scenario
-from busr.sensors import make_inputs
+from busr.control.controller import initial_state
+from busr.numeric.backends import make_backend
+from busr.scenario.files import load_scenario
+from busr.scenario.robot_params import robot_params
+from busr.sim.sensors import make_inputs
 from pil import glue
 from pil.stack import CallGraph
 from sil.layout import wire_layout

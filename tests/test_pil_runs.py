@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from pil_support import firmware, need_toolchain
 
-from busr.scenario_files import load_scenario, scenario_path
+from busr.scenario.files import load_scenario, scenario_path
 from codegen.targets import TARGETS
 from pil.build import build_firmware
 from pil.link import LinkError, encode_frame

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from shipped_runs import shipped_run
 
-from busr.plot import DPI, FIGURES, make_figures, write_figures
-from busr.simulate import SimResult
+from busr.cli.plot import DPI, FIGURES, make_figures, write_figures
+from busr.sim.simulate import SimResult
 
 
 @pytest.fixture(scope="module")

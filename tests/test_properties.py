@@ -19,12 +19,19 @@ import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from busr import adrc, consensus, frames, pid, trig
-from busr.allocation import AllocationParams, allocate, force_of, minimal_base, thruster_offsets
-from busr.controller import RobotInputs, RobotState, step
-from busr.numeric import INT32_MAX, INT32_MIN, Backend, make_backend, quiet
-from busr.params import parse_config, robot_params
-from busr.scenario_files import scenario_path
+from busr.control import adrc, consensus, frames, pid, trig
+from busr.control.allocation import (
+    AllocationParams,
+    allocate,
+    force_of,
+    minimal_base,
+    thruster_offsets,
+)
+from busr.control.controller import RobotInputs, RobotState, step
+from busr.numeric.backends import INT32_MAX, INT32_MIN, Backend, make_backend, quiet
+from busr.scenario.files import scenario_path
+from busr.scenario.parse import parse_config
+from busr.scenario.robot_params import robot_params
 from sil import layout as structs
 from sil.build import Build, build_numeric
 from sil.compare import StructComparator

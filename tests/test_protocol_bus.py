@@ -16,11 +16,11 @@ from test_protocol_bus_auth import LiveNode
 
 from bus.can_bus import BusOptions
 from bus.stream import run_stream
-from busr.cli import main
-from busr.numeric import make_backend
+from busr.cli.main import main
+from busr.numeric.backends import make_backend
 from busr.protocol import spec
 from busr.protocol.receiver import ACCEPTED, REJ_REPEATED, Receiver, RxConfig
-from busr.scenario_files import SCENARIO_DIR, load_scenario
+from busr.scenario.files import SCENARIO_DIR, load_scenario
 from sil.protocol_c import CReceiver
 
 VIRTUAL = BusOptions("virtual", "busr-test")

@@ -16,14 +16,14 @@ import pytest
 from bus.attack import BusAttacker, DelayAttack
 from bus.can_bus import BusOptions, read_log
 from bus.stream import BusActuators, max_mse_deviation, rng_nonce, run_stream
-from busr.cli import main
-from busr.numeric import make_backend
-from busr.params import ConfigError
+from busr.cli.main import main
+from busr.errors import ConfigError
+from busr.numeric.backends import make_backend
 from busr.protocol import codec, spec
 from busr.protocol.keys import load_keys
 from busr.protocol.receiver import REJ_DELAYED, REJ_FRESH, REJ_MAC, REJ_NOAUTH, RxConfig
-from busr.scenario_files import load_scenario
-from busr.simulate import simulate
+from busr.scenario.files import load_scenario
+from busr.sim.simulate import simulate
 from sil.protocol_c import CReceiver
 
 

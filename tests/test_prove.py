@@ -12,8 +12,9 @@ from pathlib import Path
 
 import pytest
 
-from busr.numeric import make_backend
-from busr.params import load_config, robot_params
+from busr.numeric.backends import make_backend
+from busr.scenario.parse import load_config
+from busr.scenario.robot_params import robot_params
 from codegen.eva import parse_log
 from codegen.generator import TEMPLATE_DIR
 from codegen.harness import controller_harness

@@ -1,4 +1,4 @@
-"""``python -m busr.ranges``: the range table of docs/numerics.md, its runs in worker processes, with
+"""``python -m busr.cli.ranges``: the range table of docs/numerics.md, its runs in worker processes, with
 progress lines on a stderr that is no terminal."""
 
 from __future__ import annotations
@@ -7,8 +7,9 @@ import dataclasses
 import os
 
 import busr.cliutil
-from busr import ranges
-from busr.scenario_files import load_scenario, shipped_scenarios
+
+from busr.analysis import ranges
+from busr.scenario.files import load_scenario, shipped_scenarios
 
 
 def _short(monkeypatch) -> None:
@@ -31,7 +32,7 @@ def test_the_parallel_table_is_the_runs_one_by_one(monkeypatch) -> None:
 
 def test_progress_lines_name_the_runs_and_count_the_steps(monkeypatch, capsys) -> None:
     _short(monkeypatch)
-    monkeypatch.setattr(busr.cliutil, "PROGRESS_EVERY_S", 0.0)
+    monkeypatch.setattr(busr.cli.util, "PROGRESS_EVERY_S", 0.0)
     assert ranges.main([]) == 0
     err = capsys.readouterr().err.splitlines()
     assert err[0] == (

@@ -1,4 +1,4 @@
-"""X-mode thrust allocation (eq. 10-16) with the Table 1 limits (busr.allocation).
+"""X-mode thrust allocation (eq. 10-16) with the Table 1 limits (busr.control.allocation).
 
 Hand reference (float64, libm), eq. 13-16 with f_z_base = 0:
     du = sqrt(2)/4 tau_u, dv = sqrt(2)/4 tau_v
@@ -20,11 +20,12 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from busr.allocation import allocate, force_of
-from busr.numeric import make_backend
-from busr.params import parse_config, robot_params
-from busr.plant import thruster_force
-from busr.scenario_files import scenario_path
+from busr.control.allocation import allocate, force_of
+from busr.numeric.backends import make_backend
+from busr.scenario.files import scenario_path
+from busr.scenario.parse import parse_config
+from busr.scenario.robot_params import robot_params
+from busr.sim.plant import thruster_force
 
 BACKENDS = ("f64", "f32", "fixed")
 F_MAX = 3.8  # N, Table 1

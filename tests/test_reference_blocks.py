@@ -18,10 +18,11 @@ import math
 import numpy as np
 import pytest
 
-from busr import adrc, consensus, frames, pid
-from busr.numeric import make_backend
-from busr.params import parse_config, robot_params
-from busr.scenario_files import scenario_path
+from busr.control import adrc, consensus, frames, pid
+from busr.numeric.backends import make_backend
+from busr.scenario.files import scenario_path
+from busr.scenario.parse import parse_config
+from busr.scenario.robot_params import robot_params
 
 BACKENDS = ("f64", "f32", "fixed")
 LSB = 2.0**-19

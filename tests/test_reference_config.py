@@ -1,5 +1,5 @@
-"""Scenario configuration (busr.params): every error is a ConfigError whose message starts with
-the dotted name of the field at fault.  Also busr.ranges.check_fixed_limits."""
+"""Scenario configuration (busr.scenario.schema): every error is a ConfigError whose message starts with
+the dotted name of the field at fault.  Also busr.analysis.ranges.check_fixed_limits."""
 
 from __future__ import annotations
 
@@ -9,10 +9,11 @@ import tomllib
 
 import pytest
 
-from busr.numeric import make_backend
-from busr.params import ConfigError, load_config, parse_config
-from busr.ranges import check_fixed_limits
-from busr.scenario_files import load_scenario, scenario_path, shipped_scenarios
+from busr.analysis.ranges import check_fixed_limits
+from busr.errors import ConfigError
+from busr.numeric.backends import make_backend
+from busr.scenario.files import load_scenario, scenario_path, shipped_scenarios
+from busr.scenario.parse import load_config, parse_config
 
 
 def base() -> dict:
@@ -290,7 +291,7 @@ def test_unknown_shipped_scenario():
 
 
 # ----------------------------------------------------------------------------------------
-# fixed-point formats vs the input limits (busr.ranges)
+# fixed-point formats vs the input limits (busr.analysis.ranges)
 
 
 def test_check_fixed_limits_default_format_fits():

@@ -1,4 +1,4 @@
-"""One robot's control step (busr.controller.step): a first step worked by hand, and the safety
+"""One robot's control step (busr.control.controller.step): a first step worked by hand, and the safety
 contract (faults give zero thrust and neutral servos, leave the state alone, never NaN out)."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from busr.controller import (
+from busr.control.controller import (
     FAULT_INPUT,
     FAULT_NUMERIC,
     RobotInputs,
@@ -20,10 +20,10 @@ from busr.controller import (
     state_values,
     step,
 )
-from busr.numeric import make_backend
-from busr.params import robot_params
-from busr.scenario_files import load_scenario
-from busr.sensors import make_inputs
+from busr.numeric.backends import make_backend
+from busr.scenario.files import load_scenario
+from busr.scenario.robot_params import robot_params
+from busr.sim.sensors import make_inputs
 
 BACKENDS = ("f64", "f32", "fixed")
 CFG = load_scenario("straight")

@@ -1,4 +1,4 @@
-"""Numeric backends (busr.numeric): the arithmetic semantics every block and the generated C share.
+"""Numeric backends (busr.numeric.backends): the arithmetic semantics every block and the generated C share.
 
 Bit-level claims are checked on raw bits (Backend.bits), never with isclose.
 """
@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from busr.numeric import (
+from busr.numeric.backends import (
     DEFAULT_FIXED_FRAC_BITS,
     F32,
     F64,

@@ -1,4 +1,4 @@
-"""The BUSR plant (busr.plant): eq. 3-4 kinematics, eq. 9/19 dynamics, RK4 with the force held."""
+"""The BUSR plant (busr.sim.plant): eq. 3-4 kinematics, eq. 9/19 dynamics, RK4 with the force held."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from busr.params import TABLE2_A1, TABLE2_A2, TABLE2_B
-from busr.plant import Plant, thruster_force
+from busr.scenario.schema import TABLE2_A1, TABLE2_A2, TABLE2_B
+from busr.sim.plant import Plant, thruster_force
 
 
 def no_current(n):

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from shipped_runs import shipped_run
 
-from busr.metrics import compute_metrics
-from busr.plant import thruster_force
+from busr.sim.metrics import compute_metrics
+from busr.sim.plant import thruster_force
 
 # Table 3 (straight line, VS-C-POV-ADRC), rows robot 1..3, columns X, Y, Z.  The paper prints
 # "(m)" but these are mean squares: m^2 (docs/equations.md).

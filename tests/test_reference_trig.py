@@ -1,4 +1,4 @@
-"""Trig kernels (busr.trig): accuracy of sincos / atan2 / hypot against libm, per backend.
+"""Trig kernels (busr.control.trig): accuracy of sincos / atan2 / hypot against libm, per backend.
 
 Each kernel is compared with math.* evaluated at the *backend-rounded* input (the kernel cannot
 know more than that), so the bound measures the kernel alone.  Bounds, measured / allowed:
@@ -22,8 +22,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from busr import trig
-from busr.numeric import make_backend
+from busr.control import trig
+from busr.numeric.backends import make_backend
 
 BACKENDS = ("f64", "f32", "fixed")
 LSB = 2.0**-19

@@ -9,8 +9,8 @@ import pytest
 
 import sil.matrix
 import sil.runner
-from busr.cli import main
-from busr.scenario_files import load_scenario, shipped_scenarios
+from busr.cli.main import main
+from busr.scenario.files import load_scenario, shipped_scenarios
 from sil.build import build_numeric, cache_dir
 from sil.matrix import ALL_ACTUATORS, ALL_CONTROLLERS, ALL_NUMERICS
 from sil.runner import run_sil

@@ -1,10 +1,10 @@
 """Formation tracking under imperfect links: many ``[comms]`` variants of a scenario at once.
 
-``run_many`` steps runs side by side (``busr.world.World``, every robot of every run in one
+``run_many`` steps runs side by side (``busr.sim.world.World``, every robot of every run in one
 batch controller step per control step, the same bits as ``busr sim`` gives each run alone);
 ``sweep`` runs the grid latency x loss x method over scenarios and measures each cell:
 formation distance error (RMS, max) and mean square tracking error over t >= ``t0``.
-``busr comms sweep`` writes the result as JSON and heat maps (``busr.comms_plot``).
+``busr comms sweep`` writes the result as JSON and heat maps (``busr.cli.comms_plot``).
 """
 
 from __future__ import annotations
@@ -16,18 +16,19 @@ from typing import Any
 
 import numpy as np
 
-from busr.batch import BatchFixed, make_batch
-from busr.comms import Comms, Phase
-from busr.controller import initial_state, step
-from busr.delay_margin import check_scan_size, full_delay_margin, neighbour_delay_margin
+from busr.analysis.delay_margin import check_scan_size, full_delay_margin, neighbour_delay_margin
+from busr.control.controller import initial_state, step
 from busr.errors import DivergenceError
-from busr.lanes import reals, stack, take
-from busr.metrics import formation_errors, formation_pairs
-from busr.numeric import make_backend
-from busr.params import Config, robot_params
-from busr.simulate import reference_positions
-from busr.trajectory import leader_state
-from busr.world import World, thruster_forces
+from busr.numeric.backends import make_backend
+from busr.numeric.batch import BatchFixed, make_batch
+from busr.numeric.lanes import reals, stack, take
+from busr.scenario.comms import Comms, Phase
+from busr.scenario.robot_params import robot_params
+from busr.scenario.schema import Config
+from busr.scenario.trajectory import leader_state
+from busr.sim.metrics import formation_errors, formation_pairs
+from busr.sim.simulate import reference_positions
+from busr.sim.world import World, thruster_forces
 
 SCENARIOS = ("straight", "spiral", "pentagon")
 LATENCIES = (0.0, 0.25, 0.5, 1.0, 1.5, 2.0)
@@ -125,7 +126,7 @@ def cell_metrics(cfg: Config, pos: np.ndarray, ref: np.ndarray, t0: float = T0) 
 
 
 def margins(cfg: Config) -> dict[str, float | None]:
-    """The delay margins of ``busr.delay_margin`` for the scenario's graph and surge k1 (None: no
+    """The delay margins of ``busr.analysis.delay_margin`` for the scenario's graph and surge k1 (None: no
     finite margin)."""
     check_scan_size(cfg.n, cfg.name)
     k1 = cfg.adrc["k1"][0]

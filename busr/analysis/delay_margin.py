@@ -23,8 +23,8 @@ import math
 
 import numpy as np
 
-from busr.consensus import laplacian
 from busr.errors import ConfigError
+from busr.scenario.graph import laplacian
 
 SCAN_POINTS = 40000  # frequencies of the neighbour-delay scan, geometric over 1e-4..w_max rad/s
 MAX_SCAN_ROBOTS = 16  # robots: the scan costs SCAN_POINTS n x n eigenvalue problems (16: about a minute)

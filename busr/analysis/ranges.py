@@ -1,7 +1,7 @@
 """Range analysis for the fixed-point formats: the peak |value| of every op, per block.
 
 ``RangeRecorder`` runs the F64 backend through the one recording mechanism
-(``busr.record``) with a sink that keeps, for each block, the largest magnitude any op result
+(``busr.numeric.record``) with a sink that keeps, for each block, the largest magnitude any op result
 reached.  Running a scenario with it gives the
 integer bits a Q format needs; ``check_fixed_range`` turns that into a config error when the
 chosen format is too narrow (docs/numerics.md has the table for the shipped scenarios).
@@ -10,31 +10,28 @@ chosen format is too narrow (docs/numerics.md has the table for the shipped scen
 from __future__ import annotations
 
 import math
-import sys
 from collections import defaultdict
 from collections.abc import Callable
 
-from busr.cli_checks import OneLineParser
-from busr.cliutil import log, setup_logging
-from busr.cliutil import progress as progress_bar
-from busr.numeric import F64, Backend, Fixed
-from busr.params import (
+from busr.errors import ConfigError
+from busr.numeric.backends import F64, Backend, Fixed
+from busr.numeric.record import ARITHMETIC, BlockSink, Recorder
+from busr.scenario.files import load_scenario, shipped_scenarios
+from busr.scenario.robot_params import (
     PARAM_SOURCES,
-    Config,
-    ConfigError,
     check_limits_fit,
     format_advice,
     robot_params,
     typed_values,
 )
-from busr.record import ARITHMETIC, BlockSink, Recorder
-from busr.scenario_files import load_scenario, shipped_scenarios
+from busr.scenario.schema import Config
+from busr.sim.simulate import simulate
 
 MARGIN = 2.0  # required headroom: peak * MARGIN must fit the format
 
 
 class PeakSink(BlockSink):
-    """Consumer of the recording (``busr.record``): max |result| of every op, per block."""
+    """Consumer of the recording (``busr.numeric.record``): max |result| of every op, per block."""
 
     def __init__(self) -> None:
         super().__init__()
@@ -62,8 +59,6 @@ def scenario_ranges(
     cfg: Config, controller: str, actuators: str, progress: Callable[[int, int], None] | None = None
 ) -> dict[str, float]:
     """Peak |value| per block over a float64 run of the scenario."""
-    from busr.simulate import simulate  # local: simulate imports this module's users
-
     rec = RangeRecorder()
     simulate(cfg, rec, controller, actuators, progress=progress)
     peaks = rec.sink.peaks  # type: ignore[attr-defined]
@@ -166,31 +161,3 @@ def range_table(
                 progress(counter.value)
         rows += [f.result() for f in futures]
     return "\n".join(rows)
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``python -m busr.ranges``: print the table (no options), with progress on stderr (a bar on a
-    terminal, a line every 30 s otherwise)."""
-    import os
-
-
-    OneLineParser(
-        prog="python -m busr.ranges",
-        description="Print the fixed-point range table of docs/numerics.md (the shipped scenarios, float64).",
-    ).parse_args(argv)
-    setup_logging(0, 0)
-    names = shipped_scenarios()
-    total = len(RUNS) * sum(load_scenario(name).steps for name in names)
-    workers = min(4, os.cpu_count() or 1)
-    log.info(
-        f"range analysis: {len(RUNS) * len(names)} float64 runs ({', '.join(names)}; adrc and pid; ideal "
-        f"and limited) recording the peak of every op, in {workers} processes"
-    )
-    with progress_bar(total, "range analysis") as bar:
-        table = range_table(lambda done: bar.update(done - bar.n), workers)
-    print(table)
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

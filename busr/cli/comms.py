@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from busr.cli_checks import (
+from busr.analysis.comms_sweep import LATENCIES, LOSSES, METHODS, SCENARIOS, T0, margins, sweep
+from busr.analysis.delay_margin import check_scan_size
+from busr.cli.checks import (
     check_float,
     check_int,
     comma_list,
@@ -14,13 +16,11 @@ from busr.cli_checks import (
     output_file,
     write_json,
 )
-from busr.cliutil import log, progress
-from busr.comms import TIME_TOL
-from busr.comms_sweep import LATENCIES, LOSSES, METHODS, SCENARIOS, T0, margins, sweep
-from busr.delay_margin import check_scan_size
+from busr.cli.sim import resolve_backend
+from busr.cli.util import log, progress
 from busr.errors import ConfigError
-from busr.scenario_files import load_scenario, shipped_scenarios
-from busr.sim_cli import resolve_backend
+from busr.scenario.comms import TIME_TOL
+from busr.scenario.files import load_scenario, shipped_scenarios
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -56,7 +56,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="delay margins of a scenario's consensus loop",
         description="The delay margins of eq. 23 on single integrators for the scenario's graph and k1: "
         "every term delayed (the classical bound), only the neighbours' terms delayed (what messages "
-        "do), and the same with the TD's lag 1 / td_speed (busr.delay_margin).",
+        "do), and the same with the TD's lag 1 / td_speed (busr.analysis.delay_margin).",
     )
     names = ", ".join(shipped_scenarios(examples=True))
     m.add_argument("scenario", nargs="+", help=f"shipped scenarios: {names}")
@@ -127,7 +127,7 @@ def run_sweep(args: argparse.Namespace) -> int:
         if args.json:
             write_json(args.json, result, stdout=stdout)
         if args.plot:
-            from busr.comms_plot import heatmaps
+            from busr.cli.comms_plot import heatmaps
 
             for p in heatmaps(result, Path(args.plot)):
                 log.info("wrote %s", p)

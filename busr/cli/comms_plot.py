@@ -1,9 +1,9 @@
-"""Heat maps of a link-model sweep (``busr.comms_sweep.sweep``): one figure per scenario.
+"""Heat maps of a link-model sweep (``busr.analysis.comms_sweep.sweep``): one figure per scenario.
 
 Rows: formation distance error max and mean square tracking error over t >= t0; columns: the
 methods; cells: latency (x, to scale: each cell spans halfway to its neighbours) by loss (y), the
 value printed in each, a diverged run marked.  The
-dashed line is the classical full-delay margin of the consensus loop (``busr.delay_margin``).
+dashed line is the classical full-delay margin of the consensus loop (``busr.analysis.delay_margin``).
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from busr.plot import DPI, _plt
+from busr.cli.plot import DPI, _plt
 
 ROWS = (
     ("formation_error_max", "formation error max,\nt >= t0 (m)"),

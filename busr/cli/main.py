@@ -2,7 +2,7 @@
 """The ``busr`` command line: ``busr sim | codegen | sil | campaign | pil | bus | protocol ...``.
 
 Each command group lives in its own module with ``register(subparsers)``; this module only
-dispatches and adds what every command shares: ``--version``, ``-v``/``-q`` (``busr.cliutil``),
+dispatches and adds what every command shares: ``--version``, ``-v``/``-q`` (``busr.cli.util``),
 defaults in every ``--help``, and tab completion (argcomplete).  Config errors print one line
 naming the field and exit with code 2; a run that diverged prints one line naming the robot,
 step and value and exits with code 1.
@@ -16,16 +16,16 @@ import os
 import sys
 
 from busr import __version__
-from busr.cli_checks import OneLineParser
-from busr.cliutil import HelpFormatter, add_verbosity, setup_logging
+from busr.cli.checks import OneLineParser
+from busr.cli.util import HelpFormatter, add_verbosity, setup_logging
 from busr.errors import EXIT_CONFIG, EXIT_DIVERGED, ConfigError, DivergenceError, one_line
 
 # the module that registers each top-level command, in --help order: each module defines
 # register(subparsers) -> None.  A run imports only its own command's module (numpy,
 # python-can, jinja2 and cffi load only for the commands that use them).
 COMMAND_MODULE = {
-    "sim": "busr.sim_cli",
-    "comms": "busr.comms_cli",
+    "sim": "busr.cli.sim",
+    "comms": "busr.cli.comms",
     "codegen": "codegen.cli",
     "prove": "codegen.prove_cli",
     "sil": "sil.cli",
@@ -35,7 +35,7 @@ COMMAND_MODULE = {
     "bus": "bus.cli",
     "keys": "bus.cli",
     "protocol": "bus.cli",
-    "completion": "busr.completion_cli",
+    "completion": "busr.cli.completion",
 }
 COMMAND_MODULES = tuple(dict.fromkeys(COMMAND_MODULE.values()))  # every one, once
 

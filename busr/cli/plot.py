@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from busr.metrics import formation_errors
-from busr.simulate import SimResult
+from busr.sim.metrics import formation_errors
+from busr.sim.simulate import SimResult
 
 FIGURES = (
     "trajectory_3d",

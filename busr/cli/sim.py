@@ -8,15 +8,17 @@ from pathlib import Path
 
 import numpy as np
 
-from busr.budget import check_run_size
-from busr.cli_checks import input_file, json_on_stdout, output_dir, output_file, write_json
-from busr.cliutil import log
-from busr.metrics import ALL_PAIRS_MAX, SETTLE_FACTOR, SETTLE_FLOOR, Metrics, compute_metrics
-from busr.numeric import Backend, Fixed, make_backend
-from busr.params import ACTUATOR_MODES, Config, ConfigError, load_config
-from busr.ranges import check_fixed_limits, check_fixed_params, fixed_overflow_error
-from busr.scenario_files import load_scenario, shipped_scenarios
-from busr.simulate import SimResult, simulate
+from busr.analysis.ranges import check_fixed_limits, check_fixed_params, fixed_overflow_error
+from busr.cli.checks import input_file, json_on_stdout, output_dir, output_file, write_json
+from busr.cli.util import log, progress
+from busr.errors import ConfigError
+from busr.numeric.backends import Backend, Fixed, make_backend
+from busr.scenario.files import load_scenario, shipped_scenarios
+from busr.scenario.parse import load_config
+from busr.scenario.schema import ACTUATOR_MODES, Config
+from busr.sim.budget import check_run_size
+from busr.sim.metrics import ALL_PAIRS_MAX, SETTLE_FACTOR, SETTLE_FLOOR, Metrics, compute_metrics
+from busr.sim.simulate import SimResult, simulate
 
 AXIS_NAMES = ("X_I", "Y_I", "Z_I")
 WIDE_TABLE_ROBOTS = 16  # above, the tables show the worst and the mean robot instead of every robot
@@ -101,8 +103,6 @@ def check_before_run(cfg: Config, b: Backend, controller: str, actuators: str, f
 
 def run_scenario(cfg: Config, b: Backend, controller: str, actuators: str) -> SimResult:
     """Simulate with a progress bar (shown when the run takes over a second, not with -q)."""
-    from busr.cliutil import progress
-
     check_fixed_limits(cfg, b)
     with progress(cfg.steps, f"{cfg.name} {controller}") as bar:
         result = simulate(cfg, b, controller, actuators, progress=lambda k, n: bar.update(1))
@@ -134,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
 
 def plot_window(args: argparse.Namespace) -> Window:
     """--plot and --window checked before anything runs."""
-    from busr.plot import FIGURES
+    from busr.cli.plot import FIGURES
 
     if args.window and not args.plot:
         raise ConfigError("window: only with --plot DIR")
@@ -165,7 +165,7 @@ def check_window(window: Window, cfg: Config) -> None:
 
 def plot(args: argparse.Namespace, cfg: Config, result: SimResult, window: Window) -> None:
     """The figures, with the other controller run for the comparisons."""
-    from busr.plot import FIGURES, FORMATS, label, write_figures
+    from busr.cli.plot import FIGURES, FORMATS, label, write_figures
 
     runs = {result.controller: result}
     other = "pid" if result.controller == "adrc" else "adrc"
@@ -201,7 +201,7 @@ def report_dict(r: SimResult, m: Metrics, numeric: str) -> dict:
 
 
 def transient_note(m: Metrics) -> list[str]:
-    """A line when the run converges only after ``metrics_start`` (``busr.metrics.settling_time``)."""
+    """A line when the run converges only after ``metrics_start`` (``busr.sim.metrics.settling_time``)."""
     if not m.transient_in_metrics:
         return []
     return [

@@ -17,11 +17,11 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from busr.constants import constants
-from busr.numeric import Backend, Value
-from busr.record import block
-from busr.structs import INT, REAL, cfield, cstruct
-from busr.trig import atan2, hypot, sincos
+from busr.control.trig import atan2, hypot, sincos
+from busr.numeric.backends import Backend, Value
+from busr.numeric.constants import constants
+from busr.numeric.record import block
+from busr.numeric.structs import INT, REAL, cfield, cstruct
 
 # Sign of each thruster's horizontal offset in eq. 13: (surge, sway).
 SURGE_SIGN = (-1, 1, 1, -1)

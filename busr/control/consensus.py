@@ -1,16 +1,13 @@
-"""Consensus outer loop (eq. 23) and the stability condition of the graph (eq. 33)."""
+"""Consensus outer loop (eq. 23): the desired velocity from the neighbours' messages."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
 
-import numpy as np
-
-from busr.constants import constants
-from busr.numeric import Backend, Value
-from busr.record import block
-from busr.structs import CConstant
+from busr.numeric.backends import Backend, Value
+from busr.numeric.constants import constants
+from busr.numeric.record import block
+from busr.numeric.structs import CConstant
 
 MESSAGE_POSITION = CConstant(0, "BUSR_MESSAGE_POSITION", "a neighbour broadcasts its position (the paper)")
 MESSAGE_ERROR = CConstant(
@@ -80,40 +77,3 @@ def desired_velocity(
 def fresh_count(b: Backend, max_age: Value, n: int, age: Sequence[Value], valid: Sequence[int]) -> int:
     """How many of the n neighbours heard eq. 23 uses (their last message is fresh)."""
     return b.fori(n, lambda j, used: b.iadd(used, b.select(fresh(b, max_age, age[j], valid[j]), 1, 0)), 0)
-
-
-def laplacian(adjacency: np.ndarray) -> np.ndarray:
-    """Follower Laplacian L_n: l_ij = -a_ij (i != j), l_ii = sum_j a_ij."""
-    a = np.asarray(adjacency, dtype=float)
-    return np.diag(a.sum(axis=1)) - a
-
-
-def unreachable_from_leader(adjacency: Any, alpha: Sequence[float]) -> list[int]:
-    """Robots (0-based) with no directed path from the leader (a_ij > 0: i hears j)."""
-    hears = [[(j, float(w)) for j, w in enumerate(row) if w > 0] for row in adjacency]
-    return unreachable(hears, alpha)
-
-
-def unreachable(hears: Sequence[Sequence[tuple[int, float]]], alpha: Sequence[float]) -> list[int]:
-    """``unreachable_from_leader`` with the graph given per robot i as the (j, a_ij) it hears."""
-    n = len(alpha)
-    heard_by: list[list[int]] = [[] for _ in range(n)]  # j -> the robots that hear j
-    for i, row in enumerate(hears):
-        for j, w in row:
-            if w > 0:
-                heard_by[j].append(i)
-    reached = {i for i in range(n) if alpha[i] > 0}
-    frontier = list(reached)
-    while frontier:
-        j = frontier.pop()
-        for i in heard_by[j]:
-            if i not in reached:
-                reached.add(i)
-                frontier.append(i)
-    return [i for i in range(n) if i not in reached]
-
-
-def hurwitz_margin(adjacency: np.ndarray, alpha: Sequence[float]) -> float:
-    """min Re(eig(L + Q)): positive iff -(L + Q) is Hurwitz (eq. 33 converges)."""
-    m = laplacian(adjacency) + np.diag(np.asarray(alpha, dtype=float))
-    return float(np.min(np.linalg.eigvals(m).real))

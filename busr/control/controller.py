@@ -2,7 +2,7 @@
 
 Block order: virtual structure, RG rotation, consensus (or PID), TD + LSEF of the three
 ADRCs, allocation, then the LESO update with the force the thrusters will produce.  The
-dataclasses below are the struct model of the C interface (``busr.structs``); SIL compares
+dataclasses below are the struct model of the C interface (``busr.numeric.structs``); SIL compares
 every field as raw bits.
 """
 
@@ -10,14 +10,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 
-from busr import adrc, consensus, frames, pid
-from busr.allocation import Allocation, AllocationParams, allocate
-from busr.consensus import MESSAGE_ERROR, MESSAGE_POSITION, MESSAGES  # noqa: F401
-from busr.constants import constants
-from busr.numeric import Backend, Value
-from busr.record import block
-from busr.structs import INT, MAXN, REAL, CConstant, cfield, cstruct, describe
-from busr.trig import sincos
+from busr.control import adrc, consensus, frames, pid
+from busr.control.allocation import Allocation, AllocationParams, allocate
+from busr.control.consensus import MESSAGE_ERROR, MESSAGE_POSITION, MESSAGES  # noqa: F401
+from busr.control.trig import sincos
+from busr.numeric.backends import Backend, Value
+from busr.numeric.constants import constants
+from busr.numeric.record import block
+from busr.numeric.structs import INT, MAXN, REAL, CConstant, cfield, cstruct, describe
 
 ADRC = CConstant(0, "BUSR_CONTROLLER_ADRC", "VS-C-POV-ADRC")
 PID = CConstant(1, "BUSR_CONTROLLER_PID", "VS-POP-PID baseline")

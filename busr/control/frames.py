@@ -5,8 +5,8 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from busr.numeric import Backend, Value
-from busr.record import block
+from busr.numeric.backends import Backend, Value
+from busr.numeric.record import block
 
 
 def vertex_offset(radius: float, index: int, n: int) -> tuple[float, float]:

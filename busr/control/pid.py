@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from busr.numeric import Backend, Value
-from busr.record import block
+from busr.numeric.backends import Backend, Value
+from busr.numeric.record import block
 
 
 @block

@@ -4,15 +4,15 @@ sin/cos: Cody-Waite reduction by pi/2, Taylor polynomials on |r| <= pi/4, quadra
 atan2:   octant reduction to t in [0, 1], t -> (t-1)/(t+1) above tan(pi/8), Taylor series.
 hypot:   max * sqrt(1 + (min/max)^2), so no intermediate square can overflow the format.
 
-Polynomial lengths follow the backend's precision (``busr.constants``); the generated C is
+Polynomial lengths follow the backend's precision (``busr.numeric.constants``); the generated C is
 printed from these functions.  Accuracy: docs/numerics.md.
 """
 
 from __future__ import annotations
 
-from busr.constants import constants
-from busr.numeric import Backend, Value
-from busr.record import block
+from busr.numeric.backends import Backend, Value
+from busr.numeric.constants import constants
+from busr.numeric.record import block
 
 
 def _horner(b: Backend, z: Value, coeffs: tuple[Value, ...]) -> Value:

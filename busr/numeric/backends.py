@@ -175,7 +175,7 @@ class Backend:
         return [fn(j) for j in range(n)]
 
     recording: Any = None
-    """The ``busr.record.Recorder`` when this backend records (None on the scalar backends)."""
+    """The ``busr.numeric.record.Recorder`` when this backend records (None on the scalar backends)."""
 
     def quiet(self) -> contextlib.AbstractContextManager[None]:
         """Context in which IEEE exceptional results (inf, nan) are produced silently."""

@@ -8,7 +8,7 @@ touch controller values, in the reference's order; never a reduction whose order
 differ from the C loop (``any``/``all`` on truth values and ``max`` on neighbour counts decide
 which code runs, they compute no value).
 
-Choices and loops (``busr.numeric.Backend``):
+Choices and loops (``busr.numeric.backends.Backend``):
 
 - ``cond(p, then, other)``: a scalar ``p`` runs one side.  A per-lane ``p`` runs only ``then``
   when every active lane takes it (only ``other`` when none does), else both sides, each with
@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from busr.numeric import F32, F64, INT32_MAX, INT32_MIN, Backend, Fixed, Value
+from busr.numeric.backends import F32, F64, INT32_MAX, INT32_MIN, Backend, Fixed, Value
 
 _max = np.maximum.reduce  # the ufunc reductions themselves: ndarray.max/min add a Python layer
 _min = np.minimum.reduce

@@ -11,7 +11,7 @@ from dataclasses import dataclass, fields
 from fractions import Fraction
 from functools import cache
 
-from busr.numeric import Backend, Value, make_backend
+from busr.numeric.backends import Backend, Value, make_backend
 
 # pi/2 to 50 digits: the Cody-Waite low part must not inherit float64's error in pi
 HALF_PI_50 = Fraction("1.5707963267948966192313216916397514420985846996876")

@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from busr.batch import Batch
-from busr.structs import REAL, describe, is_cstruct
+from busr.numeric.batch import Batch
+from busr.numeric.structs import REAL, describe, is_cstruct
 
 INT_MASK = 0xFFFFFFFF
 

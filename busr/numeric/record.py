@@ -7,11 +7,11 @@ every backend op, every structured choice and loop, and every block entry and ex
 
 - the C printer (``codegen.trace``) records on symbolic values and prints one C function per
   block;
-- the fixed-point range analysis (``busr.ranges``) takes the peak magnitude per block;
+- the fixed-point range analysis (``busr.analysis.ranges``) takes the peak magnitude per block;
 - the op count (``benchmarks/target_cost.py``) counts ops per kind.
 
 The concrete sinks evaluate choices and loops as the recorded backend does (a scalar backend,
-or a batch backend of ``busr.batch``), so a recorded run gives the same bits as an unrecorded
+or a batch backend of ``busr.numeric.batch``), so a recorded run gives the same bits as an unrecorded
 one.
 """
 
@@ -21,7 +21,8 @@ import functools
 from collections.abc import Callable
 from typing import Any, TypeVar
 
-from busr.numeric import Backend, Value
+from busr.numeric.backends import Backend, Value
+from busr.numeric.constants import constants
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -84,8 +85,6 @@ class Sink:
         return rec.inner.map_slots(n, fn)
 
     def constants(self, rec: Recorder) -> Any:
-        from busr.constants import constants
-
         return constants(rec.inner)
 
 

@@ -75,7 +75,7 @@ def describe(cls: type) -> Struct:
     out = []
     for f in dataclasses.fields(cls):
         if "c" not in f.metadata:
-            raise TypeError(f"{cls.__name__}.{f.name}: declare it with busr.structs.cfield")
+            raise TypeError(f"{cls.__name__}.{f.name}: declare it with busr.numeric.structs.cfield")
         ctype, dims, fcomment = f.metadata["c"]
         if isinstance(ctype, type):
             out.append(Field(describe(ctype).name, f.name, dims, fcomment, ctype))

@@ -19,7 +19,7 @@ import tempfile
 import tomllib
 from pathlib import Path
 
-from busr.params import ConfigError
+from busr.errors import ConfigError
 from busr.protocol.secoc import KEY_BYTES
 from busr.protocol.spec import MAX_ROBOT
 

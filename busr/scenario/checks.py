@@ -11,17 +11,18 @@ integrated (RK4 with the control step); disturbances stay finite.  Each failure 
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
+from busr.control import frames
 from busr.errors import ConfigError
-
-if TYPE_CHECKING:
-    from busr.params import Config
+from busr.numeric.backends import F64
+from busr.scenario.graph import unreachable
+from busr.scenario.schema import Config
+from busr.scenario.trajectory import leader_state
 
 MAX_STEPS = 2**32 - 1  # the step counter of the PIL link (and of the C harnesses) is 32 bits
 RK4_REAL_STABILITY = 2.78  # classical RK4 is stable for real h*lambda in (-2.785, 0]
 PLANT_AXES = ("surge", "sway", "heave", "yaw")
-METRICS_TOLERANCE = 1e-9  # busr.metrics counts samples with t >= metrics_start - this
+METRICS_TOLERANCE = 1e-9  # busr.sim.metrics counts samples with t >= metrics_start - this
 
 
 def check_time_grid(duration: float, step: float, metrics_start: float) -> int:
@@ -80,10 +81,6 @@ def _candidate_times(cfg: Config) -> list[float]:
 
 
 def _formation_within_limits(cfg: Config) -> None:
-    from busr import frames  # local: frames -> numeric only, but keep params' import graph flat
-    from busr.numeric import F64
-    from busr.trajectory import leader_state
-
     if cfg.radius >= cfg.pos_limit:
         raise ConfigError(
             f"formation.radius: {cfg.radius:g} m does not fit inside limits.position = {cfg.pos_limit:g} m; "
@@ -167,8 +164,6 @@ def _topology(cfg: Config) -> None:
     """Every graph of ``[comms]`` (the schedule's, with its outages removed) reaches every robot
     from the leader, or, with ``comms.dwell``, the graphs in force over every window of that
     length do so together; a robot that no graph of the run reaches is refused either way."""
-    from busr.consensus import unreachable  # local: params imports this module
-
     comms = cfg.comms
     if comms is None:
         return

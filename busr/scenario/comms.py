@@ -206,7 +206,7 @@ def parse_comms(
     sec: Any, n: int, hears: Hears, step: float, duration: float,
     read_graph: Callable[[Any, int], Hears],
 ) -> tuple[Comms, Hears]:  # fmt: skip
-    """The ``[comms]`` table (a ``busr.params._Section``) and the controller's neighbour slots
+    """The ``[comms]`` table (a ``busr.scenario.parse._Section``) and the controller's neighbour slots
     (the union of every graph of the schedule)."""
     seed = sec.raw("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:

@@ -1,7 +1,7 @@
 """Injected input faults: a measurement or message replaced at one step (``[[faults]]``).
 
 A fault replaces one float64 input of one robot at one step before it is typed
-(``busr.sensors``), so the reference and the C see the same corrupted value: NaN, an infinity,
+(``busr.sim.sensors``), so the reference and the C see the same corrupted value: NaN, an infinity,
 or a number beyond ``limits`` (a glitching sensor, a corrupted message).  Inputs are named as
 in ``busr_inputs``: ``pos[a]``, ``yaw``, ``vel[a]``, ``leader_pos[a]``, ``leader_vel[a]``,
 ``neighbour_pos[j][a]`` (a = 0, 1, 2 for x, y, z; j the slot of the j-th robot heard).
@@ -92,7 +92,7 @@ def by_step(faults: Sequence[InputFault]) -> dict[int, list[InputFault]]:
 
 
 def apply_to_arrays(faults: Sequence[InputFault], lane0: int, arrays: dict[str, np.ndarray]) -> None:
-    """Write faults into measurement arrays (``busr.world.Measurements`` fields) of a run whose
+    """Write faults into measurement arrays (``busr.sim.world.Measurements`` fields) of a run whose
     robot 0 is lane ``lane0``."""
     for f in faults:
         arrays[f.input][(lane0 + f.robot, *f.index)] = f.value

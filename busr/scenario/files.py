@@ -4,9 +4,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from busr.params import Config, ConfigError, load_config
+from busr.errors import ConfigError
+from busr.scenario.parse import load_config
+from busr.scenario.schema import Config
 
-SCENARIO_DIR = Path(__file__).parent / "scenarios"
+SCENARIO_DIR = Path(__file__).resolve().parent.parent / "scenarios"
 
 
 EXAMPLES = ("pentagon", "pentagon_outage", "straight_delay", "straight_lossy", "straight_outage", "swarm1000")

@@ -12,7 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from busr.params import Config, parse_config
+from busr.scenario.parse import parse_config
+from busr.scenario.schema import Config
 
 SPACING = 1.0  # m between ring neighbours
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from busr.params import Trajectory
+from busr.scenario.schema import Trajectory
 
 
 def leader_state(traj: Trajectory, t: float) -> tuple[list[float], list[float]]:

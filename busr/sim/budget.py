@@ -10,10 +10,10 @@ from __future__ import annotations
 import os
 
 from busr.errors import ConfigError
-from busr.params import Config
+from busr.scenario.schema import Config
 
 MAX_ROBOT_STEPS = 10**7
-# busr.simulate records per robot-step: pos, ref, vel_desired, tau, achieved, force (3 float64
+# busr.sim.simulate records per robot-step: pos, ref, vel_desired, tau, achieved, force (3 float64
 # each), thrust, servo (4 each), yaw (1) and the saturation and fault flags (int64)
 RECORD_BYTES_PER_ROBOT_STEP = 8 * (6 * 3 + 2 * 4 + 1 + 2)
 

@@ -6,7 +6,7 @@ method (its plant position) and gives, per lane and neighbour slot, the last mes
 controllers computed at step k for the error method (``RobotOutputs.error``).  A run without
 ``[comms]`` has ideal links: every neighbour's position at t_k, 0 s old, exactly as before the
 link model existed.  Which message each link uses at each step is drawn up front
-(``busr.comms.link_table``).
+(``busr.scenario.comms.link_table``).
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from busr.comms import link_table
-from busr.params import Config
+from busr.scenario.comms import link_table
+from busr.scenario.schema import Config
 
 
 @dataclass

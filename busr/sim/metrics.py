@@ -7,7 +7,7 @@ from itertools import combinations
 
 import numpy as np
 
-from busr.simulate import SimResult
+from busr.sim.simulate import SimResult
 
 
 @dataclass

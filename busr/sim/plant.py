@@ -16,9 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from busr.allocation import SURGE_SIGN, SWAY_SIGN
-from busr.bits_memo import BitsMemo
+from busr.control.allocation import SURGE_SIGN, SWAY_SIGN
 from busr.errors import DivergenceError
+from busr.numeric.bits_memo import BitsMemo
 
 STATE_NAMES = ("position x", "position y", "position z", "yaw", "velocity u", "velocity v", "velocity w",
                "yaw rate r")  # fmt: skip

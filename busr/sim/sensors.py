@@ -8,8 +8,8 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from busr.controller import RobotInputs
-from busr.numeric import Backend
+from busr.control.controller import RobotInputs
+from busr.numeric.backends import Backend
 
 
 def wrap_angle(a: float) -> float:

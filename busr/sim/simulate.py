@@ -1,7 +1,7 @@
 """Closed-loop simulation: the float64 plant driven by the reference controller.
 
-Every robot of the run steps through the batch backend (``busr.batch``) in one call per step,
-in a ``busr.world.World``.  A recording backend (``busr.record.Recorder``: the range analysis,
+Every robot of the run steps through the batch backend (``busr.numeric.batch``) in one call per step,
+in a ``busr.sim.world.World``.  A recording backend (``busr.numeric.record.Recorder``: the range analysis,
 the op count) steps robot by robot on its scalar backend instead, as ``path="scalar"`` does;
 both paths give the same bits (tests/test_batch_closed_loop.py)."""
 
@@ -14,18 +14,19 @@ from typing import Protocol
 
 import numpy as np
 
-from busr import frames
-from busr.batch import BatchFixed, make_batch
-from busr.controller import RobotOutputs, initial_state, step
-from busr.faults import apply_to_robot, by_step
-from busr.lanes import lane, reals, stack
-from busr.links import Links
-from busr.numeric import F64, Backend, Fixed
-from busr.params import AXES, Config, robot_params
-from busr.plant import Plant, StateLimits
-from busr.sensors import make_inputs
-from busr.trajectory import leader_state
-from busr.world import World, thruster_forces
+from busr.control import frames
+from busr.control.controller import RobotOutputs, initial_state, step
+from busr.numeric.backends import F64, Backend, Fixed
+from busr.numeric.batch import BatchFixed, make_batch
+from busr.numeric.lanes import lane, reals, stack
+from busr.scenario.faults import apply_to_robot, by_step
+from busr.scenario.robot_params import robot_params
+from busr.scenario.schema import AXES, Config
+from busr.scenario.trajectory import leader_state
+from busr.sim.links import Links
+from busr.sim.plant import Plant, StateLimits
+from busr.sim.sensors import make_inputs
+from busr.sim.world import World, thruster_forces
 
 PATHS = ("batch", "scalar")
 

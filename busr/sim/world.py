@@ -2,10 +2,10 @@
 
 Per step k a ``World`` gives every lane's measurements (``measurements``), turns them into
 typed controller inputs for a batch backend (``batch_inputs``, the vectorised
-``busr.sensors.make_inputs``), and moves every plant one RK4 step under the thrusters' forces
+``busr.sim.sensors.make_inputs``), and moves every plant one RK4 step under the thrusters' forces
 (``step``).  Every float64 operation is the one the scalar code does, in the same order and
-element by element, so one run in a world gives the same bits as ``busr.plant.Plant`` with
-``busr.sensors``; runs that differ in their step, plant or limits each keep their own.
+element by element, so one run in a world gives the same bits as ``busr.sim.plant.Plant`` with
+``busr.sim.sensors``; runs that differ in their step, plant or limits each keep their own.
 """
 
 from __future__ import annotations
@@ -16,23 +16,23 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from busr.allocation import SURGE_SIGN, SWAY_SIGN
-from busr.batch import Batch
-from busr.bits_memo import BitsMemo
-from busr.controller import RobotInputs
+from busr.control.allocation import SURGE_SIGN, SWAY_SIGN
+from busr.control.controller import RobotInputs
 from busr.errors import DivergenceError
-from busr.faults import apply_to_arrays, by_step
-from busr.links import Links
-from busr.params import AXES, Config
-from busr.plant import Plant, StateLimits, check_state
-from busr.trajectory import leader_state
+from busr.numeric.batch import Batch
+from busr.numeric.bits_memo import BitsMemo
+from busr.scenario.faults import apply_to_arrays, by_step
+from busr.scenario.schema import AXES, Config
+from busr.scenario.trajectory import leader_state
+from busr.sim.links import Links
+from busr.sim.plant import Plant, StateLimits, check_state
 
 SQRT2 = math.sqrt(2.0)
 
 
 def thruster_forces(thrust: np.ndarray, servo: np.ndarray) -> np.ndarray:
     """(n, 3) body forces of (n, 4) thrusts and servo angles (any real dtype, taken exactly as
-    float64): ``busr.plant.thruster_force`` robot by robot (numpy's float64 cos and sin are
+    float64): ``busr.sim.plant.thruster_force`` robot by robot (numpy's float64 cos and sin are
     libm's, checked by the tests)."""
     thrust_t = np.ascontiguousarray(thrust.T, dtype=np.float64)
     servo_t = np.ascontiguousarray(servo.T, dtype=np.float64)
@@ -50,7 +50,7 @@ def thruster_forces(thrust: np.ndarray, servo: np.ndarray) -> np.ndarray:
 
 
 def wrap_angles(a: np.ndarray) -> np.ndarray:
-    """``busr.sensors.wrap_angle`` elementwise (fmod is exact; non-finite values pass)."""
+    """``busr.sim.sensors.wrap_angle`` elementwise (fmod is exact; non-finite values pass)."""
     with np.errstate(invalid="ignore"):
         w = np.fmod(np.fmod(a + math.pi, 2.0 * math.pi) + 2.0 * math.pi, 2.0 * math.pi) - math.pi
     return np.where(np.isfinite(a), w, a)
@@ -184,7 +184,7 @@ class World:
         return m
 
     def batch_inputs(self, b: Batch, m: Measurements) -> RobotInputs:
-        """Typed inputs of every lane (``busr.sensors.make_inputs``, vectorised): every
+        """Typed inputs of every lane (``busr.sim.sensors.make_inputs``, vectorised): every
         measurement a row of one (values, lanes) array typed in one conversion, so each input is
         a contiguous row."""
         uniform = len(self.cfgs) == 1 and not self.cfgs[0].faults  # one leader: scalars of the batch
@@ -214,7 +214,7 @@ class World:
         )
 
     def broadcast(self, k: int, error: np.ndarray) -> None:
-        """The controllers' errors (L, 3) at step k: the error method's messages (``busr.links``)."""
+        """The controllers' errors (L, 3) at step k: the error method's messages (``busr.sim.links``)."""
         self.links.sent_errors(k, error)
 
     def step(self, k: int, tau: np.ndarray) -> dict[int, DivergenceError]:
