@@ -14,6 +14,7 @@ import can
 
 from bus.can_bus import frame
 from busr.errors import ConfigError
+from busr.protocol.keys import load_keys
 from busr.protocol.report import Report, ReportCheck
 from busr.protocol.secoc import HostSession
 from busr.protocol.spec import SEC_WEAK_NONCE, SYNC
@@ -100,8 +101,6 @@ def auth_argument(p: argparse.ArgumentParser, what: str = "every command pair", 
 
 def auth_keys(args: argparse.Namespace):
     """The keys of --auth, or None."""
-    from busr.protocol.keys import load_keys
-
     auth = getattr(args, "auth", None)
     if auth is not None and not auth.strip():
         raise ConfigError("auth: empty; give a key file (busr keys new) or env:NAME")

@@ -1,5 +1,5 @@
 """python-can transport: open a bus from the usual python-can configuration, send protocol frames,
-describe received frames in physical units, write and read logs (.blf, .asc, any python-can format).
+describe received frames in physical units.
 
 The bus is whatever python-can opens: ``interface``/``channel``/``bitrate`` when given, otherwise
 python-can's own configuration: on Linux and macOS the files ``~/can.conf``, ``/etc/can.conf``,
@@ -7,8 +7,7 @@ python-can's own configuration: on Linux and macOS the files ``~/can.conf``, ``/
 is python-can's ``can.util.CONFIG_FILES``) and the environment variables ``CAN_INTERFACE``,
 ``CAN_CHANNEL``, ``CAN_BITRATE`` and ``CAN_CONFIG`` (JSON).  Tests use ``interface="virtual"``.
 
-Log formats are python-can's, chosen by suffix; a format whose package is missing (``.mf4``
-needs asammdf) is a one-line error naming the package.
+Log files (writing and reading) are ``bus.logs``.
 """
 
 from __future__ import annotations
@@ -16,7 +15,6 @@ from __future__ import annotations
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import can
 import can.util
@@ -80,61 +78,10 @@ def opened(opts: BusOptions, **extra: object) -> Iterator[can.BusABC]:
         bus.shutdown()
 
 
-def writable_suffixes() -> list[str]:
-    """Log suffixes python-can can write on this machine (``.mf4`` only with asammdf)."""
-    import importlib.util
-
-    from can.io.logger import MESSAGE_WRITERS
-
-    return sorted(s for s in MESSAGE_WRITERS if s != ".mf4" or importlib.util.find_spec("asammdf"))
-
-
 def config_sources() -> str:
     """Where python-can looks for its configuration on this platform."""
     files = ", ".join(dict.fromkeys(can.util.CONFIG_FILES))
     return f"{files}, or the CAN_INTERFACE / CAN_CHANNEL / CAN_BITRATE / CAN_CONFIG environment variables"
-
-
-# log formats that need a package python-can does not install by itself
-LOG_PACKAGES = {".mf4": "asammdf"}
-
-
-def _missing_package(path: str | Path, e: Exception) -> ConfigError:
-    suffix = Path(path).suffix.lower()
-    pkg = LOG_PACKAGES.get(suffix, "the package python-can names")
-    return ConfigError(f"log: {suffix} files need the {pkg} package (pip install {pkg}); or use .blf or .asc")
-
-
-def check_log_package(path: str | Path | None) -> None:
-    """A log format whose package is missing (``.mf4`` without asammdf) is a one-line error
-    naming the package, before anything runs."""
-    import importlib.util
-
-    if path is None:
-        return
-    pkg = LOG_PACKAGES.get(Path(path).suffix.lower())
-    if pkg is not None and importlib.util.find_spec(pkg) is None:
-        raise _missing_package(path, ImportError(pkg))
-
-
-def open_logger(path: str | Path) -> can.io.generic.MessageWriter:
-    """A python-can log writer chosen by the file suffix (.blf, .asc, ...)."""
-    try:
-        return can.Logger(str(path))
-    except ValueError as e:
-        raise ConfigError(f"log: {e} (use .blf or .asc)") from None
-    except (ImportError, NotImplementedError) as e:
-        raise _missing_package(path, e) from None
-    except OSError as e:
-        raise ConfigError(f"log: cannot write {path}: {e.strerror}") from None
-
-
-def read_log(path: str | Path) -> Iterator[can.Message]:
-    """The frames of a python-can log file; every parse failure is a ConfigError naming the
-    file and the line or offset (``bus.logs``)."""
-    from bus.logs import read_log as read
-
-    return read(path)
 
 
 def frame(can_id: int, data: bytes, timestamp: float | None = None) -> can.Message:

@@ -9,21 +9,23 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
 from bus import stream_cli
 from bus.auth_link import auth_argument, auth_keys
+from bus.link_cli import link_arguments, link_name, opened_link, robot_id
 from busr.cli.checks import check_float, check_int, input_dir, output_dir, output_file
 from busr.cli.util import log
 from busr.errors import ConfigError
 from busr.protocol.spec import (
+    AUTH,
     CONTROL_PERIOD_US,
     DEFAULT_MAX_DELTA,
     DEFAULT_TIMEOUT_PERIODS,
+    ESTOP,
     ESTOP_RESET,
     ESTOP_STOP,
+    FAULT_ESTOP,
     MAX_ROBOT,
     SERIAL_BAUD,
     SERVO,
@@ -32,7 +34,6 @@ from busr.protocol.spec import (
 
 # ``bus estop`` defaults: a RESET is released only with a counter 1..max_delta after the latching
 # STOP's (mod 16), so the default RESET follows the default STOP.
-MAX_BITRATE = 1_000_000  # bit/s: CAN's highest nominal rate (ISO 11898)
 STOP_DEFAULT_COUNTER = 0
 RESET_DEFAULT_COUNTER = STOP_DEFAULT_COUNTER + 1
 
@@ -46,7 +47,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     bsub = bus.add_subparsers(dest="bus_command", required=True, metavar="SUBCOMMAND")
 
-    stream_cli.register(bsub, _link_arguments)
+    stream_cli.register(bsub, link_arguments)
 
     p = bsub.add_parser("send", help="send one (or --repeat N) thrust + servo command pair")
     p.add_argument("--robot", type=int, required=True, help=f"robot id 1..{MAX_ROBOT}")
@@ -55,7 +56,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--counter", type=int, default=0, help="alive counter of the first pair (0..15)")
     p.add_argument("--repeat", type=int, default=1, help="send N pairs, one per control period")
     auth_argument(p)
-    _link_arguments(p)
+    link_arguments(p)
     p.set_defaults(handler=run_send)
 
     p = bsub.add_parser(
@@ -83,14 +84,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         f"{DEFAULT_MAX_DELTA}), mod 16",
     )
     auth_argument(p, "a RESET")
-    _link_arguments(p)
+    link_arguments(p)
     p.set_defaults(handler=run_estop)
 
     p = bsub.add_parser("monitor", help="decode live traffic, or a log file, into physical units")
     p.add_argument("--log", metavar="FILE", help="read this python-can log (.blf, .asc) instead of the bus")
     p.add_argument("--count", type=int, help="stop after N frames (default: no limit)")
     p.add_argument("--duration", type=float, help="stop after S seconds, live (default: until Ctrl-C)")
-    _link_arguments(p)
+    link_arguments(p)
     p.set_defaults(handler=run_monitor)
 
     p = bsub.add_parser(
@@ -153,84 +154,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=run_c)
 
 
-def _link_arguments(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("bus (python-can; unset options come from python-can's configuration)")
-    g.add_argument("--interface", help="python-can interface: virtual, socketcan, pcan, slcan, ...")
-    g.add_argument("--channel", help="channel, e.g. can0 or busr (virtual)")
-    g.add_argument("--bitrate", type=int, help="bit rate (bit/s)")
-    s = p.add_argument_group("serial (instead of a CAN bus: the protocol's COBS + CRC-16 framing)")
-    s.add_argument(
-        "--serial",
-        action="append",
-        metavar="PORT",
-        help="serial port: /dev/ttyUSB0, /dev/ttyTHS1, /dev/pts/N, COM4, socket://HOST:PORT, ...; "
-        "bus stream: R=PORT puts only robot R's frames on PORT (repeat for one line per robot)",
-    )
-    s.add_argument("--baud", type=int, default=SERIAL_BAUD, help="baud rate, with --serial")
-
-
-def link_options(args: argparse.Namespace, many: bool = False):
-    """The python-can BusOptions, or with --serial the SerialOptions of the port (``many``: the
-    list of lines, ``R=PORT`` allowed)."""
-    from bus.can_bus import BusOptions
-    from bus.serial_port import check_baud, parse_line
-
-    if args.serial:
-        given = [f"--{n}" for n in ("interface", "channel", "bitrate") if getattr(args, n) is not None]
-        if given:
-            raise ConfigError(f"serial: --serial and {', '.join(given)} exclude each other (serial or CAN)")
-        check_baud(args.baud)
-        lines = [parse_line(text, args.baud) for text in args.serial]
-        for line in lines:
-            for r in line.robots or ():
-                _robot(r)
-        if not many:
-            if len(lines) > 1 or lines[0].robots is not None:
-                raise ConfigError(
-                    "serial: this command takes one PORT (R=PORT and several lines: bus stream)"
-                )
-            return lines[0]
-        robots = [r for line in lines for r in (line.robots or ())]
-        if len(set(robots)) != len(robots) or (len(lines) > 1 and any(line.robots is None for line in lines)):
-            raise ConfigError("serial: each robot on one line (PORT alone carries every robot)")
-        return lines
-    if args.baud != SERIAL_BAUD:
-        raise ConfigError("baud: only with --serial")
-    if args.bitrate is not None and not 0 < args.bitrate <= MAX_BITRATE:
-        raise ConfigError(f"bitrate: must be in 1..{MAX_BITRATE} bit/s (CAN's nominal), got {args.bitrate}")
-    for name in ("interface", "channel"):
-        value = getattr(args, name)
-        if value is not None and not value.strip():
-            raise ConfigError(f"{name}: empty; give a python-can {name} or leave the option out")
-    return BusOptions(args.interface, args.channel, args.bitrate)
-
-
-@contextmanager
-def opened_link(args: argparse.Namespace) -> Iterator:
-    """The bus or serial port of the command line: ``send(msg)``, ``recv(timeout)``."""
-    from bus.can_bus import opened
-    from bus.serial_port import SerialOptions, opened_serial
-
-    opts = link_options(args)
-    with opened_serial(opts) if isinstance(opts, SerialOptions) else opened(opts) as link:
-        yield link
-
-
-def _link_name(args: argparse.Namespace) -> str:
-    """The link of the command line in words: the serial port(s) or the python-can bus."""
-    if args.serial:
-        return ", ".join(args.serial)
-    given = [f"{n} {getattr(args, n)}" for n in ("interface", "channel", "bitrate") if getattr(args, n)]
-    return ", ".join(given) or "the bus of python-can's configuration"
-
-
-def _robot(r: int, broadcast: bool = False) -> int:
-    lo = 0 if broadcast else 1
-    if not lo <= r <= MAX_ROBOT:
-        raise ConfigError(f"robot: id {r} outside {lo}..{MAX_ROBOT}")
-    return r
-
-
 def _counter(c: int) -> int:
     if not 0 <= c <= 15:
         raise ConfigError(f"counter: {c} outside 0..15")
@@ -253,9 +176,8 @@ def run_send(args: argparse.Namespace) -> int:
     from bus.confirm import PairApplied, confirm
     from bus.confirm import describe as said
     from bus.realtime import Pacer
-    from busr.protocol.spec import AUTH
 
-    robot = _robot(args.robot)
+    robot = robot_id(args.robot)
     counter = _counter(args.counter)
     _check_range("thrust", args.thrust, THRUST.values[0])
     _check_range("servo", args.servo, SERVO.values[0])
@@ -304,9 +226,8 @@ def run_estop(args: argparse.Namespace) -> int:
     from bus.can_bus import describe, estop_frame, frame
     from bus.confirm import confirm
     from bus.confirm import describe as said
-    from busr.protocol.spec import ESTOP, FAULT_ESTOP
 
-    robot = _robot(args.robot, broadcast=True)
+    robot = robot_id(args.robot, broadcast=True)
     if args.counter is None:
         counter = RESET_DEFAULT_COUNTER if args.reset else STOP_DEFAULT_COUNTER
     else:
@@ -346,8 +267,8 @@ def run_estop(args: argparse.Namespace) -> int:
 
 
 def run_monitor(args: argparse.Namespace) -> int:
-    from bus.can_bus import describe, interpret, read_log
-    from bus.logs import check_readable
+    from bus.can_bus import describe, interpret
+    from bus.logs import check_readable, read_log
 
     if args.count is not None and args.count < 1:
         raise ConfigError(f"count: must be >= 1, got {args.count}")
@@ -374,7 +295,7 @@ def run_monitor(args: argparse.Namespace) -> int:
     else:
         end = time.monotonic() + args.duration if args.duration else None
         with opened_link(args) as link:
-            log.info(f"monitor: listening on {_link_name(args)}; Ctrl-C stops")
+            log.info(f"monitor: listening on {link_name(args)}; Ctrl-C stops")
             while end is None or time.monotonic() < end:
                 msg = link.recv(timeout=0.1 if end is None else max(0.0, min(0.1, end - time.monotonic())))
                 if msg is not None and show(msg):
@@ -414,7 +335,7 @@ def run_keys_new(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     output_file(args.out, "out")
-    robots = new_keys(out, [_robot(r) for r in args.robot], replace=args.replace)
+    robots = new_keys(out, [robot_id(r) for r in args.robot], replace=args.replace)
     print(f"new key for robot {', '.join(map(str, robots))} in {out} (mode 0600; the keys are not shown)")
     return 0
 
@@ -426,7 +347,7 @@ def run_node(args: argparse.Namespace) -> int:
     from bus.serial_node import PtyPort, SerialNode
     from bus.serial_port import SerialLink, SerialOptions, check_baud
 
-    robots = [_robot(r) for r in (args.robot or [1])]
+    robots = [robot_id(r) for r in (args.robot or [1])]
     check_float(args.duration, "duration", positive=True)
     check_int(args.timeout_periods, "timeout_periods", 1, 1000)
     check_baud(args.baud)

@@ -1,4 +1,8 @@
-"""Reading CAN logs so that every parse failure is one error naming the file and where.
+"""CAN log files: writers chosen by suffix, and reading so that every parse failure is one error
+naming the file and where.
+
+Log formats are python-can's, chosen by suffix; a format whose package is missing (``.mf4``
+needs asammdf) is a one-line error naming the package.
 
 Text logs (``.asc``, ``.csv``, ``.log``, ``.trc``, also gzipped) are read line by line through
 python-can's readers; an error, or a line python-can would skip with a warning, names the line.
@@ -26,12 +30,55 @@ import can
 from can.io import asc as _asc
 from can.io import blf as _blf
 
-from bus.can_bus import check_log_package
 from busr.errors import ConfigError
 
 FIELD = "log"
 
 # ---------------------------------------------------------------------------------------- formats
+
+
+# log formats that need a package python-can does not install by itself
+LOG_PACKAGES = {".mf4": "asammdf"}
+
+
+def _missing_package(path: str | Path, e: Exception) -> ConfigError:
+    suffix = Path(path).suffix.lower()
+    pkg = LOG_PACKAGES.get(suffix, "the package python-can names")
+    return ConfigError(f"log: {suffix} files need the {pkg} package (pip install {pkg}); or use .blf or .asc")
+
+
+def check_log_package(path: str | Path | None) -> None:
+    """A log format whose package is missing (``.mf4`` without asammdf) is a one-line error
+    naming the package, before anything runs."""
+    import importlib.util
+
+    if path is None:
+        return
+    pkg = LOG_PACKAGES.get(Path(path).suffix.lower())
+    if pkg is not None and importlib.util.find_spec(pkg) is None:
+        raise _missing_package(path, ImportError(pkg))
+
+
+def open_logger(path: str | Path) -> can.io.generic.MessageWriter:
+    """A python-can log writer chosen by the file suffix (.blf, .asc, ...)."""
+    try:
+        return can.Logger(str(path))
+    except ValueError as e:
+        raise ConfigError(f"log: {e} (use .blf or .asc)") from None
+    except (ImportError, NotImplementedError) as e:
+        raise _missing_package(path, e) from None
+    except OSError as e:
+        raise ConfigError(f"log: cannot write {path}: {e.strerror}") from None
+
+
+def writable_suffixes() -> list[str]:
+    """Log suffixes python-can can write on this machine (``.mf4`` only with asammdf)."""
+    import importlib.util
+
+    from can.io.logger import MESSAGE_WRITERS
+
+    return sorted(s for s in MESSAGE_WRITERS if s != ".mf4" or importlib.util.find_spec("asammdf"))
+
 
 
 def readable_suffixes() -> list[str]:

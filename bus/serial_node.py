@@ -18,7 +18,7 @@ import tty
 from collections.abc import Sequence
 
 from bus.serial_stream import _make_deframer
-from bus.stream import _make_receiver
+from bus.stream_parts import make_receiver
 from busr.protocol.receiver import ACCEPTED, IGNORED, RESULT_NAMES, RxConfig
 from busr.protocol.serial import SER_FRAME, frame_packet
 from busr.protocol.spec import CONTROL_PERIOD_US, DEFAULT_TIMEOUT_PERIODS, STATUS, STATUS_PERIOD_US
@@ -56,7 +56,7 @@ class SerialNode:
     ) -> None:
         self.port = port
         timeout_us = timeout_periods * CONTROL_PERIOD_US
-        self.nodes = {r: _make_receiver(receiver, RxConfig(r, timeout_us)) for r in robots}
+        self.nodes = {r: make_receiver(receiver, RxConfig(r, timeout_us)) for r in robots}
         self.line = _make_deframer(receiver)
         self.t0 = time.monotonic()
         self.status_sent = 0

@@ -22,7 +22,7 @@ import numpy as np
 from bus.can_bus import command_frames
 from bus.realtime import Pacer
 from bus.serial_port import SerialLink, SerialOptions
-from bus.stream import RECEIVERS, StepClock, StreamCounts, Tamper, _make_receiver
+from bus.stream_parts import RECEIVERS, StepClock, StreamCounts, Tamper, make_receiver
 from busr.control.controller import RobotOutputs
 from busr.errors import ConfigError
 from busr.protocol import codec
@@ -45,6 +45,7 @@ from busr.protocol.spec import (
     message_for_id,
 )
 from busr.scenario.schema import Config
+from sil.protocol_c import CDeframer
 
 REJECT_FIELDS = ("rej_length", "rej_crc", "rej_counter", "rej_range", "rej_pair")
 SEC_REJECT_FIELDS = ("rej_mac", "rej_noauth")  # SEC_STATUS, from an authenticated node
@@ -183,7 +184,7 @@ class SerialActuators:
             rx_cfgs = [RxConfig(r, timeout_periods * self.period_us, max_delta) for r in range(1, cfg.n + 1)]
         except ValueError as e:
             raise ConfigError(str(e)) from None
-        self.nodes = [_make_receiver(receiver, rc) for rc in rx_cfgs]
+        self.nodes = [make_receiver(receiver, rc) for rc in rx_cfgs]
         self.line = _make_deframer(receiver)  # the local model of the line's decoding
         self.to_float = to_float
         self.log = log
@@ -334,6 +335,4 @@ class SerialActuators:
 def _make_deframer(kind: str):
     if kind == "python":
         return Deframer()
-    from sil.protocol_c import CDeframer
-
     return CDeframer()

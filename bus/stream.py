@@ -22,7 +22,7 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Protocol
 
 import can
@@ -32,12 +32,14 @@ from bus.can_bus import BusOptions, command_frames, frame, open_bus
 from bus.realtime import Pacer
 from bus.resync import Resync
 from bus.serial_port import SerialOptions
+from bus.serial_stream import SerialActuators
+from bus.stream_parts import COMMANDS, RECEIVERS, StepClock, StreamCounts, Tamper, make_receiver
 from busr.control.controller import RobotOutputs
 from busr.errors import ConfigError
 from busr.numeric.backends import Backend
 from busr.protocol import codec
 from busr.protocol.keys import Keys
-from busr.protocol.receiver import ACCEPTED, IGNORED, RESULT_NAMES, Receiver, RxConfig
+from busr.protocol.receiver import Receiver, RxConfig
 from busr.protocol.report import ReportCheck
 from busr.protocol.secoc import HostSession
 from busr.protocol.spec import (
@@ -57,18 +59,12 @@ from busr.scenario.schema import Config
 from busr.sim.metrics import Metrics, compute_metrics
 from busr.sim.simulate import SimResult, simulate
 
-Tamper = Callable[[int, list[can.Message]], list[can.Message]]
-"""(step, the step's command frames) -> the frames actually sent (tests inject faults with it)."""
-
 
 class Participant(Protocol):
     """Another sender on the bus with a handle of its own (e.g. ``bus.attack.BusAttacker``): it is
     given the bus after every frame the host sends, reads what reached it and sends at once."""
 
     def react(self) -> None: ...
-
-
-RECEIVERS = ("c", "python")
 
 
 @dataclass
@@ -79,81 +75,6 @@ class Node:
     bus: can.BusABC
     rx: Receiver  # or CReceiver: same interface
     own_ids: frozenset[int]
-
-
-COMMANDS = (THRUST, SERVO, AUTH)  # the frames of a step's pair (AUTH_CMD only when authenticated)
-
-
-@dataclass
-class RobotCounts:
-    """One robot's pairs and command frames: what the host sent, what its node did with them."""
-
-    line: str | None = None  # serial: the port carrying the robot's frames (None: no line)
-    pairs_sent: int = 0
-    pairs_applied: int = 0
-    accepted: int = 0  # its command frames its node accepted
-    rejected: dict[str, int] = field(default_factory=dict)  # ... and rejected, by reason
-
-
-@dataclass
-class StreamCounts:
-    """Every count means one thing on CAN and serial.  A pair is one robot's thrust and servo frame
-    of one step (and its AUTH_CMD when authenticated); ``pairs_applied`` are the pairs the nodes
-    applied (serial: the line's local model; the device's own word is in its status frames).
-    ``commands_sent`` counts command frames (THRUST, SERVO, AUTH_CMD) the host put on the bus or a
-    line; ``results[ACCEPTED]`` and the rejects count those frames at their own robot's node, so
-    accepted + rejected = commands_sent when nothing is lost; ``results[IGNORED]`` counts frames a
-    node saw that were addressed to another robot.  Control frames (AUTH_SYNC) are counted apart
-    in ``control``, status frames in ``status_received``."""
-
-    commands_sent: int = 0  # command frames the host put on the bus (or on a line)
-    status_received: int = 0  # status frames the host received from the nodes
-    status_crc_errors: int = 0
-    clipped: int = 0  # commands saturated to the signal range by the host encoder
-    results: list[int] = field(default_factory=lambda: [0] * len(RESULT_NAMES))  # see above
-    status: dict[int, dict] = field(default_factory=dict)  # robot -> last decoded status
-    sec_status: dict[int, dict] = field(default_factory=dict)  # robot -> last decoded SEC_STATUS
-    pairs_sent: int = 0
-    pairs_applied: int = 0  # summed over the nodes
-    new_sessions: int = 0  # nonces the host adopted after the start (MCU resets, resyncs)
-    reports_refused: int = 0  # authenticated status reports that did not verify, replayed, retired
-    resyncs: int = 0  # AUTH_SYNCs the host sent by itself mid-stream (bus.resync)
-    robots: dict[int, RobotCounts] = field(default_factory=dict)
-    control: dict[str, list[int]] = field(default_factory=dict)  # message name -> results at its node
-
-    @property
-    def accepted(self) -> int:
-        return self.results[ACCEPTED]
-
-    @property
-    def ignored(self) -> int:
-        return self.results[IGNORED]
-
-    @property
-    def rejected(self) -> int:
-        return sum(self.results[IGNORED + 1 :])
-
-    def rejected_by_reason(self) -> dict[str, int]:
-        return {RESULT_NAMES[i]: n for i, n in enumerate(self.results) if i > IGNORED and n}
-
-    def robot(self, r: int) -> RobotCounts:
-        return self.robots.setdefault(r, RobotCounts())
-
-    def tally(self, robot: int, can_id: int, result: int) -> None:
-        """Count the result of one frame at robot ``robot``'s node."""
-        found = message_for_id(can_id)
-        if result == IGNORED or found is None or found[1] != robot:
-            self.results[IGNORED] += int(result == IGNORED)
-            return
-        if found[0] not in COMMANDS:
-            self.control.setdefault(found[0].name, [0] * len(RESULT_NAMES))[result] += 1
-            return
-        self.results[result] += 1
-        rc = self.robot(robot)
-        if result == ACCEPTED:
-            rc.accepted += 1
-        else:
-            rc.rejected[RESULT_NAMES[result]] = rc.rejected.get(RESULT_NAMES[result], 0) + 1
 
 
 def rng_nonce() -> int:
@@ -233,7 +154,7 @@ class BusActuators:
 
     def _boot(self, rc: RxConfig):
         """A node's receiver as after power-up (with its session nonce in authenticated mode)."""
-        rx = _make_receiver(self.receiver, rc)
+        rx = make_receiver(self.receiver, rc)
         if rc.auth:
             rx.session(rng_nonce())
         return rx
@@ -426,18 +347,6 @@ def _is_command(can_id: int) -> bool:
     return found is not None and found[0] in COMMANDS
 
 
-class StepClock:
-    """Time stamps of the frames of step k (see the module docstring)."""
-
-    def __init__(self, step: float, measured: bool) -> None:
-        self.step = step
-        self.measured = measured
-        self.start = time.time()
-
-    def stamp(self, k: int) -> float:
-        return time.time() if self.measured else self.start + k * self.step
-
-
 def _status_frame(node: Node, stamp: float, msg=STATUS) -> can.Message:
     """The node's STATUS (or SEC_STATUS) frame; the host receives it."""
     return can.Message(
@@ -459,14 +368,6 @@ def _host_frame(can_id: int, data: bytes, stamp: float) -> can.Message:
     m = frame(can_id, data, stamp)
     m.is_rx = False
     return m
-
-
-def _make_receiver(kind: str, cfg: RxConfig):
-    if kind == "python":
-        return Receiver(cfg)
-    from sil.protocol_c import CReceiver
-
-    return CReceiver(cfg)
 
 
 @dataclass
@@ -509,8 +410,6 @@ def run_stream(
     b = backend()
     serial = isinstance(opts, list)
     if serial:
-        from bus.serial_stream import SerialActuators
-
         if keys is not None:
             raise ConfigError("auth: --auth over --serial is not supported yet (use a CAN interface)")
         path = SerialActuators(

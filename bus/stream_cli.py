@@ -6,7 +6,8 @@ from __future__ import annotations
 import argparse
 import math
 
-from bus.auth_link import auth_argument
+from bus.auth_link import auth_argument, auth_keys
+from bus.link_cli import link_options
 from bus.realtime import Pacer
 from bus.stream import StreamReport
 from busr.cli.checks import check_int, json_on_stdout, output_file, write_json
@@ -96,9 +97,7 @@ def register(bsub: argparse._SubParsersAction, link_arguments) -> None:
 
 
 def run_stream_cmd(args: argparse.Namespace) -> int:
-    from bus.auth_link import auth_keys
-    from bus.can_bus import check_log_package, writable_suffixes
-    from bus.cli import link_options
+    from bus.logs import check_log_package, writable_suffixes
     from busr.cli.sim import check_before_run, resolve_backend, resolve_scenario
 
     output_file(args.json, "json", stdout=True)
@@ -131,7 +130,7 @@ def run_stream_cmd(args: argparse.Namespace) -> int:
 
 
 def _stream(args: argparse.Namespace, cfg, controller: str, opts, stdout, keys=None) -> StreamReport:
-    from bus.can_bus import open_logger
+    from bus.logs import open_logger
     from bus.stream import run_stream
     from busr.cli.sim import resolve_backend
 

@@ -17,12 +17,11 @@ from collections.abc import Mapping
 from typing import Any
 
 from busr.errors import ConfigError
-from busr.numeric.backends import make_backend
-from busr.scenario.parse import parse_config
-from busr.scenario.robot_params import robot_params
 from busr.scenario.schema import Config
 from busr.scenario.swarm import to_toml
-from campaign.space import MAX_NEIGHBOURS, Draw, draw
+from campaign.shrink import shrink_failure
+from campaign.space import MAX_NEIGHBOURS, Draw, draw, validate
+from sil import coverage as coverage_tools
 from sil.build import Build, build_numeric
 from sil.cli import _json_values
 from sil.fleet import FleetRun, run_fleet
@@ -31,19 +30,8 @@ from sil.fleet import FleetRun, run_fleet
 def builder(numeric: str, coverage: bool, perturb: Mapping[str, int] | None) -> Build:
     """The campaign's C build of ``numeric`` (every robot can hear every other one)."""
     if coverage:
-        from sil.coverage import coverage_build
-
-        return coverage_build(numeric, MAX_NEIGHBOURS)
+        return coverage_tools.coverage_build(numeric, MAX_NEIGHBOURS)
     return build_numeric(numeric, max_neighbours=MAX_NEIGHBOURS, perturb=perturb)
-
-
-def validate(d: Draw, data: dict[str, Any] | None = None) -> Config:
-    """The draw's config, checked as ``busr sil`` checks it (ConfigError if refused)."""
-    cfg = parse_config(data if data is not None else d.data, d.data["name"])
-    b = make_backend(d.numeric)
-    for i in range(cfg.n):
-        robot_params(cfg, b, i, d.controller, d.actuators)
-    return cfg
 
 
 def replay_command(d: Draw, path: str = "FILE") -> str:
@@ -106,9 +94,7 @@ def run_chunk(
             continue
         by_numeric.setdefault(d.numeric, []).append((d, cfg))
     if coverage:
-        from sil import coverage as cov
-
-        cov.reset()
+        coverage_tools.reset()
     for numeric, runs in sorted(by_numeric.items()):
         build = builder(numeric, coverage, perturb)
         fleet = [FleetRun(cfg, d.controller, d.actuators, max_steps, d.data["name"]) for d, cfg in runs]
@@ -136,8 +122,6 @@ def run_chunk(
                     "document": failing_document(d, d.data, first),
                 }
                 if shrink:
-                    from campaign.shrink import shrink_failure
-
                     small = shrink_failure(d, cfg, build, first["step"] if first else r.steps)
                     if small is not None:
                         data, sfirst = small
@@ -148,7 +132,7 @@ def run_chunk(
                         }
                 out["failures"].append(failure)
     if coverage:
-        out["coverage"] = cov.collect()
+        out["coverage"] = coverage_tools.collect()
     out["seconds"] = time.perf_counter() - t0
     return out
 
@@ -159,9 +143,7 @@ def combine(total: dict[str, Any] | None, part: dict[str, Any]) -> dict[str, Any
         return copy.deepcopy(part)
     for k, v in part.items():
         if k == "coverage":
-            from sil.coverage import merge
-
-            merge(total["coverage"], v)
+            coverage_tools.merge(total["coverage"], v)
         elif k == "numerics":
             for nm, c in v.items():
                 total[k][nm] = total[k].get(nm, 0) + c

@@ -11,7 +11,7 @@ import copy
 from typing import Any
 
 from busr.errors import ConfigError
-from campaign.space import Draw
+from campaign.space import Draw, reached_from_leader, validate
 from sil.build import Build
 from sil.cli import _json_values
 from sil.fleet import FleetRun, run_fleet
@@ -21,8 +21,6 @@ MAX_TRIES = 24
 
 def _fails(d: Draw, data: dict[str, Any], build: Build) -> dict[str, Any] | None:
     """The first mismatch of ``data`` run as draw ``d`` (None if it passes or is refused)."""
-    from campaign.engine import validate
-
     try:
         cfg = validate(d, data)
     except ConfigError:
@@ -37,9 +35,7 @@ def _fewer_robots(data: dict[str, Any], m: int) -> dict[str, Any]:
     out["robots"] = out["robots"][:m]
     adj = [row[:m] for row in out["graph"]["adjacency"][:m]]
     pins = out["graph"]["leader"][:m]
-    from campaign.space import _reached
-
-    reached = _reached(adj, pins)
+    reached = reached_from_leader(adj, pins)
     pins = [1.0 if i not in reached else p for i, p in enumerate(pins)]
     out["graph"] = {"adjacency": adj, "leader": pins}
     out["faults"] = [f for f in out.get("faults", []) if f["robot"] <= m and "neighbour" not in f["input"]]

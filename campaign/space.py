@@ -16,8 +16,10 @@ from typing import Any
 import numpy as np
 
 from busr.control.frames import vertex_offset
-from busr.numeric.backends import Fixed
-from busr.scenario.schema import TABLE2_B
+from busr.numeric.backends import Fixed, make_backend
+from busr.scenario.parse import parse_config
+from busr.scenario.robot_params import robot_params
+from busr.scenario.schema import TABLE2_B, Config
 
 MAX_ROBOTS = 32
 MAX_NEIGHBOURS = MAX_ROBOTS - 1  # the campaign's builds hold every robot a robot can hear
@@ -69,18 +71,19 @@ def _graph(rng: np.random.Generator, n: int) -> tuple[list[list[float]], list[fl
     pins = [1.0 if rng.random() < q else 0.0 for _ in range(n)]
     if not any(pins):
         pins[int(rng.integers(n))] = 1.0
-    reached = _reached(adj, pins)
+    reached = reached_from_leader(adj, pins)
     for i in range(n):  # connect every robot the leader cannot reach
         if i not in reached:
             if rng.random() < 0.5 or not reached:
                 pins[i] = 1.0
             else:
                 adj[i][int(rng.choice(sorted(reached)))] = _u(rng, 0.1, 2.0)
-            reached = _reached(adj, pins)
+            reached = reached_from_leader(adj, pins)
     return adj, pins
 
 
-def _reached(adj: list[list[float]], pins: list[float]) -> set[int]:
+def reached_from_leader(adj: list[list[float]], pins: list[float]) -> set[int]:
+    """The robots (0-based) with a path from the leader: pinned ones and those hearing them."""
     n = len(pins)
     reached = {i for i in range(n) if pins[i] > 0}
     grew = True
@@ -299,3 +302,12 @@ def _comms(rng: np.random.Generator, h: float, steps: int, pins: list[float]) ->
             {"robot": int(rng.choice(pinned)) + 1, "start": start, "end": start + _u(rng, h, end / 2)}
         ]
     return out
+
+
+def validate(d: Draw, data: dict[str, Any] | None = None) -> Config:
+    """The draw's config, checked as ``busr sil`` checks it (ConfigError if refused)."""
+    cfg = parse_config(data if data is not None else d.data, d.data["name"])
+    b = make_backend(d.numeric)
+    for i in range(cfg.n):
+        robot_params(cfg, b, i, d.controller, d.actuators)
+    return cfg

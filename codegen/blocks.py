@@ -52,7 +52,7 @@ class ModuleCode:
 
     @property
     def mirrors(self) -> str:
-        return f"busr/{self.module}.py"
+        return f"busr/control/{self.module}.py"
 
 
 def trace_controller(b: Backend, max_neighbours: int) -> list[Function]:
@@ -68,7 +68,7 @@ def controller_modules(b: Backend, max_neighbours: int) -> list[ModuleCode]:
     modules: dict[str, ModuleCode] = {}
     for fn in trace_controller(b, max_neighbours):
         if fn.module not in modules:
-            doc = (importlib.import_module(f"busr.{fn.module}").__doc__ or fn.module).strip()
+            doc = (importlib.import_module(f"busr.control.{fn.module}").__doc__ or fn.module).strip()
             summary = doc.splitlines()[0].rstrip(".")
             modules[fn.module] = ModuleCode(fn.module, summary)
         m = modules[fn.module]

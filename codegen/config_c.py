@@ -11,6 +11,7 @@ from __future__ import annotations
 from typing import Any
 
 import busr
+from busr.errors import ConfigError
 from busr.numeric.backends import Backend
 from busr.numeric.structs import REAL, describe
 from busr.scenario.robot_params import robot_params
@@ -22,8 +23,6 @@ CONFIG_FILES = ("busr_config.h", "busr_config.c")
 
 def parse_robots(spec: str, n: int) -> list[int]:
     """``--robot N`` (1-based) or ``all`` -> 0-based robot indices."""
-    from busr.errors import ConfigError
-
     if spec.strip().lower() == "all":
         return list(range(n))
     try:

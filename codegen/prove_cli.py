@@ -20,6 +20,7 @@ from busr.cli.util import log
 from busr.errors import ConfigError
 from busr.scenario.files import scenario_path
 from codegen.cli import generate_checked
+from codegen.eva import frama_c
 from codegen.prove import Proof, prove_controller, prove_protocol
 from codegen.targets import TARGETS, resolve
 
@@ -77,8 +78,6 @@ def main(args: argparse.Namespace) -> int:
     output_dir(str(out), "out")
     output_file(args.json, "json", stdout=True)
     with json_on_stdout(args.json) as stdout:
-        from codegen.eva import frama_c
-
         frama_c()  # exit 2 naming the package before anything is built
         code = generate_checked(
             argparse.Namespace(
@@ -114,8 +113,6 @@ def _protocol(args: argparse.Namespace) -> int:
     output_dir(str(out), "out")
     output_file(args.json, "json", stdout=True)
     with json_on_stdout(args.json) as stdout:
-        from codegen.eva import frama_c
-
         frama_c()
         proof = prove_protocol(out, args.templates)
         for name in proof.overridden:

@@ -31,7 +31,8 @@ from pil.build import FirmwareBuild, build_firmware
 from pil.link import Link, LinkError, PipeStream, SocketStream
 from pil.toolchain import require
 from sil.layout import WireLayout, wire_layout
-from sil.runner import RunResult, closed_loop
+from sil.result import RunResult
+from sil.runner import closed_loop
 
 BOOT_TIMEOUT = 60.0  # s until the target answers hello (QEMU start-up on a loaded machine)
 _HELLO = struct.Struct("<BBBBHHI")

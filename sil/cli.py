@@ -23,7 +23,7 @@ from sil.matrix import (
     make_jobs,
     run_jobs,
 )
-from sil.runner import CALL_MODES, RunResult
+from sil.result import CALL_MODES, RunResult
 
 MAX_JOBS = 256
 

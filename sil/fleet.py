@@ -31,7 +31,7 @@ from sil.build import Build
 from sil.compare import Mismatch, StructComparator, bit_rows, first_mismatch
 from sil.lane_io import StructColumns
 from sil.layout import Layout, pack
-from sil.runner import OUTPUT_FIELDS, STATE_FIELDS, RunResult, check_call
+from sil.result import OUTPUT_FIELDS, STATE_FIELDS, RunResult, check_call
 
 
 @dataclass(frozen=True)

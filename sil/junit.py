@@ -9,7 +9,7 @@ import xml.etree.ElementTree as ET
 from datetime import UTC, datetime
 from pathlib import Path
 
-from sil.runner import RunResult
+from sil.result import RunResult
 
 
 def case_name(r: RunResult) -> str:

@@ -21,7 +21,7 @@ from busr.scenario.schema import Config
 from codegen.generator import DEFAULT_MAX_NEIGHBOURS
 from sil.build import build_numeric
 from sil.fleet import FleetRun, run_fleet
-from sil.runner import RunResult
+from sil.result import RunResult
 
 log = logging.getLogger(__name__)
 

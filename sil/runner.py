@@ -14,7 +14,6 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 from contextlib import AbstractContextManager, nullcontext
-from dataclasses import asdict, dataclass
 from typing import Protocol
 
 import numpy as np
@@ -35,36 +34,11 @@ from busr.sim.world import thruster_forces
 from sil import layout as structs
 from sil.build import Build, build_numeric
 from sil.compare import Mismatch, StructComparator, bit_rows, first_mismatch
+from sil.fleet import FleetRun, run_fleet
 from sil.layout import Layout, pack
+from sil.result import OUTPUT_FIELDS, STATE_FIELDS, RunResult, check_call
 
-CALL_MODES = ("batch", "single")
-OUTPUT_FIELDS = tuple(f.name for f in structs.OUTPUTS.fields)
-STATE_FIELDS = tuple(f.name for f in structs.STATE.fields)
 COMMANDS = tuple(f"thrust[{j}]" for j in range(4)) + tuple(f"servo[{j}]" for j in range(4))
-
-
-@dataclass
-class RunResult:
-    """Counts of one SIL or PIL run (one scenario, numeric, controller, actuator mode)."""
-
-    scenario: str
-    numeric: str
-    controller: str
-    actuators: str
-    call: str
-    robots: int
-    steps: int
-    values_compared: int
-    mismatches: int
-    fault_steps: int
-    saturated_steps: int
-    seconds: float
-    first_mismatch: Mismatch | None = None
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["first_mismatch"] = self.first_mismatch.to_dict() if self.first_mismatch else None
-        return d
 
 
 class CController:
@@ -100,11 +74,6 @@ class CController:
 
     def state_bits(self) -> np.ndarray:
         return self.layout.bits_view("busr_state", self.state)
-
-
-def check_call(call: str) -> None:
-    if call not in CALL_MODES:
-        raise ConfigError(f"call: expected one of {', '.join(CALL_MODES)}, got {call!r}")
 
 
 class Device(Protocol):
@@ -267,8 +236,6 @@ def run_sil(
             f"{build.max_neighbours} slots"
         )
     if path == "batch":
-        from sil.fleet import FleetRun, run_fleet  # sil.fleet builds on this module
-
         done = 0
 
         def advanced(runs: int) -> None:

@@ -170,7 +170,7 @@ def test_a_healthy_step_is_unchanged_by_the_check() -> None:
 def test_sil_json_writes_a_nan_mismatch_value_as_text() -> None:
     from sil.cli import summarise
     from sil.compare import Mismatch
-    from sil.runner import RunResult
+    from sil.result import RunResult
 
     m = Mismatch(
         "s", "f32", "adrc", "ideal", 0, 3, "outputs.tau[0]", "0x7fc00000", "0x3f800000", math.nan, 1.0

@@ -10,8 +10,8 @@ import pytest
 from busr.cli.main import main
 from busr.errors import ConfigError
 from busr.scenario.parse import load_config
-from campaign.engine import run_chunk, validate
-from campaign.space import MAX_ROBOTS, REFUSE_EVERY, draw
+from campaign.engine import run_chunk
+from campaign.space import MAX_ROBOTS, REFUSE_EVERY, draw, validate
 from sil.build import build_numeric
 from sil.runner import run_sil
 

@@ -35,7 +35,7 @@ import pytest
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from busr.analysis import ranges
+from busr.cli import ranges as ranges_cli
 from busr.cli.main import build_parser, main
 from busr.errors import ConfigError
 from busr.numeric.backends import make_backend
@@ -1230,7 +1230,7 @@ def test_bad_top_level_and_ranges_arguments(data: st.DataObject) -> None:
         word = data.draw(
             st.one_of(TEXT.filter(lambda s: not s.startswith("-") and s != ""), TEXT.map(lambda s: "--x" + s))
         )
-        argv, entry = [word], ranges.main
+        argv, entry = [word], ranges_cli.main
     else:
         argv = (
             []

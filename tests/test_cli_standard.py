@@ -117,7 +117,7 @@ def test_counted_nouns() -> None:
 
 def test_progress_is_a_line_every_interval_when_stderr_is_no_terminal(monkeypatch, capsys) -> None:
     """A CI log or ``2> file`` gets progress lines (not silence, not a bar's carriage returns)."""
-    import busr.cliutil as cu
+    import busr.cli.util as cu
 
     cu.setup_logging(0, 0)
     monkeypatch.setattr(cu, "PROGRESS_EVERY_S", 0.0)  # every update
@@ -154,8 +154,7 @@ def test_a_choice_is_called_the_default_only_when_it_was_not_given() -> None:
 
 
 def test_log_lines_carry_one_busr_prefix(monkeypatch, capsys) -> None:
-    import busr.comms_cli
-
+    import busr.cli.comms
     from busr.cli.util import ProgressLines, setup_logging
 
     class StopError(Exception):

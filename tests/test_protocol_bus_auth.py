@@ -14,7 +14,8 @@ import can
 import pytest
 
 from bus.attack import BusAttacker, DelayAttack
-from bus.can_bus import BusOptions, read_log
+from bus.can_bus import BusOptions
+from bus.logs import read_log
 from bus.stream import BusActuators, max_mse_deviation, rng_nonce, run_stream
 from busr.cli.main import main
 from busr.errors import ConfigError

@@ -6,21 +6,22 @@ from __future__ import annotations
 import dataclasses
 import os
 
-import busr.cliutil
-
+import busr.cli.util
 from busr.analysis import ranges
+from busr.cli import ranges as ranges_cli
 from busr.scenario.files import load_scenario, shipped_scenarios
 
 
 def _short(monkeypatch) -> None:
     """Two scenarios cut to 1 s (the workers are forked: they see the same)."""
     short = lambda n: dataclasses.replace(load_scenario(n), duration=1.0)  # noqa: E731
-    monkeypatch.setattr(ranges, "load_scenario", short)
-    monkeypatch.setattr(
-        ranges,
-        "shipped_scenarios",
-        lambda examples=False: shipped_scenarios(examples) if examples else ["straight"],
-    )
+    for module in (ranges, ranges_cli):
+        monkeypatch.setattr(module, "load_scenario", short)
+        monkeypatch.setattr(
+            module,
+            "shipped_scenarios",
+            lambda examples=False: shipped_scenarios(examples) if examples else ["straight"],
+        )
 
 
 def test_the_parallel_table_is_the_runs_one_by_one(monkeypatch) -> None:
@@ -33,7 +34,7 @@ def test_the_parallel_table_is_the_runs_one_by_one(monkeypatch) -> None:
 def test_progress_lines_name_the_runs_and_count_the_steps(monkeypatch, capsys) -> None:
     _short(monkeypatch)
     monkeypatch.setattr(busr.cli.util, "PROGRESS_EVERY_S", 0.0)
-    assert ranges.main([]) == 0
+    assert ranges_cli.main([]) == 0
     err = capsys.readouterr().err.splitlines()
     assert err[0] == (
         "busr: range analysis: 4 float64 runs (straight; adrc and pid; ideal and limited) recording the "

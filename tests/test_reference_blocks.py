@@ -20,6 +20,7 @@ import pytest
 
 from busr.control import adrc, consensus, frames, pid
 from busr.numeric.backends import make_backend
+from busr.scenario import graph
 from busr.scenario.files import scenario_path
 from busr.scenario.parse import parse_config
 from busr.scenario.robot_params import robot_params
@@ -502,54 +503,54 @@ EQ38 = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # 1 hears 
 def test_laplacian_matches_eq_38():
     # eq. 38 without its leader column: the follower Laplacian l_ii = sum_j a_ij, l_ij = -a_ij
     expected = np.array([[1.0, 0.0, -1.0], [-1.0, 1.0, 0.0], [0.0, -1.0, 1.0]])
-    assert np.array_equal(consensus.laplacian(EQ38), expected)
+    assert np.array_equal(graph.laplacian(EQ38), expected)
     weighted = np.array([[0.0, 0.25], [0.25, 0.0]])
-    assert np.array_equal(consensus.laplacian(weighted), np.array([[0.25, -0.25], [-0.25, 0.25]]))
-    assert np.array_equal(consensus.laplacian(EQ38).sum(axis=1), np.zeros(3))
+    assert np.array_equal(graph.laplacian(weighted), np.array([[0.25, -0.25], [-0.25, 0.25]]))
+    assert np.array_equal(graph.laplacian(EQ38).sum(axis=1), np.zeros(3))
 
 
 def test_eq38_graph_is_reachable_and_hurwitz():
-    assert consensus.unreachable_from_leader(EQ38, [1.0, 1.0, 1.0]) == []
+    assert graph.unreachable_from_leader(EQ38, [1.0, 1.0, 1.0]) == []
     # L + Q = 2 I - P with P the cyclic permutation: eigenvalues 2 - (cube roots of unity),
     # i.e. 1 and 2.5 +- i sqrt(3)/2: the margin is 1
-    assert abs(consensus.hurwitz_margin(EQ38, [1.0, 1.0, 1.0]) - 1.0) <= 1e-12
+    assert abs(graph.hurwitz_margin(EQ38, [1.0, 1.0, 1.0]) - 1.0) <= 1e-12
 
 
 def test_eq38_graph_pinned_at_one_robot():
     # only robot 1 hears the leader: 2 hears 1 and 3 hears 2, so everybody is reached
-    assert consensus.unreachable_from_leader(EQ38, [1.0, 0.0, 0.0]) == []
+    assert graph.unreachable_from_leader(EQ38, [1.0, 0.0, 0.0]) == []
     # L + Q = [[2, 0, -1], [-1, 1, 0], [0, -1, 1]]: det(M - lambda I) = (2 - l)(1 - l)^2 - 1;
     # with mu = 1 - lambda: mu^3 + mu^2 - 1 = 0, real root mu = 0.75488 -> margin 1 - mu
     mu = max(r.real for r in np.roots([1.0, 1.0, 0.0, -1.0]) if abs(r.imag) < 1e-12)
-    assert abs(consensus.hurwitz_margin(EQ38, [1.0, 0.0, 0.0]) - (1.0 - mu)) <= 1e-12
+    assert abs(graph.hurwitz_margin(EQ38, [1.0, 0.0, 0.0]) - (1.0 - mu)) <= 1e-12
     assert abs(1.0 - mu - 0.2451223) <= 1e-6
 
 
 def test_graph_with_an_unreachable_robot():
     # robots 1 and 2 hear each other, robot 1 hears the leader; robot 3 hears nobody
     adj = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
-    assert consensus.unreachable_from_leader(adj, [1.0, 0.0, 0.0]) == [2]
+    assert graph.unreachable_from_leader(adj, [1.0, 0.0, 0.0]) == [2]
     # robot 3's row of L + Q is zero: eigenvalue 0, not Hurwitz
-    assert consensus.hurwitz_margin(adj, [1.0, 0.0, 0.0]) <= 1e-12
+    assert graph.hurwitz_margin(adj, [1.0, 0.0, 0.0]) <= 1e-12
     # a closed pair (2 <-> 3) that nobody pinned
     adj = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
-    assert consensus.unreachable_from_leader(adj, [1.0, 0.0, 0.0]) == [1, 2]
-    assert consensus.hurwitz_margin(adj, [1.0, 0.0, 0.0]) <= 1e-12
-    assert consensus.unreachable_from_leader(adj, [0.0, 0.0, 0.0]) == [0, 1, 2]
+    assert graph.unreachable_from_leader(adj, [1.0, 0.0, 0.0]) == [1, 2]
+    assert graph.hurwitz_margin(adj, [1.0, 0.0, 0.0]) <= 1e-12
+    assert graph.unreachable_from_leader(adj, [0.0, 0.0, 0.0]) == [0, 1, 2]
 
 
 def test_graph_edge_direction():
     # a_ij > 0 means robot i hears robot j.  3 hears 1 (pinned): reached.
     hears_1 = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
-    assert consensus.unreachable_from_leader(hears_1, [1.0, 1.0, 0.0]) == []
-    assert consensus.hurwitz_margin(hears_1, [1.0, 1.0, 0.0]) > 0.5
+    assert graph.unreachable_from_leader(hears_1, [1.0, 1.0, 0.0]) == []
+    assert graph.hurwitz_margin(hears_1, [1.0, 1.0, 0.0]) > 0.5
     # 1 hears 3, but nobody passes the leader on to 3
     heard_by_1 = hears_1.T
-    assert consensus.unreachable_from_leader(heard_by_1, [1.0, 1.0, 0.0]) == [2]
-    assert consensus.hurwitz_margin(heard_by_1, [1.0, 1.0, 0.0]) <= 1e-12
+    assert graph.unreachable_from_leader(heard_by_1, [1.0, 1.0, 0.0]) == [2]
+    assert graph.hurwitz_margin(heard_by_1, [1.0, 1.0, 0.0]) <= 1e-12
 
 
 def test_section5_pair_margin():
     # a12 = a21 = 0.25, alpha = 1: L + Q = [[1.25, -0.25], [-0.25, 1.25]], eigenvalues 1 and 1.5
     adj = np.array([[0.0, 0.25], [0.25, 0.0]])
-    assert abs(consensus.hurwitz_margin(adj, [1.0, 1.0]) - 1.0) <= 1e-12
+    assert abs(graph.hurwitz_margin(adj, [1.0, 1.0]) - 1.0) <= 1e-12
