@@ -29,8 +29,8 @@ from busr.scenario.trajectory import leader_state
 from busr.sim.links import Links
 from busr.sim.plant import Plant
 from busr.sim.sensors import make_inputs
-from busr.sim.simulate import disturbance_function, initial_plant_state
-from busr.sim.world import thruster_forces
+from busr.sim.simulate import disturbance_function
+from busr.sim.world import initial_plant_state, thruster_forces
 from sil import layout as structs
 from sil.build import Build, build_numeric
 from sil.compare import Mismatch, StructComparator, bit_rows, first_mismatch

@@ -322,7 +322,7 @@ def test_no_import_circle_among_the_modules():
 
 def test_config_error_is_imported_only_from_where_it_is_defined():
     wrong = []
-    files = [*_sources(), *sorted((ROOT / "tests").rglob("*.py")), *sorted((ROOT / "benchmarks").rglob("*.py"))]
+    files = [*_sources(), *(p for d in ("tests", "benchmarks") for p in sorted((ROOT / d).rglob("*.py")))]
     for p in files:
         for node in ast.walk(ast.parse(p.read_text(encoding="utf-8"))):
             named = isinstance(node, ast.ImportFrom) and any(a.name == "ConfigError" for a in node.names)

@@ -26,7 +26,7 @@ from busr.scenario.trajectory import leader_state
 from busr.sim.links import Links
 from busr.sim.plant import Plant, StateLimits
 from busr.sim.sensors import make_inputs
-from busr.sim.world import World, thruster_forces
+from busr.sim.world import World, initial_plant_state, thruster_forces
 
 PATHS = ("batch", "scalar")
 
@@ -81,15 +81,6 @@ def reference_positions(cfg: Config, leader_pos: list[float]) -> np.ndarray:
     vertices = np.array([frames.vertex_offset(cfg.radius, i, cfg.n) for i in range(cfg.n)])
     ref = frames.vs_reference(_B64, c, s, [vertices[:, 0], vertices[:, 1]], leader_pos)
     return np.stack([np.broadcast_to(v, (cfg.n,)) for v in ref], axis=1)
-
-
-def initial_plant_state(cfg: Config) -> np.ndarray:
-    x = np.zeros((cfg.n, 8))
-    for i, r in enumerate(cfg.robots):
-        x[i, 0:3] = r.position
-        x[i, 3] = r.yaw
-        x[i, 4:7] = r.velocity
-    return x
 
 
 class Actuators(Protocol):

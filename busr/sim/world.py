@@ -123,7 +123,7 @@ class World:
         self.lanes = int(self.start[-1])
         self.run_of = np.repeat(np.arange(len(self.cfgs)), counts)
         self.limits = limits
-        self.xt = np.ascontiguousarray(np.concatenate([_initial(c) for c in self.cfgs]).T)
+        self.xt = np.ascontiguousarray(np.concatenate([initial_plant_state(c) for c in self.cfgs]).T)
         self.links = Links(self.cfgs)
         self.k_slots = self.links.k_slots
         steps = {c.step for c in self.cfgs}
@@ -272,7 +272,8 @@ class World:
         return lanes
 
 
-def _initial(cfg: Config) -> np.ndarray:
+def initial_plant_state(cfg: Config) -> np.ndarray:
+    """The plant states (n, 8) at t = 0: position, yaw, velocity, yaw rate 0, per robot."""
     x = np.zeros((cfg.n, 8))
     for i, r in enumerate(cfg.robots):
         x[i, 0:3] = r.position
