@@ -9,7 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from busr.cli.main import main
+from busr.cli.dispatch import main
 from busr.control.controller import initial_state, safe_outputs, step
 from busr.numeric.backends import Fixed, make_backend
 from busr.numeric.batch import make_batch

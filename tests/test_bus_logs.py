@@ -13,7 +13,7 @@ import pytest
 import realtime_noise
 
 from bus.can_bus import config_sources
-from busr.cli.main import main
+from busr.cli.dispatch import main
 from busr.protocol import spec
 from busr.scenario.files import SCENARIO_DIR
 

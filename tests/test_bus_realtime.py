@@ -14,7 +14,7 @@ from realtime_noise import Noise, pacing_problems, skip_unless_real_time
 
 from bus import realtime
 from bus.realtime import Pacer
-from busr.cli.main import main
+from busr.cli.dispatch import main
 from busr.scenario.files import SCENARIO_DIR
 
 SECONDS = 3.0

@@ -20,7 +20,7 @@ from qemu_node import raise_priority
 from serial_faults import assert_says_14_crc_rejects, corrupt_servo_frames, short_straight
 
 from bus.serial_node import PtyPort, SerialNode
-from busr.cli.main import main
+from busr.cli.dispatch import main
 from busr.protocol import spec
 from busr.protocol.receiver import ACCEPTED, IGNORED
 

@@ -7,7 +7,7 @@ import shutil
 
 import pytest
 
-from busr.cli.main import main
+from busr.cli.dispatch import main
 from busr.errors import ConfigError
 from busr.scenario.parse import load_config
 from campaign.engine import run_chunk

@@ -14,7 +14,7 @@ from pathlib import Path
 import can
 import pytest
 
-from busr.cli.main import main
+from busr.cli.dispatch import main
 from busr.scenario.files import scenario_path
 
 STRAIGHT = scenario_path("straight").read_text(encoding="utf-8")

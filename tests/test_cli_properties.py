@@ -36,7 +36,7 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 from busr.cli import ranges as ranges_cli
-from busr.cli.main import build_parser, main
+from busr.cli.dispatch import build_parser, main
 from busr.errors import ConfigError
 from busr.numeric.backends import make_backend
 from busr.protocol.spec import SERVO, THRUST, Message

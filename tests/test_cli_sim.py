@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from busr.cli.main import main
+from busr.cli.dispatch import main
 from busr.scenario.files import scenario_path
 
 # Table 3 of the paper: MSE (m^2) per robot (rows) along X_I, Y_I, Z_I

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from busr import __version__
-from busr.cli.main import COMMAND_MODULE, _subparsers, build_parser, main
+from busr.cli.dispatch import COMMAND_MODULE, _subparsers, build_parser, main
 from busr.cli.util import HelpFormatter, plural
 
 

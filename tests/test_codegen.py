@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from busr.cli.main import main
+from busr.cli.dispatch import main
 from busr.numeric.backends import make_backend
 from busr.numeric.constants import constants
 from busr.scenario.files import scenario_path, shipped_scenarios

@@ -151,7 +151,7 @@ def test_the_servo_rate_limit_bounds_every_step() -> None:
 def test_the_servo_rate_limit_is_bit_exact_in_sil(tmp_path: Path) -> None:
     cfg = tmp_path / "rate.toml"
     cfg.write_text(_rate_limited_config(600.0), encoding="utf-8")
-    from busr.cli.main import main
+    from busr.cli.dispatch import main
 
     report = tmp_path / "sil.json"
     argv = ["sil", "--config", str(cfg), "--numeric", "all", "--controller", "adrc", "--actuators", "limited"]

@@ -12,7 +12,7 @@ from shipped_runs import shipped_run
 
 from busr.analysis.comms_sweep import cell_metrics, reference_track, run_many, with_comms
 from busr.analysis.delay_margin import full_delay_margin, neighbour_delay_margin
-from busr.cli.main import main
+from busr.cli.dispatch import main
 from busr.errors import ConfigError
 from busr.numeric.backends import make_backend
 from busr.scenario.comms import Comms, Phase, link_deliveries, send_steps

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from busr.cli.main import main
+from busr.cli.dispatch import main
 from busr.scenario.files import load_scenario, scenario_path
 from sil.matrix import ALL_NUMERICS
 from sil.runner import run_sil

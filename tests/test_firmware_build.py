@@ -104,7 +104,7 @@ def test_cli_without_toolchain_exits_3_naming_packages(
 
 def test_deployment_images_authenticate_by_default_and_plain_is_explicit(tmp_path: Path, capsys) -> None:
     need_toolchain("stm32f407")
-    from busr.cli.main import main
+    from busr.cli.dispatch import main
     from busr.protocol.keys import load_keys
 
     keys = tmp_path / "fleet.keys"

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from pil_support import need_toolchain
 
-from busr.cli.main import main as busr_main
+from busr.cli.dispatch import main as busr_main
 from busr.scenario.files import scenario_path
 from pil import boards
 from pil.build import build_firmware

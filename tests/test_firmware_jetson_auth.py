@@ -15,7 +15,7 @@ from pathlib import Path
 
 from pil_support import need_toolchain
 
-from busr.cli.main import main
+from busr.cli.dispatch import main
 from busr.numeric.backends import make_backend
 from busr.protocol import spec
 from busr.protocol.keys import load_keys

@@ -28,7 +28,7 @@ from qemu_node import TIM3_CCR1, TIM4_CCR1, QemuNode, raise_priority
 from serial_faults import assert_says_14_crc_rejects, corrupt_servo_frames, short_straight
 
 from bus.can_bus import command_frames
-from busr.cli.main import main
+from busr.cli.dispatch import main
 from busr.protocol import codec, spec
 from busr.protocol.receiver import ACCEPTED, IGNORED, REJ_CRC
 from busr.protocol.serial import SER_FRAME, Deframer, frame_packet

@@ -13,7 +13,7 @@ from pil_support import need_toolchain
 import pil.cli
 import sil.matrix
 import sil.runner
-from busr.cli.main import main
+from busr.cli.dispatch import main
 from pil.link import LinkError
 from sil.build import build_numeric
 

@@ -2,7 +2,7 @@
 nothing from ``codegen``, ``sil``, ``pil`` or the transports ``bus``; inside ``busr/`` each folder
 imports only the folders below it, ``control/`` (the C's source) only ``numeric/``; no import circle,
 no import hidden in a function but a command front end's lazy ones; the firmware's C repeats no
-framing code.  ``busr/cli/main.py`` is the dispatcher on top of every layer and names the command
+framing code.  ``busr/cli/dispatch.py`` is the dispatcher on top of every layer and names the command
 modules as strings, so it is the one module left out of the first check."""
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 UPPER = ("codegen", "sil", "pil", "bus", "campaign")
-DISPATCHER = ROOT / "busr" / "cli" / "main.py"
+DISPATCHER = ROOT / "busr" / "cli" / "dispatch.py"
 
 
 def _imported(path: Path) -> set[str]:

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 from pil_support import need_toolchain
 
-from busr.cli.main import main as busr_main
+from busr.cli.dispatch import main as busr_main
 from busr.scenario.files import scenario_path
 from pil.export import export_project
 

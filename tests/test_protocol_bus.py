@@ -16,7 +16,7 @@ from test_protocol_bus_auth import LiveNode
 
 from bus.can_bus import BusOptions
 from bus.stream import run_stream
-from busr.cli.main import main
+from busr.cli.dispatch import main
 from busr.numeric.backends import make_backend
 from busr.protocol import spec
 from busr.protocol.receiver import ACCEPTED, REJ_REPEATED, Receiver, RxConfig

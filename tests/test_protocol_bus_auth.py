@@ -17,7 +17,7 @@ from bus.attack import BusAttacker, DelayAttack
 from bus.can_bus import BusOptions
 from bus.logs import read_log
 from bus.stream import BusActuators, max_mse_deviation, rng_nonce, run_stream
-from busr.cli.main import main
+from busr.cli.dispatch import main
 from busr.errors import ConfigError
 from busr.numeric.backends import make_backend
 from busr.protocol import codec, spec

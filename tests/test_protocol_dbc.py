@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from busr.cli.main import main
+from busr.cli.dispatch import main
 from busr.protocol import codec, spec
 from sil.protocol_c import c_encode
 

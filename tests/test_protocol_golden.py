@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from busr.cli.main import main
+from busr.cli.dispatch import main
 from codegen.protocol_gen import TEMPLATE_DIR, render
 from codegen.targets import TARGETS
 from sil.protocol_build import CFLAGS, compile_objects

@@ -9,7 +9,7 @@ import pytest
 
 import sil.matrix
 import sil.runner
-from busr.cli.main import main
+from busr.cli.dispatch import main
 from busr.scenario.files import load_scenario, shipped_scenarios
 from sil.build import build_numeric, cache_dir
 from sil.matrix import ALL_ACTUATORS, ALL_CONTROLLERS, ALL_NUMERICS

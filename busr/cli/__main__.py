@@ -2,7 +2,7 @@
 
 import sys
 
-from busr.cli.main import main
+from busr.cli.dispatch import main
 
 if __name__ == "__main__":
     sys.exit(main())
