@@ -1,9 +1,9 @@
 """The controller's C functions, traced from the reference and grouped by reference module.
 
-``trace_controller`` runs ``busr.controller.initial_state`` and ``busr.controller.step``
+``trace_controller`` runs ``busr.control.controller.initial_state`` and ``busr.control.controller.step``
 through the tracer (``codegen.trace``); every block they reach becomes one C function, printed
 by ``codegen.cprint`` into the C file of the Python module that defines it
-(``busr/trig.py`` -> ``busr_trig.c`` / ``busr_trig.h``).
+(``busr/control/trig.py`` -> ``busr_trig.c`` / ``busr_trig.h``).
 """
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ from __future__ import annotations
 import importlib
 from dataclasses import dataclass, field
 
-from busr import controller
-from busr.numeric import Backend
+from busr.control import controller
+from busr.numeric.backends import Backend
 from codegen.cprint import print_function, prototype, signature
 from codegen.ir import Block, Call, For, Function, If, Op
 from codegen.trace import Tracer
@@ -52,7 +52,7 @@ class ModuleCode:
 
     @property
     def mirrors(self) -> str:
-        return f"busr/{self.module}.py"
+        return f"busr/control/{self.module}.py"
 
 
 def trace_controller(b: Backend, max_neighbours: int) -> list[Function]:
@@ -68,7 +68,7 @@ def controller_modules(b: Backend, max_neighbours: int) -> list[ModuleCode]:
     modules: dict[str, ModuleCode] = {}
     for fn in trace_controller(b, max_neighbours):
         if fn.module not in modules:
-            doc = (importlib.import_module(f"busr.{fn.module}").__doc__ or fn.module).strip()
+            doc = (importlib.import_module(f"busr.control.{fn.module}").__doc__ or fn.module).strip()
             summary = doc.splitlines()[0].rstrip(".")
             modules[fn.module] = ModuleCode(fn.module, summary)
         m = modules[fn.module]

@@ -2,9 +2,9 @@
 reference in lockstep on the same typed inputs, every output and state field compared as raw bits.
 
 Per step k (``closed_loop``): the leader reference and every robot's measurements are converted
-once by ``busr.sensors.make_inputs``; the reference steps each robot; the device steps all robots
+once by ``busr.sim.sensors.make_inputs``; the reference steps each robot; the device steps all robots
 from the same typed inputs and its own state; outputs and next states of both are compared bit
-for bit; the device's thrusts and servo angles drive ``busr.plant``.  A ``Device`` is the C build
+for bit; the device's thrusts and servo angles drive ``busr.sim.plant``.  A ``Device`` is the C build
 through cffi (``CDevice``: one batch call, or one call per robot) or the firmware on an emulated
 target (``pil.runner.LinkDevice``).  Nothing here computes a controller equation.
 """
@@ -14,55 +14,31 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Sequence
 from contextlib import AbstractContextManager, nullcontext
-from dataclasses import asdict, dataclass
 from typing import Protocol
 
 import numpy as np
 
-from busr.controller import RobotInputs, RobotParams, initial_state, step
-from busr.faults import apply_to_robot, by_step
-from busr.links import Links
-from busr.numeric import Backend, make_backend
-from busr.params import Config, ConfigError, robot_params
-from busr.plant import Plant
-from busr.ranges import check_fixed_limits
-from busr.sensors import make_inputs
-from busr.simulate import disturbance_function, initial_plant_state
-from busr.trajectory import leader_state
-from busr.world import thruster_forces
+from busr.analysis.ranges import check_fixed_limits
+from busr.control.controller import RobotInputs, RobotParams, initial_state, step
+from busr.errors import ConfigError
+from busr.numeric.backends import Backend, make_backend
+from busr.scenario.faults import apply_to_robot, by_step
+from busr.scenario.robot_params import robot_params
+from busr.scenario.schema import Config
+from busr.scenario.trajectory import leader_state
+from busr.sim.links import Links
+from busr.sim.plant import Plant
+from busr.sim.sensors import make_inputs
+from busr.sim.simulate import disturbance_function
+from busr.sim.world import initial_plant_state, thruster_forces
 from sil import layout as structs
 from sil.build import Build, build_numeric
 from sil.compare import Mismatch, StructComparator, bit_rows, first_mismatch
+from sil.fleet import FleetRun, run_fleet
 from sil.layout import Layout, pack
+from sil.result import OUTPUT_FIELDS, STATE_FIELDS, RunResult, check_call
 
-CALL_MODES = ("batch", "single")
-OUTPUT_FIELDS = tuple(f.name for f in structs.OUTPUTS.fields)
-STATE_FIELDS = tuple(f.name for f in structs.STATE.fields)
 COMMANDS = tuple(f"thrust[{j}]" for j in range(4)) + tuple(f"servo[{j}]" for j in range(4))
-
-
-@dataclass
-class RunResult:
-    """Counts of one SIL or PIL run (one scenario, numeric, controller, actuator mode)."""
-
-    scenario: str
-    numeric: str
-    controller: str
-    actuators: str
-    call: str
-    robots: int
-    steps: int
-    values_compared: int
-    mismatches: int
-    fault_steps: int
-    saturated_steps: int
-    seconds: float
-    first_mismatch: Mismatch | None = None
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["first_mismatch"] = self.first_mismatch.to_dict() if self.first_mismatch else None
-        return d
 
 
 class CController:
@@ -98,11 +74,6 @@ class CController:
 
     def state_bits(self) -> np.ndarray:
         return self.layout.bits_view("busr_state", self.state)
-
-
-def check_call(call: str) -> None:
-    if call not in CALL_MODES:
-        raise ConfigError(f"call: expected one of {', '.join(CALL_MODES)}, got {call!r}")
 
 
 class Device(Protocol):
@@ -265,8 +236,6 @@ def run_sil(
             f"{build.max_neighbours} slots"
         )
     if path == "batch":
-        from sil.fleet import FleetRun, run_fleet  # sil.fleet builds on this module
-
         done = 0
 
         def advanced(runs: int) -> None:

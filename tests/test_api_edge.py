@@ -16,13 +16,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from busr.controller import FAULT_INPUT, initial_state, output_values, state_values, step
+from busr.control.controller import FAULT_INPUT, initial_state, output_values, state_values, step
 from busr.errors import ConfigError, DivergenceError
-from busr.numeric import make_backend
-from busr.params import Config, format_advice, parse_config, robot_params
-from busr.plant import Plant, StateLimits
-from busr.scenario_files import scenario_path
-from busr.sensors import make_inputs
+from busr.numeric.backends import make_backend
+from busr.scenario.files import scenario_path
+from busr.scenario.parse import parse_config
+from busr.scenario.robot_params import format_advice, robot_params
+from busr.scenario.schema import Config
+from busr.sim.plant import Plant, StateLimits
+from busr.sim.sensors import make_inputs
 
 BACKENDS = ("f64", "f32", "fixed", "q12")
 
@@ -168,7 +170,7 @@ def test_a_healthy_step_is_unchanged_by_the_check() -> None:
 def test_sil_json_writes_a_nan_mismatch_value_as_text() -> None:
     from sil.cli import summarise
     from sil.compare import Mismatch
-    from sil.runner import RunResult
+    from sil.result import RunResult
 
     m = Mismatch(
         "s", "f32", "adrc", "ideal", 0, 3, "outputs.tau[0]", "0x7fc00000", "0x3f800000", math.nan, 1.0

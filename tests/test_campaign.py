@@ -7,11 +7,11 @@ import shutil
 
 import pytest
 
-from busr.cli import main
+from busr.cli.dispatch import main
 from busr.errors import ConfigError
-from busr.params import load_config
-from campaign.engine import run_chunk, validate
-from campaign.space import MAX_ROBOTS, REFUSE_EVERY, draw
+from busr.scenario.parse import load_config
+from campaign.engine import run_chunk
+from campaign.space import MAX_ROBOTS, REFUSE_EVERY, draw, validate
 from sil.build import build_numeric
 from sil.runner import run_sil
 
