@@ -43,6 +43,7 @@ from busr.protocol import codec, secoc, spec  # noqa: E402
 from busr.protocol.keys import load_keys, new_keys  # noqa: E402
 from busr.protocol.serial import SER_FRAME, Deframer, frame_packet  # noqa: E402
 from busr.scenario_files import load_scenario  # noqa: E402
+from codegen.targets import resolve  # noqa: E402
 from pil.build import build_firmware  # noqa: E402
 from pil.link import SocketStream  # noqa: E402
 from pil.runner import free_port, qemu_command  # noqa: E402
@@ -131,7 +132,8 @@ def _statuses(stream: SocketStream, d: Deframer, seconds: float) -> list[tuple[i
 
 def measure(plain: bool, steps: int, tmp: Path) -> dict:
     name = "plain" if plain else "authenticated"
-    fw = build_firmware("stm32f407", "f32", tmp / name, plain=plain, bench_weak_nonce=not plain)  # no RNG
+    target, backend = resolve("stm32f407", "f32")
+    fw = build_firmware(target, backend, tmp / name, plain=plain, bench_weak_nonce=not plain)  # no RNG
     key = None if plain else load_keys(fw.key_file).for_robot(ROBOT)
     log, sock = tmp / f"exec-{name}.log", tmp / f"monitor-{name}.sock"
     port = free_port()

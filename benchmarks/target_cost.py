@@ -37,6 +37,8 @@ from busr import numeric  # noqa: E402
 from busr.record import Recorder, Sink  # noqa: E402
 from busr.scenario_files import load_scenario, scenario_path  # noqa: E402
 from busr.simulate import simulate  # noqa: E402
+from codegen.config_file import read_config_file  # noqa: E402
+from codegen.targets import resolve  # noqa: E402
 from pil.build import build_firmware  # noqa: E402
 from pil.runner import run_pil  # noqa: E402
 from pil.toolchain import ToolchainMissingError  # noqa: E402
@@ -141,8 +143,9 @@ def monitor_logging(sock_path: Path) -> Iterator[None]:
 
 
 def measure(numeric_name: str, steps: int, tmp: Path) -> dict:
-    cfg = load_scenario("straight")
-    fw = build_firmware("stm32f407", numeric_name, tmp / numeric_name, scenario_path("straight"))
+    config = read_config_file(scenario_path("straight"))
+    cfg = config.cfg
+    fw = build_firmware(*resolve("stm32f407", numeric_name), tmp / numeric_name, config)
     log = tmp / f"exec-{numeric_name}.log"
     sock = tmp / f"monitor-{numeric_name}.sock"
     args = ("-singlestep", "-D", str(log), "-monitor", f"unix:{sock},server=on,wait=off")

@@ -10,9 +10,11 @@ import jinja2
 
 from busr.cli_checks import check_int, input_dir, input_file, output_dir
 from busr.cliutil import log
+from busr.numeric import Backend
 from busr.params import ConfigError
-from codegen.generator import generate
-from codegen.targets import TARGETS, resolve
+from codegen.config_file import ConfigFile, read_config_file
+from codegen.generator import GeneratedCode, generate_for
+from codegen.targets import TARGETS, Target, resolve
 
 
 def register(subparsers: Any) -> None:
@@ -64,7 +66,7 @@ def register(subparsers: Any) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    resolve(args.target, args.numeric)
+    target, backend = resolve(args.target, args.numeric)
     input_file(args.config, "config")
     input_dir(args.templates, "templates")
     check_int(args.max_neighbours, "max_neighbours", 1, 1024)
@@ -73,7 +75,8 @@ def main(args: argparse.Namespace) -> int:
             raise ConfigError(f"out: {args.out} is a file, not a folder of generated sources")
     else:
         output_dir(args.out, "out")
-    code = generate_checked(args)
+    config = read_config_file(args.config) if args.config else None
+    code = generate_checked(args, target, backend, config)
     for name in code.overridden_templates:
         log.warning(f"codegen: template {name} from {args.templates} (overrides the built-in one)")
     out = Path(args.out)
@@ -97,13 +100,15 @@ def main(args: argparse.Namespace) -> int:
     return 0
 
 
-def generate_checked(args: argparse.Namespace):
-    """``generate`` with the errors of user templates as one-line ConfigErrors."""
+def generate_checked(
+    args: argparse.Namespace, target: Target, backend: Backend, config: ConfigFile | None
+) -> GeneratedCode:
+    """``generate_for`` with the errors of user templates as one-line ConfigErrors."""
     try:
-        return generate(
-            args.target,
-            args.numeric,
-            args.config,
+        return generate_for(
+            target,
+            backend,
+            config,
             max_neighbours=args.max_neighbours,
             template_dir=args.templates,
             robots=args.robot,

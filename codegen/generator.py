@@ -1,6 +1,7 @@
 """The generator: reference blocks -> C99 sources for one (target, numeric) pair.
 
-``generate`` traces the reference blocks (``codegen.blocks``: one C function per block, one C
+``generate_for`` (a resolved target and backend, a scenario file read once; ``generate``: the same
+by name and path) traces the reference blocks (``codegen.blocks``: one C function per block, one C
 file per reference module) and renders them into the file skeletons of ``codegen/templates``,
 beside the numeric ops, the constants as exact literals, the structs of the struct model and
 the cffi declarations.  The output depends only on its inputs (target, numeric, config file,
@@ -24,9 +25,10 @@ from busr import controller as ctl
 from busr import structs
 from busr.constants import constants
 from busr.numeric import Backend, Fixed, Value
-from busr.params import ConfigError, load_config
+from busr.params import ConfigError
 from codegen.blocks import ModuleCode, controller_modules
 from codegen.config_c import parse_robots, render_config
+from codegen.config_file import ConfigFile, read_config_file
 from codegen.cprint import dims_text
 from codegen.literals import c_literal, real_literal
 from codegen.targets import Target, resolve
@@ -182,9 +184,36 @@ def generate(
     controller: str | None = None,
     actuators: str | None = None,
 ) -> GeneratedCode:
-    """Generate the C sources of ``target`` with backend ``numeric``.
+    """``generate_for`` of a (target, numeric) pair by name and a scenario file by path."""
+    tgt, b = resolve(target, numeric)
+    return generate_for(
+        tgt,
+        b,
+        read_config_file(config) if config is not None else None,
+        max_neighbours=max_neighbours,
+        template_dir=template_dir,
+        perturb=perturb,
+        robots=robots,
+        controller=controller,
+        actuators=actuators,
+    )
 
-    ``config`` (a scenario TOML file) sets BUSR_MAX_NEIGHBOURS to its largest in-degree
+
+def generate_for(
+    target: Target,
+    backend: Backend,
+    config: ConfigFile | None = None,
+    *,
+    max_neighbours: int | None = None,
+    template_dir: str | Path | None = None,
+    perturb: Mapping[str, int] | None = None,
+    robots: str | None = None,
+    controller: str | None = None,
+    actuators: str | None = None,
+) -> GeneratedCode:
+    """Generate the C sources of ``target`` with ``backend``.
+
+    ``config`` (a scenario file, read) sets BUSR_MAX_NEIGHBOURS to its largest in-degree
     unless ``max_neighbours`` is given; without either it is DEFAULT_MAX_NEIGHBOURS.
     Templates found in ``template_dir`` replace the built-in ones of the same name.
     ``perturb`` (constant name -> raw-bit delta, e.g. {"inv_sqrt2": 1}) is a test hook that
@@ -193,17 +222,14 @@ def generate(
     parameters as ``const busr_params`` (controller: the scenario's unless given; actuators:
     ``limited`` on a firmware target, as the firmware always runs, the scenario's on the host).
     """
-    tgt, b = resolve(target, numeric)
+    tgt, b = target, backend
     config_info = None
     needed = 1
-    cfg = None
     if robots is not None and config is None:
         raise ConfigError("robot: needs --config FILE (the scenario the robots come from)")
     if config is not None:
-        path = Path(config)
-        cfg = load_config(path)
-        needed = cfg.max_neighbours
-        config_info = {"name": cfg.name, "file": path.name, "sha256": _sha256(path.read_bytes())}
+        needed = config.cfg.max_neighbours
+        config_info = {"name": config.cfg.name, "file": config.name, "sha256": config.sha256}
     if max_neighbours is None:
         max_neighbours = needed if config is not None else DEFAULT_MAX_NEIGHBOURS
     if not needed <= max_neighbours <= 1024:
@@ -226,7 +252,8 @@ def generate(
         if origin == "override":
             overridden.append(name)
     files = _render_files(env, ctx, tgt, controller_modules(b, max_neighbours), max_neighbours)
-    if robots is not None and cfg is not None:
+    if robots is not None and config is not None:
+        cfg = config.cfg
         chosen = parse_robots(robots, cfg.n)
         files.update(
             render_config(
@@ -235,7 +262,7 @@ def generate(
                 chosen,
                 controller or cfg.controller,
                 actuators or ("limited" if tgt.name != "host" else cfg.actuators),
-                Path(config).name,
+                config.name,
             )
         )
 

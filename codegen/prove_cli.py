@@ -13,6 +13,7 @@ from busr.cliutil import log
 from busr.errors import ConfigError
 from busr.scenario_files import scenario_path
 from codegen.cli import generate_checked
+from codegen.config_file import read_config_file
 from codegen.prove import Proof, prove_controller, prove_protocol
 from codegen.targets import TARGETS, resolve
 
@@ -58,7 +59,7 @@ def main(args: argparse.Namespace) -> int:
         return _protocol(args)
     if args.target is None or args.numeric is None:
         raise ConfigError("target: give --target T --numeric N (or --protocol)")
-    resolve(args.target, args.numeric)
+    target, backend = resolve(args.target, args.numeric)
     if args.config is None:
         args.config = str(scenario_path("straight"))
         log.warning(f"prove: no --config, proving the shipped straight scenario ({args.config})")
@@ -83,7 +84,10 @@ def main(args: argparse.Namespace) -> int:
                 robot=args.robot,
                 controller=args.controller,
                 actuators=args.actuators,
-            )
+            ),
+            target,
+            backend,
+            read_config_file(args.config),
         )
         for name in code.overridden_templates:
             log.warning(f"prove: template {name} from {args.templates} (overrides the built-in one)")

@@ -103,9 +103,14 @@ def resolve(target: str, numeric: str) -> tuple[Target, Backend]:
         b = make_backend(numeric)
     except ValueError as e:
         raise ConfigError(f"numeric: {e}") from None
+    check_supported(t, b, numeric)
+    return t, b
+
+
+def check_supported(t: Target, b: Backend, numeric: str | None = None) -> None:
+    """A ConfigError unless ``t`` supports backend ``b`` (``numeric``: its name as given)."""
     if backend_kind(b) not in t.numerics:
         raise ConfigError(
             f"numeric: {t.name} supports {', '.join(n if n != 'fixed' else 'fixed/qF' for n in t.numerics)}, "
-            f"not {numeric}"
+            f"not {numeric or b.name}"
         )
-    return t, b

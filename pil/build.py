@@ -38,8 +38,11 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
+from busr.numeric import Backend
 from busr.params import ConfigError
 from busr.protocol.keys import load_keys, new_keys
+from codegen.config_file import ConfigFile
+from codegen.targets import Target
 from pil.project import FIRMWARE_DIR, MAX_ROBOTS, Project, Unit, make_project
 from pil.size_report import (
     EXCEPTION_FRAME,
@@ -124,10 +127,10 @@ def _run(cmd: list[str], cwd: Path | None = None) -> str:
 
 
 def build_firmware(
-    target: str,
-    numeric: str,
+    target: Target,
+    backend: Backend,
     out: Path,
-    config: Path | None = None,
+    config: ConfigFile | None = None,
     *,
     extra_cflags: tuple[str, ...] = (),
     max_robots: int = MAX_ROBOTS,
@@ -140,7 +143,8 @@ def build_firmware(
     perturb: dict[str, int] | None = None,
     progress: Callable[[str], None] | None = None,
 ) -> FirmwareBuild:
-    """Generate, cross-compile and link the firmware of (target, numeric) into ``out``.
+    """Generate, cross-compile and link the firmware of ``target`` with ``backend`` into ``out``
+    (``config``: the scenario file, read once by the caller).
 
     ``robots`` / ``robot_id`` / ``board`` / ``perturb``: as ``pil.project.make_project``.  The
     deployment images of robot ``robot_id`` hold its key from ``key_file`` (default: a new key file
@@ -152,7 +156,7 @@ def build_firmware(
         raise ConfigError("bench-weak-nonce: a --plain build has no session nonce")
     proj = make_project(
         target,
-        numeric,
+        backend,
         config,
         robots=robots,
         robot_id=robot_id,
@@ -160,7 +164,7 @@ def build_firmware(
         max_robots=max_robots,
         perturb=perturb,
     )
-    tools = require(target, emulator=False)
+    tools = require(target.name, emulator=False)
     out = out.resolve()
     gen, obj = out / "gen", out / "obj"
     for d in (gen, obj):
@@ -181,7 +185,7 @@ def build_firmware(
         key_source = str(key_file)
     try:
         return _compile_and_link(
-            target, proj, out, tools, secret, key_source, extra_cflags, max_robots, progress,
+            proj, out, tools, secret, key_source, extra_cflags, max_robots, progress,
             bench_weak_nonce,
         )  # fmt: skip
     finally:
@@ -212,7 +216,6 @@ def _remove_stale_key_files(out: Path) -> None:
 
 
 def _compile_and_link(
-    target: str,
     proj: Project,
     out: Path,
     tools: Tools,
@@ -233,7 +236,7 @@ def _compile_and_link(
 
     includes = [a for root, path in proj.include_dirs for a in ("-I", str(roots[root] / path))]
     defines = [f"-D{d}" for d in proj.defines]
-    cflags = [*proj.tgt.flags, *ANALYSIS_FLAGS, *extra_cflags, *defines, *includes]
+    cflags = [*proj.target.flags, *ANALYSIS_FLAGS, *extra_cflags, *defines, *includes]
 
     def run(cmd: list[str]) -> None:
         _run(cmd)
@@ -243,7 +246,7 @@ def _compile_and_link(
     def compile_unit(u: Unit, where: Path, image_defines: tuple[str, ...] = ()) -> Path:
         where.mkdir(parents=True, exist_ok=True)
         o = where / f"{u.stem}.o"
-        flags = list(proj.tgt.arch_flags) if u.is_asm else [*cflags, *(f"-D{d}" for d in image_defines)]
+        flags = list(proj.target.arch_flags) if u.is_asm else [*cflags, *(f"-D{d}" for d in image_defines)]
         run([tools.cc, *flags, "-c", str(src(u)), "-o", str(o)])
         return o
 
@@ -264,10 +267,10 @@ def _compile_and_link(
         made = (secret if keyed else out) / spec.file  # a keyed image is linked in the private folder
         if proj.mcu:
             assert proj.linker_script is not None
-            link = [*proj.tgt.arch_flags, "-T", str(FIRMWARE_DIR / proj.linker_script), *STM32_LINK]
+            link = [*proj.target.arch_flags, "-T", str(FIRMWARE_DIR / proj.linker_script), *STM32_LINK]
             link.append(f"-Wl,-Map={exe.with_suffix('.map')}")
         else:
-            link = [*proj.tgt.arch_flags, *LINUX_LINK]
+            link = [*proj.target.arch_flags, *LINUX_LINK]
         run([tools.cc, *link, *map(str, objects), "-lm", "-o", str(made)])
         outputs = [made]
         if proj.mcu:  # the raw flash image and Intel hex, as the exported project's build writes
@@ -284,10 +287,10 @@ def _compile_and_link(
         images[spec.name] = stm32_image(exe, sections, ci) if proj.mcu else linux_image(exe, sections, ci)
 
     result = FirmwareBuild(
-        target,
-        proj.b.name,
+        proj.target.name,
+        proj.backend.name,
         str(out),
-        [*proj.tgt.flags, *extra_cflags],
+        [*proj.target.flags, *extra_cflags],
         proj.max_neighbours,
         max_robots,
         proj.layout_hash,

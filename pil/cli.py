@@ -11,10 +11,12 @@ from typing import Any
 from busr.budget import check_run_size
 from busr.cli_checks import check_int, input_file, json_on_stdout, output_dir, output_file, write_json
 from busr.cliutil import Default, is_default, log, plural, progress
-from busr.params import Config, ConfigError, load_config
+from busr.numeric import Backend
+from busr.params import Config, ConfigError
 from busr.ranges import check_fixed_limits
-from busr.scenario_files import load_scenario, scenario_path, shipped_scenarios
-from codegen.targets import resolve
+from busr.scenario_files import scenario_path, shipped_scenarios
+from codegen.config_file import ConfigFile, read_config_file
+from codegen.targets import Target, resolve
 from pil.boards import BOARDS, DEFAULT_BOARD
 from pil.build import MAX_ROBOTS, BuildError, FirmwareBuild, build_firmware, default_key_file
 from pil.link import LinkError
@@ -175,23 +177,31 @@ def _environment_error(e: Exception) -> int:
     return EXIT_ENVIRONMENT
 
 
-def _check_build(args: argparse.Namespace) -> Config | None:
-    """Target, numeric, config and output paths, before any tool is looked for."""
-    resolve(args.target, args.numeric)
+def _check_build(args: argparse.Namespace) -> tuple[Target, Backend, ConfigFile | None]:
+    """Target, numeric, config and output paths, before any tool is looked for: the target, the
+    backend and the config (read), resolved once for everything that follows."""
+    target, backend = resolve(args.target, args.numeric)
     output_dir(args.out, "out", parents=True)
     output_file(args.json, "json", stdout=True)
     output_file(getattr(args, "junit", None), "junit")
     input_file(args.config, "config")
-    cfg = load_config(args.config) if args.config else None
-    if cfg is not None and cfg.n > MAX_ROBOTS:
-        raise ConfigError(f"robots: the firmware holds {MAX_ROBOTS} robots, the scenario has {cfg.n}")
-    return cfg
+    config = read_config_file(args.config) if args.config else None
+    if config is not None and config.cfg.n > MAX_ROBOTS:
+        raise ConfigError(f"robots: the firmware holds {MAX_ROBOTS} robots, the scenario has {config.cfg.n}")
+    return target, backend, config
 
 
-def _build(target: str, numeric: str, out: Path, config: Path | None, **options: object) -> FirmwareBuild:
+def _build(
+    args: argparse.Namespace,
+    target: Target,
+    backend: Backend,
+    out: Path,
+    config: ConfigFile | None,
+    **options: object,
+) -> FirmwareBuild:
     """build_firmware with a progress bar over the compiled and linked files."""
-    with progress(None, f"build {target} {numeric}", unit="file") as bar:
-        return build_firmware(target, numeric, out, config, progress=lambda name: bar.update(1), **options)
+    with progress(None, f"build {args.target} {args.numeric}", unit="file") as bar:
+        return build_firmware(target, backend, out, config, progress=lambda name: bar.update(1), **options)
 
 
 def _check_board(args: argparse.Namespace) -> None:
@@ -200,9 +210,8 @@ def _check_board(args: argparse.Namespace) -> None:
 
 
 def build_main(args: argparse.Namespace) -> int:
-    _check_build(args)
+    target, backend, config = _check_build(args)
     _check_board(args)
-    config = Path(args.config) if args.config else None
     if not 1 <= args.robot <= 15:
         raise ConfigError(f"robot: id {args.robot} outside 1..15")
     key_file = Path(args.key) if args.key else None
@@ -213,7 +222,7 @@ def build_main(args: argparse.Namespace) -> int:
     with json_on_stdout(args.json) as stdout:
         try:
             fw = _build(
-                args.target, args.numeric, Path(args.out), config, board=args.board, robot_id=args.robot,
+                args, target, backend, Path(args.out), config, board=args.board, robot_id=args.robot,
                 key_file=key_file, plain=args.plain, bench_weak_nonce=args.bench_weak_nonce,
             )  # fmt: skip
         except (ToolchainMissingError, BuildError) as e:
@@ -229,15 +238,13 @@ def build_main(args: argparse.Namespace) -> int:
 def export_main(args: argparse.Namespace) -> int:
     from pil.export import export_project
 
-    resolve(args.target, args.numeric)
+    target, backend = resolve(args.target, args.numeric)
     _check_board(args)
     input_file(args.config, "config")
     output_dir(args.out, "out", parents=True)
-    cfg = load_config(args.config)
-    check_int(args.robot, "robot", 1, cfg.n)
-    ex = export_project(
-        args.target, args.numeric, Path(args.config), args.robot, Path(args.out), board=args.board
-    )
+    config = read_config_file(args.config)
+    check_int(args.robot, "robot", 1, config.cfg.n)
+    ex = export_project(target, backend, config, args.robot, Path(args.out), board=args.board)
     print(ex.summary())
     return 0
 
@@ -262,11 +269,9 @@ def _elf_build(args: argparse.Namespace, b_name: str, out: Path) -> FirmwareBuil
     )
 
 
-def _scenario(args: argparse.Namespace) -> tuple[Config, Path]:
-    if args.config:
-        path = Path(args.config)
-        return load_config(path), path
-    return load_scenario(args.scenario), scenario_path(args.scenario)
+def _scenario(args: argparse.Namespace, config: ConfigFile | None) -> ConfigFile:
+    """The scenario that runs: ``--config`` (read before), else the shipped ``--scenario``."""
+    return config if config is not None else read_config_file(scenario_path(args.scenario))
 
 
 def describe_run(args: argparse.Namespace, cfg: Config) -> str:
@@ -287,11 +292,11 @@ def describe_run(args: argparse.Namespace, cfg: Config) -> str:
 
 def pil_main(args: argparse.Namespace) -> int:
     check_int(args.steps, "steps", 1)
-    _check_build(args)
-    cfg, path = _scenario(args)
-    _, b = resolve(args.target, args.numeric)
+    target, backend, config = _check_build(args)
+    scenario = _scenario(args, config)
+    cfg = scenario.cfg
     check_run_size(cfg, max_steps=args.steps, force=args.force)
-    check_fixed_limits(cfg, b)
+    check_fixed_limits(cfg, backend)
     if cfg.n > MAX_ROBOTS:
         raise ConfigError(f"robots: the firmware holds {MAX_ROBOTS} robots, the scenario has {cfg.n}")
     if args.elf:
@@ -307,10 +312,10 @@ def pil_main(args: argparse.Namespace) -> int:
                 out = Path(args.out) if args.out else Path(tmp)
                 if args.elf:
                     out.mkdir(parents=True, exist_ok=True)
-                    fw = _elf_build(args, b.name, out)
+                    fw = _elf_build(args, backend.name, out)
                     log.info(f"running {args.elf} (not rebuilt)")
                 else:
-                    fw = _build(args.target, args.numeric, out, path)
+                    fw = _build(args, target, backend, out, scenario)
                     print(fw.report())
                 total = min(cfg.steps, args.steps) if args.steps else cfg.steps
                 with progress(total, f"busr pil {args.target}") as bar:

@@ -22,9 +22,11 @@ from typing import Any
 import jinja2
 
 import busr
-from busr.params import ConfigError, load_config
+from busr.numeric import Backend
+from busr.params import ConfigError
 from busr.protocol import spec
-from codegen.targets import WARNING_FLAGS
+from codegen.config_file import ConfigFile
+from codegen.targets import WARNING_FLAGS, Target
 from codegen.templating import environment
 from pil import boards
 from pil.build import ANALYSIS_FLAGS, LINUX_LINK, STM32_LINK
@@ -86,9 +88,9 @@ def _make_objects(image: str, sources: list[str]) -> str:
     return " ".join(f"$(OUT)/{image}/{Path(src).with_suffix('.o')}" for src in sources)
 
 
-def _context(proj: Project, config: Path, robot: int) -> dict[str, Any]:
-    cfg = load_config(config)
-    t = proj.tgt
+def _context(proj: Project, config: ConfigFile, robot: int) -> dict[str, Any]:
+    cfg = config.cfg
+    t = proj.target
     common = [_src(u.root, u.path) for u in proj.common]
     images = [
         {
@@ -108,15 +110,15 @@ def _context(proj: Project, config: Path, robot: int) -> dict[str, Any]:
     contract = [f for f in t.flags if f not in t.arch_flags and f not in WARNING_FLAGS]
     return {
         "version": busr.__version__,
-        "target": proj.target,
+        "target": t.name,
         "description": t.description,
-        "numeric": proj.b.name,
+        "numeric": proj.backend.name,
         "mcu": proj.mcu,
         "robot": robot,
         "robots": cfg.n,
         "scenario": cfg.name,
         "config_file": f"scenario/{config.name}",
-        "prefix": PREFIX[proj.target],
+        "prefix": PREFIX[t.name],
         "arch_flags": " ".join(t.arch_flags),
         "contract_flags": " ".join(contract),
         "warning_flags": " ".join(WARNING_FLAGS),
@@ -131,9 +133,9 @@ def _context(proj: Project, config: Path, robot: int) -> dict[str, Any]:
         "includes": [GENERATED if p == "." else _src(r, p) for r, p in proj.include_dirs],
         "common": common,
         "images": images,
-        "toolchain_file": f"cmake/{PREFIX[proj.target]}.cmake",
+        "toolchain_file": f"cmake/{PREFIX[t.name]}.cmake",
         "apt": " ".join(t.apt_packages),
-        "emulator": TOOLS[proj.target].emulator,
+        "emulator": TOOLS[t.name].emulator,
         "max_neighbours": proj.max_neighbours,
         "baud": spec.SERIAL_BAUD,
         "can_bitrate": spec.CAN_BITRATE,
@@ -145,18 +147,18 @@ def _context(proj: Project, config: Path, robot: int) -> dict[str, Any]:
 
 
 def export_project(
-    target: str,
-    numeric: str,
-    config: Path,
+    target: Target,
+    backend: Backend,
+    config: ConfigFile,
     robot: int,
     out: Path,
     *,
     board: str | None = None,
 ) -> Export:
     """Write the project of robot ``robot`` (1-based) of scenario ``config`` into ``out``."""
-    if target not in PREFIX:
-        raise ConfigError(f"target: firmware targets are {', '.join(PREFIX)}, not {target!r}")
-    proj = make_project(target, numeric, config, robots=str(robot), board=board)
+    if target.name not in PREFIX:
+        raise ConfigError(f"target: firmware targets are {', '.join(PREFIX)}, not {target.name!r}")
+    proj = make_project(target, backend, config, robots=str(robot), board=board)
     if out.exists() and any(out.iterdir()):
         old = out / EXPORT_JSON
         if not old.is_file():
@@ -172,7 +174,7 @@ def export_project(
     files["tools/size_report.py"] = (TOOLS_DIR / "size_report.py").read_bytes()
     files["tools/pil/stack.py"] = (TOOLS_DIR / "stack.py").read_bytes()  # imported as pil.stack
     files["tools/pil/__init__.py"] = b'"""The call-graph analysis of busr, for tools/size_report.py."""\n'
-    files[ctx["config_file"]] = config.read_bytes()
+    files[ctx["config_file"]] = config.data
     env = _env()
     rendered = {
         "CMakeLists.txt": "CMakeLists.txt.j2",
@@ -186,18 +188,18 @@ def export_project(
     record = {
         "generator": "busr firmware export",
         "version": busr.__version__,
-        "target": proj.target,
-        "numeric": proj.b.name,
+        "target": proj.target.name,
+        "numeric": proj.backend.name,
         "board": proj.board,
         "robot": robot,
         "config": {
             "file": ctx["config_file"],
             "name": ctx["scenario"],
-            "sha256": hashlib.sha256(config.read_bytes()).hexdigest(),
+            "sha256": config.sha256,
         },
         "max_neighbours": proj.max_neighbours,
         "layout_hash": proj.layout_hash,
-        "flags": list(proj.tgt.flags),
+        "flags": list(proj.target.flags),
         "images": [im.file for im in proj.images],
         "files": {n: hashlib.sha256(b).hexdigest() for n, b in sorted(files.items())},
     }
@@ -212,4 +214,6 @@ def export_project(
         p.parent.mkdir(parents=True, exist_ok=True)
         p.write_bytes(data)
     images = tuple(im["file"] for im in ctx["images"])
-    return Export(out, proj.target, proj.b.name, robot, tuple(sorted(files)), ctx["toolchain_file"], images)
+    return Export(
+        out, proj.target.name, proj.backend.name, robot, tuple(sorted(files)), ctx["toolchain_file"], images
+    )

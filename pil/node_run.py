@@ -12,8 +12,10 @@ from pathlib import Path
 
 from busr.cli_checks import check_float, input_file, output_dir
 from busr.cliutil import log, progress
-from busr.params import ConfigError, load_config
-from codegen.targets import resolve
+from busr.numeric import Backend
+from busr.params import ConfigError
+from codegen.config_file import ConfigFile, read_config_file
+from codegen.targets import Target, resolve
 from pil.build import MAX_ROBOTS, FirmwareBuild, build_firmware
 from pil.elf import check_node_image
 from pil.qemu_node import QemuNode
@@ -23,14 +25,16 @@ TARGET = "stm32f407"
 POLL_S = 0.2
 
 
-def check(args: argparse.Namespace) -> None:
-    """Every option, before anything is built or started."""
-    resolve(TARGET, args.numeric)
+def check(args: argparse.Namespace) -> tuple[Target, Backend, ConfigFile | None]:
+    """Every option, before anything is built or started: the target, the backend and the config
+    (read), resolved once for the build."""
+    target, backend = resolve(TARGET, args.numeric)
     if not 1 <= args.robot <= 15:
         raise ConfigError(f"robot: id {args.robot} outside 1..15")
     check_float(args.duration, "duration", positive=True)
     input_file(args.config, "config")
-    if args.config and load_config(args.config).n > MAX_ROBOTS:
+    config = read_config_file(args.config) if args.config else None
+    if config is not None and config.cfg.n > MAX_ROBOTS:
         raise ConfigError(f"config: the firmware holds {MAX_ROBOTS} robots")
     input_file(args.key, "key")
     output_dir(args.out, "out", parents=True)
@@ -47,9 +51,12 @@ def check(args: argparse.Namespace) -> None:
             f"key: give --key FILE with robot {args.robot}'s key (busr keys new --robot {args.robot} --out "
             "FILE; the host then passes --auth FILE), or --plain for a node without authentication"
         )
+    return target, backend, config
 
 
-def node_build(args: argparse.Namespace, tmp: Path) -> FirmwareBuild:
+def node_build(
+    args: argparse.Namespace, tmp: Path, target: Target, backend: Backend, config: ConfigFile | None
+) -> FirmwareBuild:
     """The image to run: ``--elf`` as given, else built as ``busr firmware build`` builds it."""
     if args.elf:
         image = Image(str(Path(args.elf).resolve()), 0, 0)
@@ -59,7 +66,7 @@ def node_build(args: argparse.Namespace, tmp: Path) -> FirmwareBuild:
     out = Path(args.out) if args.out else tmp / "build"
     with progress(None, f"build {TARGET} {args.numeric}", unit="file") as bar:
         return build_firmware(
-            TARGET, args.numeric, out, Path(args.config) if args.config else None, board=args.board,
+            target, backend, out, config, board=args.board,
             robot_id=args.robot, key_file=Path(args.key) if args.key else None, plain=args.plain,
             bench_weak_nonce=not args.plain,  # QEMU models no RNG: a default build starts no session
             progress=lambda name: bar.update(1),
@@ -68,9 +75,9 @@ def node_build(args: argparse.Namespace, tmp: Path) -> FirmwareBuild:
 
 def run_main(args: argparse.Namespace) -> int:
 
-    check(args)
+    target, backend, config = check(args)
     with tempfile.TemporaryDirectory(prefix="busr-run-") as tmp:
-        fw = node_build(args, Path(tmp))
+        fw = node_build(args, Path(tmp), target, backend, config)
         auth = (
             f"authenticated, key from {fw.key_file}" if fw.authenticated else "plain E2E, no authentication"
         )

@@ -14,12 +14,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from busr.numeric import Backend
-from busr.params import ConfigError, load_config
+from busr.params import ConfigError
 from busr.protocol import spec
 from codegen.config_c import CONFIG_FILES
-from codegen.generator import GeneratedCode, generate
+from codegen.config_file import ConfigFile
+from codegen.generator import GeneratedCode, generate_for
 from codegen.protocol_gen import render as render_protocol
-from codegen.targets import Target, resolve
+from codegen.targets import Target, check_supported
 from pil import boards, glue
 from pil.toolchain import FIRMWARE_TARGETS, LINUX_TARGETS
 from sil.layout import wire_layout
@@ -56,9 +57,8 @@ class ImageSpec:
 
 @dataclass
 class Project:
-    target: str
-    tgt: Target
-    b: Backend
+    target: Target
+    backend: Backend
     code: GeneratedCode  # the controller (and busr_config) of codegen
     generated: dict[str, str]  # every generated file: controller, config, protocol, PIL glue
     max_neighbours: int
@@ -76,7 +76,7 @@ class Project:
 
     @property
     def mcu(self) -> bool:
-        return self.target == "stm32f407"
+        return self.target.name == "stm32f407"
 
     def image(self, name: str) -> ImageSpec:
         return next(im for im in self.images if im.name == name)
@@ -116,9 +116,9 @@ STM32_BOARD = (
 
 
 def make_project(
-    target: str,
-    numeric: str,
-    config: Path | None = None,
+    target: Target,
+    backend: Backend,
+    config: ConfigFile | None = None,
     *,
     robots: str | None = None,
     robot_id: int | None = None,
@@ -126,21 +126,22 @@ def make_project(
     max_robots: int = MAX_ROBOTS,
     perturb: dict[str, int] | None = None,
 ) -> Project:
-    """The build of (target, numeric): with ``config`` the neighbour slots of its scenario and
-    busr_config with ``robots`` built in (a robot number, ``"all"``, or ``"none"``; by default
-    all when the scenario's step is the firmware's control period, which is then required).
-    ``robot_id`` is BUSR_ROBOT_ID (default: the one robot of ``robots``, else 1).  ``perturb``:
-    codegen's test hook (constants shifted by raw-bit deltas)."""
-    if target not in FIRMWARE_TARGETS:
-        raise ConfigError(f"target: firmware targets are {', '.join(FIRMWARE_TARGETS)}, not {target!r}")
-    tgt, b = resolve(target, numeric)
+    """The build of ``target`` with ``backend``: with ``config`` (the scenario file, read) the
+    neighbour slots of its scenario and busr_config with ``robots`` built in (a robot number,
+    ``"all"``, or ``"none"``; by default all when the scenario's step is the firmware's control
+    period, which is then required).  ``robot_id`` is BUSR_ROBOT_ID (default: the one robot of
+    ``robots``, else 1).  ``perturb``: codegen's test hook (constants shifted by raw-bit deltas)."""
+    name = target.name
+    if name not in FIRMWARE_TARGETS:
+        raise ConfigError(f"target: firmware targets are {', '.join(FIRMWARE_TARGETS)}, not {name!r}")
+    check_supported(target, backend)
     if not FIRMWARE_DIR.is_dir():
         raise ConfigError(f"firmware: sources not found at {FIRMWARE_DIR} (use a source checkout)")
-    if target == "stm32f407":
+    if name == "stm32f407":
         board = boards.board(board or boards.DEFAULT_BOARD).name
     elif board is not None:
-        raise ConfigError(f"board: boards are for the stm32f407 target, not {target}")
-    cfg = load_config(config) if config is not None else None  # a bad config fails before any work
+        raise ConfigError(f"board: boards are for the stm32f407 target, not {name}")
+    cfg = config.cfg if config is not None else None
     if cfg is None and robots not in (None, "none"):
         raise ConfigError("robot: needs --config FILE (the scenario the robots come from)")
     if cfg is not None and cfg.n > max_robots:
@@ -153,7 +154,7 @@ def make_project(
                 f"the scenario's step is {cfg.step} s"
             )
         chosen = None  # PIL runs any step; only the 50 Hz deployment loop needs the scenario's h
-    code = generate(target, numeric, config, robots=chosen, perturb=perturb)
+    code = generate_for(target, backend, config, robots=chosen, perturb=perturb)
     numbers: tuple[int, ...] = ()
     if chosen is not None:
         numbers = tuple(range(1, cfg.n + 1)) if chosen == "all" else (int(chosen),)
@@ -163,16 +164,16 @@ def make_project(
         raise ConfigError(f"robot: the protocol addresses robots 1..{spec.MAX_ROBOT}, not {robot_id}")
 
     max_nb = int(code.manifest["inputs"]["max_neighbours"])
-    lay = wire_layout(b, max_nb)
+    lay = wire_layout(backend, max_nb)
     protocol = render_protocol().files
-    generated = {**code.all_files(), **protocol, **glue.render(b, lay, max_robots)}
+    generated = {**code.all_files(), **protocol, **glue.render(backend, lay, max_robots)}
     gen_c = [*code.sources, *(n for n in sorted(protocol) if n.endswith(".c")), "pil_glue.c"]
     common = [Unit("gen", n) for n in gen_c] + [Unit("fw", "common/pil_server.c")]
 
     defines = [f"BUSR_ROBOT_ID={robot_id}u"]
     if numbers:
         defines.append("BUSR_HAVE_CONFIG")
-    if target == "stm32f407":
+    if name == "stm32f407":
         assert board is not None
         if boards.BOARDS[board].define:
             defines.append(boards.BOARDS[board].define)
@@ -202,13 +203,12 @@ def make_project(
         board_dir = "jetson"
         extra = ["jetson/link.h"]
         linker = None
-    assert target in LINUX_TARGETS or target == "stm32f407"
+    assert name in LINUX_TARGETS or name == "stm32f407"
     files = {u.path for u in common if u.root == "fw"} | {u.path for im in images for u in im.units}
     files |= {"common/pil_server.h", *extra}
     return Project(
         target=target,
-        tgt=tgt,
-        b=b,
+        backend=backend,
         code=code,
         generated=generated,
         max_neighbours=max_nb,

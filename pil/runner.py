@@ -25,6 +25,8 @@ from busr.controller import RobotInputs, RobotParams
 from busr.numeric import Backend, make_backend
 from busr.params import Config, ConfigError
 from busr.ranges import check_fixed_limits
+from codegen.config_file import read_config_file
+from codegen.targets import resolve
 from pil import glue
 from pil.build import FirmwareBuild, build_firmware
 from pil.link import Link, LinkError, PipeStream, SocketStream
@@ -184,7 +186,8 @@ def run_pil(
     require(target, compiler=build is None)
     if build is None:
         with tempfile.TemporaryDirectory(prefix="busr-pil-") as tmp:
-            fw = build_firmware(target, numeric, Path(tmp), config_file)
+            config = read_config_file(config_file) if config_file is not None else None
+            fw = build_firmware(*resolve(target, numeric), Path(tmp), config)
             return run_pil(
                 cfg, target, numeric, controller, actuators, build=fw, max_steps=max_steps,
                 keep_going=keep_going, emulator_args=emulator_args, progress=progress,

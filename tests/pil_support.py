@@ -7,6 +7,8 @@ from pathlib import Path
 import pytest
 
 from busr.scenario_files import scenario_path
+from codegen.config_file import read_config_file
+from codegen.targets import resolve
 from pil.build import FirmwareBuild, build_firmware
 from pil.toolchain import ToolchainMissingError, in_ci, missing_tools
 
@@ -40,7 +42,7 @@ def firmware(
         tags = (*(("plain",) if plain else ()), *(("bench",) if bench else ()))
         out = root / "-".join((target, numeric, *(e.strip("-") for e in extra), *tags))
         _builds[key] = build_firmware(
-            target, numeric, out, scenario_path("straight"), extra_cflags=extra, plain=plain,
-            bench_weak_nonce=bench,
+            *resolve(target, numeric), out, read_config_file(scenario_path("straight")), extra_cflags=extra,
+            plain=plain, bench_weak_nonce=bench,
         )  # fmt: skip
     return _builds[key]

@@ -10,7 +10,9 @@ from pathlib import Path
 import pytest
 from pil_support import firmware, need_toolchain
 
+from busr.numeric import make_backend
 from busr.params import ConfigError
+from codegen.targets import TARGETS, resolve
 from pil import cli, toolchain
 from pil.build import FLASH_BYTES, SRAM_BYTES, build_firmware
 
@@ -63,13 +65,13 @@ def test_the_report_prints_flash_ram_and_stack(root: Path) -> None:
 
 def test_jetson_has_no_fixed_point(root: Path) -> None:
     with pytest.raises(ConfigError, match="^numeric: "):
-        build_firmware("jetson", "fixed", root / "bad")
+        build_firmware(TARGETS["jetson"], make_backend("fixed"), root / "bad")
 
 
 def test_a_missing_toolchain_names_the_packages(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
     monkeypatch.setattr(toolchain.shutil, "which", lambda cmd: None)
     with pytest.raises(toolchain.ToolchainMissingError) as e:
-        build_firmware("stm32f407", "f32", tmp_path)
+        build_firmware(*resolve("stm32f407", "f32"), tmp_path)
     assert "apt-get install" in str(e.value)
     assert {"gcc-arm-none-eabi", "binutils-arm-none-eabi"} <= set(e.value.packages)
     with pytest.raises(toolchain.ToolchainMissingError, match="qemu-user"):
@@ -109,19 +111,19 @@ def test_deployment_images_authenticate_by_default_and_plain_is_explicit(tmp_pat
 
     keys = tmp_path / "fleet.keys"
     assert main(["keys", "new", "--robot", "3", "--out", str(keys)]) == 0
-    fw = build_firmware("stm32f407", "f32", tmp_path / "auth", robot_id=3, key_file=keys)
+    fw = build_firmware(*resolve("stm32f407", "f32"), tmp_path / "auth", robot_id=3, key_file=keys)
     assert fw.authenticated and fw.robot_id == 3 and fw.key_file == str(keys)
     key = load_keys(str(keys))[3]
     assert key in fw.image("fw").read_bytes()  # built in (its C source is not kept: test_firmware_key_files)
     assert key.hex() not in fw.report() and key.hex() not in (Path(fw.out) / "build.json").read_text()
     assert "busr_secoc_mac" in " ".join(fw.images["fw"].stack_path)  # the MAC check is on the deepest path
-    default = build_firmware("stm32f407", "f32", tmp_path / "default")
+    default = build_firmware(*resolve("stm32f407", "f32"), tmp_path / "default")
     assert default.authenticated and Path(default.key_file) == tmp_path / "robot-1.keys"
-    plain = build_firmware("stm32f407", "f32", tmp_path / "plain", plain=True)
+    plain = build_firmware(*resolve("stm32f407", "f32"), tmp_path / "plain", plain=True)
     assert not plain.authenticated and "plain E2E" in plain.report()
     assert plain.images["fw"].flash < fw.images["fw"].flash
     with pytest.raises(ConfigError, match="^key: "):
-        build_firmware("stm32f407", "f32", tmp_path / "both", key_file=keys, plain=True)
+        build_firmware(*resolve("stm32f407", "f32"), tmp_path / "both", key_file=keys, plain=True)
 
 
 def _defined(fw, image: str) -> set[str]:
@@ -142,7 +144,7 @@ def test_bench_weak_nonce_is_an_explicit_build_option(root: Path, tmp_path: Path
     assert "rng_weak_seed" in _defined(bench, "fw") and "rng_weak_seed" not in _defined(default, "fw")
     assert "bootlog_next" in _defined(default, "fw") and "can_rx_isr_estop" in _defined(default, "fw")
     with pytest.raises(ConfigError, match="^bench-weak-nonce: "):
-        build_firmware("stm32f407", "f32", tmp_path / "x", plain=True, bench_weak_nonce=True)
+        build_firmware(*resolve("stm32f407", "f32"), tmp_path / "x", plain=True, bench_weak_nonce=True)
     with pytest.raises(SystemExit):
         _parse(["firmware", "build", "--help"])
     text = " ".join(capsys.readouterr().out.split())

@@ -14,6 +14,8 @@ from pil_support import need_toolchain
 
 from busr.cli import main as busr_main
 from busr.scenario_files import scenario_path
+from codegen.config_file import read_config_file
+from codegen.targets import resolve
 from pil import boards
 from pil.build import build_firmware
 from pil.export import export_project
@@ -21,6 +23,7 @@ from pil.size_report import FLASH_BYTES
 
 ROOT = Path(__file__).resolve().parent.parent
 STRAIGHT = scenario_path("straight")
+STRAIGHT_FILE = read_config_file(STRAIGHT)
 IMAGES = ("busr-pil", "busr-fw", "busr-onboard")
 
 
@@ -79,10 +82,11 @@ def test_the_folder_is_self_contained_and_reproducible(project: Path, tmp_path: 
     assert record["robot"] == 1 and record["target"] == "stm32f407" and record["board"] == "stm32f407zgt6"
     assert "busr_config_robot1 = {" in (project / "generated/busr_config.c").read_text()
     assert "busr_config_robot2" not in (project / "generated/busr_config.c").read_text()
-    again = export_project("stm32f407", "f32", STRAIGHT, 1, tmp_path / "again")
+    again = export_project(*resolve("stm32f407", "f32"), STRAIGHT_FILE, 1, tmp_path / "again")
     for name in again.files:
         assert (tmp_path / "again" / name).read_bytes() == (project / name).read_bytes(), name
-    export_project("stm32f407", "f32", STRAIGHT, 1, tmp_path / "again")  # into an earlier export: fine
+    # into an earlier export: fine
+    export_project(*resolve("stm32f407", "f32"), STRAIGHT_FILE, 1, tmp_path / "again")
 
 
 def test_cmake_builds_the_three_images_with_bin_hex_and_size_report(cmake_build: tuple[Path, str]) -> None:
@@ -112,7 +116,7 @@ def test_make_and_busr_firmware_build_link_the_same_images(
     r = _run([make, "-C", str(project), f"OUT={tmp_path / 'out'}"])
     assert r.returncode == 0 and r.stderr == "", r.stderr
     # an export holds no key: its deployment images are the plain build's
-    fw = build_firmware("stm32f407", "f32", tmp_path / "fw", STRAIGHT, robots="1", plain=True)
+    fw = build_firmware(*resolve("stm32f407", "f32"), tmp_path / "fw", STRAIGHT_FILE, robots="1", plain=True)
     objcopy = require_tool("arm-none-eabi-objcopy", "binutils-arm-none-eabi")
     for name in IMAGES:
         cmake_bin = (build / f"{name}.bin").read_bytes()
@@ -153,7 +157,7 @@ def test_every_board_variant_builds(board: str, tmp_path: Path, require_tool) ->
     """The drivers with each board header; the README follows the board."""
     need_toolchain("stm32f407")
     out = tmp_path / board
-    export_project("stm32f407", "f32", STRAIGHT, 1, out, board=board)
+    export_project(*resolve("stm32f407", "f32"), STRAIGHT_FILE, 1, out, board=board)
     info = boards.read(board)
     readme = (out / "README.md").read_text()
     assert f"{info.title} ({info.package})" in readme and f"| SERVO1 | {info.pins[8].name} |" in readme
@@ -167,7 +171,7 @@ def test_jetson_aarch64_export_cross_builds_with_cmake(tmp_path: Path, require_t
     cmake = require_tool("cmake", "cmake")
     need_toolchain("jetson-aarch64")
     out = tmp_path / "jetson"
-    ex = export_project("jetson-aarch64", "f64", STRAIGHT, 2, out)
+    ex = export_project(*resolve("jetson-aarch64", "f64"), STRAIGHT_FILE, 2, out)
     assert ex.toolchain_file == "cmake/aarch64-linux-gnu.cmake"
     conf = _run(
         [cmake, "-S", str(out), "-B", str(out / "build"), f"-DCMAKE_TOOLCHAIN_FILE={out / ex.toolchain_file}"]

@@ -22,6 +22,8 @@ from busr.protocol.keys import load_keys
 from busr.protocol.receiver import ACCEPTED, RxConfig, status_report
 from busr.protocol.serial import SER_FRAME, Deframer, frame_packet
 from busr.scenario_files import load_scenario, scenario_path
+from codegen.config_file import read_config_file
+from codegen.targets import resolve
 from pil.build import build_firmware
 from pil.link import Link, PipeStream
 from pil.runner import LinkDevice
@@ -97,8 +99,9 @@ def test_jetson_authenticates_every_pair_and_refuses_to_start_with_another_key(t
     keys = tmp_path / "robots.keys"
     assert main(["keys", "new", "--robot", str(ROBOT), "--out", str(keys)]) == 0
     fw = build_firmware(
-        "jetson", "f64", tmp_path / "fw", scenario_path("straight"), robot_id=ROBOT, key_file=keys
-    )
+        *resolve("jetson", "f64"), tmp_path / "fw", read_config_file(scenario_path("straight")),
+        robot_id=ROBOT, key_file=keys,
+    )  # fmt: skip
     assert fw.authenticated
     key = load_keys(str(keys))[ROBOT]
 

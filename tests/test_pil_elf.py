@@ -19,9 +19,12 @@ from pil_support import need_toolchain
 
 from busr.cli import main as busr_main
 from busr.scenario_files import scenario_path
+from codegen.config_file import read_config_file
+from codegen.targets import resolve
 from pil.export import export_project
 
 STRAIGHT = scenario_path("straight")
+STRAIGHT_FILE = read_config_file(STRAIGHT)
 STEPS = 500
 IDE_FLAGS = "-std=gnu11 -Os -ffunction-sections -fdata-sections"  # STM32CubeIDE's release defaults
 FUSED = ("\tvfma", "\tvfms", "\tvfnm", "\tfmadd", "\tfmsub", "\tfnmadd", "\tfnmsub", "\tfmla", "\tfmls")
@@ -70,7 +73,7 @@ def _pil(target: str, numeric: str, elf: Path, js: Path, steps: int | None = STE
 def stm32_project(tmp_path_factory: pytest.TempPathFactory) -> Path:
     need_toolchain("stm32f407")
     out = tmp_path_factory.mktemp("ide") / "project"
-    export_project("stm32f407", "f32", STRAIGHT, 1, out)
+    export_project(*resolve("stm32f407", "f32"), STRAIGHT_FILE, 1, out)
     return out
 
 
@@ -115,7 +118,7 @@ def test_an_aarch64_build_at_o3_with_contraction_is_bit_exact(tmp_path: Path, re
     need_toolchain("jetson-aarch64")
     objdump = require_tool("aarch64-linux-gnu-objdump", "binutils-aarch64-linux-gnu")
     project = tmp_path / "jetson"
-    export_project("jetson-aarch64", "f64", STRAIGHT, 1, project)
+    export_project(*resolve("jetson-aarch64", "f64"), STRAIGHT_FILE, 1, project)
     flags = "-std=gnu11 -O3 -ffp-contract=fast"
     _build(project, tmp_path / "build", "cmake/aarch64-linux-gnu.cmake", flags, cmake)
     exe = tmp_path / "build" / "busr-jetson"

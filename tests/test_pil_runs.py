@@ -18,7 +18,8 @@ import pytest
 from pil_support import firmware, need_toolchain
 
 from busr.scenario_files import load_scenario, scenario_path
-from codegen.targets import TARGETS
+from codegen.config_file import read_config_file
+from codegen.targets import TARGETS, resolve
 from pil.build import build_firmware
 from pil.link import LinkError, encode_frame
 from pil.runner import run_pil, target_link
@@ -83,7 +84,7 @@ def test_fma_contraction_without_the_pragma_is_caught_by_pil(
     import pil.build
     import pil.project
 
-    generate = pil.project.generate
+    generate = pil.project.generate_for
 
     def without_pragma(*args, **kwargs):  # noqa: ANN002, ANN003, ANN202
         code = generate(*args, **kwargs)
@@ -92,10 +93,11 @@ def test_fma_contraction_without_the_pragma_is_caught_by_pil(
         code.files = {n: t.replace(CONTRACT_PRAGMA, "") for n, t in code.files.items()}
         return code
 
-    monkeypatch.setattr(pil.project, "generate", without_pragma)
+    monkeypatch.setattr(pil.project, "generate_for", without_pragma)
     fw = pil.build.build_firmware(
-        target, numeric, tmp_path, scenario_path("straight"), extra_cflags=(FMA_CONTRACTION,)
-    )
+        *resolve(target, numeric), tmp_path, read_config_file(scenario_path("straight")),
+        extra_cflags=(FMA_CONTRACTION,),
+    )  # fmt: skip
     r = run_pil(load_scenario("straight"), target, numeric, build=fw, max_steps=20, keep_going=True)
     m = r.first_mismatch
     assert r.mismatches > 0 and m is not None, "FMA contraction went unnoticed"
@@ -107,7 +109,8 @@ def test_pil_catches_a_one_ulp_change(tmp_path: Path, target: str, numeric: str)
     """A constant one ulp off in the firmware (codegen's perturb hook; inv_sqrt2 of eq. 11 only
     enters the achieved force of limited mode): PIL names the field at step 0."""
     need_toolchain(target)
-    fw = build_firmware(target, numeric, tmp_path, scenario_path("straight"), perturb={"inv_sqrt2": 1})
+    straight = read_config_file(scenario_path("straight"))
+    fw = build_firmware(*resolve(target, numeric), tmp_path, straight, perturb={"inv_sqrt2": 1})
     cfg = load_scenario("straight")
     r = run_pil(cfg, target, numeric, actuators="limited", build=fw, max_steps=20, keep_going=True)
     m = r.first_mismatch
