@@ -53,7 +53,8 @@ def pytest_configure(config: pytest.Config) -> None:
 
 
 SLOW_MODULES = {
-    # QEMU boots, cross builds, CMake projects, libFuzzer, full 60 s scenarios per fixture
+    # QEMU boots, cross builds, CMake projects, libFuzzer, full 60 s scenarios per fixture, 3 s or
+    # more of CPU per test
     "test_pil_runs.py",
     "test_pil_elf.py",
     "test_firmware_build.py",
@@ -66,10 +67,13 @@ SLOW_MODULES = {
     "test_codegen_portability.py",
     "test_plot.py",
     "test_reference_scenarios.py",
+    "test_fuzz_oracle.py",
+    "test_firmware_nonce.py",
+    "test_readme_firmware.py",
 }
 SLOW_TESTS = {
-    # 5 s or more of CPU each, measured with --durations-cpu (full scenarios, real streams,
-    # clusters, whole SIL runs, PIL runs)
+    # a test (every case of it) or one case (``name[id]``); 5 s or more of CPU each, measured with
+    # --durations-cpu (full scenarios, real streams, clusters, whole SIL runs, PIL runs)
     "test_comms.py::test_comms_with_its_defaults_is_bit_identical_to_ideal_links",
     "test_comms.py::test_the_naive_method_lags_by_the_delay_and_the_compensated_one_holds_the_formation",
     "test_comms.py::test_bursty_loss_with_half_a_second_latency",
@@ -97,15 +101,34 @@ SLOW_TESTS = {
     "test_properties.py::test_step",
     "test_protocol_bus.py::test_stream_straight_through_the_bus_rejects_nothing_and_tracks_like_the_simulation",
     "test_sil.py::test_a_whole_scenario_is_bit_exact",
+    # 3 s or more of CPU each (Frama-C proofs, cross builds, QEMU boots, long seeded and property runs)
+    "test_prove.py::test_fixed_point_every_robot_proven",
+    "test_prove.py::test_a_broken_op_fails_the_proof_naming_its_line",
+    "test_prove.py::test_protocol_every_frame_proven",
+    "test_prove.py::test_float_build_residue_is_the_documented_one",
+    "test_firmware_key_files.py::test_every_file_holding_the_key_is_0600_and_no_key_copy_stays",
+    "test_firmware_key_files.py::test_without_key_the_new_key_file_lies_beside_the_build_folder",
+    "test_firmware_key_files.py::test_a_jetson_build_with_a_key_writes_its_program_owner_only",
+    "test_firmware_run.py::test_the_node_runs_on_qemu_takes_a_pair_and_stops_on_ctrl_c",
+    "test_junit.py::test_pil_environment_problem_is_an_error_case",
+    "test_protocol_auth.py::test_c_and_python_agree_on_over_100k_seeded_calls_with_candidates_and_injections",
+    "test_protocol_receiver.py::test_c_receiver_decisions_equal_python_on_random_sequences",
+    "test_protocol_bus_auth.py::test_the_delay_attack_on_the_bus_changes_nothing_in_the_closed_loop",
+    "test_cli_properties.py::test_found_input_with_an_answer[sweep-latency-1e300]",
+    "test_cli_properties.py::test_bad_codegen",
+    "test_properties.py::test_allocation_blocks[f32]",
+    "test_properties.py::test_binary_ops[q28]",
 }
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     """``slow`` on the tests above (``-m "not slow"``: the quick tier, README)."""
     for item in items:
-        module = item.nodeid.split("/")[-1].split("::")[0]
-        name = item.nodeid.split("/")[-1].split("[")[0]
-        if module in SLOW_MODULES or name in SLOW_TESTS:
+        path, _, rest = item.nodeid.partition("::")
+        module = path.split("/")[-1]
+        case = f"{module}::{rest}"  # a case id may hold "/" (a file name)
+        name = case.split("[")[0]
+        if module in SLOW_MODULES or name in SLOW_TESTS or case in SLOW_TESTS:
             item.add_marker(pytest.mark.slow)
 
 
