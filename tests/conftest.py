@@ -53,8 +53,7 @@ def pytest_configure(config: pytest.Config) -> None:
 
 
 SLOW_MODULES = {
-    # QEMU boots, cross builds, CMake projects, libFuzzer, full 60 s scenarios per fixture, 3 s or
-    # more of CPU per test
+    # QEMU boots, cross builds, CMake projects, libFuzzer, full 60 s scenarios per fixture
     "test_pil_runs.py",
     "test_pil_elf.py",
     "test_firmware_build.py",
@@ -101,7 +100,9 @@ SLOW_TESTS = {
     "test_properties.py::test_step",
     "test_protocol_bus.py::test_stream_straight_through_the_bus_rejects_nothing_and_tracks_like_the_simulation",
     "test_sil.py::test_a_whole_scenario_is_bit_exact",
-    # 3 s or more of CPU each (Frama-C proofs, cross builds, QEMU boots, long seeded and property runs)
+    # 3 s or more of CPU each in one of two runs on a loaded 2-core machine (Frama-C proofs, cross
+    # builds, QEMU boots, long seeded and property runs, SIL builds): a margin under the 4 s rule
+    # (README), as a loaded machine's CPU seconds vary by a fifth
     "test_prove.py::test_fixed_point_every_robot_proven",
     "test_prove.py::test_a_broken_op_fails_the_proof_naming_its_line",
     "test_prove.py::test_protocol_every_frame_proven",
@@ -118,6 +119,13 @@ SLOW_TESTS = {
     "test_cli_properties.py::test_bad_codegen",
     "test_properties.py::test_allocation_blocks[f32]",
     "test_properties.py::test_binary_ops[q28]",
+    "test_properties.py::test_allocation_blocks[f64]",
+    "test_properties.py::test_adrc_blocks[f32]",
+    "test_protocol_codec.py::test_c_encoder_bytes_equal_python_encoder_bytes[STATUS]",
+    "test_comms_sil.py::test_the_robot_by_robot_path_sees_the_same_messages",
+    "test_cli_properties.py::test_bad_sim",
+    "test_sil.py::test_every_mode_is_bit_exact_over_the_transient[straight-fixed]",
+    "test_sil.py::test_builds_are_cached_by_content",
 }
 
 
