@@ -109,7 +109,8 @@ class CReceiver:
             if isinstance(v, int):
                 values[f.name] = v
             else:  # a C array: bytes where the reference holds bytes, a list otherwise
-                values[f.name] = bytes(v) if isinstance(getattr(_BLANK, f.name), bytes) else list(v)
+                blank = getattr(_BLANK, f.name)
+                values[f.name] = bytearray(v) if isinstance(blank, bytes | bytearray) else list(v)
         return RxState(**values)
 
 

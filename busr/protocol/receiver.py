@@ -57,12 +57,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from busr.protocol import secoc
+from busr.protocol.cint import Ref, Result, sint, u32, uint
 from busr.protocol.codec import pack, raw_field
 from busr.protocol.e2e import counter_delta, frame_crc
 from busr.protocol.spec import (
     AUTH,
     BROADCAST,
     CONTROL_PERIOD_US,
+    COUNTER_MODULO,
     DEFAULT_MAX_DELTA,
     DEFAULT_TIMEOUT_PERIODS,
     DLC,
@@ -181,15 +183,41 @@ class RxState:
     slot_tried: list[int] = field(default_factory=lambda: [0] * SLOTS)  # an AUTH_CMD reached it
     slot_macs: list[int] = field(default_factory=lambda: [0] * SLOTS)  # CMACs spent on the slot
     slot_thr_us: list[int] = field(default_factory=lambda: [0] * (SLOTS * CANDIDATES))  # arrival
-    slot_data: bytes = bytes(SLOTS * SLOT_BYTES)  # the candidates' frames (the MAC's payload)
+    # the candidates' frames (the MAC's payload)
+    slot_data: bytearray = field(default_factory=lambda: bytearray(SLOTS * SLOT_BYTES))
     mac_budget: int = MAC_PER_PERIOD  # CMACs left in this control period
     mac_epoch_us: int = 0  # start of that period
     tick: int = 0  # 50 Hz ticks since power-up (the freshness of the status report; wraps)
     tick_us: int = 0  # time of the last tick
 
 
-def _inc(x: int) -> int:
+C_FUNCTIONS = (
+    "_inc_sat",
+    "_sat8",
+    "_age",
+    "_free_slot",
+    "_clear_slots",
+    "_slot_live",
+    "_purge",
+    "_find_slot",
+    "_advance_tick",
+    "check_timeout",
+    "_result",
+    "rx_session",
+    "_fresh",
+)
+"""The rules printed as the C of ``busr_rx.c`` (``codegen.rx_c``), callees first: written in its C-like
+subset (``busr.protocol.cint`` types, explicit masks where the C wraps), so they run here as the
+model and there as the firmware."""
+
+
+def _inc_sat(x: u32) -> u32:
+    """x + 1, saturating at 2^32 - 1."""
     return x + 1 if x < U32 else x
+
+
+def _sat8(x: u32) -> u32:
+    return x if x < 255 else 255
 
 
 def _values(msg: Message, u: int) -> list[int]:
@@ -202,35 +230,40 @@ def _in_range(msg: Message, u: int) -> bool:
     return all(s.raw_min <= raw_field(s, u) <= s.raw_max for s in msg.values if s.checked)
 
 
-def _age(now_us: int, t_us: int) -> int:
+def _age(now_us: u32, t_us: u32) -> u32:
     return (now_us - t_us) & U32
 
 
 def _cand(st: RxState, s: int, k: int) -> bytes:
     """Candidate k of slot s: thrust frames k = 0..CANDIDATES-1, then servo frames."""
     o = s * SLOT_BYTES + k * DLC
-    return st.slot_data[o : o + DLC]
+    return bytes(st.slot_data[o : o + DLC])
 
 
 def _set_cand(st: RxState, s: int, k: int, data: bytes) -> None:
     o = s * SLOT_BYTES + k * DLC
-    st.slot_data = st.slot_data[:o] + bytes(data) + st.slot_data[o + DLC :]
+    st.slot_data[o : o + DLC] = bytes(data)
 
 
-def _free_slot(st: RxState, s: int, applied: bool) -> None:
+def _free_slot(st: RxState, s: uint, applied: bool) -> None:
     """Empty slot s; a step dropped without being applied is counted (no servo frame: dropped;
     complete but no AUTH_CMD ever came: unauthenticated)."""
     if not applied:
         if st.slot_nsrv[s] == 0:
-            st.dropped = _inc(st.dropped)
+            st.dropped = _inc_sat(st.dropped)
             st.fault |= FAULT_DROPPED
         elif not st.slot_tried[s]:
-            st.unauth = _inc(st.unauth)
-    st.slot_valid[s] = st.slot_counter[s] = st.slot_nthr[s] = st.slot_nsrv[s] = 0
-    st.slot_tried[s] = st.slot_macs[s] = 0
+            st.unauth = _inc_sat(st.unauth)
+    st.slot_valid[s] = 0
+    st.slot_counter[s] = 0
+    st.slot_nthr[s] = 0
+    st.slot_nsrv[s] = 0
+    st.slot_tried[s] = 0
+    st.slot_macs[s] = 0
     for k in range(CANDIDATES):
         st.slot_thr_us[s * CANDIDATES + k] = 0
-    st.slot_data = st.slot_data[: s * SLOT_BYTES] + bytes(SLOT_BYTES) + st.slot_data[(s + 1) * SLOT_BYTES :]
+    for k in range(SLOT_BYTES):
+        st.slot_data[s * SLOT_BYTES + k] = 0
 
 
 def _clear_slots(st: RxState) -> None:
@@ -239,50 +272,53 @@ def _clear_slots(st: RxState) -> None:
             _free_slot(st, s, False)
 
 
-def _slot_live(st: RxState, cfg: RxConfig, now_us: int, s: int) -> bool:
+def _slot_live(st: RxState, cfg: RxConfig, now_us: u32, s: uint) -> bool:
     """Slot s holds a thrust candidate younger than the timeout."""
-    return any(
-        _age(now_us, st.slot_thr_us[s * CANDIDATES + k]) < cfg.timeout_us for k in range(st.slot_nthr[s])
-    )
+    for k in range(st.slot_nthr[s]):
+        if _age(now_us, st.slot_thr_us[s * CANDIDATES + k]) < cfg.timeout_us:
+            return True
+    return False
 
 
-def _purge(st: RxState, cfg: RxConfig, now_us: int) -> None:
+def _purge(st: RxState, cfg: RxConfig, now_us: u32) -> None:
     """Free the slots no AUTH_CMD can apply any more: too old, or no longer ahead of the sequence."""
     for s in range(SLOTS):
         if not st.slot_valid[s]:
             continue
-        d = counter_delta(st.slot_counter[s], st.last_counter)
-        if not _slot_live(st, cfg, now_us, s) or (st.synced and not 1 <= d <= cfg.max_delta):
+        d: uint = (st.slot_counter[s] - st.last_counter) & (COUNTER_MODULO - 1)
+        if not _slot_live(st, cfg, now_us, s) or (st.synced and (d == 0 or d > cfg.max_delta)):
             _free_slot(st, s, False)
 
 
-def _find_slot(st: RxState, counter: int) -> int:
+def _find_slot(st: RxState, counter: uint) -> sint:
+    """The slot waiting with this counter, -1 if none."""
     for s in range(SLOTS):
         if st.slot_valid[s] and st.slot_counter[s] == counter:
             return s
     return -1
 
 
-def _advance_tick(st: RxState, now_us: int) -> None:
-    n = _age(now_us, st.tick_us) // CONTROL_PERIOD_US
+def _advance_tick(st: RxState, now_us: u32) -> None:
+    n: u32 = _age(now_us, st.tick_us) // CONTROL_PERIOD_US
     st.tick = (st.tick + n) & U32
     st.tick_us = (st.tick_us + n * CONTROL_PERIOD_US) & U32
 
 
-def check_timeout(st: RxState, cfg: RxConfig, now_us: int) -> None:
+def check_timeout(st: RxState, cfg: RxConfig, now_us: u32) -> None:
+    """The watchdog: no pair applied for the timeout expires it (output zero, sequence re-synced)."""
     _advance_tick(st, now_us)
-    if st.wd_state == WD_ACTIVE and ((now_us - st.last_valid_us) & U32) >= cfg.timeout_us:
+    if st.wd_state == WD_ACTIVE and _age(now_us, st.last_valid_us) >= cfg.timeout_us:
         st.wd_state = WD_EXPIRED
         st.synced = 0
         if not cfg.auth:  # authenticated: a waiting step keeps its chance (its own age is checked)
             st.pend_valid = 0
         st.fault |= FAULT_TIMEOUT
-        st.timeouts = _inc(st.timeouts)
+        st.timeouts = _inc_sat(st.timeouts)
     if cfg.auth:
         _purge(st, cfg, now_us)
 
 
-def rx_session(st: RxState, nonce: int) -> None:
+def rx_session(st: RxState, nonce: u32) -> None:
     """A new session nonce (the firmware's RNG, at boot and after an accepted AUTH_SYNC); the
     freshness starts at the current tick (a message of this tick verifies)."""
     st.session = 1
@@ -291,37 +327,43 @@ def rx_session(st: RxState, nonce: int) -> None:
     _clear_slots(st)
 
 
-def _signed(x: int) -> int:
-    x &= U32
-    return x - (1 << 32) if x >> 31 else x
-
-
-def _fresh(st: RxState, low: int, bits: int, window: int) -> tuple[int, int]:
-    """(full freshness value, ACCEPTED) of a message carrying its low ``bits`` bits ``low``: the
-    value nearest the receiver's tick ending in them; else (0, REJ_FRESH / REJ_DELAYED)."""
+def _fresh(st: RxState, low: u32, bits: uint, window: u32, fv: Ref[u32]) -> Result:
+    """The full freshness value of a message carrying its low ``bits`` bits ``low``: the value
+    nearest the receiver's tick ending in them (-2^(bits-1)+1 .. 2^(bits-1) ahead, modulo 2^32).
+    fv[0] gets it and the result is ACCEPTED; not above fv_last or more than EARLY_TICKS ahead (or
+    no session): REJ_FRESH; more than ``window`` ticks behind: REJ_DELAYED."""
+    span: u32 = 1 << bits
+    d: u32 = (low - st.tick) & (span - 1)
+    late: u32 = 0  # ticks behind the receiver's tick
+    early: u32 = d  # ticks ahead of it
+    if d > span >> 1:
+        late = span - d
+        early = 0
+    c: u32 = (st.tick - late + early) & U32
+    fv[0] = 0
     if not st.session:
-        return 0, REJ_FRESH
-    c = secoc.nearest(st.tick, low, bits)
-    if _signed(c - st.fv_last) <= 0:
-        return 0, REJ_FRESH  # not above the last accepted: a replay
-    behind = _signed(st.tick - c)
-    if behind > window:
-        return 0, REJ_DELAYED  # sent more than ``window`` ticks ago: held back and replayed
-    if -behind > secoc.EARLY_TICKS:
-        return 0, REJ_FRESH
-    return c, ACCEPTED
+        return REJ_FRESH
+    d = (c - st.fv_last) & U32
+    if d == 0 or d >= 0x80000000:
+        return REJ_FRESH  # not above the last accepted: a replay
+    if late > window:
+        return REJ_DELAYED  # sent more than ``window`` ticks ago: held back and replayed
+    if early > secoc.EARLY_TICKS:
+        return REJ_FRESH
+    fv[0] = c
+    return ACCEPTED
+
+
+def _result(st: RxState, r: Result) -> Result:
+    st.count[r] = _inc_sat(st.count[r])
+    if r >= REJ_LENGTH:
+        st.fault |= FAULT_REJECTED
+    return r
 
 
 def _mac_ok(cfg: RxConfig, st: RxState, can_id: int, counter: int, payload: bytes, mac: int) -> bool:
     assert cfg.key is not None
     return secoc.mac48(cfg.key, can_id, st.nonce, counter, payload) == mac
-
-
-def _result(st: RxState, r: int) -> int:
-    st.count[r] = _inc(st.count[r])
-    if r >= REJ_LENGTH:
-        st.fault |= FAULT_REJECTED
-    return r
 
 
 def rx_frame(st: RxState, cfg: RxConfig, now_us: int, can_id: int, data: bytes) -> int:
@@ -361,12 +403,13 @@ def rx_frame(st: RxState, cfg: RxConfig, now_us: int, can_id: int, data: bytes) 
                 mac = raw_field(ESTOP.signal("mac"), u)
                 if mac == 0:
                     return _result(st, REJ_NOAUTH)
-                fv, r = _fresh(st, counter, 4, cfg.window)
+                fv = [0]
+                r = _fresh(st, counter, 4, cfg.window, fv)
                 if r != ACCEPTED:
                     return _result(st, r)
-                if not _mac_ok(cfg, st, can_id, fv, bytes(data[1:2]), mac):
+                if not _mac_ok(cfg, st, can_id, fv[0], bytes(data[1:2]), mac):
                     return _result(st, REJ_MAC)
-                st.fv_last = fv
+                st.fv_last = fv[0]
             else:
                 d = counter_delta(counter, st.stop_counter)
                 if d == 0:
@@ -403,7 +446,7 @@ def rx_frame(st: RxState, cfg: RxConfig, now_us: int, can_id: int, data: bytes) 
         if cfg.auth:
             return _result(st, _auth_thrust(st, now_us, counter, bytes(data)))
         if st.pend_valid:
-            st.dropped = _inc(st.dropped)
+            st.dropped = _inc_sat(st.dropped)
             st.fault |= FAULT_DROPPED
         st.pend_valid = 1
         st.pend_counter = counter
@@ -429,7 +472,7 @@ def _apply(st: RxState, now_us: int, thrust: list[int], servo: list[int]) -> Non
     st.servo = list(servo)
     st.wd_state = WD_ACTIVE
     st.last_valid_us = now_us
-    st.applied = _inc(st.applied)
+    st.applied = _inc_sat(st.applied)
 
 
 def _auth_thrust(st: RxState, now_us: int, counter: int, data: bytes) -> int:
@@ -478,7 +521,9 @@ def _on_auth(st: RxState, cfg: RxConfig, now_us: int, can_id: int, u: int, count
     s = _find_slot(st, counter)
     if s < 0 or st.slot_nsrv[s] == 0:
         return _result(st, REJ_PAIR)
-    fv, r = _fresh(st, counter | raw_field(AUTH.signal("fresh_hi"), u) << 4, 8, cfg.window)
+    ref = [0]
+    r = _fresh(st, counter | raw_field(AUTH.signal("fresh_hi"), u) << 4, 8, cfg.window, ref)
+    fv = ref[0]
     if r != ACCEPTED:
         return _result(st, r)
     st.slot_tried[s] = 1
@@ -535,10 +580,6 @@ def rx_output_physical(st: RxState) -> tuple[list[float], list[float]]:
         [sig.physical(r) for sig, r in zip(THRUST.values, t, strict=True)],
         [sig.physical(r) for sig, r in zip(SERVO.values, s, strict=True)],
     )
-
-
-def _sat8(x: int) -> int:
-    return min(x, 255)
 
 
 def rx_status(st: RxState, cfg: RxConfig) -> bytes:

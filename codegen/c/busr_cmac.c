@@ -1,4 +1,5 @@
-/* {{ header }}
+/* Hand-written C, copied unchanged into every protocol build by codegen/protocol_gen.py (nothing in
+ * it depends on busr/protocol/spec.py).  Edit it here: codegen/c/busr_cmac.c.
  *
  * AES-128 (FIPS 197) and CMAC (NIST SP 800-38B) for the authenticated command mode.  Written for
  * the firmware: no heap, no tables indexed by secret data and no branch on the key, the message

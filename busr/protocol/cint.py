@@ -1,0 +1,17 @@
+"""C integer types of the receiver's rules (``busr.protocol.receiver``), for annotations only.
+
+The rules ``receiver.C_FUNCTIONS`` run as Python and are printed as C by ``codegen.rx_c``; their
+parameters, results and locals are annotated with these names, which say the C type (at run time
+every one is a Python ``int``).  ``Ref[u32]`` is a one-element list standing for a C pointer
+(an output argument).
+"""
+
+from __future__ import annotations
+
+u8 = int  # uint8_t
+u32 = int  # uint32_t
+i32 = int  # int32_t
+uint = int  # unsigned
+sint = int  # int (a signed result, e.g. -1 for "none")
+Result = int  # busr_rx_result_t
+Ref = list  # Ref[u32]: a one-element list, the C pointer to a uint32_t
