@@ -244,7 +244,9 @@ class Translator:
         while changed:
             changed = False
             for n in self.sigs:
-                if not direct[n] and any(direct[c] and self._passes_st(self.sigs[n].node, c) for c in calls[n]):
+                if not direct[n] and any(
+                    direct[c] and self._passes_st(self.sigs[n].node, c) for c in calls[n]
+                ):
                     direct[n] = changed = True
         for n, s in self.sigs.items():
             s.writes_st = direct[n]
@@ -340,6 +342,14 @@ class Translator:
             self._stmt(fn, s, depth)
 
     def _stmt(self, fn: _Fn, s: ast.stmt, depth: int) -> None:
+        try:
+            self._stmt1(fn, s, depth)
+        except SubsetError as e:
+            if " line " in str(e):
+                raise
+            raise self.err(s, str(e)) from None
+
+    def _stmt1(self, fn: _Fn, s: ast.stmt, depth: int) -> None:
         if isinstance(s, ast.AnnAssign):
             assert isinstance(s.target, ast.Name) and s.value is not None
             self._assign(fn, s, s.target, s.value, depth)
@@ -365,7 +375,9 @@ class Translator:
             self._emit(fn, depth, "continue;", s)
         elif isinstance(s, ast.Expr) and isinstance(s.value, ast.Call):
             v = self._call(fn, s.value)
-            self._emit(fn, depth, f"{v.text};" if v.ctype is None or fn.sig.ret is None else f"(void){v.text};", s)
+            self._emit(
+                fn, depth, f"{v.text};" if v.ctype is None or fn.sig.ret is None else f"(void){v.text};", s
+            )
         else:
             raise self.err(s, f"statement {type(s).__name__} outside the subset")
 
@@ -445,9 +457,9 @@ class Translator:
         assert tv.ctype is not None
         b = self._expr(fn, s.value)
         v = self._binop(fn, s, tv, s.op, b)
-        bitwise_const = isinstance(s.op, ast.BitOr | ast.BitXor) and b.ctype is not None and _fits(b.value, tv.ctype)
+        bitwise_const = isinstance(s.op, ast.BitOr | ast.BitXor) and _fits(b.value, tv.ctype)
         if v.ctype is not None and (bitwise_const or not _needs_cast(v.ctype, tv.ctype)):
-            rhs = b.as_type(v.ctype) if b.ctype is None else b.text
+            rhs = b.as_type(tv.ctype) if b.ctype is None else b.text
             self._emit(fn, depth, f"{tv.text} {_BINOPS[type(s.op)]}= {rhs};", s)
         else:
             self._emit(fn, depth, f"{tv.text} = {v.as_type(tv.ctype)};", s)
@@ -462,7 +474,11 @@ class Translator:
             spelling = ast.get_source_segment(self.source, node) or str(v)
             lit = spelling if spelling.isdigit() or spelling.lower().startswith("0x") else str(v)
             return Val(lit + "u", None, v, lit_text=lit)
-        if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub) and isinstance(node.operand, ast.Constant):
+        if (
+            isinstance(node, ast.UnaryOp)
+            and isinstance(node.op, ast.USub)
+            and isinstance(node.operand, ast.Constant)
+        ):
             inner = self._expr(fn, node.operand)
             assert inner.value is not None
             return Val(f"-{inner.lit_text}", None, -inner.value, lit_text=f"-{inner.lit_text}")
@@ -551,7 +567,13 @@ class Translator:
         if a.ctype is None and b.ctype is None:
             assert a.value is not None and b.value is not None
             value = _fold(op, a.value, b.value)
-            return Val(f"{a.paren()} {sym} {b.paren()}", None, value, atom=False, lit_text=f"({a.lit_text} {sym} {b.lit_text})")
+            return Val(
+                f"{a.paren()} {sym} {b.paren()}",
+                None,
+                value,
+                atom=False,
+                lit_text=f"({a.lit_text} {sym} {b.lit_text})",
+            )
         if isinstance(op, ast.LShift | ast.RShift):
             t = _promote(a.ctype) if a.ctype is not None else UINT
             lt = a.as_type(t) if a.ctype is None else a.paren()
@@ -637,7 +659,12 @@ def _fold(op: ast.operator, a: int, b: int) -> int:
 
 
 def _is_cfg_auth(node: ast.expr) -> bool:
-    return isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == "cfg" and node.attr == "auth"
+    return (
+        isinstance(node, ast.Attribute)
+        and isinstance(node.value, ast.Name)
+        and node.value.id == "cfg"
+        and node.attr == "auth"
+    )
 
 
 def _assigns_st(fn: ast.FunctionDef) -> bool:

@@ -4,6 +4,8 @@ zeroes the thrust within the timeout; an emergency stop latches until an explici
 
 from __future__ import annotations
 
+import random
+
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -20,6 +22,7 @@ from busr.protocol.receiver import (
     REJ_REPEATED,
     REJ_STALE,
     RESULT_NAMES,
+    U32,
     Receiver,
     RxConfig,
 )
@@ -193,6 +196,89 @@ def test_c_receiver_decisions_equal_python_on_random_sequences(ops, start, max_d
         if kind == "status":
             rx.status()
         rx.output()
+
+
+@pytest.mark.slow
+def test_c_and_python_agree_on_100k_seeded_plain_mode_calls():
+    """Seeded random traffic in plain mode (pairs with random in- and out-of-range codes, lone thrust
+    and servo frames, counter jumps of 0..15, STOP/RESET with any counter, broadcast stops, foreign
+    and junk frames, corrupted bits and lengths, replays of any earlier frame, time steps up to the
+    32-bit wrap, polls, status frames) on varied configurations: C and Python equal after every call."""
+    rng = random.Random(2024)
+    calls = 0
+    while calls < 100_000:
+        timeout = rng.choice((H, 5 * H, 13 * H, 2**32 - 1, rng.randint(1, 10**6)))
+        rx = Both(RxConfig(ROBOT, timeout, rng.randint(1, 15)))
+        now, counter, history = rng.getrandbits(32), rng.randrange(16), []
+        for _ in range(rng.randint(50, 400)):
+            now = (
+                now + rng.choice((0, 1, H, H, H, 2 * H, 5 * H - 1, 5 * H, 5 * H + 1, rng.getrandbits(32)))
+            ) & U32
+            counter = (counter + rng.choice((0, 1, 1, 1, 1, 2, 3, rng.randrange(16)))) % 16
+            raws = {
+                s.name: rng.randint(s.raw_min, s.raw_max)
+                if rng.random() < 0.95
+                else rng.randint(s.field_min, s.field_max)
+                for msg in (spec.THRUST, spec.SERVO)
+                for s in msg.values
+            }
+            kind = rng.random()
+            if kind < 0.5:
+                frames = [
+                    (
+                        spec.THRUST.can_id(ROBOT),
+                        raw_frame(
+                            spec.THRUST,
+                            ROBOT,
+                            counter,
+                            {k: v for k, v in raws.items() if k.startswith("thrust")},
+                        ),
+                    ),
+                    (
+                        spec.SERVO.can_id(ROBOT),
+                        raw_frame(
+                            spec.SERVO,
+                            ROBOT,
+                            counter,
+                            {k: v for k, v in raws.items() if k.startswith("servo")},
+                        ),
+                    ),
+                ]
+                frames = frames[: rng.choice((2, 2, 2, 1))] if rng.random() < 0.9 else frames[1:]
+            elif kind < 0.6 and history:
+                frames = [rng.choice(history) for _ in range(rng.randint(1, 3))]
+            elif kind < 0.7:
+                action = rng.choice((spec.ESTOP_STOP, spec.ESTOP_RESET, spec.ESTOP_RESET))
+                frames = [
+                    estop(action, rng.choice((ROBOT, ROBOT, 0)), rng.choice((counter, rng.randrange(16))))
+                ]
+            elif kind < 0.75:
+                frames = [
+                    (
+                        rng.choice((0x100 + ROBOT, 0x110 + ROBOT, 0x010, 0x7FF)),
+                        rng.randbytes(rng.randint(0, 9)),
+                    )
+                ]
+            elif kind < 0.8:
+                frames = [thrust(counter, robot=ROBOT % spec.MAX_ROBOT + 1)]
+            else:
+                frames = []
+            for can_id, data in frames:
+                if rng.random() < 0.05:
+                    data = flip(data, rng.randrange(8 * len(data))) if data else data
+                if rng.random() < 0.03:
+                    data = (data + rng.randbytes(2))[: rng.randint(0, 9)]
+                rx.frame(now, can_id, data)
+                calls += 1
+            history = (history + frames)[-100:]
+            if rng.random() < 0.3:
+                rx.poll(now)
+                calls += 1
+            if rng.random() < 0.1:
+                rx.status()
+                calls += 1
+            rx.output()
+    assert calls >= 100_000
 
 
 @pytest.mark.parametrize("kind", ["thrust", "servo", "estop", "broadcast"])

@@ -1,0 +1,157 @@
+"""The receiver's rules written once: ``busr_rx.c`` prints them from ``busr/protocol/receiver.py``
+(``codegen.rx_c``), so a rule changed in the Python changes the C and nothing else; the printer
+refuses what it cannot print faithfully, naming the line."""
+
+from __future__ import annotations
+
+import difflib
+import importlib.util
+import inspect
+import sys
+import textwrap
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+
+from busr.protocol import receiver
+from codegen.protocol_gen import render
+from codegen.rx_c import SubsetError, rx_functions
+from sil.protocol_build import compile_objects
+
+
+def _module(path: Path, text: str) -> ModuleType:
+    name = f"_rx_variant_{path.stem}"
+    path.write_text(text, encoding="utf-8")
+    spec = importlib.util.spec_from_file_location(name, path)
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod  # inspect.getsource finds it
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _mutant(tmp_path: Path, old: str, new: str) -> ModuleType:
+    source = inspect.getsource(receiver)
+    assert source.count(old) == 1, old
+    return _module(tmp_path / "mutant.py", source.replace(old, new))
+
+
+def _changed_lines(a: str, b: str) -> list[str]:
+    return [
+        d
+        for d in difflib.unified_diff(a.splitlines(), b.splitlines(), lineterm="", n=0)
+        if d[:1] in "+-" and d[:3] not in ("+++", "---")
+    ]
+
+
+@pytest.mark.parametrize(
+    "old, new, c_old, c_new",
+    [
+        (  # the freshness window: a message exactly `window` ticks late is now refused
+            "    if late > window:\n",
+            "    if late >= window:\n",
+            "    if (late > window) {",
+            "    if (late >= window) {",
+        ),
+        (  # the purge of slots no longer ahead of the sequence
+            "(d == 0 or d > cfg.max_delta)",
+            "(d == 0 or d >= cfg.max_delta)",
+            "        if (!slot_live(st, cfg, now_us, s) || (st->synced && "
+            "((d == 0u) || (d > cfg->max_delta)))) {",
+            "        if (!slot_live(st, cfg, now_us, s) || (st->synced && "
+            "((d == 0u) || (d >= cfg->max_delta)))) {",
+        ),
+    ],
+)
+def test_one_rule_changed_in_the_python_changes_exactly_that_line_of_busr_rx_c(
+    tmp_path, old, new, c_old, c_new
+):
+    base = render().files
+    mutant = render(rx_module=_mutant(tmp_path, old, new)).files
+    assert {n for n in base if base[n] != mutant[n]} == {"busr_rx.c"}
+    assert _changed_lines(base["busr_rx.c"], mutant["busr_rx.c"]) == [f"-{c_old}", f"+{c_new}"]
+    compile_objects(mutant, tmp_path / "build")  # and the changed C still builds warning-free
+
+
+def test_the_printed_functions_are_the_listed_ones_with_the_c_names():
+    text = render().files["busr_rx.c"]
+    for name in receiver.C_FUNCTIONS:
+        c = "busr_" + name if name.startswith("rx_") else name.lstrip("_")
+        assert f" {c}(" in text, c
+    assert "static void free_slot(busr_rx_state_t *st, unsigned s, int applied)" in text
+    assert "static int find_slot(const busr_rx_state_t *st, unsigned counter)" in text  # never writes st
+    assert "void busr_rx_session(busr_rx_state_t *st, uint32_t nonce)" in text  # public, in the header
+
+
+_PRELUDE = """
+from __future__ import annotations
+from busr.protocol.cint import Ref, Result, sint, u32, uint
+from busr.protocol.receiver import RxConfig, RxState, RESULT_NAMES, SLOTS
+"""
+
+
+@pytest.mark.parametrize(
+    "body, why",
+    [
+        ("def f(st: RxState) -> u32:\n    return sum(x for x in st.count)\n", "listed in C_FUNCTIONS"),
+        ("def f(st: RxState) -> u32:\n    return [x for x in st.count][0]\n", "subscript outside"),
+        ("def f(st: RxState) -> u32:\n    return max(st.tick, 3)\n", "listed in C_FUNCTIONS"),
+        ("def f(x: u32) -> bool:\n    return 1 <= x <= 3\n", "one comparison"),
+        ("def f(x: sint) -> sint:\n    return x // 2\n", "only of unsigned"),
+        ("def f(x: sint, y: u32) -> bool:\n    return x < y\n", "signed with an unsigned"),
+        ("def f(x: u32) -> u32:\n    y = x + 1\n    return y\n", "declared with"),
+        ("def f(x: u32) -> u32:\n    return x & NOT_A_MACRO\n", "NOT_A_MACRO"),
+        ("def f(st: RxState) -> None:\n    for v in st.count:\n        st.tick = v\n", "range"),
+        ("def f(x: int) -> u32:\n    return x\n", "annotation"),
+        ("def f(st: RxState) -> u32:\n    return st.no_such_field\n", "no field no_such_field"),
+        ("def f(x: u32) -> u32:\n    try:\n        return x\n    finally:\n        pass\n", "Try"),
+        ("def f(x: u32) -> u32:\n    return x if x else -1\n", "negative literal"),
+    ],
+)
+def test_constructs_outside_the_subset_are_refused_naming_the_line(tmp_path, body, why):
+    text = _PRELUDE + "NOT_A_MACRO = 3\nC_FUNCTIONS = ('f',)\n\n\n" + body
+    mod = _module(tmp_path / "variant.py", text)
+    header = render().files["busr_protocol.h"]
+    with pytest.raises(SubsetError, match=why) as e:
+        rx_functions(mod, header)
+    lines = text.splitlines()
+    first = lines.index(body.splitlines()[0]) + 1
+    msg = str(e.value)
+    named = [
+        k
+        for k in range(first, len(lines) + 1)
+        if f" line {k}: " in msg and msg.endswith(lines[k - 1].strip())
+    ]
+    assert named, str(e.value)
+
+
+def test_a_subset_function_prints_as_the_c_it_means(tmp_path):
+    body = textwrap.dedent(
+        '''
+        def g(st: RxState, n: uint) -> u32:
+            """Sum of the first n counts."""
+            acc: u32 = 0
+            for i in range(n):
+                acc = (acc + st.count[i]) & U32  # wraps like the C
+            st.fault |= 1
+            return acc
+        '''
+    )
+    mod = _module(tmp_path / "g.py", _PRELUDE + "U32 = 0xFFFFFFFF\nC_FUNCTIONS = ('g',)\n" + body)
+    (c,) = rx_functions(mod, render().files["busr_protocol.h"])
+    assert c == textwrap.dedent(
+        """\
+        /* Sum of the first n counts. */
+        static uint32_t g(busr_rx_state_t *st, unsigned n)
+        {
+            uint32_t acc;
+            unsigned i;
+            acc = 0u;
+            for (i = 0u; i < n; i++) {
+                acc = (acc + st->count[i]) & UINT32_MAX; /* wraps like the C */
+            }
+            st->fault |= 1u;
+            return acc;
+        }"""
+    )
