@@ -59,7 +59,7 @@ from dataclasses import dataclass, field
 from busr.protocol import secoc
 from busr.protocol.cint import Ref, Result, sint, u32, uint
 from busr.protocol.codec import pack, raw_field
-from busr.protocol.e2e import counter_delta, frame_crc
+from busr.protocol.e2e import frame_crc
 from busr.protocol.spec import (
     AUTH,
     BROADCAST,
@@ -205,6 +205,20 @@ C_FUNCTIONS = (
     "_result",
     "rx_session",
     "_fresh",
+    "_stop",
+    "_reset_sequence",
+    "_release",
+    "_end_session",
+    "_thrust_sequence",
+    "_hold_thrust",
+    "_pair_servo",
+    "_applied",
+    "_open_slot",
+    "_mac_epoch",
+    "_spend_mac",
+    "_auth_applied",
+    "output_live",
+    "rx_poll",
 )
 """The rules printed as the C of ``busr_rx.c`` (``codegen.rx_c``), callees first: written in its C-like
 subset (``busr.protocol.cint`` types, explicit masks where the C wraps), so they run here as the
@@ -361,6 +375,129 @@ def _result(st: RxState, r: Result) -> Result:
     return r
 
 
+def _stop(st: RxState, counter: uint) -> None:
+    """STOP latches zero thrust and records its counter (never refused for its counter)."""
+    st.estop = 1
+    st.stop_counter = counter
+    st.fault |= FAULT_ESTOP
+
+
+def _reset_sequence(st: RxState, cfg: RxConfig, counter: uint) -> Result:
+    """Plain mode: a RESET releases only with a counter 1..max_delta after the recorded STOP's."""
+    d: uint = (counter - st.stop_counter) & (COUNTER_MODULO - 1)
+    if d == 0:
+        return REJ_REPEATED
+    if d > cfg.max_delta:
+        return REJ_STALE
+    return ACCEPTED
+
+
+def _release(st: RxState) -> None:
+    """An accepted RESET: the latch opens, the next pair re-arms the output."""
+    st.estop = 0
+    st.fault &= ~(FAULT_ESTOP | FAULT_TIMEOUT)
+    st.wd_state = WD_WAITING
+    st.synced = 0
+    st.pend_valid = 0
+    _clear_slots(st)
+
+
+def _end_session(st: RxState) -> None:
+    """An accepted AUTH_SYNC: no command verifies until the firmware gives the next nonce."""
+    st.session = 0  # the firmware draws the next nonce
+    st.fv_last = 0
+    st.pend_valid = 0
+    st.synced = 0
+    _clear_slots(st)
+
+
+def _thrust_sequence(st: RxState, cfg: RxConfig, counter: uint) -> Result:
+    """A thrust frame's counter: 1..max_delta after the last step's (any while not synced)."""
+    if st.synced:
+        d: uint = (counter - st.last_counter) & (COUNTER_MODULO - 1)
+        if d == 0:
+            return REJ_REPEATED
+        if d > cfg.max_delta:
+            return REJ_STALE
+    return ACCEPTED
+
+
+def _hold_thrust(st: RxState, now_us: u32, counter: uint) -> None:
+    """Plain mode: the thrust frame waits for its servo frame (one still waiting is dropped)."""
+    if st.pend_valid:
+        st.dropped = _inc_sat(st.dropped)
+        st.fault |= FAULT_DROPPED
+    st.pend_valid = 1
+    st.pend_counter = counter
+    st.pend_us = now_us
+    st.last_counter = counter
+    st.synced = 1
+
+
+def _pair_servo(st: RxState, cfg: RxConfig, now_us: u32, counter: uint) -> Result:
+    """Plain mode: a servo frame closes the waiting step of its counter if younger than the
+    timeout (ACCEPTED: the caller applies the pair); a repeat of the last applied one is REPEATED."""
+    if st.pend_valid and counter == st.pend_counter and _age(now_us, st.pend_us) < cfg.timeout_us:
+        st.pend_valid = 0
+        return ACCEPTED
+    if not st.pend_valid and st.synced and counter == st.last_counter:
+        return REJ_REPEATED
+    return REJ_PAIR
+
+
+def _applied(st: RxState, now_us: u32) -> None:
+    """A pair was applied: the watchdog is ACTIVE from now."""
+    st.wd_state = WD_ACTIVE
+    st.last_valid_us = now_us
+    st.applied = _inc_sat(st.applied)
+
+
+def _open_slot(st: RxState, now_us: u32, counter: uint) -> uint:
+    """A slot for a new step: a free one, else the one opened first is emptied."""
+    s: uint = 0
+    while s < SLOTS and st.slot_valid[s]:
+        s += 1
+    if s == SLOTS:  # every slot busy: the one opened first goes
+        oldest: u32 = 0
+        s = 0
+        for k in range(SLOTS):
+            a: u32 = _age(now_us, st.slot_thr_us[k * CANDIDATES])
+            if k == 0 or a > oldest:
+                oldest = a
+                s = k
+        _free_slot(st, s, False)
+    st.slot_valid[s] = 1
+    st.slot_counter[s] = counter
+    return s
+
+
+def _mac_epoch(st: RxState, now_us: u32) -> None:
+    """A new control period refills the CMAC budget."""
+    if _age(now_us, st.mac_epoch_us) >= CONTROL_PERIOD_US:
+        st.mac_epoch_us = now_us
+        st.mac_budget = MAC_PER_PERIOD
+
+
+def _spend_mac(st: RxState, s: uint) -> bool:
+    """One CMAC for slot s if the step's and the period's budgets allow it."""
+    if st.slot_macs[s] >= MAC_PER_SLOT or st.mac_budget == 0:
+        return False
+    st.slot_macs[s] += 1
+    st.mac_budget -= 1
+    return True
+
+
+def _auth_applied(st: RxState, cfg: RxConfig, now_us: u32, s: uint, fv: u32, counter: uint) -> None:
+    """The pair of slot s verified (freshness fv): the step is applied, its slot emptied and the
+    slots no longer ahead of it purged."""
+    _free_slot(st, s, True)
+    st.fv_last = fv
+    st.last_counter = counter
+    st.synced = 1
+    _applied(st, now_us)
+    _purge(st, cfg, now_us)
+
+
 def _mac_ok(cfg: RxConfig, st: RxState, can_id: int, counter: int, payload: bytes, mac: int) -> bool:
     assert cfg.key is not None
     return secoc.mac48(cfg.key, can_id, st.nonce, counter, payload) == mac
@@ -393,9 +530,7 @@ def rx_frame(st: RxState, cfg: RxConfig, now_us: int, can_id: int, data: bytes) 
     if msg is ESTOP:
         action = raw_field(ESTOP.signal("action"), u)
         if action == ESTOP_STOP:  # never refused for its counter
-            st.estop = 1
-            st.stop_counter = counter
-            st.fault |= FAULT_ESTOP
+            _stop(st, counter)
         elif action == ESTOP_RESET:
             if not st.estop:
                 return _result(st, REJ_REPEATED)  # nothing to release
@@ -411,17 +546,10 @@ def rx_frame(st: RxState, cfg: RxConfig, now_us: int, can_id: int, data: bytes) 
                     return _result(st, REJ_MAC)
                 st.fv_last = fv[0]
             else:
-                d = counter_delta(counter, st.stop_counter)
-                if d == 0:
-                    return _result(st, REJ_REPEATED)
-                if d > cfg.max_delta:
-                    return _result(st, REJ_STALE)
-            st.estop = 0
-            st.fault &= ~(FAULT_ESTOP | FAULT_TIMEOUT)
-            st.wd_state = WD_WAITING
-            st.synced = 0
-            st.pend_valid = 0
-            _clear_slots(st)
+                r = _reset_sequence(st, cfg, counter)
+                if r != ACCEPTED:
+                    return _result(st, r)
+            _release(st)
         return _result(st, ACCEPTED)
     if msg is AUTH:
         return _on_auth(st, cfg, now_us, can_id, u, counter)
@@ -430,49 +558,28 @@ def rx_frame(st: RxState, cfg: RxConfig, now_us: int, can_id: int, data: bytes) 
             return _result(st, REJ_FRESH)
         if not _mac_ok(cfg, st, can_id, 0, b"", raw_field(SYNC.signal("mac"), u)):
             return _result(st, REJ_MAC)
-        st.session = 0  # the firmware draws the next nonce
-        st.fv_last = 0
-        st.pend_valid = 0
-        st.synced = 0
-        _clear_slots(st)
+        _end_session(st)
         return _result(st, ACCEPTED)
     if msg is THRUST:
-        if st.synced:
-            d = counter_delta(counter, st.last_counter)
-            if d == 0:
-                return _result(st, REJ_REPEATED)
-            if d > cfg.max_delta:
-                return _result(st, REJ_STALE)
+        r = _thrust_sequence(st, cfg, counter)
+        if r != ACCEPTED:
+            return _result(st, r)
         if cfg.auth:
             return _result(st, _auth_thrust(st, now_us, counter, bytes(data)))
-        if st.pend_valid:
-            st.dropped = _inc_sat(st.dropped)
-            st.fault |= FAULT_DROPPED
-        st.pend_valid = 1
-        st.pend_counter = counter
-        st.pend_us = now_us
+        _hold_thrust(st, now_us, counter)
         st.pend_thrust = _values(THRUST, u)
-        st.last_counter = counter
-        st.synced = 1
         return _result(st, ACCEPTED)
     # SERVO
     if cfg.auth:
         return _result(st, _auth_servo(st, counter, bytes(data)))
-    if st.pend_valid and counter == st.pend_counter and ((now_us - st.pend_us) & U32) < cfg.timeout_us:
-        st.pend_valid = 0
-        _apply(st, now_us, st.pend_thrust, _values(SERVO, u))
-        return _result(st, ACCEPTED)
-    if not st.pend_valid and st.synced and counter == st.last_counter:
-        return _result(st, REJ_REPEATED)
-    return _result(st, REJ_PAIR)
+    r = _pair_servo(st, cfg, now_us, counter)
+    if r == ACCEPTED:
+        st.thrust = list(st.pend_thrust)
+        st.servo = _values(SERVO, u)
+        _applied(st, now_us)
+    return _result(st, r)
 
 
-def _apply(st: RxState, now_us: int, thrust: list[int], servo: list[int]) -> None:
-    st.thrust = list(thrust)
-    st.servo = list(servo)
-    st.wd_state = WD_ACTIVE
-    st.last_valid_us = now_us
-    st.applied = _inc_sat(st.applied)
 
 
 def _auth_thrust(st: RxState, now_us: int, counter: int, data: bytes) -> int:
@@ -485,13 +592,7 @@ def _auth_thrust(st: RxState, now_us: int, counter: int, data: bytes) -> int:
         if n == CANDIDATES:
             return REJ_PAIR  # no room: more thrust frames of one step than an honest host sends
     else:
-        s = next((i for i in range(SLOTS) if not st.slot_valid[i]), -1)
-        if s < 0:  # every slot busy: the one opened first goes
-            ages = [_age(now_us, st.slot_thr_us[i * CANDIDATES]) for i in range(SLOTS)]
-            s = ages.index(max(ages))
-            _free_slot(st, s, False)
-        st.slot_valid[s] = 1
-        st.slot_counter[s] = counter
+        s = _open_slot(st, now_us, counter)
         n = 0
     _set_cand(st, s, n, data)
     st.slot_thr_us[s * CANDIDATES + n] = now_us
@@ -527,43 +628,31 @@ def _on_auth(st: RxState, cfg: RxConfig, now_us: int, can_id: int, u: int, count
     if r != ACCEPTED:
         return _result(st, r)
     st.slot_tried[s] = 1
-    if _age(now_us, st.mac_epoch_us) >= CONTROL_PERIOD_US:
-        st.mac_epoch_us = now_us
-        st.mac_budget = MAC_PER_PERIOD
+    _mac_epoch(st, now_us)
     mac = raw_field(AUTH.signal("mac"), u)
     for i in range(st.slot_nthr[s]):
         if _age(now_us, st.slot_thr_us[s * CANDIDATES + i]) >= cfg.timeout_us:
             continue
         for j in range(st.slot_nsrv[s]):
-            if st.slot_macs[s] >= MAC_PER_SLOT or st.mac_budget == 0:
+            if not _spend_mac(st, s):
                 return _result(st, REJ_MAC)  # the step's CMAC budget is spent
-            st.slot_macs[s] += 1
-            st.mac_budget -= 1
             t, v = _cand(st, s, i), _cand(st, s, CANDIDATES + j)
             if _mac_ok(cfg, st, can_id, fv, t + v, mac):
-                _free_slot(st, s, True)
-                st.fv_last = fv
-                st.last_counter = counter
-                st.synced = 1
-                _apply(
-                    st,
-                    now_us,
-                    _values(THRUST, int.from_bytes(t, "little")),
-                    _values(SERVO, int.from_bytes(v, "little")),
-                )
-                _purge(st, cfg, now_us)
+                st.thrust = _values(THRUST, int.from_bytes(t, "little"))
+                st.servo = _values(SERVO, int.from_bytes(v, "little"))
+                _auth_applied(st, cfg, now_us, s, fv, counter)
                 return _result(st, ACCEPTED)
     return _result(st, REJ_MAC)
 
 
-def rx_poll(st: RxState, cfg: RxConfig, now_us: int) -> int:
-    """Run the watchdog at time ``now_us``; returns 1 if the output is live (thrust may be nonzero)."""
+def rx_poll(st: RxState, cfg: RxConfig, now_us: u32) -> sint:
+    """Run the watchdog at time now_us; returns 1 if the output is live (thrust may be nonzero)."""
     check_timeout(st, cfg, now_us & U32)
     return output_live(st)
 
 
-def output_live(st: RxState) -> int:
-    return int(st.wd_state == WD_ACTIVE and not st.estop)
+def output_live(st: RxState) -> sint:
+    return 1 if st.wd_state == WD_ACTIVE and not st.estop else 0
 
 
 def rx_output(st: RxState) -> tuple[list[int], list[int]]:
