@@ -35,7 +35,8 @@ class CField:
 
 def struct_fields(header: str, name: str) -> list[CField]:
     """The fields of ``typedef struct { ... } name;`` in ``header``."""
-    m = re.search(r"typedef struct \{\n(.*?)\n\} " + re.escape(name) + ";", header, re.S)
+    body = r"((?:(?!typedef struct).)*?)"  # this struct's own lines only
+    m = re.search(r"typedef struct \{\n" + body + r"\n\} " + re.escape(name) + ";", header, re.S)
     if m is None:
         raise ValueError(f"busr_protocol.h has no struct {name}")
     out = []

@@ -261,6 +261,38 @@ class Translator:
             for c in ast.walk(fn)
         )
 
+    # ---- the power-up state
+    def init_function(self) -> str:
+        """``busr_rx_init`` from the defaults of ``RxState``, whose fields must be those of
+        ``busr_rx_state_t`` in the same order (scalars: their default; arrays: all zero)."""
+        cls = next((n for n in self.tree.body if isinstance(n, ast.ClassDef) and n.name == "RxState"), None)
+        if cls is None:
+            raise SubsetError(f"{self.module.__name__}: no class RxState")
+        decls = [n for n in cls.body if isinstance(n, ast.AnnAssign) and isinstance(n.target, ast.Name)]
+        names = [n.target.id for n in decls if isinstance(n.target, ast.Name)]
+        if names != list(self.fields):
+            raise self.err(cls, f"RxState's fields {names} are not those of {STATE} {list(self.fields)}")
+        blank = self.module.RxState()
+        fn = _Fn(Sig("rx_init", "busr_rx_init", True, [("st", "st")], None, ast.FunctionDef()))
+        body = []
+        for n in decls:
+            assert isinstance(n.target, ast.Name)
+            f = self.fields[n.target.id]
+            ctype = C_TYPES[f.ctype]
+            if f.dims:
+                if any(getattr(blank, f.name)):
+                    raise self.err(n, f"{f.name}: an array starts all zero")
+                zero = "0" if ctype.signed else "0u"
+                dims = f.dims[1:-1] + ("u" if f.dims[1:-1].isdigit() else "")
+                body += [f"    for (i = 0u; i < {dims}; i++) {{", f"        st->{f.name}[i] = {zero};"]
+                body.append("    }")
+            elif n.value is None:
+                raise self.err(n, f"{f.name}: a field has a default")
+            else:
+                body.append(f"    st->{f.name} = {self._expr(fn, n.value).as_type(ctype)};")
+        head = _c_comment("The power-up state: the defaults of RxState (busr/protocol/receiver.py).", "")
+        return "\n".join([*head, f"void busr_rx_init({STATE} *st)", "{", "    unsigned i;", *body, "}"])
+
     # ---- functions
     def functions(self) -> list[str]:
         """The C text of every listed function, in listed order (callees first)."""
@@ -715,3 +747,8 @@ def _c_comment(text: str, indent: str) -> list[str]:
 def rx_functions(module: ModuleType, header: str) -> list[str]:
     """The C text of ``module.C_FUNCTIONS`` (the receiver's rules) against ``header``."""
     return Translator(module, header).functions()
+
+
+def rx_init(module: ModuleType, header: str) -> str:
+    """The C text of ``busr_rx_init``: the defaults of ``module.RxState``."""
+    return Translator(module, header).init_function()

@@ -155,3 +155,16 @@ def test_a_subset_function_prints_as_the_c_it_means(tmp_path):
             return acc;
         }"""
     )
+
+
+def test_busr_rx_init_is_printed_from_rxstate_and_its_fields_must_be_the_c_structs(tmp_path):
+    base = render().files["busr_rx.c"]
+    old = "    mac_budget: int = MAC_PER_PERIOD  # CMACs left in this control period\n"
+    mutant = render(rx_module=_mutant(tmp_path, old, old.replace("MAC_PER_PERIOD", "MAC_PER_AUTH"))).files
+    assert _changed_lines(base, mutant["busr_rx.c"]) == [
+        "-    st->mac_budget = BUSR_RX_MAC_PER_PERIOD;",
+        "+    st->mac_budget = BUSR_RX_MAC_PER_AUTH;",
+    ]
+    extra = _mutant(tmp_path, old, old + "    extra: int = 0\n")
+    with pytest.raises(SubsetError, match="are not those of busr_rx_state_t"):
+        render(rx_module=extra)

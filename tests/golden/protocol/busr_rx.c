@@ -8,39 +8,91 @@
  */
 #include "busr_protocol.h"
 
+/* ---- the rules printed from busr/protocol/receiver.py (C_FUNCTIONS, by codegen/rx_c.py) ---- */
+
+/* The power-up state: the defaults of RxState (busr/protocol/receiver.py). */
+void busr_rx_init(busr_rx_state_t *st)
+{
+    unsigned i;
+    st->wd_state = BUSR_WD_WAITING;
+    st->estop = 0u;
+    st->stop_counter = 0u;
+    st->synced = 0u;
+    st->last_counter = 0u;
+    st->pend_valid = 0u;
+    st->pend_counter = 0u;
+    st->pend_us = 0u;
+    for (i = 0u; i < 4u; i++) {
+        st->pend_thrust[i] = 0;
+    }
+    for (i = 0u; i < 4u; i++) {
+        st->thrust[i] = 0;
+    }
+    for (i = 0u; i < 4u; i++) {
+        st->servo[i] = 0;
+    }
+    st->last_valid_us = 0u;
+    st->fault = 0u;
+    st->status_counter = 0u;
+    for (i = 0u; i < BUSR_RX_N_RESULTS; i++) {
+        st->count[i] = 0u;
+    }
+    st->applied = 0u;
+    st->dropped = 0u;
+    st->timeouts = 0u;
+    st->session = 0u;
+    st->nonce = 0u;
+    st->fv_last = 0u;
+    st->unauth = 0u;
+    st->sec_counter = 0u;
+    for (i = 0u; i < BUSR_RX_SLOTS; i++) {
+        st->slot_valid[i] = 0u;
+    }
+    for (i = 0u; i < BUSR_RX_SLOTS; i++) {
+        st->slot_counter[i] = 0u;
+    }
+    for (i = 0u; i < BUSR_RX_SLOTS; i++) {
+        st->slot_nthr[i] = 0u;
+    }
+    for (i = 0u; i < BUSR_RX_SLOTS; i++) {
+        st->slot_nsrv[i] = 0u;
+    }
+    for (i = 0u; i < BUSR_RX_SLOTS; i++) {
+        st->slot_tried[i] = 0u;
+    }
+    for (i = 0u; i < BUSR_RX_SLOTS; i++) {
+        st->slot_macs[i] = 0u;
+    }
+    for (i = 0u; i < BUSR_RX_SLOTS * BUSR_RX_CANDIDATES; i++) {
+        st->slot_thr_us[i] = 0u;
+    }
+    for (i = 0u; i < BUSR_RX_SLOTS * BUSR_RX_SLOT_BYTES; i++) {
+        st->slot_data[i] = 0u;
+    }
+    st->mac_budget = BUSR_RX_MAC_PER_PERIOD;
+    st->mac_epoch_us = 0u;
+    st->tick = 0u;
+    st->tick_us = 0u;
+}
+
+/* x + 1, saturating at 2^32 - 1. */
 static uint32_t inc_sat(uint32_t x)
 {
-    return x < UINT32_MAX ? x + 1u : x;
+    return (x < UINT32_MAX) ? (x + 1u) : x;
 }
 
 static uint32_t sat8(uint32_t x)
 {
-    return x < 255u ? x : 255u;
+    return (x < 255u) ? x : 255u;
 }
 
 static uint32_t age(uint32_t now_us, uint32_t t_us)
 {
-    return (uint32_t)(now_us - t_us);
+    return (now_us - t_us) & UINT32_MAX;
 }
 
-static uint8_t *cand(busr_rx_state_t *st, unsigned s, unsigned k)
-{
-    return &st->slot_data[s * BUSR_RX_SLOT_BYTES + k * BUSR_DLC];
-}
-
-static int same_frame(const uint8_t *a, const uint8_t *b)
-{
-    unsigned i;
-    for (i = 0u; i < BUSR_DLC; i++) {
-        if (a[i] != b[i]) {
-            return 0;
-        }
-    }
-    return 1;
-}
-
-/* Empty slot s; a step dropped without being applied is counted (no servo frame: dropped;
- * complete but no AUTH_CMD ever came: unauthenticated). */
+/* Empty slot s; a step dropped without being applied is counted (no servo frame: dropped; complete
+ * but no AUTH_CMD ever came: unauthenticated). */
 static void free_slot(busr_rx_state_t *st, unsigned s, int applied)
 {
     unsigned k;
@@ -48,7 +100,7 @@ static void free_slot(busr_rx_state_t *st, unsigned s, int applied)
         if (st->slot_nsrv[s] == 0u) {
             st->dropped = inc_sat(st->dropped);
             st->fault |= BUSR_FAULT_DROPPED;
-        } else if (st->slot_tried[s] == 0u) {
+        } else if (!st->slot_tried[s]) {
             st->unauth = inc_sat(st->unauth);
         }
     }
@@ -59,10 +111,10 @@ static void free_slot(busr_rx_state_t *st, unsigned s, int applied)
     st->slot_tried[s] = 0u;
     st->slot_macs[s] = 0u;
     for (k = 0u; k < BUSR_RX_CANDIDATES; k++) {
-        st->slot_thr_us[s * BUSR_RX_CANDIDATES + k] = 0u;
+        st->slot_thr_us[(s * BUSR_RX_CANDIDATES) + k] = 0u;
     }
     for (k = 0u; k < BUSR_RX_SLOT_BYTES; k++) {
-        st->slot_data[s * BUSR_RX_SLOT_BYTES + k] = 0u;
+        st->slot_data[(s * BUSR_RX_SLOT_BYTES) + k] = 0u;
     }
 }
 
@@ -70,7 +122,7 @@ static void clear_slots(busr_rx_state_t *st)
 {
     unsigned s;
     for (s = 0u; s < BUSR_RX_SLOTS; s++) {
-        if (st->slot_valid[s] != 0u) {
+        if (st->slot_valid[s]) {
             free_slot(st, s, 0);
         }
     }
@@ -81,7 +133,7 @@ static int slot_live(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uin
 {
     unsigned k;
     for (k = 0u; k < st->slot_nthr[s]; k++) {
-        if (age(now_us, st->slot_thr_us[s * BUSR_RX_CANDIDATES + k]) < cfg->timeout_us) {
+        if (age(now_us, st->slot_thr_us[(s * BUSR_RX_CANDIDATES) + k]) < cfg->timeout_us) {
             return 1;
         }
     }
@@ -91,23 +143,25 @@ static int slot_live(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uin
 /* Free the slots no AUTH_CMD can apply any more: too old, or no longer ahead of the sequence. */
 static void purge(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us)
 {
+    unsigned d;
     unsigned s;
     for (s = 0u; s < BUSR_RX_SLOTS; s++) {
-        uint32_t delta = (uint32_t)(st->slot_counter[s] - st->last_counter) & (BUSR_COUNTER_MODULO - 1u);
-        if (st->slot_valid[s] == 0u) {
+        if (!st->slot_valid[s]) {
             continue;
         }
-        if (!slot_live(st, cfg, now_us, s) || (st->synced != 0u && (delta == 0u || delta > cfg->max_delta))) {
+        d = (st->slot_counter[s] - st->last_counter) & (BUSR_COUNTER_MODULO - 1u);
+        if (!slot_live(st, cfg, now_us, s) || (st->synced && ((d == 0u) || (d > cfg->max_delta)))) {
             free_slot(st, s, 0);
         }
     }
 }
 
-static int find_slot(const busr_rx_state_t *st, uint32_t counter)
+/* The slot waiting with this counter, -1 if none. */
+static int find_slot(const busr_rx_state_t *st, unsigned counter)
 {
     unsigned s;
     for (s = 0u; s < BUSR_RX_SLOTS; s++) {
-        if (st->slot_valid[s] != 0u && st->slot_counter[s] == counter) {
+        if (st->slot_valid[s] && (st->slot_counter[s] == counter)) {
             return (int)s;
         }
     }
@@ -116,18 +170,20 @@ static int find_slot(const busr_rx_state_t *st, uint32_t counter)
 
 static void advance_tick(busr_rx_state_t *st, uint32_t now_us)
 {
-    uint32_t n = age(now_us, st->tick_us) / BUSR_CONTROL_PERIOD_US;
-    st->tick += n;
-    st->tick_us += n * BUSR_CONTROL_PERIOD_US;
+    uint32_t n;
+    n = age(now_us, st->tick_us) / BUSR_CONTROL_PERIOD_US;
+    st->tick = (st->tick + n) & UINT32_MAX;
+    st->tick_us = (st->tick_us + (n * BUSR_CONTROL_PERIOD_US)) & UINT32_MAX;
 }
 
+/* The watchdog: no pair applied for the timeout expires it (output zero, sequence re-synced). */
 static void check_timeout(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us)
 {
     advance_tick(st, now_us);
-    if (st->wd_state == BUSR_WD_ACTIVE && (uint32_t)(now_us - st->last_valid_us) >= cfg->timeout_us) {
+    if ((st->wd_state == BUSR_WD_ACTIVE) && (age(now_us, st->last_valid_us) >= cfg->timeout_us)) {
         st->wd_state = BUSR_WD_EXPIRED;
         st->synced = 0u;
-        if (cfg->key == NULL) { /* authenticated: a waiting step keeps its chance (its age is checked) */
+        if (cfg->key == NULL) { /* authenticated: a waiting step keeps its chance (its own age is checked) */
             st->pend_valid = 0u;
         }
         st->fault |= BUSR_FAULT_TIMEOUT;
@@ -147,81 +203,43 @@ static busr_rx_result_t result(busr_rx_state_t *st, busr_rx_result_t r)
     return r;
 }
 
-void busr_rx_init(busr_rx_state_t *st)
-{
-    unsigned i;
-    st->wd_state = BUSR_WD_WAITING;
-    st->estop = 0u;
-    st->stop_counter = 0u;
-    st->synced = 0u;
-    st->last_counter = 0u;
-    st->pend_valid = 0u;
-    st->pend_counter = 0u;
-    st->pend_us = 0u;
-    for (i = 0u; i < 4u; i++) {
-        st->pend_thrust[i] = 0;
-        st->thrust[i] = 0;
-        st->servo[i] = 0;
-    }
-    st->last_valid_us = 0u;
-    st->fault = 0u;
-    st->status_counter = 0u;
-    for (i = 0u; i < BUSR_RX_N_RESULTS; i++) {
-        st->count[i] = 0u;
-    }
-    st->applied = 0u;
-    st->dropped = 0u;
-    st->timeouts = 0u;
-    st->session = 0u;
-    st->nonce = 0u;
-    st->fv_last = 0u;
-    st->unauth = 0u;
-    st->sec_counter = 0u;
-    for (i = 0u; i < BUSR_RX_SLOTS; i++) {
-        st->slot_valid[i] = 0u;
-        st->slot_counter[i] = 0u;
-        st->slot_nthr[i] = 0u;
-        st->slot_nsrv[i] = 0u;
-        st->slot_tried[i] = 0u;
-        st->slot_macs[i] = 0u;
-    }
-    for (i = 0u; i < BUSR_RX_SLOTS * BUSR_RX_CANDIDATES; i++) {
-        st->slot_thr_us[i] = 0u;
-    }
-    for (i = 0u; i < BUSR_RX_SLOTS * BUSR_RX_SLOT_BYTES; i++) {
-        st->slot_data[i] = 0u;
-    }
-    st->mac_budget = BUSR_RX_MAC_PER_PERIOD;
-    st->mac_epoch_us = 0u;
-    st->tick = 0u;
-    st->tick_us = 0u;
-}
-
+/* A new session nonce (the firmware's RNG, at boot and after an accepted AUTH_SYNC); the freshness
+ * starts at the current tick (a message of this tick verifies). */
 void busr_rx_session(busr_rx_state_t *st, uint32_t nonce)
 {
     st->session = 1u;
-    st->nonce = nonce;
-    st->fv_last = st->tick - 1u; /* a message of the current tick verifies, none before */
+    st->nonce = nonce & UINT32_MAX;
+    st->fv_last = (st->tick - 1u) & UINT32_MAX;
     clear_slots(st);
 }
 
-/* The full freshness value of a message carrying its low `bits` bits: the value nearest the
- * receiver's tick ending in them (-2^(bits-1)+1 .. 2^(bits-1) ahead, modulo 2^32).  *fv gets it and
- * the result is ACCEPTED; not above fv_last or more than BUSR_FRESH_EARLY ahead (or no session):
- * FRESH; more than `window` ticks behind: DELAYED. */
+/* The full freshness value of a message carrying its low `bits` bits `low`: the value nearest the
+ * receiver's tick ending in them (-2^(bits-1)+1 .. 2^(bits-1) ahead, modulo 2^32). fv[0] gets it
+ * and the result is ACCEPTED; not above fv_last or more than EARLY_TICKS ahead (or no session):
+ * REJ_FRESH; more than `window` ticks behind: REJ_DELAYED. */
 static busr_rx_result_t fresh(const busr_rx_state_t *st, uint32_t low, unsigned bits, uint32_t window,
                               uint32_t *fv)
 {
-    uint32_t span = 1u << bits;
-    uint32_t d = (low - st->tick) & (span - 1u);
-    uint32_t late = d > (span >> 1) ? span - d : 0u;  /* ticks behind the receiver's tick */
-    uint32_t early = d > (span >> 1) ? 0u : d;        /* ticks ahead of it */
-    uint32_t c = st->tick - late + early;
-    *fv = 0u;
-    if (st->session == 0u) {
+    uint32_t c;
+    uint32_t d;
+    uint32_t early;
+    uint32_t late;
+    uint32_t span;
+    span = 1u << bits;
+    d = (low - st->tick) & (span - 1u);
+    late = 0u; /* ticks behind the receiver's tick */
+    early = d; /* ticks ahead of it */
+    if (d > (span >> 1u)) {
+        late = span - d;
+        early = 0u;
+    }
+    c = ((st->tick - late) + early) & UINT32_MAX;
+    fv[0] = 0u;
+    if (!st->session) {
         return BUSR_RX_FRESH;
     }
-    if ((uint32_t)(c - st->fv_last) == 0u || (uint32_t)(c - st->fv_last) >= 0x80000000u) {
+    d = (c - st->fv_last) & UINT32_MAX;
+    if ((d == 0u) || (d >= 0x80000000u)) {
         return BUSR_RX_FRESH; /* not above the last accepted: a replay */
     }
     if (late > window) {
@@ -230,8 +248,196 @@ static busr_rx_result_t fresh(const busr_rx_state_t *st, uint32_t low, unsigned 
     if (early > BUSR_FRESH_EARLY) {
         return BUSR_RX_FRESH;
     }
-    *fv = c;
+    fv[0] = c;
     return BUSR_RX_ACCEPTED;
+}
+
+/* STOP latches zero thrust and records its counter (never refused for its counter). */
+static void stop(busr_rx_state_t *st, unsigned counter)
+{
+    st->estop = 1u;
+    st->stop_counter = (uint8_t)counter;
+    st->fault |= BUSR_FAULT_ESTOP;
+}
+
+/* Plain mode: a RESET releases only with a counter 1..max_delta after the recorded STOP's. */
+static busr_rx_result_t reset_sequence(const busr_rx_state_t *st, const busr_rx_config_t *cfg,
+                                       unsigned counter)
+{
+    unsigned d;
+    d = (counter - st->stop_counter) & (BUSR_COUNTER_MODULO - 1u);
+    if (d == 0u) {
+        return BUSR_RX_REPEATED;
+    }
+    if (d > cfg->max_delta) {
+        return BUSR_RX_STALE;
+    }
+    return BUSR_RX_ACCEPTED;
+}
+
+/* An accepted RESET: the latch opens, the next pair re-arms the output. */
+static void release(busr_rx_state_t *st)
+{
+    st->estop = 0u;
+    st->fault = (uint8_t)(st->fault & ~(BUSR_FAULT_ESTOP | BUSR_FAULT_TIMEOUT));
+    st->wd_state = BUSR_WD_WAITING;
+    st->synced = 0u;
+    st->pend_valid = 0u;
+    clear_slots(st);
+}
+
+/* An accepted AUTH_SYNC: no command verifies until the firmware gives the next nonce. */
+static void end_session(busr_rx_state_t *st)
+{
+    st->session = 0u; /* the firmware draws the next nonce */
+    st->fv_last = 0u;
+    st->pend_valid = 0u;
+    st->synced = 0u;
+    clear_slots(st);
+}
+
+/* A thrust frame's counter: 1..max_delta after the last step's (any while not synced). */
+static busr_rx_result_t thrust_sequence(const busr_rx_state_t *st, const busr_rx_config_t *cfg,
+                                        unsigned counter)
+{
+    unsigned d;
+    if (st->synced) {
+        d = (counter - st->last_counter) & (BUSR_COUNTER_MODULO - 1u);
+        if (d == 0u) {
+            return BUSR_RX_REPEATED;
+        }
+        if (d > cfg->max_delta) {
+            return BUSR_RX_STALE;
+        }
+    }
+    return BUSR_RX_ACCEPTED;
+}
+
+/* Plain mode: the thrust frame waits for its servo frame (one still waiting is dropped). */
+static void hold_thrust(busr_rx_state_t *st, uint32_t now_us, unsigned counter)
+{
+    if (st->pend_valid) {
+        st->dropped = inc_sat(st->dropped);
+        st->fault |= BUSR_FAULT_DROPPED;
+    }
+    st->pend_valid = 1u;
+    st->pend_counter = (uint8_t)counter;
+    st->pend_us = now_us;
+    st->last_counter = (uint8_t)counter;
+    st->synced = 1u;
+}
+
+/* Plain mode: a servo frame closes the waiting step of its counter if younger than the timeout
+ * (ACCEPTED: the caller applies the pair); a repeat of the last applied one is REPEATED. */
+static busr_rx_result_t pair_servo(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
+                                   unsigned counter)
+{
+    if (st->pend_valid && (counter == st->pend_counter) && (age(now_us, st->pend_us) < cfg->timeout_us)) {
+        st->pend_valid = 0u;
+        return BUSR_RX_ACCEPTED;
+    }
+    if (!st->pend_valid && st->synced && (counter == st->last_counter)) {
+        return BUSR_RX_REPEATED;
+    }
+    return BUSR_RX_PAIR;
+}
+
+/* A pair was applied: the watchdog is ACTIVE from now. */
+static void applied(busr_rx_state_t *st, uint32_t now_us)
+{
+    st->wd_state = BUSR_WD_ACTIVE;
+    st->last_valid_us = now_us;
+    st->applied = inc_sat(st->applied);
+}
+
+/* A slot for a new step: a free one, else the one opened first is emptied. */
+static unsigned open_slot(busr_rx_state_t *st, uint32_t now_us, unsigned counter)
+{
+    uint32_t a;
+    unsigned k;
+    uint32_t oldest;
+    unsigned s;
+    s = 0u;
+    while ((s < BUSR_RX_SLOTS) && st->slot_valid[s]) {
+        s += 1u;
+    }
+    if (s == BUSR_RX_SLOTS) { /* every slot busy: the one opened first goes */
+        oldest = 0u;
+        s = 0u;
+        for (k = 0u; k < BUSR_RX_SLOTS; k++) {
+            a = age(now_us, st->slot_thr_us[k * BUSR_RX_CANDIDATES]);
+            if ((k == 0u) || (a > oldest)) {
+                oldest = a;
+                s = k;
+            }
+        }
+        free_slot(st, s, 0);
+    }
+    st->slot_valid[s] = 1u;
+    st->slot_counter[s] = (uint8_t)counter;
+    return s;
+}
+
+/* A new control period refills the CMAC budget. */
+static void mac_epoch(busr_rx_state_t *st, uint32_t now_us)
+{
+    if (age(now_us, st->mac_epoch_us) >= BUSR_CONTROL_PERIOD_US) {
+        st->mac_epoch_us = now_us;
+        st->mac_budget = BUSR_RX_MAC_PER_PERIOD;
+    }
+}
+
+/* One CMAC for slot s if the step's and the period's budgets allow it. */
+static int spend_mac(busr_rx_state_t *st, unsigned s)
+{
+    if ((st->slot_macs[s] >= BUSR_RX_MAC_PER_SLOT) || (st->mac_budget == 0u)) {
+        return 0;
+    }
+    st->slot_macs[s] = (uint8_t)(st->slot_macs[s] + 1);
+    st->mac_budget = (uint8_t)(st->mac_budget - 1);
+    return 1;
+}
+
+/* The pair of slot s verified (freshness fv): the step is applied, its slot emptied and the slots
+ * no longer ahead of it purged. */
+static void auth_applied(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us, unsigned s,
+                         uint32_t fv, unsigned counter)
+{
+    free_slot(st, s, 1);
+    st->fv_last = fv;
+    st->last_counter = (uint8_t)counter;
+    st->synced = 1u;
+    applied(st, now_us);
+    purge(st, cfg, now_us);
+}
+
+static int output_live(const busr_rx_state_t *st)
+{
+    return (int)(((st->wd_state == BUSR_WD_ACTIVE) && !st->estop) ? 1u : 0u);
+}
+
+/* Run the watchdog at time now_us; returns 1 if the output is live (thrust may be nonzero). */
+int busr_rx_poll(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us)
+{
+    check_timeout(st, cfg, now_us & UINT32_MAX);
+    return output_live(st);
+}
+
+/* ---- frame handling ---- */
+static uint8_t *cand(busr_rx_state_t *st, unsigned s, unsigned k)
+{
+    return &st->slot_data[s * BUSR_RX_SLOT_BYTES + k * BUSR_DLC];
+}
+
+static int same_frame(const uint8_t *a, const uint8_t *b)
+{
+    unsigned i;
+    for (i = 0u; i < BUSR_DLC; i++) {
+        if (a[i] != b[i]) {
+            return 0;
+        }
+    }
+    return 1;
 }
 
 static int mac_ok(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t can_id, uint32_t fv,
@@ -250,17 +456,14 @@ static busr_rx_result_t on_estop(busr_rx_state_t *st, const busr_rx_config_t *cf
     busr_estop_raw_t raw;
     busr_estop_unpack(data, &raw);
     if (raw.action == BUSR_ESTOP_STOP) {
-        st->estop = 1u;
-        st->stop_counter = (uint8_t)raw.counter;
-        st->fault |= BUSR_FAULT_ESTOP;
+        stop(st, raw.counter);
     } else if (raw.action == BUSR_ESTOP_RESET) {
-        uint32_t delta = (raw.counter - st->stop_counter) & (BUSR_COUNTER_MODULO - 1u);
+        busr_rx_result_t r;
         if (st->estop == 0u) {
             return result(st, BUSR_RX_REPEATED); /* nothing to release */
         }
         if (cfg->key != NULL) { /* authenticated: MAC over byte 1, freshness from the counter */
             uint32_t fv;
-            busr_rx_result_t r;
             if (raw.mac == 0u) {
                 return result(st, BUSR_RX_NOAUTH);
             }
@@ -272,17 +475,13 @@ static busr_rx_result_t on_estop(busr_rx_state_t *st, const busr_rx_config_t *cf
                 return result(st, BUSR_RX_MAC);
             }
             st->fv_last = fv;
-        } else if (delta == 0u) {
-            return result(st, BUSR_RX_REPEATED);
-        } else if (delta > cfg->max_delta) {
-            return result(st, BUSR_RX_STALE);
+        } else {
+            r = reset_sequence(st, cfg, raw.counter);
+            if (r != BUSR_RX_ACCEPTED) {
+                return result(st, r);
+            }
         }
-        st->estop = 0u;
-        st->fault &= (uint8_t)~(BUSR_FAULT_ESTOP | BUSR_FAULT_TIMEOUT);
-        st->wd_state = BUSR_WD_WAITING;
-        st->synced = 0u;
-        st->pend_valid = 0u;
-        clear_slots(st);
+        release(st);
     }
     return result(st, BUSR_RX_ACCEPTED);
 }
@@ -308,10 +507,7 @@ static busr_rx_result_t on_auth(busr_rx_state_t *st, const busr_rx_config_t *cfg
     }
     k = (unsigned)found;
     st->slot_tried[k] = 1u;
-    if (age(now_us, st->mac_epoch_us) >= BUSR_CONTROL_PERIOD_US) {
-        st->mac_epoch_us = now_us;
-        st->mac_budget = BUSR_RX_MAC_PER_PERIOD;
-    }
+    mac_epoch(st, now_us);
     for (i = 0u; i < st->slot_nthr[k]; i++) {
         if (age(now_us, st->slot_thr_us[k * BUSR_RX_CANDIDATES + i]) >= cfg->timeout_us) {
             continue;
@@ -319,11 +515,9 @@ static busr_rx_result_t on_auth(busr_rx_state_t *st, const busr_rx_config_t *cfg
         for (j = 0u; j < st->slot_nsrv[k]; j++) {
             uint8_t payload[2u * BUSR_DLC];
             unsigned b;
-            if (st->slot_macs[k] >= BUSR_RX_MAC_PER_SLOT || st->mac_budget == 0u) {
+            if (!spend_mac(st, k)) {
                 return result(st, BUSR_RX_MAC); /* the step's CMAC budget is spent */
             }
-            st->slot_macs[k]++;
-            st->mac_budget--;
             for (b = 0u; b < BUSR_DLC; b++) {
                 payload[b] = cand(st, k, i)[b];
                 payload[BUSR_DLC + b] = cand(st, k, BUSR_RX_CANDIDATES + j)[b];
@@ -341,14 +535,7 @@ static busr_rx_result_t on_auth(busr_rx_state_t *st, const busr_rx_config_t *cfg
                 st->servo[1] = v.servo_2;
                 st->servo[2] = v.servo_3;
                 st->servo[3] = v.servo_4;
-                free_slot(st, k, 1);
-                st->fv_last = fv;
-                st->last_counter = (uint8_t)raw.counter;
-                st->synced = 1u;
-                st->wd_state = BUSR_WD_ACTIVE;
-                st->last_valid_us = now_us;
-                st->applied = inc_sat(st->applied);
-                purge(st, cfg, now_us);
+                auth_applied(st, cfg, now_us, k, fv, raw.counter);
                 return result(st, BUSR_RX_ACCEPTED);
             }
         }
@@ -374,22 +561,7 @@ static busr_rx_result_t auth_thrust(busr_rx_state_t *st, uint32_t now_us, uint32
             return BUSR_RX_PAIR; /* no room: more thrust frames of one step than an honest host sends */
         }
     } else {
-        for (s = 0u; s < BUSR_RX_SLOTS && st->slot_valid[s] != 0u; s++) {
-        }
-        if (s == BUSR_RX_SLOTS) { /* every slot busy: the one opened first goes */
-            uint32_t oldest = 0u;
-            s = 0u;
-            for (k = 0u; k < BUSR_RX_SLOTS; k++) {
-                uint32_t a = age(now_us, st->slot_thr_us[k * BUSR_RX_CANDIDATES]);
-                if (k == 0u || a > oldest) {
-                    oldest = a;
-                    s = k;
-                }
-            }
-            free_slot(st, s, 0);
-        }
-        st->slot_valid[s] = 1u;
-        st->slot_counter[s] = (uint8_t)counter;
+        s = open_slot(st, now_us, counter);
         n = 0u;
     }
     for (k = 0u; k < BUSR_DLC; k++) {
@@ -436,11 +608,7 @@ static busr_rx_result_t on_sync(busr_rx_state_t *st, const busr_rx_config_t *cfg
     if (!mac_ok(st, cfg, can_id, 0u, NULL, 0u, &data[2])) {
         return result(st, BUSR_RX_MAC);
     }
-    st->session = 0u;
-    st->fv_last = 0u;
-    st->pend_valid = 0u;
-    st->synced = 0u;
-    clear_slots(st);
+    end_session(st);
     return result(st, BUSR_RX_ACCEPTED);
 }
 
@@ -448,32 +616,20 @@ static busr_rx_result_t on_thrust(busr_rx_state_t *st, const busr_rx_config_t *c
                                   const uint8_t data[BUSR_DLC])
 {
     busr_thrust_cmd_raw_t raw;
+    busr_rx_result_t r;
     busr_thrust_cmd_unpack(data, &raw);
-    if (st->synced != 0u) {
-        uint32_t delta = (raw.counter - st->last_counter) & (BUSR_COUNTER_MODULO - 1u);
-        if (delta == 0u) {
-            return result(st, BUSR_RX_REPEATED);
-        }
-        if (delta > cfg->max_delta) {
-            return result(st, BUSR_RX_STALE);
-        }
+    r = thrust_sequence(st, cfg, raw.counter);
+    if (r != BUSR_RX_ACCEPTED) {
+        return result(st, r);
     }
     if (cfg->key != NULL) {
         return result(st, auth_thrust(st, now_us, raw.counter, data));
     }
-    if (st->pend_valid != 0u) {
-        st->dropped = inc_sat(st->dropped);
-        st->fault |= BUSR_FAULT_DROPPED;
-    }
-    st->pend_valid = 1u;
-    st->pend_counter = (uint8_t)raw.counter;
-    st->pend_us = now_us;
+    hold_thrust(st, now_us, raw.counter);
     st->pend_thrust[0] = (int32_t)raw.thrust_1;
     st->pend_thrust[1] = (int32_t)raw.thrust_2;
     st->pend_thrust[2] = (int32_t)raw.thrust_3;
     st->pend_thrust[3] = (int32_t)raw.thrust_4;
-    st->last_counter = (uint8_t)raw.counter;
-    st->synced = 1u;
     return result(st, BUSR_RX_ACCEPTED);
 }
 
@@ -481,30 +637,24 @@ static busr_rx_result_t on_servo(busr_rx_state_t *st, const busr_rx_config_t *cf
                                  const uint8_t data[BUSR_DLC])
 {
     busr_servo_cmd_raw_t raw;
+    busr_rx_result_t r;
     unsigned i;
     busr_servo_cmd_unpack(data, &raw);
     if (cfg->key != NULL) { /* the step's AUTH_CMD applies it */
         return result(st, auth_servo(st, raw.counter, data));
     }
-    if (st->pend_valid != 0u && raw.counter == st->pend_counter
-        && (uint32_t)(now_us - st->pend_us) < cfg->timeout_us) {
+    r = pair_servo(st, cfg, now_us, raw.counter);
+    if (r == BUSR_RX_ACCEPTED) {
+        for (i = 0u; i < 4u; i++) {
+            st->thrust[i] = st->pend_thrust[i];
+        }
         st->servo[0] = raw.servo_1;
         st->servo[1] = raw.servo_2;
         st->servo[2] = raw.servo_3;
         st->servo[3] = raw.servo_4;
-        st->pend_valid = 0u;
-        for (i = 0u; i < 4u; i++) {
-            st->thrust[i] = st->pend_thrust[i];
-        }
-        st->wd_state = BUSR_WD_ACTIVE;
-        st->last_valid_us = now_us;
-        st->applied = inc_sat(st->applied);
-        return result(st, BUSR_RX_ACCEPTED);
+        applied(st, now_us);
     }
-    if (st->pend_valid == 0u && st->synced != 0u && raw.counter == st->last_counter) {
-        return result(st, BUSR_RX_REPEATED);
-    }
-    return result(st, BUSR_RX_PAIR);
+    return result(st, r);
 }
 
 /* Checks 1-3, common to every command frame: length, E2E CRC, range and reserved bits. */
@@ -551,16 +701,10 @@ busr_rx_result_t busr_rx_frame(busr_rx_state_t *st, const busr_rx_config_t *cfg,
     return result(st, BUSR_RX_IGNORED);
 }
 
-int busr_rx_poll(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us)
-{
-    check_timeout(st, cfg, now_us);
-    return st->wd_state == BUSR_WD_ACTIVE && st->estop == 0u;
-}
-
 void busr_rx_output(const busr_rx_state_t *st, int32_t thrust[4], int32_t servo[4])
 {
     unsigned i;
-    int live = st->wd_state == BUSR_WD_ACTIVE && st->estop == 0u;
+    int live = output_live(st);
     for (i = 0u; i < 4u; i++) {
         thrust[i] = live ? st->thrust[i] : 0;
         servo[i] = live ? st->servo[i] : 0;
