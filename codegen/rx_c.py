@@ -8,8 +8,9 @@ and this module reads their source (``inspect`` + ``ast``) and prints the same f
 The subset (anything else is refused with a ``SubsetError`` naming the line):
 
 - parameters and return annotated with ``busr.protocol.cint`` types (``u8 u32 i32 uint sint
-  Result bool``, ``Ref[T]`` a pointer to one T); ``st: RxState`` (const when the function and its
-  callees never write it), ``cfg: RxConfig`` (const); ``-> None`` is void;
+  Result bool``, ``Ref[T]`` a pointer to one T, ``Frame`` a frame's bytes, read only);
+  ``st: RxState`` (const when the function and its callees never write it), ``cfg: RxConfig``
+  (const); ``-> None`` is void;
 - locals declared by an annotated assignment (``d: uint = ...``; ``fv: Ref[u32] = [0]``) and
   loop variables (unsigned), all declared at the top of the C function;
 - statements: assignment (one target: a local, ``st.f``, ``st.f[i]``, ``ref[0]``), augmented
@@ -57,6 +58,7 @@ I32 = CType("int32_t", 32, True)
 UINT = CType("unsigned", 32, False)
 INT = CType("int", 32, True)
 RES = CType("busr_rx_result_t", 32, False)
+FRAME = CType("uint8_t", 8, False, True)  # const uint8_t data[BUSR_DLC]
 C_TYPES = {"uint8_t": U8, "uint32_t": U32, "int32_t": I32, "unsigned": UINT, "int": INT}
 ANNOTATIONS = {"u8": U8, "u32": U32, "i32": I32, "uint": UINT, "sint": INT, "Result": RES, "bool": INT}
 STATE = "busr_rx_state_t"
@@ -106,6 +108,7 @@ class Val:
     atom: bool = True
     lit_text: str = ""  # a literal's spelling without suffix
     suffix: bool = True  # a number (``u`` where unsigned is wanted), not an enumerator
+    readonly: bool = False  # a byte of a Frame
 
     def as_type(self, want: CType) -> str:
         """The text converted to ``want`` (a cast where C would narrow or change signedness)."""
@@ -206,6 +209,8 @@ class Translator:
     def _ann(self, node: ast.expr | None) -> CType | str:
         if isinstance(node, ast.Name) and node.id in ANNOTATIONS:
             return ANNOTATIONS[node.id]
+        if isinstance(node, ast.Name) and node.id == "Frame":
+            return FRAME
         if isinstance(node, ast.Name) and node.id in ("RxState", "RxConfig"):
             return "st" if node.id == "RxState" else "cfg"
         if (
@@ -315,7 +320,10 @@ class Translator:
                 ps.append(f"const {CONFIG} *cfg")
             else:
                 assert isinstance(t, CType)
-                ps.append(f"{t.c} *{name}" if t.ptr else f"{t.c} {name}")
+                if t is FRAME:
+                    ps.append(f"const uint8_t {name}[BUSR_DLC]")
+                else:
+                    ps.append(f"{t.c} *{name}" if t.ptr else f"{t.c} {name}")
         ret = "void" if sig.ret is None else sig.ret.c
         head = f"{'' if sig.public else 'static '}{ret} {sig.c}("
         lines, indent = [head], " " * len(head)
@@ -467,6 +475,8 @@ class Translator:
             return Val(t.id, fn.locals[t.id])
         if isinstance(t, ast.Attribute | ast.Subscript):
             v = self._expr(fn, t)
+            if v.readonly:
+                raise self.err(t, "a Frame is read only")
             if not v.text.startswith("st->") and not (isinstance(t, ast.Subscript) and v.ctype is not None):
                 raise self.err(t, "only the state, its arrays and Ref locals are assigned")
             return v
@@ -577,6 +587,11 @@ class Translator:
 
     def _subscript(self, fn: _Fn, node: ast.Subscript) -> Val:
         index = self._expr(fn, node.slice)
+        if isinstance(node.value, ast.Name) and fn.locals.get(node.value.id) is FRAME:
+            if index.ctype is not None and index.ctype.signed:
+                raise self.err(node, "index of a signed type")
+            idx = index.as_type(UINT) if index.ctype is None else index.text
+            return Val(f"{node.value.id}[{idx}]", U8, readonly=True)
         if isinstance(node.value, ast.Name) and fn.locals.get(node.value.id, U8).ptr:
             t = fn.locals[node.value.id]
             if index.value != 0:
@@ -639,7 +654,9 @@ class Translator:
 
     def _ifexp(self, fn: _Fn, node: ast.IfExp) -> Val:
         a, b = self._expr(fn, node.body), self._expr(fn, node.orelse)
-        if a.ctype is None and b.ctype is None:
+        if a.ctype is None and b.ctype is None and not a.suffix and not b.suffix:
+            t = RES  # two result codes
+        elif a.ctype is None and b.ctype is None:
             t = UINT if min(a.value or 0, b.value or 0) >= 0 else INT
         else:
             t = _arith(a.ctype or b.ctype, b.ctype or a.ctype)  # type: ignore[arg-type]
@@ -662,6 +679,10 @@ class Translator:
                 if t == "st" and sig.writes_st and not fn.sig.writes_st:
                     raise self.err(arg, "a function that does not write st calls one that does")
                 args.append(t)
+            elif t is FRAME:
+                if not (isinstance(arg, ast.Name) and fn.locals.get(arg.id) is FRAME):
+                    raise self.err(arg, f"{pname}: pass a Frame parameter on")
+                args.append(arg.id)
             elif isinstance(t, CType) and t.ptr:
                 if not (isinstance(arg, ast.Name) and fn.locals.get(arg.id, U8).ptr):
                     raise self.err(arg, f"{pname}: pass a Ref local")
@@ -729,7 +750,7 @@ def _comments(source: str) -> dict[int, str]:
     """Line -> the text of the ``#`` comment on it."""
     out = {}
     for tok in tokenize.generate_tokens(io.StringIO(source).readline):
-        if tok.type == tokenize.COMMENT:
+        if tok.type == tokenize.COMMENT and not tok.string.lstrip("# ").startswith(("noqa", "type:")):
             out[tok.start[0]] = tok.string.lstrip("#").strip().replace("*/", "* /").replace("``", "`")
     return out
 

@@ -3,7 +3,7 @@
 The rules ``receiver.C_FUNCTIONS`` run as Python and are printed as C by ``codegen.rx_c``; their
 parameters, results and locals are annotated with these names, which say the C type (at run time
 every one is a Python ``int``).  ``Ref[u32]`` is a one-element list standing for a C pointer
-(an output argument).
+(an output argument); ``Frame`` the 8 bytes of a frame, read only.
 """
 
 from __future__ import annotations
@@ -15,3 +15,4 @@ uint = int  # unsigned
 sint = int  # int (a signed result, e.g. -1 for "none")
 Result = int  # busr_rx_result_t
 Ref = list  # Ref[u32]: a one-element list, the C pointer to a uint32_t
+Frame = bytes  # a received frame's BUSR_DLC bytes: const uint8_t data[BUSR_DLC], read only

@@ -57,7 +57,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from busr.protocol import secoc
-from busr.protocol.cint import Ref, Result, sint, u32, uint
+from busr.protocol.cint import Frame, Ref, Result, sint, u32, uint
 from busr.protocol.codec import pack, raw_field
 from busr.protocol.e2e import frame_crc
 from busr.protocol.spec import (
@@ -217,6 +217,10 @@ C_FUNCTIONS = (
     "_mac_epoch",
     "_spend_mac",
     "_auth_applied",
+    "_same_cand",
+    "_store_cand",
+    "_auth_thrust",
+    "_auth_servo",
     "output_live",
     "rx_poll",
 )
@@ -252,11 +256,6 @@ def _cand(st: RxState, s: int, k: int) -> bytes:
     """Candidate k of slot s: thrust frames k = 0..CANDIDATES-1, then servo frames."""
     o = s * SLOT_BYTES + k * DLC
     return bytes(st.slot_data[o : o + DLC])
-
-
-def _set_cand(st: RxState, s: int, k: int, data: bytes) -> None:
-    o = s * SLOT_BYTES + k * DLC
-    st.slot_data[o : o + DLC] = bytes(data)
 
 
 def _free_slot(st: RxState, s: uint, applied: bool) -> None:
@@ -582,36 +581,57 @@ def rx_frame(st: RxState, cfg: RxConfig, now_us: int, can_id: int, data: bytes) 
 
 
 
-def _auth_thrust(st: RxState, now_us: int, counter: int, data: bytes) -> int:
+def _same_cand(st: RxState, s: uint, k: uint, data: Frame) -> bool:
+    """Candidate k of slot s is the frame data."""
+    o: uint = s * SLOT_BYTES + k * DLC
+    for b in range(DLC):  # noqa: SIM110 (the C subset has no all())
+        if st.slot_data[o + b] != data[b]:
+            return False
+    return True
+
+
+def _store_cand(st: RxState, s: uint, k: uint, data: Frame) -> None:
+    """The frame data becomes candidate k of slot s."""
+    o: uint = s * SLOT_BYTES + k * DLC
+    for b in range(DLC):
+        st.slot_data[o + b] = data[b]
+
+
+def _auth_thrust(st: RxState, now_us: u32, counter: uint, data: Frame) -> Result:
     """A thrust frame (its sequence checked) joins the slot of its counter, or opens one."""
-    s = _find_slot(st, counter)
-    if s >= 0:
+    found: sint = _find_slot(st, counter)
+    s: uint = 0
+    n: uint = 0
+    if found >= 0:
+        s = found
         n = st.slot_nthr[s]
-        if any(_cand(st, s, k) == data for k in range(n)):
-            return REJ_REPEATED
+        for k in range(n):
+            if _same_cand(st, s, k, data):
+                return REJ_REPEATED
         if n == CANDIDATES:
             return REJ_PAIR  # no room: more thrust frames of one step than an honest host sends
     else:
         s = _open_slot(st, now_us, counter)
-        n = 0
-    _set_cand(st, s, n, data)
+    _store_cand(st, s, n, data)
     st.slot_thr_us[s * CANDIDATES + n] = now_us
     st.slot_nthr[s] = n + 1
     return ACCEPTED
 
 
-def _auth_servo(st: RxState, counter: int, data: bytes) -> int:
+def _auth_servo(st: RxState, counter: uint, data: Frame) -> Result:
     """A servo frame joins the slot of its counter (opened by a thrust frame younger than the
     timeout: older slots are purged)."""
-    s = _find_slot(st, counter)
-    if s < 0:
+    found: sint = _find_slot(st, counter)
+    if found < 0:
         return REJ_REPEATED if st.synced and counter == st.last_counter else REJ_PAIR
-    n = st.slot_nsrv[s]
-    if any(_cand(st, s, CANDIDATES + k) == data for k in range(n)):
-        return REJ_REPEATED
+    s: uint = found
+    n: uint = st.slot_nsrv[s]
+    for k in range(n):
+        if _same_cand(st, s, CANDIDATES + k, data):
+            return REJ_REPEATED
     if n == CANDIDATES:
         return REJ_PAIR
-    _set_cand(st, s, CANDIDATES + n, data)
+    _store_cand(st, s, CANDIDATES + n, data)
     st.slot_nsrv[s] = n + 1
     return ACCEPTED
 

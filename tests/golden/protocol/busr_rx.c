@@ -411,6 +411,89 @@ static void auth_applied(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint3
     purge(st, cfg, now_us);
 }
 
+/* Candidate k of slot s is the frame data. */
+static int same_cand(const busr_rx_state_t *st, unsigned s, unsigned k, const uint8_t data[BUSR_DLC])
+{
+    unsigned b;
+    unsigned o;
+    o = (s * BUSR_RX_SLOT_BYTES) + (k * BUSR_DLC);
+    for (b = 0u; b < BUSR_DLC; b++) {
+        if (st->slot_data[o + b] != data[b]) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+/* The frame data becomes candidate k of slot s. */
+static void store_cand(busr_rx_state_t *st, unsigned s, unsigned k, const uint8_t data[BUSR_DLC])
+{
+    unsigned b;
+    unsigned o;
+    o = (s * BUSR_RX_SLOT_BYTES) + (k * BUSR_DLC);
+    for (b = 0u; b < BUSR_DLC; b++) {
+        st->slot_data[o + b] = data[b];
+    }
+}
+
+/* A thrust frame (its sequence checked) joins the slot of its counter, or opens one. */
+static busr_rx_result_t auth_thrust(busr_rx_state_t *st, uint32_t now_us, unsigned counter,
+                                    const uint8_t data[BUSR_DLC])
+{
+    int found;
+    unsigned k;
+    unsigned n;
+    unsigned s;
+    found = find_slot(st, counter);
+    s = 0u;
+    n = 0u;
+    if (found >= 0) {
+        s = (unsigned)found;
+        n = st->slot_nthr[s];
+        for (k = 0u; k < n; k++) {
+            if (same_cand(st, s, k, data)) {
+                return BUSR_RX_REPEATED;
+            }
+        }
+        if (n == BUSR_RX_CANDIDATES) {
+            return BUSR_RX_PAIR; /* no room: more thrust frames of one step than an honest host sends */
+        }
+    } else {
+        s = open_slot(st, now_us, counter);
+    }
+    store_cand(st, s, n, data);
+    st->slot_thr_us[(s * BUSR_RX_CANDIDATES) + n] = now_us;
+    st->slot_nthr[s] = (uint8_t)(n + 1u);
+    return BUSR_RX_ACCEPTED;
+}
+
+/* A servo frame joins the slot of its counter (opened by a thrust frame younger than the timeout:
+ * older slots are purged). */
+static busr_rx_result_t auth_servo(busr_rx_state_t *st, unsigned counter, const uint8_t data[BUSR_DLC])
+{
+    int found;
+    unsigned k;
+    unsigned n;
+    unsigned s;
+    found = find_slot(st, counter);
+    if (found < 0) {
+        return (st->synced && (counter == st->last_counter)) ? BUSR_RX_REPEATED : BUSR_RX_PAIR;
+    }
+    s = (unsigned)found;
+    n = st->slot_nsrv[s];
+    for (k = 0u; k < n; k++) {
+        if (same_cand(st, s, BUSR_RX_CANDIDATES + k, data)) {
+            return BUSR_RX_REPEATED;
+        }
+    }
+    if (n == BUSR_RX_CANDIDATES) {
+        return BUSR_RX_PAIR;
+    }
+    store_cand(st, s, BUSR_RX_CANDIDATES + n, data);
+    st->slot_nsrv[s] = (uint8_t)(n + 1u);
+    return BUSR_RX_ACCEPTED;
+}
+
 static int output_live(const busr_rx_state_t *st)
 {
     return (int)(((st->wd_state == BUSR_WD_ACTIVE) && !st->estop) ? 1u : 0u);
@@ -424,22 +507,6 @@ int busr_rx_poll(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_
 }
 
 /* ---- frame handling ---- */
-static uint8_t *cand(busr_rx_state_t *st, unsigned s, unsigned k)
-{
-    return &st->slot_data[s * BUSR_RX_SLOT_BYTES + k * BUSR_DLC];
-}
-
-static int same_frame(const uint8_t *a, const uint8_t *b)
-{
-    unsigned i;
-    for (i = 0u; i < BUSR_DLC; i++) {
-        if (a[i] != b[i]) {
-            return 0;
-        }
-    }
-    return 1;
-}
-
 static int mac_ok(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t can_id, uint32_t fv,
                   const uint8_t *payload, size_t n, const uint8_t *mac)
 {
@@ -519,8 +586,8 @@ static busr_rx_result_t on_auth(busr_rx_state_t *st, const busr_rx_config_t *cfg
                 return result(st, BUSR_RX_MAC); /* the step's CMAC budget is spent */
             }
             for (b = 0u; b < BUSR_DLC; b++) {
-                payload[b] = cand(st, k, i)[b];
-                payload[BUSR_DLC + b] = cand(st, k, BUSR_RX_CANDIDATES + j)[b];
+                payload[b] = st->slot_data[k * BUSR_RX_SLOT_BYTES + i * BUSR_DLC + b];
+                payload[BUSR_DLC + b] = st->slot_data[k * BUSR_RX_SLOT_BYTES + (BUSR_RX_CANDIDATES + j) * BUSR_DLC + b];
             }
             if (mac_ok(st, cfg, can_id, fv, payload, 2u * BUSR_DLC, &data[2])) {
                 busr_thrust_cmd_raw_t t;
@@ -541,61 +608,6 @@ static busr_rx_result_t on_auth(busr_rx_state_t *st, const busr_rx_config_t *cfg
         }
     }
     return result(st, BUSR_RX_MAC);
-}
-
-/* A thrust frame (its sequence checked) joins the slot of its counter, or opens one. */
-static busr_rx_result_t auth_thrust(busr_rx_state_t *st, uint32_t now_us, uint32_t counter,
-                                    const uint8_t data[BUSR_DLC])
-{
-    int found = find_slot(st, counter);
-    unsigned s, k, n;
-    if (found >= 0) {
-        s = (unsigned)found;
-        n = st->slot_nthr[s];
-        for (k = 0u; k < n; k++) {
-            if (same_frame(cand(st, s, k), data)) {
-                return BUSR_RX_REPEATED;
-            }
-        }
-        if (n == BUSR_RX_CANDIDATES) {
-            return BUSR_RX_PAIR; /* no room: more thrust frames of one step than an honest host sends */
-        }
-    } else {
-        s = open_slot(st, now_us, counter);
-        n = 0u;
-    }
-    for (k = 0u; k < BUSR_DLC; k++) {
-        cand(st, s, n)[k] = data[k];
-    }
-    st->slot_thr_us[s * BUSR_RX_CANDIDATES + n] = now_us;
-    st->slot_nthr[s] = (uint8_t)(n + 1u);
-    return BUSR_RX_ACCEPTED;
-}
-
-/* A servo frame joins the slot of its counter (opened by a thrust frame younger than the timeout:
- * older slots are purged). */
-static busr_rx_result_t auth_servo(busr_rx_state_t *st, uint32_t counter, const uint8_t data[BUSR_DLC])
-{
-    int found = find_slot(st, counter);
-    unsigned s, k, n;
-    if (found < 0) {
-        return st->synced != 0u && counter == st->last_counter ? BUSR_RX_REPEATED : BUSR_RX_PAIR;
-    }
-    s = (unsigned)found;
-    n = st->slot_nsrv[s];
-    for (k = 0u; k < n; k++) {
-        if (same_frame(cand(st, s, BUSR_RX_CANDIDATES + k), data)) {
-            return BUSR_RX_REPEATED;
-        }
-    }
-    if (n == BUSR_RX_CANDIDATES) {
-        return BUSR_RX_PAIR;
-    }
-    for (k = 0u; k < BUSR_DLC; k++) {
-        cand(st, s, BUSR_RX_CANDIDATES + n)[k] = data[k];
-    }
-    st->slot_nsrv[s] = (uint8_t)(n + 1u);
-    return BUSR_RX_ACCEPTED;
 }
 
 /* AUTH_SYNC: a valid MAC over the current nonce ends the session (the firmware draws the next). */
