@@ -3,7 +3,10 @@
  * Firmware-side receiver: length, E2E CRC, range and sequence checks, thrust/servo pairing,
  * command watchdog, e-stop latch, reject counters, status frames; in authenticated mode (a key in
  * the config) the MAC and freshness checks of AUTH_CMD, RESET and AUTH_SYNC.  Integer arithmetic.
- * Mirrors busr/protocol/receiver.py decision for decision; the rules are listed there and in
+ * The state's power-up values and the rules (watchdog, sequence, RESET, pairing, freshness,
+ * candidate slots, CMAC budget, counters) are printed from busr/protocol/receiver.py
+ * (C_FUNCTIONS, by codegen/rx_c.py); the frame handling below unpacks frames, computes MACs and
+ * calls them, decision for decision as rx_frame() there.  The rules are listed there and in
  * docs/protocol.md.
  */
 #include "busr_protocol.h"
