@@ -657,7 +657,7 @@ class Translator:
         if a.ctype is None and b.ctype is None and not a.suffix and not b.suffix:
             t = RES  # two result codes
         elif a.ctype is None and b.ctype is None:
-            t = UINT if min(a.value or 0, b.value or 0) >= 0 else INT
+            t = INT if _fits(a.value, INT) and _fits(b.value, INT) else UINT
         else:
             t = _arith(a.ctype or b.ctype, b.ctype or a.ctype)  # type: ignore[arg-type]
         cond = self._expr(fn, node.test)

@@ -51,8 +51,8 @@ MUTANTS = {
     ),
     "freshness-last-value-again": (
         "busr_rx.c",
-        "if ((uint32_t)(c - st->fv_last) == 0u || (uint32_t)(c - st->fv_last) >= 0x80000000u) {",
-        "if ((uint32_t)(c - st->fv_last) >= 0x80000000u) {",
+        "if ((d == 0u) || (d >= 0x80000000u)) {",
+        "if (d >= 0x80000000u) {",
     ),
     "freshness-unbounded-in-time": (  # the delay attack: a held-back step replayed later applies
         "busr_rx.c",
@@ -61,8 +61,8 @@ MUTANTS = {
     ),
     "output-ignores-the-latch": (
         "busr_rx.c",
-        "int live = st->wd_state == BUSR_WD_ACTIVE && st->estop == 0u;",
-        "int live = st->wd_state == BUSR_WD_ACTIVE;",
+        "return ((st->wd_state == BUSR_WD_ACTIVE) && !st->estop) ? 1 : 0;",
+        "return (st->wd_state == BUSR_WD_ACTIVE) ? 1 : 0;",
     ),
 }
 

@@ -499,7 +499,7 @@ static busr_rx_result_t auth_servo(busr_rx_state_t *st, unsigned counter, const 
 
 static int output_live(const busr_rx_state_t *st)
 {
-    return (int)(((st->wd_state == BUSR_WD_ACTIVE) && !st->estop) ? 1u : 0u);
+    return ((st->wd_state == BUSR_WD_ACTIVE) && !st->estop) ? 1 : 0;
 }
 
 /* Run the watchdog at time now_us; returns 1 if the output is live (thrust may be nonzero). */
