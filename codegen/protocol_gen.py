@@ -23,7 +23,7 @@ import jinja2
 
 from busr.protocol import e2e, receiver, secoc, serial, spec
 from busr.protocol.receiver import N_RESULTS, RESULT_NAMES
-from codegen.rx_c import rx_functions, rx_init
+from codegen.rx_c import Translator
 from codegen.templating import environment
 
 TEMPLATE_DIR = Path(__file__).parent / "templates" / "protocol"
@@ -146,10 +146,8 @@ def render(template_dir: Path | None = None, rx_module: ModuleType = receiver) -
     env, overrides = _environment(template_dir)
     ctx = context()
     files = {"busr_protocol.h": env.get_template(TEMPLATES["busr_protocol.h"]).render(ctx)}
-    ctx["rx_functions"] = [
-        rx_init(rx_module, files["busr_protocol.h"]),
-        *rx_functions(rx_module, files["busr_protocol.h"]),
-    ]
+    rx = Translator(rx_module, files["busr_protocol.h"])
+    ctx["rx_functions"] = [rx.init_function(), *rx.functions()]
     files |= {name: env.get_template(t).render(ctx) for name, t in TEMPLATES.items() if name not in files}
     files |= {name: path.read_text(encoding="utf-8") for name, path in SOURCES.items()}
     cdef = env.get_template(CDEF_TEMPLATE).render(ctx)

@@ -189,6 +189,7 @@ class Translator:
         self.source = inspect.getsource(module)
         self.tree = ast.parse(self.source)
         self.comments = _comments(self.source)
+        self.line_bytes = [x.encode("utf-8") for x in self.source.splitlines()]
         self.fields = {f.name: f for f in struct_fields(header, STATE)}
         self.cfg_fields = {f.name: f for f in struct_fields(header, CONFIG)}
         self.results = _result_codes(module)
@@ -199,6 +200,13 @@ class Translator:
                 raise SubsetError(f"C_FUNCTIONS: {name} is not a function of {module.__name__}")
             self.sigs[name] = self._signature(defs[name])
         self._writes_st()
+
+    def _spelling(self, node: ast.expr) -> str:
+        """The source text of a one-line node (column offsets count UTF-8 bytes)."""
+        if node.end_lineno != node.lineno or node.end_col_offset is None:
+            return ""
+        line = self.line_bytes[node.lineno - 1]
+        return line[node.col_offset : node.end_col_offset].decode("utf-8")
 
     # ---- errors and signatures
     def err(self, node: ast.AST, what: str) -> SubsetError:
@@ -513,7 +521,7 @@ class Translator:
     def _expr(self, fn: _Fn, node: ast.expr) -> Val:
         if isinstance(node, ast.Constant) and type(node.value) in (int, bool):
             v = int(node.value)
-            spelling = ast.get_source_segment(self.source, node) or str(v)
+            spelling = self._spelling(node) or str(v)
             lit = spelling if spelling.isdigit() or spelling.lower().startswith("0x") else str(v)
             return Val(lit + "u", None, v, lit_text=lit)
         if (
