@@ -57,12 +57,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from busr.protocol import secoc
+from busr.protocol.cint import Frame, Ref, Result, sint, u32, uint
 from busr.protocol.codec import pack, raw_field
-from busr.protocol.e2e import counter_delta, frame_crc
+from busr.protocol.e2e import frame_crc
 from busr.protocol.spec import (
     AUTH,
     BROADCAST,
     CONTROL_PERIOD_US,
+    COUNTER_MODULO,
     DEFAULT_MAX_DELTA,
     DEFAULT_TIMEOUT_PERIODS,
     DLC,
@@ -181,15 +183,59 @@ class RxState:
     slot_tried: list[int] = field(default_factory=lambda: [0] * SLOTS)  # an AUTH_CMD reached it
     slot_macs: list[int] = field(default_factory=lambda: [0] * SLOTS)  # CMACs spent on the slot
     slot_thr_us: list[int] = field(default_factory=lambda: [0] * (SLOTS * CANDIDATES))  # arrival
-    slot_data: bytes = bytes(SLOTS * SLOT_BYTES)  # the candidates' frames (the MAC's payload)
+    # the candidates' frames (the MAC's payload)
+    slot_data: bytearray = field(default_factory=lambda: bytearray(SLOTS * SLOT_BYTES))
     mac_budget: int = MAC_PER_PERIOD  # CMACs left in this control period
     mac_epoch_us: int = 0  # start of that period
     tick: int = 0  # 50 Hz ticks since power-up (the freshness of the status report; wraps)
     tick_us: int = 0  # time of the last tick
 
 
-def _inc(x: int) -> int:
+C_FUNCTIONS = (
+    "_inc_sat",
+    "_sat8",
+    "_age",
+    "_free_slot",
+    "_clear_slots",
+    "_slot_live",
+    "_purge",
+    "_find_slot",
+    "_advance_tick",
+    "check_timeout",
+    "_result",
+    "rx_session",
+    "_fresh",
+    "_stop",
+    "_reset_sequence",
+    "_release",
+    "_end_session",
+    "_thrust_sequence",
+    "_hold_thrust",
+    "_pair_servo",
+    "_applied",
+    "_open_slot",
+    "_mac_epoch",
+    "_spend_mac",
+    "_auth_applied",
+    "_same_cand",
+    "_store_cand",
+    "_auth_thrust",
+    "_auth_servo",
+    "output_live",
+    "rx_poll",
+)
+"""The rules printed as the C of ``busr_rx.c`` (``codegen.rx_c``), callees first: written in its C-like
+subset (``busr.protocol.cint`` types, explicit masks where the C wraps), so they run here as the
+model and there as the firmware."""
+
+
+def _inc_sat(x: u32) -> u32:
+    """x + 1, saturating at 2^32 - 1."""
     return x + 1 if x < U32 else x
+
+
+def _sat8(x: u32) -> u32:
+    return x if x < 255 else 255
 
 
 def _values(msg: Message, u: int) -> list[int]:
@@ -202,35 +248,35 @@ def _in_range(msg: Message, u: int) -> bool:
     return all(s.raw_min <= raw_field(s, u) <= s.raw_max for s in msg.values if s.checked)
 
 
-def _age(now_us: int, t_us: int) -> int:
+def _age(now_us: u32, t_us: u32) -> u32:
     return (now_us - t_us) & U32
 
 
 def _cand(st: RxState, s: int, k: int) -> bytes:
     """Candidate k of slot s: thrust frames k = 0..CANDIDATES-1, then servo frames."""
     o = s * SLOT_BYTES + k * DLC
-    return st.slot_data[o : o + DLC]
+    return bytes(st.slot_data[o : o + DLC])
 
 
-def _set_cand(st: RxState, s: int, k: int, data: bytes) -> None:
-    o = s * SLOT_BYTES + k * DLC
-    st.slot_data = st.slot_data[:o] + bytes(data) + st.slot_data[o + DLC :]
-
-
-def _free_slot(st: RxState, s: int, applied: bool) -> None:
+def _free_slot(st: RxState, s: uint, applied: bool) -> None:
     """Empty slot s; a step dropped without being applied is counted (no servo frame: dropped;
     complete but no AUTH_CMD ever came: unauthenticated)."""
     if not applied:
         if st.slot_nsrv[s] == 0:
-            st.dropped = _inc(st.dropped)
+            st.dropped = _inc_sat(st.dropped)
             st.fault |= FAULT_DROPPED
         elif not st.slot_tried[s]:
-            st.unauth = _inc(st.unauth)
-    st.slot_valid[s] = st.slot_counter[s] = st.slot_nthr[s] = st.slot_nsrv[s] = 0
-    st.slot_tried[s] = st.slot_macs[s] = 0
+            st.unauth = _inc_sat(st.unauth)
+    st.slot_valid[s] = 0
+    st.slot_counter[s] = 0
+    st.slot_nthr[s] = 0
+    st.slot_nsrv[s] = 0
+    st.slot_tried[s] = 0
+    st.slot_macs[s] = 0
     for k in range(CANDIDATES):
         st.slot_thr_us[s * CANDIDATES + k] = 0
-    st.slot_data = st.slot_data[: s * SLOT_BYTES] + bytes(SLOT_BYTES) + st.slot_data[(s + 1) * SLOT_BYTES :]
+    for k in range(SLOT_BYTES):
+        st.slot_data[s * SLOT_BYTES + k] = 0
 
 
 def _clear_slots(st: RxState) -> None:
@@ -239,50 +285,53 @@ def _clear_slots(st: RxState) -> None:
             _free_slot(st, s, False)
 
 
-def _slot_live(st: RxState, cfg: RxConfig, now_us: int, s: int) -> bool:
+def _slot_live(st: RxState, cfg: RxConfig, now_us: u32, s: uint) -> bool:
     """Slot s holds a thrust candidate younger than the timeout."""
-    return any(
-        _age(now_us, st.slot_thr_us[s * CANDIDATES + k]) < cfg.timeout_us for k in range(st.slot_nthr[s])
-    )
+    for k in range(st.slot_nthr[s]):
+        if _age(now_us, st.slot_thr_us[s * CANDIDATES + k]) < cfg.timeout_us:
+            return True
+    return False
 
 
-def _purge(st: RxState, cfg: RxConfig, now_us: int) -> None:
+def _purge(st: RxState, cfg: RxConfig, now_us: u32) -> None:
     """Free the slots no AUTH_CMD can apply any more: too old, or no longer ahead of the sequence."""
     for s in range(SLOTS):
         if not st.slot_valid[s]:
             continue
-        d = counter_delta(st.slot_counter[s], st.last_counter)
-        if not _slot_live(st, cfg, now_us, s) or (st.synced and not 1 <= d <= cfg.max_delta):
+        d: uint = (st.slot_counter[s] - st.last_counter) & (COUNTER_MODULO - 1)
+        if not _slot_live(st, cfg, now_us, s) or (st.synced and (d == 0 or d > cfg.max_delta)):
             _free_slot(st, s, False)
 
 
-def _find_slot(st: RxState, counter: int) -> int:
+def _find_slot(st: RxState, counter: uint) -> sint:
+    """The slot waiting with this counter, -1 if none."""
     for s in range(SLOTS):
         if st.slot_valid[s] and st.slot_counter[s] == counter:
             return s
     return -1
 
 
-def _advance_tick(st: RxState, now_us: int) -> None:
-    n = _age(now_us, st.tick_us) // CONTROL_PERIOD_US
+def _advance_tick(st: RxState, now_us: u32) -> None:
+    n: u32 = _age(now_us, st.tick_us) // CONTROL_PERIOD_US
     st.tick = (st.tick + n) & U32
     st.tick_us = (st.tick_us + n * CONTROL_PERIOD_US) & U32
 
 
-def check_timeout(st: RxState, cfg: RxConfig, now_us: int) -> None:
+def check_timeout(st: RxState, cfg: RxConfig, now_us: u32) -> None:
+    """The watchdog: no pair applied for the timeout expires it (output zero, sequence re-synced)."""
     _advance_tick(st, now_us)
-    if st.wd_state == WD_ACTIVE and ((now_us - st.last_valid_us) & U32) >= cfg.timeout_us:
+    if st.wd_state == WD_ACTIVE and _age(now_us, st.last_valid_us) >= cfg.timeout_us:
         st.wd_state = WD_EXPIRED
         st.synced = 0
         if not cfg.auth:  # authenticated: a waiting step keeps its chance (its own age is checked)
             st.pend_valid = 0
         st.fault |= FAULT_TIMEOUT
-        st.timeouts = _inc(st.timeouts)
+        st.timeouts = _inc_sat(st.timeouts)
     if cfg.auth:
         _purge(st, cfg, now_us)
 
 
-def rx_session(st: RxState, nonce: int) -> None:
+def rx_session(st: RxState, nonce: u32) -> None:
     """A new session nonce (the firmware's RNG, at boot and after an accepted AUTH_SYNC); the
     freshness starts at the current tick (a message of this tick verifies)."""
     st.session = 1
@@ -291,37 +340,166 @@ def rx_session(st: RxState, nonce: int) -> None:
     _clear_slots(st)
 
 
-def _signed(x: int) -> int:
-    x &= U32
-    return x - (1 << 32) if x >> 31 else x
-
-
-def _fresh(st: RxState, low: int, bits: int, window: int) -> tuple[int, int]:
-    """(full freshness value, ACCEPTED) of a message carrying its low ``bits`` bits ``low``: the
-    value nearest the receiver's tick ending in them; else (0, REJ_FRESH / REJ_DELAYED)."""
+def _fresh(st: RxState, low: u32, bits: uint, window: u32, fv: Ref[u32]) -> Result:
+    """The full freshness value of a message carrying its low ``bits`` bits ``low``: the value
+    nearest the receiver's tick ending in them (-2^(bits-1)+1 .. 2^(bits-1) ahead, modulo 2^32).
+    fv[0] gets it and the result is ACCEPTED; not above fv_last or more than EARLY_TICKS ahead (or
+    no session): REJ_FRESH; more than ``window`` ticks behind: REJ_DELAYED."""
+    span: u32 = 1 << bits
+    d: u32 = (low - st.tick) & (span - 1)
+    late: u32 = 0  # ticks behind the receiver's tick
+    early: u32 = d  # ticks ahead of it
+    if d > span >> 1:
+        late = span - d
+        early = 0
+    c: u32 = (st.tick - late + early) & U32
+    fv[0] = 0
     if not st.session:
-        return 0, REJ_FRESH
-    c = secoc.nearest(st.tick, low, bits)
-    if _signed(c - st.fv_last) <= 0:
-        return 0, REJ_FRESH  # not above the last accepted: a replay
-    behind = _signed(st.tick - c)
-    if behind > window:
-        return 0, REJ_DELAYED  # sent more than ``window`` ticks ago: held back and replayed
-    if -behind > secoc.EARLY_TICKS:
-        return 0, REJ_FRESH
-    return c, ACCEPTED
+        return REJ_FRESH
+    d = (c - st.fv_last) & U32
+    if d == 0 or d >= 0x80000000:
+        return REJ_FRESH  # not above the last accepted: a replay
+    if late > window:
+        return REJ_DELAYED  # sent more than ``window`` ticks ago: held back and replayed
+    if early > secoc.EARLY_TICKS:
+        return REJ_FRESH
+    fv[0] = c
+    return ACCEPTED
+
+
+def _result(st: RxState, r: Result) -> Result:
+    st.count[r] = _inc_sat(st.count[r])
+    if r >= REJ_LENGTH:
+        st.fault |= FAULT_REJECTED
+    return r
+
+
+def _stop(st: RxState, counter: uint) -> None:
+    """STOP latches zero thrust and records its counter (never refused for its counter)."""
+    st.estop = 1
+    st.stop_counter = counter
+    st.fault |= FAULT_ESTOP
+
+
+def _reset_sequence(st: RxState, cfg: RxConfig, counter: uint) -> Result:
+    """Plain mode: a RESET releases only with a counter 1..max_delta after the recorded STOP's."""
+    d: uint = (counter - st.stop_counter) & (COUNTER_MODULO - 1)
+    if d == 0:
+        return REJ_REPEATED
+    if d > cfg.max_delta:
+        return REJ_STALE
+    return ACCEPTED
+
+
+def _release(st: RxState) -> None:
+    """An accepted RESET: the latch opens, the next pair re-arms the output."""
+    st.estop = 0
+    st.fault &= ~(FAULT_ESTOP | FAULT_TIMEOUT)
+    st.wd_state = WD_WAITING
+    st.synced = 0
+    st.pend_valid = 0
+    _clear_slots(st)
+
+
+def _end_session(st: RxState) -> None:
+    """An accepted AUTH_SYNC: no command verifies until the firmware gives the next nonce."""
+    st.session = 0  # the firmware draws the next nonce
+    st.fv_last = 0
+    st.pend_valid = 0
+    st.synced = 0
+    _clear_slots(st)
+
+
+def _thrust_sequence(st: RxState, cfg: RxConfig, counter: uint) -> Result:
+    """A thrust frame's counter: 1..max_delta after the last step's (any while not synced)."""
+    if st.synced:
+        d: uint = (counter - st.last_counter) & (COUNTER_MODULO - 1)
+        if d == 0:
+            return REJ_REPEATED
+        if d > cfg.max_delta:
+            return REJ_STALE
+    return ACCEPTED
+
+
+def _hold_thrust(st: RxState, now_us: u32, counter: uint) -> None:
+    """Plain mode: the thrust frame waits for its servo frame (one still waiting is dropped)."""
+    if st.pend_valid:
+        st.dropped = _inc_sat(st.dropped)
+        st.fault |= FAULT_DROPPED
+    st.pend_valid = 1
+    st.pend_counter = counter
+    st.pend_us = now_us
+    st.last_counter = counter
+    st.synced = 1
+
+
+def _pair_servo(st: RxState, cfg: RxConfig, now_us: u32, counter: uint) -> Result:
+    """Plain mode: a servo frame closes the waiting step of its counter if younger than the
+    timeout (ACCEPTED: the caller applies the pair); a repeat of the last applied one is REPEATED."""
+    if st.pend_valid and counter == st.pend_counter and _age(now_us, st.pend_us) < cfg.timeout_us:
+        st.pend_valid = 0
+        return ACCEPTED
+    if not st.pend_valid and st.synced and counter == st.last_counter:
+        return REJ_REPEATED
+    return REJ_PAIR
+
+
+def _applied(st: RxState, now_us: u32) -> None:
+    """A pair was applied: the watchdog is ACTIVE from now."""
+    st.wd_state = WD_ACTIVE
+    st.last_valid_us = now_us
+    st.applied = _inc_sat(st.applied)
+
+
+def _open_slot(st: RxState, now_us: u32, counter: uint) -> uint:
+    """A slot for a new step: a free one, else the one opened first is emptied."""
+    s: uint = 0
+    while s < SLOTS and st.slot_valid[s]:
+        s += 1
+    if s == SLOTS:  # every slot busy: the one opened first goes
+        oldest: u32 = 0
+        s = 0
+        for k in range(SLOTS):
+            a: u32 = _age(now_us, st.slot_thr_us[k * CANDIDATES])
+            if k == 0 or a > oldest:
+                oldest = a
+                s = k
+        _free_slot(st, s, False)
+    st.slot_valid[s] = 1
+    st.slot_counter[s] = counter
+    return s
+
+
+def _mac_epoch(st: RxState, now_us: u32) -> None:
+    """A new control period refills the CMAC budget."""
+    if _age(now_us, st.mac_epoch_us) >= CONTROL_PERIOD_US:
+        st.mac_epoch_us = now_us
+        st.mac_budget = MAC_PER_PERIOD
+
+
+def _spend_mac(st: RxState, s: uint) -> bool:
+    """One CMAC for slot s if the step's and the period's budgets allow it."""
+    if st.slot_macs[s] >= MAC_PER_SLOT or st.mac_budget == 0:
+        return False
+    st.slot_macs[s] += 1
+    st.mac_budget -= 1
+    return True
+
+
+def _auth_applied(st: RxState, cfg: RxConfig, now_us: u32, s: uint, fv: u32, counter: uint) -> None:
+    """The pair of slot s verified (freshness fv): the step is applied, its slot emptied and the
+    slots no longer ahead of it purged."""
+    _free_slot(st, s, True)
+    st.fv_last = fv
+    st.last_counter = counter
+    st.synced = 1
+    _applied(st, now_us)
+    _purge(st, cfg, now_us)
 
 
 def _mac_ok(cfg: RxConfig, st: RxState, can_id: int, counter: int, payload: bytes, mac: int) -> bool:
     assert cfg.key is not None
     return secoc.mac48(cfg.key, can_id, st.nonce, counter, payload) == mac
-
-
-def _result(st: RxState, r: int) -> int:
-    st.count[r] = _inc(st.count[r])
-    if r >= REJ_LENGTH:
-        st.fault |= FAULT_REJECTED
-    return r
 
 
 def rx_frame(st: RxState, cfg: RxConfig, now_us: int, can_id: int, data: bytes) -> int:
@@ -351,9 +529,7 @@ def rx_frame(st: RxState, cfg: RxConfig, now_us: int, can_id: int, data: bytes) 
     if msg is ESTOP:
         action = raw_field(ESTOP.signal("action"), u)
         if action == ESTOP_STOP:  # never refused for its counter
-            st.estop = 1
-            st.stop_counter = counter
-            st.fault |= FAULT_ESTOP
+            _stop(st, counter)
         elif action == ESTOP_RESET:
             if not st.estop:
                 return _result(st, REJ_REPEATED)  # nothing to release
@@ -361,24 +537,18 @@ def rx_frame(st: RxState, cfg: RxConfig, now_us: int, can_id: int, data: bytes) 
                 mac = raw_field(ESTOP.signal("mac"), u)
                 if mac == 0:
                     return _result(st, REJ_NOAUTH)
-                fv, r = _fresh(st, counter, 4, cfg.window)
+                fv = [0]
+                r = _fresh(st, counter, 4, cfg.window, fv)
                 if r != ACCEPTED:
                     return _result(st, r)
-                if not _mac_ok(cfg, st, can_id, fv, bytes(data[1:2]), mac):
+                if not _mac_ok(cfg, st, can_id, fv[0], bytes(data[1:2]), mac):
                     return _result(st, REJ_MAC)
-                st.fv_last = fv
+                st.fv_last = fv[0]
             else:
-                d = counter_delta(counter, st.stop_counter)
-                if d == 0:
-                    return _result(st, REJ_REPEATED)
-                if d > cfg.max_delta:
-                    return _result(st, REJ_STALE)
-            st.estop = 0
-            st.fault &= ~(FAULT_ESTOP | FAULT_TIMEOUT)
-            st.wd_state = WD_WAITING
-            st.synced = 0
-            st.pend_valid = 0
-            _clear_slots(st)
+                r = _reset_sequence(st, cfg, counter)
+                if r != ACCEPTED:
+                    return _result(st, r)
+            _release(st)
         return _result(st, ACCEPTED)
     if msg is AUTH:
         return _on_auth(st, cfg, now_us, can_id, u, counter)
@@ -387,87 +557,81 @@ def rx_frame(st: RxState, cfg: RxConfig, now_us: int, can_id: int, data: bytes) 
             return _result(st, REJ_FRESH)
         if not _mac_ok(cfg, st, can_id, 0, b"", raw_field(SYNC.signal("mac"), u)):
             return _result(st, REJ_MAC)
-        st.session = 0  # the firmware draws the next nonce
-        st.fv_last = 0
-        st.pend_valid = 0
-        st.synced = 0
-        _clear_slots(st)
+        _end_session(st)
         return _result(st, ACCEPTED)
     if msg is THRUST:
-        if st.synced:
-            d = counter_delta(counter, st.last_counter)
-            if d == 0:
-                return _result(st, REJ_REPEATED)
-            if d > cfg.max_delta:
-                return _result(st, REJ_STALE)
+        r = _thrust_sequence(st, cfg, counter)
+        if r != ACCEPTED:
+            return _result(st, r)
         if cfg.auth:
             return _result(st, _auth_thrust(st, now_us, counter, bytes(data)))
-        if st.pend_valid:
-            st.dropped = _inc(st.dropped)
-            st.fault |= FAULT_DROPPED
-        st.pend_valid = 1
-        st.pend_counter = counter
-        st.pend_us = now_us
+        _hold_thrust(st, now_us, counter)
         st.pend_thrust = _values(THRUST, u)
-        st.last_counter = counter
-        st.synced = 1
         return _result(st, ACCEPTED)
     # SERVO
     if cfg.auth:
         return _result(st, _auth_servo(st, counter, bytes(data)))
-    if st.pend_valid and counter == st.pend_counter and ((now_us - st.pend_us) & U32) < cfg.timeout_us:
-        st.pend_valid = 0
-        _apply(st, now_us, st.pend_thrust, _values(SERVO, u))
-        return _result(st, ACCEPTED)
-    if not st.pend_valid and st.synced and counter == st.last_counter:
-        return _result(st, REJ_REPEATED)
-    return _result(st, REJ_PAIR)
+    r = _pair_servo(st, cfg, now_us, counter)
+    if r == ACCEPTED:
+        st.thrust = list(st.pend_thrust)
+        st.servo = _values(SERVO, u)
+        _applied(st, now_us)
+    return _result(st, r)
 
 
-def _apply(st: RxState, now_us: int, thrust: list[int], servo: list[int]) -> None:
-    st.thrust = list(thrust)
-    st.servo = list(servo)
-    st.wd_state = WD_ACTIVE
-    st.last_valid_us = now_us
-    st.applied = _inc(st.applied)
 
 
-def _auth_thrust(st: RxState, now_us: int, counter: int, data: bytes) -> int:
+def _same_cand(st: RxState, s: uint, k: uint, data: Frame) -> bool:
+    """Candidate k of slot s is the frame data."""
+    o: uint = s * SLOT_BYTES + k * DLC
+    for b in range(DLC):  # noqa: SIM110 (the C subset has no all())
+        if st.slot_data[o + b] != data[b]:
+            return False
+    return True
+
+
+def _store_cand(st: RxState, s: uint, k: uint, data: Frame) -> None:
+    """The frame data becomes candidate k of slot s."""
+    o: uint = s * SLOT_BYTES + k * DLC
+    for b in range(DLC):
+        st.slot_data[o + b] = data[b]
+
+
+def _auth_thrust(st: RxState, now_us: u32, counter: uint, data: Frame) -> Result:
     """A thrust frame (its sequence checked) joins the slot of its counter, or opens one."""
-    s = _find_slot(st, counter)
-    if s >= 0:
+    found: sint = _find_slot(st, counter)
+    s: uint = 0
+    n: uint = 0
+    if found >= 0:
+        s = found
         n = st.slot_nthr[s]
-        if any(_cand(st, s, k) == data for k in range(n)):
-            return REJ_REPEATED
+        for k in range(n):
+            if _same_cand(st, s, k, data):
+                return REJ_REPEATED
         if n == CANDIDATES:
             return REJ_PAIR  # no room: more thrust frames of one step than an honest host sends
     else:
-        s = next((i for i in range(SLOTS) if not st.slot_valid[i]), -1)
-        if s < 0:  # every slot busy: the one opened first goes
-            ages = [_age(now_us, st.slot_thr_us[i * CANDIDATES]) for i in range(SLOTS)]
-            s = ages.index(max(ages))
-            _free_slot(st, s, False)
-        st.slot_valid[s] = 1
-        st.slot_counter[s] = counter
-        n = 0
-    _set_cand(st, s, n, data)
+        s = _open_slot(st, now_us, counter)
+    _store_cand(st, s, n, data)
     st.slot_thr_us[s * CANDIDATES + n] = now_us
     st.slot_nthr[s] = n + 1
     return ACCEPTED
 
 
-def _auth_servo(st: RxState, counter: int, data: bytes) -> int:
+def _auth_servo(st: RxState, counter: uint, data: Frame) -> Result:
     """A servo frame joins the slot of its counter (opened by a thrust frame younger than the
     timeout: older slots are purged)."""
-    s = _find_slot(st, counter)
-    if s < 0:
+    found: sint = _find_slot(st, counter)
+    if found < 0:
         return REJ_REPEATED if st.synced and counter == st.last_counter else REJ_PAIR
-    n = st.slot_nsrv[s]
-    if any(_cand(st, s, CANDIDATES + k) == data for k in range(n)):
-        return REJ_REPEATED
+    s: uint = found
+    n: uint = st.slot_nsrv[s]
+    for k in range(n):
+        if _same_cand(st, s, CANDIDATES + k, data):
+            return REJ_REPEATED
     if n == CANDIDATES:
         return REJ_PAIR
-    _set_cand(st, s, CANDIDATES + n, data)
+    _store_cand(st, s, CANDIDATES + n, data)
     st.slot_nsrv[s] = n + 1
     return ACCEPTED
 
@@ -478,47 +642,37 @@ def _on_auth(st: RxState, cfg: RxConfig, now_us: int, can_id: int, u: int, count
     s = _find_slot(st, counter)
     if s < 0 or st.slot_nsrv[s] == 0:
         return _result(st, REJ_PAIR)
-    fv, r = _fresh(st, counter | raw_field(AUTH.signal("fresh_hi"), u) << 4, 8, cfg.window)
+    ref = [0]
+    r = _fresh(st, counter | raw_field(AUTH.signal("fresh_hi"), u) << 4, 8, cfg.window, ref)
+    fv = ref[0]
     if r != ACCEPTED:
         return _result(st, r)
     st.slot_tried[s] = 1
-    if _age(now_us, st.mac_epoch_us) >= CONTROL_PERIOD_US:
-        st.mac_epoch_us = now_us
-        st.mac_budget = MAC_PER_PERIOD
+    _mac_epoch(st, now_us)
     mac = raw_field(AUTH.signal("mac"), u)
     for i in range(st.slot_nthr[s]):
         if _age(now_us, st.slot_thr_us[s * CANDIDATES + i]) >= cfg.timeout_us:
             continue
         for j in range(st.slot_nsrv[s]):
-            if st.slot_macs[s] >= MAC_PER_SLOT or st.mac_budget == 0:
+            if not _spend_mac(st, s):
                 return _result(st, REJ_MAC)  # the step's CMAC budget is spent
-            st.slot_macs[s] += 1
-            st.mac_budget -= 1
             t, v = _cand(st, s, i), _cand(st, s, CANDIDATES + j)
             if _mac_ok(cfg, st, can_id, fv, t + v, mac):
-                _free_slot(st, s, True)
-                st.fv_last = fv
-                st.last_counter = counter
-                st.synced = 1
-                _apply(
-                    st,
-                    now_us,
-                    _values(THRUST, int.from_bytes(t, "little")),
-                    _values(SERVO, int.from_bytes(v, "little")),
-                )
-                _purge(st, cfg, now_us)
+                st.thrust = _values(THRUST, int.from_bytes(t, "little"))
+                st.servo = _values(SERVO, int.from_bytes(v, "little"))
+                _auth_applied(st, cfg, now_us, s, fv, counter)
                 return _result(st, ACCEPTED)
     return _result(st, REJ_MAC)
 
 
-def rx_poll(st: RxState, cfg: RxConfig, now_us: int) -> int:
-    """Run the watchdog at time ``now_us``; returns 1 if the output is live (thrust may be nonzero)."""
+def rx_poll(st: RxState, cfg: RxConfig, now_us: u32) -> sint:
+    """Run the watchdog at time now_us; returns 1 if the output is live (thrust may be nonzero)."""
     check_timeout(st, cfg, now_us & U32)
     return output_live(st)
 
 
-def output_live(st: RxState) -> int:
-    return int(st.wd_state == WD_ACTIVE and not st.estop)
+def output_live(st: RxState) -> sint:
+    return 1 if st.wd_state == WD_ACTIVE and not st.estop else 0
 
 
 def rx_output(st: RxState) -> tuple[list[int], list[int]]:
@@ -535,10 +689,6 @@ def rx_output_physical(st: RxState) -> tuple[list[float], list[float]]:
         [sig.physical(r) for sig, r in zip(THRUST.values, t, strict=True)],
         [sig.physical(r) for sig, r in zip(SERVO.values, s, strict=True)],
     )
-
-
-def _sat8(x: int) -> int:
-    return min(x, 255)
 
 
 def rx_status(st: RxState, cfg: RxConfig) -> bytes:
