@@ -13,6 +13,11 @@ from functools import cache
 
 from busr.numeric import Backend, Value, make_backend
 
+ADRC_STATE_LIMIT = 1.0e6
+"""|x| bound of the float ADRC states: far beyond any reachable value (docs/numerics.md's range
+analysis finds at most 1,316 in any op of any shipped scenario), the state invariant that
+docs/proof.md proves."""
+
 # pi/2 to 50 digits: the Cody-Waite low part must not inherit float64's error in pi
 HALF_PI_50 = Fraction("1.5707963267948966192313216916397514420985846996876")
 
@@ -46,6 +51,8 @@ class Constants:
     half_pi_hi: Value  # Cody-Waite split of pi/2: k * half_pi_hi is exact for |k| < 2**10
     half_pi_lo: Value
     tan_pi_8: Value  # atan argument reduction threshold
+    ratio_split: Value  # floats: 2**-64 (f32), 2**-512 (f64): where trig._unit_ratio splits its divisor
+    adrc_state_limit: Value  # |x| bound of the ADRC states (adrc._bounded; docs/proof.md)
     sin_coeffs: tuple[Value, ...]  # -1/3!, 1/5!, ... (Taylor, on |r| <= pi/4)
     cos_coeffs: tuple[Value, ...]  # -1/2!, 1/4!, ...
     atan_coeffs: tuple[Value, ...]  # -1/3, 1/5, ... (Taylor, on |t| <= tan(pi/8))
@@ -88,6 +95,8 @@ def _build(b: Backend) -> Constants:
         half_pi_hi=hi_c,
         half_pi_lo=c(lo),
         tan_pi_8=c(tan_pi_8),
+        ratio_split=c(0.0 if b.kind == "fixed" else 2.0 ** {32: -64, 64: -512}[b.bits_width]),
+        adrc_state_limit=c(ADRC_STATE_LIMIT),
         sin_coeffs=tuple(c((-1) ** (n + 1) / math.factorial(3 + 2 * n)) for n in range(n_sin)),
         cos_coeffs=tuple(c((-1) ** (n + 1) / math.factorial(2 + 2 * n)) for n in range(n_cos)),
         atan_coeffs=tuple(c((-1) ** (n + 1) / (3 + 2 * n)) for n in range(n_atan)),

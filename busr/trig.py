@@ -43,6 +43,40 @@ def sincos(b: Backend, x: Value) -> tuple[Value, Value]:
     return sin_x, cos_x
 
 
+def _unit_ratio(b: Backend, _num: Value, _den: Value) -> Value:
+    """num / den for 0 <= num <= den, den > 0, or NaN: at most 1.  Floats: written so that a
+    non-relational analysis (Frama-C EVA, docs/proof.md) bounds it too, without changing a bit:
+    the quotient is taken on either side of ``ratio_split`` (so each side's divisor is bounded
+    away from 0), below it with the numerator first bounded by the divisor (``min(den, num)`` is
+    num, NaN included), and bounded by 1 (``min(1, q)`` is q, NaN included).  (Underscores: the
+    C names the values after the caller's variables.)"""
+    if b.kind == "fixed":
+        return b.div(_num, _den)
+    k = constants(b)
+    return b.cond(
+        b.ge(_den, k.ratio_split),
+        lambda: b.min(k.one, b.div(_num, _den)),
+        lambda: b.min(k.one, b.div(b.min(_den, _num), _den)),
+    )
+
+
+def _octant_ratio(b: Backend, ax: Value, ay: Value, swap: bool) -> Value:
+    """(swap ? ax : ay) / (swap ? ay : ax), in [0, 1] off the origin.  Floats: each quotient a
+    ``_unit_ratio`` with its divisor's sign visible; not swapped with ax not > 0 is ax NaN, or
+    ax = 0 with ay NaN (the origin is handled before), where min(ax, ay) + ax is the same NaN as
+    the quotient (and, to an analysis that does not know the origin is excluded, 0)."""
+    if b.kind == "fixed":
+        return b.div(b.select(swap, ax, ay), b.select(swap, ay, ax))
+    k = constants(b)
+    return b.cond(
+        swap,
+        lambda: _unit_ratio(b, ax, ay),
+        lambda: b.cond(
+            b.gt(ax, k.zero), lambda: _unit_ratio(b, ay, ax), lambda: b.add(b.min(ax, ay), ax)
+        ),
+    )
+
+
 @block
 def atan2(b: Backend, y: Value, x: Value) -> Value:
     """atan2: octant reduction to t in [0, 1], t -> (t - 1)/(t + 1) above tan(pi/8), Taylor series.
@@ -58,7 +92,7 @@ def atan2(b: Backend, y: Value, x: Value) -> Value:
 def _atan2_off_origin(b: Backend, y: Value, x: Value, ax: Value, ay: Value) -> Value:
     k = constants(b)
     swap = b.gt(ay, ax)
-    t = b.div(b.select(swap, ax, ay), b.select(swap, ay, ax))
+    t = _octant_ratio(b, ax, ay, swap)
     t, offset = b.cond(
         b.gt(t, k.tan_pi_8),
         lambda: (b.div(b.sub(t, k.one), b.add(t, k.one)), k.quarter_pi),
@@ -80,7 +114,7 @@ def hypot(b: Backend, x: Value, y: Value) -> Value:
     m = b.max(ax, ay)
 
     def scaled() -> Value:
-        q = b.div(b.min(ax, ay), m)
+        q = _unit_ratio(b, b.min(ax, ay), m)
         return b.mul(m, b.sqrt(b.add(k.one, b.mul(q, q))))
 
     return b.cond(b.eq(m, k.zero), lambda: k.zero, scaled)
