@@ -71,9 +71,7 @@ def _octant_ratio(b: Backend, ax: Value, ay: Value, swap: bool) -> Value:
     return b.cond(
         swap,
         lambda: _unit_ratio(b, ax, ay),
-        lambda: b.cond(
-            b.gt(ax, k.zero), lambda: _unit_ratio(b, ay, ax), lambda: b.add(b.min(ax, ay), ax)
-        ),
+        lambda: b.cond(b.gt(ax, k.zero), lambda: _unit_ratio(b, ay, ax), lambda: b.add(b.min(ax, ay), ax)),
     )
 
 

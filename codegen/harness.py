@@ -18,12 +18,14 @@ import itertools
 from dataclasses import dataclass
 
 from busr import controller as ctl
+from busr.constants import ADRC_STATE_LIMIT
 from busr.numeric import Backend
 from busr.structs import REAL, Field, describe, resolved_dims
 from codegen.literals import c_literal
 
-STATE_BOUND = {"f32": 1.0e6, "f64": 1.0e6}
-"""|x| bound of every real state field in the float invariant (see docs/proof.md)."""
+STATE_BOUND = {"f32": ADRC_STATE_LIMIT, "f64": ADRC_STATE_LIMIT}
+"""|x| bound of every real state field in the float invariant (see docs/proof.md): the bound at
+which the reference saturates the ADRC states."""
 
 INPUT_CHECK: dict[str, str] = {
     "pos": "pos_limit",

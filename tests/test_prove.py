@@ -204,41 +204,17 @@ def test_protocol_every_frame_proven(frama_c: str, tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("target", "numeric"), [("stm32f407", "f32"), ("jetson", "f64"), ("jetson-aarch64", "f32")]
 )
-def test_float_build_residue_is_the_documented_one(
-    frama_c: str, tmp_path: Path, target: str, numeric: str
-) -> None:
-    """Each shipped float build, robot 1: what docs/proof.md lists as left, nothing more and
-    nothing less (the min / max ratio of hypot and atan2; the TD and LESO states' box); the
-    refused-input classes prove completely.  When the plan of docs/proof.md lands, this test
-    changes with it."""
+def test_float_build_proven(frama_c: str, tmp_path: Path, target: str, numeric: str) -> None:
+    """Each shipped float build, robot 1: 0 alarms, every output finite and the state invariant
+    (every real field finite, |x| <= 10^6) proven for accepted inputs (the hypot and atan2
+    ratios bounded by 1, the TD and LESO states saturated at the bound) and for refused ones."""
     out = tmp_path / "p"
     done = prove(out, target=target, numeric=numeric)
-    assert done.returncode == 1
+    assert done.returncode == 0, done.stdout + done.stderr
     data = json.loads((tmp_path / "p.json").read_text())
-    alarms = data["robots"][0]["alarm_list"]
-    code = sorted((a["file"], a["line"], a["via"]) for a in alarms if not a["file"].startswith("harness"))
-    trig = "busr_trig.c:{}".format
-    assert code == sorted(
-        [
-            ("busr_numeric.h", _line(out, "busr_numeric.h", "busr_real busr_div(busr_real a,"), trig(
-                _line(out, "busr_trig.c", "const busr_real q = busr_div(busr_min(ax, ay), m);"))),
-            ("busr_numeric.h", _line(out, "busr_numeric.h", "busr_real busr_mul(busr_real a,"), trig(
-                _line(out, "busr_trig.c", "m_2 = busr_mul(m, busr_sqrt("))),
-            ("busr_numeric.h", _line(out, "busr_numeric.h", "busr_real busr_add(busr_real a,"), trig(
-                _line(out, "busr_trig.c", "const busr_real a = busr_add(offset, busr_add(t_2,"))),
-        ]
-    )  # fmt: skip
-    harness = (out / "harness_robot1.c").read_text().splitlines()
-    unproven = {
-        harness[a["line"] - 1].split("(s->")[1].split("[")[0]
-        for a in alarms
-        if a["file"].startswith("harness")
-    }
-    assert sorted(unproven) == ["leso_z1", "leso_z2", "td_x1"]
-    refused = (out / "eva_robot1_refused.log").read_text()
-    assert "0 alarms generated" in refused and " 0 unknown" in refused
-
-
-def _line(out: Path, file: str, text: str) -> int:
-    lines = (out / file).read_text().splitlines()
-    return next(i for i, t in enumerate(lines, 1) if text in t)
+    assert data["alarms"] == 0 and data["invariant"] is True
+    assert data["robots"][0]["alarm_list"] == []
+    assert all(n == 0 for n in data["files"].values())
+    for log in ("eva_robot1_accepted.log", "eva_robot1_refused.log"):
+        text = (out / log).read_text()
+        assert "0 alarms generated" in text and " 0 unknown" in text and " 0 invalid" in text, log
