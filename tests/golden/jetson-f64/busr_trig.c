@@ -74,7 +74,13 @@ busr_real busr_hypot(busr_real x, busr_real y)
     if (busr_eq(m, BUSR_K_ZERO)) {
         m_2 = BUSR_K_ZERO;
     } else {
-        const busr_real q = busr_div(busr_min(ax, ay), m);
+        const busr_real t1 = busr_min(ax, ay);
+        busr_real q;
+        if (busr_ge(m, BUSR_K_RATIO_SPLIT)) {
+            q = busr_min(BUSR_K_ONE, busr_div(t1, m));
+        } else {
+            q = busr_min(BUSR_K_ONE, busr_div(busr_min(m, t1), m));
+        }
         m_2 = busr_mul(m, busr_sqrt(busr_add(BUSR_K_ONE, busr_mul(q, q))));
     }
     return m_2;
@@ -91,7 +97,24 @@ busr_real busr_atan2(busr_real y, busr_real x)
         m = BUSR_K_ZERO;
     } else {
         const int swap = busr_gt(ay, ax);
-        const busr_real t = busr_div(swap ? ax : ay, swap ? ay : ax);
+        busr_real t;
+        if (swap) {
+            if (busr_ge(ay, BUSR_K_RATIO_SPLIT)) {
+                t = busr_min(BUSR_K_ONE, busr_div(ax, ay));
+            } else {
+                t = busr_min(BUSR_K_ONE, busr_div(busr_min(ay, ax), ay));
+            }
+        } else {
+            if (busr_gt(ax, BUSR_K_ZERO)) {
+                if (busr_ge(ax, BUSR_K_RATIO_SPLIT)) {
+                    t = busr_min(BUSR_K_ONE, busr_div(ay, ax));
+                } else {
+                    t = busr_min(BUSR_K_ONE, busr_div(busr_min(ax, ay), ax));
+                }
+            } else {
+                t = busr_add(busr_min(ax, ay), ax);
+            }
+        }
         busr_real t_2;
         busr_real offset;
         if (busr_gt(t, BUSR_K_TAN_PI_8)) {
