@@ -15,8 +15,8 @@ def _bounded(b: Backend, _x: Value) -> Value:
     the value after the caller's variable.)"""
     if b.kind == "fixed":
         return _x
-    limit = constants(b).adrc_state_limit
-    return b.min(limit, b.max(b.neg(limit), _x))
+    k = constants(b)
+    return b.min(k.adrc_state_limit, b.max(k.adrc_state_low, _x))
 
 
 @block

@@ -53,6 +53,7 @@ class Constants:
     tan_pi_8: Value  # atan argument reduction threshold
     ratio_split: Value  # floats: 2**-64 (f32), 2**-512 (f64): where trig._unit_ratio splits its divisor
     adrc_state_limit: Value  # |x| bound of the ADRC states (adrc._bounded; docs/proof.md)
+    adrc_state_low: Value  # -adrc_state_limit (a constant: no op result of that size)
     sin_coeffs: tuple[Value, ...]  # -1/3!, 1/5!, ... (Taylor, on |r| <= pi/4)
     cos_coeffs: tuple[Value, ...]  # -1/2!, 1/4!, ...
     atan_coeffs: tuple[Value, ...]  # -1/3, 1/5, ... (Taylor, on |t| <= tan(pi/8))
@@ -97,6 +98,7 @@ def _build(b: Backend) -> Constants:
         tan_pi_8=c(tan_pi_8),
         ratio_split=c(0.0 if b.kind == "fixed" else 2.0 ** {32: -64, 64: -512}[b.bits_width]),
         adrc_state_limit=c(ADRC_STATE_LIMIT),
+        adrc_state_low=c(-ADRC_STATE_LIMIT),
         sin_coeffs=tuple(c((-1) ** (n + 1) / math.factorial(3 + 2 * n)) for n in range(n_sin)),
         cos_coeffs=tuple(c((-1) ** (n + 1) / math.factorial(2 + 2 * n)) for n in range(n_cos)),
         atan_coeffs=tuple(c((-1) ** (n + 1) / (3 + 2 * n)) for n in range(n_atan)),

@@ -33,6 +33,7 @@
 #define BUSR_K_TAN_PI_8 INT32_C(217167)  /* tan_pi_8 = 0.4142131805419922 */
 #define BUSR_K_RATIO_SPLIT INT32_C(0)  /* ratio_split = 0.0 */
 #define BUSR_K_ADRC_STATE_LIMIT INT32_MAX  /* adrc_state_limit = 4095.9999980926514 */
+#define BUSR_K_ADRC_STATE_LOW INT32_MIN  /* adrc_state_low = -4096.0 */
 #define BUSR_K_SIN_COEFFS_0 (-INT32_C(87381))  /* sin_coeffs[0] = -0.16666603088378906 */
 #define BUSR_K_SIN_COEFFS_1 INT32_C(4369)  /* sin_coeffs[1] = 0.008333206176757812 */
 #define BUSR_K_SIN_COEFFS_2 (-INT32_C(104))  /* sin_coeffs[2] = -0.0001983642578125 */

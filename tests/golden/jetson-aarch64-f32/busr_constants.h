@@ -33,6 +33,7 @@
 #define BUSR_K_TAN_PI_8 0x1.a8279ap-2f  /* tan_pi_8 = 0.4142135679721832 */
 #define BUSR_K_RATIO_SPLIT 0x1p-64f  /* ratio_split = 5.421010862427522e-20 */
 #define BUSR_K_ADRC_STATE_LIMIT 0x1.e848p+19f  /* adrc_state_limit = 1000000.0 */
+#define BUSR_K_ADRC_STATE_LOW (-0x1.e848p+19f)  /* adrc_state_low = -1000000.0 */
 #define BUSR_K_SIN_COEFFS_0 (-0x1.555556p-3f)  /* sin_coeffs[0] = -0.1666666716337204 */
 #define BUSR_K_SIN_COEFFS_1 0x1.111112p-7f  /* sin_coeffs[1] = 0.008333333767950535 */
 #define BUSR_K_SIN_COEFFS_2 (-0x1.a01a02p-13f)  /* sin_coeffs[2] = -0.00019841270113829523 */

@@ -33,6 +33,7 @@
 #define BUSR_K_TAN_PI_8 0x1.a827999fcef32p-2  /* tan_pi_8 = 0.41421356237309503 */
 #define BUSR_K_RATIO_SPLIT 0x1p-512  /* ratio_split = 7.458340731200207e-155 */
 #define BUSR_K_ADRC_STATE_LIMIT 0x1.e848p+19  /* adrc_state_limit = 1000000.0 */
+#define BUSR_K_ADRC_STATE_LOW (-0x1.e848p+19)  /* adrc_state_low = -1000000.0 */
 #define BUSR_K_SIN_COEFFS_0 (-0x1.5555555555555p-3)  /* sin_coeffs[0] = -0.16666666666666666 */
 #define BUSR_K_SIN_COEFFS_1 0x1.1111111111111p-7  /* sin_coeffs[1] = 0.008333333333333333 */
 #define BUSR_K_SIN_COEFFS_2 (-0x1.a01a01a01a01ap-13)  /* sin_coeffs[2] = -0.0001984126984126984 */

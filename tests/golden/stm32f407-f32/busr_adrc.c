@@ -42,7 +42,7 @@ void busr_tracking_differentiator(busr_real h, busr_real speed, busr_real x1, bu
         busr_real *x1_next, busr_real *f_out)
 {
     const busr_real f = busr_neg(busr_mul(busr_sub(x1, target), speed));
-    *x1_next = busr_min(BUSR_K_ADRC_STATE_LIMIT, busr_max(busr_neg(BUSR_K_ADRC_STATE_LIMIT),
+    *x1_next = busr_min(BUSR_K_ADRC_STATE_LIMIT, busr_max(BUSR_K_ADRC_STATE_LOW,
             busr_add(x1, busr_mul(h, f))));
     *f_out = f;
 }
@@ -64,8 +64,8 @@ void busr_leso(busr_real h, busr_real l1, busr_real l2, busr_real b0, busr_real 
         busr_real tau, busr_real *z1_next, busr_real *z2_next)
 {
     const busr_real e = busr_sub(y, z1);
-    *z1_next = busr_min(BUSR_K_ADRC_STATE_LIMIT, busr_max(busr_neg(BUSR_K_ADRC_STATE_LIMIT),
+    *z1_next = busr_min(BUSR_K_ADRC_STATE_LIMIT, busr_max(BUSR_K_ADRC_STATE_LOW,
             busr_add(z1, busr_mul(h, busr_add(busr_add(z2, busr_mul(l1, e)), busr_mul(b0, tau))))));
-    *z2_next = busr_min(BUSR_K_ADRC_STATE_LIMIT, busr_max(busr_neg(BUSR_K_ADRC_STATE_LIMIT),
+    *z2_next = busr_min(BUSR_K_ADRC_STATE_LIMIT, busr_max(BUSR_K_ADRC_STATE_LOW,
             busr_add(z2, busr_mul(h, busr_mul(l2, e)))));
 }
