@@ -63,8 +63,8 @@ def _unit_ratio(b: Backend, _num: Value, _den: Value) -> Value:
 def _octant_ratio(b: Backend, ax: Value, ay: Value, swap: bool) -> Value:
     """(swap ? ax : ay) / (swap ? ay : ax), in [0, 1] off the origin.  Floats: each quotient a
     ``_unit_ratio`` with its divisor's sign visible; not swapped with ax not > 0 is ax NaN, or
-    ax = 0 with ay NaN (the origin is handled before), where min(ax, ay) + ax is the same NaN as
-    the quotient (and, to an analysis that does not know the origin is excluded, 0)."""
+    ax = 0 with ay NaN (the origin is handled before), where min(ax, ay) + ax is a NaN as the
+    quotient is (and, to an analysis that does not know the origin is excluded, 0)."""
     if b.kind == "fixed":
         return b.div(b.select(swap, ax, ay), b.select(swap, ay, ax))
     k = constants(b)
