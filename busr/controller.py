@@ -147,6 +147,13 @@ def inputs_valid(b: Backend, p: RobotParams, inp: RobotInputs) -> bool:
     return ok
 
 
+def _distinct(values: list[Value]) -> list[Value]:
+    """``values`` without repeats of one object (the state's servo angles are the outputs'), so
+    the finiteness check reads each field once; the check's truth value is the same."""
+    seen: set[int] = set()
+    return [v for v in values if not (id(v) in seen or seen.add(id(v)))]  # type: ignore[func-returns-value]
+
+
 def _all_finite(b: Backend, values: list[Value]) -> bool:
     """Every value finite, branch-free in two ops per value: x - x is 0 for every finite x and
     NaN for an infinity or a NaN, so the sum of the differences is 0 exactly when all are finite
@@ -249,9 +256,10 @@ def _checked_step(
     error = [b.sub(inp.pos[a], ref[a]) for a in range(3)]
     used = consensus.fresh_count(b, p.max_age, n, inp.neighbour_age, inp.neighbour_valid)
     out = RobotOutputs(vd, tau, al.thrust, al.servo, al.achieved, error, al.saturation, used, 0)
-    nxt = RobotState(td_x1, z1, z2, integral, al.servo, b.select(b.ieq(al.saturation, 0), 0, 1))
+    saturated = b.select(b.ieq(al.saturation, 0), 0, 1)
+    nxt = RobotState(td_x1, z1, z2, integral, al.servo, saturated)
     return b.cond(
-        _all_finite(b, output_values(out) + state_values(nxt)),
+        _all_finite(b, _distinct(output_values(out) + state_values(nxt))),
         lambda: (out, nxt),
         lambda: (safe_outputs(b, FAULT_NUMERIC), s),
     )

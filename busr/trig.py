@@ -52,7 +52,8 @@ def atan2(b: Backend, y: Value, x: Value) -> Value:
     ax = b.abs(x)
     ay = b.abs(y)
     at_origin = b.land(b.eq(ax, k.zero), b.eq(ay, k.zero))
-    return b.cond(at_origin, lambda: k.zero, lambda: _atan2_off_origin(b, y, x, ax, ay))
+    angle = b.cond(at_origin, lambda: k.zero, lambda: _atan2_off_origin(b, y, x, ax, ay))
+    return angle
 
 
 def _atan2_off_origin(b: Backend, y: Value, x: Value, ax: Value, ay: Value) -> Value:
@@ -77,10 +78,11 @@ def hypot(b: Backend, x: Value, y: Value) -> Value:
     k = constants(b)
     ax = b.abs(x)
     ay = b.abs(y)
-    m = b.max(ax, ay)
+    larger = b.max(ax, ay)
 
     def scaled() -> Value:
-        q = b.div(b.min(ax, ay), m)
-        return b.mul(m, b.sqrt(b.add(k.one, b.mul(q, q))))
+        q = b.div(b.min(ax, ay), larger)
+        return b.mul(larger, b.sqrt(b.add(k.one, b.mul(q, q))))
 
-    return b.cond(b.eq(m, k.zero), lambda: k.zero, scaled)
+    length = b.cond(b.eq(larger, k.zero), lambda: k.zero, scaled)
+    return length

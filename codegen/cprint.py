@@ -139,11 +139,21 @@ def signature(fn: Function, max_neighbours: int | None = None) -> str:
 
 
 def comment(text: str, indent: str = "") -> str:
+    """A C comment holding all of ``text``: its paragraphs re-wrapped, a paragraph with an indented
+    line (an equation laid out by hand) kept line for line."""
     text = text.replace("*/", "* /")
-    lines = textwrap.wrap(" ".join(text.split()), 100 - len(indent))
+    lines: list[str] = []
+    for para in (p for p in text.strip().split("\n\n") if p.strip()):
+        rows = para.strip("\n").split("\n")
+        if lines:
+            lines.append("")
+        if any(r[:1].isspace() for r in rows[1:]):
+            lines += [r.rstrip() for r in rows]
+        else:
+            lines += textwrap.wrap(" ".join(para.split()), 100 - len(indent))
     if len(lines) == 1:
         return f"{indent}/* {lines[0]} */"
-    return "\n".join([f"{indent}/*", *(f"{indent} * {ln}" for ln in lines), f"{indent} */"])
+    return "\n".join([f"{indent}/*", *(f"{indent} * {ln}".rstrip() for ln in lines), f"{indent} */"])
 
 
 def prototype(fn: Function) -> str:
@@ -158,6 +168,8 @@ class _FunctionPrinter:
         self.inline: set[int] = set()
         self.names: dict[int, str] = {}
         self.used_names: set[str] = set()
+        self.loop_names: set[str] = set()  # loop indices: a later loop may take the same name
+        self.open_loops: set[str] = set()
         self._temp = 0
 
     # --- analysis ---------------------------------------------------------------------
@@ -304,10 +316,11 @@ class _FunctionPrinter:
     @staticmethod
     def _same_name_use(node: Op, user: Any) -> bool:
         """A named value that is only handed to an output or rebinding of the same name."""
+        base = _base_name(node)
         if user[0] == "node":
-            return user[1].name == node.name
+            return _base_name(user[1]) == base
         stmt = user[1].stmts[user[2]]
-        return isinstance(stmt, Assign) and not stmt.target.path and stmt.target.var.root().name == node.name
+        return isinstance(stmt, Assign) and not stmt.target.path and _base_name(stmt.target.var.root()) == base
 
     def _hazard(self, node: Op, blk: Block, start: int, end: int) -> bool:
         reads = {id(a.var.root()) for a in node.args if isinstance(a, Ref)}
@@ -321,9 +334,9 @@ class _FunctionPrinter:
         base = base if base.isidentifier() else "t"
         if base in C_KEYWORDS or base.startswith("busr_"):
             base = f"{base}_"
-        name, k = base, 2
-        while name in self.used_names:
-            name, k = f"{base}_{k}", k + 1
+        name, k = base, 1
+        while name in self.used_names:  # a name re-bound: name_next, name_next_2, ...
+            name, k = (f"{base}_next" if k == 1 else f"{base}_next_{k}"), k + 1
         self.used_names.add(name)
         return name
 
@@ -484,10 +497,16 @@ class _FunctionPrinter:
                         out += other
                 out.append(f"{pad}}}")
             elif isinstance(s, For):
-                self._name_var(s.index)
+                if not s.index.cname:  # sequential loops share their index name (scoped to the loop)
+                    free = s.index.name not in self.used_names or s.index.name in self.loop_names
+                    s.index.cname = s.index.name if free and s.index.name not in self.open_loops else ""
+                    self._name_var(s.index)
+                    self.loop_names.add(s.index.cname)
+                self.open_loops.add(s.index.cname)
                 j = s.index.cname
                 out.append(f"{pad}for (int32_t {j} = 0; {j} < {self.expr(s.count, top=True)}; ++{j}) {{")
                 out += self.block(s.body, depth + 1)
+                self.open_loops.discard(s.index.cname)
                 out.append(f"{pad}}}")
         return out
 
@@ -522,6 +541,11 @@ class _FunctionPrinter:
         body += self.block(self.fn.body, 1)
         head = _wrap(signature(self.fn), "")
         return f"{comment(self.fn.comment)}\n{head}\n{{\n" + "\n".join(body) + "\n}\n"
+
+
+def _base_name(x: Any) -> str | None:
+    """The Python name a node or variable was bound to, before its per-line number."""
+    return getattr(x, "base_name", None) or x.name
 
 
 def _writes(s: Any) -> set[int]:

@@ -204,6 +204,7 @@ class Tracer(Sink):
         self.rec = Recorder(Symbolic(self, backend), self)
         self._constants = _symbolic_constants(constants(backend))
         self._names_seen: dict[int, str] = {}
+        self._sites: dict[tuple[Any, ...], list[Any]] = {}
 
     # --- roots ----------------------------------------------------------------------
     def trace(self, fn: Callable[..., Any], specs: list[tuple[str, Any]]) -> Function:
@@ -235,7 +236,8 @@ class Tracer(Sink):
         shape = _shape(r1)
         if _shape(r2) != shape:
             raise CodegenError(f"the two sides of a cond return different shapes: {shape} and {_shape(r2)}")
-        merged, targets = self._merge_vars(r1, outer)
+        named = [f.__name__ for f in (then, other) if not f.__name__.startswith("<")]
+        merged, targets = self._merge_vars(r1, outer, fallback=named[0] if named else "result")
         for blk, r in ((then_block, r1), (else_block, r2)):
             self._assign_groups(blk, targets, r)
         outer.stmts.append(If(pred, then_block, else_block))
@@ -249,7 +251,7 @@ class Tracer(Sink):
         _check_int(n, "loop count")
         outer = self.block
         index = Var(_param_names(body)[0], "loop", INT)
-        carried, targets = self._merge_vars(init, outer, kind="carry")
+        carried, targets = self._merge_vars(init, outer, kind="carry", fallback=_param_names(body)[-1])
         self._assign_groups(outer, targets, init, initial=True)
         blk = Block(parent=outer)
         self.block = blk
@@ -436,8 +438,9 @@ class Tracer(Sink):
             return self.rec.inner._op("call", f.returns, f, *actual)  # type: ignore[attr-defined]
         outs = []
         results = []
-        for o in f.outs:
-            v = Var(o.name, "local", o.t, o.dims, struct=o.struct)
+        for o in f.outs:  # an unnamed result is named after the block: force_of_out
+            name = o.name if not o.name.startswith("out") else f"{f.py_name.lstrip('_')}_{o.name}"
+            v = Var(name, "local", o.t, o.dims, struct=o.struct)
             self.block.stmts.append(Declare(v))
             outs.append(v)
             results.append(self._view(v))
@@ -469,20 +472,24 @@ class Tracer(Sink):
         src = _array_source(a)
         if src is None:
             dims, t = _array_shape(a)
-            var = Var(name, "local", t, dims)
+            var = Var(_elements_name(a) or name, "local", t, dims)
             self.block.stmts.append(Declare(var))
             self._assign_group(self.block, var, a)
             src = (var, ())
         return ("addr", *src)
 
     # --- merges -----------------------------------------------------------------------
-    def _merge_vars(self, r: Any, where: Block, kind: str = "local") -> tuple[Any, list[Var]]:
+    def _merge_vars(
+        self, r: Any, where: Block, kind: str = "local", fallback: str = "result"
+    ) -> tuple[Any, list[Var]]:
+        """Variables the results of a cond (or a loop's carry) meet in, named after the value,
+        else after ``fallback`` (the branch function's or the carry parameter's name)."""
         targets: list[Var] = []
 
         def build(g: Any) -> Any:
             if isinstance(g, tuple) and not is_cstruct(g):
                 return tuple(build(x) for x in g)
-            var = self._new_var(self._group_name(g) or "m", kind, g)
+            var = self._new_var(self._group_name(g) or fallback, kind, g)
             where.stmts.append(Declare(var))
             targets.append(var)
             return self._view(var)
@@ -561,11 +568,16 @@ class Tracer(Sink):
     def _naming(self) -> Iterator[None]:
         previous = sys.gettrace()
 
+        last_line: dict[int, int] = {}
+
         def local(frame: Any, event: str, arg: Any) -> Any:
             if event in ("line", "return"):
+                # the bindings new at this event were made by the line executed before it
+                site = (frame.f_code, last_line.get(id(frame), frame.f_lineno))
                 for name, value in frame.f_locals.items():
                     if not name.startswith("_") and name not in ("b", "k", "self"):
-                        self._name(value, name)
+                        self._name(value, name, site)
+                last_line[id(frame)] = frame.f_lineno
             return local
 
         def global_(frame: Any, event: str, arg: Any) -> Any:
@@ -582,15 +594,20 @@ class Tracer(Sink):
         finally:
             sys.settrace(previous)
 
-    def _name(self, value: Any, name: str) -> None:
+    def _name(self, value: Any, name: str, site: tuple[Any, ...] = ()) -> None:
+        """Name ``value`` after the Python local ``name``.  One naming rule: the k-th value one
+        reference line binds to a name within a block (a loop's k-th pass: thruster k, axis k) is
+        ``name_k``; element k of a list is ``name_k`` (1-based, as the paper's F_1..F_4); a name
+        re-bound by another line takes ``name_next`` in the printer."""
         if isinstance(value, Op):
             if value.name is None:
                 value.name = name
+                self._count_site(value, name, site)
             return
         if isinstance(value, list) and value and all(isinstance(x, Op) for x in value):
             for i, x in enumerate(value):
                 if x.name is None:
-                    x.name = f"{name}_{i}"
+                    x.name = f"{name}_{i + 1}"
             return
         var = self._whole_var(value) if not isinstance(value, Expr | int | float) else None
         if isinstance(value, Ref) and value.path == ():
@@ -598,6 +615,40 @@ class Tracer(Sink):
         if var is not None and var.kind in ("local", "carry") and not getattr(var, "named", False):
             var.name = name
             var.named = True  # type: ignore[attr-defined]
+            self._count_site(var, name, site)
+
+    def _count_site(self, obj: Any, name: str, site: tuple[Any, ...]) -> None:
+        """Number the values one line binds to ``name`` in the block being traced (1, 2, ...)."""
+        obj.base_name = name
+        if not site or not self.frames or _accumulates(obj, name):
+            return  # an accumulator (name = f(name, ...)) is a re-assignment: name_next
+        seen = self._sites.setdefault((id(self.frames[-1].fn), *site, name), [])
+        seen.append(obj)
+        if len(seen) > 1:
+            for k, x in enumerate(seen, 1):
+                x.name = f"{name}_{k}"
+
+
+def _elements_name(a: Any) -> str | None:
+    """``name`` when the list ``a`` holds exactly name_1, name_2, ... (a reference list)."""
+    names = [getattr(x, "name", None) for x in a]
+    if not names or names[0] is None or not names[0].endswith("_1"):
+        return None
+    base = names[0][:-2]
+    return base if names == [f"{base}_{i}" for i in range(1, len(a) + 1)] else None
+
+
+def _accumulates(obj: Any, name: str) -> bool:
+    """``obj`` is an op reading a value bound to the same Python name (``ok = land(ok, ...)``)."""
+
+    def bound_to(x: Any) -> bool:
+        if isinstance(x, Op):
+            return getattr(x, "base_name", x.name) == name or (x.name is None and any(map(bound_to, x.args)))
+        if isinstance(x, Ref):
+            return getattr(x.var, "base_name", None) == name
+        return False
+
+    return isinstance(obj, Op) and any(bound_to(a) for a in obj.args)
 
 
 def _local_names(blk: Block) -> set[str]:
@@ -634,8 +685,8 @@ def _param_names(fn: Callable[..., Any]) -> list[str]:
 
 
 def _comment(fn: Callable[..., Any]) -> str:
-    doc = inspect.getdoc(fn) or ""
-    return doc.split("\n\n", 1)[0].strip()
+    """The block's whole docstring (the C comment above its function)."""
+    return (inspect.getdoc(fn) or "").strip()
 
 
 def _shape(r: Any) -> Any:
