@@ -230,6 +230,7 @@ def generate(
         chosen = parse_robots(robots, cfg.n)
         files.update(
             render_config(
+                env,
                 b,
                 cfg,
                 chosen,
