@@ -245,11 +245,11 @@ def _checked_step(
         # the thrusters produce over that interval; gives the estimates used at t_k+1.
         z1, z2 = [], []
         for a in range(3):
-            z1_next, z2_next = adrc.leso(
+            new_z1, new_z2 = adrc.leso(
                 b, p.h, p.l1[a], p.l2[a], p.b0[a], s.leso_z1[a], s.leso_z2[a], inp.vel[a], al.achieved[a]
             )
-            z1.append(z1_next)
-            z2.append(z2_next)
+            z1.append(new_z1)
+            z2.append(new_z2)
         return z1, z2
 
     z1, z2 = b.cond(is_adrc, leso_update, lambda: (list(s.leso_z1), list(s.leso_z2)))

@@ -320,7 +320,9 @@ class _FunctionPrinter:
         if user[0] == "node":
             return _base_name(user[1]) == base
         stmt = user[1].stmts[user[2]]
-        return isinstance(stmt, Assign) and not stmt.target.path and _base_name(stmt.target.var.root()) == base
+        if not isinstance(stmt, Assign) or stmt.target.path:
+            return False
+        return _base_name(stmt.target.var.root()) == base
 
     def _hazard(self, node: Op, blk: Block, start: int, end: int) -> bool:
         reads = {id(a.var.root()) for a in node.args if isinstance(a, Ref)}
