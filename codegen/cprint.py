@@ -28,6 +28,7 @@ from codegen.ir import (
     If,
     Let,
     Lit,
+    Note,
     Op,
     Ref,
     Return,
@@ -193,6 +194,8 @@ class _FunctionPrinter:
             return any(self._stmt_live(x) for x in (*s.then.stmts, *s.other.stmts))
         if isinstance(s, For):
             return any(self._stmt_live(x) for x in s.body.stmts)
+        if isinstance(s, Note):
+            return False  # printed only before live code (see ``block``)
         raise TypeError(s)
 
     def _mark(self, e: Any) -> None:
@@ -431,10 +434,16 @@ class _FunctionPrinter:
         pad = INDENT * depth
         out: list[str] = []
         written: set[str] = set()
-        live = [s for s in blk.stmts if self._stmt_live(s)]
+        live = [s for s in blk.stmts if self._stmt_live(s) or isinstance(s, Note)]
+        while live and isinstance(live[-1], Note):  # a comment on code that printed nothing
+            live.pop()
+        live = [s for k, s in enumerate(live) if not (isinstance(s, Note) and isinstance(live[k + 1], Note))]
         merged: set[int] = set()
         for k, s in enumerate(live):
             if id(s) in merged:
+                continue
+            if isinstance(s, Note):
+                out.append(comment(s.text, pad))
                 continue
             if not isinstance(s, Assign):
                 written = set()  # a result's assignments are consecutive: the hazard is within one run
@@ -512,6 +521,34 @@ class _FunctionPrinter:
                 out.append(f"{pad}}}")
         return out
 
+    def _name_in_order(self, blk: Block) -> None:
+        """Name the values in the order the reference computes them, so a later binding of a
+        name is the one that takes ``name_next``: the variables a cond's results meet in
+        (declared before its ``if``) are named after the values of its branches."""
+        pending: list[Var] = []
+        for s in blk.stmts:
+            if not self._stmt_live(s):
+                continue
+            if isinstance(s, Declare):
+                pending.append(s.var)
+                continue
+            if not isinstance(s, If):
+                for v in pending:
+                    self._name_var(v)
+                pending = []
+            if isinstance(s, Let) and id(s.node) not in self.inline:
+                self.node_name(s.node)
+            elif isinstance(s, If):
+                self._name_in_order(s.then)
+                self._name_in_order(s.other)
+                for v in pending:
+                    self._name_var(v)
+                pending = []
+            elif isinstance(s, For):
+                self._name_in_order(s.body)
+        for v in pending:
+            self._name_var(v)
+
     def _reads_text(self, e: Any) -> set[str]:
         out: set[str] = set()
 
@@ -539,6 +576,7 @@ class _FunctionPrinter:
             v.cname = self._unique(v.name)
         for v in self.fn.outs:  # an output named like a local that stays a local takes a suffix
             v.cname = self._unique(f"{v.name}_out" if v.name in kept else v.name)
+        self._name_in_order(self.fn.body)
         body = [f"{INDENT}(void){v.cname};" for v in self.fn.params if id(v) not in self.live_vars]
         body += self.block(self.fn.body, 1)
         head = _wrap(signature(self.fn), "")

@@ -126,6 +126,14 @@ class Call:
 
 
 @dataclass(eq=False)
+class Note:
+    """A comment of the reference (the ``#`` lines above a statement), printed before the C of
+    the statements that follow it in the block."""
+
+    text: str
+
+
+@dataclass(eq=False)
 class Return:
     value: Expr
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
+import linecache
 import os
 import sys
 from collections.abc import Callable, Iterator
@@ -39,6 +40,7 @@ from codegen.ir import (
     If,
     Let,
     Lit,
+    Note,
     Op,
     Ref,
     Return,
@@ -205,6 +207,7 @@ class Tracer(Sink):
         self._constants = _symbolic_constants(constants(backend))
         self._names_seen: dict[int, str] = {}
         self._sites: dict[tuple[Any, ...], list[Any]] = {}
+        self._noted: set[tuple[Any, ...]] = set()
 
     # --- roots ----------------------------------------------------------------------
     def trace(self, fn: Callable[..., Any], specs: list[tuple[str, Any]]) -> Function:
@@ -578,6 +581,8 @@ class Tracer(Sink):
                     if not name.startswith("_") and name not in ("b", "k", "self"):
                         self._name(value, name, site)
                 last_line[id(frame)] = frame.f_lineno
+                if event == "line":
+                    self._note(frame.f_code, frame.f_lineno)
             return local
 
         def global_(frame: Any, event: str, arg: Any) -> Any:
@@ -616,6 +621,20 @@ class Tracer(Sink):
             var.name = name
             var.named = True  # type: ignore[attr-defined]
             self._count_site(var, name, site)
+
+    def _note(self, code: Any, line: int) -> None:
+        """Record the ``#`` comment lines right above reference line ``line`` (once per block)."""
+        if not self.frames or (id(self.frames[-1].fn), code, line) in self._noted:
+            return
+        self._noted.add((id(self.frames[-1].fn), code, line))
+        text: list[str] = []
+        n = line - 1
+        while n > 0 and linecache.getline(code.co_filename, n).strip().startswith("#"):
+            text.insert(0, linecache.getline(code.co_filename, n).strip().lstrip("#").strip())
+            n -= 1
+        text = [t for t in text if not t.startswith(("fmt:", "noqa", "type:"))]
+        if text:
+            self.block.stmts.append(Note(" ".join(text)))
 
     def _count_site(self, obj: Any, name: str, site: tuple[Any, ...]) -> None:
         """Number the values one line binds to ``name`` in the block being traced (1, 2, ...)."""

@@ -23,7 +23,9 @@ BUILDS = [("stm32f407", "f32"), ("stm32f407", "fixed"), ("jetson", "f64")]
 DECL = re.compile(
     r"^\s*(?:const\s+)?(?:busr_real|int32_t|int|busr_\w+)\s+(\w+)\s*(?:\[[^\]]*\])*\s*(?:=|;)", re.M
 )
-FUNC = re.compile(r"(/\*(?:(?!\*/).)*\*/)\n(?:static\s+)?[\w\s\*]+?\b(busr_\w+)\(([^)]*)\)\n\{\n(.*?)\n\}\n", re.S)
+FUNC = re.compile(
+    r"(/\*(?:(?!\*/).)*\*/)\n(?:static\s+)?[\w\s\*]+?\b(busr_\w+)\(([^)]*)\)\n\{\n(.*?)\n\}\n", re.S
+)
 SUFFIX = re.compile(r"(_next(_\d+)?|_\d+|_out)$")
 
 
@@ -44,6 +46,11 @@ def _functions(files: dict[str, str]):
         if name.endswith(".c") and name != "busr_config.c":
             for m in FUNC.finditer(text):
                 yield name, m.group(1), m.group(2), m.group(3), m.group(4)
+
+
+def _comment_text(text: str) -> str:
+    """``text`` with the C comment marks (``/*``, `` * ``, ``*/``) taken off every line."""
+    return " ".join(re.sub(r"^\s*/?\*+/?|\*/$", "", ln.rstrip()) for ln in text.splitlines())
 
 
 def _base(name: str) -> str:
@@ -73,10 +80,10 @@ def test_every_name_is_declared_once_and_comes_from_the_reference(builds, build)
 def test_every_block_comment_holds_its_whole_docstring(builds, build) -> None:
     checked = 0
     for file, comment, fn, _, _ in _functions(builds[build]):
-        module = importlib.import_module(f"busr.{file[len('busr_'):-2]}")
-        py = getattr(module, fn[len("busr_"):], None) or getattr(module, "_" + fn[len("busr_"):])
+        module = importlib.import_module(f"busr.{file[len('busr_') : -2]}")
+        py = getattr(module, fn[len("busr_") :], None) or getattr(module, "_" + fn[len("busr_") :])
         doc = " ".join((inspect.getdoc(py) or "").replace("*/", "* /").split())
-        text = " ".join(re.sub(r"^\s*/?\*+/?|\*/$", "", ln.rstrip()) for ln in comment.splitlines())
+        text = _comment_text(comment)
         assert " ".join(text.split()) == doc, f"{file}:{fn}: the comment is not the whole docstring"
         checked += 1
     assert checked >= 20
@@ -114,3 +121,21 @@ def test_config_matches_the_golden_copies(builds, build, update_golden) -> None:
         assert (folder / name).read_bytes() == builds[build][name].encode("utf-8"), (
             f"{folder.name}/{name} differs from the generator's output: review, then pytest --update-golden"
         )
+
+
+@pytest.mark.parametrize("build", BUILDS, ids=[f"{t}-{n}" for t, n in BUILDS])
+def test_the_step_comments_reach_the_c(builds, build) -> None:
+    from busr import controller
+
+    source = inspect.getsource(controller._checked_step).splitlines()
+    notes, run = [], []
+    for line in [*source, ""]:
+        if line.strip().startswith("#"):
+            run.append(line.strip().lstrip("#").strip())
+        elif run:
+            notes.append(" ".join(run))
+            run = []
+    assert len(notes) >= 7
+    c = " ".join(_comment_text(builds[build]["busr_controller.c"]).split())
+    for note in notes:
+        assert note in c, f"busr_step lost the comment {note!r}"
