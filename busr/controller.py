@@ -256,8 +256,7 @@ def _checked_step(
     error = [b.sub(inp.pos[a], ref[a]) for a in range(3)]
     used = consensus.fresh_count(b, p.max_age, n, inp.neighbour_age, inp.neighbour_valid)
     out = RobotOutputs(vd, tau, al.thrust, al.servo, al.achieved, error, al.saturation, used, 0)
-    saturated = b.select(b.ieq(al.saturation, 0), 0, 1)
-    nxt = RobotState(td_x1, z1, z2, integral, al.servo, saturated)
+    nxt = RobotState(td_x1, z1, z2, integral, al.servo, b.select(b.ieq(al.saturation, 0), 0, 1))
     return b.cond(
         _all_finite(b, _distinct(output_values(out) + state_values(nxt))),
         lambda: (out, nxt),

@@ -169,6 +169,7 @@ class _FunctionPrinter:
         self.inline: set[int] = set()
         self.names: dict[int, str] = {}
         self.used_names: set[str] = set()
+        self.field_names: dict[int, str] = {}  # an unnamed value -> the field it is assigned to
         self.loop_names: set[str] = set()  # loop indices: a later loop may take the same name
         self.open_loops: set[str] = set()
         self._temp = 0
@@ -353,6 +354,8 @@ class _FunctionPrinter:
         if id(node) not in self.names:
             if node.name is not None:
                 self.names[id(node)] = self._unique(node.name)
+            elif id(node) in self.field_names:  # unnamed in the reference: the field it goes to
+                self.names[id(node)] = self._unique(self.field_names[id(node)])
             else:
                 self._temp += 1
                 while f"t{self._temp}" in self.used_names:
@@ -576,6 +579,10 @@ class _FunctionPrinter:
             v.cname = self._unique(v.name)
         for v in self.fn.outs:  # an output named like a local that stays a local takes a suffix
             v.cname = self._unique(f"{v.name}_out" if v.name in kept else v.name)
+        for _, _, s in self._walk(self.fn.body):
+            if isinstance(s, Assign) and isinstance(s.value, Op) and s.value.name is None:
+                fields = [step for step in s.target.path if isinstance(step, str)]
+                self.field_names.setdefault(id(s.value), fields[-1] if fields else s.target.var.root().name)
         self._name_in_order(self.fn.body)
         body = [f"{INDENT}(void){v.cname};" for v in self.fn.params if id(v) not in self.live_vars]
         body += self.block(self.fn.body, 1)

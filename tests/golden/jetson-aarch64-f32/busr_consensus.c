@@ -34,7 +34,19 @@
 
 #include "busr_constants.h"
 
-/* Eq. 23, per RG axis a (all vectors in robot i's RG frame): */
+/*
+ * Eq. 23, per RG axis a (all vectors in robot i's RG frame):
+ *
+ * v_d[a] = ref_vel[a] + k1[a] * ( -alpha (p[a] - ref[a])
+ *                                 - sum_j a_ij ((p[a] - p_j[a]) - (ref[a] - ref_j[a])) )
+ *
+ * over the n neighbours heard whose last message is fresh (received, age <= max_age), each weight
+ * discounted by its message's age: a_ij / (1 + age_rate age) (age_rate 0: a_ij). With
+ * BUSR_MESSAGE_POSITION the message is p_j as sent; with BUSR_MESSAGE_ERROR it is the neighbour's own
+ * error e_j = p_j - ref_j as sent, and the term is (p[a] - ref[a]) - e_j[a]: a delay then no longer
+ * biases a moving formation. (The third line of eq. 23 prints z_rg-di for z_rg-refi: a typo, read as
+ * the reference.)
+ */
 void busr_desired_velocity(const busr_real k1[3], busr_real alpha, int32_t n,
         const busr_real weights[BUSR_MAX_NEIGHBOURS], const busr_real pos[3], const busr_real ref[3],
         const busr_real ref_vel[3], busr_real neighbour_msg[BUSR_MAX_NEIGHBOURS][3],
@@ -43,35 +55,39 @@ void busr_desired_velocity(const busr_real k1[3], busr_real alpha, int32_t n,
         const int32_t valid[BUSR_MAX_NEIGHBOURS], busr_real out[3])
 {
     const int is_error = message == BUSR_MESSAGE_ERROR;
-    const busr_real own_error_0 = busr_sub(pos[0], ref[0]);
-    const busr_real own_error_1 = busr_sub(pos[1], ref[1]);
-    const busr_real own_error_2 = busr_sub(pos[2], ref[2]);
+    const busr_real own_error_1 = busr_sub(pos[0], ref[0]);
+    const busr_real own_error_2 = busr_sub(pos[1], ref[1]);
+    const busr_real own_error_3 = busr_sub(pos[2], ref[2]);
     busr_real acc[3];
-    acc[0] = busr_neg(busr_mul(alpha, own_error_0));
-    acc[1] = busr_neg(busr_mul(alpha, own_error_1));
-    acc[2] = busr_neg(busr_mul(alpha, own_error_2));
+    acc[0] = busr_neg(busr_mul(alpha, own_error_1));
+    acc[1] = busr_neg(busr_mul(alpha, own_error_2));
+    acc[2] = busr_neg(busr_mul(alpha, own_error_3));
     for (int32_t j = 0; j < n; ++j) {
+        /*
+         * per neighbour, for the three axes: its weight discounted by its message's age (a_ij / 1 =
+         * a_ij when age_rate = 0) and whether the message counts
+         */
         const busr_real w = busr_mul(weights[j], busr_div(BUSR_K_ONE,
                 busr_add(BUSR_K_ONE, busr_mul(age_rate, age[j]))));
         const int counts = (valid[j] == 1) & busr_le(age[j], max_age);
-        const busr_real rel_pos = busr_sub(busr_sub(pos[0], neighbour_msg[j][0]), busr_sub(ref[0],
+        const busr_real rel_pos_1 = busr_sub(busr_sub(pos[0], neighbour_msg[j][0]), busr_sub(ref[0],
                 neighbour_ref[j][0]));
-        const busr_real rel_err = busr_sub(own_error_0, neighbour_msg[j][0]);
-        const busr_real rel = is_error ? rel_err : rel_pos;
-        const busr_real terms_0 = counts ? busr_sub(acc[0], busr_mul(w, rel)) : acc[0];
+        const busr_real rel_err_1 = busr_sub(own_error_1, neighbour_msg[j][0]);
+        const busr_real rel_1 = is_error ? rel_err_1 : rel_pos_1;
+        const busr_real terms_1 = counts ? busr_sub(acc[0], busr_mul(w, rel_1)) : acc[0];
         const busr_real rel_pos_2 = busr_sub(busr_sub(pos[1], neighbour_msg[j][1]), busr_sub(ref[1],
                 neighbour_ref[j][1]));
-        const busr_real rel_err_2 = busr_sub(own_error_1, neighbour_msg[j][1]);
+        const busr_real rel_err_2 = busr_sub(own_error_2, neighbour_msg[j][1]);
         const busr_real rel_2 = is_error ? rel_err_2 : rel_pos_2;
-        const busr_real terms_1 = counts ? busr_sub(acc[1], busr_mul(w, rel_2)) : acc[1];
+        const busr_real terms_2 = counts ? busr_sub(acc[1], busr_mul(w, rel_2)) : acc[1];
         const busr_real rel_pos_3 = busr_sub(busr_sub(pos[2], neighbour_msg[j][2]), busr_sub(ref[2],
                 neighbour_ref[j][2]));
-        const busr_real rel_err_3 = busr_sub(own_error_2, neighbour_msg[j][2]);
+        const busr_real rel_err_3 = busr_sub(own_error_3, neighbour_msg[j][2]);
         const busr_real rel_3 = is_error ? rel_err_3 : rel_pos_3;
-        const busr_real terms_2 = counts ? busr_sub(acc[2], busr_mul(w, rel_3)) : acc[2];
-        acc[0] = terms_0;
-        acc[1] = terms_1;
-        acc[2] = terms_2;
+        const busr_real terms_3 = counts ? busr_sub(acc[2], busr_mul(w, rel_3)) : acc[2];
+        acc[0] = terms_1;
+        acc[1] = terms_2;
+        acc[2] = terms_3;
     }
     out[0] = busr_add(ref_vel[0], busr_mul(k1[0], acc[0]));
     out[1] = busr_add(ref_vel[1], busr_mul(k1[1], acc[1]));
@@ -82,9 +98,9 @@ void busr_desired_velocity(const busr_real k1[3], busr_real alpha, int32_t n,
 int32_t busr_fresh_count(busr_real max_age, int32_t n, const busr_real age[BUSR_MAX_NEIGHBOURS],
         const int32_t valid[BUSR_MAX_NEIGHBOURS])
 {
-    int32_t m = 0;
+    int32_t used = 0;
     for (int32_t j = 0; j < n; ++j) {
-        m = m + (((valid[j] == 1) & busr_le(age[j], max_age)) ? 1 : 0);
+        used = used + (((valid[j] == 1) & busr_le(age[j], max_age)) ? 1 : 0);
     }
-    return m;
+    return used;
 }

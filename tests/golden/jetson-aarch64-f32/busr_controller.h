@@ -28,6 +28,9 @@ void busr_safe_outputs(int32_t fault, busr_outputs *out);
 /*
  * One control step of one robot: outputs and the next state; on a fault the safe output and the state
  * unchanged.
+ *
+ * Block order: virtual structure, RG rotation, consensus (or PID), TD + LSEF of the three ADRCs,
+ * allocation, then the LESO update with the force the thrusters will produce.
  */
 void busr_step(const busr_params *p, busr_state *s, const busr_inputs *inp, busr_outputs *out);
 

@@ -52,10 +52,10 @@ busr_real busr_minimal_base(busr_real cot_chi_max, busr_real f_x_min, const busr
 {
     const busr_real need = busr_max(busr_mul(cot_chi_max, busr_abs(fz)), f_x_min);
     const busr_real base = busr_sub(need, offsets[0]);
-    const busr_real base_2 = busr_max(base, busr_sub(need, offsets[1]));
-    const busr_real base_3 = busr_max(base_2, busr_sub(need, offsets[2]));
-    const busr_real base_4 = busr_max(base_3, busr_sub(need, offsets[3]));
-    return base_4;
+    const busr_real base_next = busr_max(base, busr_sub(need, offsets[1]));
+    const busr_real base_next_2 = busr_max(base_next, busr_sub(need, offsets[2]));
+    const busr_real base_next_3 = busr_max(base_next_2, busr_sub(need, offsets[3]));
+    return base_next_3;
 }
 
 /* Servo slew limit: the commanded angle moves towards target by at most step_max per step. */
@@ -67,37 +67,37 @@ busr_real busr_rate_limit(busr_real step_max, busr_real previous, busr_real targ
 /* Eq. 10-11: (tau_u, tau_v, tau_w) = B_X F, with the heave sign of eq. 12/14. */
 void busr_force_of(const busr_real thrust[4], const busr_real servo[4], busr_real out[3])
 {
-    busr_real s;
-    busr_real c;
-    busr_sincos(servo[0], &s, &c);
-    const busr_real fx = busr_mul(thrust[0], c);
-    const busr_real fu = busr_sub(BUSR_K_ZERO, fx);
-    const busr_real fv = busr_sub(BUSR_K_ZERO, fx);
-    const busr_real fw = busr_add(BUSR_K_ZERO, busr_mul(thrust[0], s));
+    busr_real s_1;
+    busr_real c_1;
+    busr_sincos(servo[0], &s_1, &c_1);
+    const busr_real fx_1 = busr_mul(thrust[0], c_1);
+    const busr_real fu = busr_sub(BUSR_K_ZERO, fx_1);
+    const busr_real fv = busr_sub(BUSR_K_ZERO, fx_1);
+    const busr_real fw = busr_add(BUSR_K_ZERO, busr_mul(thrust[0], s_1));
     busr_real s_2;
     busr_real c_2;
     busr_sincos(servo[1], &s_2, &c_2);
     const busr_real fx_2 = busr_mul(thrust[1], c_2);
-    const busr_real fu_2 = busr_add(fu, fx_2);
-    const busr_real fv_2 = busr_sub(fv, fx_2);
-    const busr_real fw_2 = busr_add(fw, busr_mul(thrust[1], s_2));
+    const busr_real fu_next = busr_add(fu, fx_2);
+    const busr_real fv_next = busr_sub(fv, fx_2);
+    const busr_real fw_next = busr_add(fw, busr_mul(thrust[1], s_2));
     busr_real s_3;
     busr_real c_3;
     busr_sincos(servo[2], &s_3, &c_3);
     const busr_real fx_3 = busr_mul(thrust[2], c_3);
-    const busr_real fu_3 = busr_add(fu_2, fx_3);
-    const busr_real fv_3 = busr_add(fv_2, fx_3);
-    const busr_real fw_3 = busr_add(fw_2, busr_mul(thrust[2], s_3));
+    const busr_real fu_next_2 = busr_add(fu_next, fx_3);
+    const busr_real fv_next_2 = busr_add(fv_next, fx_3);
+    const busr_real fw_next_2 = busr_add(fw_next, busr_mul(thrust[2], s_3));
     busr_real s_4;
     busr_real c_4;
     busr_sincos(servo[3], &s_4, &c_4);
     const busr_real fx_4 = busr_mul(thrust[3], c_4);
-    const busr_real fu_4 = busr_sub(fu_3, fx_4);
-    const busr_real fv_4 = busr_add(fv_3, fx_4);
-    const busr_real fw_4 = busr_add(fw_3, busr_mul(thrust[3], s_4));
-    out[0] = busr_mul(BUSR_K_INV_SQRT2, fu_4);
-    out[1] = busr_mul(BUSR_K_INV_SQRT2, fv_4);
-    out[2] = fw_4;
+    const busr_real fu_next_3 = busr_sub(fu_next_2, fx_4);
+    const busr_real fv_next_3 = busr_add(fv_next_2, fx_4);
+    const busr_real fw_next_3 = busr_add(fw_next_2, busr_mul(thrust[3], s_4));
+    out[0] = busr_mul(BUSR_K_INV_SQRT2, fu_next_3);
+    out[1] = busr_mul(BUSR_K_INV_SQRT2, fv_next_3);
+    out[2] = fw_next_3;
 }
 
 /*
@@ -109,21 +109,21 @@ void busr_apply_limits(const busr_alloc_params *p, const busr_real thrust[4], co
         const busr_real servo_prev[4], busr_allocation *out)
 {
     const busr_real peak = busr_max(thrust[0], thrust[1]);
-    const busr_real peak_2 = busr_max(peak, thrust[2]);
-    const busr_real peak_3 = busr_max(peak_2, thrust[3]);
+    const busr_real peak_next = busr_max(peak, thrust[2]);
+    const busr_real peak_next_2 = busr_max(peak_next, thrust[3]);
     busr_real scaled[4];
     int32_t saturation;
-    if (busr_gt(peak_3, p->f_max)) {
-        const busr_real scale = busr_div(p->f_max, peak_3);
+    if (busr_gt(peak_next_2, p->f_max)) {
+        const busr_real scale = busr_div(p->f_max, peak_next_2);
         const int32_t flags = busr_gt(thrust[0], p->f_max) ? 1 : 0;
-        const int32_t flags_2 = flags | (busr_gt(thrust[1], p->f_max) ? 2 : 0);
-        const int32_t flags_3 = flags_2 | (busr_gt(thrust[2], p->f_max) ? 4 : 0);
-        const int32_t flags_4 = flags_3 | (busr_gt(thrust[3], p->f_max) ? 8 : 0);
+        const int32_t flags_next = flags | (busr_gt(thrust[1], p->f_max) ? 2 : 0);
+        const int32_t flags_next_2 = flags_next | (busr_gt(thrust[2], p->f_max) ? 4 : 0);
+        const int32_t flags_next_3 = flags_next_2 | (busr_gt(thrust[3], p->f_max) ? 8 : 0);
         scaled[0] = busr_mul(thrust[0], scale);
         scaled[1] = busr_mul(thrust[1], scale);
         scaled[2] = busr_mul(thrust[2], scale);
         scaled[3] = busr_mul(thrust[3], scale);
-        saturation = flags_4;
+        saturation = flags_next_3;
     } else {
         scaled[0] = thrust[0];
         scaled[1] = thrust[1];
@@ -132,60 +132,61 @@ void busr_apply_limits(const busr_alloc_params *p, const busr_real thrust[4], co
         saturation = 0;
     }
     const busr_real neg_chi_max = busr_neg(p->chi_max);
-    int32_t m;
+    /* with the auto base |chi_i| <= chi_max holds by construction: the clamp trims rounding */
+    int32_t servo_flags;
     if (p->auto_base) {
-        m = 0;
+        servo_flags = 0;
     } else {
-        const int out_of_range = busr_gt(servo[0], p->chi_max) | busr_lt(servo[0], neg_chi_max);
-        const int32_t flags_5 = out_of_range ? 16 : 0;
+        const int out_of_range_1 = busr_gt(servo[0], p->chi_max) | busr_lt(servo[0], neg_chi_max);
+        const int32_t flags_next_4 = out_of_range_1 ? 16 : 0;
         const int out_of_range_2 = busr_gt(servo[1], p->chi_max) | busr_lt(servo[1], neg_chi_max);
-        const int32_t flags_6 = flags_5 | (out_of_range_2 ? 32 : 0);
+        const int32_t flags_next_5 = flags_next_4 | (out_of_range_2 ? 32 : 0);
         const int out_of_range_3 = busr_gt(servo[2], p->chi_max) | busr_lt(servo[2], neg_chi_max);
-        const int32_t flags_7 = flags_6 | (out_of_range_3 ? 64 : 0);
+        const int32_t flags_next_6 = flags_next_5 | (out_of_range_3 ? 64 : 0);
         const int out_of_range_4 = busr_gt(servo[3], p->chi_max) | busr_lt(servo[3], neg_chi_max);
-        const int32_t flags_8 = flags_7 | (out_of_range_4 ? 128 : 0);
-        m = flags_8;
+        const int32_t flags_next_7 = flags_next_6 | (out_of_range_4 ? 128 : 0);
+        servo_flags = flags_next_7;
     }
-    const int32_t saturation_2 = saturation | m;
-    const busr_real limited_thrust_0 = busr_clamp(scaled[0], BUSR_K_ZERO, p->f_max);
-    const busr_real limited_thrust_1 = busr_clamp(scaled[1], BUSR_K_ZERO, p->f_max);
-    const busr_real limited_thrust_2 = busr_clamp(scaled[2], BUSR_K_ZERO, p->f_max);
-    const busr_real limited_thrust_3 = busr_clamp(scaled[3], BUSR_K_ZERO, p->f_max);
-    const busr_real limited_servo_0 = busr_clamp(servo[0], neg_chi_max, p->chi_max);
-    const busr_real limited_servo_1 = busr_clamp(servo[1], neg_chi_max, p->chi_max);
-    const busr_real limited_servo_2 = busr_clamp(servo[2], neg_chi_max, p->chi_max);
-    const busr_real limited_servo_3 = busr_clamp(servo[3], neg_chi_max, p->chi_max);
+    const int32_t saturation_next = saturation | servo_flags;
+    const busr_real limited_thrust_1 = busr_clamp(scaled[0], BUSR_K_ZERO, p->f_max);
+    const busr_real limited_thrust_2 = busr_clamp(scaled[1], BUSR_K_ZERO, p->f_max);
+    const busr_real limited_thrust_3 = busr_clamp(scaled[2], BUSR_K_ZERO, p->f_max);
+    const busr_real limited_thrust_4 = busr_clamp(scaled[3], BUSR_K_ZERO, p->f_max);
+    const busr_real limited_servo_1 = busr_clamp(servo[0], neg_chi_max, p->chi_max);
+    const busr_real limited_servo_2 = busr_clamp(servo[1], neg_chi_max, p->chi_max);
+    const busr_real limited_servo_3 = busr_clamp(servo[2], neg_chi_max, p->chi_max);
+    const busr_real limited_servo_4 = busr_clamp(servo[3], neg_chi_max, p->chi_max);
     busr_real limited_servo[4];
     if (p->rate_limited) {
-        limited_servo[0] = busr_rate_limit(p->servo_step_max, servo_prev[0], limited_servo_0);
-        limited_servo[1] = busr_rate_limit(p->servo_step_max, servo_prev[1], limited_servo_1);
-        limited_servo[2] = busr_rate_limit(p->servo_step_max, servo_prev[2], limited_servo_2);
-        limited_servo[3] = busr_rate_limit(p->servo_step_max, servo_prev[3], limited_servo_3);
+        limited_servo[0] = busr_rate_limit(p->servo_step_max, servo_prev[0], limited_servo_1);
+        limited_servo[1] = busr_rate_limit(p->servo_step_max, servo_prev[1], limited_servo_2);
+        limited_servo[2] = busr_rate_limit(p->servo_step_max, servo_prev[2], limited_servo_3);
+        limited_servo[3] = busr_rate_limit(p->servo_step_max, servo_prev[3], limited_servo_4);
     } else {
-        limited_servo[0] = limited_servo_0;
-        limited_servo[1] = limited_servo_1;
-        limited_servo[2] = limited_servo_2;
-        limited_servo[3] = limited_servo_3;
+        limited_servo[0] = limited_servo_1;
+        limited_servo[1] = limited_servo_2;
+        limited_servo[2] = limited_servo_3;
+        limited_servo[3] = limited_servo_4;
     }
-    busr_real thrust_2[4];
-    thrust_2[0] = limited_thrust_0;
-    thrust_2[1] = limited_thrust_1;
-    thrust_2[2] = limited_thrust_2;
-    thrust_2[3] = limited_thrust_3;
-    busr_real out_2[3];
-    busr_force_of(thrust_2, limited_servo, out_2);
-    out->thrust[0] = limited_thrust_0;
-    out->thrust[1] = limited_thrust_1;
-    out->thrust[2] = limited_thrust_2;
-    out->thrust[3] = limited_thrust_3;
+    busr_real limited_thrust[4];
+    limited_thrust[0] = limited_thrust_1;
+    limited_thrust[1] = limited_thrust_2;
+    limited_thrust[2] = limited_thrust_3;
+    limited_thrust[3] = limited_thrust_4;
+    busr_real force_of_out[3];
+    busr_force_of(limited_thrust, limited_servo, force_of_out);
+    out->thrust[0] = limited_thrust_1;
+    out->thrust[1] = limited_thrust_2;
+    out->thrust[2] = limited_thrust_3;
+    out->thrust[3] = limited_thrust_4;
     out->servo[0] = limited_servo[0];
     out->servo[1] = limited_servo[1];
     out->servo[2] = limited_servo[2];
     out->servo[3] = limited_servo[3];
-    out->achieved[0] = out_2[0];
-    out->achieved[1] = out_2[1];
-    out->achieved[2] = out_2[2];
-    out->saturation = saturation_2;
+    out->achieved[0] = force_of_out[0];
+    out->achieved[1] = force_of_out[1];
+    out->achieved[2] = force_of_out[2];
+    out->saturation = saturation_next;
 }
 
 /*
@@ -204,39 +205,39 @@ void busr_allocate(const busr_alloc_params *p, const busr_real tau[3], const bus
     } else {
         base = p->f_x_base;
     }
-    const busr_real fx_0 = busr_add(base, offsets[0]);
-    const busr_real fx_1 = busr_add(base, offsets[1]);
-    const busr_real fx_2 = busr_add(base, offsets[2]);
-    const busr_real fx_3 = busr_add(base, offsets[3]);
-    const busr_real thrust_0 = busr_hypot(fx_0, fz);
+    const busr_real fx_1 = busr_add(base, offsets[0]);
+    const busr_real fx_2 = busr_add(base, offsets[1]);
+    const busr_real fx_3 = busr_add(base, offsets[2]);
+    const busr_real fx_4 = busr_add(base, offsets[3]);
     const busr_real thrust_1 = busr_hypot(fx_1, fz);
     const busr_real thrust_2 = busr_hypot(fx_2, fz);
     const busr_real thrust_3 = busr_hypot(fx_3, fz);
-    const busr_real servo_0 = busr_atan2(fz, fx_0);
+    const busr_real thrust_4 = busr_hypot(fx_4, fz);
     const busr_real servo_1 = busr_atan2(fz, fx_1);
     const busr_real servo_2 = busr_atan2(fz, fx_2);
     const busr_real servo_3 = busr_atan2(fz, fx_3);
+    const busr_real servo_4 = busr_atan2(fz, fx_4);
     if (p->limited) {
         busr_real thrust[4];
-        thrust[0] = thrust_0;
-        thrust[1] = thrust_1;
-        thrust[2] = thrust_2;
-        thrust[3] = thrust_3;
+        thrust[0] = thrust_1;
+        thrust[1] = thrust_2;
+        thrust[2] = thrust_3;
+        thrust[3] = thrust_4;
         busr_real servo[4];
-        servo[0] = servo_0;
-        servo[1] = servo_1;
-        servo[2] = servo_2;
-        servo[3] = servo_3;
+        servo[0] = servo_1;
+        servo[1] = servo_2;
+        servo[2] = servo_3;
+        servo[3] = servo_4;
         busr_apply_limits(p, thrust, servo, servo_prev, out);
     } else {
-        out->thrust[0] = thrust_0;
-        out->thrust[1] = thrust_1;
-        out->thrust[2] = thrust_2;
-        out->thrust[3] = thrust_3;
-        out->servo[0] = servo_0;
-        out->servo[1] = servo_1;
-        out->servo[2] = servo_2;
-        out->servo[3] = servo_3;
+        out->thrust[0] = thrust_1;
+        out->thrust[1] = thrust_2;
+        out->thrust[2] = thrust_3;
+        out->thrust[3] = thrust_4;
+        out->servo[0] = servo_1;
+        out->servo[1] = servo_2;
+        out->servo[2] = servo_3;
+        out->servo[3] = servo_4;
         out->achieved[0] = tau[0];
         out->achieved[1] = tau[1];
         out->achieved[2] = tau[2];

@@ -34,29 +34,34 @@
 
 #include "busr_constants.h"
 
-/* sincos: Cody-Waite reduction x = q pi/2 + r, Taylor polynomials in r, quadrant swap. */
+/*
+ * sincos: Cody-Waite reduction x = q pi/2 + r, Taylor polynomials in r, quadrant swap.
+ *
+ * The caller keeps |x| below 2**9 (inputs are range-checked).
+ */
 void busr_sincos(busr_real x, busr_real *sin_x, busr_real *cos_x)
 {
     const int32_t q = busr_round_to_int(busr_mul(x, BUSR_K_TWO_OVER_PI));
     const busr_real r = busr_sub(busr_sub(x, busr_mul_int(BUSR_K_HALF_PI_HI, q)),
             busr_mul_int(BUSR_K_HALF_PI_LO, q));
     const busr_real z = busr_mul(r, r);
-    const busr_real acc = busr_add(BUSR_K_SIN_COEFFS_6, busr_mul(z, BUSR_K_SIN_COEFFS_7));
-    const busr_real acc_2 = busr_add(BUSR_K_SIN_COEFFS_5, busr_mul(z, acc));
-    const busr_real acc_3 = busr_add(BUSR_K_SIN_COEFFS_4, busr_mul(z, acc_2));
-    const busr_real acc_4 = busr_add(BUSR_K_SIN_COEFFS_3, busr_mul(z, acc_3));
-    const busr_real acc_5 = busr_add(BUSR_K_SIN_COEFFS_2, busr_mul(z, acc_4));
-    const busr_real acc_6 = busr_add(BUSR_K_SIN_COEFFS_1, busr_mul(z, acc_5));
-    const busr_real acc_7 = busr_add(BUSR_K_SIN_COEFFS_0, busr_mul(z, acc_6));
-    const busr_real s = busr_add(r, busr_mul(busr_mul(r, z), acc_7));
-    const busr_real acc_8 = busr_add(BUSR_K_COS_COEFFS_6, busr_mul(z, BUSR_K_COS_COEFFS_7));
-    const busr_real acc_9 = busr_add(BUSR_K_COS_COEFFS_5, busr_mul(z, acc_8));
-    const busr_real acc_10 = busr_add(BUSR_K_COS_COEFFS_4, busr_mul(z, acc_9));
-    const busr_real acc_11 = busr_add(BUSR_K_COS_COEFFS_3, busr_mul(z, acc_10));
-    const busr_real acc_12 = busr_add(BUSR_K_COS_COEFFS_2, busr_mul(z, acc_11));
-    const busr_real acc_13 = busr_add(BUSR_K_COS_COEFFS_1, busr_mul(z, acc_12));
-    const busr_real acc_14 = busr_add(BUSR_K_COS_COEFFS_0, busr_mul(z, acc_13));
-    const busr_real c = busr_add(BUSR_K_ONE, busr_mul(z, acc_14));
+    const busr_real acc_1 = busr_add(BUSR_K_SIN_COEFFS_6, busr_mul(z, BUSR_K_SIN_COEFFS_7));
+    const busr_real acc = busr_add(BUSR_K_SIN_COEFFS_5, busr_mul(z, acc_1));
+    const busr_real acc_next = busr_add(BUSR_K_SIN_COEFFS_4, busr_mul(z, acc));
+    const busr_real acc_next_2 = busr_add(BUSR_K_SIN_COEFFS_3, busr_mul(z, acc_next));
+    const busr_real acc_next_3 = busr_add(BUSR_K_SIN_COEFFS_2, busr_mul(z, acc_next_2));
+    const busr_real acc_next_4 = busr_add(BUSR_K_SIN_COEFFS_1, busr_mul(z, acc_next_3));
+    const busr_real acc_next_5 = busr_add(BUSR_K_SIN_COEFFS_0, busr_mul(z, acc_next_4));
+    const busr_real s = busr_add(r, busr_mul(busr_mul(r, z), acc_next_5));
+    const busr_real acc_2 = busr_add(BUSR_K_COS_COEFFS_6, busr_mul(z, BUSR_K_COS_COEFFS_7));
+    const busr_real acc_next_6 = busr_add(BUSR_K_COS_COEFFS_5, busr_mul(z, acc_2));
+    const busr_real acc_next_7 = busr_add(BUSR_K_COS_COEFFS_4, busr_mul(z, acc_next_6));
+    const busr_real acc_next_8 = busr_add(BUSR_K_COS_COEFFS_3, busr_mul(z, acc_next_7));
+    const busr_real acc_next_9 = busr_add(BUSR_K_COS_COEFFS_2, busr_mul(z, acc_next_8));
+    const busr_real acc_next_10 = busr_add(BUSR_K_COS_COEFFS_1, busr_mul(z, acc_next_9));
+    const busr_real acc_next_11 = busr_add(BUSR_K_COS_COEFFS_0, busr_mul(z, acc_next_10));
+    const busr_real c = busr_add(BUSR_K_ONE, busr_mul(z, acc_next_11));
+    /* quadrant q & 3 = 0: (s, c), 1: (c, -s), 2: (-s, -c), 3: (-c, s) */
     const int odd = ((uint32_t)q & 1u) != 0u;
     const busr_real sin_mag = odd ? c : s;
     const busr_real cos_mag = odd ? s : c;
@@ -69,61 +74,65 @@ busr_real busr_hypot(busr_real x, busr_real y)
 {
     const busr_real ax = busr_abs(x);
     const busr_real ay = busr_abs(y);
-    const busr_real m = busr_max(ax, ay);
-    busr_real m_2;
-    if (busr_eq(m, BUSR_K_ZERO)) {
-        m_2 = BUSR_K_ZERO;
+    const busr_real larger = busr_max(ax, ay);
+    busr_real length;
+    if (busr_eq(larger, BUSR_K_ZERO)) {
+        length = BUSR_K_ZERO;
     } else {
-        const busr_real q = busr_div(busr_min(ax, ay), m);
-        m_2 = busr_mul(m, busr_sqrt(busr_add(BUSR_K_ONE, busr_mul(q, q))));
+        const busr_real q = busr_div(busr_min(ax, ay), larger);
+        length = busr_mul(larger, busr_sqrt(busr_add(BUSR_K_ONE, busr_mul(q, q))));
     }
-    return m_2;
+    return length;
 }
 
-/* atan2: octant reduction to t in [0, 1], t -> (t - 1)/(t + 1) above tan(pi/8), Taylor series. */
+/*
+ * atan2: octant reduction to t in [0, 1], t -> (t - 1)/(t + 1) above tan(pi/8), Taylor series.
+ *
+ * Result in [-pi, pi]; atan2(0, 0) = 0 (the neutral servo angle).
+ */
 busr_real busr_atan2(busr_real y, busr_real x)
 {
     const busr_real ax = busr_abs(x);
     const busr_real ay = busr_abs(y);
     const int at_origin = busr_eq(ax, BUSR_K_ZERO) & busr_eq(ay, BUSR_K_ZERO);
-    busr_real m;
+    busr_real angle;
     if (at_origin) {
-        m = BUSR_K_ZERO;
+        angle = BUSR_K_ZERO;
     } else {
         const int swap = busr_gt(ay, ax);
         const busr_real t = busr_div(swap ? ax : ay, swap ? ay : ax);
-        busr_real t_2;
+        busr_real t_next;
         busr_real offset;
         if (busr_gt(t, BUSR_K_TAN_PI_8)) {
-            t_2 = busr_div(busr_sub(t, BUSR_K_ONE), busr_add(t, BUSR_K_ONE));
+            t_next = busr_div(busr_sub(t, BUSR_K_ONE), busr_add(t, BUSR_K_ONE));
             offset = BUSR_K_QUARTER_PI;
         } else {
-            t_2 = t;
+            t_next = t;
             offset = BUSR_K_ZERO;
         }
-        const busr_real z = busr_mul(t_2, t_2);
+        const busr_real z = busr_mul(t_next, t_next);
         const busr_real acc = busr_add(BUSR_K_ATAN_COEFFS_17, busr_mul(z, BUSR_K_ATAN_COEFFS_18));
-        const busr_real acc_2 = busr_add(BUSR_K_ATAN_COEFFS_16, busr_mul(z, acc));
-        const busr_real acc_3 = busr_add(BUSR_K_ATAN_COEFFS_15, busr_mul(z, acc_2));
-        const busr_real acc_4 = busr_add(BUSR_K_ATAN_COEFFS_14, busr_mul(z, acc_3));
-        const busr_real acc_5 = busr_add(BUSR_K_ATAN_COEFFS_13, busr_mul(z, acc_4));
-        const busr_real acc_6 = busr_add(BUSR_K_ATAN_COEFFS_12, busr_mul(z, acc_5));
-        const busr_real acc_7 = busr_add(BUSR_K_ATAN_COEFFS_11, busr_mul(z, acc_6));
-        const busr_real acc_8 = busr_add(BUSR_K_ATAN_COEFFS_10, busr_mul(z, acc_7));
-        const busr_real acc_9 = busr_add(BUSR_K_ATAN_COEFFS_9, busr_mul(z, acc_8));
-        const busr_real acc_10 = busr_add(BUSR_K_ATAN_COEFFS_8, busr_mul(z, acc_9));
-        const busr_real acc_11 = busr_add(BUSR_K_ATAN_COEFFS_7, busr_mul(z, acc_10));
-        const busr_real acc_12 = busr_add(BUSR_K_ATAN_COEFFS_6, busr_mul(z, acc_11));
-        const busr_real acc_13 = busr_add(BUSR_K_ATAN_COEFFS_5, busr_mul(z, acc_12));
-        const busr_real acc_14 = busr_add(BUSR_K_ATAN_COEFFS_4, busr_mul(z, acc_13));
-        const busr_real acc_15 = busr_add(BUSR_K_ATAN_COEFFS_3, busr_mul(z, acc_14));
-        const busr_real acc_16 = busr_add(BUSR_K_ATAN_COEFFS_2, busr_mul(z, acc_15));
-        const busr_real acc_17 = busr_add(BUSR_K_ATAN_COEFFS_1, busr_mul(z, acc_16));
-        const busr_real acc_18 = busr_add(BUSR_K_ATAN_COEFFS_0, busr_mul(z, acc_17));
-        const busr_real a = busr_add(offset, busr_add(t_2, busr_mul(busr_mul(t_2, z), acc_18)));
-        const busr_real a_2 = swap ? busr_sub(BUSR_K_HALF_PI, a) : a;
-        const busr_real a_3 = busr_lt(x, BUSR_K_ZERO) ? busr_sub(BUSR_K_PI, a_2) : a_2;
-        m = busr_lt(y, BUSR_K_ZERO) ? busr_neg(a_3) : a_3;
+        const busr_real acc_next = busr_add(BUSR_K_ATAN_COEFFS_16, busr_mul(z, acc));
+        const busr_real acc_next_2 = busr_add(BUSR_K_ATAN_COEFFS_15, busr_mul(z, acc_next));
+        const busr_real acc_next_3 = busr_add(BUSR_K_ATAN_COEFFS_14, busr_mul(z, acc_next_2));
+        const busr_real acc_next_4 = busr_add(BUSR_K_ATAN_COEFFS_13, busr_mul(z, acc_next_3));
+        const busr_real acc_next_5 = busr_add(BUSR_K_ATAN_COEFFS_12, busr_mul(z, acc_next_4));
+        const busr_real acc_next_6 = busr_add(BUSR_K_ATAN_COEFFS_11, busr_mul(z, acc_next_5));
+        const busr_real acc_next_7 = busr_add(BUSR_K_ATAN_COEFFS_10, busr_mul(z, acc_next_6));
+        const busr_real acc_next_8 = busr_add(BUSR_K_ATAN_COEFFS_9, busr_mul(z, acc_next_7));
+        const busr_real acc_next_9 = busr_add(BUSR_K_ATAN_COEFFS_8, busr_mul(z, acc_next_8));
+        const busr_real acc_next_10 = busr_add(BUSR_K_ATAN_COEFFS_7, busr_mul(z, acc_next_9));
+        const busr_real acc_next_11 = busr_add(BUSR_K_ATAN_COEFFS_6, busr_mul(z, acc_next_10));
+        const busr_real acc_next_12 = busr_add(BUSR_K_ATAN_COEFFS_5, busr_mul(z, acc_next_11));
+        const busr_real acc_next_13 = busr_add(BUSR_K_ATAN_COEFFS_4, busr_mul(z, acc_next_12));
+        const busr_real acc_next_14 = busr_add(BUSR_K_ATAN_COEFFS_3, busr_mul(z, acc_next_13));
+        const busr_real acc_next_15 = busr_add(BUSR_K_ATAN_COEFFS_2, busr_mul(z, acc_next_14));
+        const busr_real acc_next_16 = busr_add(BUSR_K_ATAN_COEFFS_1, busr_mul(z, acc_next_15));
+        const busr_real acc_next_17 = busr_add(BUSR_K_ATAN_COEFFS_0, busr_mul(z, acc_next_16));
+        const busr_real a = busr_add(offset, busr_add(t_next, busr_mul(busr_mul(t_next, z), acc_next_17)));
+        const busr_real a_next = swap ? busr_sub(BUSR_K_HALF_PI, a) : a;
+        const busr_real a_next_2 = busr_lt(x, BUSR_K_ZERO) ? busr_sub(BUSR_K_PI, a_next) : a_next;
+        angle = busr_lt(y, BUSR_K_ZERO) ? busr_neg(a_next_2) : a_next_2;
     }
-    return m;
+    return angle;
 }

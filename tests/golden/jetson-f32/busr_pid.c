@@ -34,7 +34,12 @@
 
 #include "busr_constants.h"
 
-/* tau = kp e + ki I + kd de/dt, I += h e (frozen while the actuators saturate). */
+/*
+ * tau = kp e + ki I + kd de/dt, I += h e (frozen while the actuators saturate).
+ *
+ * ``error`` is x_ref - x, ``error_rate`` is the reference velocity minus the measured one. Returns
+ * (tau, integral).
+ */
 void busr_pid_axis(busr_real h, busr_real kp, busr_real ki, busr_real kd, busr_real integral, busr_real error,
         busr_real error_rate, int integrate, busr_real *tau, busr_real *integral_out)
 {

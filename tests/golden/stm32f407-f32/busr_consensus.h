@@ -16,7 +16,19 @@
 extern "C" {
 #endif
 
-/* Eq. 23, per RG axis a (all vectors in robot i's RG frame): */
+/*
+ * Eq. 23, per RG axis a (all vectors in robot i's RG frame):
+ *
+ * v_d[a] = ref_vel[a] + k1[a] * ( -alpha (p[a] - ref[a])
+ *                                 - sum_j a_ij ((p[a] - p_j[a]) - (ref[a] - ref_j[a])) )
+ *
+ * over the n neighbours heard whose last message is fresh (received, age <= max_age), each weight
+ * discounted by its message's age: a_ij / (1 + age_rate age) (age_rate 0: a_ij). With
+ * BUSR_MESSAGE_POSITION the message is p_j as sent; with BUSR_MESSAGE_ERROR it is the neighbour's own
+ * error e_j = p_j - ref_j as sent, and the term is (p[a] - ref[a]) - e_j[a]: a delay then no longer
+ * biases a moving formation. (The third line of eq. 23 prints z_rg-di for z_rg-refi: a typo, read as
+ * the reference.)
+ */
 void busr_desired_velocity(const busr_real k1[3], busr_real alpha, int32_t n,
         const busr_real weights[BUSR_MAX_NEIGHBOURS], const busr_real pos[3], const busr_real ref[3],
         const busr_real ref_vel[3], busr_real neighbour_msg[BUSR_MAX_NEIGHBOURS][3],

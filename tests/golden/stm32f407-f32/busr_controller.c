@@ -66,28 +66,28 @@ void busr_initial_state(busr_state *out)
 int busr_inputs_valid(const busr_params *p, const busr_inputs *inp)
 {
     const int ok = busr_within(inp->yaw, p->yaw_limit);
-    const int ok_2 = ok & busr_within(inp->pos[0], p->pos_limit);
-    const int ok_3 = ok_2 & busr_within(inp->pos[1], p->pos_limit);
-    const int ok_4 = ok_3 & busr_within(inp->pos[2], p->pos_limit);
-    const int ok_5 = ok_4 & busr_within(inp->leader_pos[0], p->pos_limit);
-    const int ok_6 = ok_5 & busr_within(inp->leader_pos[1], p->pos_limit);
-    int ok_7 = ok_6 & busr_within(inp->leader_pos[2], p->pos_limit);
+    const int ok_next = ok & busr_within(inp->pos[0], p->pos_limit);
+    const int ok_next_2 = ok_next & busr_within(inp->pos[1], p->pos_limit);
+    const int ok_next_3 = ok_next_2 & busr_within(inp->pos[2], p->pos_limit);
+    const int ok_next_4 = ok_next_3 & busr_within(inp->leader_pos[0], p->pos_limit);
+    const int ok_next_5 = ok_next_4 & busr_within(inp->leader_pos[1], p->pos_limit);
+    int ok_next_6 = ok_next_5 & busr_within(inp->leader_pos[2], p->pos_limit);
     for (int32_t j = 0; j < p->n_neighbours; ++j) {
-        const int ok_8 = ok_7 & busr_within(inp->neighbour_pos[j][0], p->pos_limit);
-        const int ok_9 = ok_8 & busr_within(inp->neighbour_pos[j][1], p->pos_limit);
-        const int ok_10 = ok_9 & busr_within(inp->neighbour_pos[j][2], p->pos_limit);
+        const int ok_next_7 = ok_next_6 & busr_within(inp->neighbour_pos[j][0], p->pos_limit);
+        const int ok_next_8 = ok_next_7 & busr_within(inp->neighbour_pos[j][1], p->pos_limit);
+        const int ok_next_9 = ok_next_8 & busr_within(inp->neighbour_pos[j][2], p->pos_limit);
         const busr_real zero_if_finite = busr_sub(inp->neighbour_age[j], inp->neighbour_age[j]);
-        const int ok_11 = ok_10
+        const int ok_next_10 = ok_next_9
                 & (busr_ge(inp->neighbour_age[j], BUSR_K_ZERO) & busr_eq(zero_if_finite, BUSR_K_ZERO));
-        ok_7 = ok_11 & ((inp->neighbour_valid[j] == 0) | (inp->neighbour_valid[j] == 1));
+        ok_next_6 = ok_next_10 & ((inp->neighbour_valid[j] == 0) | (inp->neighbour_valid[j] == 1));
     }
-    const int ok_12 = ok_7 & busr_within(inp->vel[0], p->vel_limit);
-    const int ok_13 = ok_12 & busr_within(inp->vel[1], p->vel_limit);
-    const int ok_14 = ok_13 & busr_within(inp->vel[2], p->vel_limit);
-    const int ok_15 = ok_14 & busr_within(inp->leader_vel[0], p->vel_limit);
-    const int ok_16 = ok_15 & busr_within(inp->leader_vel[1], p->vel_limit);
-    const int ok_17 = ok_16 & busr_within(inp->leader_vel[2], p->vel_limit);
-    return ok_17;
+    const int ok_next_11 = ok_next_6 & busr_within(inp->vel[0], p->vel_limit);
+    const int ok_next_12 = ok_next_11 & busr_within(inp->vel[1], p->vel_limit);
+    const int ok_next_13 = ok_next_12 & busr_within(inp->vel[2], p->vel_limit);
+    const int ok_next_14 = ok_next_13 & busr_within(inp->leader_vel[0], p->vel_limit);
+    const int ok_next_15 = ok_next_14 & busr_within(inp->leader_vel[1], p->vel_limit);
+    const int ok_next_16 = ok_next_15 & busr_within(inp->leader_vel[2], p->vel_limit);
+    return ok_next_16;
 }
 
 /* Zero thrust, neutral servos. */
@@ -121,16 +121,21 @@ void busr_safe_outputs(int32_t fault, busr_outputs *out)
 /*
  * One control step of one robot: outputs and the next state; on a fault the safe output and the state
  * unchanged.
+ *
+ * Block order: virtual structure, RG rotation, consensus (or PID), TD + LSEF of the three ADRCs,
+ * allocation, then the LESO update with the force the thrusters will produce.
  */
 void busr_step(const busr_params *p, busr_state *s, const busr_inputs *inp, busr_outputs *out)
 {
     if (busr_inputs_valid(p, inp)) {
+        /* 1. virtual structure (eq. 22), own and neighbours' references, inertial */
         busr_real ref[3];
         busr_vs_reference(p->cos_g0, p->sin_g0, p->vertex, inp->leader_pos, ref);
         busr_real nref[BUSR_MAX_NEIGHBOURS][3];
         for (int32_t j = 0; j < p->n_neighbours; ++j) {
             busr_vs_reference(p->cos_g0, p->sin_g0, p->neighbour_vertex[j], inp->leader_pos, nref[j]);
         }
+        /* 2. everything into this robot's RG frame (eq. 17) */
         busr_real sin_t;
         busr_real cos_t;
         busr_sincos(inp->yaw, &sin_t, &cos_t);
@@ -141,64 +146,67 @@ void busr_step(const busr_params *p, busr_state *s, const busr_inputs *inp, busr
         busr_real ref_vel_rg[3];
         busr_to_rg(cos_t, sin_t, inp->leader_vel, ref_vel_rg);
         busr_real npos_rg[BUSR_MAX_NEIGHBOURS][3];
-        for (int32_t j_2 = 0; j_2 < p->n_neighbours; ++j_2) {
-            busr_to_rg(cos_t, sin_t, inp->neighbour_pos[j_2], npos_rg[j_2]);
+        for (int32_t j = 0; j < p->n_neighbours; ++j) {
+            busr_to_rg(cos_t, sin_t, inp->neighbour_pos[j], npos_rg[j]);
         }
         busr_real nref_rg[BUSR_MAX_NEIGHBOURS][3];
-        for (int32_t j_3 = 0; j_3 < p->n_neighbours; ++j_3) {
-            busr_to_rg(cos_t, sin_t, nref[j_3], nref_rg[j_3]);
+        for (int32_t j = 0; j < p->n_neighbours; ++j) {
+            busr_to_rg(cos_t, sin_t, nref[j], nref_rg[j]);
         }
         const int is_adrc = p->controller == BUSR_CONTROLLER_ADRC;
-        busr_real vd[3];
+        busr_real vd_next[3];
         busr_real tau[3];
         busr_real td_x1[3];
         busr_real integral[3];
         if (is_adrc) {
-            busr_real vd_2[3];
+            /* 3. consensus outer loop (eq. 23), over the neighbours whose last message is fresh */
+            busr_real vd[3];
             busr_desired_velocity(p->k1, p->alpha, p->n_neighbours, p->neighbour_weight, pos_rg, ref_rg,
                     ref_vel_rg, npos_rg, nref_rg, p->message, p->max_age, p->age_rate, inp->neighbour_age,
-                    inp->neighbour_valid, vd_2);
+                    inp->neighbour_valid, vd);
             if (p->alloc.limited) {
-                vd[0] = busr_clamp(vd_2[0], busr_neg(p->v_max), p->v_max);
-                vd[1] = busr_clamp(vd_2[1], busr_neg(p->v_max), p->v_max);
-                vd[2] = busr_clamp(vd_2[2], busr_neg(p->v_max), p->v_max);
+                vd_next[0] = busr_clamp(vd[0], busr_neg(p->v_max), p->v_max);
+                vd_next[1] = busr_clamp(vd[1], busr_neg(p->v_max), p->v_max);
+                vd_next[2] = busr_clamp(vd[2], busr_neg(p->v_max), p->v_max);
             } else {
-                vd[0] = vd_2[0];
-                vd[1] = vd_2[1];
-                vd[2] = vd_2[2];
+                vd_next[0] = vd[0];
+                vd_next[1] = vd[1];
+                vd_next[2] = vd[2];
             }
-            busr_real x1;
-            busr_real f;
-            busr_tracking_differentiator(p->h, p->td_speed[0], s->td_x1[0], vd[0], &x1, &f);
-            const busr_real tau_0 = busr_state_error_feedback(p->beta[0], p->b0[0], x1, f, s->leso_z1[0],
+            /* 4. three parallel first-order ADRCs (eq. 25, 27-28) */
+            busr_real x1_1;
+            busr_real f_1;
+            busr_tracking_differentiator(p->h, p->td_speed[0], s->td_x1[0], vd_next[0], &x1_1, &f_1);
+            const busr_real tau_1 = busr_state_error_feedback(p->beta[0], p->b0[0], x1_1, f_1, s->leso_z1[0],
                     s->leso_z2[0]);
             busr_real x1_2;
             busr_real f_2;
-            busr_tracking_differentiator(p->h, p->td_speed[1], s->td_x1[1], vd[1], &x1_2, &f_2);
-            const busr_real tau_1 = busr_state_error_feedback(p->beta[1], p->b0[1], x1_2, f_2, s->leso_z1[1],
+            busr_tracking_differentiator(p->h, p->td_speed[1], s->td_x1[1], vd_next[1], &x1_2, &f_2);
+            const busr_real tau_2 = busr_state_error_feedback(p->beta[1], p->b0[1], x1_2, f_2, s->leso_z1[1],
                     s->leso_z2[1]);
             busr_real x1_3;
             busr_real f_3;
-            busr_tracking_differentiator(p->h, p->td_speed[2], s->td_x1[2], vd[2], &x1_3, &f_3);
-            const busr_real tau_2 = busr_state_error_feedback(p->beta[2], p->b0[2], x1_3, f_3, s->leso_z1[2],
+            busr_tracking_differentiator(p->h, p->td_speed[2], s->td_x1[2], vd_next[2], &x1_3, &f_3);
+            const busr_real tau_3 = busr_state_error_feedback(p->beta[2], p->b0[2], x1_3, f_3, s->leso_z1[2],
                     s->leso_z2[2]);
-            tau[0] = tau_0;
-            tau[1] = tau_1;
-            tau[2] = tau_2;
-            td_x1[0] = x1;
+            tau[0] = tau_1;
+            tau[1] = tau_2;
+            tau[2] = tau_3;
+            td_x1[0] = x1_1;
             td_x1[1] = x1_2;
             td_x1[2] = x1_3;
             integral[0] = s->pid_integral[0];
             integral[1] = s->pid_integral[1];
             integral[2] = s->pid_integral[2];
         } else {
+            /* 3'. VS-POP-PID: position PID straight on the VS reference */
             const int integrate = s->saturated == 0;
-            const busr_real err = busr_sub(ref_rg[0], pos_rg[0]);
-            const busr_real rate = busr_sub(ref_vel_rg[0], inp->vel[0]);
-            busr_real t;
-            busr_real i;
-            busr_pid_axis(p->h, p->kp[0], p->ki[0], p->kd[0], s->pid_integral[0], err, rate, integrate, &t,
-                    &i);
+            const busr_real err_1 = busr_sub(ref_rg[0], pos_rg[0]);
+            const busr_real rate_1 = busr_sub(ref_vel_rg[0], inp->vel[0]);
+            busr_real t_1;
+            busr_real i_1;
+            busr_pid_axis(p->h, p->kp[0], p->ki[0], p->kd[0], s->pid_integral[0], err_1, rate_1, integrate,
+                    &t_1, &i_1);
             const busr_real err_2 = busr_sub(ref_rg[1], pos_rg[1]);
             const busr_real rate_2 = busr_sub(ref_vel_rg[1], inp->vel[1]);
             busr_real t_2;
@@ -211,42 +219,47 @@ void busr_step(const busr_params *p, busr_state *s, const busr_inputs *inp, busr
             busr_real i_3;
             busr_pid_axis(p->h, p->kp[2], p->ki[2], p->kd[2], s->pid_integral[2], err_3, rate_3, integrate,
                     &t_3, &i_3);
-            vd[0] = ref_vel_rg[0];
-            vd[1] = ref_vel_rg[1];
-            vd[2] = ref_vel_rg[2];
-            tau[0] = t;
+            vd_next[0] = ref_vel_rg[0];
+            vd_next[1] = ref_vel_rg[1];
+            vd_next[2] = ref_vel_rg[2];
+            tau[0] = t_1;
             tau[1] = t_2;
             tau[2] = t_3;
             td_x1[0] = s->td_x1[0];
             td_x1[1] = s->td_x1[1];
             td_x1[2] = s->td_x1[2];
-            integral[0] = i;
+            integral[0] = i_1;
             integral[1] = i_2;
             integral[2] = i_3;
         }
+        /* 5. X-mode allocation (eq. 13-16) */
         busr_allocation al;
         busr_allocate(&p->alloc, tau, s->servo, &al);
         busr_real z1[3];
         busr_real z2[3];
         if (is_adrc) {
-            busr_real z1_next;
-            busr_real z2_next;
+            /*
+             * 6. LESO (eq. 26): integrate over [t_k, t_k+1] with the measured velocity and the force
+             * the thrusters produce over that interval; gives the estimates used at t_k+1.
+             */
+            busr_real new_z1_1;
+            busr_real new_z2_1;
             busr_leso(p->h, p->l1[0], p->l2[0], p->b0[0], s->leso_z1[0], s->leso_z2[0], inp->vel[0],
-                    al.achieved[0], &z1_next, &z2_next);
-            busr_real z1_next_2;
-            busr_real z2_next_2;
+                    al.achieved[0], &new_z1_1, &new_z2_1);
+            busr_real new_z1_2;
+            busr_real new_z2_2;
             busr_leso(p->h, p->l1[1], p->l2[1], p->b0[1], s->leso_z1[1], s->leso_z2[1], inp->vel[1],
-                    al.achieved[1], &z1_next_2, &z2_next_2);
-            busr_real z1_next_3;
-            busr_real z2_next_3;
+                    al.achieved[1], &new_z1_2, &new_z2_2);
+            busr_real new_z1_3;
+            busr_real new_z2_3;
             busr_leso(p->h, p->l1[2], p->l2[2], p->b0[2], s->leso_z1[2], s->leso_z2[2], inp->vel[2],
-                    al.achieved[2], &z1_next_3, &z2_next_3);
-            z1[0] = z1_next;
-            z1[1] = z1_next_2;
-            z1[2] = z1_next_3;
-            z2[0] = z2_next;
-            z2[1] = z2_next_2;
-            z2[2] = z2_next_3;
+                    al.achieved[2], &new_z1_3, &new_z2_3);
+            z1[0] = new_z1_1;
+            z1[1] = new_z1_2;
+            z1[2] = new_z1_3;
+            z2[0] = new_z2_1;
+            z2[1] = new_z2_2;
+            z2[2] = new_z2_3;
         } else {
             z1[0] = s->leso_z1[0];
             z1[1] = s->leso_z1[1];
@@ -255,55 +268,66 @@ void busr_step(const busr_params *p, busr_state *s, const busr_inputs *inp, busr
             z2[1] = s->leso_z2[1];
             z2[2] = s->leso_z2[2];
         }
-        const busr_real error_0 = busr_sub(inp->pos[0], ref[0]);
-        const busr_real error_1 = busr_sub(inp->pos[1], ref[1]);
-        const busr_real error_2 = busr_sub(inp->pos[2], ref[2]);
+        const busr_real error_1 = busr_sub(inp->pos[0], ref[0]);
+        const busr_real error_2 = busr_sub(inp->pos[1], ref[1]);
+        const busr_real error_3 = busr_sub(inp->pos[2], ref[2]);
         const int32_t used = busr_fresh_count(p->max_age, p->n_neighbours, inp->neighbour_age,
                 inp->neighbour_valid);
-        const int32_t t1 = (al.saturation == 0) ? 0 : 1;
-        const busr_real zero_if_finite = busr_sub(vd[0], vd[0]);
-        const busr_real zero_if_finite_2 = busr_add(zero_if_finite, busr_sub(vd[1], vd[1]));
-        const busr_real zero_if_finite_3 = busr_add(zero_if_finite_2, busr_sub(vd[2], vd[2]));
-        const busr_real zero_if_finite_4 = busr_add(zero_if_finite_3, busr_sub(tau[0], tau[0]));
-        const busr_real zero_if_finite_5 = busr_add(zero_if_finite_4, busr_sub(tau[1], tau[1]));
-        const busr_real zero_if_finite_6 = busr_add(zero_if_finite_5, busr_sub(tau[2], tau[2]));
-        const busr_real zero_if_finite_7 = busr_add(zero_if_finite_6, busr_sub(al.thrust[0], al.thrust[0]));
-        const busr_real zero_if_finite_8 = busr_add(zero_if_finite_7, busr_sub(al.thrust[1], al.thrust[1]));
-        const busr_real zero_if_finite_9 = busr_add(zero_if_finite_8, busr_sub(al.thrust[2], al.thrust[2]));
-        const busr_real zero_if_finite_10 = busr_add(zero_if_finite_9, busr_sub(al.thrust[3], al.thrust[3]));
-        const busr_real zero_if_finite_11 = busr_add(zero_if_finite_10, busr_sub(al.servo[0], al.servo[0]));
-        const busr_real zero_if_finite_12 = busr_add(zero_if_finite_11, busr_sub(al.servo[1], al.servo[1]));
-        const busr_real zero_if_finite_13 = busr_add(zero_if_finite_12, busr_sub(al.servo[2], al.servo[2]));
-        const busr_real zero_if_finite_14 = busr_add(zero_if_finite_13, busr_sub(al.servo[3], al.servo[3]));
-        const busr_real zero_if_finite_15 = busr_add(zero_if_finite_14, busr_sub(al.achieved[0],
+        const int32_t saturated = (al.saturation == 0) ? 0 : 1;
+        const busr_real zero_if_finite = busr_sub(vd_next[0], vd_next[0]);
+        const busr_real zero_if_finite_next = busr_add(zero_if_finite, busr_sub(vd_next[1], vd_next[1]));
+        const busr_real zero_if_finite_next_2 = busr_add(zero_if_finite_next, busr_sub(vd_next[2],
+                vd_next[2]));
+        const busr_real zero_if_finite_next_3 = busr_add(zero_if_finite_next_2, busr_sub(tau[0], tau[0]));
+        const busr_real zero_if_finite_next_4 = busr_add(zero_if_finite_next_3, busr_sub(tau[1], tau[1]));
+        const busr_real zero_if_finite_next_5 = busr_add(zero_if_finite_next_4, busr_sub(tau[2], tau[2]));
+        const busr_real zero_if_finite_next_6 = busr_add(zero_if_finite_next_5, busr_sub(al.thrust[0],
+                al.thrust[0]));
+        const busr_real zero_if_finite_next_7 = busr_add(zero_if_finite_next_6, busr_sub(al.thrust[1],
+                al.thrust[1]));
+        const busr_real zero_if_finite_next_8 = busr_add(zero_if_finite_next_7, busr_sub(al.thrust[2],
+                al.thrust[2]));
+        const busr_real zero_if_finite_next_9 = busr_add(zero_if_finite_next_8, busr_sub(al.thrust[3],
+                al.thrust[3]));
+        const busr_real zero_if_finite_next_10 = busr_add(zero_if_finite_next_9, busr_sub(al.servo[0],
+                al.servo[0]));
+        const busr_real zero_if_finite_next_11 = busr_add(zero_if_finite_next_10, busr_sub(al.servo[1],
+                al.servo[1]));
+        const busr_real zero_if_finite_next_12 = busr_add(zero_if_finite_next_11, busr_sub(al.servo[2],
+                al.servo[2]));
+        const busr_real zero_if_finite_next_13 = busr_add(zero_if_finite_next_12, busr_sub(al.servo[3],
+                al.servo[3]));
+        const busr_real zero_if_finite_next_14 = busr_add(zero_if_finite_next_13, busr_sub(al.achieved[0],
                 al.achieved[0]));
-        const busr_real zero_if_finite_16 = busr_add(zero_if_finite_15, busr_sub(al.achieved[1],
+        const busr_real zero_if_finite_next_15 = busr_add(zero_if_finite_next_14, busr_sub(al.achieved[1],
                 al.achieved[1]));
-        const busr_real zero_if_finite_17 = busr_add(zero_if_finite_16, busr_sub(al.achieved[2],
+        const busr_real zero_if_finite_next_16 = busr_add(zero_if_finite_next_15, busr_sub(al.achieved[2],
                 al.achieved[2]));
-        const busr_real zero_if_finite_18 = busr_add(zero_if_finite_17, busr_sub(error_0, error_0));
-        const busr_real zero_if_finite_19 = busr_add(zero_if_finite_18, busr_sub(error_1, error_1));
-        const busr_real zero_if_finite_20 = busr_add(zero_if_finite_19, busr_sub(error_2, error_2));
-        const busr_real zero_if_finite_21 = busr_add(zero_if_finite_20, busr_sub(td_x1[0], td_x1[0]));
-        const busr_real zero_if_finite_22 = busr_add(zero_if_finite_21, busr_sub(td_x1[1], td_x1[1]));
-        const busr_real zero_if_finite_23 = busr_add(zero_if_finite_22, busr_sub(td_x1[2], td_x1[2]));
-        const busr_real zero_if_finite_24 = busr_add(zero_if_finite_23, busr_sub(z1[0], z1[0]));
-        const busr_real zero_if_finite_25 = busr_add(zero_if_finite_24, busr_sub(z1[1], z1[1]));
-        const busr_real zero_if_finite_26 = busr_add(zero_if_finite_25, busr_sub(z1[2], z1[2]));
-        const busr_real zero_if_finite_27 = busr_add(zero_if_finite_26, busr_sub(z2[0], z2[0]));
-        const busr_real zero_if_finite_28 = busr_add(zero_if_finite_27, busr_sub(z2[1], z2[1]));
-        const busr_real zero_if_finite_29 = busr_add(zero_if_finite_28, busr_sub(z2[2], z2[2]));
-        const busr_real zero_if_finite_30 = busr_add(zero_if_finite_29, busr_sub(integral[0], integral[0]));
-        const busr_real zero_if_finite_31 = busr_add(zero_if_finite_30, busr_sub(integral[1], integral[1]));
-        const busr_real zero_if_finite_32 = busr_add(zero_if_finite_31, busr_sub(integral[2], integral[2]));
-        const busr_real zero_if_finite_33 = busr_add(zero_if_finite_32, busr_sub(al.servo[0], al.servo[0]));
-        const busr_real zero_if_finite_34 = busr_add(zero_if_finite_33, busr_sub(al.servo[1], al.servo[1]));
-        const busr_real zero_if_finite_35 = busr_add(zero_if_finite_34, busr_sub(al.servo[2], al.servo[2]));
-        const busr_real zero_if_finite_36 = busr_add(zero_if_finite_35, busr_sub(al.servo[3], al.servo[3]));
-        if (busr_eq(zero_if_finite_36, BUSR_K_ZERO)) {
-            out->vel_desired[0] = vd[0];
-            out->vel_desired[1] = vd[1];
-            out->vel_desired[2] = vd[2];
+        const busr_real zero_if_finite_next_17 = busr_add(zero_if_finite_next_16, busr_sub(error_1, error_1));
+        const busr_real zero_if_finite_next_18 = busr_add(zero_if_finite_next_17, busr_sub(error_2, error_2));
+        const busr_real zero_if_finite_next_19 = busr_add(zero_if_finite_next_18, busr_sub(error_3, error_3));
+        const busr_real zero_if_finite_next_20 = busr_add(zero_if_finite_next_19, busr_sub(td_x1[0],
+                td_x1[0]));
+        const busr_real zero_if_finite_next_21 = busr_add(zero_if_finite_next_20, busr_sub(td_x1[1],
+                td_x1[1]));
+        const busr_real zero_if_finite_next_22 = busr_add(zero_if_finite_next_21, busr_sub(td_x1[2],
+                td_x1[2]));
+        const busr_real zero_if_finite_next_23 = busr_add(zero_if_finite_next_22, busr_sub(z1[0], z1[0]));
+        const busr_real zero_if_finite_next_24 = busr_add(zero_if_finite_next_23, busr_sub(z1[1], z1[1]));
+        const busr_real zero_if_finite_next_25 = busr_add(zero_if_finite_next_24, busr_sub(z1[2], z1[2]));
+        const busr_real zero_if_finite_next_26 = busr_add(zero_if_finite_next_25, busr_sub(z2[0], z2[0]));
+        const busr_real zero_if_finite_next_27 = busr_add(zero_if_finite_next_26, busr_sub(z2[1], z2[1]));
+        const busr_real zero_if_finite_next_28 = busr_add(zero_if_finite_next_27, busr_sub(z2[2], z2[2]));
+        const busr_real zero_if_finite_next_29 = busr_add(zero_if_finite_next_28, busr_sub(integral[0],
+                integral[0]));
+        const busr_real zero_if_finite_next_30 = busr_add(zero_if_finite_next_29, busr_sub(integral[1],
+                integral[1]));
+        const busr_real zero_if_finite_next_31 = busr_add(zero_if_finite_next_30, busr_sub(integral[2],
+                integral[2]));
+        if (busr_eq(zero_if_finite_next_31, BUSR_K_ZERO)) {
+            out->vel_desired[0] = vd_next[0];
+            out->vel_desired[1] = vd_next[1];
+            out->vel_desired[2] = vd_next[2];
             out->tau[0] = tau[0];
             out->tau[1] = tau[1];
             out->tau[2] = tau[2];
@@ -318,9 +342,9 @@ void busr_step(const busr_params *p, busr_state *s, const busr_inputs *inp, busr
             out->achieved[0] = al.achieved[0];
             out->achieved[1] = al.achieved[1];
             out->achieved[2] = al.achieved[2];
-            out->error[0] = error_0;
-            out->error[1] = error_1;
-            out->error[2] = error_2;
+            out->error[0] = error_1;
+            out->error[1] = error_2;
+            out->error[2] = error_3;
             out->saturation = al.saturation;
             out->neighbours_used = used;
             out->fault = 0;
@@ -340,7 +364,7 @@ void busr_step(const busr_params *p, busr_state *s, const busr_inputs *inp, busr
             s->servo[1] = al.servo[1];
             s->servo[2] = al.servo[2];
             s->servo[3] = al.servo[3];
-            s->saturated = t1;
+            s->saturated = saturated;
         } else {
             busr_safe_outputs(BUSR_FAULT_NUMERIC, out);
         }

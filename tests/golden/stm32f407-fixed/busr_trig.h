@@ -16,13 +16,21 @@
 extern "C" {
 #endif
 
-/* sincos: Cody-Waite reduction x = q pi/2 + r, Taylor polynomials in r, quadrant swap. */
+/*
+ * sincos: Cody-Waite reduction x = q pi/2 + r, Taylor polynomials in r, quadrant swap.
+ *
+ * The caller keeps |x| below 2**9 (inputs are range-checked).
+ */
 void busr_sincos(busr_real x, busr_real *sin_x, busr_real *cos_x);
 
 /* hypot: max |.| * sqrt(1 + (min/max)^2), so no intermediate square can overflow the format. */
 busr_real busr_hypot(busr_real x, busr_real y);
 
-/* atan2: octant reduction to t in [0, 1], t -> (t - 1)/(t + 1) above tan(pi/8), Taylor series. */
+/*
+ * atan2: octant reduction to t in [0, 1], t -> (t - 1)/(t + 1) above tan(pi/8), Taylor series.
+ *
+ * Result in [-pi, pi]; atan2(0, 0) = 0 (the neutral servo angle).
+ */
 busr_real busr_atan2(busr_real y, busr_real x);
 
 #ifdef __cplusplus
