@@ -70,6 +70,8 @@ SKELETONS = (
     "_macros.j2",
 )
 """Every template: file skeletons, struct declarations, the numeric ops and the batch loop."""
+CONFIG_TEMPLATES = ("busr_config.h.j2", "busr_config.c.j2")
+"""The skeletons of busr_config.h/.c (rendered with ``--robot``)."""
 MANIFEST = "manifest.json"
 
 
@@ -220,13 +222,14 @@ def generate(
 
     template_hashes: dict[str, dict[str, str]] = {}
     overridden: list[str] = []
-    for name in sorted(SKELETONS):
+    with_config = robots is not None and cfg is not None
+    for name in sorted((*SKELETONS, *(CONFIG_TEMPLATES if with_config else ()))):
         source, origin = _template_source(env, name, tdir)
         template_hashes[name] = {"sha256": _sha256(source), "origin": origin}
         if origin == "override":
             overridden.append(name)
     files = _render_files(env, ctx, tgt, controller_modules(b, max_neighbours), max_neighbours)
-    if robots is not None and cfg is not None:
+    if with_config:
         chosen = parse_robots(robots, cfg.n)
         files.update(
             render_config(

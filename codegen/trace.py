@@ -208,6 +208,7 @@ class Tracer(Sink):
         self._names_seen: dict[int, str] = {}
         self._sites: dict[tuple[Any, ...], list[Any]] = {}
         self._noted: set[tuple[Any, ...]] = set()
+        self._site_rebinds: dict[tuple[Any, ...], bool] = {}
 
     # --- roots ----------------------------------------------------------------------
     def trace(self, fn: Callable[..., Any], specs: list[tuple[str, Any]]) -> Function:
@@ -572,14 +573,17 @@ class Tracer(Sink):
         previous = sys.gettrace()
 
         last_line: dict[int, int] = {}
+        bound: dict[int, set[str]] = {}
 
         def local(frame: Any, event: str, arg: Any) -> Any:
             if event in ("line", "return"):
                 # the bindings new at this event were made by the line executed before it
                 site = (frame.f_code, last_line.get(id(frame), frame.f_lineno))
+                before = bound.setdefault(id(frame), set())
                 for name, value in frame.f_locals.items():
                     if not name.startswith("_") and name not in ("b", "k", "self"):
-                        self._name(value, name, site)
+                        self._name(value, name, site, rebinds=name in before)
+                before.update(frame.f_locals)
                 last_line[id(frame)] = frame.f_lineno
                 if event == "line":
                     self._note(frame.f_code, frame.f_lineno)
@@ -599,15 +603,16 @@ class Tracer(Sink):
         finally:
             sys.settrace(previous)
 
-    def _name(self, value: Any, name: str, site: tuple[Any, ...] = ()) -> None:
-        """Name ``value`` after the Python local ``name``.  One naming rule: the k-th value one
-        reference line binds to a name within a block (a loop's k-th pass: thruster k, axis k) is
-        ``name_k``; element k of a list is ``name_k`` (1-based, as the paper's F_1..F_4); a name
-        re-bound by another line takes ``name_next`` in the printer."""
+    def _name(self, value: Any, name: str, site: tuple[Any, ...] = (), rebinds: bool = False) -> None:
+        """Name ``value`` after the Python local ``name``.  One naming rule: the k-th value a
+        reference line binds to a name that was free before the line first ran (a loop's k-th
+        pass: thruster k, axis k) is ``name_k``; element k of a list is ``name_k`` (1-based, as the
+        paper's F_1..F_4); every other re-binding of a name (``acc = f(acc, ...)``, a second line
+        binding it) takes ``name_next``, ``name_next_2``, ... in the printer."""
         if isinstance(value, Op):
             if value.name is None:
                 value.name = name
-                self._count_site(value, name, site)
+                self._count_site(value, name, site, rebinds)
             return
         if isinstance(value, list) and value and all(isinstance(x, Op) for x in value):
             for i, x in enumerate(value):
@@ -620,7 +625,7 @@ class Tracer(Sink):
         if var is not None and var.kind in ("local", "carry") and not getattr(var, "named", False):
             var.name = name
             var.named = True  # type: ignore[attr-defined]
-            self._count_site(var, name, site)
+            self._count_site(var, name, site, rebinds)
 
     def _note(self, code: Any, line: int) -> None:
         """Record the ``#`` comment lines right above reference line ``line`` (once per block)."""
@@ -636,12 +641,15 @@ class Tracer(Sink):
         if text:
             self.block.stmts.append(Note(" ".join(text)))
 
-    def _count_site(self, obj: Any, name: str, site: tuple[Any, ...]) -> None:
-        """Number the values one line binds to ``name`` in the block being traced (1, 2, ...)."""
+    def _count_site(self, obj: Any, name: str, site: tuple[Any, ...], rebinds: bool) -> None:
+        """Number the values one line binds to a name free before it (1, 2, ... in the block)."""
         obj.base_name = name
-        if not site or not self.frames or _accumulates(obj, name):
-            return  # an accumulator (name = f(name, ...)) is a re-assignment: name_next
-        seen = self._sites.setdefault((id(self.frames[-1].fn), *site, name), [])
+        if not site or not self.frames:
+            return
+        key = (id(self.frames[-1].fn), *site, name)
+        if self._site_rebinds.setdefault(key, rebinds):
+            return  # the line re-binds a name bound before it first ran: name_next
+        seen = self._sites.setdefault(key, [])
         seen.append(obj)
         if len(seen) > 1:
             for k, x in enumerate(seen, 1):
@@ -655,19 +663,6 @@ def _elements_name(a: Any) -> str | None:
         return None
     base = names[0][:-2]
     return base if names == [f"{base}_{i}" for i in range(1, len(a) + 1)] else None
-
-
-def _accumulates(obj: Any, name: str) -> bool:
-    """``obj`` is an op reading a value bound to the same Python name (``ok = land(ok, ...)``)."""
-
-    def bound_to(x: Any) -> bool:
-        if isinstance(x, Op):
-            return getattr(x, "base_name", x.name) == name or (x.name is None and any(map(bound_to, x.args)))
-        if isinstance(x, Ref):
-            return getattr(x.var, "base_name", None) == name
-        return False
-
-    return isinstance(obj, Op) and any(bound_to(a) for a in obj.args)
 
 
 def _local_names(blk: Block) -> set[str]:
