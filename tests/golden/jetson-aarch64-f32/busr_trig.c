@@ -45,15 +45,15 @@ void busr_sincos(busr_real x, busr_real *sin_x, busr_real *cos_x)
     const busr_real r = busr_sub(busr_sub(x, busr_mul_int(BUSR_K_HALF_PI_HI, q)),
             busr_mul_int(BUSR_K_HALF_PI_LO, q));
     const busr_real z = busr_mul(r, r);
-    const busr_real acc_1 = busr_add(BUSR_K_SIN_COEFFS_2, busr_mul(z, BUSR_K_SIN_COEFFS_3));
-    const busr_real acc = busr_add(BUSR_K_SIN_COEFFS_1, busr_mul(z, acc_1));
-    const busr_real acc_next = busr_add(BUSR_K_SIN_COEFFS_0, busr_mul(z, acc));
-    const busr_real s = busr_add(r, busr_mul(busr_mul(r, z), acc_next));
-    const busr_real acc_2 = busr_add(BUSR_K_COS_COEFFS_3, busr_mul(z, BUSR_K_COS_COEFFS_4));
-    const busr_real acc_next_2 = busr_add(BUSR_K_COS_COEFFS_2, busr_mul(z, acc_2));
-    const busr_real acc_next_3 = busr_add(BUSR_K_COS_COEFFS_1, busr_mul(z, acc_next_2));
-    const busr_real acc_next_4 = busr_add(BUSR_K_COS_COEFFS_0, busr_mul(z, acc_next_3));
-    const busr_real c = busr_add(BUSR_K_ONE, busr_mul(z, acc_next_4));
+    const busr_real acc = busr_add(BUSR_K_SIN_COEFFS_2, busr_mul(z, BUSR_K_SIN_COEFFS_3));
+    const busr_real acc_next = busr_add(BUSR_K_SIN_COEFFS_1, busr_mul(z, acc));
+    const busr_real acc_next_2 = busr_add(BUSR_K_SIN_COEFFS_0, busr_mul(z, acc_next));
+    const busr_real s = busr_add(r, busr_mul(busr_mul(r, z), acc_next_2));
+    const busr_real acc_next_3 = busr_add(BUSR_K_COS_COEFFS_3, busr_mul(z, BUSR_K_COS_COEFFS_4));
+    const busr_real acc_next_4 = busr_add(BUSR_K_COS_COEFFS_2, busr_mul(z, acc_next_3));
+    const busr_real acc_next_5 = busr_add(BUSR_K_COS_COEFFS_1, busr_mul(z, acc_next_4));
+    const busr_real acc_next_6 = busr_add(BUSR_K_COS_COEFFS_0, busr_mul(z, acc_next_5));
+    const busr_real c = busr_add(BUSR_K_ONE, busr_mul(z, acc_next_6));
     /* quadrant q & 3 = 0: (s, c), 1: (c, -s), 2: (-s, -c), 3: (-c, s) */
     const int odd = ((uint32_t)q & 1u) != 0u;
     const busr_real sin_mag = odd ? c : s;
