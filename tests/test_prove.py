@@ -221,11 +221,11 @@ def test_float_build_residue_is_the_documented_one(
     assert code == sorted(
         [
             ("busr_numeric.h", _line(out, "busr_numeric.h", "busr_real busr_div(busr_real a,"), trig(
-                _line(out, "busr_trig.c", "const busr_real q = busr_div(busr_min(ax, ay), m);"))),
+                _line(out, "busr_trig.c", "const busr_real q = busr_div(busr_min(ax, ay), larger);"))),
             ("busr_numeric.h", _line(out, "busr_numeric.h", "busr_real busr_mul(busr_real a,"), trig(
-                _line(out, "busr_trig.c", "m_2 = busr_mul(m, busr_sqrt("))),
+                _line(out, "busr_trig.c", "length = busr_mul(larger, busr_sqrt("))),
             ("busr_numeric.h", _line(out, "busr_numeric.h", "busr_real busr_add(busr_real a,"), trig(
-                _line(out, "busr_trig.c", "const busr_real a = busr_add(offset, busr_add(t_2,"))),
+                _line(out, "busr_trig.c", "const busr_real a = busr_add(offset, busr_add(t_next,"))),
         ]
     )  # fmt: skip
     harness = (out / "harness_robot1.c").read_text().splitlines()
