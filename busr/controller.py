@@ -229,9 +229,11 @@ def _checked_step(
         for a in range(3):
             err = b.sub(ref_rg[a], pos_rg[a])
             rate = b.sub(ref_vel_rg[a], inp.vel[a])
-            t, i = pid.pid_axis(b, p.h, p.kp[a], p.ki[a], p.kd[a], s.pid_integral[a], err, rate, integrate)
-            tau.append(t)
-            integral.append(i)
+            axis_tau, axis_integral = pid.pid_axis(
+                b, p.h, p.kp[a], p.ki[a], p.kd[a], s.pid_integral[a], err, rate, integrate
+            )
+            tau.append(axis_tau)
+            integral.append(axis_integral)
         return list(ref_vel_rg), tau, list(s.td_x1), integral
 
     is_adrc = b.ieq(p.controller, ADRC)

@@ -201,34 +201,34 @@ void busr_step(const busr_params *p, busr_state *s, const busr_inputs *inp, busr
             const int integrate = s->saturated == 0;
             const busr_real err_1 = busr_sub(ref_rg[0], pos_rg[0]);
             const busr_real rate_1 = busr_sub(ref_vel_rg[0], inp->vel[0]);
-            busr_real t_1;
-            busr_real i_1;
+            busr_real axis_tau_1;
+            busr_real axis_integral_1;
             busr_pid_axis(p->h, p->kp[0], p->ki[0], p->kd[0], s->pid_integral[0], err_1, rate_1, integrate,
-                    &t_1, &i_1);
+                    &axis_tau_1, &axis_integral_1);
             const busr_real err_2 = busr_sub(ref_rg[1], pos_rg[1]);
             const busr_real rate_2 = busr_sub(ref_vel_rg[1], inp->vel[1]);
-            busr_real t_2;
-            busr_real i_2;
+            busr_real axis_tau_2;
+            busr_real axis_integral_2;
             busr_pid_axis(p->h, p->kp[1], p->ki[1], p->kd[1], s->pid_integral[1], err_2, rate_2, integrate,
-                    &t_2, &i_2);
+                    &axis_tau_2, &axis_integral_2);
             const busr_real err_3 = busr_sub(ref_rg[2], pos_rg[2]);
             const busr_real rate_3 = busr_sub(ref_vel_rg[2], inp->vel[2]);
-            busr_real t_3;
-            busr_real i_3;
+            busr_real axis_tau_3;
+            busr_real axis_integral_3;
             busr_pid_axis(p->h, p->kp[2], p->ki[2], p->kd[2], s->pid_integral[2], err_3, rate_3, integrate,
-                    &t_3, &i_3);
+                    &axis_tau_3, &axis_integral_3);
             vd_next[0] = ref_vel_rg[0];
             vd_next[1] = ref_vel_rg[1];
             vd_next[2] = ref_vel_rg[2];
-            tau[0] = t_1;
-            tau[1] = t_2;
-            tau[2] = t_3;
+            tau[0] = axis_tau_1;
+            tau[1] = axis_tau_2;
+            tau[2] = axis_tau_3;
             td_x1[0] = s->td_x1[0];
             td_x1[1] = s->td_x1[1];
             td_x1[2] = s->td_x1[2];
-            integral[0] = i_1;
-            integral[1] = i_2;
-            integral[2] = i_3;
+            integral[0] = axis_integral_1;
+            integral[1] = axis_integral_2;
+            integral[2] = axis_integral_3;
         }
         /* 5. X-mode allocation (eq. 13-16) */
         busr_allocation al;
