@@ -147,11 +147,21 @@ def inputs_valid(b: Backend, p: RobotParams, inp: RobotInputs) -> bool:
     return ok
 
 
-def _distinct(values: list[Value]) -> list[Value]:
-    """``values`` without repeats of one object (the state's servo angles are the outputs'), so
-    the finiteness check reads each field once; the check's truth value is the same."""
-    seen: set[int] = set()
-    return [v for v in values if not (id(v) in seen or seen.add(id(v)))]  # type: ignore[func-returns-value]
+def _fields_once(*objs: RobotOutputs | RobotState) -> list[Value]:
+    """The real-valued fields of ``objs`` in struct order, a field holding the very list an
+    earlier one holds (the state's servo angles are the outputs') taken once, so the finiteness
+    check reads each value once.  By field, not by value: the same in every backend and the C."""
+    seen: list[list[Value]] = []
+    out: list[Value] = []
+    for obj in objs:
+        for f in (f for f in describe(type(obj)).fields if f.ctype == REAL):
+            field = getattr(obj, f.name)
+            if not f.dims:
+                out.append(field)
+            elif not any(field is other for other in seen):
+                seen.append(field)
+                out.extend(field)
+    return out
 
 
 def _all_finite(b: Backend, values: list[Value]) -> bool:
@@ -260,7 +270,7 @@ def _checked_step(
     out = RobotOutputs(vd, tau, al.thrust, al.servo, al.achieved, error, al.saturation, used, 0)
     nxt = RobotState(td_x1, z1, z2, integral, al.servo, b.select(b.ieq(al.saturation, 0), 0, 1))
     return b.cond(
-        _all_finite(b, _distinct(output_values(out) + state_values(nxt))),
+        _all_finite(b, _fields_once(out, nxt)),
         lambda: (out, nxt),
         lambda: (safe_outputs(b, FAULT_NUMERIC), s),
     )
