@@ -28,6 +28,7 @@ from codegen.ir import (
     If,
     Let,
     Lit,
+    Note,
     Op,
     Ref,
     Return,
@@ -139,11 +140,21 @@ def signature(fn: Function, max_neighbours: int | None = None) -> str:
 
 
 def comment(text: str, indent: str = "") -> str:
+    """A C comment holding all of ``text``: its paragraphs re-wrapped, a paragraph with an indented
+    line (an equation laid out by hand) kept line for line."""
     text = text.replace("*/", "* /")
-    lines = textwrap.wrap(" ".join(text.split()), 100 - len(indent))
+    lines: list[str] = []
+    for para in (p for p in text.strip().split("\n\n") if p.strip()):
+        rows = para.strip("\n").split("\n")
+        if lines:
+            lines.append("")
+        if any(r[:1].isspace() for r in rows[1:]):
+            lines += [r.rstrip() for r in rows]
+        else:
+            lines += textwrap.wrap(" ".join(para.split()), 100 - len(indent))
     if len(lines) == 1:
         return f"{indent}/* {lines[0]} */"
-    return "\n".join([f"{indent}/*", *(f"{indent} * {ln}" for ln in lines), f"{indent} */"])
+    return "\n".join([f"{indent}/*", *(f"{indent} * {ln}".rstrip() for ln in lines), f"{indent} */"])
 
 
 def prototype(fn: Function) -> str:
@@ -158,6 +169,9 @@ class _FunctionPrinter:
         self.inline: set[int] = set()
         self.names: dict[int, str] = {}
         self.used_names: set[str] = set()
+        self.field_names: dict[int, str] = {}  # an unnamed value -> the field it is assigned to
+        self.loop_names: set[str] = set()  # loop indices: a later loop may take the same name
+        self.open_loops: set[str] = set()
         self._temp = 0
 
     # --- analysis ---------------------------------------------------------------------
@@ -181,6 +195,8 @@ class _FunctionPrinter:
             return any(self._stmt_live(x) for x in (*s.then.stmts, *s.other.stmts))
         if isinstance(s, For):
             return any(self._stmt_live(x) for x in s.body.stmts)
+        if isinstance(s, Note):
+            return False  # printed only before live code (see ``block``)
         raise TypeError(s)
 
     def _mark(self, e: Any) -> None:
@@ -304,10 +320,13 @@ class _FunctionPrinter:
     @staticmethod
     def _same_name_use(node: Op, user: Any) -> bool:
         """A named value that is only handed to an output or rebinding of the same name."""
+        base = _base_name(node)
         if user[0] == "node":
-            return user[1].name == node.name
+            return _base_name(user[1]) == base
         stmt = user[1].stmts[user[2]]
-        return isinstance(stmt, Assign) and not stmt.target.path and stmt.target.var.root().name == node.name
+        if not isinstance(stmt, Assign) or stmt.target.path:
+            return False
+        return _base_name(stmt.target.var.root()) == base
 
     def _hazard(self, node: Op, blk: Block, start: int, end: int) -> bool:
         reads = {id(a.var.root()) for a in node.args if isinstance(a, Ref)}
@@ -321,9 +340,9 @@ class _FunctionPrinter:
         base = base if base.isidentifier() else "t"
         if base in C_KEYWORDS or base.startswith("busr_"):
             base = f"{base}_"
-        name, k = base, 2
-        while name in self.used_names:
-            name, k = f"{base}_{k}", k + 1
+        name, k = base, 1
+        while name in self.used_names:  # a name re-bound: name_next, name_next_2, ...
+            name, k = (f"{base}_next" if k == 1 else f"{base}_next_{k}"), k + 1
         self.used_names.add(name)
         return name
 
@@ -335,6 +354,8 @@ class _FunctionPrinter:
         if id(node) not in self.names:
             if node.name is not None:
                 self.names[id(node)] = self._unique(node.name)
+            elif id(node) in self.field_names:  # unnamed in the reference: the field it goes to
+                self.names[id(node)] = self._unique(self.field_names[id(node)])
             else:
                 self._temp += 1
                 while f"t{self._temp}" in self.used_names:
@@ -416,10 +437,16 @@ class _FunctionPrinter:
         pad = INDENT * depth
         out: list[str] = []
         written: set[str] = set()
-        live = [s for s in blk.stmts if self._stmt_live(s)]
+        live = [s for s in blk.stmts if self._stmt_live(s) or isinstance(s, Note)]
+        while live and isinstance(live[-1], Note):  # a comment on code that printed nothing
+            live.pop()
+        live = [s for k, s in enumerate(live) if not (isinstance(s, Note) and isinstance(live[k + 1], Note))]
         merged: set[int] = set()
         for k, s in enumerate(live):
             if id(s) in merged:
+                continue
+            if isinstance(s, Note):
+                out.append(comment(s.text, pad))
                 continue
             if not isinstance(s, Assign):
                 written = set()  # a result's assignments are consecutive: the hazard is within one run
@@ -484,12 +511,46 @@ class _FunctionPrinter:
                         out += other
                 out.append(f"{pad}}}")
             elif isinstance(s, For):
-                self._name_var(s.index)
+                if not s.index.cname:  # sequential loops share their index name (scoped to the loop)
+                    free = s.index.name not in self.used_names or s.index.name in self.loop_names
+                    s.index.cname = s.index.name if free and s.index.name not in self.open_loops else ""
+                    self._name_var(s.index)
+                    self.loop_names.add(s.index.cname)
+                self.open_loops.add(s.index.cname)
                 j = s.index.cname
                 out.append(f"{pad}for (int32_t {j} = 0; {j} < {self.expr(s.count, top=True)}; ++{j}) {{")
                 out += self.block(s.body, depth + 1)
+                self.open_loops.discard(s.index.cname)
                 out.append(f"{pad}}}")
         return out
+
+    def _name_in_order(self, blk: Block) -> None:
+        """Name the values in the order the reference computes them, so a later binding of a
+        name is the one that takes ``name_next``: the variables a cond's results meet in
+        (declared before its ``if``) are named after the values of its branches."""
+        pending: list[Var] = []
+        for s in blk.stmts:
+            if not self._stmt_live(s):
+                continue
+            if isinstance(s, Declare):
+                pending.append(s.var)
+                continue
+            if not isinstance(s, If):
+                for v in pending:
+                    self._name_var(v)
+                pending = []
+            if isinstance(s, Let) and id(s.node) not in self.inline:
+                self.node_name(s.node)
+            elif isinstance(s, If):
+                self._name_in_order(s.then)
+                self._name_in_order(s.other)
+                for v in pending:
+                    self._name_var(v)
+                pending = []
+            elif isinstance(s, For):
+                self._name_in_order(s.body)
+        for v in pending:
+            self._name_var(v)
 
     def _reads_text(self, e: Any) -> set[str]:
         out: set[str] = set()
@@ -518,10 +579,20 @@ class _FunctionPrinter:
             v.cname = self._unique(v.name)
         for v in self.fn.outs:  # an output named like a local that stays a local takes a suffix
             v.cname = self._unique(f"{v.name}_out" if v.name in kept else v.name)
+        for _, _, s in self._walk(self.fn.body):
+            if isinstance(s, Assign) and isinstance(s.value, Op) and s.value.name is None:
+                fields = [step for step in s.target.path if isinstance(step, str)]
+                self.field_names.setdefault(id(s.value), fields[-1] if fields else s.target.var.root().name)
+        self._name_in_order(self.fn.body)
         body = [f"{INDENT}(void){v.cname};" for v in self.fn.params if id(v) not in self.live_vars]
         body += self.block(self.fn.body, 1)
         head = _wrap(signature(self.fn), "")
         return f"{comment(self.fn.comment)}\n{head}\n{{\n" + "\n".join(body) + "\n}\n"
+
+
+def _base_name(x: Any) -> str | None:
+    """The Python name a node or variable was bound to, before its per-line number."""
+    return getattr(x, "base_name", None) or x.name
 
 
 def _writes(s: Any) -> set[int]:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
+import linecache
 import os
 import sys
 from collections.abc import Callable, Iterator
@@ -39,6 +40,7 @@ from codegen.ir import (
     If,
     Let,
     Lit,
+    Note,
     Op,
     Ref,
     Return,
@@ -201,6 +203,9 @@ class Tracer(Sink):
         self.rec = Recorder(Symbolic(self, backend), self)
         self._constants = _symbolic_constants(constants(backend))
         self._names_seen: dict[int, str] = {}
+        self._sites: dict[tuple[Any, ...], list[Any]] = {}
+        self._noted: set[tuple[Any, ...]] = set()
+        self._site_rebinds: dict[tuple[Any, ...], bool] = {}
 
     # --- roots ----------------------------------------------------------------------
     def trace(self, fn: Callable[..., Any], specs: list[tuple[str, Any]]) -> Function:
@@ -232,7 +237,8 @@ class Tracer(Sink):
         shape = _shape(r1)
         if _shape(r2) != shape:
             raise CodegenError(f"the two sides of a cond return different shapes: {shape} and {_shape(r2)}")
-        merged, targets = self._merge_vars(r1, outer)
+        named = [f.__name__ for f in (then, other) if not f.__name__.startswith("<")]
+        merged, targets = self._merge_vars(r1, outer, fallback=named[0] if named else "result")
         for blk, r in ((then_block, r1), (else_block, r2)):
             self._assign_groups(blk, targets, r)
         outer.stmts.append(If(pred, then_block, else_block))
@@ -246,7 +252,7 @@ class Tracer(Sink):
         _check_int(n, "loop count")
         outer = self.block
         index = Var(_param_names(body)[0], "loop", INT)
-        carried, targets = self._merge_vars(init, outer, kind="carry")
+        carried, targets = self._merge_vars(init, outer, kind="carry", fallback=_param_names(body)[-1])
         self._assign_groups(outer, targets, init, initial=True)
         blk = Block(parent=outer)
         self.block = blk
@@ -433,8 +439,9 @@ class Tracer(Sink):
             return self.rec.inner._op("call", f.returns, f, *actual)  # type: ignore[attr-defined]
         outs = []
         results = []
-        for o in f.outs:
-            v = Var(o.name, "local", o.t, o.dims, struct=o.struct)
+        for o in f.outs:  # an unnamed result is named after the block: force_of_out
+            name = o.name if not o.name.startswith("out") else f"{f.py_name.lstrip('_')}_{o.name}"
+            v = Var(name, "local", o.t, o.dims, struct=o.struct)
             self.block.stmts.append(Declare(v))
             outs.append(v)
             results.append(self._view(v))
@@ -466,20 +473,24 @@ class Tracer(Sink):
         src = _array_source(a)
         if src is None:
             dims, t = _array_shape(a)
-            var = Var(name, "local", t, dims)
+            var = Var(_elements_name(a) or name, "local", t, dims)
             self.block.stmts.append(Declare(var))
             self._assign_group(self.block, var, a)
             src = (var, ())
         return ("addr", *src)
 
     # --- merges -----------------------------------------------------------------------
-    def _merge_vars(self, r: Any, where: Block, kind: str = "local") -> tuple[Any, list[Var]]:
+    def _merge_vars(
+        self, r: Any, where: Block, kind: str = "local", fallback: str = "result"
+    ) -> tuple[Any, list[Var]]:
+        """Variables the results of a cond (or a loop's carry) meet in, named after the value,
+        else after ``fallback`` (the branch function's or the carry parameter's name)."""
         targets: list[Var] = []
 
         def build(g: Any) -> Any:
             if isinstance(g, tuple) and not is_cstruct(g):
                 return tuple(build(x) for x in g)
-            var = self._new_var(self._group_name(g) or "m", kind, g)
+            var = self._new_var(self._group_name(g) or fallback, kind, g)
             where.stmts.append(Declare(var))
             targets.append(var)
             return self._view(var)
@@ -558,11 +569,21 @@ class Tracer(Sink):
     def _naming(self) -> Iterator[None]:
         previous = sys.gettrace()
 
+        last_line: dict[int, int] = {}
+        bound: dict[int, set[str]] = {}
+
         def local(frame: Any, event: str, arg: Any) -> Any:
             if event in ("line", "return"):
+                # the bindings new at this event were made by the line executed before it
+                site = (frame.f_code, last_line.get(id(frame), frame.f_lineno))
+                before = bound.setdefault(id(frame), set())
                 for name, value in frame.f_locals.items():
                     if not name.startswith("_") and name not in ("b", "k", "self"):
-                        self._name(value, name)
+                        self._name(value, name, site, rebinds=name in before)
+                before.update(frame.f_locals)
+                last_line[id(frame)] = frame.f_lineno
+                if event == "line":
+                    self._note(frame.f_code, frame.f_lineno)
             return local
 
         def global_(frame: Any, event: str, arg: Any) -> Any:
@@ -579,15 +600,21 @@ class Tracer(Sink):
         finally:
             sys.settrace(previous)
 
-    def _name(self, value: Any, name: str) -> None:
+    def _name(self, value: Any, name: str, site: tuple[Any, ...] = (), rebinds: bool = False) -> None:
+        """Name ``value`` after the Python local ``name``.  One naming rule: the k-th value a
+        reference line binds to a name that was free before the line first ran (a loop's k-th
+        pass: thruster k, axis k) is ``name_k``; element k of a list is ``name_k`` (1-based, as the
+        paper's F_1..F_4); every other re-binding of a name (``acc = f(acc, ...)``, a second line
+        binding it) takes ``name_next``, ``name_next_2``, ... in the printer."""
         if isinstance(value, Op):
             if value.name is None:
                 value.name = name
+                self._count_site(value, name, site, rebinds)
             return
         if isinstance(value, list) and value and all(isinstance(x, Op) for x in value):
             for i, x in enumerate(value):
                 if x.name is None:
-                    x.name = f"{name}_{i}"
+                    x.name = f"{name}_{i + 1}"
             return
         var = self._whole_var(value) if not isinstance(value, Expr | int | float) else None
         if isinstance(value, Ref) and value.path == ():
@@ -595,6 +622,44 @@ class Tracer(Sink):
         if var is not None and var.kind in ("local", "carry") and not getattr(var, "named", False):
             var.name = name
             var.named = True  # type: ignore[attr-defined]
+            self._count_site(var, name, site, rebinds)
+
+    def _note(self, code: Any, line: int) -> None:
+        """Record the ``#`` comment lines right above reference line ``line`` (once per block)."""
+        if not self.frames or (id(self.frames[-1].fn), code, line) in self._noted:
+            return
+        self._noted.add((id(self.frames[-1].fn), code, line))
+        text: list[str] = []
+        n = line - 1
+        while n > 0 and linecache.getline(code.co_filename, n).strip().startswith("#"):
+            text.insert(0, linecache.getline(code.co_filename, n).strip().lstrip("#").strip())
+            n -= 1
+        text = [t for t in text if not t.startswith(("fmt:", "noqa", "type:"))]
+        if text:
+            self.block.stmts.append(Note(" ".join(text)))
+
+    def _count_site(self, obj: Any, name: str, site: tuple[Any, ...], rebinds: bool) -> None:
+        """Number the values one line binds to a name free before it (1, 2, ... in the block)."""
+        obj.base_name = name
+        if not site or not self.frames:
+            return
+        key = (id(self.frames[-1].fn), *site, name)
+        if self._site_rebinds.setdefault(key, rebinds):
+            return  # the line re-binds a name bound before it first ran: name_next
+        seen = self._sites.setdefault(key, [])
+        seen.append(obj)
+        if len(seen) > 1:
+            for k, x in enumerate(seen, 1):
+                x.name = f"{name}_{k}"
+
+
+def _elements_name(a: Any) -> str | None:
+    """``name`` when the list ``a`` holds exactly name_1, name_2, ... (a reference list)."""
+    names = [getattr(x, "name", None) for x in a]
+    if not names or names[0] is None or not names[0].endswith("_1"):
+        return None
+    base = names[0][:-2]
+    return base if names == [f"{base}_{i}" for i in range(1, len(a) + 1)] else None
 
 
 def _local_names(blk: Block) -> set[str]:
@@ -631,8 +696,8 @@ def _param_names(fn: Callable[..., Any]) -> list[str]:
 
 
 def _comment(fn: Callable[..., Any]) -> str:
-    doc = inspect.getdoc(fn) or ""
-    return doc.split("\n\n", 1)[0].strip()
+    """The block's whole docstring (the C comment above its function)."""
+    return (inspect.getdoc(fn) or "").strip()
 
 
 def _shape(r: Any) -> Any:

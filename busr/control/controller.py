@@ -147,6 +147,23 @@ def inputs_valid(b: Backend, p: RobotParams, inp: RobotInputs) -> bool:
     return ok
 
 
+def _fields_once(*objs: RobotOutputs | RobotState) -> list[Value]:
+    """The real-valued fields of ``objs`` in struct order, a field holding the very list an
+    earlier one holds (the state's servo angles are the outputs') taken once, so the finiteness
+    check reads each value once.  By field, not by value: the same in every backend and the C."""
+    seen: list[list[Value]] = []
+    out: list[Value] = []
+    for obj in objs:
+        for f in (f for f in describe(type(obj)).fields if f.ctype == REAL):
+            field = getattr(obj, f.name)
+            if not f.dims:
+                out.append(field)
+            elif not any(field is other for other in seen):
+                seen.append(field)
+                out.extend(field)
+    return out
+
+
 def _all_finite(b: Backend, values: list[Value]) -> bool:
     """Every value finite, branch-free in two ops per value: x - x is 0 for every finite x and
     NaN for an infinity or a NaN, so the sum of the differences is 0 exactly when all are finite
@@ -222,9 +239,11 @@ def _checked_step(
         for a in range(3):
             err = b.sub(ref_rg[a], pos_rg[a])
             rate = b.sub(ref_vel_rg[a], inp.vel[a])
-            t, i = pid.pid_axis(b, p.h, p.kp[a], p.ki[a], p.kd[a], s.pid_integral[a], err, rate, integrate)
-            tau.append(t)
-            integral.append(i)
+            axis_tau, axis_integral = pid.pid_axis(
+                b, p.h, p.kp[a], p.ki[a], p.kd[a], s.pid_integral[a], err, rate, integrate
+            )
+            tau.append(axis_tau)
+            integral.append(axis_integral)
         return list(ref_vel_rg), tau, list(s.td_x1), integral
 
     is_adrc = b.ieq(p.controller, ADRC)
@@ -238,11 +257,11 @@ def _checked_step(
         # the thrusters produce over that interval; gives the estimates used at t_k+1.
         z1, z2 = [], []
         for a in range(3):
-            z1_next, z2_next = adrc.leso(
+            new_z1, new_z2 = adrc.leso(
                 b, p.h, p.l1[a], p.l2[a], p.b0[a], s.leso_z1[a], s.leso_z2[a], inp.vel[a], al.achieved[a]
             )
-            z1.append(z1_next)
-            z2.append(z2_next)
+            z1.append(new_z1)
+            z2.append(new_z2)
         return z1, z2
 
     z1, z2 = b.cond(is_adrc, leso_update, lambda: (list(s.leso_z1), list(s.leso_z2)))
@@ -251,7 +270,7 @@ def _checked_step(
     out = RobotOutputs(vd, tau, al.thrust, al.servo, al.achieved, error, al.saturation, used, 0)
     nxt = RobotState(td_x1, z1, z2, integral, al.servo, b.select(b.ieq(al.saturation, 0), 0, 1))
     return b.cond(
-        _all_finite(b, output_values(out) + state_values(nxt)),
+        _all_finite(b, _fields_once(out, nxt)),
         lambda: (out, nxt),
         lambda: (safe_outputs(b, FAULT_NUMERIC), s),
     )
