@@ -37,6 +37,7 @@ import tokenize
 from dataclasses import dataclass, field
 from types import ModuleType
 
+from busr.protocol.spec import Message
 from codegen.protocol_harness import struct_fields
 
 
@@ -59,8 +60,13 @@ UINT = CType("unsigned", 32, False)
 INT = CType("int", 32, True)
 RES = CType("busr_rx_result_t", 32, False)
 FRAME = CType("uint8_t", 8, False, True)  # const uint8_t data[BUSR_DLC]
+BYTES = CType("uint8_t", 8, False, True)  # const uint8_t *data (any length; a size_t says how many)
+SIZE = CType("size_t", 64, False)
 C_TYPES = {"uint8_t": U8, "uint32_t": U32, "int32_t": I32, "unsigned": UINT, "int": INT}
-ANNOTATIONS = {"u8": U8, "u32": U32, "i32": I32, "uint": UINT, "sint": INT, "Result": RES, "bool": INT}
+ANNOTATIONS = {
+    **{"u8": U8, "u32": U32, "i32": I32, "uint": UINT, "sint": INT, "Result": RES, "bool": INT},
+    "size": SIZE,
+}
 STATE = "busr_rx_state_t"
 CONFIG = "busr_rx_config_t"
 
@@ -81,6 +87,18 @@ CONSTANTS = {
 """Python constant (a module global, or an attribute of an imported module) -> its C macro; every
 macro is an unsigned ``u`` literal in ``busr_protocol.h``.  The result codes (``ACCEPTED``,
 ``REJ_*``) map to the ``busr_rx_result_t`` enumerators by value."""
+
+PRIMITIVES = {"frame_crc": ("busr_e2e_crc", (U32, FRAME), U8)}
+"""Python function of the protocol package -> (its C in the codec ``busr_protocol.c``, parameter
+types, result type).  Besides: ``M.can_id(robot)`` -> ``busr_M_can_id(robot)`` and
+``_in_range(M, data)`` -> ``busr_M_in_range(data)`` for a message ``M`` of ``busr.protocol.spec``."""
+MESSAGE_CALLS = {"can_id": ((U8,), U32), "_in_range": ((FRAME,), INT)}
+
+
+def _bytes(t: object) -> bool:
+    """A read-only byte array parameter (``Frame`` or ``Bytes``)."""
+    return t is FRAME or t is BYTES
+
 
 _BINOPS = {
     ast.Add: "+",
@@ -165,6 +183,7 @@ class Sig:
     ret: CType | None
     node: ast.FunctionDef
     writes_st: bool = False
+    glue: bool = False  # written by hand in the template: only its prototype is printed
 
 
 def c_name(py: str) -> tuple[str, bool]:
@@ -199,6 +218,11 @@ class Translator:
             if name not in defs:
                 raise SubsetError(f"C_FUNCTIONS: {name} is not a function of {module.__name__}")
             self.sigs[name] = self._signature(defs[name])
+        for name in getattr(module, "C_GLUE", ()):
+            if name not in defs or name in self.sigs:
+                raise SubsetError(f"C_GLUE: {name} is not an unlisted function of {module.__name__}")
+            self.sigs[name] = self._signature(defs[name])
+            self.sigs[name].glue = True
         self._writes_st()
 
     def _spelling(self, node: ast.expr) -> str:
@@ -219,6 +243,8 @@ class Translator:
             return ANNOTATIONS[node.id]
         if isinstance(node, ast.Name) and node.id == "Frame":
             return FRAME
+        if isinstance(node, ast.Name) and node.id == "Bytes":
+            return BYTES
         if isinstance(node, ast.Name) and node.id in ("RxState", "RxConfig"):
             return "st" if node.id == "RxState" else "cfg"
         if (
@@ -251,7 +277,7 @@ class Translator:
 
     def _writes_st(self) -> None:
         """Which functions write the state (directly, or by a callee): the others take it const."""
-        direct = {n: _assigns_st(s.node) for n, s in self.sigs.items()}
+        direct = {n: s.glue or _assigns_st(s.node) for n, s in self.sigs.items()}
         calls = {n: {c for c in _called(s.node) if c in self.sigs} for n, s in self.sigs.items()}
         changed = True
         while changed:
@@ -309,9 +335,12 @@ class Translator:
     # ---- functions
     def functions(self) -> list[str]:
         """The C text of every listed function, in listed order (callees first)."""
-        out = []
-        done: set[str] = set()
+        glue = [s for s in self.sigs.values() if s.glue]
+        out = ["\n".join(self._decl(s) + ";" for s in glue)] if glue else []
+        done = {s.py for s in glue}
         for name, sig in self.sigs.items():
+            if sig.glue:
+                continue
             for c in _called(sig.node):
                 if c in self.sigs and c not in done:
                     raise self.err(sig.node, f"{c} is called before it is listed in C_FUNCTIONS")
@@ -330,6 +359,8 @@ class Translator:
                 assert isinstance(t, CType)
                 if t is FRAME:
                     ps.append(f"const uint8_t {name}[BUSR_DLC]")
+                elif t is BYTES:
+                    ps.append(f"const uint8_t *{name}")
                 else:
                     ps.append(f"{t.c} *{name}" if t.ptr else f"{t.c} {name}")
         ret = "void" if sig.ret is None else sig.ret.c
@@ -595,7 +626,7 @@ class Translator:
 
     def _subscript(self, fn: _Fn, node: ast.Subscript) -> Val:
         index = self._expr(fn, node.slice)
-        if isinstance(node.value, ast.Name) and fn.locals.get(node.value.id) is FRAME:
+        if isinstance(node.value, ast.Name) and _bytes(fn.locals.get(node.value.id)):
             if index.ctype is not None and index.ctype.signed:
                 raise self.err(node, "index of a signed type")
             idx = index.as_type(UINT) if index.ctype is None else index.text
@@ -673,7 +704,39 @@ class Translator:
         bt = b.as_type(t) if b.ctype is None or _needs_cast(b.ctype, t) else b.paren()
         return Val(f"{cond.paren()} ? {at} : {bt}", t, atom=False)
 
+    def _message(self, node: ast.expr) -> str | None:
+        """The C name of a message constant of ``busr.protocol.spec`` (None: not one)."""
+        m = getattr(self.module, node.id, None) if isinstance(node, ast.Name) else None
+        return m.c_name if isinstance(m, Message) else None
+
+    def _primitive(self, fn: _Fn, node: ast.Call) -> Val | None:
+        """A call of the codec's C (``PRIMITIVES``, ``MESSAGE_CALLS``); None: not one."""
+        f, args = node.func, list(node.args)
+        if isinstance(f, ast.Attribute) and f.attr in MESSAGE_CALLS and self._message(f.value):
+            c, (params, ret) = f"busr_{self._message(f.value)}_{f.attr}", MESSAGE_CALLS[f.attr]
+        elif isinstance(f, ast.Name) and f.id in MESSAGE_CALLS and args and self._message(args[0]):
+            c, (params, ret) = f"busr_{self._message(args[0])}{f.id}", MESSAGE_CALLS[f.id]
+            args = args[1:]
+        elif isinstance(f, ast.Name) and f.id in PRIMITIVES and f.id not in self.sigs:
+            c, params, ret = PRIMITIVES[f.id]
+        else:
+            return None
+        if len(args) != len(params) or node.keywords:
+            raise self.err(node, f"{c} takes {len(params)} positional arguments")
+        out = []
+        for t, arg in zip(params, args, strict=True):
+            if t is FRAME:
+                if not (isinstance(arg, ast.Name) and _bytes(fn.locals.get(arg.id))):
+                    raise self.err(arg, "pass a Frame or Bytes parameter on")
+                out.append(arg.id)
+            else:
+                out.append(self._expr(fn, arg).as_type(t))
+        return Val(f"{c}({', '.join(out)})", ret)
+
     def _call(self, fn: _Fn, node: ast.Call) -> Val:
+        prim = self._primitive(fn, node)
+        if prim is not None:
+            return prim
         if not isinstance(node.func, ast.Name) or node.func.id not in self.sigs or node.keywords:
             raise self.err(node, "a call of a function listed in C_FUNCTIONS (positional arguments)")
         sig = self.sigs[node.func.id]
@@ -687,9 +750,10 @@ class Translator:
                 if t == "st" and sig.writes_st and not fn.sig.writes_st:
                     raise self.err(arg, "a function that does not write st calls one that does")
                 args.append(t)
-            elif t is FRAME:
-                if not (isinstance(arg, ast.Name) and fn.locals.get(arg.id) is FRAME):
-                    raise self.err(arg, f"{pname}: pass a Frame parameter on")
+            elif _bytes(t):
+                ok = isinstance(arg, ast.Name) and _bytes(fn.locals.get(arg.id))
+                if not ok or (t is BYTES and fn.locals.get(arg.id) is FRAME):  # type: ignore[union-attr]
+                    raise self.err(arg, f"{pname}: pass a Frame (or, as a Frame, a Bytes) parameter on")
                 args.append(arg.id)
             elif isinstance(t, CType) and t.ptr:
                 if not (isinstance(arg, ast.Name) and fn.locals.get(arg.id, U8).ptr):

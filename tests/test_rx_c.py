@@ -62,6 +62,18 @@ def _changed_lines(a: str, b: str) -> list[str]:
             "        if (!slot_live(st, cfg, now_us, s) || (st->synced && "
             "((d == 0u) || (d >= cfg->max_delta)))) {",
         ),
+        (  # the length check of busr_rx_frame: a longer frame now passes it
+            "    if n != DLC:\n",
+            "    if n < DLC:\n",
+            "    if (n != BUSR_DLC) {",
+            "    if (n < BUSR_DLC) {",
+        ),
+        (  # the range check of the e-stop frame in the dispatch
+            "if r == ACCEPTED and not _in_range(ESTOP, data):",
+            "if r == ACCEPTED and _in_range(ESTOP, data):",
+            "        if ((r == BUSR_RX_ACCEPTED) && !busr_estop_in_range(data)) {",
+            "        if ((r == BUSR_RX_ACCEPTED) && busr_estop_in_range(data)) {",
+        ),
     ],
 )
 def test_one_rule_changed_in_the_python_changes_exactly_that_line_of_busr_rx_c(

@@ -3,7 +3,8 @@
 The rules ``receiver.C_FUNCTIONS`` run as Python and are printed as C by ``codegen.rx_c``; their
 parameters, results and locals are annotated with these names, which say the C type (at run time
 every one is a Python ``int``).  ``Ref[u32]`` is a one-element list standing for a C pointer
-(an output argument); ``Frame`` the 8 bytes of a frame, read only.
+(an output argument); ``Frame`` the 8 bytes of a frame, read only;
+``Bytes`` received bytes of any length (read only, their count a ``size``).
 """
 
 from __future__ import annotations
@@ -16,3 +17,5 @@ sint = int  # int (a signed result, e.g. -1 for "none")
 Result = int  # busr_rx_result_t
 Ref = list  # Ref[u32]: a one-element list, the C pointer to a uint32_t
 Frame = bytes  # a received frame's BUSR_DLC bytes: const uint8_t data[BUSR_DLC], read only
+Bytes = bytes  # received bytes of any length (a size parameter says how many): const uint8_t *, read only
+size = int  # size_t

@@ -57,7 +57,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from busr.protocol import secoc
-from busr.protocol.cint import Frame, Ref, Result, sint, u32, uint
+from busr.protocol.cint import Bytes, Frame, Ref, Result, sint, size, u32, uint
 from busr.protocol.codec import pack, raw_field
 from busr.protocol.e2e import frame_crc
 from busr.protocol.spec import (
@@ -223,10 +223,17 @@ C_FUNCTIONS = (
     "_auth_servo",
     "output_live",
     "rx_poll",
+    "_checks",
+    "rx_frame",
 )
 """The rules printed as the C of ``busr_rx.c`` (``codegen.rx_c``), callees first: written in its C-like
 subset (``busr.protocol.cint`` types, explicit masks where the C wraps), so they run here as the
-model and there as the firmware."""
+model and there as the firmware.  They may call the codec's C (``M.can_id(robot)``,
+``_in_range(M, data)``, ``frame_crc``; ``codegen.rx_c.PRIMITIVES``) and the handlers of C_GLUE."""
+
+C_GLUE = ("_on_estop", "_on_auth", "_on_sync", "_on_thrust", "_on_servo")
+"""The frame handlers still written by hand in C (``busr_rx.c.j2``), each equal to its Python here:
+``codegen.rx_c`` prints their prototypes from these signatures, so the C compiler checks them."""
 
 
 def _inc_sat(x: u32) -> u32:
@@ -242,7 +249,9 @@ def _values(msg: Message, u: int) -> list[int]:
     return [raw_field(s, u) for s in msg.values]
 
 
-def _in_range(msg: Message, u: int) -> bool:
+def _in_range(msg: Message, data: Frame) -> bool:
+    """Every value of frame data in its range and the reserved bits zero (``busr_M_in_range``)."""
+    u = int.from_bytes(bytes(data), "little")
     if u & ~msg.used_mask & ((1 << 64) - 1):
         return False
     return all(s.raw_min <= raw_field(s, u) <= s.raw_max for s in msg.values if s.checked)
@@ -502,83 +511,122 @@ def _mac_ok(cfg: RxConfig, st: RxState, can_id: int, counter: int, payload: byte
     return secoc.mac48(cfg.key, can_id, st.nonce, counter, payload) == mac
 
 
-def rx_frame(st: RxState, cfg: RxConfig, now_us: int, can_id: int, data: bytes) -> int:
-    """Process one received frame; returns the result code (ACCEPTED, IGNORED or REJ_*)."""
-    now_us &= U32
+def _checks(can_id: u32, data: Bytes, n: size) -> Result:
+    """Checks 1 and 2 of a command frame addressed to this robot: length, E2E CRC."""
+    if n != DLC:
+        return REJ_LENGTH
+    if data[0] != frame_crc(can_id, data):
+        return REJ_CRC
+    return ACCEPTED
+
+
+def rx_frame(st: RxState, cfg: RxConfig, now_us: u32, can_id: u32, data: Bytes, n: size) -> Result:
+    """Process one received frame (its n bytes data) at now_us; returns the result code (ACCEPTED,
+    IGNORED or REJ_*).  A command frame is checked for length, CRC and range, then handled."""
+    r: Result = ACCEPTED
     check_timeout(st, cfg, now_us)
     if can_id == THRUST.can_id(cfg.robot):
-        msg = THRUST
-    elif can_id == SERVO.can_id(cfg.robot):
-        msg = SERVO
-    elif can_id in (ESTOP.can_id(cfg.robot), ESTOP.can_id(BROADCAST)):
-        msg = ESTOP
-    elif cfg.auth and can_id == AUTH.can_id(cfg.robot):
-        msg = AUTH
-    elif cfg.auth and can_id == SYNC.can_id(cfg.robot):
-        msg = SYNC
-    else:
-        return _result(st, IGNORED)
-    if len(data) != DLC:
-        return _result(st, REJ_LENGTH)
-    if data[0] != frame_crc(can_id, data):
-        return _result(st, REJ_CRC)
-    u = int.from_bytes(bytes(data), "little")
-    if not _in_range(msg, u):
-        return _result(st, REJ_RANGE)
-    counter = (u >> 8) & 0xF
-    if msg is ESTOP:
-        action = raw_field(ESTOP.signal("action"), u)
-        if action == ESTOP_STOP:  # never refused for its counter
-            _stop(st, counter)
-        elif action == ESTOP_RESET:
-            if not st.estop:
-                return _result(st, REJ_REPEATED)  # nothing to release
-            if cfg.auth:
-                mac = raw_field(ESTOP.signal("mac"), u)
-                if mac == 0:
-                    return _result(st, REJ_NOAUTH)
-                fv = [0]
-                r = _fresh(st, counter, 4, cfg.window, fv)
-                if r != ACCEPTED:
-                    return _result(st, r)
-                if not _mac_ok(cfg, st, can_id, fv[0], bytes(data[1:2]), mac):
-                    return _result(st, REJ_MAC)
-                st.fv_last = fv[0]
-            else:
-                r = _reset_sequence(st, cfg, counter)
-                if r != ACCEPTED:
-                    return _result(st, r)
-            _release(st)
-        return _result(st, ACCEPTED)
-    if msg is AUTH:
-        return _on_auth(st, cfg, now_us, can_id, u, counter)
-    if msg is SYNC:
-        if not st.session:
-            return _result(st, REJ_FRESH)
-        if not _mac_ok(cfg, st, can_id, 0, b"", raw_field(SYNC.signal("mac"), u)):
-            return _result(st, REJ_MAC)
-        _end_session(st)
-        return _result(st, ACCEPTED)
-    if msg is THRUST:
-        r = _thrust_sequence(st, cfg, counter)
+        r = _checks(can_id, data, n)
+        if r == ACCEPTED and not _in_range(THRUST, data):
+            r = REJ_RANGE
         if r != ACCEPTED:
             return _result(st, r)
+        return _on_thrust(st, cfg, now_us, data)
+    if can_id == SERVO.can_id(cfg.robot):
+        r = _checks(can_id, data, n)
+        if r == ACCEPTED and not _in_range(SERVO, data):
+            r = REJ_RANGE
+        if r != ACCEPTED:
+            return _result(st, r)
+        return _on_servo(st, cfg, now_us, data)
+    if can_id == ESTOP.can_id(cfg.robot) or can_id == ESTOP.can_id(BROADCAST):
+        r = _checks(can_id, data, n)
+        if r == ACCEPTED and not _in_range(ESTOP, data):
+            r = REJ_RANGE
+        if r != ACCEPTED:
+            return _result(st, r)
+        return _on_estop(st, cfg, can_id, data)
+    if cfg.auth and can_id == AUTH.can_id(cfg.robot):
+        r = _checks(can_id, data, n)
+        if r == ACCEPTED and not _in_range(AUTH, data):
+            r = REJ_RANGE
+        if r != ACCEPTED:
+            return _result(st, r)
+        return _on_auth(st, cfg, now_us, can_id, data)
+    if cfg.auth and can_id == SYNC.can_id(cfg.robot):
+        r = _checks(can_id, data, n)
+        if r == ACCEPTED and not _in_range(SYNC, data):
+            r = REJ_RANGE
+        if r != ACCEPTED:
+            return _result(st, r)
+        return _on_sync(st, cfg, can_id, data)
+    return _result(st, IGNORED)
+
+
+def _on_estop(st: RxState, cfg: RxConfig, can_id: u32, data: Frame) -> Result:
+    """STOP is never refused for its counter; RESET only while latched and only with a counter
+    1..max_delta after that of the STOP that set or last refreshed the latch."""
+    u = int.from_bytes(data, "little")
+    counter = (u >> 8) & 0xF
+    action = raw_field(ESTOP.signal("action"), u)
+    if action == ESTOP_STOP:  # never refused for its counter
+        _stop(st, counter)
+    elif action == ESTOP_RESET:
+        if not st.estop:
+            return _result(st, REJ_REPEATED)  # nothing to release
         if cfg.auth:
-            return _result(st, _auth_thrust(st, now_us, counter, bytes(data)))
-        _hold_thrust(st, now_us, counter)
-        st.pend_thrust = _values(THRUST, u)
-        return _result(st, ACCEPTED)
-    # SERVO
+            mac = raw_field(ESTOP.signal("mac"), u)
+            if mac == 0:
+                return _result(st, REJ_NOAUTH)
+            fv = [0]
+            r = _fresh(st, counter, 4, cfg.window, fv)
+            if r != ACCEPTED:
+                return _result(st, r)
+            if not _mac_ok(cfg, st, can_id, fv[0], bytes(data[1:2]), mac):
+                return _result(st, REJ_MAC)
+            st.fv_last = fv[0]
+        else:
+            r = _reset_sequence(st, cfg, counter)
+            if r != ACCEPTED:
+                return _result(st, r)
+        _release(st)
+    return _result(st, ACCEPTED)
+
+
+def _on_sync(st: RxState, cfg: RxConfig, can_id: u32, data: Frame) -> Result:
+    """AUTH_SYNC: a valid MAC over the current nonce ends the session (the firmware draws the next)."""
+    if not st.session:
+        return _result(st, REJ_FRESH)
+    if not _mac_ok(cfg, st, can_id, 0, b"", raw_field(SYNC.signal("mac"), int.from_bytes(data, "little"))):
+        return _result(st, REJ_MAC)
+    _end_session(st)
+    return _result(st, ACCEPTED)
+
+
+def _on_thrust(st: RxState, cfg: RxConfig, now_us: u32, data: Frame) -> Result:
+    u = int.from_bytes(data, "little")
+    counter = (u >> 8) & 0xF
+    r = _thrust_sequence(st, cfg, counter)
+    if r != ACCEPTED:
+        return _result(st, r)
     if cfg.auth:
-        return _result(st, _auth_servo(st, counter, bytes(data)))
+        return _result(st, _auth_thrust(st, now_us, counter, data))
+    _hold_thrust(st, now_us, counter)
+    st.pend_thrust = _values(THRUST, u)
+    return _result(st, ACCEPTED)
+
+
+def _on_servo(st: RxState, cfg: RxConfig, now_us: u32, data: Frame) -> Result:
+    u = int.from_bytes(data, "little")
+    counter = (u >> 8) & 0xF
+    if cfg.auth:  # the step's AUTH_CMD applies it
+        return _result(st, _auth_servo(st, counter, data))
     r = _pair_servo(st, cfg, now_us, counter)
     if r == ACCEPTED:
         st.thrust = list(st.pend_thrust)
         st.servo = _values(SERVO, u)
         _applied(st, now_us)
     return _result(st, r)
-
-
 
 
 def _same_cand(st: RxState, s: uint, k: uint, data: Frame) -> bool:
@@ -636,9 +684,11 @@ def _auth_servo(st: RxState, counter: uint, data: Frame) -> Result:
     return ACCEPTED
 
 
-def _on_auth(st: RxState, cfg: RxConfig, now_us: int, can_id: int, u: int, counter: int) -> int:
+def _on_auth(st: RxState, cfg: RxConfig, now_us: u32, can_id: u32, data: Frame) -> Result:
     """AUTH_CMD: tries the candidate pairs of its step, thrust-major in arrival order, within the
     CMAC caps; the first that verifies is applied."""
+    u = int.from_bytes(data, "little")
+    counter = (u >> 8) & 0xF
     s = _find_slot(st, counter)
     if s < 0 or st.slot_nsrv[s] == 0:
         return _result(st, REJ_PAIR)
@@ -761,7 +811,7 @@ class Receiver:
         self.state = RxState()
 
     def frame(self, now_us: int, can_id: int, data: bytes) -> int:
-        return rx_frame(self.state, self.cfg, now_us, can_id, data)
+        return rx_frame(self.state, self.cfg, now_us & U32, can_id, bytes(data), len(data))
 
     def poll(self, now_us: int) -> int:
         return rx_poll(self.state, self.cfg, now_us)

@@ -3,10 +3,11 @@
  * Firmware-side receiver: length, E2E CRC, range and sequence checks, thrust/servo pairing,
  * command watchdog, e-stop latch, reject counters, status frames; in authenticated mode (a key in
  * the config) the MAC and freshness checks of AUTH_CMD, RESET and AUTH_SYNC.  Integer arithmetic.
- * The state's power-up values and the rules (watchdog, sequence, RESET, pairing, freshness,
- * candidate slots, CMAC budget, counters) are printed from busr/protocol/receiver.py
- * (C_FUNCTIONS, by codegen/rx_c.py); the frame handling below unpacks frames, computes MACs and
- * calls them, decision for decision as rx_frame() there.  The rules are listed there and in
+ * The state's power-up values, the rules (watchdog, sequence, RESET, pairing, freshness,
+ * candidate slots, CMAC budget, counters) and busr_rx_frame (dispatch; length, CRC and range
+ * checks) are printed from busr/protocol/receiver.py (C_FUNCTIONS, by codegen/rx_c.py); the
+ * frame handlers below (C_GLUE there, prototypes printed from it) unpack frames, compute MACs and
+ * call the rules, decision for decision as their Python.  The rules are listed there and in
  * docs/protocol.md.
  */
 #include "busr_protocol.h"
@@ -77,6 +78,17 @@ void busr_rx_init(busr_rx_state_t *st)
     st->tick = 0u;
     st->tick_us = 0u;
 }
+
+static busr_rx_result_t on_estop(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t can_id,
+                                 const uint8_t data[BUSR_DLC]);
+static busr_rx_result_t on_auth(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
+                                uint32_t can_id, const uint8_t data[BUSR_DLC]);
+static busr_rx_result_t on_sync(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t can_id,
+                                const uint8_t data[BUSR_DLC]);
+static busr_rx_result_t on_thrust(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
+                                  const uint8_t data[BUSR_DLC]);
+static busr_rx_result_t on_servo(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
+                                 const uint8_t data[BUSR_DLC]);
 
 /* x + 1, saturating at 2^32 - 1. */
 static uint32_t inc_sat(uint32_t x)
@@ -509,6 +521,79 @@ int busr_rx_poll(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_
     return output_live(st);
 }
 
+/* Checks 1 and 2 of a command frame addressed to this robot: length, E2E CRC. */
+static busr_rx_result_t checks(uint32_t can_id, const uint8_t *data, size_t n)
+{
+    if (n != BUSR_DLC) {
+        return BUSR_RX_LENGTH;
+    }
+    if (data[0u] != busr_e2e_crc(can_id, data)) {
+        return BUSR_RX_CRC;
+    }
+    return BUSR_RX_ACCEPTED;
+}
+
+/* Process one received frame (its n bytes data) at now_us; returns the result code (ACCEPTED,
+ * IGNORED or REJ_*). A command frame is checked for length, CRC and range, then handled. */
+busr_rx_result_t busr_rx_frame(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
+                               uint32_t can_id, const uint8_t *data, size_t n)
+{
+    busr_rx_result_t r;
+    r = BUSR_RX_ACCEPTED;
+    check_timeout(st, cfg, now_us);
+    if (can_id == busr_thrust_cmd_can_id(cfg->robot)) {
+        r = checks(can_id, data, n);
+        if ((r == BUSR_RX_ACCEPTED) && !busr_thrust_cmd_in_range(data)) {
+            r = BUSR_RX_RANGE;
+        }
+        if (r != BUSR_RX_ACCEPTED) {
+            return result(st, r);
+        }
+        return on_thrust(st, cfg, now_us, data);
+    }
+    if (can_id == busr_servo_cmd_can_id(cfg->robot)) {
+        r = checks(can_id, data, n);
+        if ((r == BUSR_RX_ACCEPTED) && !busr_servo_cmd_in_range(data)) {
+            r = BUSR_RX_RANGE;
+        }
+        if (r != BUSR_RX_ACCEPTED) {
+            return result(st, r);
+        }
+        return on_servo(st, cfg, now_us, data);
+    }
+    if ((can_id == busr_estop_can_id(cfg->robot)) || (can_id == busr_estop_can_id(BUSR_BROADCAST))) {
+        r = checks(can_id, data, n);
+        if ((r == BUSR_RX_ACCEPTED) && !busr_estop_in_range(data)) {
+            r = BUSR_RX_RANGE;
+        }
+        if (r != BUSR_RX_ACCEPTED) {
+            return result(st, r);
+        }
+        return on_estop(st, cfg, can_id, data);
+    }
+    if ((cfg->key != NULL) && (can_id == busr_auth_cmd_can_id(cfg->robot))) {
+        r = checks(can_id, data, n);
+        if ((r == BUSR_RX_ACCEPTED) && !busr_auth_cmd_in_range(data)) {
+            r = BUSR_RX_RANGE;
+        }
+        if (r != BUSR_RX_ACCEPTED) {
+            return result(st, r);
+        }
+        return on_auth(st, cfg, now_us, can_id, data);
+    }
+    if ((cfg->key != NULL) && (can_id == busr_auth_sync_can_id(cfg->robot))) {
+        r = checks(can_id, data, n);
+        if ((r == BUSR_RX_ACCEPTED) && !busr_auth_sync_in_range(data)) {
+            r = BUSR_RX_RANGE;
+        }
+        if (r != BUSR_RX_ACCEPTED) {
+            return result(st, r);
+        }
+        return on_sync(st, cfg, can_id, data);
+    }
+    return result(st, BUSR_RX_IGNORED);
+}
+
 /* ---- frame handling ---- */
 static int mac_ok(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t can_id, uint32_t fv,
                   const uint8_t *payload, size_t n, const uint8_t *mac)
@@ -670,50 +755,6 @@ static busr_rx_result_t on_servo(busr_rx_state_t *st, const busr_rx_config_t *cf
         applied(st, now_us);
     }
     return result(st, r);
-}
-
-/* Checks 1-3, common to every command frame: length, E2E CRC, range and reserved bits. */
-static busr_rx_result_t validate(uint32_t can_id, const uint8_t *data, size_t len,
-                                 int (*in_range)(const uint8_t data[BUSR_DLC]))
-{
-    if (len != BUSR_DLC) {
-        return BUSR_RX_LENGTH;
-    }
-    if (data[0] != busr_e2e_crc(can_id, data)) {
-        return BUSR_RX_CRC;
-    }
-    if (!in_range(data)) {
-        return BUSR_RX_RANGE;
-    }
-    return BUSR_RX_ACCEPTED;
-}
-
-busr_rx_result_t busr_rx_frame(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
-                               uint32_t can_id, const uint8_t *data, size_t len)
-{
-    busr_rx_result_t r;
-    check_timeout(st, cfg, now_us);
-    if (can_id == busr_thrust_cmd_can_id(cfg->robot)) {
-        r = validate(can_id, data, len, busr_thrust_cmd_in_range);
-        return r != BUSR_RX_ACCEPTED ? result(st, r) : on_thrust(st, cfg, now_us, data);
-    }
-    if (can_id == busr_servo_cmd_can_id(cfg->robot)) {
-        r = validate(can_id, data, len, busr_servo_cmd_in_range);
-        return r != BUSR_RX_ACCEPTED ? result(st, r) : on_servo(st, cfg, now_us, data);
-    }
-    if (can_id == busr_estop_can_id(cfg->robot) || can_id == busr_estop_can_id(BUSR_BROADCAST)) {
-        r = validate(can_id, data, len, busr_estop_in_range);
-        return r != BUSR_RX_ACCEPTED ? result(st, r) : on_estop(st, cfg, can_id, data);
-    }
-    if (cfg->key != NULL && can_id == busr_auth_cmd_can_id(cfg->robot)) {
-        r = validate(can_id, data, len, busr_auth_cmd_in_range);
-        return r != BUSR_RX_ACCEPTED ? result(st, r) : on_auth(st, cfg, now_us, can_id, data);
-    }
-    if (cfg->key != NULL && can_id == busr_auth_sync_can_id(cfg->robot)) {
-        r = validate(can_id, data, len, busr_auth_sync_in_range);
-        return r != BUSR_RX_ACCEPTED ? result(st, r) : on_sync(st, cfg, can_id, data);
-    }
-    return result(st, BUSR_RX_IGNORED);
 }
 
 void busr_rx_output(const busr_rx_state_t *st, int32_t thrust[4], int32_t servo[4])
