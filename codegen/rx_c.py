@@ -62,6 +62,7 @@ RES = CType("busr_rx_result_t", 32, False)
 FRAME = CType("uint8_t", 8, False, True)  # const uint8_t data[BUSR_DLC]
 BYTES = CType("uint8_t", 8, False, True)  # const uint8_t *data (any length; a size_t says how many)
 SIZE = CType("size_t", 64, False)
+U64 = CType("uint64_t", 64, False)  # a field of more than 32 bits (a MAC), compared only
 C_TYPES = {"uint8_t": U8, "uint32_t": U32, "int32_t": I32, "unsigned": UINT, "int": INT}
 ANNOTATIONS = {
     **{"u8": U8, "u32": U32, "i32": I32, "uint": UINT, "sint": INT, "Result": RES, "bool": INT},
@@ -93,6 +94,9 @@ PRIMITIVES = {"frame_crc": ("busr_e2e_crc", (U32, FRAME), U8)}
 types, result type).  Besides: ``M.can_id(robot)`` -> ``busr_M_can_id(robot)`` and
 ``_in_range(M, data)`` -> ``busr_M_in_range(data)`` for a message ``M`` of ``busr.protocol.spec``."""
 MESSAGE_CALLS = {"can_id": ((U8,), U32), "_in_range": ((FRAME,), INT)}
+FIELD = "_field"
+"""``_field(M, "name", data)``: the unsigned raw value of signal ``name`` of message ``M`` in frame
+data, printed as the shifts and masks of its spec position (uint32_t; uint64_t above 32 bits)."""
 
 
 def _bytes(t: object) -> bool:
@@ -277,7 +281,7 @@ class Translator:
 
     def _writes_st(self) -> None:
         """Which functions write the state (directly, or by a callee): the others take it const."""
-        direct = {n: s.glue or _assigns_st(s.node) for n, s in self.sigs.items()}
+        direct = {n: _assigns_st(s.node) for n, s in self.sigs.items()}
         calls = {n: {c for c in _called(s.node) if c in self.sigs} for n, s in self.sigs.items()}
         changed = True
         while changed:
@@ -709,9 +713,57 @@ class Translator:
         m = getattr(self.module, node.id, None) if isinstance(node, ast.Name) else None
         return m.c_name if isinstance(m, Message) else None
 
+    def _byte_arg(self, fn: _Fn, arg: ast.expr, want: CType) -> str:
+        """A Frame or Bytes argument: such a parameter, or (for Bytes) its tail ``data[k:]``."""
+        if isinstance(arg, ast.Name) and _bytes(fn.locals.get(arg.id)):
+            return arg.id
+        if (
+            want is BYTES
+            and isinstance(arg, ast.Subscript)
+            and isinstance(arg.slice, ast.Slice)
+            and arg.slice.upper is None
+            and arg.slice.step is None
+            and arg.slice.lower is not None
+            and isinstance(arg.value, ast.Name)
+            and _bytes(fn.locals.get(arg.value.id))
+        ):
+            return f"&{arg.value.id}[{self._expr(fn, arg.slice.lower).as_type(UINT)}]"
+        raise self.err(arg, "pass a Frame or Bytes parameter on (as Bytes also its tail data[k:])")
+
+    def _field(self, fn: _Fn, node: ast.Call) -> Val:
+        """``_field(M, "name", data)`` as the bytes of the signal's spec position."""
+        m = getattr(self.module, node.args[0].id, None) if isinstance(node.args[0], ast.Name) else None
+        name = node.args[1] if len(node.args) == 3 else None
+        data = node.args[2] if len(node.args) == 3 else None
+        if not isinstance(m, Message) or not isinstance(name, ast.Constant) or not isinstance(data, ast.Name):
+            raise self.err(node, '_field(M, "signal", data) of a message constant and a Frame')
+        if fn.locals.get(data.id) is not FRAME:
+            raise self.err(node, "_field reads a Frame parameter")
+        try:
+            sig = m.signal(str(name.value))
+        except KeyError:
+            raise self.err(node, f"{m.name} has no signal {name.value}") from None
+        if sig.signed or sig.length > 64:
+            raise self.err(node, "_field reads an unsigned signal of up to 64 bits")
+        t = U32 if sig.length <= 32 else U64
+        terms = []
+        for b in range(sig.start // 8, (sig.start + sig.length - 1) // 8 + 1):
+            shift = 8 * b - sig.start
+            byte = f"({t.c}){data.id}[{b}]"
+            if shift != 0:
+                byte = f"({byte} << {shift})" if shift > 0 else f"({byte} >> {-shift})"
+            terms.append(byte)
+        whole = sig.start % 8 == 0 and sig.length % 8 == 0
+        text = " | ".join(terms)
+        if not whole:
+            text = f"({text}) & 0x{sig.mask:X}u" if len(terms) > 1 else f"{text} & 0x{sig.mask:X}u"
+        return Val(text, t, atom=len(terms) == 1 and whole)
+
     def _primitive(self, fn: _Fn, node: ast.Call) -> Val | None:
-        """A call of the codec's C (``PRIMITIVES``, ``MESSAGE_CALLS``); None: not one."""
+        """A call of the codec's C (``PRIMITIVES``, ``MESSAGE_CALLS``, ``FIELD``); None: not one."""
         f, args = node.func, list(node.args)
+        if isinstance(f, ast.Name) and f.id == FIELD and f.id not in self.sigs:
+            return self._field(fn, node)
         if isinstance(f, ast.Attribute) and f.attr in MESSAGE_CALLS and self._message(f.value):
             c, (params, ret) = f"busr_{self._message(f.value)}_{f.attr}", MESSAGE_CALLS[f.attr]
         elif isinstance(f, ast.Name) and f.id in MESSAGE_CALLS and args and self._message(args[0]):
@@ -726,9 +778,7 @@ class Translator:
         out = []
         for t, arg in zip(params, args, strict=True):
             if t is FRAME:
-                if not (isinstance(arg, ast.Name) and _bytes(fn.locals.get(arg.id))):
-                    raise self.err(arg, "pass a Frame or Bytes parameter on")
-                out.append(arg.id)
+                out.append(self._byte_arg(fn, arg, t))
             else:
                 out.append(self._expr(fn, arg).as_type(t))
         return Val(f"{c}({', '.join(out)})", ret)
@@ -751,10 +801,7 @@ class Translator:
                     raise self.err(arg, "a function that does not write st calls one that does")
                 args.append(t)
             elif _bytes(t):
-                ok = isinstance(arg, ast.Name) and _bytes(fn.locals.get(arg.id))
-                if not ok or (t is BYTES and fn.locals.get(arg.id) is FRAME):  # type: ignore[union-attr]
-                    raise self.err(arg, f"{pname}: pass a Frame (or, as a Frame, a Bytes) parameter on")
-                args.append(arg.id)
+                args.append(self._byte_arg(fn, arg, t))
             elif isinstance(t, CType) and t.ptr:
                 if not (isinstance(arg, ast.Name) and fn.locals.get(arg.id, U8).ptr):
                     raise self.err(arg, f"{pname}: pass a Ref local")

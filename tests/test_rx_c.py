@@ -74,6 +74,24 @@ def _changed_lines(a: str, b: str) -> list[str]:
             "        if ((r == BUSR_RX_ACCEPTED) && !busr_estop_in_range(data)) {",
             "        if ((r == BUSR_RX_ACCEPTED) && busr_estop_in_range(data)) {",
         ),
+        (  # the authenticated RESET's MAC: over bytes 1..2 instead of byte 1
+            "_mac_ok(st, cfg, can_id, fv[0], data[1:], 1, data[2:])",
+            "_mac_ok(st, cfg, can_id, fv[0], data[1:], 2, data[2:])",
+            "            if (!mac_ok(st, cfg, can_id, fv[0], &data[1u], 1u, &data[2u])) {",
+            "            if (!mac_ok(st, cfg, can_id, fv[0], &data[1u], 2u, &data[2u])) {",
+        ),
+        (  # AUTH_SYNC's MAC check: the MAC read from byte 3
+            "_mac_ok(st, cfg, can_id, 0, data, 0, data[2:])",
+            "_mac_ok(st, cfg, can_id, 0, data, 0, data[3:])",
+            "    if (!mac_ok(st, cfg, can_id, 0u, data, 0u, &data[2u])) {",
+            "    if (!mac_ok(st, cfg, can_id, 0u, data, 0u, &data[3u])) {",
+        ),
+        (  # the e-stop's action read from its spec position (a mutated field name reads the counter)
+            'action: uint = _field(ESTOP, "action", data)',
+            'action: uint = _field(ESTOP, "counter", data)',
+            "    action = ((uint32_t)data[1] >> 4) & 0xFu;",
+            "    action = (uint32_t)data[1] & 0xFu;",
+        ),
     ],
 )
 def test_one_rule_changed_in_the_python_changes_exactly_that_line_of_busr_rx_c(

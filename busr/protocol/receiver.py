@@ -223,6 +223,8 @@ C_FUNCTIONS = (
     "_auth_servo",
     "output_live",
     "rx_poll",
+    "_on_estop",
+    "_on_sync",
     "_checks",
     "rx_frame",
 )
@@ -231,9 +233,10 @@ subset (``busr.protocol.cint`` types, explicit masks where the C wraps), so they
 model and there as the firmware.  They may call the codec's C (``M.can_id(robot)``,
 ``_in_range(M, data)``, ``frame_crc``; ``codegen.rx_c.PRIMITIVES``) and the handlers of C_GLUE."""
 
-C_GLUE = ("_on_estop", "_on_auth", "_on_sync", "_on_thrust", "_on_servo")
-"""The frame handlers still written by hand in C (``busr_rx.c.j2``), each equal to its Python here:
-``codegen.rx_c`` prints their prototypes from these signatures, so the C compiler checks them."""
+C_GLUE = ("_mac_ok", "_on_auth", "_on_thrust", "_on_servo")
+"""Functions still written by hand in C (``busr_rx.c.j2``), each equal to its Python here (the MAC
+check calls the CMAC C): ``codegen.rx_c`` prints their prototypes from these signatures, so the C
+compiler checks them."""
 
 
 def _inc_sat(x: u32) -> u32:
@@ -255,6 +258,11 @@ def _in_range(msg: Message, data: Frame) -> bool:
     if u & ~msg.used_mask & ((1 << 64) - 1):
         return False
     return all(s.raw_min <= raw_field(s, u) <= s.raw_max for s in msg.values if s.checked)
+
+
+def _field(msg: Message, name: str, data: Frame) -> int:
+    """The raw value of signal ``name`` of ``msg`` in frame data (printed from its spec position)."""
+    return raw_field(msg.signal(name), int.from_bytes(bytes(data[:DLC]), "little"))
 
 
 def _age(now_us: u32, t_us: u32) -> u32:
@@ -506,9 +514,11 @@ def _auth_applied(st: RxState, cfg: RxConfig, now_us: u32, s: uint, fv: u32, cou
     _purge(st, cfg, now_us)
 
 
-def _mac_ok(cfg: RxConfig, st: RxState, can_id: int, counter: int, payload: bytes, mac: int) -> bool:
+def _mac_ok(st: RxState, cfg: RxConfig, can_id: u32, fv: u32, payload: Bytes, n: size, mac: Bytes) -> bool:
+    """The 48-bit MAC in mac's first bytes is that of the n bytes payload (freshness fv)."""
     assert cfg.key is not None
-    return secoc.mac48(cfg.key, can_id, st.nonce, counter, payload) == mac
+    want = secoc.mac48(cfg.key, can_id, st.nonce, fv, bytes(payload[:n]))
+    return want == int.from_bytes(bytes(mac[: secoc.MAC_BYTES]), "little")
 
 
 def _checks(can_id: u32, data: Bytes, n: size) -> Result:
@@ -565,24 +575,24 @@ def rx_frame(st: RxState, cfg: RxConfig, now_us: u32, can_id: u32, data: Bytes, 
 
 def _on_estop(st: RxState, cfg: RxConfig, can_id: u32, data: Frame) -> Result:
     """STOP is never refused for its counter; RESET only while latched and only with a counter
-    1..max_delta after that of the STOP that set or last refreshed the latch."""
-    u = int.from_bytes(data, "little")
-    counter = (u >> 8) & 0xF
-    action = raw_field(ESTOP.signal("action"), u)
+    1..max_delta after that of the STOP that set or last refreshed the latch (authenticated: its
+    MAC over byte 1 and a fresh counter)."""
+    counter: uint = _field(ESTOP, "counter", data)
+    action: uint = _field(ESTOP, "action", data)
+    fv: Ref[u32] = [0]
+    r: Result = ACCEPTED
     if action == ESTOP_STOP:  # never refused for its counter
         _stop(st, counter)
     elif action == ESTOP_RESET:
         if not st.estop:
             return _result(st, REJ_REPEATED)  # nothing to release
         if cfg.auth:
-            mac = raw_field(ESTOP.signal("mac"), u)
-            if mac == 0:
+            if _field(ESTOP, "mac", data) == 0:
                 return _result(st, REJ_NOAUTH)
-            fv = [0]
             r = _fresh(st, counter, 4, cfg.window, fv)
             if r != ACCEPTED:
                 return _result(st, r)
-            if not _mac_ok(cfg, st, can_id, fv[0], bytes(data[1:2]), mac):
+            if not _mac_ok(st, cfg, can_id, fv[0], data[1:], 1, data[2:]):
                 return _result(st, REJ_MAC)
             st.fv_last = fv[0]
         else:
@@ -597,7 +607,7 @@ def _on_sync(st: RxState, cfg: RxConfig, can_id: u32, data: Frame) -> Result:
     """AUTH_SYNC: a valid MAC over the current nonce ends the session (the firmware draws the next)."""
     if not st.session:
         return _result(st, REJ_FRESH)
-    if not _mac_ok(cfg, st, can_id, 0, b"", raw_field(SYNC.signal("mac"), int.from_bytes(data, "little"))):
+    if not _mac_ok(st, cfg, can_id, 0, data, 0, data[2:]):
         return _result(st, REJ_MAC)
     _end_session(st)
     return _result(st, ACCEPTED)
@@ -699,7 +709,6 @@ def _on_auth(st: RxState, cfg: RxConfig, now_us: u32, can_id: u32, data: Frame) 
         return _result(st, r)
     st.slot_tried[s] = 1
     _mac_epoch(st, now_us)
-    mac = raw_field(AUTH.signal("mac"), u)
     for i in range(st.slot_nthr[s]):
         if _age(now_us, st.slot_thr_us[s * CANDIDATES + i]) >= cfg.timeout_us:
             continue
@@ -707,7 +716,7 @@ def _on_auth(st: RxState, cfg: RxConfig, now_us: u32, can_id: u32, data: Frame) 
             if not _spend_mac(st, s):
                 return _result(st, REJ_MAC)  # the step's CMAC budget is spent
             t, v = _cand(st, s, i), _cand(st, s, CANDIDATES + j)
-            if _mac_ok(cfg, st, can_id, fv, t + v, mac):
+            if _mac_ok(st, cfg, can_id, fv, t + v, 2 * DLC, data[2:]):
                 st.thrust = _values(THRUST, int.from_bytes(t, "little"))
                 st.servo = _values(SERVO, int.from_bytes(v, "little"))
                 _auth_applied(st, cfg, now_us, s, fv, counter)

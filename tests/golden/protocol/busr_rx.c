@@ -4,10 +4,11 @@
  * command watchdog, e-stop latch, reject counters, status frames; in authenticated mode (a key in
  * the config) the MAC and freshness checks of AUTH_CMD, RESET and AUTH_SYNC.  Integer arithmetic.
  * The state's power-up values, the rules (watchdog, sequence, RESET, pairing, freshness,
- * candidate slots, CMAC budget, counters) and busr_rx_frame (dispatch; length, CRC and range
- * checks) are printed from busr/protocol/receiver.py (C_FUNCTIONS, by codegen/rx_c.py); the
- * frame handlers below (C_GLUE there, prototypes printed from it) unpack frames, compute MACs and
- * call the rules, decision for decision as their Python.  The rules are listed there and in
+ * candidate slots, CMAC budget, counters), the ESTOP and AUTH_SYNC handlers and busr_rx_frame
+ * (dispatch; length, CRC and range checks) are printed from busr/protocol/receiver.py
+ * (C_FUNCTIONS, by codegen/rx_c.py); the MAC check and the AUTH_CMD, THRUST and SERVO handlers
+ * below (C_GLUE there, prototypes printed from it) unpack frames, compute MACs and call the
+ * rules, decision for decision as their Python.  The rules are listed there and in
  * docs/protocol.md.
  */
 #include "busr_protocol.h"
@@ -79,12 +80,10 @@ void busr_rx_init(busr_rx_state_t *st)
     st->tick_us = 0u;
 }
 
-static busr_rx_result_t on_estop(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t can_id,
-                                 const uint8_t data[BUSR_DLC]);
+static int mac_ok(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t can_id, uint32_t fv,
+                  const uint8_t *payload, size_t n, const uint8_t *mac);
 static busr_rx_result_t on_auth(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
                                 uint32_t can_id, const uint8_t data[BUSR_DLC]);
-static busr_rx_result_t on_sync(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t can_id,
-                                const uint8_t data[BUSR_DLC]);
 static busr_rx_result_t on_thrust(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
                                   const uint8_t data[BUSR_DLC]);
 static busr_rx_result_t on_servo(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
@@ -521,6 +520,63 @@ int busr_rx_poll(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_
     return output_live(st);
 }
 
+/* STOP is never refused for its counter; RESET only while latched and only with a counter
+ * 1..max_delta after that of the STOP that set or last refreshed the latch (authenticated: its MAC
+ * over byte 1 and a fresh counter). */
+static busr_rx_result_t on_estop(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t can_id,
+                                 const uint8_t data[BUSR_DLC])
+{
+    unsigned action;
+    unsigned counter;
+    uint32_t fv[1];
+    busr_rx_result_t r;
+    counter = (uint32_t)data[1] & 0xFu;
+    action = ((uint32_t)data[1] >> 4) & 0xFu;
+    fv[0] = 0u;
+    r = BUSR_RX_ACCEPTED;
+    if (action == BUSR_ESTOP_STOP) { /* never refused for its counter */
+        stop(st, counter);
+    } else if (action == BUSR_ESTOP_RESET) {
+        if (!st->estop) {
+            return result(st, BUSR_RX_REPEATED); /* nothing to release */
+        }
+        if (cfg->key != NULL) {
+            if (((uint64_t)data[2] | ((uint64_t)data[3] << 8) | ((uint64_t)data[4] << 16) | ((uint64_t)data[5] << 24) | ((uint64_t)data[6] << 32) | ((uint64_t)data[7] << 40)) == 0u) {
+                return result(st, BUSR_RX_NOAUTH);
+            }
+            r = fresh(st, counter, 4u, cfg->window, fv);
+            if (r != BUSR_RX_ACCEPTED) {
+                return result(st, r);
+            }
+            if (!mac_ok(st, cfg, can_id, fv[0], &data[1u], 1u, &data[2u])) {
+                return result(st, BUSR_RX_MAC);
+            }
+            st->fv_last = fv[0];
+        } else {
+            r = reset_sequence(st, cfg, counter);
+            if (r != BUSR_RX_ACCEPTED) {
+                return result(st, r);
+            }
+        }
+        release(st);
+    }
+    return result(st, BUSR_RX_ACCEPTED);
+}
+
+/* AUTH_SYNC: a valid MAC over the current nonce ends the session (the firmware draws the next). */
+static busr_rx_result_t on_sync(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t can_id,
+                                const uint8_t data[BUSR_DLC])
+{
+    if (!st->session) {
+        return result(st, BUSR_RX_FRESH);
+    }
+    if (!mac_ok(st, cfg, can_id, 0u, data, 0u, &data[2u])) {
+        return result(st, BUSR_RX_MAC);
+    }
+    end_session(st);
+    return result(st, BUSR_RX_ACCEPTED);
+}
+
 /* Checks 1 and 2 of a command frame addressed to this robot: length, E2E CRC. */
 static busr_rx_result_t checks(uint32_t can_id, const uint8_t *data, size_t n)
 {
@@ -603,44 +659,6 @@ static int mac_ok(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32
     return busr_mac_equal(want, mac, BUSR_MAC_BYTES);
 }
 
-/* STOP is never refused for its counter; RESET only while latched and only with a counter
- * 1..max_delta after that of the STOP that set or last refreshed the latch. */
-static busr_rx_result_t on_estop(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t can_id,
-                                 const uint8_t data[BUSR_DLC])
-{
-    busr_estop_raw_t raw;
-    busr_estop_unpack(data, &raw);
-    if (raw.action == BUSR_ESTOP_STOP) {
-        stop(st, raw.counter);
-    } else if (raw.action == BUSR_ESTOP_RESET) {
-        busr_rx_result_t r;
-        if (st->estop == 0u) {
-            return result(st, BUSR_RX_REPEATED); /* nothing to release */
-        }
-        if (cfg->key != NULL) { /* authenticated: MAC over byte 1, freshness from the counter */
-            uint32_t fv;
-            if (raw.mac == 0u) {
-                return result(st, BUSR_RX_NOAUTH);
-            }
-            r = fresh(st, raw.counter, 4u, cfg->window, &fv);
-            if (r != BUSR_RX_ACCEPTED) {
-                return result(st, r);
-            }
-            if (!mac_ok(st, cfg, can_id, fv, &data[1], 1u, &data[2])) {
-                return result(st, BUSR_RX_MAC);
-            }
-            st->fv_last = fv;
-        } else {
-            r = reset_sequence(st, cfg, raw.counter);
-            if (r != BUSR_RX_ACCEPTED) {
-                return result(st, r);
-            }
-        }
-        release(st);
-    }
-    return result(st, BUSR_RX_ACCEPTED);
-}
-
 /* AUTH_CMD: tries the candidate pairs of its step, thrust-major in arrival order, within the CMAC
  * caps; the first that verifies is applied. */
 static busr_rx_result_t on_auth(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
@@ -696,20 +714,6 @@ static busr_rx_result_t on_auth(busr_rx_state_t *st, const busr_rx_config_t *cfg
         }
     }
     return result(st, BUSR_RX_MAC);
-}
-
-/* AUTH_SYNC: a valid MAC over the current nonce ends the session (the firmware draws the next). */
-static busr_rx_result_t on_sync(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t can_id,
-                                const uint8_t data[BUSR_DLC])
-{
-    if (st->session == 0u) {
-        return result(st, BUSR_RX_FRESH);
-    }
-    if (!mac_ok(st, cfg, can_id, 0u, NULL, 0u, &data[2])) {
-        return result(st, BUSR_RX_MAC);
-    }
-    end_session(st);
-    return result(st, BUSR_RX_ACCEPTED);
 }
 
 static busr_rx_result_t on_thrust(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
