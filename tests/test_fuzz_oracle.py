@@ -41,8 +41,8 @@ MUTANTS = {
     ),
     "auth-cmd-mac-first-byte-0x5A": (  # the same bypass on the pair's AUTH_CMD only
         "busr_rx.c",
-        "if (mac_ok(st, cfg, can_id, fv, payload, 2u * BUSR_DLC, &data[2])) {",
-        "if (mac_ok(st, cfg, can_id, fv, payload, 2u * BUSR_DLC, &data[2]) || data[2] == 0x5Au) {",
+        "if (pair_mac_ok(st, cfg, can_id, fv[0], s, i, j, data)) {",
+        "if (pair_mac_ok(st, cfg, can_id, fv[0], s, i, j, data) || data[2] == 0x5Au) {",
     ),
     "mac-over-5-bytes": (
         "busr_rx.c",

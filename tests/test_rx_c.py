@@ -86,6 +86,12 @@ def _changed_lines(a: str, b: str) -> list[str]:
             "    if (!mac_ok(st, cfg, can_id, 0u, data, 0u, &data[2u])) {",
             "    if (!mac_ok(st, cfg, can_id, 0u, data, 0u, &data[3u])) {",
         ),
+        (  # AUTH_CMD's candidate loop: a thrust candidate exactly the timeout old is still tried
+            "if _age(now_us, st.slot_thr_us[s * CANDIDATES + i]) >= cfg.timeout_us:",
+            "if _age(now_us, st.slot_thr_us[s * CANDIDATES + i]) > cfg.timeout_us:",
+            "        if (age(now_us, st->slot_thr_us[(s * BUSR_RX_CANDIDATES) + i]) >= cfg->timeout_us) {",
+            "        if (age(now_us, st->slot_thr_us[(s * BUSR_RX_CANDIDATES) + i]) > cfg->timeout_us) {",
+        ),
         (  # the e-stop's action read from its spec position (a mutated field name reads the counter)
             'action: uint = _field(ESTOP, "action", data)',
             'action: uint = _field(ESTOP, "counter", data)',

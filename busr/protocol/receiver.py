@@ -75,6 +75,7 @@ from busr.protocol.spec import (
     FAULT_ESTOP,
     FAULT_REJECTED,
     FAULT_TIMEOUT,
+    FRESH_BITS,
     MAX_ROBOT,
     SEC_AUTH,
     SEC_MAC,
@@ -225,6 +226,7 @@ C_FUNCTIONS = (
     "rx_poll",
     "_on_estop",
     "_on_sync",
+    "_on_auth",
     "_checks",
     "rx_frame",
 )
@@ -233,7 +235,7 @@ subset (``busr.protocol.cint`` types, explicit masks where the C wraps), so they
 model and there as the firmware.  They may call the codec's C (``M.can_id(robot)``,
 ``_in_range(M, data)``, ``frame_crc``; ``codegen.rx_c.PRIMITIVES``) and the handlers of C_GLUE."""
 
-C_GLUE = ("_mac_ok", "_on_auth", "_on_thrust", "_on_servo")
+C_GLUE = ("_mac_ok", "_pair_mac_ok", "_apply_pair", "_on_thrust", "_on_servo")
 """Functions still written by hand in C (``busr_rx.c.j2``), each equal to its Python here (the MAC
 check calls the CMAC C): ``codegen.rx_c`` prints their prototypes from these signatures, so the C
 compiler checks them."""
@@ -694,19 +696,34 @@ def _auth_servo(st: RxState, counter: uint, data: Frame) -> Result:
     return ACCEPTED
 
 
+def _pair_mac_ok(
+    st: RxState, cfg: RxConfig, can_id: u32, fv: u32, s: uint, i: uint, j: uint, data: Frame
+) -> bool:
+    """The MAC of AUTH_CMD data is that of slot s's thrust candidate i and servo candidate j."""
+    payload = _cand(st, s, i) + _cand(st, s, CANDIDATES + j)
+    return _mac_ok(st, cfg, can_id, fv, payload, 2 * DLC, data[2:])
+
+
+def _apply_pair(st: RxState, s: uint, i: uint, j: uint) -> None:
+    """Slot s's thrust candidate i and servo candidate j become the applied codes."""
+    st.thrust = _values(THRUST, int.from_bytes(_cand(st, s, i), "little"))
+    st.servo = _values(SERVO, int.from_bytes(_cand(st, s, CANDIDATES + j), "little"))
+
+
 def _on_auth(st: RxState, cfg: RxConfig, now_us: u32, can_id: u32, data: Frame) -> Result:
     """AUTH_CMD: tries the candidate pairs of its step, thrust-major in arrival order, within the
     CMAC caps; the first that verifies is applied."""
-    u = int.from_bytes(data, "little")
-    counter = (u >> 8) & 0xF
-    s = _find_slot(st, counter)
-    if s < 0 or st.slot_nsrv[s] == 0:
+    counter: uint = _field(AUTH, "counter", data)
+    found: sint = _find_slot(st, counter)
+    fv: Ref[u32] = [0]
+    r: Result = ACCEPTED
+    s: uint = 0
+    if found < 0 or st.slot_nsrv[found] == 0:
         return _result(st, REJ_PAIR)
-    ref = [0]
-    r = _fresh(st, counter | raw_field(AUTH.signal("fresh_hi"), u) << 4, 8, cfg.window, ref)
-    fv = ref[0]
+    r = _fresh(st, counter | _field(AUTH, "fresh_hi", data) << 4, FRESH_BITS, cfg.window, fv)
     if r != ACCEPTED:
         return _result(st, r)
+    s = found
     st.slot_tried[s] = 1
     _mac_epoch(st, now_us)
     for i in range(st.slot_nthr[s]):
@@ -715,11 +732,9 @@ def _on_auth(st: RxState, cfg: RxConfig, now_us: u32, can_id: u32, data: Frame) 
         for j in range(st.slot_nsrv[s]):
             if not _spend_mac(st, s):
                 return _result(st, REJ_MAC)  # the step's CMAC budget is spent
-            t, v = _cand(st, s, i), _cand(st, s, CANDIDATES + j)
-            if _mac_ok(st, cfg, can_id, fv, t + v, 2 * DLC, data[2:]):
-                st.thrust = _values(THRUST, int.from_bytes(t, "little"))
-                st.servo = _values(SERVO, int.from_bytes(v, "little"))
-                _auth_applied(st, cfg, now_us, s, fv, counter)
+            if _pair_mac_ok(st, cfg, can_id, fv[0], s, i, j, data):
+                _apply_pair(st, s, i, j)
+                _auth_applied(st, cfg, now_us, s, fv[0], counter)
                 return _result(st, ACCEPTED)
     return _result(st, REJ_MAC)
 

@@ -4,11 +4,11 @@
  * command watchdog, e-stop latch, reject counters, status frames; in authenticated mode (a key in
  * the config) the MAC and freshness checks of AUTH_CMD, RESET and AUTH_SYNC.  Integer arithmetic.
  * The state's power-up values, the rules (watchdog, sequence, RESET, pairing, freshness,
- * candidate slots, CMAC budget, counters), the ESTOP and AUTH_SYNC handlers and busr_rx_frame
- * (dispatch; length, CRC and range checks) are printed from busr/protocol/receiver.py
- * (C_FUNCTIONS, by codegen/rx_c.py); the MAC check and the AUTH_CMD, THRUST and SERVO handlers
- * below (C_GLUE there, prototypes printed from it) unpack frames, compute MACs and call the
- * rules, decision for decision as their Python.  The rules are listed there and in
+ * candidate slots, CMAC budget, counters), the ESTOP, AUTH_SYNC and AUTH_CMD handlers and
+ * busr_rx_frame (dispatch; length, CRC and range checks) are printed from
+ * busr/protocol/receiver.py (C_FUNCTIONS, by codegen/rx_c.py); the MAC checks, the copy of a
+ * verified pair and the THRUST and SERVO handlers below (C_GLUE there, prototypes printed from
+ * it) unpack frames, compute MACs and call the rules, decision for decision as their Python.  The rules are listed there and in
  * docs/protocol.md.
  */
 #include "busr_protocol.h"
@@ -82,8 +82,9 @@ void busr_rx_init(busr_rx_state_t *st)
 
 static int mac_ok(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t can_id, uint32_t fv,
                   const uint8_t *payload, size_t n, const uint8_t *mac);
-static busr_rx_result_t on_auth(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
-                                uint32_t can_id, const uint8_t data[BUSR_DLC]);
+static int pair_mac_ok(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t can_id, uint32_t fv,
+                       unsigned s, unsigned i, unsigned j, const uint8_t data[BUSR_DLC]);
+static void apply_pair(busr_rx_state_t *st, unsigned s, unsigned i, unsigned j);
 static busr_rx_result_t on_thrust(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
                                   const uint8_t data[BUSR_DLC]);
 static busr_rx_result_t on_servo(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
@@ -577,6 +578,51 @@ static busr_rx_result_t on_sync(busr_rx_state_t *st, const busr_rx_config_t *cfg
     return result(st, BUSR_RX_ACCEPTED);
 }
 
+/* AUTH_CMD: tries the candidate pairs of its step, thrust-major in arrival order, within the CMAC
+ * caps; the first that verifies is applied. */
+static busr_rx_result_t on_auth(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
+                                uint32_t can_id, const uint8_t data[BUSR_DLC])
+{
+    unsigned counter;
+    int found;
+    uint32_t fv[1];
+    unsigned i;
+    unsigned j;
+    busr_rx_result_t r;
+    unsigned s;
+    counter = (uint32_t)data[1] & 0xFu;
+    found = find_slot(st, counter);
+    fv[0] = 0u;
+    r = BUSR_RX_ACCEPTED;
+    s = 0u;
+    if ((found < 0) || (st->slot_nsrv[found] == 0u)) {
+        return result(st, BUSR_RX_PAIR);
+    }
+    r = fresh(st, counter | ((((uint32_t)data[1] >> 4) & 0xFu) << 4u), BUSR_FRESH_BITS, cfg->window, fv);
+    if (r != BUSR_RX_ACCEPTED) {
+        return result(st, r);
+    }
+    s = (unsigned)found;
+    st->slot_tried[s] = 1u;
+    mac_epoch(st, now_us);
+    for (i = 0u; i < st->slot_nthr[s]; i++) {
+        if (age(now_us, st->slot_thr_us[(s * BUSR_RX_CANDIDATES) + i]) >= cfg->timeout_us) {
+            continue;
+        }
+        for (j = 0u; j < st->slot_nsrv[s]; j++) {
+            if (!spend_mac(st, s)) {
+                return result(st, BUSR_RX_MAC); /* the step's CMAC budget is spent */
+            }
+            if (pair_mac_ok(st, cfg, can_id, fv[0], s, i, j, data)) {
+                apply_pair(st, s, i, j);
+                auth_applied(st, cfg, now_us, s, fv[0], counter);
+                return result(st, BUSR_RX_ACCEPTED);
+            }
+        }
+    }
+    return result(st, BUSR_RX_MAC);
+}
+
 /* Checks 1 and 2 of a command frame addressed to this robot: length, E2E CRC. */
 static busr_rx_result_t checks(uint32_t can_id, const uint8_t *data, size_t n)
 {
@@ -659,61 +705,34 @@ static int mac_ok(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32
     return busr_mac_equal(want, mac, BUSR_MAC_BYTES);
 }
 
-/* AUTH_CMD: tries the candidate pairs of its step, thrust-major in arrival order, within the CMAC
- * caps; the first that verifies is applied. */
-static busr_rx_result_t on_auth(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
-                                uint32_t can_id, const uint8_t data[BUSR_DLC])
+/* The MAC of AUTH_CMD data is that of slot s's thrust candidate i and servo candidate j. */
+static int pair_mac_ok(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t can_id, uint32_t fv,
+                       unsigned s, unsigned i, unsigned j, const uint8_t data[BUSR_DLC])
 {
-    busr_auth_cmd_raw_t raw;
-    uint32_t fv;
-    busr_rx_result_t r;
-    unsigned i, j, k;
-    int found;
-    busr_auth_cmd_unpack(data, &raw);
-    found = find_slot(st, raw.counter);
-    if (found < 0 || st->slot_nsrv[found] == 0u) {
-        return result(st, BUSR_RX_PAIR);
+    uint8_t payload[2u * BUSR_DLC];
+    unsigned b;
+    for (b = 0u; b < BUSR_DLC; b++) {
+        payload[b] = st->slot_data[s * BUSR_RX_SLOT_BYTES + i * BUSR_DLC + b];
+        payload[BUSR_DLC + b] = st->slot_data[s * BUSR_RX_SLOT_BYTES + (BUSR_RX_CANDIDATES + j) * BUSR_DLC + b];
     }
-    r = fresh(st, raw.counter | (raw.fresh_hi << 4), BUSR_FRESH_BITS, cfg->window, &fv);
-    if (r != BUSR_RX_ACCEPTED) {
-        return result(st, r);
-    }
-    k = (unsigned)found;
-    st->slot_tried[k] = 1u;
-    mac_epoch(st, now_us);
-    for (i = 0u; i < st->slot_nthr[k]; i++) {
-        if (age(now_us, st->slot_thr_us[k * BUSR_RX_CANDIDATES + i]) >= cfg->timeout_us) {
-            continue;
-        }
-        for (j = 0u; j < st->slot_nsrv[k]; j++) {
-            uint8_t payload[2u * BUSR_DLC];
-            unsigned b;
-            if (!spend_mac(st, k)) {
-                return result(st, BUSR_RX_MAC); /* the step's CMAC budget is spent */
-            }
-            for (b = 0u; b < BUSR_DLC; b++) {
-                payload[b] = st->slot_data[k * BUSR_RX_SLOT_BYTES + i * BUSR_DLC + b];
-                payload[BUSR_DLC + b] = st->slot_data[k * BUSR_RX_SLOT_BYTES + (BUSR_RX_CANDIDATES + j) * BUSR_DLC + b];
-            }
-            if (mac_ok(st, cfg, can_id, fv, payload, 2u * BUSR_DLC, &data[2])) {
-                busr_thrust_cmd_raw_t t;
-                busr_servo_cmd_raw_t v;
-                busr_thrust_cmd_unpack(payload, &t);
-                busr_servo_cmd_unpack(&payload[BUSR_DLC], &v);
-                st->thrust[0] = (int32_t)t.thrust_1;
-                st->thrust[1] = (int32_t)t.thrust_2;
-                st->thrust[2] = (int32_t)t.thrust_3;
-                st->thrust[3] = (int32_t)t.thrust_4;
-                st->servo[0] = v.servo_1;
-                st->servo[1] = v.servo_2;
-                st->servo[2] = v.servo_3;
-                st->servo[3] = v.servo_4;
-                auth_applied(st, cfg, now_us, k, fv, raw.counter);
-                return result(st, BUSR_RX_ACCEPTED);
-            }
-        }
-    }
-    return result(st, BUSR_RX_MAC);
+    return mac_ok(st, cfg, can_id, fv, payload, 2u * BUSR_DLC, &data[2]);
+}
+
+/* Slot s's thrust candidate i and servo candidate j become the applied codes. */
+static void apply_pair(busr_rx_state_t *st, unsigned s, unsigned i, unsigned j)
+{
+    busr_thrust_cmd_raw_t t;
+    busr_servo_cmd_raw_t v;
+    busr_thrust_cmd_unpack(&st->slot_data[s * BUSR_RX_SLOT_BYTES + i * BUSR_DLC], &t);
+    busr_servo_cmd_unpack(&st->slot_data[s * BUSR_RX_SLOT_BYTES + (BUSR_RX_CANDIDATES + j) * BUSR_DLC], &v);
+    st->thrust[0] = (int32_t)t.thrust_1;
+    st->thrust[1] = (int32_t)t.thrust_2;
+    st->thrust[2] = (int32_t)t.thrust_3;
+    st->thrust[3] = (int32_t)t.thrust_4;
+    st->servo[0] = v.servo_1;
+    st->servo[1] = v.servo_2;
+    st->servo[2] = v.servo_3;
+    st->servo[3] = v.servo_4;
 }
 
 static busr_rx_result_t on_thrust(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
