@@ -62,6 +62,42 @@ def _changed_lines(a: str, b: str) -> list[str]:
             "        if (!slot_live(st, cfg, now_us, s) || (st->synced && "
             "((d == 0u) || (d >= cfg->max_delta)))) {",
         ),
+        (  # the length check of busr_rx_frame: a longer frame now passes it
+            "    if n != DLC:\n",
+            "    if n < DLC:\n",
+            "    if (n != BUSR_DLC) {",
+            "    if (n < BUSR_DLC) {",
+        ),
+        (  # the range check of the e-stop frame in the dispatch
+            "if r == ACCEPTED and not _in_range(ESTOP, data):",
+            "if r == ACCEPTED and _in_range(ESTOP, data):",
+            "        if ((r == BUSR_RX_ACCEPTED) && !busr_estop_in_range(data)) {",
+            "        if ((r == BUSR_RX_ACCEPTED) && busr_estop_in_range(data)) {",
+        ),
+        (  # the authenticated RESET's MAC: over bytes 1..2 instead of byte 1
+            "_mac_ok(st, cfg, can_id, fv[0], data[1:], 1, data[2:])",
+            "_mac_ok(st, cfg, can_id, fv[0], data[1:], 2, data[2:])",
+            "            if (!mac_ok(st, cfg, can_id, fv[0], &data[1u], 1u, &data[2u])) {",
+            "            if (!mac_ok(st, cfg, can_id, fv[0], &data[1u], 2u, &data[2u])) {",
+        ),
+        (  # AUTH_SYNC's MAC check: the MAC read from byte 3
+            "_mac_ok(st, cfg, can_id, 0, data, 0, data[2:])",
+            "_mac_ok(st, cfg, can_id, 0, data, 0, data[3:])",
+            "    if (!mac_ok(st, cfg, can_id, 0u, data, 0u, &data[2u])) {",
+            "    if (!mac_ok(st, cfg, can_id, 0u, data, 0u, &data[3u])) {",
+        ),
+        (  # AUTH_CMD's candidate loop: a thrust candidate exactly the timeout old is still tried
+            "if _age(now_us, st.slot_thr_us[s * CANDIDATES + i]) >= cfg.timeout_us:",
+            "if _age(now_us, st.slot_thr_us[s * CANDIDATES + i]) > cfg.timeout_us:",
+            "        if (age(now_us, st->slot_thr_us[(s * BUSR_RX_CANDIDATES) + i]) >= cfg->timeout_us) {",
+            "        if (age(now_us, st->slot_thr_us[(s * BUSR_RX_CANDIDATES) + i]) > cfg->timeout_us) {",
+        ),
+        (  # the e-stop's action read from its spec position (a mutated field name reads the counter)
+            'action: uint = _field(ESTOP, "action", data)',
+            'action: uint = _field(ESTOP, "counter", data)',
+            "    action = ((uint32_t)data[1] >> 4) & 0xFu;",
+            "    action = (uint32_t)data[1] & 0xFu;",
+        ),
     ],
 )
 def test_one_rule_changed_in_the_python_changes_exactly_that_line_of_busr_rx_c(

@@ -57,7 +57,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from busr.protocol import secoc
-from busr.protocol.cint import Frame, Ref, Result, sint, u32, uint
+from busr.protocol.cint import Bytes, Frame, Ref, Result, sint, size, u32, uint
 from busr.protocol.codec import pack, raw_field
 from busr.protocol.e2e import frame_crc
 from busr.protocol.spec import (
@@ -75,6 +75,7 @@ from busr.protocol.spec import (
     FAULT_ESTOP,
     FAULT_REJECTED,
     FAULT_TIMEOUT,
+    FRESH_BITS,
     MAX_ROBOT,
     SEC_AUTH,
     SEC_MAC,
@@ -223,10 +224,21 @@ C_FUNCTIONS = (
     "_auth_servo",
     "output_live",
     "rx_poll",
+    "_on_estop",
+    "_on_sync",
+    "_on_auth",
+    "_checks",
+    "rx_frame",
 )
 """The rules printed as the C of ``busr_rx.c`` (``codegen.rx_c``), callees first: written in its C-like
 subset (``busr.protocol.cint`` types, explicit masks where the C wraps), so they run here as the
-model and there as the firmware."""
+model and there as the firmware.  They may call the codec's C (``M.can_id(robot)``,
+``_in_range(M, data)``, ``frame_crc``; ``codegen.rx_c.PRIMITIVES``) and the handlers of C_GLUE."""
+
+C_GLUE = ("_mac_ok", "_pair_mac_ok", "_apply_pair", "_on_thrust", "_on_servo")
+"""Functions still written by hand in C (``busr_rx.c.j2``), each equal to its Python here (the MAC
+check calls the CMAC C): ``codegen.rx_c`` prints their prototypes from these signatures, so the C
+compiler checks them."""
 
 
 def _inc_sat(x: u32) -> u32:
@@ -242,10 +254,17 @@ def _values(msg: Message, u: int) -> list[int]:
     return [raw_field(s, u) for s in msg.values]
 
 
-def _in_range(msg: Message, u: int) -> bool:
+def _in_range(msg: Message, data: Frame) -> bool:
+    """Every value of frame data in its range and the reserved bits zero (``busr_M_in_range``)."""
+    u = int.from_bytes(bytes(data), "little")
     if u & ~msg.used_mask & ((1 << 64) - 1):
         return False
     return all(s.raw_min <= raw_field(s, u) <= s.raw_max for s in msg.values if s.checked)
+
+
+def _field(msg: Message, name: str, data: Frame) -> int:
+    """The raw value of signal ``name`` of ``msg`` in frame data (printed from its spec position)."""
+    return raw_field(msg.signal(name), int.from_bytes(bytes(data[:DLC]), "little"))
 
 
 def _age(now_us: u32, t_us: u32) -> u32:
@@ -497,88 +516,129 @@ def _auth_applied(st: RxState, cfg: RxConfig, now_us: u32, s: uint, fv: u32, cou
     _purge(st, cfg, now_us)
 
 
-def _mac_ok(cfg: RxConfig, st: RxState, can_id: int, counter: int, payload: bytes, mac: int) -> bool:
+def _mac_ok(st: RxState, cfg: RxConfig, can_id: u32, fv: u32, payload: Bytes, n: size, mac: Bytes) -> bool:
+    """The 48-bit MAC in mac's first bytes is that of the n bytes payload (freshness fv)."""
     assert cfg.key is not None
-    return secoc.mac48(cfg.key, can_id, st.nonce, counter, payload) == mac
+    want = secoc.mac48(cfg.key, can_id, st.nonce, fv, bytes(payload[:n]))
+    return want == int.from_bytes(bytes(mac[: secoc.MAC_BYTES]), "little")
 
 
-def rx_frame(st: RxState, cfg: RxConfig, now_us: int, can_id: int, data: bytes) -> int:
-    """Process one received frame; returns the result code (ACCEPTED, IGNORED or REJ_*)."""
-    now_us &= U32
+def _checks(can_id: u32, data: Bytes, n: size) -> Result:
+    """Checks 1 and 2 of a command frame addressed to this robot: length, E2E CRC."""
+    if n != DLC:
+        return REJ_LENGTH
+    if data[0] != frame_crc(can_id, data):
+        return REJ_CRC
+    return ACCEPTED
+
+
+def rx_frame(st: RxState, cfg: RxConfig, now_us: u32, can_id: u32, data: Bytes, n: size) -> Result:
+    """Process one received frame (its n bytes data) at now_us; returns the result code (ACCEPTED,
+    IGNORED or REJ_*).  A command frame is checked for length, CRC and range, then handled."""
+    r: Result = ACCEPTED
     check_timeout(st, cfg, now_us)
     if can_id == THRUST.can_id(cfg.robot):
-        msg = THRUST
-    elif can_id == SERVO.can_id(cfg.robot):
-        msg = SERVO
-    elif can_id in (ESTOP.can_id(cfg.robot), ESTOP.can_id(BROADCAST)):
-        msg = ESTOP
-    elif cfg.auth and can_id == AUTH.can_id(cfg.robot):
-        msg = AUTH
-    elif cfg.auth and can_id == SYNC.can_id(cfg.robot):
-        msg = SYNC
-    else:
-        return _result(st, IGNORED)
-    if len(data) != DLC:
-        return _result(st, REJ_LENGTH)
-    if data[0] != frame_crc(can_id, data):
-        return _result(st, REJ_CRC)
-    u = int.from_bytes(bytes(data), "little")
-    if not _in_range(msg, u):
-        return _result(st, REJ_RANGE)
-    counter = (u >> 8) & 0xF
-    if msg is ESTOP:
-        action = raw_field(ESTOP.signal("action"), u)
-        if action == ESTOP_STOP:  # never refused for its counter
-            _stop(st, counter)
-        elif action == ESTOP_RESET:
-            if not st.estop:
-                return _result(st, REJ_REPEATED)  # nothing to release
-            if cfg.auth:
-                mac = raw_field(ESTOP.signal("mac"), u)
-                if mac == 0:
-                    return _result(st, REJ_NOAUTH)
-                fv = [0]
-                r = _fresh(st, counter, 4, cfg.window, fv)
-                if r != ACCEPTED:
-                    return _result(st, r)
-                if not _mac_ok(cfg, st, can_id, fv[0], bytes(data[1:2]), mac):
-                    return _result(st, REJ_MAC)
-                st.fv_last = fv[0]
-            else:
-                r = _reset_sequence(st, cfg, counter)
-                if r != ACCEPTED:
-                    return _result(st, r)
-            _release(st)
-        return _result(st, ACCEPTED)
-    if msg is AUTH:
-        return _on_auth(st, cfg, now_us, can_id, u, counter)
-    if msg is SYNC:
-        if not st.session:
-            return _result(st, REJ_FRESH)
-        if not _mac_ok(cfg, st, can_id, 0, b"", raw_field(SYNC.signal("mac"), u)):
-            return _result(st, REJ_MAC)
-        _end_session(st)
-        return _result(st, ACCEPTED)
-    if msg is THRUST:
-        r = _thrust_sequence(st, cfg, counter)
+        r = _checks(can_id, data, n)
+        if r == ACCEPTED and not _in_range(THRUST, data):
+            r = REJ_RANGE
         if r != ACCEPTED:
             return _result(st, r)
+        return _on_thrust(st, cfg, now_us, data)
+    if can_id == SERVO.can_id(cfg.robot):
+        r = _checks(can_id, data, n)
+        if r == ACCEPTED and not _in_range(SERVO, data):
+            r = REJ_RANGE
+        if r != ACCEPTED:
+            return _result(st, r)
+        return _on_servo(st, cfg, now_us, data)
+    if can_id == ESTOP.can_id(cfg.robot) or can_id == ESTOP.can_id(BROADCAST):
+        r = _checks(can_id, data, n)
+        if r == ACCEPTED and not _in_range(ESTOP, data):
+            r = REJ_RANGE
+        if r != ACCEPTED:
+            return _result(st, r)
+        return _on_estop(st, cfg, can_id, data)
+    if cfg.auth and can_id == AUTH.can_id(cfg.robot):
+        r = _checks(can_id, data, n)
+        if r == ACCEPTED and not _in_range(AUTH, data):
+            r = REJ_RANGE
+        if r != ACCEPTED:
+            return _result(st, r)
+        return _on_auth(st, cfg, now_us, can_id, data)
+    if cfg.auth and can_id == SYNC.can_id(cfg.robot):
+        r = _checks(can_id, data, n)
+        if r == ACCEPTED and not _in_range(SYNC, data):
+            r = REJ_RANGE
+        if r != ACCEPTED:
+            return _result(st, r)
+        return _on_sync(st, cfg, can_id, data)
+    return _result(st, IGNORED)
+
+
+def _on_estop(st: RxState, cfg: RxConfig, can_id: u32, data: Frame) -> Result:
+    """STOP is never refused for its counter; RESET only while latched and only with a counter
+    1..max_delta after that of the STOP that set or last refreshed the latch (authenticated: its
+    MAC over byte 1 and a fresh counter)."""
+    counter: uint = _field(ESTOP, "counter", data)
+    action: uint = _field(ESTOP, "action", data)
+    fv: Ref[u32] = [0]
+    r: Result = ACCEPTED
+    if action == ESTOP_STOP:  # never refused for its counter
+        _stop(st, counter)
+    elif action == ESTOP_RESET:
+        if not st.estop:
+            return _result(st, REJ_REPEATED)  # nothing to release
         if cfg.auth:
-            return _result(st, _auth_thrust(st, now_us, counter, bytes(data)))
-        _hold_thrust(st, now_us, counter)
-        st.pend_thrust = _values(THRUST, u)
-        return _result(st, ACCEPTED)
-    # SERVO
+            if _field(ESTOP, "mac", data) == 0:
+                return _result(st, REJ_NOAUTH)
+            r = _fresh(st, counter, 4, cfg.window, fv)
+            if r != ACCEPTED:
+                return _result(st, r)
+            if not _mac_ok(st, cfg, can_id, fv[0], data[1:], 1, data[2:]):
+                return _result(st, REJ_MAC)
+            st.fv_last = fv[0]
+        else:
+            r = _reset_sequence(st, cfg, counter)
+            if r != ACCEPTED:
+                return _result(st, r)
+        _release(st)
+    return _result(st, ACCEPTED)
+
+
+def _on_sync(st: RxState, cfg: RxConfig, can_id: u32, data: Frame) -> Result:
+    """AUTH_SYNC: a valid MAC over the current nonce ends the session (the firmware draws the next)."""
+    if not st.session:
+        return _result(st, REJ_FRESH)
+    if not _mac_ok(st, cfg, can_id, 0, data, 0, data[2:]):
+        return _result(st, REJ_MAC)
+    _end_session(st)
+    return _result(st, ACCEPTED)
+
+
+def _on_thrust(st: RxState, cfg: RxConfig, now_us: u32, data: Frame) -> Result:
+    u = int.from_bytes(data, "little")
+    counter = (u >> 8) & 0xF
+    r = _thrust_sequence(st, cfg, counter)
+    if r != ACCEPTED:
+        return _result(st, r)
     if cfg.auth:
-        return _result(st, _auth_servo(st, counter, bytes(data)))
+        return _result(st, _auth_thrust(st, now_us, counter, data))
+    _hold_thrust(st, now_us, counter)
+    st.pend_thrust = _values(THRUST, u)
+    return _result(st, ACCEPTED)
+
+
+def _on_servo(st: RxState, cfg: RxConfig, now_us: u32, data: Frame) -> Result:
+    u = int.from_bytes(data, "little")
+    counter = (u >> 8) & 0xF
+    if cfg.auth:  # the step's AUTH_CMD applies it
+        return _result(st, _auth_servo(st, counter, data))
     r = _pair_servo(st, cfg, now_us, counter)
     if r == ACCEPTED:
         st.thrust = list(st.pend_thrust)
         st.servo = _values(SERVO, u)
         _applied(st, now_us)
     return _result(st, r)
-
-
 
 
 def _same_cand(st: RxState, s: uint, k: uint, data: Frame) -> bool:
@@ -636,31 +696,45 @@ def _auth_servo(st: RxState, counter: uint, data: Frame) -> Result:
     return ACCEPTED
 
 
-def _on_auth(st: RxState, cfg: RxConfig, now_us: int, can_id: int, u: int, counter: int) -> int:
+def _pair_mac_ok(
+    st: RxState, cfg: RxConfig, can_id: u32, fv: u32, s: uint, i: uint, j: uint, data: Frame
+) -> bool:
+    """The MAC of AUTH_CMD data is that of slot s's thrust candidate i and servo candidate j."""
+    payload = _cand(st, s, i) + _cand(st, s, CANDIDATES + j)
+    return _mac_ok(st, cfg, can_id, fv, payload, 2 * DLC, data[2:])
+
+
+def _apply_pair(st: RxState, s: uint, i: uint, j: uint) -> None:
+    """Slot s's thrust candidate i and servo candidate j become the applied codes."""
+    st.thrust = _values(THRUST, int.from_bytes(_cand(st, s, i), "little"))
+    st.servo = _values(SERVO, int.from_bytes(_cand(st, s, CANDIDATES + j), "little"))
+
+
+def _on_auth(st: RxState, cfg: RxConfig, now_us: u32, can_id: u32, data: Frame) -> Result:
     """AUTH_CMD: tries the candidate pairs of its step, thrust-major in arrival order, within the
     CMAC caps; the first that verifies is applied."""
-    s = _find_slot(st, counter)
-    if s < 0 or st.slot_nsrv[s] == 0:
+    counter: uint = _field(AUTH, "counter", data)
+    found: sint = _find_slot(st, counter)
+    fv: Ref[u32] = [0]
+    r: Result = ACCEPTED
+    s: uint = 0
+    if found < 0 or st.slot_nsrv[found] == 0:
         return _result(st, REJ_PAIR)
-    ref = [0]
-    r = _fresh(st, counter | raw_field(AUTH.signal("fresh_hi"), u) << 4, 8, cfg.window, ref)
-    fv = ref[0]
+    r = _fresh(st, counter | _field(AUTH, "fresh_hi", data) << 4, FRESH_BITS, cfg.window, fv)
     if r != ACCEPTED:
         return _result(st, r)
+    s = found
     st.slot_tried[s] = 1
     _mac_epoch(st, now_us)
-    mac = raw_field(AUTH.signal("mac"), u)
     for i in range(st.slot_nthr[s]):
         if _age(now_us, st.slot_thr_us[s * CANDIDATES + i]) >= cfg.timeout_us:
             continue
         for j in range(st.slot_nsrv[s]):
             if not _spend_mac(st, s):
                 return _result(st, REJ_MAC)  # the step's CMAC budget is spent
-            t, v = _cand(st, s, i), _cand(st, s, CANDIDATES + j)
-            if _mac_ok(cfg, st, can_id, fv, t + v, mac):
-                st.thrust = _values(THRUST, int.from_bytes(t, "little"))
-                st.servo = _values(SERVO, int.from_bytes(v, "little"))
-                _auth_applied(st, cfg, now_us, s, fv, counter)
+            if _pair_mac_ok(st, cfg, can_id, fv[0], s, i, j, data):
+                _apply_pair(st, s, i, j)
+                _auth_applied(st, cfg, now_us, s, fv[0], counter)
                 return _result(st, ACCEPTED)
     return _result(st, REJ_MAC)
 
@@ -761,7 +835,7 @@ class Receiver:
         self.state = RxState()
 
     def frame(self, now_us: int, can_id: int, data: bytes) -> int:
-        return rx_frame(self.state, self.cfg, now_us, can_id, data)
+        return rx_frame(self.state, self.cfg, now_us & U32, can_id, bytes(data), len(data))
 
     def poll(self, now_us: int) -> int:
         return rx_poll(self.state, self.cfg, now_us)

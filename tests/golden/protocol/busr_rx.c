@@ -3,10 +3,12 @@
  * Firmware-side receiver: length, E2E CRC, range and sequence checks, thrust/servo pairing,
  * command watchdog, e-stop latch, reject counters, status frames; in authenticated mode (a key in
  * the config) the MAC and freshness checks of AUTH_CMD, RESET and AUTH_SYNC.  Integer arithmetic.
- * The state's power-up values and the rules (watchdog, sequence, RESET, pairing, freshness,
- * candidate slots, CMAC budget, counters) are printed from busr/protocol/receiver.py
- * (C_FUNCTIONS, by codegen/rx_c.py); the frame handling below unpacks frames, computes MACs and
- * calls them, decision for decision as rx_frame() there.  The rules are listed there and in
+ * The state's power-up values, the rules (watchdog, sequence, RESET, pairing, freshness,
+ * candidate slots, CMAC budget, counters), the ESTOP, AUTH_SYNC and AUTH_CMD handlers and
+ * busr_rx_frame (dispatch; length, CRC and range checks) are printed from
+ * busr/protocol/receiver.py (C_FUNCTIONS, by codegen/rx_c.py); the MAC checks, the copy of a
+ * verified pair and the THRUST and SERVO handlers below (C_GLUE there, prototypes printed from
+ * it) unpack frames, compute MACs and call the rules, decision for decision as their Python.  The rules are listed there and in
  * docs/protocol.md.
  */
 #include "busr_protocol.h"
@@ -77,6 +79,16 @@ void busr_rx_init(busr_rx_state_t *st)
     st->tick = 0u;
     st->tick_us = 0u;
 }
+
+static int mac_ok(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t can_id, uint32_t fv,
+                  const uint8_t *payload, size_t n, const uint8_t *mac);
+static int pair_mac_ok(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t can_id, uint32_t fv,
+                       unsigned s, unsigned i, unsigned j, const uint8_t data[BUSR_DLC]);
+static void apply_pair(busr_rx_state_t *st, unsigned s, unsigned i, unsigned j);
+static busr_rx_result_t on_thrust(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
+                                  const uint8_t data[BUSR_DLC]);
+static busr_rx_result_t on_servo(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
+                                 const uint8_t data[BUSR_DLC]);
 
 /* x + 1, saturating at 2^32 - 1. */
 static uint32_t inc_sat(uint32_t x)
@@ -509,44 +521,40 @@ int busr_rx_poll(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_
     return output_live(st);
 }
 
-/* ---- frame handling ---- */
-static int mac_ok(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t can_id, uint32_t fv,
-                  const uint8_t *payload, size_t n, const uint8_t *mac)
-{
-    uint8_t want[BUSR_MAC_BYTES];
-    busr_secoc_mac(cfg->key, can_id, st->nonce, fv, payload, n, want);
-    return busr_mac_equal(want, mac, BUSR_MAC_BYTES);
-}
-
 /* STOP is never refused for its counter; RESET only while latched and only with a counter
- * 1..max_delta after that of the STOP that set or last refreshed the latch. */
+ * 1..max_delta after that of the STOP that set or last refreshed the latch (authenticated: its MAC
+ * over byte 1 and a fresh counter). */
 static busr_rx_result_t on_estop(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t can_id,
                                  const uint8_t data[BUSR_DLC])
 {
-    busr_estop_raw_t raw;
-    busr_estop_unpack(data, &raw);
-    if (raw.action == BUSR_ESTOP_STOP) {
-        stop(st, raw.counter);
-    } else if (raw.action == BUSR_ESTOP_RESET) {
-        busr_rx_result_t r;
-        if (st->estop == 0u) {
+    unsigned action;
+    unsigned counter;
+    uint32_t fv[1];
+    busr_rx_result_t r;
+    counter = (uint32_t)data[1] & 0xFu;
+    action = ((uint32_t)data[1] >> 4) & 0xFu;
+    fv[0] = 0u;
+    r = BUSR_RX_ACCEPTED;
+    if (action == BUSR_ESTOP_STOP) { /* never refused for its counter */
+        stop(st, counter);
+    } else if (action == BUSR_ESTOP_RESET) {
+        if (!st->estop) {
             return result(st, BUSR_RX_REPEATED); /* nothing to release */
         }
-        if (cfg->key != NULL) { /* authenticated: MAC over byte 1, freshness from the counter */
-            uint32_t fv;
-            if (raw.mac == 0u) {
+        if (cfg->key != NULL) {
+            if (((uint64_t)data[2] | ((uint64_t)data[3] << 8) | ((uint64_t)data[4] << 16) | ((uint64_t)data[5] << 24) | ((uint64_t)data[6] << 32) | ((uint64_t)data[7] << 40)) == 0u) {
                 return result(st, BUSR_RX_NOAUTH);
             }
-            r = fresh(st, raw.counter, 4u, cfg->window, &fv);
+            r = fresh(st, counter, 4u, cfg->window, fv);
             if (r != BUSR_RX_ACCEPTED) {
                 return result(st, r);
             }
-            if (!mac_ok(st, cfg, can_id, fv, &data[1], 1u, &data[2])) {
+            if (!mac_ok(st, cfg, can_id, fv[0], &data[1u], 1u, &data[2u])) {
                 return result(st, BUSR_RX_MAC);
             }
-            st->fv_last = fv;
+            st->fv_last = fv[0];
         } else {
-            r = reset_sequence(st, cfg, raw.counter);
+            r = reset_sequence(st, cfg, counter);
             if (r != BUSR_RX_ACCEPTED) {
                 return result(st, r);
             }
@@ -556,56 +564,58 @@ static busr_rx_result_t on_estop(busr_rx_state_t *st, const busr_rx_config_t *cf
     return result(st, BUSR_RX_ACCEPTED);
 }
 
+/* AUTH_SYNC: a valid MAC over the current nonce ends the session (the firmware draws the next). */
+static busr_rx_result_t on_sync(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t can_id,
+                                const uint8_t data[BUSR_DLC])
+{
+    if (!st->session) {
+        return result(st, BUSR_RX_FRESH);
+    }
+    if (!mac_ok(st, cfg, can_id, 0u, data, 0u, &data[2u])) {
+        return result(st, BUSR_RX_MAC);
+    }
+    end_session(st);
+    return result(st, BUSR_RX_ACCEPTED);
+}
+
 /* AUTH_CMD: tries the candidate pairs of its step, thrust-major in arrival order, within the CMAC
  * caps; the first that verifies is applied. */
 static busr_rx_result_t on_auth(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
                                 uint32_t can_id, const uint8_t data[BUSR_DLC])
 {
-    busr_auth_cmd_raw_t raw;
-    uint32_t fv;
-    busr_rx_result_t r;
-    unsigned i, j, k;
+    unsigned counter;
     int found;
-    busr_auth_cmd_unpack(data, &raw);
-    found = find_slot(st, raw.counter);
-    if (found < 0 || st->slot_nsrv[found] == 0u) {
+    uint32_t fv[1];
+    unsigned i;
+    unsigned j;
+    busr_rx_result_t r;
+    unsigned s;
+    counter = (uint32_t)data[1] & 0xFu;
+    found = find_slot(st, counter);
+    fv[0] = 0u;
+    r = BUSR_RX_ACCEPTED;
+    s = 0u;
+    if ((found < 0) || (st->slot_nsrv[found] == 0u)) {
         return result(st, BUSR_RX_PAIR);
     }
-    r = fresh(st, raw.counter | (raw.fresh_hi << 4), BUSR_FRESH_BITS, cfg->window, &fv);
+    r = fresh(st, counter | ((((uint32_t)data[1] >> 4) & 0xFu) << 4u), BUSR_FRESH_BITS, cfg->window, fv);
     if (r != BUSR_RX_ACCEPTED) {
         return result(st, r);
     }
-    k = (unsigned)found;
-    st->slot_tried[k] = 1u;
+    s = (unsigned)found;
+    st->slot_tried[s] = 1u;
     mac_epoch(st, now_us);
-    for (i = 0u; i < st->slot_nthr[k]; i++) {
-        if (age(now_us, st->slot_thr_us[k * BUSR_RX_CANDIDATES + i]) >= cfg->timeout_us) {
+    for (i = 0u; i < st->slot_nthr[s]; i++) {
+        if (age(now_us, st->slot_thr_us[(s * BUSR_RX_CANDIDATES) + i]) >= cfg->timeout_us) {
             continue;
         }
-        for (j = 0u; j < st->slot_nsrv[k]; j++) {
-            uint8_t payload[2u * BUSR_DLC];
-            unsigned b;
-            if (!spend_mac(st, k)) {
+        for (j = 0u; j < st->slot_nsrv[s]; j++) {
+            if (!spend_mac(st, s)) {
                 return result(st, BUSR_RX_MAC); /* the step's CMAC budget is spent */
             }
-            for (b = 0u; b < BUSR_DLC; b++) {
-                payload[b] = st->slot_data[k * BUSR_RX_SLOT_BYTES + i * BUSR_DLC + b];
-                payload[BUSR_DLC + b] = st->slot_data[k * BUSR_RX_SLOT_BYTES + (BUSR_RX_CANDIDATES + j) * BUSR_DLC + b];
-            }
-            if (mac_ok(st, cfg, can_id, fv, payload, 2u * BUSR_DLC, &data[2])) {
-                busr_thrust_cmd_raw_t t;
-                busr_servo_cmd_raw_t v;
-                busr_thrust_cmd_unpack(payload, &t);
-                busr_servo_cmd_unpack(&payload[BUSR_DLC], &v);
-                st->thrust[0] = (int32_t)t.thrust_1;
-                st->thrust[1] = (int32_t)t.thrust_2;
-                st->thrust[2] = (int32_t)t.thrust_3;
-                st->thrust[3] = (int32_t)t.thrust_4;
-                st->servo[0] = v.servo_1;
-                st->servo[1] = v.servo_2;
-                st->servo[2] = v.servo_3;
-                st->servo[3] = v.servo_4;
-                auth_applied(st, cfg, now_us, k, fv, raw.counter);
+            if (pair_mac_ok(st, cfg, can_id, fv[0], s, i, j, data)) {
+                apply_pair(st, s, i, j);
+                auth_applied(st, cfg, now_us, s, fv[0], counter);
                 return result(st, BUSR_RX_ACCEPTED);
             }
         }
@@ -613,18 +623,116 @@ static busr_rx_result_t on_auth(busr_rx_state_t *st, const busr_rx_config_t *cfg
     return result(st, BUSR_RX_MAC);
 }
 
-/* AUTH_SYNC: a valid MAC over the current nonce ends the session (the firmware draws the next). */
-static busr_rx_result_t on_sync(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t can_id,
-                                const uint8_t data[BUSR_DLC])
+/* Checks 1 and 2 of a command frame addressed to this robot: length, E2E CRC. */
+static busr_rx_result_t checks(uint32_t can_id, const uint8_t *data, size_t n)
 {
-    if (st->session == 0u) {
-        return result(st, BUSR_RX_FRESH);
+    if (n != BUSR_DLC) {
+        return BUSR_RX_LENGTH;
     }
-    if (!mac_ok(st, cfg, can_id, 0u, NULL, 0u, &data[2])) {
-        return result(st, BUSR_RX_MAC);
+    if (data[0u] != busr_e2e_crc(can_id, data)) {
+        return BUSR_RX_CRC;
     }
-    end_session(st);
-    return result(st, BUSR_RX_ACCEPTED);
+    return BUSR_RX_ACCEPTED;
+}
+
+/* Process one received frame (its n bytes data) at now_us; returns the result code (ACCEPTED,
+ * IGNORED or REJ_*). A command frame is checked for length, CRC and range, then handled. */
+busr_rx_result_t busr_rx_frame(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
+                               uint32_t can_id, const uint8_t *data, size_t n)
+{
+    busr_rx_result_t r;
+    r = BUSR_RX_ACCEPTED;
+    check_timeout(st, cfg, now_us);
+    if (can_id == busr_thrust_cmd_can_id(cfg->robot)) {
+        r = checks(can_id, data, n);
+        if ((r == BUSR_RX_ACCEPTED) && !busr_thrust_cmd_in_range(data)) {
+            r = BUSR_RX_RANGE;
+        }
+        if (r != BUSR_RX_ACCEPTED) {
+            return result(st, r);
+        }
+        return on_thrust(st, cfg, now_us, data);
+    }
+    if (can_id == busr_servo_cmd_can_id(cfg->robot)) {
+        r = checks(can_id, data, n);
+        if ((r == BUSR_RX_ACCEPTED) && !busr_servo_cmd_in_range(data)) {
+            r = BUSR_RX_RANGE;
+        }
+        if (r != BUSR_RX_ACCEPTED) {
+            return result(st, r);
+        }
+        return on_servo(st, cfg, now_us, data);
+    }
+    if ((can_id == busr_estop_can_id(cfg->robot)) || (can_id == busr_estop_can_id(BUSR_BROADCAST))) {
+        r = checks(can_id, data, n);
+        if ((r == BUSR_RX_ACCEPTED) && !busr_estop_in_range(data)) {
+            r = BUSR_RX_RANGE;
+        }
+        if (r != BUSR_RX_ACCEPTED) {
+            return result(st, r);
+        }
+        return on_estop(st, cfg, can_id, data);
+    }
+    if ((cfg->key != NULL) && (can_id == busr_auth_cmd_can_id(cfg->robot))) {
+        r = checks(can_id, data, n);
+        if ((r == BUSR_RX_ACCEPTED) && !busr_auth_cmd_in_range(data)) {
+            r = BUSR_RX_RANGE;
+        }
+        if (r != BUSR_RX_ACCEPTED) {
+            return result(st, r);
+        }
+        return on_auth(st, cfg, now_us, can_id, data);
+    }
+    if ((cfg->key != NULL) && (can_id == busr_auth_sync_can_id(cfg->robot))) {
+        r = checks(can_id, data, n);
+        if ((r == BUSR_RX_ACCEPTED) && !busr_auth_sync_in_range(data)) {
+            r = BUSR_RX_RANGE;
+        }
+        if (r != BUSR_RX_ACCEPTED) {
+            return result(st, r);
+        }
+        return on_sync(st, cfg, can_id, data);
+    }
+    return result(st, BUSR_RX_IGNORED);
+}
+
+/* ---- frame handling ---- */
+static int mac_ok(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t can_id, uint32_t fv,
+                  const uint8_t *payload, size_t n, const uint8_t *mac)
+{
+    uint8_t want[BUSR_MAC_BYTES];
+    busr_secoc_mac(cfg->key, can_id, st->nonce, fv, payload, n, want);
+    return busr_mac_equal(want, mac, BUSR_MAC_BYTES);
+}
+
+/* The MAC of AUTH_CMD data is that of slot s's thrust candidate i and servo candidate j. */
+static int pair_mac_ok(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t can_id, uint32_t fv,
+                       unsigned s, unsigned i, unsigned j, const uint8_t data[BUSR_DLC])
+{
+    uint8_t payload[2u * BUSR_DLC];
+    unsigned b;
+    for (b = 0u; b < BUSR_DLC; b++) {
+        payload[b] = st->slot_data[s * BUSR_RX_SLOT_BYTES + i * BUSR_DLC + b];
+        payload[BUSR_DLC + b] = st->slot_data[s * BUSR_RX_SLOT_BYTES + (BUSR_RX_CANDIDATES + j) * BUSR_DLC + b];
+    }
+    return mac_ok(st, cfg, can_id, fv, payload, 2u * BUSR_DLC, &data[2]);
+}
+
+/* Slot s's thrust candidate i and servo candidate j become the applied codes. */
+static void apply_pair(busr_rx_state_t *st, unsigned s, unsigned i, unsigned j)
+{
+    busr_thrust_cmd_raw_t t;
+    busr_servo_cmd_raw_t v;
+    busr_thrust_cmd_unpack(&st->slot_data[s * BUSR_RX_SLOT_BYTES + i * BUSR_DLC], &t);
+    busr_servo_cmd_unpack(&st->slot_data[s * BUSR_RX_SLOT_BYTES + (BUSR_RX_CANDIDATES + j) * BUSR_DLC], &v);
+    st->thrust[0] = (int32_t)t.thrust_1;
+    st->thrust[1] = (int32_t)t.thrust_2;
+    st->thrust[2] = (int32_t)t.thrust_3;
+    st->thrust[3] = (int32_t)t.thrust_4;
+    st->servo[0] = v.servo_1;
+    st->servo[1] = v.servo_2;
+    st->servo[2] = v.servo_3;
+    st->servo[3] = v.servo_4;
 }
 
 static busr_rx_result_t on_thrust(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
@@ -670,50 +778,6 @@ static busr_rx_result_t on_servo(busr_rx_state_t *st, const busr_rx_config_t *cf
         applied(st, now_us);
     }
     return result(st, r);
-}
-
-/* Checks 1-3, common to every command frame: length, E2E CRC, range and reserved bits. */
-static busr_rx_result_t validate(uint32_t can_id, const uint8_t *data, size_t len,
-                                 int (*in_range)(const uint8_t data[BUSR_DLC]))
-{
-    if (len != BUSR_DLC) {
-        return BUSR_RX_LENGTH;
-    }
-    if (data[0] != busr_e2e_crc(can_id, data)) {
-        return BUSR_RX_CRC;
-    }
-    if (!in_range(data)) {
-        return BUSR_RX_RANGE;
-    }
-    return BUSR_RX_ACCEPTED;
-}
-
-busr_rx_result_t busr_rx_frame(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
-                               uint32_t can_id, const uint8_t *data, size_t len)
-{
-    busr_rx_result_t r;
-    check_timeout(st, cfg, now_us);
-    if (can_id == busr_thrust_cmd_can_id(cfg->robot)) {
-        r = validate(can_id, data, len, busr_thrust_cmd_in_range);
-        return r != BUSR_RX_ACCEPTED ? result(st, r) : on_thrust(st, cfg, now_us, data);
-    }
-    if (can_id == busr_servo_cmd_can_id(cfg->robot)) {
-        r = validate(can_id, data, len, busr_servo_cmd_in_range);
-        return r != BUSR_RX_ACCEPTED ? result(st, r) : on_servo(st, cfg, now_us, data);
-    }
-    if (can_id == busr_estop_can_id(cfg->robot) || can_id == busr_estop_can_id(BUSR_BROADCAST)) {
-        r = validate(can_id, data, len, busr_estop_in_range);
-        return r != BUSR_RX_ACCEPTED ? result(st, r) : on_estop(st, cfg, can_id, data);
-    }
-    if (cfg->key != NULL && can_id == busr_auth_cmd_can_id(cfg->robot)) {
-        r = validate(can_id, data, len, busr_auth_cmd_in_range);
-        return r != BUSR_RX_ACCEPTED ? result(st, r) : on_auth(st, cfg, now_us, can_id, data);
-    }
-    if (cfg->key != NULL && can_id == busr_auth_sync_can_id(cfg->robot)) {
-        r = validate(can_id, data, len, busr_auth_sync_in_range);
-        return r != BUSR_RX_ACCEPTED ? result(st, r) : on_sync(st, cfg, can_id, data);
-    }
-    return result(st, BUSR_RX_IGNORED);
 }
 
 void busr_rx_output(const busr_rx_state_t *st, int32_t thrust[4], int32_t servo[4])
