@@ -24,9 +24,7 @@ PID = CConstant(1, "BUSR_CONTROLLER_PID", "VS-POP-PID baseline")
 CONTROLLERS = {"adrc": ADRC, "pid": PID}
 
 FAULT_INPUT = CConstant(1, "BUSR_FAULT_INPUT", "an input is NaN, infinite or outside its limit")
-FAULT_NUMERIC = CConstant(
-    2, "BUSR_FAULT_NUMERIC", "an output or state value came out non-finite, or an ADRC state beyond its limit"
-)
+FAULT_NUMERIC = CConstant(2, "BUSR_FAULT_NUMERIC", "an output or state value came out non-finite")
 C_CONSTANTS = (ADRC, PID, MESSAGE_POSITION, MESSAGE_ERROR, FAULT_INPUT, FAULT_NUMERIC)
 """Integer constants the C names (``#define`` in busr_types.h)."""
 
@@ -149,21 +147,14 @@ def inputs_valid(b: Backend, p: RobotParams, inp: RobotInputs) -> bool:
     return ok
 
 
-ADRC_STATES = ("td_x1", "leso_z1", "leso_z2")
-"""The state fields the step checks against ``adrc_state_limit`` rather than for finiteness."""
-
-
 def _fields_once(*objs: RobotOutputs | RobotState) -> list[Value]:
     """The real-valued fields of ``objs`` in struct order, a field holding the very list an
     earlier one holds (the state's servo angles are the outputs') taken once, so the finiteness
-    check reads each value once; the ADRC states left out (``_states_within`` checks them).  By
-    field, not by value: the same in every backend and the C."""
+    check reads each value once.  By field, not by value: the same in every backend and the C."""
     seen: list[list[Value]] = []
     out: list[Value] = []
     for obj in objs:
-        for f in describe(type(obj)).fields:
-            if f.ctype != REAL or (isinstance(obj, RobotState) and f.name in ADRC_STATES):
-                continue
+        for f in (f for f in describe(type(obj)).fields if f.ctype == REAL):
             field = getattr(obj, f.name)
             if not f.dims:
                 out.append(field)
@@ -184,21 +175,6 @@ def _all_finite(b: Backend, values: list[Value]) -> bool:
     for v in values[1:]:
         zero_if_finite = b.add(zero_if_finite, b.sub(v, v))
     return b.eq(zero_if_finite, constants(b).zero)
-
-
-def _states_within(b: Backend, s: RobotState) -> bool:
-    """Floats: every TD and LESO state within ``|x| <= adrc_state_limit`` (false for NaN and
-    infinities too, so it stands in for their finiteness check).  A new state outside that box
-    is refused like a non-finite one: the step keeps the old state, so the box is an invariant
-    a static analysis proves without saturating the states (docs/proof.md); no reachable state
-    comes near the limit, so no result changes.  Fixed point: every op saturates already, true."""
-    if b.kind == "fixed":
-        return True
-    limit = constants(b).adrc_state_limit
-    ok = b.is_finite_within(s.td_x1[0], limit)
-    for v in (*s.td_x1[1:], *s.leso_z1, *s.leso_z2):
-        ok = b.land(ok, b.is_finite_within(v, limit))
-    return ok
 
 
 @block
@@ -294,7 +270,7 @@ def _checked_step(
     out = RobotOutputs(vd, tau, al.thrust, al.servo, al.achieved, error, al.saturation, used, 0)
     nxt = RobotState(td_x1, z1, z2, integral, al.servo, b.select(b.ieq(al.saturation, 0), 0, 1))
     return b.cond(
-        b.land(_all_finite(b, _fields_once(out, nxt)), _states_within(b, nxt)),
+        _all_finite(b, _fields_once(out, nxt)),
         lambda: (out, nxt),
         lambda: (safe_outputs(b, FAULT_NUMERIC), s),
     )
