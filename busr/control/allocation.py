@@ -17,7 +17,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from busr.control.trig import atan2, hypot, sincos
+from busr.control.trig import polar, sincos
 from busr.numeric.backends import Backend, Value
 from busr.numeric.constants import constants
 from busr.numeric.record import block
@@ -108,8 +108,9 @@ def allocate(
         p.auto_base, lambda: minimal_base(b, p.cot_chi_max, p.f_x_min, offsets, fz), lambda: p.f_x_base
     )
     fx = [b.add(base, d) for d in offsets]
-    thrust = [hypot(b, f, fz) for f in fx]  # eq. 15
-    servo = [atan2(b, fz, f) for f in fx]  # eq. 16, with atan2 semantics
+    thrust_servo = [polar(b, f, fz) for f in fx]  # eq. 15 (hypot), eq. 16 (atan2 semantics)
+    thrust = [length for length, _ in thrust_servo]
+    servo = [angle for _, angle in thrust_servo]
     return b.cond(
         p.limited,
         lambda: apply_limits(b, p, thrust, servo, servo_prev),

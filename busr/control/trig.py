@@ -89,9 +89,13 @@ def atan2(b: Backend, y: Value, x: Value) -> Value:
 
 
 def _atan2_off_origin(b: Backend, y: Value, x: Value, ax: Value, ay: Value) -> Value:
-    k = constants(b)
     swap = b.gt(ay, ax)
-    t = _octant_ratio(b, ax, ay, swap)
+    return _angle_of_ratio(b, y, x, swap, _octant_ratio(b, ax, ay, swap))
+
+
+def _angle_of_ratio(b: Backend, y: Value, x: Value, swap: bool, t: Value) -> Value:
+    """atan2(y, x) off the origin from the octant ratio t = (swap ? |x| / |y| : |y| / |x|)."""
+    k = constants(b)
     t, offset = b.cond(
         b.gt(t, k.tan_pi_8),
         lambda: (b.div(b.sub(t, k.one), b.add(t, k.one)), k.quarter_pi),
@@ -119,3 +123,22 @@ def hypot(b: Backend, x: Value, y: Value) -> Value:
 
     length = b.cond(b.eq(larger, k.zero), lambda: k.zero, scaled)
     return length
+
+
+@block
+def polar(b: Backend, x: Value, y: Value) -> tuple[Value, Value]:
+    """(hypot(x, y), atan2(y, x)) with the one quotient both take: atan2's octant ratio t is
+    hypot's min/max off the origin, so hypot's length is max * sqrt(1 + t^2), bit for bit
+    (every value is a number; with a NaN argument the angle is NaN in both forms)."""
+    k = constants(b)
+    ax = b.abs(x)
+    ay = b.abs(y)
+    at_origin = b.land(b.eq(ax, k.zero), b.eq(ay, k.zero))
+
+    def off_origin() -> tuple[Value, Value]:
+        swap = b.gt(ay, ax)
+        t = _octant_ratio(b, ax, ay, swap)
+        length = b.mul(b.max(ax, ay), b.sqrt(b.add(k.one, b.mul(t, t))))
+        return length, _angle_of_ratio(b, y, x, swap, t)
+
+    return b.cond(at_origin, lambda: (k.zero, k.zero), off_origin)
