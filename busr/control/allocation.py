@@ -108,9 +108,11 @@ def allocate(
         p.auto_base, lambda: minimal_base(b, p.cot_chi_max, p.f_x_min, offsets, fz), lambda: p.f_x_base
     )
     fx = [b.add(base, d) for d in offsets]
-    thrust_servo = [polar(b, f, fz) for f in fx]  # eq. 15 (hypot), eq. 16 (atan2 semantics)
-    thrust = [length for length, _ in thrust_servo]
-    servo = [angle for _, angle in thrust_servo]
+    thrust, servo = [], []
+    for f in fx:  # eq. 15 (hypot) and eq. 16 (atan2 semantics), one quotient for both
+        force, chi = polar(b, f, fz)  # F_i, chi_i
+        thrust.append(force)
+        servo.append(chi)
     return b.cond(
         p.limited,
         lambda: apply_limits(b, p, thrust, servo, servo_prev),

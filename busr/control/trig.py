@@ -139,6 +139,8 @@ def polar(b: Backend, x: Value, y: Value) -> tuple[Value, Value]:
         swap = b.gt(ay, ax)
         t = _octant_ratio(b, ax, ay, swap)
         length = b.mul(b.max(ax, ay), b.sqrt(b.add(k.one, b.mul(t, t))))
-        return length, _angle_of_ratio(b, y, x, swap, t)
+        angle = _angle_of_ratio(b, y, x, swap, t)
+        return length, angle
 
-    return b.cond(at_origin, lambda: (k.zero, k.zero), off_origin)
+    length, angle = b.cond(at_origin, lambda: (k.zero, k.zero), off_origin)
+    return length, angle
