@@ -43,8 +43,7 @@ def test_generated_controller_has_one_function_per_block() -> None:
     c = "".join(text for name, text in code.files.items() if name.endswith(".c"))
     for fn in (
         "busr_sincos",
-        "busr_atan2",
-        "busr_hypot",
+        "busr_polar",
         "busr_vs_reference",
         "busr_to_rg",
         "busr_desired_velocity",

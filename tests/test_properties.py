@@ -262,13 +262,16 @@ def test_sincos(numeric: str, data: st.DataObject) -> None:
 @pytest.mark.parametrize("numeric", (*NUMERICS, "q28"))
 @EXAMPLES
 @given(data=st.data())
-def test_atan2_and_hypot(numeric: str, data: st.DataObject) -> None:
+def test_polar(numeric: str, data: st.DataObject) -> None:
     m = impl(numeric)
     b = m.b
     y, x = data.draw(values(b)), data.draw(values(b))
+    length, angle = m.ptr(), m.ptr()
+    m.lib.busr_polar(m.arg(x), m.arg(y), length, angle)
     with quiet(b):
-        m.check(trig.atan2(b, y, x), m.lib.busr_atan2(m.arg(y), m.arg(x)), f"atan2({y}, {x})")
-        m.check(trig.hypot(b, x, y), m.lib.busr_hypot(m.arg(x), m.arg(y)), f"hypot({x}, {y})")
+        py_length, py_angle = trig.polar(b, x, y)
+    m.check(py_length, length[0], f"polar({x}, {y}) length")
+    m.check(py_angle, angle[0], f"polar({x}, {y}) angle")
 
 
 # ----------------------------------------------------------------------------------------

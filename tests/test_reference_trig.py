@@ -229,3 +229,33 @@ def test_hypot_accuracy_random(name, y, x):
     exact = math.hypot(b.to_float(xb), b.to_float(yb))
     h = b.to_float(trig.hypot(b, xb, yb))
     assert abs(h - exact) <= hypot_tolerance(name, exact)
+
+
+@pytest.mark.parametrize("name", BACKENDS)
+@settings(deadline=None, max_examples=300)
+@given(
+    x=st.one_of(st.floats(min_value=-100.0, max_value=100.0), st.sampled_from([0.0, -0.0, 1e-30, -1e-45])),
+    y=st.one_of(st.floats(min_value=-100.0, max_value=100.0), st.sampled_from([0.0, -0.0, 1e-30, -1e-45])),
+)
+def test_polar_is_hypot_and_atan2_bit_for_bit(name, x, y):
+    b = make_backend(name)
+    xb, yb = b.from_input(x), b.from_input(y)
+    length, angle = trig.polar(b, xb, yb)
+    assert b.bits(length) == b.bits(trig.hypot(b, xb, yb))
+    assert b.bits(angle) == b.bits(trig.atan2(b, yb, xb))
+
+
+@pytest.mark.parametrize("name", [n for n in BACKENDS if n != "fixed"])
+def test_polar_edges_match_hypot_and_atan2(name):
+    """Infinities and the smallest values as hypot and atan2 give them; a NaN argument gives a
+    NaN angle, as atan2 does (so the step's finiteness check refuses it either way)."""
+    b = make_backend(name)
+    inf, nan = b.const(math.inf), b.const(math.nan)
+    tiny = b.const(2.0**-140 if b.bits_width == 32 else 2.0**-1070)
+    for x, y in [(inf, b.const(1.0)), (b.const(-1.0), inf), (inf, inf), (tiny, tiny), (tiny, b.const(0.0))]:
+        length, angle = trig.polar(b, x, y)
+        assert b.bits(length) == b.bits(trig.hypot(b, x, y))
+        assert b.bits(angle) == b.bits(trig.atan2(b, y, x))
+    for x, y in [(nan, b.const(1.0)), (nan, b.const(0.0)), (b.const(1.0), nan), (b.const(0.0), nan)]:
+        angle = b.to_float(trig.polar(b, x, y)[1])
+        assert math.isnan(angle) and math.isnan(b.to_float(trig.atan2(b, y, x)))

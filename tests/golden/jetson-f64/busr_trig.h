@@ -23,15 +23,12 @@ extern "C" {
  */
 void busr_sincos(busr_real x, busr_real *sin_x, busr_real *cos_x);
 
-/* hypot: max |.| * sqrt(1 + (min/max)^2), so no intermediate square can overflow the format. */
-busr_real busr_hypot(busr_real x, busr_real y);
-
 /*
- * atan2: octant reduction to t in [0, 1], t -> (t - 1)/(t + 1) above tan(pi/8), Taylor series.
- *
- * Result in [-pi, pi]; atan2(0, 0) = 0 (the neutral servo angle).
+ * (hypot(x, y), atan2(y, x)) with the one quotient both take: atan2's octant ratio t is hypot's
+ * min/max off the origin, so hypot's length is max * sqrt(1 + t^2), bit for bit (every value is a
+ * number; with a NaN argument the angle is NaN in both forms).
  */
-busr_real busr_atan2(busr_real y, busr_real x);
+void busr_polar(busr_real x, busr_real y, busr_real *length, busr_real *angle);
 
 #ifdef __cplusplus
 }

@@ -60,36 +60,19 @@ void busr_sincos(busr_real x, busr_real *sin_x, busr_real *cos_x)
     *cos_x = (((uint32_t)(q + 1) & 2u) != 0u) ? busr_neg(cos_mag) : cos_mag;
 }
 
-/* hypot: max |.| * sqrt(1 + (min/max)^2), so no intermediate square can overflow the format. */
-busr_real busr_hypot(busr_real x, busr_real y)
-{
-    const busr_real ax = busr_abs(x);
-    const busr_real ay = busr_abs(y);
-    const busr_real larger = busr_max(ax, ay);
-    busr_real length;
-    if (busr_eq(larger, BUSR_K_ZERO)) {
-        length = BUSR_K_ZERO;
-    } else {
-        const busr_real smaller = busr_min(ax, ay);
-        const busr_real q = busr_div(smaller, larger);
-        length = busr_mul(larger, busr_sqrt(busr_add(BUSR_K_ONE, busr_mul(q, q))));
-    }
-    return length;
-}
-
 /*
- * atan2: octant reduction to t in [0, 1], t -> (t - 1)/(t + 1) above tan(pi/8), Taylor series.
- *
- * Result in [-pi, pi]; atan2(0, 0) = 0 (the neutral servo angle).
+ * (hypot(x, y), atan2(y, x)) with the one quotient both take: atan2's octant ratio t is hypot's
+ * min/max off the origin, so hypot's length is max * sqrt(1 + t^2), bit for bit (every value is a
+ * number; with a NaN argument the angle is NaN in both forms).
  */
-busr_real busr_atan2(busr_real y, busr_real x)
+void busr_polar(busr_real x, busr_real y, busr_real *length, busr_real *angle)
 {
     const busr_real ax = busr_abs(x);
     const busr_real ay = busr_abs(y);
     const int at_origin = busr_eq(ax, BUSR_K_ZERO) & busr_eq(ay, BUSR_K_ZERO);
-    busr_real angle;
     if (at_origin) {
-        angle = BUSR_K_ZERO;
+        *length = BUSR_K_ZERO;
+        *angle = BUSR_K_ZERO;
     } else {
         const int swap = busr_gt(ay, ax);
         const busr_real t = busr_div(swap ? ax : ay, swap ? ay : ax);
@@ -111,7 +94,7 @@ busr_real busr_atan2(busr_real y, busr_real x)
         const busr_real a = busr_add(offset, busr_add(t_next, busr_mul(busr_mul(t_next, z), acc_next_4)));
         const busr_real a_next = swap ? busr_sub(BUSR_K_HALF_PI, a) : a;
         const busr_real a_next_2 = busr_lt(x, BUSR_K_ZERO) ? busr_sub(BUSR_K_PI, a_next) : a_next;
-        angle = busr_lt(y, BUSR_K_ZERO) ? busr_neg(a_next_2) : a_next_2;
+        *length = busr_mul(busr_max(ax, ay), busr_sqrt(busr_add(BUSR_K_ONE, busr_mul(t, t))));
+        *angle = busr_lt(y, BUSR_K_ZERO) ? busr_neg(a_next_2) : a_next_2;
     }
-    return angle;
 }
