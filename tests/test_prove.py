@@ -207,7 +207,7 @@ def test_protocol_every_frame_proven(frama_c: str, tmp_path: Path) -> None:
 )
 def test_float_build_proven(frama_c: str, tmp_path: Path, target: str, numeric: str) -> None:
     """Each shipped float build, robot 1: 0 alarms, every output finite and the state invariant
-    (every real field finite, |x| <= 10^6) proven for accepted inputs (the hypot and atan2
+    (every real field finite, |x| <= 10^6) proven for accepted inputs (the hypot, atan2 and polar
     ratios bounded by 1, the TD and LESO states saturated at the bound) and for refused ones."""
     out = tmp_path / "p"
     done = prove(out, target=target, numeric=numeric)
