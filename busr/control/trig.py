@@ -3,6 +3,7 @@
 sin/cos: Cody-Waite reduction by pi/2, Taylor polynomials on |r| <= pi/4, quadrant swap.
 atan2:   octant reduction to t in [0, 1], t -> (t-1)/(t+1) above tan(pi/8), Taylor series.
 hypot:   max * sqrt(1 + (min/max)^2), so no intermediate square can overflow the format.
+polar:   hypot and atan2 of one point with the one quotient both take (the allocation's).
 
 Polynomial lengths follow the backend's precision (``busr.numeric.constants``); the generated C is
 printed from these functions.  Accuracy: docs/numerics.md.
