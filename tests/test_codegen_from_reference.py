@@ -82,7 +82,7 @@ def test_a_changed_block_changes_the_c_and_sil_stays_exact(tmp_path: Path) -> No
     copy = tmp_path / "project"
     for d in ("busr", "codegen", "sil"):
         shutil.copytree(ROOT / d, copy / d, ignore=shutil.ignore_patterns("__pycache__"))
-    adrc = copy / "busr" / "adrc.py"
+    adrc = copy / "busr" / "control" / "adrc.py"
     src = adrc.read_text(encoding="utf-8")
     old = "b.add(b.add(z2, b.mul(l1, e)), b.mul(b0, tau))"
     assert old in src
