@@ -295,8 +295,7 @@ def test_every_block_gives_the_scalar_bits_on_recorded_and_edge_inputs(numeric: 
     assert {
         "step",
         "sincos",
-        "atan2",
-        "hypot",
+        "polar",
         "leso",
         "apply_limits",
         "pid_axis",
