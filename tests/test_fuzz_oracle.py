@@ -74,13 +74,14 @@ def _step(deliver: int = 7, seed: int = 0x1234) -> bytes:
 
 def seeds(corpus: Path) -> None:
     """An honest session (steps, STOP, signed RESET, SYNC, steps in the new session) and an
-    attacked one (held-back AUTH_CMD, forged THRUST_CMD and AUTH_CMD, replays, a changed byte,
+    attacked one (held-back AUTH_CMD, forged THRUST_CMD and AUTH_CMD, a changed MAC, replays, a changed byte,
     time passing, a whole old step replayed), and a step held back 4 periods and replayed whole."""
     corpus.mkdir(parents=True, exist_ok=True)
     honest = bytes([0x30]) + b"".join(_step(7, 100 + k) for k in range(8))
     honest += bytes([5 | 3 << 3, 6 | 1 << 3]) + b"".join(_step(7, 200 + k) for k in range(4))
     honest += bytes([7 | 1 << 3]) + b"".join(_step(7, 300 + k) for k in range(4))
     attack = bytes([0x30]) + b"".join(_step(7, 10 + k) for k in range(3)) + _step(3, 20)
+    attack += bytes([3, 0x23, 1, 0x01])  # MUTATE the held-back AUTH_CMD's first MAC byte
     attack += bytes([2, 0, 0, 0x04, 1, 2, 3, 4, 5, 6])  # FORGE a THRUST_CMD
     attack += bytes([2, 2, 0, 0x04, 0x11, 0x22, 0x33, 0x44, 0x55, 0x66])  # FORGE an AUTH_CMD
     attack += bytes([1, 0x23, 3, 0x22, 3, 0x80, 4, 0x00, 0x10])  # REPLAY, MUTATE, TIME

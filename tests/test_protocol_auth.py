@@ -260,6 +260,9 @@ def test_a_suppressed_step_replayed_late_is_refused_as_delayed(late):
     assert got[2] == REJ_DELAYED and n.state.applied == 1
     assert int(codec.decode(spec.SEC_TICK, n.py.sec_tick())["rej_delayed"]) == 1
     assert n.send(n.step())[2] == ACCEPTED  # the host's next step is on time
+    n.send([], dt=6 * H)
+    n.poll(n.now)  # the refused step's slot is gone: counted once, as DELAYED, not unauthenticated
+    assert not any(n.state.slot_valid) and n.state.unauth == 0 and n.sec_status()["rej_noauth"] == 0
 
 
 def test_a_step_one_period_late_is_accepted_and_one_too_early_is_refused():

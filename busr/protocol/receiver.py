@@ -720,11 +720,11 @@ def _on_auth(st: RxState, cfg: RxConfig, now_us: u32, can_id: u32, data: Frame) 
     s: uint = 0
     if found < 0 or st.slot_nsrv[found] == 0:
         return _result(st, REJ_PAIR)
+    s = found
+    st.slot_tried[s] = 1  # an AUTH_CMD came: a step it fails to apply is counted by its reason only
     r = _fresh(st, counter | _field(AUTH, "fresh_hi", data) << 4, FRESH_BITS, cfg.window, fv)
     if r != ACCEPTED:
         return _result(st, r)
-    s = found
-    st.slot_tried[s] = 1
     _mac_epoch(st, now_us)
     for i in range(st.slot_nthr[s]):
         if _age(now_us, st.slot_thr_us[s * CANDIDATES + i]) >= cfg.timeout_us:

@@ -598,12 +598,12 @@ static busr_rx_result_t on_auth(busr_rx_state_t *st, const busr_rx_config_t *cfg
     if ((found < 0) || (st->slot_nsrv[found] == 0u)) {
         return result(st, BUSR_RX_PAIR);
     }
+    s = (unsigned)found;
+    st->slot_tried[s] = 1u; /* an AUTH_CMD came: a step it fails to apply is counted by its reason only */
     r = fresh(st, counter | ((((uint32_t)data[1] >> 4) & 0xFu) << 4u), BUSR_FRESH_BITS, cfg->window, fv);
     if (r != BUSR_RX_ACCEPTED) {
         return result(st, r);
     }
-    s = (unsigned)found;
-    st->slot_tried[s] = 1u;
     mac_epoch(st, now_us);
     for (i = 0u; i < st->slot_nthr[s]; i++) {
         if (age(now_us, st->slot_thr_us[(s * BUSR_RX_CANDIDATES) + i]) >= cfg->timeout_us) {
