@@ -252,10 +252,12 @@ def test_polar_edges_match_hypot_and_atan2(name):
     b = make_backend(name)
     inf, nan = b.const(math.inf), b.const(math.nan)
     tiny = b.const(2.0**-140 if b.bits_width == 32 else 2.0**-1070)
-    for x, y in [(inf, b.const(1.0)), (b.const(-1.0), inf), (inf, inf), (tiny, tiny), (tiny, b.const(0.0))]:
-        length, angle = trig.polar(b, x, y)
-        assert b.bits(length) == b.bits(trig.hypot(b, x, y))
-        assert b.bits(angle) == b.bits(trig.atan2(b, y, x))
-    for x, y in [(nan, b.const(1.0)), (nan, b.const(0.0)), (b.const(1.0), nan), (b.const(0.0), nan)]:
-        angle = b.to_float(trig.polar(b, x, y)[1])
-        assert math.isnan(angle) and math.isnan(b.to_float(trig.atan2(b, y, x)))
+    one, zero = b.const(1.0), b.const(0.0)
+    with b.quiet():  # inf / inf: the step runs its blocks so too (IEEE results, no warnings)
+        for x, y in [(inf, one), (b.const(-1.0), inf), (inf, inf), (tiny, tiny), (tiny, zero)]:
+            length, angle = trig.polar(b, x, y)
+            assert b.bits(length) == b.bits(trig.hypot(b, x, y))
+            assert b.bits(angle) == b.bits(trig.atan2(b, y, x))
+        for x, y in [(nan, one), (nan, zero), (one, nan), (zero, nan)]:
+            angle = b.to_float(trig.polar(b, x, y)[1])
+            assert math.isnan(angle) and math.isnan(b.to_float(trig.atan2(b, y, x)))
