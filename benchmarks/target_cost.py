@@ -145,13 +145,14 @@ def monitor_logging(sock_path: Path) -> Iterator[None]:
 def measure(numeric_name: str, steps: int, tmp: Path) -> dict:
     config = read_config_file(scenario_path("straight"))
     cfg = config.cfg
-    fw = build_firmware(*resolve("stm32f407", numeric_name), tmp / numeric_name, config)
+    target, b = resolve("stm32f407", numeric_name)
+    fw = build_firmware(target, b, tmp / numeric_name, config)
     log = tmp / f"exec-{numeric_name}.log"
     sock = tmp / f"monitor-{numeric_name}.sock"
     args = ("-singlestep", "-D", str(log), "-monitor", f"unix:{sock},server=on,wait=off")
     t0 = time.perf_counter()
     r = run_pil(
-        cfg, "stm32f407", fw.numeric, build=fw, max_steps=steps, emulator_args=args,
+        cfg, target, b, fw, max_steps=steps, emulator_args=args,
         around_steps=lambda: monitor_logging(sock),
     )  # fmt: skip
     counts = count_steps(log, fw.image("pil"))

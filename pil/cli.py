@@ -329,11 +329,11 @@ def pil_main(args: argparse.Namespace) -> int:
                 with progress(total, f"busr pil {args.target}") as bar:
                     r = run_pil(
                         cfg,
-                        args.target,
-                        fw.numeric,
+                        target,
+                        backend,
+                        fw,
                         args.controller,
                         args.actuators,
-                        build=fw,
                         max_steps=args.steps,
                         keep_going=args.keep_going,
                         progress=lambda k, n: bar.update(1),

@@ -13,7 +13,6 @@ import dataclasses
 import socket
 import struct
 import subprocess
-import tempfile
 import time
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import AbstractContextManager, contextmanager
@@ -24,12 +23,11 @@ import numpy as np
 from busr.analysis.ranges import check_fixed_limits
 from busr.control.controller import RobotInputs, RobotParams
 from busr.errors import ConfigError
-from busr.numeric.backends import Backend, make_backend
+from busr.numeric.backends import Backend
 from busr.scenario.schema import Config
-from codegen.config_file import read_config_file
-from codegen.targets import resolve
+from codegen.targets import Target
 from pil import glue
-from pil.build import FirmwareBuild, build_firmware
+from pil.build import FirmwareBuild
 from pil.link import Link, LinkError, PipeStream, SocketStream
 from pil.toolchain import require
 from sil.layout import WireLayout, wire_layout
@@ -163,45 +161,35 @@ def neighbour_slots(hello: bytes, b: Backend, first: tuple[int, ...] = ()) -> in
 
 def run_pil(
     cfg: Config,
-    target: str,
-    numeric: str,
+    target: Target,
+    b: Backend,
+    build: FirmwareBuild,
     controller: str | None = None,
     actuators: str | None = None,
     *,
-    build: FirmwareBuild | None = None,
-    config_file: Path | None = None,
     max_steps: int | None = None,
     keep_going: bool = False,
     emulator_args: tuple[str, ...] = (),
     progress: Callable[[int, int], None] | None = None,
     around_steps: Callable[[], AbstractContextManager[None]] | None = None,
 ) -> RunResult:
-    """Run scenario ``cfg`` closed loop with the firmware of (target, numeric) on its emulator.
+    """Run scenario ``cfg`` closed loop with the firmware ``build`` of (target, backend), resolved
+    once by the caller (``codegen.targets.resolve``), on the target's emulator.
 
-    Builds the firmware into a temporary folder unless ``build`` is given.  Stops after the first
-    step with a mismatch unless ``keep_going``.  ``around_steps`` is entered once the target has
-    booted and holds its parameters, and left after the last step (e.g. to log its execution)."""
+    Stops after the first step with a mismatch unless ``keep_going``.  ``around_steps`` is entered
+    once the target has booted and holds its parameters, and left after the last step (e.g. to log
+    its execution)."""
     controller = controller or cfg.controller
     actuators = actuators or cfg.actuators
-    b = make_backend(numeric)
     check_fixed_limits(cfg, b)
-    require(target, compiler=build is None)
-    if build is None:
-        with tempfile.TemporaryDirectory(prefix="busr-pil-") as tmp:
-            config = read_config_file(config_file) if config_file is not None else None
-            fw = build_firmware(*resolve(target, numeric), Path(tmp), config)
-            return run_pil(
-                cfg, target, numeric, controller, actuators, build=fw, max_steps=max_steps,
-                keep_going=keep_going, emulator_args=emulator_args, progress=progress,
-                around_steps=around_steps,
-            )  # fmt: skip
-    if build.numeric != b.name or build.target != target:
-        raise ValueError(f"build is {build.target} {build.numeric}, run is {target} {b.name}")
+    require(target.name, compiler=False)
+    if build.numeric != b.name or build.target != target.name:
+        raise ValueError(f"build is {build.target} {build.numeric}, run is {target.name} {b.name}")
     if build.max_neighbours is not None:
         _check_slots(cfg, build.max_neighbours)
     t0 = time.perf_counter()
     with target_link(build, Path(build.out) / "emulator.log", emulator_args) as link:
-        device = LinkDevice(link, b, build, target, first=(cfg.max_neighbours, 8))
+        device = LinkDevice(link, b, build, target.name, first=(cfg.max_neighbours, 8))
         _check_slots(cfg, device.max_neighbours)
         r = closed_loop(
             cfg, b, controller, actuators, device,

@@ -55,7 +55,7 @@ def test_straight_is_bit_exact_on_the_emulated_target(
 ) -> None:
     cfg = load_scenario("straight")
     fw = firmware(target, numeric, root)
-    r = run_pil(cfg, target, fw.numeric, build=fw, max_steps=steps)
+    r = run_pil(cfg, *resolve(target, fw.numeric), fw, max_steps=steps)
     assert r.mismatches == 0, r.first_mismatch.describe()
     assert r.steps == (steps or cfg.steps)
     assert r.values_compared == r.steps * cfg.n * (23 + 17)
@@ -73,7 +73,7 @@ def test_forced_fma_contraction_changes_nothing(root: Path, target: str, numeric
         o = Path(fw.out) / "obj" / f"{Path(name).stem}.o"
         dis = subprocess.run([objdump, "-d", str(o)], capture_output=True, text=True, check=True).stdout
         assert not [ln for ln in dis.splitlines() if any(op in ln for op in FUSED)], o.name
-    r = run_pil(load_scenario("straight"), target, numeric, build=fw, max_steps=STEPS)
+    r = run_pil(load_scenario("straight"), *resolve(target, numeric), fw, max_steps=STEPS)
     assert r.mismatches == 0, r.first_mismatch.describe()
 
 
@@ -98,7 +98,7 @@ def test_fma_contraction_without_the_pragma_is_caught_by_pil(
         *resolve(target, numeric), tmp_path, read_config_file(scenario_path("straight")),
         extra_cflags=(FMA_CONTRACTION,),
     )  # fmt: skip
-    r = run_pil(load_scenario("straight"), target, numeric, build=fw, max_steps=20, keep_going=True)
+    r = run_pil(load_scenario("straight"), *resolve(target, numeric), fw, max_steps=20, keep_going=True)
     m = r.first_mismatch
     assert r.mismatches > 0 and m is not None, "FMA contraction went unnoticed"
     assert m.step == 0 and m.c_bits != m.python_bits
@@ -112,7 +112,7 @@ def test_pil_catches_a_one_ulp_change(tmp_path: Path, target: str, numeric: str)
     straight = read_config_file(scenario_path("straight"))
     fw = build_firmware(*resolve(target, numeric), tmp_path, straight, perturb={"inv_sqrt2": 1})
     cfg = load_scenario("straight")
-    r = run_pil(cfg, target, numeric, actuators="limited", build=fw, max_steps=20, keep_going=True)
+    r = run_pil(cfg, *resolve(target, numeric), fw, actuators="limited", max_steps=20, keep_going=True)
     m = r.first_mismatch
     assert r.mismatches > 0 and m is not None, "a one-ulp change went unnoticed"
     assert (m.step, m.robot, m.field) == (0, 0, "outputs.achieved[0]") and m.c_bits != m.python_bits
