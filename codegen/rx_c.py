@@ -2,20 +2,25 @@
 
 The rules are written once, in ``busr/protocol/receiver.py``: they run there as the Python model
 and this module reads their source (``inspect`` + ``ast``) and prints the same functions in C
-(same names less the leading underscore, ``rx_*`` as the public ``busr_rx_*``; docstrings and
-``#`` comments as C comments).  So a rule changed in the Python is changed in ``busr_rx.c``.
+(same names less the leading underscore, ``rx_*`` and ``_rx_*`` as the public ``busr_rx_*``;
+docstrings and ``#`` comments as C comments).  So a rule changed in the Python is changed in
+``busr_rx.c``, which holds nothing else.
 
 The subset (anything else is refused with a ``SubsetError`` naming the line):
 
 - parameters and return annotated with ``busr.protocol.cint`` types (``u8 u32 i32 uint sint
-  Result bool``, ``Ref[T]`` a pointer to one T, ``Frame`` a frame's bytes, read only);
+  Result bool size``, ``Ref[T]`` a pointer to one T, ``Frame`` a frame's bytes and ``Bytes``
+  bytes, read only, ``Out`` a frame's bytes and ``Codes`` four int32_t codes, written);
   ``st: RxState`` (const when the function and its callees never write it), ``cfg: RxConfig``
   (const); ``-> None`` is void;
-- locals declared by an annotated assignment (``d: uint = ...``; ``fv: Ref[u32] = [0]``) and
-  loop variables (unsigned), all declared at the top of the C function;
-- statements: assignment (one target: a local, ``st.f``, ``st.f[i]``, ``ref[0]``), augmented
-  assignment, ``if/elif/else``, ``for v in range([a,] b)``, ``while``, ``break``,
-  ``continue``, ``return``, and calls of other listed functions;
+- locals declared by an annotated assignment (``d: uint = ...``; ``fv: Ref[u32] = [0]``;
+  ``payload: Buf = bytearray(n)``, a byte buffer whose C bytes start undefined, so each is
+  written before it is read, which the proof checks) and loop variables (unsigned), all declared
+  at the top of the C function;
+- statements: assignment (one target: a local, ``st.f``, ``st.f[i]``, ``ref[0]``, ``out[i]``,
+  ``buf[i]``, ``codes[i]``), augmented assignment, ``if/elif/else``, ``for v in range([a,] b)``,
+  ``while``, ``break``, ``continue``, ``return``, calls of other listed functions and of the
+  primitives (``PRIMITIVES``; ``_put``, ``FIELD``);
 - expressions: int literals and True/False, the protocol constants (``CONSTANTS``), ``st.f``,
   ``cfg.f``, ``cfg.auth`` (a key is set), subscripts, ``+ - * // % << >> & | ^ ~``, unary
   ``-`` of a literal, ``not and or``, one comparison, ``a if c else b`` and calls.
@@ -34,10 +39,11 @@ import inspect
 import io
 import textwrap
 import tokenize
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from types import ModuleType
 
-from busr.protocol.spec import Message
+from busr.protocol.spec import Message, Signal
 from codegen.protocol_harness import struct_fields
 
 
@@ -51,6 +57,7 @@ class CType:
     bits: int
     signed: bool
     ptr: bool = False
+    kind: str = ""  # an array or pointer other than a Ref: frame, bytes, out, buf, codes, key
 
 
 U8 = CType("uint8_t", 8, False)
@@ -59,14 +66,20 @@ I32 = CType("int32_t", 32, True)
 UINT = CType("unsigned", 32, False)
 INT = CType("int", 32, True)
 RES = CType("busr_rx_result_t", 32, False)
-FRAME = CType("uint8_t", 8, False, True)  # const uint8_t data[BUSR_DLC]
-BYTES = CType("uint8_t", 8, False, True)  # const uint8_t *data (any length; a size_t says how many)
+FRAME = CType("uint8_t", 8, False, True, "frame")  # const uint8_t data[BUSR_DLC]
+BYTES = CType("uint8_t", 8, False, True, "bytes")  # const uint8_t *data (any length; a size_t says how many)
+OUT = CType("uint8_t", 8, False, True, "out")  # uint8_t data[BUSR_DLC], written
+BUF = CType("uint8_t", 8, False, True, "buf")  # a local uint8_t name[n]
+CODES = CType("int32_t", 32, True, True, "codes")  # int32_t codes[4], written
+KEY = CType("busr_cmac_key_t", 0, False, True, "key")  # cfg->key, passed to the CMAC C only
+AT = CType("unsigned", 32, False, False, "at")  # a byte offset into the OUT argument before it
 SIZE = CType("size_t", 64, False)
 U64 = CType("uint64_t", 64, False)  # a field of more than 32 bits (a MAC), compared only
 C_TYPES = {"uint8_t": U8, "uint32_t": U32, "int32_t": I32, "unsigned": UINT, "int": INT}
 ANNOTATIONS = {
     **{"u8": U8, "u32": U32, "i32": I32, "uint": UINT, "sint": INT, "Result": RES, "bool": INT},
     "size": SIZE,
+    **{"Frame": FRAME, "Bytes": BYTES, "Out": OUT, "Buf": BUF, "Codes": CODES},
 }
 STATE = "busr_rx_state_t"
 CONFIG = "busr_rx_config_t"
@@ -79,6 +92,7 @@ CONSTANTS = {
     "CONTROL_PERIOD_US": "BUSR_CONTROL_PERIOD_US",
     "FRESH_BITS": "BUSR_FRESH_BITS",
     "EARLY_TICKS": "BUSR_FRESH_EARLY",
+    "MAC_BYTES": "BUSR_MAC_BYTES",
     **{n: f"BUSR_{n}" for n in ("ESTOP_STOP", "ESTOP_RESET", "SEC_AUTH", "SEC_NO_SESSION")},
     **{f"WD_{n}": f"BUSR_WD_{n}" for n in ("WAITING", "ACTIVE", "EXPIRED")},
     **{f"FAULT_{n}": f"BUSR_FAULT_{n}" for n in ("ESTOP", "TIMEOUT", "REJECTED", "DROPPED")},
@@ -89,19 +103,37 @@ CONSTANTS = {
 macro is an unsigned ``u`` literal in ``busr_protocol.h``.  The result codes (``ACCEPTED``,
 ``REJ_*``) map to the ``busr_rx_result_t`` enumerators by value."""
 
-PRIMITIVES = {"frame_crc": ("busr_e2e_crc", (U32, FRAME), U8)}
-"""Python function of the protocol package -> (its C in the codec ``busr_protocol.c``, parameter
-types, result type).  Besides: ``M.can_id(robot)`` -> ``busr_M_can_id(robot)`` and
+PRIMITIVES = {
+    "frame_crc": ("busr_e2e_crc", (U32, FRAME), U8),
+    "_mac_equal": ("busr_mac_equal", (BYTES, BYTES, SIZE), INT),
+    "_secoc_mac": ("busr_secoc_mac", (KEY, U32, U32, U32, BYTES, SIZE, OUT, AT), None),
+}
+"""Python function of the protocol package -> (its C in the codec ``busr_protocol.c`` or the CMAC
+``busr_cmac.c``, parameter types, result type; ``None``: void).  A ``KEY`` argument is ``cfg.key``;
+an ``OUT`` argument is a ``Buf`` local or an ``Out`` parameter, the ``AT`` after it the offset the
+C writes at (``&out[at]``).  Besides: ``M.can_id(robot)`` -> ``busr_M_can_id(robot)`` and
 ``_in_range(M, data)`` -> ``busr_M_in_range(data)`` for a message ``M`` of ``busr.protocol.spec``."""
 MESSAGE_CALLS = {"can_id": ((U8,), U32), "_in_range": ((FRAME,), INT)}
 FIELD = "_field"
-"""``_field(M, "name", data)``: the unsigned raw value of signal ``name`` of message ``M`` in frame
-data, printed as the shifts and masks of its spec position (uint32_t; uint64_t above 32 bits)."""
+"""``_field(M, "name", data)``: the raw value of signal ``name`` of message ``M`` in frame data
+(a ``Frame`` parameter, or a state byte array's tail ``st.a[o:]``), printed as the shifts and
+masks of its spec position (uint32_t; uint64_t above 32 bits; a signed signal sign-extended,
+int32_t)."""
+PUT = "_put"
+"""``_put(M, "name", data, value)`` (a statement): the low bits of value become signal ``name`` of
+message ``M`` in the frame data (an ``Out`` parameter or ``Buf`` local), the other bits kept;
+printed as one assignment per byte of its spec position (value is printed in each: no calls in
+it when the signal spans more than one byte)."""
 
 
 def _bytes(t: object) -> bool:
-    """A read-only byte array parameter (``Frame`` or ``Bytes``)."""
-    return t is FRAME or t is BYTES
+    """A byte array argument read by the callee (``Frame``, ``Bytes``, or written ``Out``/``Buf``)."""
+    return t is FRAME or t is BYTES or t is OUT or t is BUF
+
+
+def _ref(t: CType | None) -> bool:
+    """A ``Ref`` local or parameter (a pointer to one integer)."""
+    return t is not None and t.ptr and not t.kind
 
 
 _BINOPS = {
@@ -187,13 +219,14 @@ class Sig:
     ret: CType | None
     node: ast.FunctionDef
     writes_st: bool = False
-    glue: bool = False  # written by hand in the template: only its prototype is printed
 
 
 def c_name(py: str) -> tuple[str, bool]:
-    """C name and linkage of a listed Python function."""
-    if py.startswith("rx_"):
-        return "busr_" + py, True
+    """C name and linkage of a listed Python function: ``rx_f`` is the public ``busr_rx_f``, and so
+    is ``_rx_f``, the rule of a public function whose Python ``rx_f`` (not printed) wraps it
+    (returns what the rule writes into its ``Out``/``Codes`` parameters)."""
+    if py.lstrip("_").startswith("rx_"):
+        return "busr_" + py.lstrip("_"), True
     return py.lstrip("_"), False
 
 
@@ -201,6 +234,7 @@ def c_name(py: str) -> tuple[str, bool]:
 class _Fn:
     sig: Sig
     locals: dict[str, CType] = field(default_factory=dict)
+    bufs: dict[str, str] = field(default_factory=dict)  # Buf local -> its C length
     lines: list[str] = field(default_factory=list)
 
 
@@ -222,11 +256,6 @@ class Translator:
             if name not in defs:
                 raise SubsetError(f"C_FUNCTIONS: {name} is not a function of {module.__name__}")
             self.sigs[name] = self._signature(defs[name])
-        for name in getattr(module, "C_GLUE", ()):
-            if name not in defs or name in self.sigs:
-                raise SubsetError(f"C_GLUE: {name} is not an unlisted function of {module.__name__}")
-            self.sigs[name] = self._signature(defs[name])
-            self.sigs[name].glue = True
         self._writes_st()
 
     def _spelling(self, node: ast.expr) -> str:
@@ -245,10 +274,6 @@ class Translator:
     def _ann(self, node: ast.expr | None) -> CType | str:
         if isinstance(node, ast.Name) and node.id in ANNOTATIONS:
             return ANNOTATIONS[node.id]
-        if isinstance(node, ast.Name) and node.id == "Frame":
-            return FRAME
-        if isinstance(node, ast.Name) and node.id == "Bytes":
-            return BYTES
         if isinstance(node, ast.Name) and node.id in ("RxState", "RxConfig"):
             return "st" if node.id == "RxState" else "cfg"
         if (
@@ -257,6 +282,7 @@ class Translator:
             and node.value.id == "Ref"
             and isinstance(node.slice, ast.Name)
             and node.slice.id in ANNOTATIONS
+            and not ANNOTATIONS[node.slice.id].ptr
         ):
             t = ANNOTATIONS[node.slice.id]
             return CType(t.c, t.bits, t.signed, True)
@@ -271,6 +297,8 @@ class Translator:
             t = self._ann(p.annotation)
             if (t == "st") != (p.arg == "st") or (t == "cfg") != (p.arg == "cfg"):
                 raise self.err(p, "the state is the parameter st: RxState, the config cfg: RxConfig")
+            if t is BUF:
+                raise self.err(p, "a Buf is a local (pass an Out parameter)")
             params.append((p.arg, t))
         ret = fn.returns
         rt = None if isinstance(ret, ast.Constant) and ret.value is None else self._ann(ret)
@@ -339,12 +367,9 @@ class Translator:
     # ---- functions
     def functions(self) -> list[str]:
         """The C text of every listed function, in listed order (callees first)."""
-        glue = [s for s in self.sigs.values() if s.glue]
-        out = ["\n".join(self._decl(s) + ";" for s in glue)] if glue else []
-        done = {s.py for s in glue}
+        out = []
+        done: set[str] = set()
         for name, sig in self.sigs.items():
-            if sig.glue:
-                continue
             for c in _called(sig.node):
                 if c in self.sigs and c not in done:
                     raise self.err(sig.node, f"{c} is called before it is listed in C_FUNCTIONS")
@@ -363,6 +388,10 @@ class Translator:
                 assert isinstance(t, CType)
                 if t is FRAME:
                     ps.append(f"const uint8_t {name}[BUSR_DLC]")
+                elif t is OUT:
+                    ps.append(f"uint8_t {name}[BUSR_DLC]")
+                elif t is CODES:
+                    ps.append(f"int32_t {name}[4]")
                 elif t is BYTES:
                     ps.append(f"const uint8_t *{name}")
                 else:
@@ -392,7 +421,8 @@ class Translator:
         decls = sorted(
             ((n, t) for n, t in fn.locals.items() if n not in dict(sig.params)), key=lambda x: x[0]
         )
-        lines = [f"    {t.c} {n}[1];" if t.ptr else f"    {t.c} {n};" for n, t in decls]
+        dims = {n: f"[{fn.bufs[n]}]" if t is BUF else "[1]" if t.ptr else "" for n, t in decls}
+        lines = [f"    {t.c} {n}{dims[n]};" for n, t in decls]
         self._block(fn, body, 1)
         return "\n".join([*head, self._decl(sig), "{", *lines, *fn.lines, "}"])
 
@@ -402,8 +432,22 @@ class Translator:
                 if not isinstance(node.target, ast.Name) or node.value is None:
                     raise self.err(node, "a declaration is `name: type = value`")
                 t = self._ann(node.annotation)
-                if isinstance(t, str):
-                    raise self.err(node, "a local is an integer")
+                if isinstance(t, str) or (t.kind and t is not BUF):
+                    raise self.err(node, "a local is an integer, a Ref or a Buf")
+                if t is BUF:
+                    v = node.value
+                    if not (
+                        isinstance(v, ast.Call)
+                        and isinstance(v.func, ast.Name)
+                        and v.func.id == "bytearray"
+                        and len(v.args) == 1
+                        and not v.keywords
+                    ):
+                        raise self.err(node, "a Buf is declared `name: Buf = bytearray(n)`")
+                    n = self._expr(fn, v.args[0])
+                    if n.ctype not in (None, UINT) or _has_call(v.args[0]):
+                        raise self.err(node, "a Buf's length is a constant")
+                    fn.bufs[node.target.id] = n.as_type(UINT)
                 self._new_local(fn, node, node.target.id, t)
             elif isinstance(node, ast.For) and isinstance(node.target, ast.Name):
                 if fn.locals.get(node.target.id, UINT) != UINT:
@@ -435,6 +479,8 @@ class Translator:
     def _stmt1(self, fn: _Fn, s: ast.stmt, depth: int) -> None:
         if isinstance(s, ast.AnnAssign):
             assert isinstance(s.target, ast.Name) and s.value is not None
+            if fn.locals.get(s.target.id) is BUF:
+                return  # declared at the top; its C bytes start undefined: each is written before read
             self._assign(fn, s, s.target, s.value, depth)
         elif isinstance(s, ast.Assign):
             if len(s.targets) != 1:
@@ -456,6 +502,14 @@ class Translator:
             self._emit(fn, depth, "break;", s)
         elif isinstance(s, ast.Continue):
             self._emit(fn, depth, "continue;", s)
+        elif (
+            isinstance(s, ast.Expr)
+            and isinstance(s.value, ast.Call)
+            and isinstance(s.value.func, ast.Name)
+            and s.value.func.id == PUT
+            and PUT not in self.sigs
+        ):
+            self._put(fn, s, s.value, depth)
         elif isinstance(s, ast.Expr) and isinstance(s.value, ast.Call):
             v = self._call(fn, s.value)
             self._emit(
@@ -526,7 +580,7 @@ class Translator:
         raise self.err(t, "assignment target outside the subset")
 
     def _assign(self, fn: _Fn, s: ast.stmt, target: ast.expr, value: ast.expr, depth: int) -> None:
-        if isinstance(target, ast.Name) and fn.locals.get(target.id, U8).ptr:
+        if isinstance(target, ast.Name) and _ref(fn.locals.get(target.id)):
             if not (isinstance(value, ast.List) and len(value.elts) == 1):
                 raise self.err(s, "a Ref local is set up as `[value]`")
             t = fn.locals[target.id]
@@ -597,6 +651,8 @@ class Translator:
 
     def _name(self, fn: _Fn, node: ast.Name) -> Val:
         if node.id in fn.locals:
+            if fn.locals[node.id].ptr:
+                raise self.err(node, f"{node.id}: an array or Ref is subscripted or passed on")
             return Val(node.id, fn.locals[node.id])
         if node.id in ("st", "cfg"):
             raise self.err(node, f"{node.id} only as st.field / cfg.field or passed on")
@@ -634,8 +690,14 @@ class Translator:
             if index.ctype is not None and index.ctype.signed:
                 raise self.err(node, "index of a signed type")
             idx = index.as_type(UINT) if index.ctype is None else index.text
-            return Val(f"{node.value.id}[{idx}]", U8, readonly=True)
-        if isinstance(node.value, ast.Name) and fn.locals.get(node.value.id, U8).ptr:
+            t = fn.locals[node.value.id]
+            return Val(f"{node.value.id}[{idx}]", U8, readonly=t is FRAME or t is BYTES)
+        if isinstance(node.value, ast.Name) and fn.locals.get(node.value.id) is CODES:
+            if index.ctype is not None and index.ctype.signed:
+                raise self.err(node, "index of a signed type")
+            idx = index.as_type(UINT) if index.ctype is None else index.text
+            return Val(f"{node.value.id}[{idx}]", I32)
+        if isinstance(node.value, ast.Name) and _ref(fn.locals.get(node.value.id)):
             t = fn.locals[node.value.id]
             if index.value != 0:
                 raise self.err(node, "a Ref is read and written as ref[0]")
@@ -714,8 +776,15 @@ class Translator:
         return m.c_name if isinstance(m, Message) else None
 
     def _byte_arg(self, fn: _Fn, arg: ast.expr, want: CType) -> str:
-        """A Frame or Bytes argument: such a parameter, or (for Bytes) its tail ``data[k:]``."""
-        if isinstance(arg, ast.Name) and _bytes(fn.locals.get(arg.id)):
+        """A byte array argument: a Frame, Bytes, Out parameter or Buf local (for Bytes also its
+        tail ``data[k:]``; an Out or Buf where the callee writes)."""
+        have = fn.locals.get(arg.id) if isinstance(arg, ast.Name) else None
+        if want is OUT or want is BUF:
+            if have is OUT or have is BUF:
+                assert isinstance(arg, ast.Name)
+                return arg.id
+            raise self.err(arg, "the callee writes: pass an Out parameter or a Buf local")
+        if isinstance(arg, ast.Name) and _bytes(have):
             return arg.id
         if (
             want is BYTES
@@ -732,24 +801,17 @@ class Translator:
 
     def _field(self, fn: _Fn, node: ast.Call) -> Val:
         """``_field(M, "name", data)`` as the bytes of the signal's spec position."""
-        m = getattr(self.module, node.args[0].id, None) if isinstance(node.args[0], ast.Name) else None
-        name = node.args[1] if len(node.args) == 3 else None
-        data = node.args[2] if len(node.args) == 3 else None
-        if not isinstance(m, Message) or not isinstance(name, ast.Constant) or not isinstance(data, ast.Name):
+        if len(node.args) != 3 or node.keywords:
             raise self.err(node, '_field(M, "signal", data) of a message constant and a Frame')
-        if fn.locals.get(data.id) is not FRAME:
-            raise self.err(node, "_field reads a Frame parameter")
-        try:
-            sig = m.signal(str(name.value))
-        except KeyError:
-            raise self.err(node, f"{m.name} has no signal {name.value}") from None
-        if sig.signed or sig.length > 64:
-            raise self.err(node, "_field reads an unsigned signal of up to 64 bits")
+        sig = self._signal(node, node.args[0], node.args[1])
+        at = self._frame_bytes(fn, node.args[2])
+        if sig.length > (32 if sig.signed else 64):
+            raise self.err(node, "_field reads an unsigned signal of up to 64 bits, a signed one of up to 32")
         t = U32 if sig.length <= 32 else U64
         terms = []
         for b in range(sig.start // 8, (sig.start + sig.length - 1) // 8 + 1):
             shift = 8 * b - sig.start
-            byte = f"({t.c}){data.id}[{b}]"
+            byte = f"({t.c}){at(b)}"
             if shift != 0:
                 byte = f"({byte} << {shift})" if shift > 0 else f"({byte} >> {-shift})"
             terms.append(byte)
@@ -757,7 +819,81 @@ class Translator:
         text = " | ".join(terms)
         if not whole:
             text = f"({text}) & 0x{sig.mask:X}u" if len(terms) > 1 else f"{text} & 0x{sig.mask:X}u"
+        if sig.signed:  # sign-extended: the field's bits with the sign bit flipped, less its weight
+            top = 1 << (sig.length - 1)
+            return Val(f"(int32_t)(({text}) ^ 0x{top:X}u) - 0x{top:X}", I32, atom=False)
         return Val(text, t, atom=len(terms) == 1 and whole)
+
+    def _signal(self, node: ast.AST, msg: ast.expr, name: ast.expr) -> Signal:
+        """The signal of ``M, "name"`` (a message constant of ``busr.protocol.spec``)."""
+        m = getattr(self.module, msg.id, None) if isinstance(msg, ast.Name) else None
+        if not isinstance(m, Message) or not isinstance(name, ast.Constant):
+            raise self.err(node, 'a signal is named M, "signal" by a message constant and a string')
+        try:
+            return m.signal(str(name.value))
+        except KeyError:
+            raise self.err(node, f"{m.name} has no signal {name.value}") from None
+
+    def _frame_bytes(self, fn: _Fn, data: ast.expr) -> Callable[[int], str]:
+        """Byte b of a frame's data -> its C: a Frame parameter ``data``, or the tail ``st.a[o:]``
+        of a byte array of the state (o without calls: it is printed in every byte)."""
+        if isinstance(data, ast.Name) and fn.locals.get(data.id) is FRAME:
+            return lambda b: f"{data.id}[{b}]"
+        sl = data.slice if isinstance(data, ast.Subscript) else None
+        base = data.value if isinstance(data, ast.Subscript) else None
+        if (
+            isinstance(sl, ast.Slice)
+            and sl.lower is not None
+            and sl.upper is None
+            and sl.step is None
+            and isinstance(base, ast.Attribute)
+            and isinstance(base.value, ast.Name)
+            and base.value.id == "st"
+            and base.attr in self.fields
+            and self.fields[base.attr].dims
+            and self.fields[base.attr].ctype == "uint8_t"
+            and not _has_call(sl.lower)
+        ):
+            o = self._expr(fn, sl.lower)
+            if o.ctype is not None and o.ctype.signed:
+                raise self.err(data, "index of a signed type")
+            ot = o.as_type(UINT) if o.ctype is None else o.paren()
+            return lambda b: f"st->{base.attr}[{ot}]" if b == 0 else f"st->{base.attr}[{ot} + {b}u]"
+        raise self.err(data, "a frame is a Frame parameter or a state byte array's tail st.a[o:]")
+
+    def _put(self, fn: _Fn, s: ast.stmt, node: ast.Call, depth: int) -> None:
+        """``_put(M, "name", data, value)`` as one assignment per byte of the signal."""
+        if len(node.args) != 4 or node.keywords:
+            raise self.err(node, '_put(M, "signal", data, value) into an Out parameter or a Buf')
+        sig = self._signal(node, node.args[0], node.args[1])
+        data = node.args[2]
+        if not (isinstance(data, ast.Name) and fn.locals.get(data.id) in (OUT, BUF)):
+            raise self.err(node, "_put writes an Out parameter or a Buf local")
+        first, last = sig.start // 8, (sig.start + sig.length - 1) // 8
+        if first != last and _has_call(node.args[3]):
+            raise self.err(node, "_put of a signal over several bytes: a value without calls")
+        if last >= 8:
+            raise self.err(node, f"{sig.name} lies outside a frame's {8} bytes")
+        w = U32 if sig.length <= 32 else U64
+        v = self._expr(fn, node.args[3])
+        if v.ctype is None:
+            vt = v.as_type(w)
+        elif v.ctype == w or (w == U32 and v.ctype == UINT):
+            vt = v.paren()
+        else:  # unsigned, as wide as the signal: a negative value gives its two's complement bits
+            vt = f"({w.c}){v.paren()}"
+        for b in range(first, last + 1):
+            lo, hi = max(sig.start, 8 * b), min(sig.start + sig.length, 8 * b + 8)
+            bmask = ((1 << (hi - lo)) - 1) << (lo - 8 * b)
+            shift = 8 * b - sig.start
+            part = vt if shift == 0 else f"({vt} >> {shift})" if shift > 0 else f"({vt} << {-shift})"
+            if bmask == 0xFF and shift == 0 and v.ctype == U8:
+                text = v.text
+            elif bmask == 0xFF:  # the byte's bits: the cast keeps them
+                text = f"(uint8_t){part}"
+            else:
+                text = f"(uint8_t)(({data.id}[{b}] & 0x{0xFF & ~bmask:X}u) | ({part} & 0x{bmask:X}u))"
+            self._emit(fn, depth, f"{data.id}[{b}] = {text};", s if b == first else None)
 
     def _primitive(self, fn: _Fn, node: ast.Call) -> Val | None:
         """A call of the codec's C (``PRIMITIVES``, ``MESSAGE_CALLS``, ``FIELD``); None: not one."""
@@ -777,8 +913,18 @@ class Translator:
             raise self.err(node, f"{c} takes {len(params)} positional arguments")
         out = []
         for t, arg in zip(params, args, strict=True):
-            if t is FRAME:
+            if _bytes(t):
                 out.append(self._byte_arg(fn, arg, t))
+            elif t is KEY:
+                if not (isinstance(arg, ast.Attribute) and isinstance(arg.value, ast.Name)):
+                    raise self.err(arg, "the key is cfg.key")
+                if arg.value.id != "cfg" or arg.attr != "key":
+                    raise self.err(arg, "the key is cfg.key")
+                out.append("cfg->key")
+            elif t is AT:
+                at = self._expr(fn, arg)
+                if at.value != 0:
+                    out[-1] = f"&{out[-1]}[{at.as_type(UINT)}]"
             else:
                 out.append(self._expr(fn, arg).as_type(t))
         return Val(f"{c}({', '.join(out)})", ret)
@@ -803,7 +949,7 @@ class Translator:
             elif _bytes(t):
                 args.append(self._byte_arg(fn, arg, t))
             elif isinstance(t, CType) and t.ptr:
-                if not (isinstance(arg, ast.Name) and fn.locals.get(arg.id, U8).ptr):
+                if not (isinstance(arg, ast.Name) and _ref(fn.locals.get(arg.id)) and _ref(t)):
                     raise self.err(arg, f"{pname}: pass a Ref local")
                 args.append(arg.id)
             else:
@@ -851,6 +997,10 @@ def _assigns_st(fn: ast.FunctionDef) -> bool:
         if isinstance(n, ast.AugAssign | ast.AnnAssign) and rooted(n.target):
             return True
     return False
+
+
+def _has_call(node: ast.AST) -> bool:
+    return any(isinstance(n, ast.Call) for n in ast.walk(node))
 
 
 def _called(fn: ast.FunctionDef) -> list[str]:

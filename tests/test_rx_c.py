@@ -4,9 +4,11 @@ refuses what it cannot print faithfully, naming the line."""
 
 from __future__ import annotations
 
+import ast
 import difflib
 import importlib.util
 import inspect
+import re
 import sys
 import textwrap
 from pathlib import Path
@@ -15,8 +17,9 @@ from types import ModuleType
 import pytest
 
 from busr.protocol import receiver
+from busr.protocol.spec import SERVO, THRUST
 from codegen.protocol_gen import render
-from codegen.rx_c import SubsetError, rx_functions
+from codegen.rx_c import SubsetError, c_name, rx_functions
 from sil.protocol_build import compile_objects
 
 
@@ -92,6 +95,27 @@ def _changed_lines(a: str, b: str) -> list[str]:
             "        if (age(now_us, st->slot_thr_us[(s * BUSR_RX_CANDIDATES) + i]) >= cfg->timeout_us) {",
             "        if (age(now_us, st->slot_thr_us[(s * BUSR_RX_CANDIDATES) + i]) > cfg->timeout_us) {",
         ),
+        (  # the status frame's counter rejects: the PAIR ones added instead of the DELAYED
+            "    rej = _sat8(rej + _sat8(st.count[REJ_DELAYED]))\n",
+            "    rej = _sat8(rej + _sat8(st.count[REJ_PAIR]))\n",
+            "    rej = sat8(rej + sat8(st->count[BUSR_RX_DELAYED]));",
+            "    rej = sat8(rej + sat8(st->count[BUSR_RX_PAIR]));",
+        ),
+        (  # the output's gating: thrust no longer zeroed while not live
+            "        thrust[k] = st.thrust[k] if live else 0\n",
+            "        thrust[k] = st.thrust[k]\n",
+            "        thrust[k] = live ? st->thrust[k] : 0;",
+            "        thrust[k] = st->thrust[k];",
+        ),
+        (  # the applied servo codes read from the candidate's spec position (servo_2 twice)
+            'st.servo[2] = _field(SERVO, "servo_3", st.slot_data[srv:])',
+            'st.servo[2] = _field(SERVO, "servo_2", st.slot_data[srv:])',
+            "    st->servo[2u] = (int32_t)(((((uint32_t)st->slot_data[srv + 4u] >> 6)"
+            " | ((uint32_t)st->slot_data[srv + 5u] << 2) | ((uint32_t)st->slot_data[srv + 6u] << 10))"
+            " & 0x1FFFu) ^ 0x1000u) - 0x1000;",
+            "    st->servo[2u] = (int32_t)(((((uint32_t)st->slot_data[srv + 3u] >> 1)"
+            " | ((uint32_t)st->slot_data[srv + 4u] << 7)) & 0x1FFFu) ^ 0x1000u) - 0x1000;",
+        ),
         (  # the e-stop's action read from its spec position (a mutated field name reads the counter)
             'action: uint = _field(ESTOP, "action", data)',
             'action: uint = _field(ESTOP, "counter", data)',
@@ -113,8 +137,9 @@ def test_one_rule_changed_in_the_python_changes_exactly_that_line_of_busr_rx_c(
 def test_the_printed_functions_are_the_listed_ones_with_the_c_names():
     text = render().files["busr_rx.c"]
     for name in receiver.C_FUNCTIONS:
-        c = "busr_" + name if name.startswith("rx_") else name.lstrip("_")
+        c, _ = c_name(name)
         assert f" {c}(" in text, c
+    assert c_name("_rx_status") == ("busr_rx_status", True)  # the rule of the Python wrapper rx_status
     assert "static void free_slot(busr_rx_state_t *st, unsigned s, int applied)" in text
     assert "static int find_slot(const busr_rx_state_t *st, unsigned counter)" in text  # never writes st
     assert "void busr_rx_session(busr_rx_state_t *st, uint32_t nonce)" in text  # public, in the header
@@ -122,8 +147,9 @@ def test_the_printed_functions_are_the_listed_ones_with_the_c_names():
 
 _PRELUDE = """
 from __future__ import annotations
-from busr.protocol.cint import Ref, Result, sint, u32, uint
-from busr.protocol.receiver import RxConfig, RxState, RESULT_NAMES, SLOTS
+from busr.protocol.cint import Buf, Out, Ref, Result, sint, u32, uint
+from busr.protocol.receiver import RxConfig, RxState, RESULT_NAMES, SLOTS, _put
+from busr.protocol.spec import SEC_TICK
 """
 
 
@@ -143,6 +169,11 @@ from busr.protocol.receiver import RxConfig, RxState, RESULT_NAMES, SLOTS
         ("def f(st: RxState) -> u32:\n    return st.no_such_field\n", "no field no_such_field"),
         ("def f(x: u32) -> u32:\n    try:\n        return x\n    finally:\n        pass\n", "Try"),
         ("def f(x: u32) -> u32:\n    return x if x else -1\n", "negative literal"),
+        ("def f(x: u32) -> None:\n    b: Buf = [x]\n", "bytearray"),
+        ("def f(b: Buf) -> None:\n    b[0] = 1\n", "a Buf is a local"),
+        ("def f(x: u32, d: Out) -> u32:\n    return d\n", "subscripted or passed on"),
+        ('def f(st: RxState, d: Out) -> None:\n    _put(SEC_TICK, "tick", d, max(st.tick))\n', "out calls"),
+        ('def f(st: RxState, d: Out) -> None:\n    _put(SEC_TICK, "nonce", d, st.tick)\n', "no signal nonce"),
     ],
 )
 def test_constructs_outside_the_subset_are_refused_naming_the_line(tmp_path, body, why):
@@ -204,3 +235,60 @@ def test_busr_rx_init_is_printed_from_rxstate_and_its_fields_must_be_the_c_struc
     extra = _mutant(tmp_path, old, old + "    extra: int = 0\n")
     with pytest.raises(SubsetError, match="are not those of busr_rx_state_t"):
         render(rx_module=extra)
+
+
+def test_the_codes_are_read_from_the_spec_signals_in_order():
+    """The rules name the thrust and servo signals one by one: the k-th code is the spec's k-th value."""
+    spec = {"thrust": ("THRUST", THRUST), "pend_thrust": ("THRUST", THRUST), "servo": ("SERVO", SERVO)}
+    seen = 0
+    for fn in ast.walk(ast.parse(inspect.getsource(receiver))):
+        if not (isinstance(fn, ast.Assign) and isinstance(fn.value, ast.Call)):
+            continue
+        t, call = fn.targets[0], fn.value
+        if not (isinstance(call.func, ast.Name) and call.func.id == "_field"):
+            continue
+        if not isinstance(t, ast.Subscript):
+            continue
+        assert isinstance(t.value, ast.Attribute) and isinstance(t.slice, ast.Constant)
+        py, msg = spec[t.value.attr]
+        assert isinstance(call.args[0], ast.Name) and call.args[0].id == py
+        assert isinstance(call.args[1], ast.Constant)
+        assert call.args[1].value == msg.values[t.slice.value].name, ast.unparse(fn)
+        seen += 1
+    assert seen == 16  # on_thrust 4, on_servo 4, apply_pair 8
+    assert len(THRUST.values) == len(SERVO.values) == 4
+
+
+def test_the_public_functions_print_the_header_prototypes():
+    """Every busr_rx_* of busr_rx.c has the prototype of busr_protocol.h, parameter type for type."""
+
+    def protos(text: str) -> dict[str, list[str]]:
+        found = re.findall(r"^(?:void|int|busr_rx_result_t) (busr_rx_\w+)\(([^)]*)\)", text, re.M)
+        strip = lambda p: re.sub(r"\w+(?=(\[[^\]]*\])?$)", "", " ".join(p.split())).strip()  # noqa: E731
+        return {name: [strip(p) for p in params.split(",")] for name, params in found}
+
+    files = render().files
+    printed, declared = protos(files["busr_rx.c"]), protos(files["busr_protocol.h"])
+    assert len(printed) == 9 and printed == declared
+    assert printed["busr_rx_output"] == ["const busr_rx_state_t *", "int32_t [4]", "int32_t [4]"]
+
+
+def test_the_python_status_frames_are_the_codecs_encoding():
+    """The status frames built field by field (``_put``) are the codec's pack of the same values."""
+    from busr.protocol.codec import pack
+    from busr.protocol.e2e import frame_crc
+    from busr.protocol.spec import SEC_STATUS, STATUS
+
+    st = receiver.RxState(fault=0x85, wd_state=2, status_counter=9, nonce=0xA1B2C3D4, session=1)
+    st.count[receiver.REJ_STALE] = 300
+    st.count[receiver.REJ_CRC] = 7
+    st.count[receiver.REJ_MAC] = 2
+    cfg = receiver.RxConfig(robot=3)
+    raw = {"counter": 9, "wd_state": 2, "fault": 0x85, "rej_crc": 7, "rej_counter": 255}
+    want = bytearray(pack(STATUS, raw))
+    want[0] = frame_crc(STATUS.can_id(3), want)
+    assert receiver.rx_status(st, cfg) == bytes(want)
+    raw = {"counter": 0, "flags": 0, "nonce": 0xA1B2C3D4, "rej_mac": 2}
+    want = bytearray(pack(SEC_STATUS, raw))
+    want[0] = frame_crc(SEC_STATUS.can_id(3), want)
+    assert receiver.rx_sec_status(st, cfg) == bytes(want)

@@ -57,8 +57,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from busr.protocol import secoc
-from busr.protocol.cint import Bytes, Frame, Ref, Result, sint, size, u32, uint
-from busr.protocol.codec import pack, raw_field
+from busr.protocol.cint import Buf, Bytes, Codes, Frame, Out, Ref, Result, sint, size, u8, u32, uint
+from busr.protocol.codec import raw_field
 from busr.protocol.e2e import frame_crc
 from busr.protocol.spec import (
     AUTH,
@@ -218,27 +218,35 @@ C_FUNCTIONS = (
     "_mac_epoch",
     "_spend_mac",
     "_auth_applied",
+    "_mac_ok",
     "_same_cand",
     "_store_cand",
     "_auth_thrust",
     "_auth_servo",
+    "_pair_mac_ok",
+    "_apply_pair",
     "output_live",
     "rx_poll",
+    "_rx_output",
+    "_rx_status",
+    "_rx_sec_status",
+    "_rx_sec_tick",
+    "_rx_sec_mac",
     "_on_estop",
     "_on_sync",
+    "_on_thrust",
+    "_on_servo",
     "_on_auth",
     "_checks",
     "rx_frame",
 )
 """The rules printed as the C of ``busr_rx.c`` (``codegen.rx_c``), callees first: written in its C-like
 subset (``busr.protocol.cint`` types, explicit masks where the C wraps), so they run here as the
-model and there as the firmware.  They may call the codec's C (``M.can_id(robot)``,
-``_in_range(M, data)``, ``frame_crc``; ``codegen.rx_c.PRIMITIVES``) and the handlers of C_GLUE."""
-
-C_GLUE = ("_mac_ok", "_pair_mac_ok", "_apply_pair", "_on_thrust", "_on_servo")
-"""Functions still written by hand in C (``busr_rx.c.j2``), each equal to its Python here (the MAC
-check calls the CMAC C): ``codegen.rx_c`` prints their prototypes from these signatures, so the C
-compiler checks them."""
+model and there as the firmware; ``busr_rx.c`` holds nothing else.  They may call the codec's and
+the CMAC's C (``M.can_id(robot)``, ``_in_range(M, data)``, ``frame_crc``, ``_secoc_mac``,
+``_mac_equal``; ``codegen.rx_c.PRIMITIVES``) and read and write a signal at its spec position
+(``_field``, ``_put``).  ``_rx_f`` is the public ``busr_rx_f``, writing its results into output
+parameters; the Python ``rx_f`` below wraps it and returns them."""
 
 
 def _inc_sat(x: u32) -> u32:
@@ -250,10 +258,6 @@ def _sat8(x: u32) -> u32:
     return x if x < 255 else 255
 
 
-def _values(msg: Message, u: int) -> list[int]:
-    return [raw_field(s, u) for s in msg.values]
-
-
 def _in_range(msg: Message, data: Frame) -> bool:
     """Every value of frame data in its range and the reserved bits zero (``busr_M_in_range``)."""
     u = int.from_bytes(bytes(data), "little")
@@ -263,18 +267,34 @@ def _in_range(msg: Message, data: Frame) -> bool:
 
 
 def _field(msg: Message, name: str, data: Frame) -> int:
-    """The raw value of signal ``name`` of ``msg`` in frame data (printed from its spec position)."""
+    """The raw value of signal ``name`` of ``msg`` in frame data (printed from its spec position;
+    a signed signal sign-extended)."""
     return raw_field(msg.signal(name), int.from_bytes(bytes(data[:DLC]), "little"))
+
+
+def _put(msg: Message, name: str, data: bytearray, value: int) -> None:
+    """The low bits of value (two's complement) become signal ``name`` of ``msg`` in frame data,
+    the other bits kept (printed from its spec position)."""
+    s = msg.signal(name)
+    u = int.from_bytes(bytes(data[:DLC]), "little") & ~(s.mask << s.start)
+    data[:DLC] = (u | (value & s.mask) << s.start).to_bytes(DLC, "little")
+
+
+def _secoc_mac(
+    key: bytes, data_id: int, nonce: int, fv: int, payload: bytes, n: int, out: bytearray, at: int
+) -> None:
+    """The truncated MAC of (data id, nonce, fv, the n bytes payload) into out[at:] (``busr_secoc_mac``)."""
+    mac = secoc.mac48(key, data_id, nonce, fv, bytes(payload[:n]))
+    out[at : at + secoc.MAC_BYTES] = mac.to_bytes(secoc.MAC_BYTES, "little")
+
+
+def _mac_equal(a: bytes, b: bytes, n: int) -> bool:
+    """a[0..n) == b[0..n) (``busr_mac_equal``, in time independent of the bytes)."""
+    return bytes(a[:n]) == bytes(b[:n])
 
 
 def _age(now_us: u32, t_us: u32) -> u32:
     return (now_us - t_us) & U32
-
-
-def _cand(st: RxState, s: int, k: int) -> bytes:
-    """Candidate k of slot s: thrust frames k = 0..CANDIDATES-1, then servo frames."""
-    o = s * SLOT_BYTES + k * DLC
-    return bytes(st.slot_data[o : o + DLC])
 
 
 def _free_slot(st: RxState, s: uint, applied: bool) -> None:
@@ -518,9 +538,9 @@ def _auth_applied(st: RxState, cfg: RxConfig, now_us: u32, s: uint, fv: u32, cou
 
 def _mac_ok(st: RxState, cfg: RxConfig, can_id: u32, fv: u32, payload: Bytes, n: size, mac: Bytes) -> bool:
     """The 48-bit MAC in mac's first bytes is that of the n bytes payload (freshness fv)."""
-    assert cfg.key is not None
-    want = secoc.mac48(cfg.key, can_id, st.nonce, fv, bytes(payload[:n]))
-    return want == int.from_bytes(bytes(mac[: secoc.MAC_BYTES]), "little")
+    want: Buf = bytearray(secoc.MAC_BYTES)
+    _secoc_mac(cfg.key, can_id, st.nonce, fv, payload, n, want, 0)
+    return _mac_equal(want, mac, secoc.MAC_BYTES)
 
 
 def _checks(can_id: u32, data: Bytes, n: size) -> Result:
@@ -616,27 +636,36 @@ def _on_sync(st: RxState, cfg: RxConfig, can_id: u32, data: Frame) -> Result:
 
 
 def _on_thrust(st: RxState, cfg: RxConfig, now_us: u32, data: Frame) -> Result:
-    u = int.from_bytes(data, "little")
-    counter = (u >> 8) & 0xF
-    r = _thrust_sequence(st, cfg, counter)
+    """A THRUST frame (sequence-checked) waits for its servo frame (authenticated: joins a slot)."""
+    counter: uint = _field(THRUST, "counter", data)
+    r: Result = _thrust_sequence(st, cfg, counter)
     if r != ACCEPTED:
         return _result(st, r)
     if cfg.auth:
         return _result(st, _auth_thrust(st, now_us, counter, data))
     _hold_thrust(st, now_us, counter)
-    st.pend_thrust = _values(THRUST, u)
+    st.pend_thrust[0] = _field(THRUST, "thrust_1", data)  # the spec's THRUST.values, in order
+    st.pend_thrust[1] = _field(THRUST, "thrust_2", data)
+    st.pend_thrust[2] = _field(THRUST, "thrust_3", data)
+    st.pend_thrust[3] = _field(THRUST, "thrust_4", data)
     return _result(st, ACCEPTED)
 
 
 def _on_servo(st: RxState, cfg: RxConfig, now_us: u32, data: Frame) -> Result:
-    u = int.from_bytes(data, "little")
-    counter = (u >> 8) & 0xF
+    """A SERVO frame closes the waiting step: both halves are applied (authenticated: joins the slot
+    of its counter, the step's AUTH_CMD applies it)."""
+    counter: uint = _field(SERVO, "counter", data)
+    r: Result = ACCEPTED
     if cfg.auth:  # the step's AUTH_CMD applies it
         return _result(st, _auth_servo(st, counter, data))
     r = _pair_servo(st, cfg, now_us, counter)
     if r == ACCEPTED:
-        st.thrust = list(st.pend_thrust)
-        st.servo = _values(SERVO, u)
+        for k in range(4):
+            st.thrust[k] = st.pend_thrust[k]
+        st.servo[0] = _field(SERVO, "servo_1", data)  # the spec's SERVO.values, in order
+        st.servo[1] = _field(SERVO, "servo_2", data)
+        st.servo[2] = _field(SERVO, "servo_3", data)
+        st.servo[3] = _field(SERVO, "servo_4", data)
         _applied(st, now_us)
     return _result(st, r)
 
@@ -700,14 +729,25 @@ def _pair_mac_ok(
     st: RxState, cfg: RxConfig, can_id: u32, fv: u32, s: uint, i: uint, j: uint, data: Frame
 ) -> bool:
     """The MAC of AUTH_CMD data is that of slot s's thrust candidate i and servo candidate j."""
-    payload = _cand(st, s, i) + _cand(st, s, CANDIDATES + j)
+    payload: Buf = bytearray(2 * DLC)
+    for b in range(DLC):
+        payload[b] = st.slot_data[s * SLOT_BYTES + i * DLC + b]
+        payload[DLC + b] = st.slot_data[s * SLOT_BYTES + (CANDIDATES + j) * DLC + b]
     return _mac_ok(st, cfg, can_id, fv, payload, 2 * DLC, data[2:])
 
 
 def _apply_pair(st: RxState, s: uint, i: uint, j: uint) -> None:
     """Slot s's thrust candidate i and servo candidate j become the applied codes."""
-    st.thrust = _values(THRUST, int.from_bytes(_cand(st, s, i), "little"))
-    st.servo = _values(SERVO, int.from_bytes(_cand(st, s, CANDIDATES + j), "little"))
+    thr: uint = s * SLOT_BYTES + i * DLC
+    srv: uint = s * SLOT_BYTES + (CANDIDATES + j) * DLC
+    st.thrust[0] = _field(THRUST, "thrust_1", st.slot_data[thr:])  # the spec's THRUST.values, in order
+    st.thrust[1] = _field(THRUST, "thrust_2", st.slot_data[thr:])
+    st.thrust[2] = _field(THRUST, "thrust_3", st.slot_data[thr:])
+    st.thrust[3] = _field(THRUST, "thrust_4", st.slot_data[thr:])
+    st.servo[0] = _field(SERVO, "servo_1", st.slot_data[srv:])  # the spec's SERVO.values, in order
+    st.servo[1] = _field(SERVO, "servo_2", st.slot_data[srv:])
+    st.servo[2] = _field(SERVO, "servo_3", st.slot_data[srv:])
+    st.servo[3] = _field(SERVO, "servo_4", st.slot_data[srv:])
 
 
 def _on_auth(st: RxState, cfg: RxConfig, now_us: u32, can_id: u32, data: Frame) -> Result:
@@ -749,11 +789,19 @@ def output_live(st: RxState) -> sint:
     return 1 if st.wd_state == WD_ACTIVE and not st.estop else 0
 
 
+def _rx_output(st: RxState, thrust: Codes, servo: Codes) -> None:
+    """The raw thrust and servo codes to drive the actuators with (zero unless live)."""
+    live: sint = output_live(st)
+    for k in range(4):
+        thrust[k] = st.thrust[k] if live else 0
+        servo[k] = st.servo[k] if live else 0
+
+
 def rx_output(st: RxState) -> tuple[list[int], list[int]]:
     """The raw thrust and servo codes to drive the actuators with (zero unless live)."""
-    if output_live(st):
-        return list(st.thrust), list(st.servo)
-    return [0] * 4, [0] * 4
+    thrust, servo = [0] * 4, [0] * 4
+    _rx_output(st, thrust, servo)
+    return thrust, servo
 
 
 def rx_output_physical(st: RxState) -> tuple[list[float], list[float]]:
@@ -765,66 +813,100 @@ def rx_output_physical(st: RxState) -> tuple[list[float], list[float]]:
     )
 
 
-def rx_status(st: RxState, cfg: RxConfig) -> bytes:
+def _rx_status(st: RxState, cfg: RxConfig, data: Out) -> None:
     """The MCU's status frame (CAN id STATUS.can_id(robot)); clears the since-last-status flags."""
-    raw = {
-        "counter": st.status_counter,
-        "wd_state": st.wd_state,
-        "fault": st.fault,
-        "rej_length": _sat8(st.count[REJ_LENGTH]),
-        "rej_crc": _sat8(st.count[REJ_CRC]),
-        "rej_counter": _sat8(
-            st.count[REJ_REPEATED] + st.count[REJ_STALE] + st.count[REJ_FRESH] + st.count[REJ_DELAYED]
-        ),
-        "rej_range": _sat8(st.count[REJ_RANGE]),
-        "rej_pair": _sat8(st.count[REJ_PAIR]),
-    }
-    data = bytearray(pack(STATUS, raw))
+    rej: u32 = _sat8(_sat8(st.count[REJ_REPEATED]) + _sat8(st.count[REJ_STALE]))  # every counter reject
+    rej = _sat8(rej + _sat8(st.count[REJ_FRESH]))  # (the partial sums saturated: none overflows)
+    rej = _sat8(rej + _sat8(st.count[REJ_DELAYED]))
+    for b in range(DLC):
+        data[b] = 0
+    _put(STATUS, "counter", data, st.status_counter)
+    _put(STATUS, "wd_state", data, st.wd_state)
+    _put(STATUS, "fault", data, st.fault)
+    _put(STATUS, "rej_length", data, _sat8(st.count[REJ_LENGTH]))
+    _put(STATUS, "rej_crc", data, _sat8(st.count[REJ_CRC]))
+    _put(STATUS, "rej_counter", data, rej)
+    _put(STATUS, "rej_range", data, _sat8(st.count[REJ_RANGE]))
+    _put(STATUS, "rej_pair", data, _sat8(st.count[REJ_PAIR]))
     data[0] = frame_crc(STATUS.can_id(cfg.robot), data)
     st.status_counter = (st.status_counter + 1) & 0xF
     st.fault &= ~(FAULT_REJECTED | FAULT_DROPPED)
+
+
+def rx_status(st: RxState, cfg: RxConfig) -> bytes:
+    """The MCU's status frame (CAN id STATUS.can_id(robot)); clears the since-last-status flags."""
+    data = bytearray(DLC)
+    _rx_status(st, cfg, data)
     return bytes(data)
+
+
+def _rx_sec_status(st: RxState, cfg: RxConfig, extra_flags: u8, data: Out) -> None:
+    """The MCU's SEC_STATUS frame: authentication flags (``extra_flags`` from the firmware, e.g.
+    SEC_WEAK_NONCE), the session nonce, MAC and missing-authentication reject counters."""
+    flags: uint = (SEC_AUTH if cfg.auth else 0) | (0 if st.session else SEC_NO_SESSION) | extra_flags
+    nonce: u32 = st.nonce if st.session else 0
+    for b in range(DLC):
+        data[b] = 0
+    _put(SEC_STATUS, "counter", data, st.sec_counter)
+    _put(SEC_STATUS, "flags", data, flags)
+    _put(SEC_STATUS, "nonce", data, nonce)
+    _put(SEC_STATUS, "rej_mac", data, _sat8(st.count[REJ_MAC]))
+    _put(SEC_STATUS, "rej_noauth", data, _sat8(_sat8(st.count[REJ_NOAUTH]) + _sat8(st.unauth)))
+    data[0] = frame_crc(SEC_STATUS.can_id(cfg.robot), data)
+    st.sec_counter = (st.sec_counter + 1) & 0xF
 
 
 def rx_sec_status(st: RxState, cfg: RxConfig, extra_flags: int = 0) -> bytes:
-    """The MCU's SEC_STATUS frame: authentication flags (``extra_flags`` from the firmware, e.g.
-    SEC_WEAK_NONCE), the session nonce, MAC and missing-authentication reject counters."""
-    flags = (SEC_AUTH if cfg.auth else 0) | (0 if st.session else SEC_NO_SESSION) | extra_flags
-    raw = {
-        "counter": st.sec_counter,
-        "flags": flags & 0xF,
-        "nonce": st.nonce if st.session else 0,
-        "rej_mac": _sat8(st.count[REJ_MAC]),
-        "rej_noauth": _sat8(_sat8(st.count[REJ_NOAUTH]) + _sat8(st.unauth)),
-    }
-    data = bytearray(pack(SEC_STATUS, raw))
-    data[0] = frame_crc(SEC_STATUS.can_id(cfg.robot), data)
-    st.sec_counter = (st.sec_counter + 1) & 0xF
+    """The MCU's SEC_STATUS frame (``_rx_sec_status``)."""
+    data = bytearray(DLC)
+    _rx_sec_status(st, cfg, extra_flags & 0xFF, data)
     return bytes(data)
+
+
+def _rx_sec_tick(st: RxState, cfg: RxConfig, data: Out) -> None:
+    """The SEC_TICK frame of the report whose SEC_STATUS was just made: DELAYED rejects (up to
+    15), the tick, FRESH rejects, pairs applied (modulo 256)."""
+    for b in range(DLC):
+        data[b] = 0
+    _put(SEC_TICK, "counter", data, (st.sec_counter - 1) & 0xF)
+    _put(SEC_TICK, "rej_delayed", data, st.count[REJ_DELAYED] if st.count[REJ_DELAYED] < 15 else 15)
+    _put(SEC_TICK, "tick", data, st.tick)
+    _put(SEC_TICK, "rej_fresh", data, _sat8(st.count[REJ_FRESH]))
+    _put(SEC_TICK, "applied", data, st.applied & 0xFF)
+    data[0] = frame_crc(SEC_TICK.can_id(cfg.robot), data)
 
 
 def rx_sec_tick(st: RxState, cfg: RxConfig) -> bytes:
-    """The SEC_TICK frame of the report whose SEC_STATUS was just made: DELAYED rejects (up to
-    15), the tick, FRESH rejects, pairs applied (modulo 256)."""
-    raw = {
-        "counter": (st.sec_counter - 1) & 0xF,
-        "rej_delayed": min(st.count[REJ_DELAYED], 15),
-        "tick": st.tick,
-        "rej_fresh": _sat8(st.count[REJ_FRESH]),
-        "applied": st.applied & 0xFF,
-    }
-    data = bytearray(pack(SEC_TICK, raw))
-    data[0] = frame_crc(SEC_TICK.can_id(cfg.robot), data)
+    """The SEC_TICK frame (``_rx_sec_tick``)."""
+    data = bytearray(DLC)
+    _rx_sec_tick(st, cfg, data)
     return bytes(data)
 
 
+def _rx_sec_mac(
+    st: RxState, cfg: RxConfig, status: Frame, sec_status: Frame, sec_tick: Frame, data: Out
+) -> None:
+    """The SEC_MAC frame authenticating the report (STATUS, SEC_STATUS, SEC_TICK just made): the MAC
+    of the three frames under the session's nonce and the tick."""
+    report: Buf = bytearray(3 * DLC)
+    can_id: u32 = SEC_MAC.can_id(cfg.robot)
+    nonce: u32 = st.nonce if st.session else 0
+    for b in range(DLC):
+        report[b] = status[b]
+        report[DLC + b] = sec_status[b]
+        report[2 * DLC + b] = sec_tick[b]
+        data[b] = 0
+    _put(SEC_MAC, "counter", data, (st.sec_counter - 1) & 0xF)
+    _secoc_mac(cfg.key, can_id, nonce, st.tick, report, 3 * DLC, data, 2)  # into the mac field, bytes 2..7
+    data[0] = frame_crc(can_id, data)
+
+
 def rx_sec_mac(st: RxState, cfg: RxConfig, status: bytes, sec_status: bytes, sec_tick: bytes) -> bytes:
-    """The SEC_MAC frame authenticating the report (STATUS, SEC_STATUS, SEC_TICK just made)."""
+    """The SEC_MAC frame (``_rx_sec_mac``)."""
     assert cfg.key is not None
-    nonce = st.nonce if st.session else 0
-    return secoc.sec_mac_frame(
-        cfg.key, cfg.robot, nonce, st.tick, (st.sec_counter - 1) & 0xF, status + sec_status + sec_tick
-    )
+    data = bytearray(DLC)
+    _rx_sec_mac(st, cfg, status, sec_status, sec_tick, data)
+    return bytes(data)
 
 
 class Receiver:

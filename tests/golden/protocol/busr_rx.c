@@ -3,17 +3,13 @@
  * Firmware-side receiver: length, E2E CRC, range and sequence checks, thrust/servo pairing,
  * command watchdog, e-stop latch, reject counters, status frames; in authenticated mode (a key in
  * the config) the MAC and freshness checks of AUTH_CMD, RESET and AUTH_SYNC.  Integer arithmetic.
- * The state's power-up values, the rules (watchdog, sequence, RESET, pairing, freshness,
- * candidate slots, CMAC budget, counters), the ESTOP, AUTH_SYNC and AUTH_CMD handlers and
- * busr_rx_frame (dispatch; length, CRC and range checks) are printed from
- * busr/protocol/receiver.py (C_FUNCTIONS, by codegen/rx_c.py); the MAC checks, the copy of a
- * verified pair and the THRUST and SERVO handlers below (C_GLUE there, prototypes printed from
- * it) unpack frames, compute MACs and call the rules, decision for decision as their Python.  The rules are listed there and in
- * docs/protocol.md.
+ * Every function here is printed from busr/protocol/receiver.py (C_FUNCTIONS, by codegen/rx_c.py):
+ * the state's power-up values, the frame handlers and their checks, the rules (watchdog, sequence,
+ * RESET, pairing, freshness, candidate slots, CMAC budget, counters), the output and the status
+ * frames.  They call the codec (busr_protocol.c) and the CMAC (busr_cmac.c).  The rules are listed
+ * there and in docs/protocol.md.
  */
 #include "busr_protocol.h"
-
-/* ---- the rules printed from busr/protocol/receiver.py (C_FUNCTIONS, by codegen/rx_c.py) ---- */
 
 /* The power-up state: the defaults of RxState (busr/protocol/receiver.py). */
 void busr_rx_init(busr_rx_state_t *st)
@@ -79,16 +75,6 @@ void busr_rx_init(busr_rx_state_t *st)
     st->tick = 0u;
     st->tick_us = 0u;
 }
-
-static int mac_ok(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t can_id, uint32_t fv,
-                  const uint8_t *payload, size_t n, const uint8_t *mac);
-static int pair_mac_ok(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t can_id, uint32_t fv,
-                       unsigned s, unsigned i, unsigned j, const uint8_t data[BUSR_DLC]);
-static void apply_pair(busr_rx_state_t *st, unsigned s, unsigned i, unsigned j);
-static busr_rx_result_t on_thrust(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
-                                  const uint8_t data[BUSR_DLC]);
-static busr_rx_result_t on_servo(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
-                                 const uint8_t data[BUSR_DLC]);
 
 /* x + 1, saturating at 2^32 - 1. */
 static uint32_t inc_sat(uint32_t x)
@@ -426,6 +412,15 @@ static void auth_applied(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint3
     purge(st, cfg, now_us);
 }
 
+/* The 48-bit MAC in mac's first bytes is that of the n bytes payload (freshness fv). */
+static int mac_ok(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t can_id, uint32_t fv,
+                  const uint8_t *payload, size_t n, const uint8_t *mac)
+{
+    uint8_t want[BUSR_MAC_BYTES];
+    busr_secoc_mac(cfg->key, can_id, st->nonce, fv, payload, n, want);
+    return busr_mac_equal(want, mac, BUSR_MAC_BYTES);
+}
+
 /* Candidate k of slot s is the frame data. */
 static int same_cand(const busr_rx_state_t *st, unsigned s, unsigned k, const uint8_t data[BUSR_DLC])
 {
@@ -509,6 +504,36 @@ static busr_rx_result_t auth_servo(busr_rx_state_t *st, unsigned counter, const 
     return BUSR_RX_ACCEPTED;
 }
 
+/* The MAC of AUTH_CMD data is that of slot s's thrust candidate i and servo candidate j. */
+static int pair_mac_ok(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t can_id, uint32_t fv,
+                       unsigned s, unsigned i, unsigned j, const uint8_t data[BUSR_DLC])
+{
+    unsigned b;
+    uint8_t payload[2u * BUSR_DLC];
+    for (b = 0u; b < BUSR_DLC; b++) {
+        payload[b] = st->slot_data[((s * BUSR_RX_SLOT_BYTES) + (i * BUSR_DLC)) + b];
+        payload[BUSR_DLC + b] = st->slot_data[((s * BUSR_RX_SLOT_BYTES) + ((BUSR_RX_CANDIDATES + j) * BUSR_DLC)) + b];
+    }
+    return mac_ok(st, cfg, can_id, fv, payload, 2u * BUSR_DLC, &data[2u]);
+}
+
+/* Slot s's thrust candidate i and servo candidate j become the applied codes. */
+static void apply_pair(busr_rx_state_t *st, unsigned s, unsigned i, unsigned j)
+{
+    unsigned srv;
+    unsigned thr;
+    thr = (s * BUSR_RX_SLOT_BYTES) + (i * BUSR_DLC);
+    srv = (s * BUSR_RX_SLOT_BYTES) + ((BUSR_RX_CANDIDATES + j) * BUSR_DLC);
+    st->thrust[0u] = (int32_t)((((uint32_t)st->slot_data[thr + 1u] >> 4) | ((uint32_t)st->slot_data[thr + 2u] << 4) | ((uint32_t)st->slot_data[thr + 3u] << 12)) & 0x1FFFu); /* the spec's THRUST.values, in order */
+    st->thrust[1u] = (int32_t)((((uint32_t)st->slot_data[thr + 3u] >> 1) | ((uint32_t)st->slot_data[thr + 4u] << 7)) & 0x1FFFu);
+    st->thrust[2u] = (int32_t)((((uint32_t)st->slot_data[thr + 4u] >> 6) | ((uint32_t)st->slot_data[thr + 5u] << 2) | ((uint32_t)st->slot_data[thr + 6u] << 10)) & 0x1FFFu);
+    st->thrust[3u] = (int32_t)((((uint32_t)st->slot_data[thr + 6u] >> 3) | ((uint32_t)st->slot_data[thr + 7u] << 5)) & 0x1FFFu);
+    st->servo[0u] = (int32_t)(((((uint32_t)st->slot_data[srv + 1u] >> 4) | ((uint32_t)st->slot_data[srv + 2u] << 4) | ((uint32_t)st->slot_data[srv + 3u] << 12)) & 0x1FFFu) ^ 0x1000u) - 0x1000; /* the spec's SERVO.values, in order */
+    st->servo[1u] = (int32_t)(((((uint32_t)st->slot_data[srv + 3u] >> 1) | ((uint32_t)st->slot_data[srv + 4u] << 7)) & 0x1FFFu) ^ 0x1000u) - 0x1000;
+    st->servo[2u] = (int32_t)(((((uint32_t)st->slot_data[srv + 4u] >> 6) | ((uint32_t)st->slot_data[srv + 5u] << 2) | ((uint32_t)st->slot_data[srv + 6u] << 10)) & 0x1FFFu) ^ 0x1000u) - 0x1000;
+    st->servo[3u] = (int32_t)(((((uint32_t)st->slot_data[srv + 6u] >> 3) | ((uint32_t)st->slot_data[srv + 7u] << 5)) & 0x1FFFu) ^ 0x1000u) - 0x1000;
+}
+
 static int output_live(const busr_rx_state_t *st)
 {
     return ((st->wd_state == BUSR_WD_ACTIVE) && !st->estop) ? 1 : 0;
@@ -519,6 +544,109 @@ int busr_rx_poll(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_
 {
     check_timeout(st, cfg, now_us & UINT32_MAX);
     return output_live(st);
+}
+
+/* The raw thrust and servo codes to drive the actuators with (zero unless live). */
+void busr_rx_output(const busr_rx_state_t *st, int32_t thrust[4], int32_t servo[4])
+{
+    unsigned k;
+    int live;
+    live = output_live(st);
+    for (k = 0u; k < 4u; k++) {
+        thrust[k] = live ? st->thrust[k] : 0;
+        servo[k] = live ? st->servo[k] : 0;
+    }
+}
+
+/* The MCU's status frame (CAN id STATUS.can_id(robot)); clears the since-last-status flags. */
+void busr_rx_status(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint8_t data[BUSR_DLC])
+{
+    unsigned b;
+    uint32_t rej;
+    rej = sat8(sat8(st->count[BUSR_RX_REPEATED]) + sat8(st->count[BUSR_RX_STALE])); /* every counter reject */
+    rej = sat8(rej + sat8(st->count[BUSR_RX_FRESH])); /* (the partial sums saturated: none overflows) */
+    rej = sat8(rej + sat8(st->count[BUSR_RX_DELAYED]));
+    for (b = 0u; b < BUSR_DLC; b++) {
+        data[b] = 0u;
+    }
+    data[1] = (uint8_t)((data[1] & 0xF0u) | ((uint32_t)st->status_counter & 0xFu));
+    data[1] = (uint8_t)((data[1] & 0xCFu) | (((uint32_t)st->wd_state << 4) & 0x30u));
+    data[2] = st->fault;
+    data[3] = (uint8_t)sat8(st->count[BUSR_RX_LENGTH]);
+    data[4] = (uint8_t)sat8(st->count[BUSR_RX_CRC]);
+    data[5] = (uint8_t)rej;
+    data[6] = (uint8_t)sat8(st->count[BUSR_RX_RANGE]);
+    data[7] = (uint8_t)sat8(st->count[BUSR_RX_PAIR]);
+    data[0u] = busr_e2e_crc(busr_status_can_id(cfg->robot), data);
+    st->status_counter = (uint8_t)((st->status_counter + 1) & 0xF);
+    st->fault = (uint8_t)(st->fault & ~(BUSR_FAULT_REJECTED | BUSR_FAULT_DROPPED));
+}
+
+/* The MCU's SEC_STATUS frame: authentication flags (`extra_flags` from the firmware, e.g.
+ * SEC_WEAK_NONCE), the session nonce, MAC and missing-authentication reject counters. */
+void busr_rx_sec_status(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint8_t extra_flags,
+                        uint8_t data[BUSR_DLC])
+{
+    unsigned b;
+    unsigned flags;
+    uint32_t nonce;
+    flags = (((cfg->key != NULL) ? BUSR_SEC_AUTH : 0u) | (st->session ? 0u : BUSR_SEC_NO_SESSION)) | extra_flags;
+    nonce = st->session ? st->nonce : 0u;
+    for (b = 0u; b < BUSR_DLC; b++) {
+        data[b] = 0u;
+    }
+    data[1] = (uint8_t)((data[1] & 0xF0u) | ((uint32_t)st->sec_counter & 0xFu));
+    data[1] = (uint8_t)((data[1] & 0xFu) | ((flags << 4) & 0xF0u));
+    data[2] = (uint8_t)nonce;
+    data[3] = (uint8_t)(nonce >> 8);
+    data[4] = (uint8_t)(nonce >> 16);
+    data[5] = (uint8_t)(nonce >> 24);
+    data[6] = (uint8_t)sat8(st->count[BUSR_RX_MAC]);
+    data[7] = (uint8_t)sat8(sat8(st->count[BUSR_RX_NOAUTH]) + sat8(st->unauth));
+    data[0u] = busr_e2e_crc(busr_sec_status_can_id(cfg->robot), data);
+    st->sec_counter = (uint8_t)((st->sec_counter + 1) & 0xF);
+}
+
+/* The SEC_TICK frame of the report whose SEC_STATUS was just made: DELAYED rejects (up to 15), the
+ * tick, FRESH rejects, pairs applied (modulo 256). */
+void busr_rx_sec_tick(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint8_t data[BUSR_DLC])
+{
+    unsigned b;
+    for (b = 0u; b < BUSR_DLC; b++) {
+        data[b] = 0u;
+    }
+    data[1] = (uint8_t)((data[1] & 0xF0u) | ((uint32_t)((st->sec_counter - 1) & 0xF) & 0xFu));
+    data[1] = (uint8_t)((data[1] & 0xFu) | ((((st->count[BUSR_RX_DELAYED] < 15u) ? st->count[BUSR_RX_DELAYED] : 15u) << 4) & 0xF0u));
+    data[2] = (uint8_t)st->tick;
+    data[3] = (uint8_t)(st->tick >> 8);
+    data[4] = (uint8_t)(st->tick >> 16);
+    data[5] = (uint8_t)(st->tick >> 24);
+    data[6] = (uint8_t)sat8(st->count[BUSR_RX_FRESH]);
+    data[7] = (uint8_t)(st->applied & 0xFFu);
+    data[0u] = busr_e2e_crc(busr_sec_tick_can_id(cfg->robot), data);
+}
+
+/* The SEC_MAC frame authenticating the report (STATUS, SEC_STATUS, SEC_TICK just made): the MAC of
+ * the three frames under the session's nonce and the tick. */
+void busr_rx_sec_mac(const busr_rx_state_t *st, const busr_rx_config_t *cfg, const uint8_t status[BUSR_DLC],
+                     const uint8_t sec_status[BUSR_DLC], const uint8_t sec_tick[BUSR_DLC],
+                     uint8_t data[BUSR_DLC])
+{
+    unsigned b;
+    uint32_t can_id;
+    uint32_t nonce;
+    uint8_t report[3u * BUSR_DLC];
+    can_id = busr_sec_mac_can_id(cfg->robot);
+    nonce = st->session ? st->nonce : 0u;
+    for (b = 0u; b < BUSR_DLC; b++) {
+        report[b] = status[b];
+        report[BUSR_DLC + b] = sec_status[b];
+        report[(2u * BUSR_DLC) + b] = sec_tick[b];
+        data[b] = 0u;
+    }
+    data[1] = (uint8_t)((data[1] & 0xF0u) | ((uint32_t)((st->sec_counter - 1) & 0xF) & 0xFu));
+    busr_secoc_mac(cfg->key, can_id, nonce, st->tick, report, 3u * BUSR_DLC, &data[2u]); /* into the mac field, bytes 2..7 */
+    data[0u] = busr_e2e_crc(can_id, data);
 }
 
 /* STOP is never refused for its counter; RESET only while latched and only with a counter
@@ -576,6 +704,55 @@ static busr_rx_result_t on_sync(busr_rx_state_t *st, const busr_rx_config_t *cfg
     }
     end_session(st);
     return result(st, BUSR_RX_ACCEPTED);
+}
+
+/* A THRUST frame (sequence-checked) waits for its servo frame (authenticated: joins a slot). */
+static busr_rx_result_t on_thrust(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
+                                  const uint8_t data[BUSR_DLC])
+{
+    unsigned counter;
+    busr_rx_result_t r;
+    counter = (uint32_t)data[1] & 0xFu;
+    r = thrust_sequence(st, cfg, counter);
+    if (r != BUSR_RX_ACCEPTED) {
+        return result(st, r);
+    }
+    if (cfg->key != NULL) {
+        return result(st, auth_thrust(st, now_us, counter, data));
+    }
+    hold_thrust(st, now_us, counter);
+    st->pend_thrust[0u] = (int32_t)((((uint32_t)data[1] >> 4) | ((uint32_t)data[2] << 4) | ((uint32_t)data[3] << 12)) & 0x1FFFu); /* the spec's THRUST.values, in order */
+    st->pend_thrust[1u] = (int32_t)((((uint32_t)data[3] >> 1) | ((uint32_t)data[4] << 7)) & 0x1FFFu);
+    st->pend_thrust[2u] = (int32_t)((((uint32_t)data[4] >> 6) | ((uint32_t)data[5] << 2) | ((uint32_t)data[6] << 10)) & 0x1FFFu);
+    st->pend_thrust[3u] = (int32_t)((((uint32_t)data[6] >> 3) | ((uint32_t)data[7] << 5)) & 0x1FFFu);
+    return result(st, BUSR_RX_ACCEPTED);
+}
+
+/* A SERVO frame closes the waiting step: both halves are applied (authenticated: joins the slot of
+ * its counter, the step's AUTH_CMD applies it). */
+static busr_rx_result_t on_servo(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
+                                 const uint8_t data[BUSR_DLC])
+{
+    unsigned counter;
+    unsigned k;
+    busr_rx_result_t r;
+    counter = (uint32_t)data[1] & 0xFu;
+    r = BUSR_RX_ACCEPTED;
+    if (cfg->key != NULL) { /* the step's AUTH_CMD applies it */
+        return result(st, auth_servo(st, counter, data));
+    }
+    r = pair_servo(st, cfg, now_us, counter);
+    if (r == BUSR_RX_ACCEPTED) {
+        for (k = 0u; k < 4u; k++) {
+            st->thrust[k] = st->pend_thrust[k];
+        }
+        st->servo[0u] = (int32_t)(((((uint32_t)data[1] >> 4) | ((uint32_t)data[2] << 4) | ((uint32_t)data[3] << 12)) & 0x1FFFu) ^ 0x1000u) - 0x1000; /* the spec's SERVO.values, in order */
+        st->servo[1u] = (int32_t)(((((uint32_t)data[3] >> 1) | ((uint32_t)data[4] << 7)) & 0x1FFFu) ^ 0x1000u) - 0x1000;
+        st->servo[2u] = (int32_t)(((((uint32_t)data[4] >> 6) | ((uint32_t)data[5] << 2) | ((uint32_t)data[6] << 10)) & 0x1FFFu) ^ 0x1000u) - 0x1000;
+        st->servo[3u] = (int32_t)(((((uint32_t)data[6] >> 3) | ((uint32_t)data[7] << 5)) & 0x1FFFu) ^ 0x1000u) - 0x1000;
+        applied(st, now_us);
+    }
+    return result(st, r);
 }
 
 /* AUTH_CMD: tries the candidate pairs of its step, thrust-major in arrival order, within the CMAC
@@ -694,163 +871,4 @@ busr_rx_result_t busr_rx_frame(busr_rx_state_t *st, const busr_rx_config_t *cfg,
         return on_sync(st, cfg, can_id, data);
     }
     return result(st, BUSR_RX_IGNORED);
-}
-
-/* ---- frame handling ---- */
-static int mac_ok(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t can_id, uint32_t fv,
-                  const uint8_t *payload, size_t n, const uint8_t *mac)
-{
-    uint8_t want[BUSR_MAC_BYTES];
-    busr_secoc_mac(cfg->key, can_id, st->nonce, fv, payload, n, want);
-    return busr_mac_equal(want, mac, BUSR_MAC_BYTES);
-}
-
-/* The MAC of AUTH_CMD data is that of slot s's thrust candidate i and servo candidate j. */
-static int pair_mac_ok(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t can_id, uint32_t fv,
-                       unsigned s, unsigned i, unsigned j, const uint8_t data[BUSR_DLC])
-{
-    uint8_t payload[2u * BUSR_DLC];
-    unsigned b;
-    for (b = 0u; b < BUSR_DLC; b++) {
-        payload[b] = st->slot_data[s * BUSR_RX_SLOT_BYTES + i * BUSR_DLC + b];
-        payload[BUSR_DLC + b] = st->slot_data[s * BUSR_RX_SLOT_BYTES + (BUSR_RX_CANDIDATES + j) * BUSR_DLC + b];
-    }
-    return mac_ok(st, cfg, can_id, fv, payload, 2u * BUSR_DLC, &data[2]);
-}
-
-/* Slot s's thrust candidate i and servo candidate j become the applied codes. */
-static void apply_pair(busr_rx_state_t *st, unsigned s, unsigned i, unsigned j)
-{
-    busr_thrust_cmd_raw_t t;
-    busr_servo_cmd_raw_t v;
-    busr_thrust_cmd_unpack(&st->slot_data[s * BUSR_RX_SLOT_BYTES + i * BUSR_DLC], &t);
-    busr_servo_cmd_unpack(&st->slot_data[s * BUSR_RX_SLOT_BYTES + (BUSR_RX_CANDIDATES + j) * BUSR_DLC], &v);
-    st->thrust[0] = (int32_t)t.thrust_1;
-    st->thrust[1] = (int32_t)t.thrust_2;
-    st->thrust[2] = (int32_t)t.thrust_3;
-    st->thrust[3] = (int32_t)t.thrust_4;
-    st->servo[0] = v.servo_1;
-    st->servo[1] = v.servo_2;
-    st->servo[2] = v.servo_3;
-    st->servo[3] = v.servo_4;
-}
-
-static busr_rx_result_t on_thrust(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
-                                  const uint8_t data[BUSR_DLC])
-{
-    busr_thrust_cmd_raw_t raw;
-    busr_rx_result_t r;
-    busr_thrust_cmd_unpack(data, &raw);
-    r = thrust_sequence(st, cfg, raw.counter);
-    if (r != BUSR_RX_ACCEPTED) {
-        return result(st, r);
-    }
-    if (cfg->key != NULL) {
-        return result(st, auth_thrust(st, now_us, raw.counter, data));
-    }
-    hold_thrust(st, now_us, raw.counter);
-    st->pend_thrust[0] = (int32_t)raw.thrust_1;
-    st->pend_thrust[1] = (int32_t)raw.thrust_2;
-    st->pend_thrust[2] = (int32_t)raw.thrust_3;
-    st->pend_thrust[3] = (int32_t)raw.thrust_4;
-    return result(st, BUSR_RX_ACCEPTED);
-}
-
-static busr_rx_result_t on_servo(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
-                                 const uint8_t data[BUSR_DLC])
-{
-    busr_servo_cmd_raw_t raw;
-    busr_rx_result_t r;
-    unsigned i;
-    busr_servo_cmd_unpack(data, &raw);
-    if (cfg->key != NULL) { /* the step's AUTH_CMD applies it */
-        return result(st, auth_servo(st, raw.counter, data));
-    }
-    r = pair_servo(st, cfg, now_us, raw.counter);
-    if (r == BUSR_RX_ACCEPTED) {
-        for (i = 0u; i < 4u; i++) {
-            st->thrust[i] = st->pend_thrust[i];
-        }
-        st->servo[0] = raw.servo_1;
-        st->servo[1] = raw.servo_2;
-        st->servo[2] = raw.servo_3;
-        st->servo[3] = raw.servo_4;
-        applied(st, now_us);
-    }
-    return result(st, r);
-}
-
-void busr_rx_output(const busr_rx_state_t *st, int32_t thrust[4], int32_t servo[4])
-{
-    unsigned i;
-    int live = output_live(st);
-    for (i = 0u; i < 4u; i++) {
-        thrust[i] = live ? st->thrust[i] : 0;
-        servo[i] = live ? st->servo[i] : 0;
-    }
-}
-
-void busr_rx_status(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint8_t data[BUSR_DLC])
-{
-    busr_status_raw_t raw;
-    raw.crc = 0u;
-    raw.counter = st->status_counter;
-    raw.wd_state = st->wd_state;
-    raw.fault = st->fault;
-    raw.rej_length = sat8(st->count[BUSR_RX_LENGTH]);
-    raw.rej_crc = sat8(st->count[BUSR_RX_CRC]);
-    raw.rej_counter = sat8(sat8(sat8(sat8(st->count[BUSR_RX_REPEATED]) + sat8(st->count[BUSR_RX_STALE]))
-                                + sat8(st->count[BUSR_RX_FRESH]))
-                           + sat8(st->count[BUSR_RX_DELAYED]));
-    raw.rej_range = sat8(st->count[BUSR_RX_RANGE]);
-    raw.rej_pair = sat8(st->count[BUSR_RX_PAIR]);
-    busr_status_pack(&raw, data);
-    data[0] = busr_e2e_crc(busr_status_can_id(cfg->robot), data);
-    st->status_counter = (uint8_t)((st->status_counter + 1u) & 0xFu);
-    st->fault &= (uint8_t)~(BUSR_FAULT_REJECTED | BUSR_FAULT_DROPPED);
-}
-
-void busr_rx_sec_status(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint8_t extra_flags,
-                        uint8_t data[BUSR_DLC])
-{
-    busr_sec_status_raw_t raw;
-    raw.crc = 0u;
-    raw.counter = st->sec_counter;
-    raw.flags = ((cfg->key != NULL ? BUSR_SEC_AUTH : 0u) | (st->session != 0u ? 0u : BUSR_SEC_NO_SESSION)
-                 | extra_flags) & 0xFu;
-    raw.nonce = st->session != 0u ? st->nonce : 0u;
-    raw.rej_mac = sat8(st->count[BUSR_RX_MAC]);
-    raw.rej_noauth = sat8(sat8(st->count[BUSR_RX_NOAUTH]) + sat8(st->unauth));
-    busr_sec_status_pack(&raw, data);
-    data[0] = busr_e2e_crc(busr_sec_status_can_id(cfg->robot), data);
-    st->sec_counter = (uint8_t)((st->sec_counter + 1u) & 0xFu);
-}
-
-void busr_rx_sec_tick(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint8_t data[BUSR_DLC])
-{
-    busr_sec_tick_raw_t raw;
-    raw.crc = 0u;
-    raw.counter = (uint8_t)((st->sec_counter - 1u) & 0xFu);
-    raw.rej_delayed = (uint8_t)(st->count[BUSR_RX_DELAYED] < 15u ? st->count[BUSR_RX_DELAYED] : 15u);
-    raw.tick = st->tick;
-    raw.rej_fresh = sat8(st->count[BUSR_RX_FRESH]);
-    raw.applied = st->applied & 0xFFu;
-    busr_sec_tick_pack(&raw, data);
-    data[0] = busr_e2e_crc(busr_sec_tick_can_id(cfg->robot), data);
-}
-
-void busr_rx_sec_mac(const busr_rx_state_t *st, const busr_rx_config_t *cfg, const uint8_t status[BUSR_DLC],
-                     const uint8_t sec_status[BUSR_DLC], const uint8_t sec_tick[BUSR_DLC], uint8_t data[BUSR_DLC])
-{
-    uint8_t report[3u * BUSR_DLC];
-    uint32_t id = busr_sec_mac_can_id(cfg->robot);
-    unsigned i;
-    for (i = 0u; i < BUSR_DLC; i++) {
-        report[i] = status[i];
-        report[BUSR_DLC + i] = sec_status[i];
-        report[2u * BUSR_DLC + i] = sec_tick[i];
-    }
-    data[1] = (uint8_t)((st->sec_counter - 1u) & 0xFu);
-    busr_secoc_mac(cfg->key, id, st->session != 0u ? st->nonce : 0u, st->tick, report, sizeof report, &data[2]);
-    data[0] = busr_e2e_crc(id, data);
 }
