@@ -6,7 +6,6 @@ from __future__ import annotations
 import contextlib
 import json
 import re
-import signal
 import subprocess
 import sys
 import threading
@@ -16,6 +15,7 @@ from pathlib import Path
 
 import pytest
 import realtime_noise
+from ctrl_c import default_ctrl_c, stop_with_ctrl_c
 from qemu_node import raise_priority
 from serial_faults import assert_says_14_crc_rejects, corrupt_servo_frames, short_straight
 
@@ -93,15 +93,15 @@ def node_process(*robots: int) -> Iterator[tuple[str, list[str]]]:
     real time); yields (its device, its output lines once it stopped on Ctrl-C)."""
     argv = [sys.executable, "-m", "busr", "bus", "node", "--pty", *(f"--robot={r}" for r in robots)]
     argv.append("--timeout-periods=50")  # 1 s: an unpaced stream on a loaded host may pause
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True, preexec_fn=raise_priority)
+    preexec = default_ctrl_c(raise_priority)
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True, preexec_fn=preexec)
     out: list[str] = []
     try:
         first = proc.stdout.readline()
         assert first.startswith("node on /dev/"), first
         yield first.split()[2].rstrip(":"), out
     finally:
-        proc.send_signal(signal.SIGINT)
-        rest, _ = proc.communicate(timeout=30)
+        rest, _ = stop_with_ctrl_c(proc, 30)
         out += rest.splitlines()
 
 

@@ -11,7 +11,6 @@ import os
 import queue
 import re
 import shutil
-import signal
 import subprocess
 import threading
 import time
@@ -19,6 +18,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from ctrl_c import default_ctrl_c, stop_with_ctrl_c
 
 ROOT = Path(__file__).resolve().parent.parent
 LISTENING = "monitor: listening on"
@@ -62,7 +62,7 @@ def two_shells(monitor_line: str, send_line: str, prefix: list[str]) -> None:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     monitor = subprocess.Popen(
         [*prefix, "bash", "-c", f"exec {monitor_line}"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, preexec_fn=default_ctrl_c(),
     )  # fmt: skip
     out_q: queue.Queue = queue.Queue()
     err_q: queue.Queue = queue.Queue()
@@ -82,9 +82,8 @@ def two_shells(monitor_line: str, send_line: str, prefix: list[str]) -> None:
         thrust = [line for line in out if re.search(r"THRUST_CMD robot 1 .*crc ok", line)]
         assert thrust and all(f"thrust_{i}=1.0000 N" in thrust[0] for i in range(1, 5)), out
     finally:
-        if monitor.poll() is None:
-            monitor.send_signal(signal.SIGINT)  # Ctrl-C in shell 1
-        rc = monitor.wait(timeout=30)
+        stop_with_ctrl_c(monitor, 30, read=False)  # Ctrl-C in shell 1 (the reader threads take its output)
+        rc = monitor.returncode
     assert rc == 130, f"monitor exit {rc}: {''.join(err)}"  # interrupted, no traceback
     _wait_for(err_q, err, "busr: interrupted", 5)
     assert not any("Traceback" in line for line in err), err

@@ -7,12 +7,12 @@ from __future__ import annotations
 
 import os
 import re
-import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+from ctrl_c import default_ctrl_c, descendants, stop_with_ctrl_c
 from pil_support import need_toolchain
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -33,17 +33,12 @@ def last_status(pty: str, robot: int) -> str:
     return lines[-1]
 
 
-def children(pid: int) -> list[int]:
-    text = Path(f"/proc/{pid}/task/{pid}/children").read_text()
-    return [int(c) for c in text.split()]
-
-
 def test_the_node_runs_on_qemu_takes_a_pair_and_stops_on_ctrl_c(tmp_path: Path) -> None:
     need_toolchain("stm32f407")
     out_dir = str(tmp_path / "build" / "node")  # its parent is new: created
     run = subprocess.Popen(
         [*BUSR, "firmware", "run", "--qemu", "--plain", "--robot", "3", "--out", out_dir],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV, preexec_fn=default_ctrl_c(),
     )  # fmt: skip
     try:
         assert run.stdout is not None
@@ -60,12 +55,10 @@ def test_the_node_runs_on_qemu_takes_a_pair_and_stops_on_ctrl_c(tmp_path: Path) 
         status = last_status(pty, 3)
         assert "wd_state=EXPIRED" in status and "TIMEOUT" in status, (status, sent.stdout, sent.stderr)
         assert all(f"rej_{k}=0" in status for k in ("length", "crc", "counter", "range", "pair")), status
-        qemu = [c for c in children(run.pid) if "qemu" in Path(f"/proc/{c}/cmdline").read_text()]
+        qemu = [c for c in descendants(run.pid) if "qemu" in Path(f"/proc/{c}/cmdline").read_text()]
         assert len(qemu) == 1, qemu
     finally:
-        if run.poll() is None:
-            run.send_signal(signal.SIGINT)  # Ctrl-C
-        out, err = run.communicate(timeout=60)
+        out, err = stop_with_ctrl_c(run, 60)
     assert run.returncode == 0, err
     assert out.strip().endswith("node stopped") and "Traceback" not in err, (out, err)
     end = time.monotonic() + 5
