@@ -15,15 +15,29 @@ The subset (anything else is refused with a ``SubsetError`` naming the line):
   (const); ``-> None`` is void;
 - locals declared by an annotated assignment (``d: uint = ...``; ``fv: Ref[u32] = [0]``;
   ``payload: Buf = bytearray(n)``, a byte buffer whose C bytes start undefined, so each is
-  written before it is read, which the proof checks) and loop variables (unsigned), all declared
-  at the top of the C function;
+  written before it is read, which the proof checks; a message's raw struct, see below) and loop
+  variables (unsigned), all declared at the top of the C function;
 - statements: assignment (one target: a local, ``st.f``, ``st.f[i]``, ``ref[0]``, ``out[i]``,
-  ``buf[i]``, ``codes[i]``), augmented assignment, ``if/elif/else``, ``for v in range([a,] b)``,
-  ``while``, ``break``, ``continue``, ``return``, calls of other listed functions and of the
-  primitives (``PRIMITIVES``; ``_put``, ``FIELD``);
+  ``buf[i]``, ``codes[i]``, ``raw.signal``), augmented assignment, ``if/elif/else``,
+  ``for v in range([a,] b)``, ``while``, ``break``, ``continue``, ``return``, calls of other
+  listed functions and of the primitives (``PRIMITIVES``, ``_pack``);
 - expressions: int literals and True/False, the protocol constants (``CONSTANTS``), ``st.f``,
-  ``cfg.f``, ``cfg.auth`` (a key is set), subscripts, ``+ - * // % << >> & | ^ ~``, unary
-  ``-`` of a literal, ``not and or``, one comparison, ``a if c else b`` and calls.
+  ``cfg.f``, ``cfg.auth`` (a key is set), ``cmd.signal``, subscripts, ``+ - * // % << >> & | ^ ~``,
+  unary ``-`` of a literal, ``not and or``, one comparison, ``a if c else b`` and calls.
+
+Frames are read and written through the codec's raw structs (``busr_M_raw_t`` of
+``busr_protocol.h``, one field per signal of message ``M``), as by hand:
+
+- ``cmd: Raw = _unpack(M, data)`` (a ``Frame`` parameter, or a state byte array's tail
+  ``st.a[o:]``) declares ``busr_M_raw_t cmd;`` and prints ``busr_M_unpack(data, &cmd);``
+  (``&st->a[o]``); ``cmd.signal`` reads a raw value with the C type of its struct field (a signed
+  signal sign-extended, ``int32_t``; a MAC ``uint64_t``, compared only).  An unpacked struct is read
+  only;
+- ``raw: Raw = _raw(M)``, a statement of the function's body (not in a block), declares
+  ``busr_M_raw_t raw = {0};`` (every field zero); ``raw.signal = value`` sets a field (converted
+  to its C type: the codec keeps its low bits) and ``_pack(M, raw, data)`` prints
+  ``busr_M_pack(&raw, data);`` into an ``Out`` parameter or ``Buf`` local (all 8 bytes).  A struct
+  being built is written only, each field once at most.
 
 Arithmetic is C's: the Python must mask (``& U32``) where the C wraps, so both compute the same
 integers; ``//`` and ``%`` only on unsigned operands.  The printer follows C's integer
@@ -39,11 +53,10 @@ import inspect
 import io
 import textwrap
 import tokenize
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from types import ModuleType
 
-from busr.protocol.spec import Message, Signal
+from busr.protocol.spec import Message
 from codegen.protocol_harness import struct_fields
 
 
@@ -75,11 +88,13 @@ KEY = CType("busr_cmac_key_t", 0, False, True, "key")  # cfg->key, passed to the
 AT = CType("unsigned", 32, False, False, "at")  # a byte offset into the OUT argument before it
 SIZE = CType("size_t", 64, False)
 U64 = CType("uint64_t", 64, False)  # a field of more than 32 bits (a MAC), compared only
+RAW = CType("", 0, False, False, "raw")  # a local `name: Raw = ...`: a message's busr_M_raw_t
 C_TYPES = {"uint8_t": U8, "uint32_t": U32, "int32_t": I32, "unsigned": UINT, "int": INT}
+RAW_TYPES = {"uint32_t": U32, "int32_t": I32, "uint64_t": U64}  # the fields of busr_M_raw_t
 ANNOTATIONS = {
     **{"u8": U8, "u32": U32, "i32": I32, "uint": UINT, "sint": INT, "Result": RES, "bool": INT},
     "size": SIZE,
-    **{"Frame": FRAME, "Bytes": BYTES, "Out": OUT, "Buf": BUF, "Codes": CODES},
+    **{"Frame": FRAME, "Bytes": BYTES, "Out": OUT, "Buf": BUF, "Codes": CODES, "Raw": RAW},
 }
 STATE = "busr_rx_state_t"
 CONFIG = "busr_rx_config_t"
@@ -114,16 +129,9 @@ an ``OUT`` argument is a ``Buf`` local or an ``Out`` parameter, the ``AT`` after
 C writes at (``&out[at]``).  Besides: ``M.can_id(robot)`` -> ``busr_M_can_id(robot)`` and
 ``_in_range(M, data)`` -> ``busr_M_in_range(data)`` for a message ``M`` of ``busr.protocol.spec``."""
 MESSAGE_CALLS = {"can_id": ((U8,), U32), "_in_range": ((FRAME,), INT)}
-FIELD = "_field"
-"""``_field(M, "name", data)``: the raw value of signal ``name`` of message ``M`` in frame data
-(a ``Frame`` parameter, or a state byte array's tail ``st.a[o:]``), printed as the shifts and
-masks of its spec position (uint32_t; uint64_t above 32 bits; a signed signal sign-extended,
-int32_t)."""
-PUT = "_put"
-"""``_put(M, "name", data, value)`` (a statement): the low bits of value become signal ``name`` of
-message ``M`` in the frame data (an ``Out`` parameter or ``Buf`` local), the other bits kept;
-printed as one assignment per byte of its spec position (value is printed in each: no calls in
-it when the signal spans more than one byte)."""
+UNPACK, ZERO, PACK = "_unpack", "_raw", "_pack"
+"""``cmd: Raw = _unpack(M, data)``, ``raw: Raw = _raw(M)``, ``_pack(M, raw, data)``: a frame of
+message ``M`` through its raw struct (``busr_M_unpack``, ``= {0}``, ``busr_M_pack``)."""
 
 
 def _bytes(t: object) -> bool:
@@ -235,6 +243,8 @@ class _Fn:
     sig: Sig
     locals: dict[str, CType] = field(default_factory=dict)
     bufs: dict[str, str] = field(default_factory=dict)  # Buf local -> its C length
+    raws: dict[str, tuple[Message, bool]] = field(default_factory=dict)  # Raw local -> message, built
+    written: set[str] = field(default_factory=set)  # the fields of built Raw locals set so far
     lines: list[str] = field(default_factory=list)
 
 
@@ -247,6 +257,7 @@ class Translator:
         self.tree = ast.parse(self.source)
         self.comments = _comments(self.source)
         self.line_bytes = [x.encode("utf-8") for x in self.source.splitlines()]
+        self.header = header
         self.fields = {f.name: f for f in struct_fields(header, STATE)}
         self.cfg_fields = {f.name: f for f in struct_fields(header, CONFIG)}
         self.results = _result_codes(module)
@@ -299,6 +310,8 @@ class Translator:
                 raise self.err(p, "the state is the parameter st: RxState, the config cfg: RxConfig")
             if t is BUF:
                 raise self.err(p, "a Buf is a local (pass an Out parameter)")
+            if t is RAW:
+                raise self.err(p, "a Raw is a local (pass the frame: a Frame or Out parameter)")
             params.append((p.arg, t))
         ret = fn.returns
         rt = None if isinstance(ret, ast.Constant) and ret.value is None else self._ann(ret)
@@ -422,7 +435,8 @@ class Translator:
             ((n, t) for n, t in fn.locals.items() if n not in dict(sig.params)), key=lambda x: x[0]
         )
         dims = {n: f"[{fn.bufs[n]}]" if t is BUF else "[1]" if t.ptr else "" for n, t in decls}
-        lines = [f"    {t.c} {n}{dims[n]};" for n, t in decls]
+        init = {n: " = {0}" if n in fn.raws and fn.raws[n][1] else "" for n, _ in decls}
+        lines = [f"    {t.c} {n}{dims[n]}{init[n]};" for n, t in decls]
         self._block(fn, body, 1)
         return "\n".join([*head, self._decl(sig), "{", *lines, *fn.lines, "}"])
 
@@ -432,8 +446,10 @@ class Translator:
                 if not isinstance(node.target, ast.Name) or node.value is None:
                     raise self.err(node, "a declaration is `name: type = value`")
                 t = self._ann(node.annotation)
-                if isinstance(t, str) or (t.kind and t is not BUF):
-                    raise self.err(node, "a local is an integer, a Ref or a Buf")
+                if t is RAW:
+                    t = self._declare_raw(fn, node, node.target.id, node.value, node in body)
+                elif isinstance(t, str) or (t.kind and t is not BUF):
+                    raise self.err(node, "a local is an integer, a Ref, a Buf or a Raw")
                 if t is BUF:
                     v = node.value
                     if not (
@@ -453,6 +469,33 @@ class Translator:
                 if fn.locals.get(node.target.id, UINT) != UINT:
                     raise self.err(node, "a loop variable is unsigned")
                 fn.locals[node.target.id] = UINT
+
+    def _declare_raw(self, fn: _Fn, node: ast.AST, name: str, v: ast.expr, top: bool) -> CType:
+        """``name: Raw = _unpack(M, data)`` or ``_raw(M)``: the local's ``busr_M_raw_t``."""
+        call = v.func.id if isinstance(v, ast.Call) and isinstance(v.func, ast.Name) else ""
+        nargs = {UNPACK: 2, ZERO: 1}.get(call)
+        if not isinstance(v, ast.Call) or len(v.args) != nargs or v.keywords:
+            raise self.err(node, "a Raw is declared `name: Raw = _unpack(M, data)` or `_raw(M)`")
+        m = getattr(self.module, v.args[0].id, None) if isinstance(v.args[0], ast.Name) else None
+        if not isinstance(m, Message):
+            raise self.err(node, "a Raw's message is a message constant of busr.protocol.spec")
+        if name in fn.raws:
+            raise self.err(node, f"{name}: a Raw is declared once")
+        if call == ZERO and not top:
+            raise self.err(node, "_raw(M) is a statement of the function's body (its `= {0}` is at the top)")
+        fn.raws[name] = (m, call == ZERO)
+        return CType(f"busr_{m.c_name}_raw_t", 0, False, False, "raw")
+
+    def _raw_field(self, fn: _Fn, node: ast.Attribute) -> Val | None:
+        """``name.signal`` of a Raw local: its struct field and C type (None: not a Raw local)."""
+        if not (isinstance(node.value, ast.Name) and node.value.id in fn.raws):
+            return None
+        m, _ = fn.raws[node.value.id]
+        t = fn.locals[node.value.id]
+        f = next((f for f in struct_fields(self.header, t.c) if f.name == node.attr), None)
+        if f is None or f.ctype not in RAW_TYPES or f.dims:
+            raise self.err(node, f"{m.name} has no signal {node.attr}")
+        return Val(f"{node.value.id}.{node.attr}", RAW_TYPES[f.ctype])
 
     def _new_local(self, fn: _Fn, node: ast.AST, name: str, t: CType) -> None:
         if name in ("st", "cfg") or fn.locals.get(name, t) != t:
@@ -481,6 +524,9 @@ class Translator:
             assert isinstance(s.target, ast.Name) and s.value is not None
             if fn.locals.get(s.target.id) is BUF:
                 return  # declared at the top; its C bytes start undefined: each is written before read
+            if s.target.id in fn.raws:
+                self._unpack(fn, s, depth)
+                return
             self._assign(fn, s, s.target, s.value, depth)
         elif isinstance(s, ast.Assign):
             if len(s.targets) != 1:
@@ -506,10 +552,10 @@ class Translator:
             isinstance(s, ast.Expr)
             and isinstance(s.value, ast.Call)
             and isinstance(s.value.func, ast.Name)
-            and s.value.func.id == PUT
-            and PUT not in self.sigs
+            and s.value.func.id == PACK
+            and PACK not in self.sigs
         ):
-            self._put(fn, s, s.value, depth)
+            self._pack(fn, s, s.value, depth)
         elif isinstance(s, ast.Expr) and isinstance(s.value, ast.Call):
             v = self._call(fn, s.value)
             self._emit(
@@ -566,7 +612,18 @@ class Translator:
         self._emit(fn, depth, "}")
 
     def _target(self, fn: _Fn, t: ast.expr) -> Val:
+        if isinstance(t, ast.Attribute) and isinstance(t.value, ast.Name) and t.value.id in fn.raws:
+            v = self._raw_field(fn, t)
+            assert v is not None
+            if not fn.raws[t.value.id][1]:
+                raise self.err(t, f"{t.value.id} is an unpacked frame: read only")
+            if v.text in fn.written:
+                raise self.err(t, f"{v.text} is set once (a frame being built is written only)")
+            fn.written.add(v.text)
+            return v
         if isinstance(t, ast.Name):
+            if t.id in fn.raws:
+                raise self.err(t, f"{t.id}: a Raw's fields are assigned (`{t.id}.signal = value`)")
             if t.id not in fn.locals or fn.locals[t.id].ptr:
                 raise self.err(t, f"{t.id}: assign to a local declared with `{t.id}: type = ...`")
             return Val(t.id, fn.locals[t.id])
@@ -592,6 +649,9 @@ class Translator:
         self._emit(fn, depth, f"{tv.text} = {self._expr(fn, value).as_type(tv.ctype)};", s)
 
     def _augassign(self, fn: _Fn, s: ast.AugAssign, depth: int) -> None:
+        t = s.target
+        if isinstance(t, ast.Attribute) and isinstance(t.value, ast.Name) and t.value.id in fn.raws:
+            raise self.err(s, "a frame being built is written only (`raw.signal = value`)")
         tv = self._target(fn, s.target)
         assert tv.ctype is not None
         b = self._expr(fn, s.value)
@@ -650,6 +710,8 @@ class Translator:
         raise self.err(node, f"expression {type(node).__name__} outside the subset")
 
     def _name(self, fn: _Fn, node: ast.Name) -> Val:
+        if node.id in fn.raws:
+            raise self.err(node, f"{node.id}: a Raw is read as {node.id}.signal or packed (_pack)")
         if node.id in fn.locals:
             if fn.locals[node.id].ptr:
                 raise self.err(node, f"{node.id}: an array or Ref is subscripted or passed on")
@@ -667,6 +729,12 @@ class Translator:
         raise self.err(node, f"{name}: not a local nor a constant of codegen.rx_c.CONSTANTS")
 
     def _attribute(self, fn: _Fn, node: ast.Attribute) -> Val:
+        raw = self._raw_field(fn, node)
+        if raw is not None:
+            assert isinstance(node.value, ast.Name)
+            if fn.raws[node.value.id][1]:
+                raise self.err(node, f"{node.value.id} is a frame being built: written only")
+            return raw
         base = node.value
         if isinstance(base, ast.Name) and base.id == "st":
             f = self.fields.get(node.attr)
@@ -799,46 +867,20 @@ class Translator:
             return f"&{arg.value.id}[{self._expr(fn, arg.slice.lower).as_type(UINT)}]"
         raise self.err(arg, "pass a Frame or Bytes parameter on (as Bytes also its tail data[k:])")
 
-    def _field(self, fn: _Fn, node: ast.Call) -> Val:
-        """``_field(M, "name", data)`` as the bytes of the signal's spec position."""
-        if len(node.args) != 3 or node.keywords:
-            raise self.err(node, '_field(M, "signal", data) of a message constant and a Frame')
-        sig = self._signal(node, node.args[0], node.args[1])
-        at = self._frame_bytes(fn, node.args[2])
-        if sig.length > (32 if sig.signed else 64):
-            raise self.err(node, "_field reads an unsigned signal of up to 64 bits, a signed one of up to 32")
-        t = U32 if sig.length <= 32 else U64
-        terms = []
-        for b in range(sig.start // 8, (sig.start + sig.length - 1) // 8 + 1):
-            shift = 8 * b - sig.start
-            byte = f"({t.c}){at(b)}"
-            if shift != 0:
-                byte = f"({byte} << {shift})" if shift > 0 else f"({byte} >> {-shift})"
-            terms.append(byte)
-        whole = sig.start % 8 == 0 and sig.length % 8 == 0
-        text = " | ".join(terms)
-        if not whole:
-            text = f"({text}) & 0x{sig.mask:X}u" if len(terms) > 1 else f"{text} & 0x{sig.mask:X}u"
-        if sig.signed:  # sign-extended: the field's bits with the sign bit flipped, less its weight
-            top = 1 << (sig.length - 1)
-            return Val(f"(int32_t)(({text}) ^ 0x{top:X}u) - 0x{top:X}", I32, atom=False)
-        return Val(text, t, atom=len(terms) == 1 and whole)
+    def _unpack(self, fn: _Fn, s: ast.AnnAssign, depth: int) -> None:
+        """``cmd: Raw = _unpack(M, data)`` (``_raw(M)``: its ``= {0}`` is at the top)."""
+        assert isinstance(s.target, ast.Name) and isinstance(s.value, ast.Call)
+        m, built = fn.raws[s.target.id]
+        if built:
+            return
+        data = self._frame(fn, s.value.args[1])
+        self._emit(fn, depth, f"busr_{m.c_name}_unpack({data}, &{s.target.id});", s)
 
-    def _signal(self, node: ast.AST, msg: ast.expr, name: ast.expr) -> Signal:
-        """The signal of ``M, "name"`` (a message constant of ``busr.protocol.spec``)."""
-        m = getattr(self.module, msg.id, None) if isinstance(msg, ast.Name) else None
-        if not isinstance(m, Message) or not isinstance(name, ast.Constant):
-            raise self.err(node, 'a signal is named M, "signal" by a message constant and a string')
-        try:
-            return m.signal(str(name.value))
-        except KeyError:
-            raise self.err(node, f"{m.name} has no signal {name.value}") from None
-
-    def _frame_bytes(self, fn: _Fn, data: ast.expr) -> Callable[[int], str]:
-        """Byte b of a frame's data -> its C: a Frame parameter ``data``, or the tail ``st.a[o:]``
-        of a byte array of the state (o without calls: it is printed in every byte)."""
+    def _frame(self, fn: _Fn, data: ast.expr) -> str:
+        """A frame's data read by the codec: a Frame parameter ``data``, or the tail ``st.a[o:]``
+        of a byte array of the state (``&st->a[o]``)."""
         if isinstance(data, ast.Name) and fn.locals.get(data.id) is FRAME:
-            return lambda b: f"{data.id}[{b}]"
+            return data.id
         sl = data.slice if isinstance(data, ast.Subscript) else None
         base = data.value if isinstance(data, ast.Subscript) else None
         if (
@@ -852,54 +894,32 @@ class Translator:
             and base.attr in self.fields
             and self.fields[base.attr].dims
             and self.fields[base.attr].ctype == "uint8_t"
-            and not _has_call(sl.lower)
         ):
             o = self._expr(fn, sl.lower)
             if o.ctype is not None and o.ctype.signed:
                 raise self.err(data, "index of a signed type")
-            ot = o.as_type(UINT) if o.ctype is None else o.paren()
-            return lambda b: f"st->{base.attr}[{ot}]" if b == 0 else f"st->{base.attr}[{ot} + {b}u]"
+            return f"&st->{base.attr}[{o.as_type(UINT) if o.ctype is None else o.text}]"
         raise self.err(data, "a frame is a Frame parameter or a state byte array's tail st.a[o:]")
 
-    def _put(self, fn: _Fn, s: ast.stmt, node: ast.Call, depth: int) -> None:
-        """``_put(M, "name", data, value)`` as one assignment per byte of the signal."""
-        if len(node.args) != 4 or node.keywords:
-            raise self.err(node, '_put(M, "signal", data, value) into an Out parameter or a Buf')
-        sig = self._signal(node, node.args[0], node.args[1])
-        data = node.args[2]
+    def _pack(self, fn: _Fn, s: ast.stmt, node: ast.Call, depth: int) -> None:
+        """``_pack(M, raw, data)``: ``busr_M_pack(&raw, data);`` into an Out parameter or a Buf."""
+        if len(node.args) != 3 or node.keywords:
+            raise self.err(node, "_pack(M, raw, data) of a message constant, its Raw and an Out or Buf")
+        msg, raw, data = node.args
+        m = getattr(self.module, msg.id, None) if isinstance(msg, ast.Name) else None
+        if not (isinstance(raw, ast.Name) and raw.id in fn.raws) or fn.raws[raw.id][0] is not m:
+            raise self.err(node, "_pack(M, raw, data) packs a Raw local of message M")
         if not (isinstance(data, ast.Name) and fn.locals.get(data.id) in (OUT, BUF)):
-            raise self.err(node, "_put writes an Out parameter or a Buf local")
-        first, last = sig.start // 8, (sig.start + sig.length - 1) // 8
-        if first != last and _has_call(node.args[3]):
-            raise self.err(node, "_put of a signal over several bytes: a value without calls")
-        if last >= 8:
-            raise self.err(node, f"{sig.name} lies outside a frame's {8} bytes")
-        w = U32 if sig.length <= 32 else U64
-        v = self._expr(fn, node.args[3])
-        if v.ctype is None:
-            vt = v.as_type(w)
-        elif v.ctype == w or (w == U32 and v.ctype == UINT):
-            vt = v.paren()
-        else:  # unsigned, as wide as the signal: a negative value gives its two's complement bits
-            vt = f"({w.c}){v.paren()}"
-        for b in range(first, last + 1):
-            lo, hi = max(sig.start, 8 * b), min(sig.start + sig.length, 8 * b + 8)
-            bmask = ((1 << (hi - lo)) - 1) << (lo - 8 * b)
-            shift = 8 * b - sig.start
-            part = vt if shift == 0 else f"({vt} >> {shift})" if shift > 0 else f"({vt} << {-shift})"
-            if bmask == 0xFF and shift == 0 and v.ctype == U8:
-                text = v.text
-            elif bmask == 0xFF:  # the byte's bits: the cast keeps them
-                text = f"(uint8_t){part}"
-            else:
-                text = f"(uint8_t)(({data.id}[{b}] & 0x{0xFF & ~bmask:X}u) | ({part} & 0x{bmask:X}u))"
-            self._emit(fn, depth, f"{data.id}[{b}] = {text};", s if b == first else None)
+            raise self.err(node, "_pack writes an Out parameter or a Buf local")
+        assert isinstance(m, Message)
+        self._emit(fn, depth, f"busr_{m.c_name}_pack(&{raw.id}, {data.id});", s)
 
     def _primitive(self, fn: _Fn, node: ast.Call) -> Val | None:
-        """A call of the codec's C (``PRIMITIVES``, ``MESSAGE_CALLS``, ``FIELD``); None: not one."""
+        """A call of the codec's C (``PRIMITIVES``, ``MESSAGE_CALLS``); None: not one."""
         f, args = node.func, list(node.args)
-        if isinstance(f, ast.Name) and f.id == FIELD and f.id not in self.sigs:
-            return self._field(fn, node)
+        if isinstance(f, ast.Name) and f.id in (UNPACK, ZERO, PACK) and f.id not in self.sigs:
+            what = "a statement" if f.id == PACK else "the value of a `name: Raw = ...` declaration"
+            raise self.err(node, f"{f.id} is {what}")
         if isinstance(f, ast.Attribute) and f.attr in MESSAGE_CALLS and self._message(f.value):
             c, (params, ret) = f"busr_{self._message(f.value)}_{f.attr}", MESSAGE_CALLS[f.attr]
         elif isinstance(f, ast.Name) and f.id in MESSAGE_CALLS and args and self._message(args[0]):

@@ -107,20 +107,29 @@ def _changed_lines(a: str, b: str) -> list[str]:
             "        thrust[k] = live ? st->thrust[k] : 0;",
             "        thrust[k] = st->thrust[k];",
         ),
-        (  # the applied servo codes read from the candidate's spec position (servo_2 twice)
-            'st.servo[2] = _field(SERVO, "servo_3", st.slot_data[srv:])',
-            'st.servo[2] = _field(SERVO, "servo_2", st.slot_data[srv:])',
-            "    st->servo[2u] = (int32_t)(((((uint32_t)st->slot_data[srv + 4u] >> 6)"
-            " | ((uint32_t)st->slot_data[srv + 5u] << 2) | ((uint32_t)st->slot_data[srv + 6u] << 10))"
-            " & 0x1FFFu) ^ 0x1000u) - 0x1000;",
-            "    st->servo[2u] = (int32_t)(((((uint32_t)st->slot_data[srv + 3u] >> 1)"
-            " | ((uint32_t)st->slot_data[srv + 4u] << 7)) & 0x1FFFu) ^ 0x1000u) - 0x1000;",
+        (  # the applied servo codes read from the candidate's raw struct (servo_2 twice)
+            "    st.servo[2] = srv.servo_3\n",
+            "    st.servo[2] = srv.servo_2\n",
+            "    st->servo[2u] = srv.servo_3;",
+            "    st->servo[2u] = srv.servo_2;",
         ),
-        (  # the e-stop's action read from its spec position (a mutated field name reads the counter)
-            'action: uint = _field(ESTOP, "action", data)',
-            'action: uint = _field(ESTOP, "counter", data)',
-            "    action = ((uint32_t)data[1] >> 4) & 0xFu;",
-            "    action = (uint32_t)data[1] & 0xFu;",
+        (  # the e-stop's action read from its raw struct (a mutated field name reads the counter)
+            "    if cmd.action == ESTOP_STOP:",
+            "    if cmd.counter == ESTOP_STOP:",
+            "    if (cmd.action == BUSR_ESTOP_STOP) { /* never refused for its counter */",
+            "    if (cmd.counter == BUSR_ESTOP_STOP) { /* never refused for its counter */",
+        ),
+        (  # the candidate a verified AUTH_CMD applies: its servo frame read from slot s's thrust half
+            "srv: Raw = _unpack(SERVO, st.slot_data[slot + (CANDIDATES + j) * DLC :])",
+            "srv: Raw = _unpack(SERVO, st.slot_data[slot + j * DLC :])",
+            "    busr_servo_cmd_unpack(&st->slot_data[slot + ((BUSR_RX_CANDIDATES + j) * BUSR_DLC)], &srv);",
+            "    busr_servo_cmd_unpack(&st->slot_data[slot + (j * BUSR_DLC)], &srv);",
+        ),
+        (  # the status frame's counter field: the SEC_STATUS counter instead
+            "    raw.counter = st.status_counter\n",
+            "    raw.counter = st.sec_counter\n",
+            "    raw.counter = st->status_counter;",
+            "    raw.counter = st->sec_counter;",
         ),
     ],
 )
@@ -147,9 +156,9 @@ def test_the_printed_functions_are_the_listed_ones_with_the_c_names():
 
 _PRELUDE = """
 from __future__ import annotations
-from busr.protocol.cint import Buf, Out, Ref, Result, sint, u32, uint
-from busr.protocol.receiver import RxConfig, RxState, RESULT_NAMES, SLOTS, _put
-from busr.protocol.spec import SEC_TICK
+from busr.protocol.cint import Buf, Frame, Out, Raw, Ref, Result, sint, u32, uint
+from busr.protocol.receiver import RxConfig, RxState, RESULT_NAMES, SLOTS, _pack, _raw, _unpack
+from busr.protocol.spec import SEC_TICK, SERVO
 """
 
 
@@ -172,8 +181,14 @@ from busr.protocol.spec import SEC_TICK
         ("def f(x: u32) -> None:\n    b: Buf = [x]\n", "bytearray"),
         ("def f(b: Buf) -> None:\n    b[0] = 1\n", "a Buf is a local"),
         ("def f(x: u32, d: Out) -> u32:\n    return d\n", "subscripted or passed on"),
-        ('def f(st: RxState, d: Out) -> None:\n    _put(SEC_TICK, "tick", d, max(st.tick))\n', "out calls"),
-        ('def f(st: RxState, d: Out) -> None:\n    _put(SEC_TICK, "nonce", d, st.tick)\n', "no signal nonce"),
+        ("def f(d: Out) -> None:\n    r: Raw = _raw(SEC_TICK)\n    r.nonce = 1\n", "no signal nonce"),
+        ("def f(d: Frame) -> None:\n    c: Raw = _unpack(SERVO, d)\n    c.counter = 1\n", "read only"),
+        ("def f(d: Out) -> u32:\n    r: Raw = _raw(SEC_TICK)\n    return r.tick\n", "written only"),
+        ("def f(d: Out) -> None:\n    r: Raw = _raw(SEC_TICK)\n    r.tick = 1\n    r.tick = 2\n", "set once"),
+        ("def f(d: Out) -> None:\n    r: Raw = _raw(SEC_TICK)\n    _pack(SERVO, r, d)\n", "of message M"),
+        ("def f(d: Out, x: u32) -> None:\n    if x:\n        r: Raw = _raw(SEC_TICK)\n", "function's body"),
+        ("def f(d: Frame) -> None:\n    _unpack(SERVO, d)\n", "declaration"),
+        ("def f(d: Frame) -> u32:\n    c: Raw = _unpack(SERVO, d[1:])\n    return c.counter\n", "a frame is"),
     ],
 )
 def test_constructs_outside_the_subset_are_refused_naming_the_line(tmp_path, body, why):
@@ -238,23 +253,34 @@ def test_busr_rx_init_is_printed_from_rxstate_and_its_fields_must_be_the_c_struc
 
 
 def test_the_codes_are_read_from_the_spec_signals_in_order():
-    """The rules name the thrust and servo signals one by one: the k-th code is the spec's k-th value."""
+    """The rules name the thrust and servo signals one by one: the k-th code is the spec's k-th
+    value, read from a raw struct unpacked from a frame of that message (``cmd: Raw = _unpack(M, ...)``)."""
     spec = {"thrust": ("THRUST", THRUST), "pend_thrust": ("THRUST", THRUST), "servo": ("SERVO", SERVO)}
     seen = 0
     for fn in ast.walk(ast.parse(inspect.getsource(receiver))):
-        if not (isinstance(fn, ast.Assign) and isinstance(fn.value, ast.Call)):
+        if not isinstance(fn, ast.FunctionDef):
             continue
-        t, call = fn.targets[0], fn.value
-        if not (isinstance(call.func, ast.Name) and call.func.id == "_field"):
-            continue
-        if not isinstance(t, ast.Subscript):
-            continue
-        assert isinstance(t.value, ast.Attribute) and isinstance(t.slice, ast.Constant)
-        py, msg = spec[t.value.attr]
-        assert isinstance(call.args[0], ast.Name) and call.args[0].id == py
-        assert isinstance(call.args[1], ast.Constant)
-        assert call.args[1].value == msg.values[t.slice.value].name, ast.unparse(fn)
-        seen += 1
+        raws = {  # Raw local -> the message it is unpacked from
+            a.target.id: a.value.args[0].id
+            for a in ast.walk(fn)
+            if isinstance(a, ast.AnnAssign)
+            and isinstance(a.target, ast.Name)
+            and isinstance(a.value, ast.Call)
+            and isinstance(a.value.func, ast.Name)
+            and a.value.func.id == "_unpack"
+            and isinstance(a.value.args[0], ast.Name)
+        }
+        for a in ast.walk(fn):
+            if not (isinstance(a, ast.Assign) and isinstance(a.value, ast.Attribute)):
+                continue
+            t, v = a.targets[0], a.value
+            if not (isinstance(v.value, ast.Name) and v.value.id in raws and isinstance(t, ast.Subscript)):
+                continue
+            assert isinstance(t.value, ast.Attribute) and isinstance(t.slice, ast.Constant)
+            py, msg = spec[t.value.attr]
+            assert raws[v.value.id] == py, ast.unparse(a)
+            assert v.attr == msg.values[t.slice.value].name, ast.unparse(a)
+            seen += 1
     assert seen == 16  # on_thrust 4, on_servo 4, apply_pair 8
     assert len(THRUST.values) == len(SERVO.values) == 4
 
@@ -274,7 +300,8 @@ def test_the_public_functions_print_the_header_prototypes():
 
 
 def test_the_python_status_frames_are_the_codecs_encoding():
-    """The status frames built field by field (``_put``) are the codec's pack of the same values."""
+    """The status frames built field by field (``raw.signal = value``, ``_pack``) are the codec's
+    pack of the same values."""
     from busr.protocol.codec import pack
     from busr.protocol.e2e import frame_crc
     from busr.protocol.spec import SEC_STATUS, STATUS
@@ -292,3 +319,24 @@ def test_the_python_status_frames_are_the_codecs_encoding():
     want = bytearray(pack(SEC_STATUS, raw))
     want[0] = frame_crc(SEC_STATUS.can_id(3), want)
     assert receiver.rx_sec_status(st, cfg) == bytes(want)
+
+
+def test_the_python_raw_structs_are_the_codecs_values():
+    """``_unpack`` holds the codec's raw values (signed ones sign-extended, as ``busr_M_raw_t``),
+    ``_pack`` writes the codec's bytes, and a raw struct of other fields is refused."""
+    from busr.protocol.codec import pack, unpack
+    from busr.protocol.spec import STATUS
+
+    data = bytes([0x5A, 0x3C, 0xFF, 0x0F, 0x80, 0x01, 0xFE, 0x7F])
+    for msg in (THRUST, SERVO, STATUS):
+        cmd = receiver._unpack(msg, data)
+        assert vars(cmd) == unpack(msg, data)
+        out = bytearray(8)
+        receiver._pack(msg, cmd, out)
+        assert bytes(out) == pack(msg, unpack(msg, data))
+    assert min(vars(receiver._unpack(SERVO, data)).values()) < 0  # sign-extended
+    raw = receiver._raw(STATUS)
+    assert set(vars(raw).values()) == {0}
+    raw.countr = 1
+    with pytest.raises(ValueError, match="STATUS"):
+        receiver._pack(STATUS, raw, bytearray(8))

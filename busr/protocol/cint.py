@@ -6,10 +6,14 @@ every one is a Python ``int``).  ``Ref[u32]`` is a one-element list standing for
 (an output argument); ``Frame`` the 8 bytes of a frame, read only;
 ``Bytes`` received bytes of any length (read only, their count a ``size``); ``Out`` the 8 bytes of a
 frame the function writes (an output argument); ``Codes`` four raw codes it writes (an output
-argument); ``Buf`` a local byte buffer (``payload: Buf = bytearray(n)``).
+argument); ``Buf`` a local byte buffer (``payload: Buf = bytearray(n)``); ``Raw`` a message's raw
+struct ``busr_M_raw_t``, its signals' raw values as attributes (``cmd: Raw = _unpack(M, data)``,
+``raw: Raw = _raw(M)``).
 """
 
 from __future__ import annotations
+
+from types import SimpleNamespace
 
 u8 = int  # uint8_t
 u32 = int  # uint32_t
@@ -24,3 +28,4 @@ size = int  # size_t
 Out = bytearray  # a frame's BUSR_DLC bytes written by the function: uint8_t data[BUSR_DLC]
 Codes = list  # four raw codes written by the function: int32_t codes[4]
 Buf = bytearray  # a local byte buffer, `name: Buf = bytearray(n)`: uint8_t name[n]
+Raw = SimpleNamespace  # a message's raw struct busr_M_raw_t: raw.signal is the signal's raw value

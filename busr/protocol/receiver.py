@@ -57,8 +57,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from busr.protocol import secoc
-from busr.protocol.cint import Buf, Bytes, Codes, Frame, Out, Ref, Result, sint, size, u8, u32, uint
-from busr.protocol.codec import raw_field
+from busr.protocol.cint import Buf, Bytes, Codes, Frame, Out, Raw, Ref, Result, sint, size, u8, u32, uint
+from busr.protocol.codec import pack, raw_field, unpack
 from busr.protocol.e2e import frame_crc
 from busr.protocol.spec import (
     AUTH,
@@ -244,9 +244,9 @@ C_FUNCTIONS = (
 subset (``busr.protocol.cint`` types, explicit masks where the C wraps), so they run here as the
 model and there as the firmware; ``busr_rx.c`` holds nothing else.  They may call the codec's and
 the CMAC's C (``M.can_id(robot)``, ``_in_range(M, data)``, ``frame_crc``, ``_secoc_mac``,
-``_mac_equal``; ``codegen.rx_c.PRIMITIVES``) and read and write a signal at its spec position
-(``_field``, ``_put``).  ``_rx_f`` is the public ``busr_rx_f``, writing its results into output
-parameters; the Python ``rx_f`` below wraps it and returns them."""
+``_mac_equal``; ``codegen.rx_c.PRIMITIVES``) and read and write frames through the codec's raw
+structs (``_unpack``, ``_raw``, ``_pack``).  ``_rx_f`` is the public ``busr_rx_f``, writing its
+results into output parameters; the Python ``rx_f`` below wraps it and returns them."""
 
 
 def _inc_sat(x: u32) -> u32:
@@ -266,18 +266,23 @@ def _in_range(msg: Message, data: Frame) -> bool:
     return all(s.raw_min <= raw_field(s, u) <= s.raw_max for s in msg.values if s.checked)
 
 
-def _field(msg: Message, name: str, data: Frame) -> int:
-    """The raw value of signal ``name`` of ``msg`` in frame data (printed from its spec position;
-    a signed signal sign-extended)."""
-    return raw_field(msg.signal(name), int.from_bytes(bytes(data[:DLC]), "little"))
+def _unpack(msg: Message, data: Frame) -> Raw:
+    """The raw values of the signals of frame data as attributes (``busr_M_unpack`` into a
+    ``busr_M_raw_t``: a signed signal sign-extended)."""
+    return Raw(**unpack(msg, bytes(data[:DLC])))
 
 
-def _put(msg: Message, name: str, data: bytearray, value: int) -> None:
-    """The low bits of value (two's complement) become signal ``name`` of ``msg`` in frame data,
-    the other bits kept (printed from its spec position)."""
-    s = msg.signal(name)
-    u = int.from_bytes(bytes(data[:DLC]), "little") & ~(s.mask << s.start)
-    data[:DLC] = (u | (value & s.mask) << s.start).to_bytes(DLC, "little")
+def _raw(msg: Message) -> Raw:
+    """A raw struct of ``msg`` with every signal 0 (``busr_M_raw_t raw = {0}``), to fill and pack."""
+    return Raw(**{s.name: 0 for s in msg.signals})
+
+
+def _pack(msg: Message, raw: Raw, data: Out) -> None:
+    """Frame data becomes the raw values (``busr_M_pack``: the low bits of each at its signal's
+    spec position, two's complement)."""
+    if set(vars(raw)) != {s.name for s in msg.signals}:
+        raise ValueError(f"{msg.name}: the raw struct's fields are {sorted(vars(raw))}")
+    data[:DLC] = pack(msg, vars(raw))
 
 
 def _secoc_mac(
@@ -599,26 +604,25 @@ def _on_estop(st: RxState, cfg: RxConfig, can_id: u32, data: Frame) -> Result:
     """STOP is never refused for its counter; RESET only while latched and only with a counter
     1..max_delta after that of the STOP that set or last refreshed the latch (authenticated: its
     MAC over byte 1 and a fresh counter)."""
-    counter: uint = _field(ESTOP, "counter", data)
-    action: uint = _field(ESTOP, "action", data)
+    cmd: Raw = _unpack(ESTOP, data)
     fv: Ref[u32] = [0]
     r: Result = ACCEPTED
-    if action == ESTOP_STOP:  # never refused for its counter
-        _stop(st, counter)
-    elif action == ESTOP_RESET:
+    if cmd.action == ESTOP_STOP:  # never refused for its counter
+        _stop(st, cmd.counter)
+    elif cmd.action == ESTOP_RESET:
         if not st.estop:
             return _result(st, REJ_REPEATED)  # nothing to release
         if cfg.auth:
-            if _field(ESTOP, "mac", data) == 0:
+            if cmd.mac == 0:
                 return _result(st, REJ_NOAUTH)
-            r = _fresh(st, counter, 4, cfg.window, fv)
+            r = _fresh(st, cmd.counter, 4, cfg.window, fv)
             if r != ACCEPTED:
                 return _result(st, r)
             if not _mac_ok(st, cfg, can_id, fv[0], data[1:], 1, data[2:]):
                 return _result(st, REJ_MAC)
             st.fv_last = fv[0]
         else:
-            r = _reset_sequence(st, cfg, counter)
+            r = _reset_sequence(st, cfg, cmd.counter)
             if r != ACCEPTED:
                 return _result(st, r)
         _release(st)
@@ -637,35 +641,35 @@ def _on_sync(st: RxState, cfg: RxConfig, can_id: u32, data: Frame) -> Result:
 
 def _on_thrust(st: RxState, cfg: RxConfig, now_us: u32, data: Frame) -> Result:
     """A THRUST frame (sequence-checked) waits for its servo frame (authenticated: joins a slot)."""
-    counter: uint = _field(THRUST, "counter", data)
-    r: Result = _thrust_sequence(st, cfg, counter)
+    cmd: Raw = _unpack(THRUST, data)
+    r: Result = _thrust_sequence(st, cfg, cmd.counter)
     if r != ACCEPTED:
         return _result(st, r)
     if cfg.auth:
-        return _result(st, _auth_thrust(st, now_us, counter, data))
-    _hold_thrust(st, now_us, counter)
-    st.pend_thrust[0] = _field(THRUST, "thrust_1", data)  # the spec's THRUST.values, in order
-    st.pend_thrust[1] = _field(THRUST, "thrust_2", data)
-    st.pend_thrust[2] = _field(THRUST, "thrust_3", data)
-    st.pend_thrust[3] = _field(THRUST, "thrust_4", data)
+        return _result(st, _auth_thrust(st, now_us, cmd.counter, data))
+    _hold_thrust(st, now_us, cmd.counter)
+    st.pend_thrust[0] = cmd.thrust_1  # the spec's THRUST.values, in order
+    st.pend_thrust[1] = cmd.thrust_2
+    st.pend_thrust[2] = cmd.thrust_3
+    st.pend_thrust[3] = cmd.thrust_4
     return _result(st, ACCEPTED)
 
 
 def _on_servo(st: RxState, cfg: RxConfig, now_us: u32, data: Frame) -> Result:
     """A SERVO frame closes the waiting step: both halves are applied (authenticated: joins the slot
     of its counter, the step's AUTH_CMD applies it)."""
-    counter: uint = _field(SERVO, "counter", data)
+    cmd: Raw = _unpack(SERVO, data)
     r: Result = ACCEPTED
     if cfg.auth:  # the step's AUTH_CMD applies it
-        return _result(st, _auth_servo(st, counter, data))
-    r = _pair_servo(st, cfg, now_us, counter)
+        return _result(st, _auth_servo(st, cmd.counter, data))
+    r = _pair_servo(st, cfg, now_us, cmd.counter)
     if r == ACCEPTED:
         for k in range(4):
             st.thrust[k] = st.pend_thrust[k]
-        st.servo[0] = _field(SERVO, "servo_1", data)  # the spec's SERVO.values, in order
-        st.servo[1] = _field(SERVO, "servo_2", data)
-        st.servo[2] = _field(SERVO, "servo_3", data)
-        st.servo[3] = _field(SERVO, "servo_4", data)
+        st.servo[0] = cmd.servo_1  # the spec's SERVO.values, in order
+        st.servo[1] = cmd.servo_2
+        st.servo[2] = cmd.servo_3
+        st.servo[3] = cmd.servo_4
         _applied(st, now_us)
     return _result(st, r)
 
@@ -738,23 +742,24 @@ def _pair_mac_ok(
 
 def _apply_pair(st: RxState, s: uint, i: uint, j: uint) -> None:
     """Slot s's thrust candidate i and servo candidate j become the applied codes."""
-    thr: uint = s * SLOT_BYTES + i * DLC
-    srv: uint = s * SLOT_BYTES + (CANDIDATES + j) * DLC
-    st.thrust[0] = _field(THRUST, "thrust_1", st.slot_data[thr:])  # the spec's THRUST.values, in order
-    st.thrust[1] = _field(THRUST, "thrust_2", st.slot_data[thr:])
-    st.thrust[2] = _field(THRUST, "thrust_3", st.slot_data[thr:])
-    st.thrust[3] = _field(THRUST, "thrust_4", st.slot_data[thr:])
-    st.servo[0] = _field(SERVO, "servo_1", st.slot_data[srv:])  # the spec's SERVO.values, in order
-    st.servo[1] = _field(SERVO, "servo_2", st.slot_data[srv:])
-    st.servo[2] = _field(SERVO, "servo_3", st.slot_data[srv:])
-    st.servo[3] = _field(SERVO, "servo_4", st.slot_data[srv:])
+    slot: uint = s * SLOT_BYTES  # the slot's frames: thrust candidates, then servo candidates
+    thr: Raw = _unpack(THRUST, st.slot_data[slot + i * DLC :])
+    srv: Raw = _unpack(SERVO, st.slot_data[slot + (CANDIDATES + j) * DLC :])
+    st.thrust[0] = thr.thrust_1  # the spec's THRUST.values, in order
+    st.thrust[1] = thr.thrust_2
+    st.thrust[2] = thr.thrust_3
+    st.thrust[3] = thr.thrust_4
+    st.servo[0] = srv.servo_1  # the spec's SERVO.values, in order
+    st.servo[1] = srv.servo_2
+    st.servo[2] = srv.servo_3
+    st.servo[3] = srv.servo_4
 
 
 def _on_auth(st: RxState, cfg: RxConfig, now_us: u32, can_id: u32, data: Frame) -> Result:
     """AUTH_CMD: tries the candidate pairs of its step, thrust-major in arrival order, within the
     CMAC caps; the first that verifies is applied."""
-    counter: uint = _field(AUTH, "counter", data)
-    found: sint = _find_slot(st, counter)
+    cmd: Raw = _unpack(AUTH, data)
+    found: sint = _find_slot(st, cmd.counter)
     fv: Ref[u32] = [0]
     r: Result = ACCEPTED
     s: uint = 0
@@ -762,7 +767,7 @@ def _on_auth(st: RxState, cfg: RxConfig, now_us: u32, can_id: u32, data: Frame) 
         return _result(st, REJ_PAIR)
     s = found
     st.slot_tried[s] = 1  # an AUTH_CMD came: a step it fails to apply is counted by its reason only
-    r = _fresh(st, counter | _field(AUTH, "fresh_hi", data) << 4, FRESH_BITS, cfg.window, fv)
+    r = _fresh(st, cmd.counter | cmd.fresh_hi << 4, FRESH_BITS, cfg.window, fv)
     if r != ACCEPTED:
         return _result(st, r)
     _mac_epoch(st, now_us)
@@ -774,7 +779,7 @@ def _on_auth(st: RxState, cfg: RxConfig, now_us: u32, can_id: u32, data: Frame) 
                 return _result(st, REJ_MAC)  # the step's CMAC budget is spent
             if _pair_mac_ok(st, cfg, can_id, fv[0], s, i, j, data):
                 _apply_pair(st, s, i, j)
-                _auth_applied(st, cfg, now_us, s, fv[0], counter)
+                _auth_applied(st, cfg, now_us, s, fv[0], cmd.counter)
                 return _result(st, ACCEPTED)
     return _result(st, REJ_MAC)
 
@@ -815,19 +820,19 @@ def rx_output_physical(st: RxState) -> tuple[list[float], list[float]]:
 
 def _rx_status(st: RxState, cfg: RxConfig, data: Out) -> None:
     """The MCU's status frame (CAN id STATUS.can_id(robot)); clears the since-last-status flags."""
+    raw: Raw = _raw(STATUS)
     rej: u32 = _sat8(_sat8(st.count[REJ_REPEATED]) + _sat8(st.count[REJ_STALE]))  # every counter reject
     rej = _sat8(rej + _sat8(st.count[REJ_FRESH]))  # (the partial sums saturated: none overflows)
     rej = _sat8(rej + _sat8(st.count[REJ_DELAYED]))
-    for b in range(DLC):
-        data[b] = 0
-    _put(STATUS, "counter", data, st.status_counter)
-    _put(STATUS, "wd_state", data, st.wd_state)
-    _put(STATUS, "fault", data, st.fault)
-    _put(STATUS, "rej_length", data, _sat8(st.count[REJ_LENGTH]))
-    _put(STATUS, "rej_crc", data, _sat8(st.count[REJ_CRC]))
-    _put(STATUS, "rej_counter", data, rej)
-    _put(STATUS, "rej_range", data, _sat8(st.count[REJ_RANGE]))
-    _put(STATUS, "rej_pair", data, _sat8(st.count[REJ_PAIR]))
+    raw.counter = st.status_counter
+    raw.wd_state = st.wd_state
+    raw.fault = st.fault
+    raw.rej_length = _sat8(st.count[REJ_LENGTH])
+    raw.rej_crc = _sat8(st.count[REJ_CRC])
+    raw.rej_counter = rej
+    raw.rej_range = _sat8(st.count[REJ_RANGE])
+    raw.rej_pair = _sat8(st.count[REJ_PAIR])
+    _pack(STATUS, raw, data)
     data[0] = frame_crc(STATUS.can_id(cfg.robot), data)
     st.status_counter = (st.status_counter + 1) & 0xF
     st.fault &= ~(FAULT_REJECTED | FAULT_DROPPED)
@@ -843,15 +848,14 @@ def rx_status(st: RxState, cfg: RxConfig) -> bytes:
 def _rx_sec_status(st: RxState, cfg: RxConfig, extra_flags: u8, data: Out) -> None:
     """The MCU's SEC_STATUS frame: authentication flags (``extra_flags`` from the firmware, e.g.
     SEC_WEAK_NONCE), the session nonce, MAC and missing-authentication reject counters."""
-    flags: uint = (SEC_AUTH if cfg.auth else 0) | (0 if st.session else SEC_NO_SESSION) | extra_flags
-    nonce: u32 = st.nonce if st.session else 0
-    for b in range(DLC):
-        data[b] = 0
-    _put(SEC_STATUS, "counter", data, st.sec_counter)
-    _put(SEC_STATUS, "flags", data, flags)
-    _put(SEC_STATUS, "nonce", data, nonce)
-    _put(SEC_STATUS, "rej_mac", data, _sat8(st.count[REJ_MAC]))
-    _put(SEC_STATUS, "rej_noauth", data, _sat8(_sat8(st.count[REJ_NOAUTH]) + _sat8(st.unauth)))
+    raw: Raw = _raw(SEC_STATUS)
+    flags: uint = (SEC_AUTH if cfg.auth else 0) | (0 if st.session else SEC_NO_SESSION)
+    raw.counter = st.sec_counter
+    raw.flags = flags | extra_flags
+    raw.nonce = st.nonce if st.session else 0
+    raw.rej_mac = _sat8(st.count[REJ_MAC])
+    raw.rej_noauth = _sat8(_sat8(st.count[REJ_NOAUTH]) + _sat8(st.unauth))
+    _pack(SEC_STATUS, raw, data)
     data[0] = frame_crc(SEC_STATUS.can_id(cfg.robot), data)
     st.sec_counter = (st.sec_counter + 1) & 0xF
 
@@ -866,13 +870,13 @@ def rx_sec_status(st: RxState, cfg: RxConfig, extra_flags: int = 0) -> bytes:
 def _rx_sec_tick(st: RxState, cfg: RxConfig, data: Out) -> None:
     """The SEC_TICK frame of the report whose SEC_STATUS was just made: DELAYED rejects (up to
     15), the tick, FRESH rejects, pairs applied (modulo 256)."""
-    for b in range(DLC):
-        data[b] = 0
-    _put(SEC_TICK, "counter", data, (st.sec_counter - 1) & 0xF)
-    _put(SEC_TICK, "rej_delayed", data, st.count[REJ_DELAYED] if st.count[REJ_DELAYED] < 15 else 15)
-    _put(SEC_TICK, "tick", data, st.tick)
-    _put(SEC_TICK, "rej_fresh", data, _sat8(st.count[REJ_FRESH]))
-    _put(SEC_TICK, "applied", data, st.applied & 0xFF)
+    raw: Raw = _raw(SEC_TICK)
+    raw.counter = (st.sec_counter - 1) & 0xF
+    raw.rej_delayed = st.count[REJ_DELAYED] if st.count[REJ_DELAYED] < 15 else 15
+    raw.tick = st.tick
+    raw.rej_fresh = _sat8(st.count[REJ_FRESH])
+    raw.applied = st.applied & 0xFF
+    _pack(SEC_TICK, raw, data)
     data[0] = frame_crc(SEC_TICK.can_id(cfg.robot), data)
 
 
@@ -888,6 +892,7 @@ def _rx_sec_mac(
 ) -> None:
     """The SEC_MAC frame authenticating the report (STATUS, SEC_STATUS, SEC_TICK just made): the MAC
     of the three frames under the session's nonce and the tick."""
+    raw: Raw = _raw(SEC_MAC)
     report: Buf = bytearray(3 * DLC)
     can_id: u32 = SEC_MAC.can_id(cfg.robot)
     nonce: u32 = st.nonce if st.session else 0
@@ -895,8 +900,8 @@ def _rx_sec_mac(
         report[b] = status[b]
         report[DLC + b] = sec_status[b]
         report[2 * DLC + b] = sec_tick[b]
-        data[b] = 0
-    _put(SEC_MAC, "counter", data, (st.sec_counter - 1) & 0xF)
+    raw.counter = (st.sec_counter - 1) & 0xF
+    _pack(SEC_MAC, raw, data)
     _secoc_mac(cfg.key, can_id, nonce, st.tick, report, 3 * DLC, data, 2)  # into the mac field, bytes 2..7
     data[0] = frame_crc(can_id, data)
 

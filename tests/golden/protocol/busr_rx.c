@@ -520,18 +520,20 @@ static int pair_mac_ok(const busr_rx_state_t *st, const busr_rx_config_t *cfg, u
 /* Slot s's thrust candidate i and servo candidate j become the applied codes. */
 static void apply_pair(busr_rx_state_t *st, unsigned s, unsigned i, unsigned j)
 {
-    unsigned srv;
-    unsigned thr;
-    thr = (s * BUSR_RX_SLOT_BYTES) + (i * BUSR_DLC);
-    srv = (s * BUSR_RX_SLOT_BYTES) + ((BUSR_RX_CANDIDATES + j) * BUSR_DLC);
-    st->thrust[0u] = (int32_t)((((uint32_t)st->slot_data[thr + 1u] >> 4) | ((uint32_t)st->slot_data[thr + 2u] << 4) | ((uint32_t)st->slot_data[thr + 3u] << 12)) & 0x1FFFu); /* the spec's THRUST.values, in order */
-    st->thrust[1u] = (int32_t)((((uint32_t)st->slot_data[thr + 3u] >> 1) | ((uint32_t)st->slot_data[thr + 4u] << 7)) & 0x1FFFu);
-    st->thrust[2u] = (int32_t)((((uint32_t)st->slot_data[thr + 4u] >> 6) | ((uint32_t)st->slot_data[thr + 5u] << 2) | ((uint32_t)st->slot_data[thr + 6u] << 10)) & 0x1FFFu);
-    st->thrust[3u] = (int32_t)((((uint32_t)st->slot_data[thr + 6u] >> 3) | ((uint32_t)st->slot_data[thr + 7u] << 5)) & 0x1FFFu);
-    st->servo[0u] = (int32_t)(((((uint32_t)st->slot_data[srv + 1u] >> 4) | ((uint32_t)st->slot_data[srv + 2u] << 4) | ((uint32_t)st->slot_data[srv + 3u] << 12)) & 0x1FFFu) ^ 0x1000u) - 0x1000; /* the spec's SERVO.values, in order */
-    st->servo[1u] = (int32_t)(((((uint32_t)st->slot_data[srv + 3u] >> 1) | ((uint32_t)st->slot_data[srv + 4u] << 7)) & 0x1FFFu) ^ 0x1000u) - 0x1000;
-    st->servo[2u] = (int32_t)(((((uint32_t)st->slot_data[srv + 4u] >> 6) | ((uint32_t)st->slot_data[srv + 5u] << 2) | ((uint32_t)st->slot_data[srv + 6u] << 10)) & 0x1FFFu) ^ 0x1000u) - 0x1000;
-    st->servo[3u] = (int32_t)(((((uint32_t)st->slot_data[srv + 6u] >> 3) | ((uint32_t)st->slot_data[srv + 7u] << 5)) & 0x1FFFu) ^ 0x1000u) - 0x1000;
+    unsigned slot;
+    busr_servo_cmd_raw_t srv;
+    busr_thrust_cmd_raw_t thr;
+    slot = s * BUSR_RX_SLOT_BYTES; /* the slot's frames: thrust candidates, then servo candidates */
+    busr_thrust_cmd_unpack(&st->slot_data[slot + (i * BUSR_DLC)], &thr);
+    busr_servo_cmd_unpack(&st->slot_data[slot + ((BUSR_RX_CANDIDATES + j) * BUSR_DLC)], &srv);
+    st->thrust[0u] = (int32_t)thr.thrust_1; /* the spec's THRUST.values, in order */
+    st->thrust[1u] = (int32_t)thr.thrust_2;
+    st->thrust[2u] = (int32_t)thr.thrust_3;
+    st->thrust[3u] = (int32_t)thr.thrust_4;
+    st->servo[0u] = srv.servo_1; /* the spec's SERVO.values, in order */
+    st->servo[1u] = srv.servo_2;
+    st->servo[2u] = srv.servo_3;
+    st->servo[3u] = srv.servo_4;
 }
 
 static int output_live(const busr_rx_state_t *st)
@@ -561,22 +563,20 @@ void busr_rx_output(const busr_rx_state_t *st, int32_t thrust[4], int32_t servo[
 /* The MCU's status frame (CAN id STATUS.can_id(robot)); clears the since-last-status flags. */
 void busr_rx_status(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint8_t data[BUSR_DLC])
 {
-    unsigned b;
+    busr_status_raw_t raw = {0};
     uint32_t rej;
     rej = sat8(sat8(st->count[BUSR_RX_REPEATED]) + sat8(st->count[BUSR_RX_STALE])); /* every counter reject */
     rej = sat8(rej + sat8(st->count[BUSR_RX_FRESH])); /* (the partial sums saturated: none overflows) */
     rej = sat8(rej + sat8(st->count[BUSR_RX_DELAYED]));
-    for (b = 0u; b < BUSR_DLC; b++) {
-        data[b] = 0u;
-    }
-    data[1] = (uint8_t)((data[1] & 0xF0u) | ((uint32_t)st->status_counter & 0xFu));
-    data[1] = (uint8_t)((data[1] & 0xCFu) | (((uint32_t)st->wd_state << 4) & 0x30u));
-    data[2] = st->fault;
-    data[3] = (uint8_t)sat8(st->count[BUSR_RX_LENGTH]);
-    data[4] = (uint8_t)sat8(st->count[BUSR_RX_CRC]);
-    data[5] = (uint8_t)rej;
-    data[6] = (uint8_t)sat8(st->count[BUSR_RX_RANGE]);
-    data[7] = (uint8_t)sat8(st->count[BUSR_RX_PAIR]);
+    raw.counter = st->status_counter;
+    raw.wd_state = st->wd_state;
+    raw.fault = st->fault;
+    raw.rej_length = sat8(st->count[BUSR_RX_LENGTH]);
+    raw.rej_crc = sat8(st->count[BUSR_RX_CRC]);
+    raw.rej_counter = rej;
+    raw.rej_range = sat8(st->count[BUSR_RX_RANGE]);
+    raw.rej_pair = sat8(st->count[BUSR_RX_PAIR]);
+    busr_status_pack(&raw, data);
     data[0u] = busr_e2e_crc(busr_status_can_id(cfg->robot), data);
     st->status_counter = (uint8_t)((st->status_counter + 1) & 0xF);
     st->fault = (uint8_t)(st->fault & ~(BUSR_FAULT_REJECTED | BUSR_FAULT_DROPPED));
@@ -587,22 +587,15 @@ void busr_rx_status(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint8_t da
 void busr_rx_sec_status(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint8_t extra_flags,
                         uint8_t data[BUSR_DLC])
 {
-    unsigned b;
     unsigned flags;
-    uint32_t nonce;
-    flags = (((cfg->key != NULL) ? BUSR_SEC_AUTH : 0u) | (st->session ? 0u : BUSR_SEC_NO_SESSION)) | extra_flags;
-    nonce = st->session ? st->nonce : 0u;
-    for (b = 0u; b < BUSR_DLC; b++) {
-        data[b] = 0u;
-    }
-    data[1] = (uint8_t)((data[1] & 0xF0u) | ((uint32_t)st->sec_counter & 0xFu));
-    data[1] = (uint8_t)((data[1] & 0xFu) | ((flags << 4) & 0xF0u));
-    data[2] = (uint8_t)nonce;
-    data[3] = (uint8_t)(nonce >> 8);
-    data[4] = (uint8_t)(nonce >> 16);
-    data[5] = (uint8_t)(nonce >> 24);
-    data[6] = (uint8_t)sat8(st->count[BUSR_RX_MAC]);
-    data[7] = (uint8_t)sat8(sat8(st->count[BUSR_RX_NOAUTH]) + sat8(st->unauth));
+    busr_sec_status_raw_t raw = {0};
+    flags = ((cfg->key != NULL) ? BUSR_SEC_AUTH : 0u) | (st->session ? 0u : BUSR_SEC_NO_SESSION);
+    raw.counter = st->sec_counter;
+    raw.flags = flags | extra_flags;
+    raw.nonce = st->session ? st->nonce : 0u;
+    raw.rej_mac = sat8(st->count[BUSR_RX_MAC]);
+    raw.rej_noauth = sat8(sat8(st->count[BUSR_RX_NOAUTH]) + sat8(st->unauth));
+    busr_sec_status_pack(&raw, data);
     data[0u] = busr_e2e_crc(busr_sec_status_can_id(cfg->robot), data);
     st->sec_counter = (uint8_t)((st->sec_counter + 1) & 0xF);
 }
@@ -611,18 +604,13 @@ void busr_rx_sec_status(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint8_
  * tick, FRESH rejects, pairs applied (modulo 256). */
 void busr_rx_sec_tick(const busr_rx_state_t *st, const busr_rx_config_t *cfg, uint8_t data[BUSR_DLC])
 {
-    unsigned b;
-    for (b = 0u; b < BUSR_DLC; b++) {
-        data[b] = 0u;
-    }
-    data[1] = (uint8_t)((data[1] & 0xF0u) | ((uint32_t)((st->sec_counter - 1) & 0xF) & 0xFu));
-    data[1] = (uint8_t)((data[1] & 0xFu) | ((((st->count[BUSR_RX_DELAYED] < 15u) ? st->count[BUSR_RX_DELAYED] : 15u) << 4) & 0xF0u));
-    data[2] = (uint8_t)st->tick;
-    data[3] = (uint8_t)(st->tick >> 8);
-    data[4] = (uint8_t)(st->tick >> 16);
-    data[5] = (uint8_t)(st->tick >> 24);
-    data[6] = (uint8_t)sat8(st->count[BUSR_RX_FRESH]);
-    data[7] = (uint8_t)(st->applied & 0xFFu);
+    busr_sec_tick_raw_t raw = {0};
+    raw.counter = (uint32_t)((st->sec_counter - 1) & 0xF);
+    raw.rej_delayed = (st->count[BUSR_RX_DELAYED] < 15u) ? st->count[BUSR_RX_DELAYED] : 15u;
+    raw.tick = st->tick;
+    raw.rej_fresh = sat8(st->count[BUSR_RX_FRESH]);
+    raw.applied = st->applied & 0xFFu;
+    busr_sec_tick_pack(&raw, data);
     data[0u] = busr_e2e_crc(busr_sec_tick_can_id(cfg->robot), data);
 }
 
@@ -635,6 +623,7 @@ void busr_rx_sec_mac(const busr_rx_state_t *st, const busr_rx_config_t *cfg, con
     unsigned b;
     uint32_t can_id;
     uint32_t nonce;
+    busr_sec_mac_raw_t raw = {0};
     uint8_t report[3u * BUSR_DLC];
     can_id = busr_sec_mac_can_id(cfg->robot);
     nonce = st->session ? st->nonce : 0u;
@@ -642,9 +631,9 @@ void busr_rx_sec_mac(const busr_rx_state_t *st, const busr_rx_config_t *cfg, con
         report[b] = status[b];
         report[BUSR_DLC + b] = sec_status[b];
         report[(2u * BUSR_DLC) + b] = sec_tick[b];
-        data[b] = 0u;
     }
-    data[1] = (uint8_t)((data[1] & 0xF0u) | ((uint32_t)((st->sec_counter - 1) & 0xF) & 0xFu));
+    raw.counter = (uint32_t)((st->sec_counter - 1) & 0xF);
+    busr_sec_mac_pack(&raw, data);
     busr_secoc_mac(cfg->key, can_id, nonce, st->tick, report, 3u * BUSR_DLC, &data[2u]); /* into the mac field, bytes 2..7 */
     data[0u] = busr_e2e_crc(can_id, data);
 }
@@ -655,25 +644,23 @@ void busr_rx_sec_mac(const busr_rx_state_t *st, const busr_rx_config_t *cfg, con
 static busr_rx_result_t on_estop(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t can_id,
                                  const uint8_t data[BUSR_DLC])
 {
-    unsigned action;
-    unsigned counter;
+    busr_estop_raw_t cmd;
     uint32_t fv[1];
     busr_rx_result_t r;
-    counter = (uint32_t)data[1] & 0xFu;
-    action = ((uint32_t)data[1] >> 4) & 0xFu;
+    busr_estop_unpack(data, &cmd);
     fv[0] = 0u;
     r = BUSR_RX_ACCEPTED;
-    if (action == BUSR_ESTOP_STOP) { /* never refused for its counter */
-        stop(st, counter);
-    } else if (action == BUSR_ESTOP_RESET) {
+    if (cmd.action == BUSR_ESTOP_STOP) { /* never refused for its counter */
+        stop(st, cmd.counter);
+    } else if (cmd.action == BUSR_ESTOP_RESET) {
         if (!st->estop) {
             return result(st, BUSR_RX_REPEATED); /* nothing to release */
         }
         if (cfg->key != NULL) {
-            if (((uint64_t)data[2] | ((uint64_t)data[3] << 8) | ((uint64_t)data[4] << 16) | ((uint64_t)data[5] << 24) | ((uint64_t)data[6] << 32) | ((uint64_t)data[7] << 40)) == 0u) {
+            if (cmd.mac == 0u) {
                 return result(st, BUSR_RX_NOAUTH);
             }
-            r = fresh(st, counter, 4u, cfg->window, fv);
+            r = fresh(st, cmd.counter, 4u, cfg->window, fv);
             if (r != BUSR_RX_ACCEPTED) {
                 return result(st, r);
             }
@@ -682,7 +669,7 @@ static busr_rx_result_t on_estop(busr_rx_state_t *st, const busr_rx_config_t *cf
             }
             st->fv_last = fv[0];
         } else {
-            r = reset_sequence(st, cfg, counter);
+            r = reset_sequence(st, cfg, cmd.counter);
             if (r != BUSR_RX_ACCEPTED) {
                 return result(st, r);
             }
@@ -710,21 +697,21 @@ static busr_rx_result_t on_sync(busr_rx_state_t *st, const busr_rx_config_t *cfg
 static busr_rx_result_t on_thrust(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
                                   const uint8_t data[BUSR_DLC])
 {
-    unsigned counter;
+    busr_thrust_cmd_raw_t cmd;
     busr_rx_result_t r;
-    counter = (uint32_t)data[1] & 0xFu;
-    r = thrust_sequence(st, cfg, counter);
+    busr_thrust_cmd_unpack(data, &cmd);
+    r = thrust_sequence(st, cfg, cmd.counter);
     if (r != BUSR_RX_ACCEPTED) {
         return result(st, r);
     }
     if (cfg->key != NULL) {
-        return result(st, auth_thrust(st, now_us, counter, data));
+        return result(st, auth_thrust(st, now_us, cmd.counter, data));
     }
-    hold_thrust(st, now_us, counter);
-    st->pend_thrust[0u] = (int32_t)((((uint32_t)data[1] >> 4) | ((uint32_t)data[2] << 4) | ((uint32_t)data[3] << 12)) & 0x1FFFu); /* the spec's THRUST.values, in order */
-    st->pend_thrust[1u] = (int32_t)((((uint32_t)data[3] >> 1) | ((uint32_t)data[4] << 7)) & 0x1FFFu);
-    st->pend_thrust[2u] = (int32_t)((((uint32_t)data[4] >> 6) | ((uint32_t)data[5] << 2) | ((uint32_t)data[6] << 10)) & 0x1FFFu);
-    st->pend_thrust[3u] = (int32_t)((((uint32_t)data[6] >> 3) | ((uint32_t)data[7] << 5)) & 0x1FFFu);
+    hold_thrust(st, now_us, cmd.counter);
+    st->pend_thrust[0u] = (int32_t)cmd.thrust_1; /* the spec's THRUST.values, in order */
+    st->pend_thrust[1u] = (int32_t)cmd.thrust_2;
+    st->pend_thrust[2u] = (int32_t)cmd.thrust_3;
+    st->pend_thrust[3u] = (int32_t)cmd.thrust_4;
     return result(st, BUSR_RX_ACCEPTED);
 }
 
@@ -733,23 +720,23 @@ static busr_rx_result_t on_thrust(busr_rx_state_t *st, const busr_rx_config_t *c
 static busr_rx_result_t on_servo(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
                                  const uint8_t data[BUSR_DLC])
 {
-    unsigned counter;
+    busr_servo_cmd_raw_t cmd;
     unsigned k;
     busr_rx_result_t r;
-    counter = (uint32_t)data[1] & 0xFu;
+    busr_servo_cmd_unpack(data, &cmd);
     r = BUSR_RX_ACCEPTED;
     if (cfg->key != NULL) { /* the step's AUTH_CMD applies it */
-        return result(st, auth_servo(st, counter, data));
+        return result(st, auth_servo(st, cmd.counter, data));
     }
-    r = pair_servo(st, cfg, now_us, counter);
+    r = pair_servo(st, cfg, now_us, cmd.counter);
     if (r == BUSR_RX_ACCEPTED) {
         for (k = 0u; k < 4u; k++) {
             st->thrust[k] = st->pend_thrust[k];
         }
-        st->servo[0u] = (int32_t)(((((uint32_t)data[1] >> 4) | ((uint32_t)data[2] << 4) | ((uint32_t)data[3] << 12)) & 0x1FFFu) ^ 0x1000u) - 0x1000; /* the spec's SERVO.values, in order */
-        st->servo[1u] = (int32_t)(((((uint32_t)data[3] >> 1) | ((uint32_t)data[4] << 7)) & 0x1FFFu) ^ 0x1000u) - 0x1000;
-        st->servo[2u] = (int32_t)(((((uint32_t)data[4] >> 6) | ((uint32_t)data[5] << 2) | ((uint32_t)data[6] << 10)) & 0x1FFFu) ^ 0x1000u) - 0x1000;
-        st->servo[3u] = (int32_t)(((((uint32_t)data[6] >> 3) | ((uint32_t)data[7] << 5)) & 0x1FFFu) ^ 0x1000u) - 0x1000;
+        st->servo[0u] = cmd.servo_1; /* the spec's SERVO.values, in order */
+        st->servo[1u] = cmd.servo_2;
+        st->servo[2u] = cmd.servo_3;
+        st->servo[3u] = cmd.servo_4;
         applied(st, now_us);
     }
     return result(st, r);
@@ -760,15 +747,15 @@ static busr_rx_result_t on_servo(busr_rx_state_t *st, const busr_rx_config_t *cf
 static busr_rx_result_t on_auth(busr_rx_state_t *st, const busr_rx_config_t *cfg, uint32_t now_us,
                                 uint32_t can_id, const uint8_t data[BUSR_DLC])
 {
-    unsigned counter;
+    busr_auth_cmd_raw_t cmd;
     int found;
     uint32_t fv[1];
     unsigned i;
     unsigned j;
     busr_rx_result_t r;
     unsigned s;
-    counter = (uint32_t)data[1] & 0xFu;
-    found = find_slot(st, counter);
+    busr_auth_cmd_unpack(data, &cmd);
+    found = find_slot(st, cmd.counter);
     fv[0] = 0u;
     r = BUSR_RX_ACCEPTED;
     s = 0u;
@@ -777,7 +764,7 @@ static busr_rx_result_t on_auth(busr_rx_state_t *st, const busr_rx_config_t *cfg
     }
     s = (unsigned)found;
     st->slot_tried[s] = 1u; /* an AUTH_CMD came: a step it fails to apply is counted by its reason only */
-    r = fresh(st, counter | ((((uint32_t)data[1] >> 4) & 0xFu) << 4u), BUSR_FRESH_BITS, cfg->window, fv);
+    r = fresh(st, cmd.counter | (cmd.fresh_hi << 4u), BUSR_FRESH_BITS, cfg->window, fv);
     if (r != BUSR_RX_ACCEPTED) {
         return result(st, r);
     }
@@ -792,7 +779,7 @@ static busr_rx_result_t on_auth(busr_rx_state_t *st, const busr_rx_config_t *cfg
             }
             if (pair_mac_ok(st, cfg, can_id, fv[0], s, i, j, data)) {
                 apply_pair(st, s, i, j);
-                auth_applied(st, cfg, now_us, s, fv[0], counter);
+                auth_applied(st, cfg, now_us, s, fv[0], cmd.counter);
                 return result(st, BUSR_RX_ACCEPTED);
             }
         }
