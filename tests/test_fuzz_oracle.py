@@ -29,7 +29,7 @@ from codegen.protocol_gen import write
 FUZZ = Path(__file__).parent / "fuzz" / "fuzz_auth_oracle.c"
 APT = "clang libclang-rt-14-dev"
 SURVIVE_RUNS = 20_000
-CATCH_RUNS = 150_000
+CATCH_RUNS = 400_000  # the slowest mutant (the AUTH_CMD bypass) is caught in 66,535 with seed 1
 MAX_LEN = 512
 
 # mutant -> (file, the line as generated, the line of the mutant)
