@@ -84,15 +84,16 @@ def test_generated_c_builds_for_the_stm32f407_warning_free(tmp_path, require_too
 def test_a_template_folder_overrides_one_template_and_says_so(tmp_path, capsys):
     custom = tmp_path / "templates"
     custom.mkdir()
-    original = (TEMPLATE_DIR / "busr_serial.c.j2").read_text()
-    (custom / "busr_serial.c.j2").write_text(original + "/* site-specific note */\n")
+    original = (TEMPLATE_DIR / "busr_protocol.c.j2").read_text()
+    (custom / "busr_protocol.c.j2").write_text(original + "/* site-specific note */\n")
     r = render(custom)
-    assert r.overridden == ["busr_serial.c.j2"]
-    assert r.files["busr_serial.c"].endswith("/* site-specific note */\n")
+    assert r.overridden == ["busr_protocol.c.j2"]
+    assert r.files["busr_protocol.c"].endswith("/* site-specific note */\n")
     assert r.files["busr_rx.c"] == render().files["busr_rx.c"]
     assert main(["protocol", "c", "--out", str(tmp_path / "out"), "--templates", str(custom)]) == 0
-    assert f"template busr_serial.c.j2 from {custom} (overrides the built-in one)" in capsys.readouterr().err
-    assert (tmp_path / "out" / "busr_serial.c").read_text().endswith("/* site-specific note */\n")
+    said = capsys.readouterr().err
+    assert f"template busr_protocol.c.j2 from {custom} (overrides the built-in one)" in said
+    assert (tmp_path / "out" / "busr_protocol.c").read_text().endswith("/* site-specific note */\n")
 
 
 @pytest.mark.parametrize("missing", ["nowhere"])

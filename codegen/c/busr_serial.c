@@ -1,4 +1,6 @@
-/* {{ header }}
+/* Hand-written C, copied unchanged into every protocol build by codegen/protocol_gen.py (nothing in
+ * it depends on busr/protocol/spec.py; its constants are the header's).  Edit it here:
+ * codegen/c/busr_serial.c.
  *
  * COBS + CRC-16 framing of byte streams: frame = COBS(payload, CRC-16/CCITT-FALSE LE) + 0x00.
  * busr_frame_* frame any payload (the firmware's PIL and on-board links); busr_serial_* carry
