@@ -109,7 +109,6 @@ def context() -> dict:
         "header": HEADER,
         "spec": spec,
         "messages": [_message_ctx(m) for m in spec.MESSAGES],
-        "by_role": {m.role: _message_ctx(m) for m in spec.MESSAGES},
         "crc8_table": [f"0x{v:02X}u" for v in e2e.CRC8_TABLE],
         "crc8_init": f"0x{e2e.CRC8_INIT:02X}u",
         "crc8_xor": f"0x{e2e.CRC8_XOR:02X}u",

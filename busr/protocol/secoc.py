@@ -33,7 +33,6 @@ from busr.protocol.spec import (
     ESTOP_RESET,
     FRESH_BITS,
     MAC_BITS,
-    SEC_MAC,
     SYNC,
 )
 
@@ -93,12 +92,6 @@ def reset_frame(key: bytes, robot: int, nonce: int, fv: int) -> bytes:
     plain = encode(ESTOP, {"action": ESTOP_RESET, "mac": 0}, robot, fv & 0xF).data
     mac = mac48(key, ESTOP.can_id(robot), nonce, fv, plain[1:2])
     return encode(ESTOP, {"action": ESTOP_RESET, "mac": mac}, robot, fv & 0xF).data
-
-
-def sec_mac_frame(key: bytes, robot: int, nonce: int, tick: int, counter: int, report: bytes) -> bytes:
-    """The MCU's SEC_MAC frame over a status report (its STATUS, SEC_STATUS and SEC_TICK frames)."""
-    mac = mac48(key, SEC_MAC.can_id(robot), nonce, tick, report)
-    return encode(SEC_MAC, {"mac": mac}, robot, counter).data
 
 
 def sync_frame(key: bytes, robot: int, nonce: int) -> bytes:
