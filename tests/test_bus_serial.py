@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import json
 import re
+import signal
 import subprocess
 import sys
 import threading
@@ -103,6 +104,30 @@ def node_process(*robots: int) -> Iterator[tuple[str, list[str]]]:
     finally:
         rest, _ = stop_with_ctrl_c(proc, 30)
         out += rest.splitlines()
+
+
+def test_a_node_started_in_the_background_stops_on_kill_with_its_summary() -> None:
+    """Started as a script's background job does (SIGINT ignored, so Ctrl-C cannot reach it),
+    ``busr bus node`` stops on SIGTERM as on Ctrl-C: exit 0 and its summary."""
+
+    def background() -> None:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    argv = [sys.executable, "-m", "busr", "bus", "node", "--pty", "--robot=1"]
+    pipes = {"stdout": subprocess.PIPE, "stderr": subprocess.PIPE}
+    proc = subprocess.Popen(argv, **pipes, text=True, preexec_fn=background)
+    try:
+        first = proc.stdout.readline()
+        assert first.startswith("node on /dev/"), first
+        proc.send_signal(signal.SIGINT)  # ignored
+        with pytest.raises(subprocess.TimeoutExpired):
+            proc.wait(timeout=1)
+        proc.terminate()
+        out, err = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, err
+    assert "status frames sent" in out and "robot 1: " in out and "Traceback" not in err, (out, err)
 
 
 def test_serial_stream_counts_pairs_per_robot_and_exits_0_when_the_node_applied_them(tmp_path: Path):

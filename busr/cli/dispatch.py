@@ -11,9 +11,13 @@ step and value and exits with code 1.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
+import signal
 import sys
+import threading
+from collections.abc import Iterator
 
 from busr import __version__
 from busr.cli.checks import OneLineParser
@@ -93,6 +97,25 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+@contextlib.contextmanager
+def terminate_as_interrupt() -> Iterator[None]:
+    """SIGTERM (``kill PID``) stops a command as Ctrl-C does, so its cleanup runs: a node prints
+    its summary, ``firmware run`` stops QEMU.  Matters where Ctrl-C cannot reach (a command started
+    in the background of a script inherits SIGINT ignored).  The previous handler comes back after."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def main(argv: list[str] | None = None) -> int:
     words = sys.argv[1:] if argv is None else argv
     completing = "_ARGCOMPLETE" in os.environ  # tab completion offers every command
@@ -106,7 +129,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     setup_logging(args.verbose, args.quiet)
     try:
-        return int(args.handler(args) or 0)
+        with terminate_as_interrupt():
+            return int(args.handler(args) or 0)
     except ConfigError as e:
         print(f"busr: error: {one_line(e)}", file=sys.stderr)
         return EXIT_CONFIG
